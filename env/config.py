@@ -1,0 +1,180 @@
+"""Typed configuration of the room and the episode (cleanrl-style dataclasses, one field one line).
+
+Two presets side by side, :data:`PRESETS`: ``paper`` follows the paper's Appendix
+("Environment": 96x72 frames, 30 steps/s, 900-step episodes, 2-20 objects); ``cpu``
+is the smaller room with larger objects used on 2-core machines, where objects
+must fill more of a low-resolution view.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class RoomConfig:
+    """The L-shaped room and the scale of its objects."""
+
+    width: float = 8.0
+    """Extent of the room's bounding rectangle along x, metres."""
+    depth: float = 8.0
+    """Extent of the room's bounding rectangle along y, metres."""
+    cut_width: float = 4.0
+    """Width (x) of the rectangle cut from the (+x, +y) corner to make the L, metres."""
+    cut_depth: float = 4.0
+    """Depth (y) of the rectangle cut from the (+x, +y) corner to make the L, metres."""
+    wall_height: float = 2.5
+    """Height of the walls, metres."""
+    wall_thickness: float = 0.1
+    """Thickness of the walls, metres."""
+    object_scale: float = 0.7
+    """Largest extent of a "large" object, metres; small and medium are fractions of it."""
+    object_gap: float = 0.1
+    """Extra clearance kept between objects (on top of the agent's width) at placement, metres."""
+
+    def __post_init__(self) -> None:
+        for f in ("width", "depth", "wall_height", "wall_thickness", "object_scale"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"RoomConfig.{f} must be > 0, got {getattr(self, f)}")
+        if not (0 <= self.cut_width < self.width and 0 <= self.cut_depth < self.depth):
+            raise ValueError(
+                f"the L cut ({self.cut_width} x {self.cut_depth}) must be smaller than the room "
+                f"({self.width} x {self.depth})"
+            )
+
+    @property
+    def area(self) -> float:
+        """Floor area of the L, square metres."""
+        return self.width * self.depth - self.cut_width * self.cut_depth
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The agent's body, camera and motion per step."""
+
+    radius: float = 0.2
+    """Radius of the agent's body (a vertical cylinder) for collisions, metres."""
+    eye_height: float = 1.0
+    """Height of the egocentric camera above the floor, metres."""
+    fovy: float = 60.0
+    """Vertical field of view of the egocentric camera, degrees."""
+    move_step: float = 0.05
+    """Distance moved by one MOVE_* step, metres (1.5 m/s at 30 steps/s)."""
+    turn_step: float = 3.0
+    """Yaw turned by one LOOK_LEFT/RIGHT step, degrees (90 degrees/s at 30 steps/s)."""
+    pitch_step: float = 2.0
+    """Pitch turned by one LOOK_UP/DOWN step, degrees."""
+    pitch_limit: float = 50.0
+    """Largest pitch up or down, degrees."""
+    initial_pitch: float = -15.0
+    """Pitch at the start of an episode, degrees (negative looks down)."""
+    reach: float = 1.5
+    """Furthest an object can be grabbed, measured from the camera, metres."""
+    hold_min: float = 0.4
+    """Closest a held object can be pulled, metres from the camera."""
+    hold_step: float = 0.04
+    """Distance a PUSH/PULL step moves a held object, metres."""
+    spin_step: float = 6.0
+    """Rotation of a held object per SPIN step, degrees."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an episode of the room."""
+
+    room: RoomConfig = field(default_factory=RoomConfig)
+    """The room and its objects' scale."""
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """The agent's body and camera."""
+    width: int = 96
+    """Egocentric frame width, pixels."""
+    height: int = 72
+    """Egocentric frame height, pixels."""
+    min_objects: int = 2
+    """Fewest objects in an episode."""
+    max_objects: int = 20
+    """Most objects in an episode (also the number of object slots in the model)."""
+    episode_steps: int = 900
+    """Agent steps per episode (900 = 30 s at 30 steps/s with action_repeat 1)."""
+    action_repeat: int = 1
+    """Simulation steps each agent action is repeated for (the frame is rendered once)."""
+    control_hz: float = 30.0
+    """Simulation steps per second of simulated time."""
+    visit_distance: float = 1.0
+    """A visit: the object's footprint is within this distance of the agent's body, metres..."""
+    visit_fov_fraction: float = 0.8
+    """...its centre is inside this fraction of the horizontal field of view, and nothing blocks the line of sight."""
+    track_visibility: bool = False
+    """Render a segmentation image every step and report per-object visible pixels (privileged; costs a render)."""
+    map_size: int = 256
+    """Side of the top-down map image, pixels."""
+    fast_render: bool = True
+    """Shadows, anti-aliasing and reflections off, coarse tessellation: about 3x faster frames."""
+    max_placement_tries: int = 1000
+    """Scenes drawn before the placement-constraint hook gives up with an error."""
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"frame size {self.width}x{self.height} is too small (at least 8x8)")
+        if self.width > 2048 or self.height > 2048:
+            raise ValueError(
+                f"frame size {self.width}x{self.height} is larger than the offscreen buffer (2048x2048)"
+            )
+        if not 0 <= self.min_objects <= self.max_objects:
+            raise ValueError(f"need 0 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}")
+        if self.episode_steps < 1 or self.action_repeat < 1:
+            raise ValueError("episode_steps and action_repeat must be >= 1")
+        if self.max_placement_tries < 1:
+            raise ValueError("max_placement_tries must be >= 1")
+
+    @property
+    def hfov(self) -> float:
+        """Horizontal field of view of the egocentric camera, degrees."""
+        half = math.radians(self.agent.fovy) / 2
+        return math.degrees(2 * math.atan(math.tan(half) * self.width / self.height))
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict of every field."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EnvConfig:
+        """The config of :meth:`to_dict`; unknown keys raise a ``ValueError`` naming them."""
+        return _from_dict(cls, d)
+
+
+def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields {unknown}; known: {sorted(known)}")
+    kwargs = {}
+    for name, value in d.items():
+        sub = {"room": RoomConfig, "agent": AgentConfig}.get(name) if cls is EnvConfig else None
+        kwargs[name] = _from_dict(sub, value) if sub and isinstance(value, dict) else value
+    return cls(**kwargs)
+
+
+PRESETS: dict[str, EnvConfig] = {
+    # The paper's Appendix: 96x72 RGB, 30 steps/s, 30 s episodes, 2-20 objects.
+    "paper": EnvConfig(),
+    # 2-core machines: a 5x5 m L, objects that fill the low-resolution view, short episodes.
+    "cpu": EnvConfig(
+        room=RoomConfig(width=5.0, depth=5.0, cut_width=2.0, cut_depth=2.0, object_scale=0.8),
+        agent=AgentConfig(move_step=0.1, turn_step=9.0, pitch_step=4.0),
+        width=48,
+        height=36,
+        min_objects=2,
+        max_objects=6,
+        episode_steps=100,
+    ),
+}
+
+
+def preset(name: str, **overrides: Any) -> EnvConfig:
+    """A named preset with top-level fields replaced; unknown names raise a ``ValueError``."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return replace(PRESETS[name], **overrides)

@@ -1,0 +1,316 @@
+"""The room's state and its kinematics: the agent's body, collisions, grabbing and manipulation.
+
+dm_control-style ``Physics``: it owns ``MjModel``/``MjData`` and offers named
+accessors.  Motion is kinematic: the agent and the objects are mocap bodies, and
+collisions are resolved in the floor plane (the agent is a circle, each object the
+circle around its footprint, the walls the L's outline), which is exact for the
+room's upright obstacles, deterministic and far cheaper than contact dynamics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from env.actions import ActionSpec
+from env.catalog import ACCENT_RGB, COLOR_RGB, SIZE_SCALE, quat_to_mat
+from env.config import EnvConfig
+from env.room import GROUP_CEILING, GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM, build_model, max_parts, mesh_name
+from env.scene import ObjectSpec, Scene, circle_fits, distance_to_cut
+from env.shapes import shape_parts
+
+_KIND_TO_TYPE = {
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+    "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+    "mesh": mujoco.mjtGeom.mjGEOM_MESH,
+}
+_RAY_GROUPS = np.zeros(6, np.uint8)
+_RAY_GROUPS[[GROUP_ROOM, GROUP_OBJECT]] = 1
+
+
+def rot_z(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_x(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def mat_to_quat(mat: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(mat).ravel())
+    return quat
+
+
+@dataclass
+class Held:
+    """A grabbed object's pose in the agent's body frame."""
+
+    slot: int
+    rot: np.ndarray  # (3, 3) object rotation relative to the body frame
+    pos: np.ndarray  # (3,) object origin relative to the camera, body-frame axes
+
+
+class RoomPhysics:
+    """MuJoCo model and data of the room, plus the agent's and objects' kinematic state."""
+
+    def __init__(self, cfg: EnvConfig) -> None:
+        self.cfg = cfg
+        self.model = build_model(cfg)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.agent_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "agent")
+        self.ego_camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "ego")
+        self.map_camera = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top_down")
+        n_parts = max_parts()
+        self.slot_geoms = np.array(
+            [[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obj{i}_{j}") for j in range(n_parts)]
+             for i in range(cfg.max_objects)],
+            dtype=np.int64,
+        ).reshape(cfg.max_objects, n_parts)  # fmt: skip
+        self.slot_mocap = np.array(
+            [m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"obj{i}")] for i in range(cfg.max_objects)]
+        )
+        self.geom_slot = np.full(m.ngeom, -1, np.int64)
+        self.geom_slot[self.slot_geoms.ravel()] = np.repeat(np.arange(cfg.max_objects), n_parts)
+        self.agent_mocap = m.body_mocapid[self.agent_body]
+        # Slot geoms are compiled at their body's origin, so MuJoCo marks them "same frame as the
+        # body" and would skip their offsets; they move per episode, so clear that shortcut.
+        m.geom_sameframe[self.slot_geoms.ravel()] = 0
+        self.objects: list[ObjectSpec] = []
+        self.held: Held | None = None
+        self.position = np.zeros(2)
+        self.yaw = 0.0
+        self.pitch = 0.0
+
+    # ----------------------------------------------------------------- episode set-up
+    def set_scene(self, scene: Scene) -> None:
+        """Write a scene's objects into the slots and put the agent at its start."""
+        if len(scene.objects) > self.cfg.max_objects:
+            raise ValueError(f"{len(scene.objects)} objects but the model has {self.cfg.max_objects} slots")
+        m = self.model
+        n = len(scene.objects)
+        self.objects = list(scene.objects)
+        self.held = None
+        self.obj_pos = np.zeros((n, 3))
+        self.obj_rot = np.zeros((n, 3, 3))
+        self.obj_centre_local = np.zeros((n, 3))
+        self.obj_corners_local: list[np.ndarray] = []  # per object: every part's box corners (K, 3)
+        self.fp_centre = np.zeros((n, 2))
+        self.fp_radius = np.zeros(n)
+        for i in range(self.cfg.max_objects):
+            geoms = self.slot_geoms[i]
+            if i >= n:
+                m.geom_group[geoms] = GROUP_HIDDEN
+                self.data.mocap_pos[self.slot_mocap[i]] = (-10.0 - i, -10.0, 0.0)
+                continue
+            self._write_slot(i, scene.objects[i])
+        self.position = np.asarray(scene.agent_position, dtype=float)
+        self.yaw = float(scene.agent_yaw)
+        self.pitch = float(self.cfg.agent.initial_pitch)
+        self.sync()
+
+    def _write_slot(self, i: int, obj: ObjectSpec) -> None:
+        m = self.model
+        scale = SIZE_SCALE[obj.size] * self.cfg.room.object_scale
+        parts = shape_parts(obj.shape)
+        rgb = COLOR_RGB[obj.color]
+        corners = []
+        for j, geom in enumerate(self.slot_geoms[i]):
+            if j >= len(parts):
+                m.geom_group[geom] = GROUP_HIDDEN
+                continue
+            part = parts[j]
+            pos = np.asarray(part.pos) * scale
+            quat = np.asarray(part.quat, dtype=float)
+            m.geom_type[geom] = _KIND_TO_TYPE[part.kind]
+            m.geom_group[geom] = GROUP_OBJECT
+            m.geom_rgba[geom] = (*(ACCENT_RGB if part.accent else rgb), 1.0)
+            if part.kind == "mesh":
+                mesh = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MESH, mesh_name(obj.shape, j, obj.size))
+                m.geom_dataid[geom] = mesh
+                # MuJoCo re-centres mesh vertices on the mesh frame; compose that offset back in.
+                pos = pos + quat_to_mat(quat) @ m.mesh_pos[mesh]
+                mquat = np.empty(4)
+                mujoco.mju_mulQuat(mquat, quat, m.mesh_quat[mesh])
+                quat = mquat
+                half = np.abs(np.asarray(part.vertices)).max(axis=0) * scale + np.linalg.norm(m.mesh_pos[mesh])
+                m.geom_size[geom] = 1.0
+            else:
+                m.geom_dataid[geom] = -1
+                size = np.zeros(3)
+                size[: len(part.size)] = np.asarray(part.size) * scale
+                m.geom_size[geom] = size
+                half = part.local_half_extents() * scale
+            m.geom_pos[geom] = pos
+            m.geom_quat[geom] = quat
+            m.geom_aabb[geom] = (0.0, 0.0, 0.0, *half)
+            m.geom_rbound[geom] = float(np.linalg.norm(half))
+            corners.append(part.corners() * scale)
+        pts = np.concatenate(corners)
+        self.obj_corners_local.append(pts)
+        self.obj_centre_local[i] = (pts.min(axis=0) + pts.max(axis=0)) / 2
+        self.obj_rot[i] = rot_z(obj.yaw)
+        self.obj_pos[i] = (obj.position[0], obj.position[1], 0.0)
+        self._update_footprint(i)
+
+    def _update_footprint(self, i: int) -> None:
+        world = self.obj_corners_local[i] @ self.obj_rot[i].T + self.obj_pos[i]
+        centre = (self.obj_pos[i] + self.obj_rot[i] @ self.obj_centre_local[i])[:2]
+        self.fp_centre[i] = centre
+        self.fp_radius[i] = float(np.hypot(*(world[:, :2] - centre).T).max())
+        yaw = math.degrees(math.atan2(self.obj_rot[i][1, 0], self.obj_rot[i][0, 0]))
+        o = self.objects[i]
+        self.objects[i] = ObjectSpec(o.shape, o.color, o.size, (float(centre[0]), float(centre[1])), yaw, self.fp_radius[i])
+
+    # ----------------------------------------------------------------- named accessors
+    @property
+    def body_rot(self) -> np.ndarray:
+        """The agent's body frame (columns: forward, left, up) including the camera's pitch."""
+        return rot_z(self.yaw) @ rot_y(-self.pitch)
+
+    @property
+    def camera_pos(self) -> np.ndarray:
+        return np.array([self.position[0], self.position[1], self.cfg.agent.eye_height])
+
+    def object_centres(self) -> np.ndarray:
+        """World centres of the objects' bounding boxes (n, 3)."""
+        return self.obj_pos + np.einsum("nij,nj->ni", self.obj_rot, self.obj_centre_local)
+
+    def sync(self) -> None:
+        """Copy the kinematic state into MuJoCo and update the geoms' and cameras' poses."""
+        d = self.data
+        d.mocap_pos[self.agent_mocap] = self.camera_pos
+        d.mocap_quat[self.agent_mocap] = mat_to_quat(self.body_rot)
+        for i in range(len(self.objects)):
+            d.mocap_pos[self.slot_mocap[i]] = self.obj_pos[i]
+            d.mocap_quat[self.slot_mocap[i]] = mat_to_quat(self.obj_rot[i])
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
+
+    def ray(self, origin: np.ndarray, direction: np.ndarray) -> tuple[int, float]:
+        """(slot hit or -1 for walls and nothing, distance) of a ray against the room's geoms."""
+        geom = np.zeros(1, np.int32)
+        dist = mujoco.mj_ray(self.model, self.data, origin, direction, _RAY_GROUPS, 1, self.agent_body, geom)
+        if geom[0] < 0:
+            return -1, math.inf
+        return int(self.geom_slot[geom[0]]), float(dist)
+
+    # ----------------------------------------------------------------- collisions
+    def penetration(self, position: np.ndarray, held: Held | None) -> float:
+        """How deep the agent (and a held object) at ``position`` cut into walls or objects; <= 0 is free."""
+        room, r = self.cfg.room, self.cfg.agent.radius
+        x, y = position
+        depth = max(r - x, r - y, x + r - room.width, y + r - room.depth, r - float(distance_to_cut(room, position)))
+        others = np.ones(len(self.objects), bool)
+        if held is not None:
+            others[held.slot] = False
+        if others.any():
+            gaps = np.hypot(*(self.fp_centre[others] - position).T) - self.fp_radius[others] - r
+            depth = max(depth, float(-gaps.min()))
+        return depth
+
+    def _held_pose(self, held: Held, position: np.ndarray, body_rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cam = np.array([position[0], position[1], self.cfg.agent.eye_height])
+        return cam + body_rot @ held.pos, body_rot @ held.rot
+
+    def _held_fits(self, held: Held, position: np.ndarray, body_rot: np.ndarray) -> bool:
+        """A held object must stay above the floor and inside the walls."""
+        pos, rot = self._held_pose(held, position, body_rot)
+        world = self.obj_corners_local[held.slot] @ rot.T + pos
+        if world[:, 2].min() < 0.0:
+            return False
+        centre = (pos + rot @ self.obj_centre_local[held.slot])[:2]
+        radius = float(np.hypot(*(world[:, :2] - centre).T).max())
+        return bool(circle_fits(self.cfg.room, centre, radius))
+
+    def _accept(self, position: np.ndarray, body_rot: np.ndarray) -> bool:
+        if self.held is not None and not self._held_fits(self.held, position, body_rot):
+            return False
+        before = self.penetration(self.position, self.held)
+        return self.penetration(position, self.held) <= max(0.0, before) + 1e-9
+
+    # ----------------------------------------------------------------- actions
+    def apply(self, spec: ActionSpec) -> None:
+        """Advance the kinematic state by one step of an action."""
+        a = self.cfg.agent
+        if spec.grab and self.held is None:
+            self._try_grab()
+        elif not spec.grab and self.held is not None:
+            self._drop()
+        if spec.turn or spec.tilt:
+            yaw = self.yaw - spec.turn * a.turn_step
+            pitch = float(np.clip(self.pitch + spec.tilt * a.pitch_step, -a.pitch_limit, a.pitch_limit))
+            rot = rot_z(yaw) @ rot_y(-pitch)
+            if self.held is None or self._held_fits(self.held, self.position, rot):
+                self.yaw, self.pitch = (yaw + 180.0) % 360.0 - 180.0, pitch
+        if spec.forward or spec.right:
+            c, s = math.cos(math.radians(self.yaw)), math.sin(math.radians(self.yaw))
+            step = a.move_step * (spec.forward * np.array([c, s]) + spec.right * np.array([s, -c]))
+            rot = self.body_rot
+            # Slide along walls and objects: the full step, else each axis alone.
+            for delta in (step, step * (1, 0), step * (0, 1)):
+                if np.any(delta) and self._accept(self.position + delta, rot):
+                    self.position = self.position + delta
+                    break
+        if self.held is not None and (spec.spin[1] or spec.push):
+            self._manipulate(spec)
+        if self.held is not None:
+            pos, rot = self._held_pose(self.held, self.position, self.body_rot)
+            self.obj_pos[self.held.slot], self.obj_rot[self.held.slot] = pos, rot
+            self._update_footprint(self.held.slot)
+
+    def _try_grab(self) -> None:
+        rot = self.body_rot
+        slot, dist = self.ray(self.camera_pos, rot[:, 0].copy())
+        if slot < 0 or dist > self.cfg.agent.reach:
+            return
+        rel_pos = rot.T @ (self.obj_pos[slot] - self.camera_pos)
+        self.held = Held(slot, rot.T @ self.obj_rot[slot], rel_pos)
+
+    def _manipulate(self, spec: ActionSpec) -> None:
+        held, a = self.held, self.cfg.agent
+        assert held is not None
+        local_c = self.obj_centre_local[held.slot]
+        centre = held.pos + held.rot @ local_c  # the object's centre, body frame
+        rot = held.rot
+        if spec.spin[1]:
+            axis, sign = spec.spin
+            rot = (rot_z, rot_y, rot_x)[axis](sign * a.spin_step) @ rot
+        if spec.push:
+            dist = float(np.linalg.norm(centre))
+            new = float(np.clip(dist + spec.push * a.hold_step, a.hold_min, a.reach))
+            centre = centre * (new / max(dist, 1e-9))
+        candidate = Held(held.slot, rot, centre - rot @ local_c)
+        if self._held_fits(candidate, self.position, self.body_rot):
+            self.held = candidate
+
+    def _drop(self) -> None:
+        """Release the held object: it falls straight down until its lowest point meets the floor."""
+        held = self.held
+        assert held is not None
+        i = held.slot
+        world = self.obj_corners_local[i] @ self.obj_rot[i].T + self.obj_pos[i]
+        self.obj_pos[i][2] -= world[:, 2].min()
+        self.held = None
+        self._update_footprint(i)
+
+    def visible_pixels(self, segmentation: np.ndarray) -> np.ndarray:
+        """Pixels of each object in a segmentation image of geom ids (n,)."""
+        ids = segmentation[segmentation >= 0]
+        slots = self.geom_slot[ids]
+        slots = slots[slots >= 0]
+        return np.bincount(slots, minlength=self.cfg.max_objects)[: len(self.objects)]

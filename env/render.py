@@ -1,0 +1,142 @@
+"""Headless rendering of the room: egocentric RGB, segmentation and the top-down map.
+
+One GL context per :class:`RoomRenderer` (contexts are current on one thread at a
+time, so each worker process or session thread owns its renderer).  It calls
+``mjv_updateScene``/``mjr_render``/``mjr_readPixels`` directly: ``mujoco.Renderer``
+copies flags and re-binds the context on every frame, which costs a third of a
+96x72 frame here.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+
+import mujoco
+import numpy as np
+
+from env.room import GROUP_CEILING, GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM
+
+GL_BACKENDS = ("egl", "osmesa", "glfw")
+
+
+class RenderBackendError(RuntimeError):
+    """No OpenGL backend could start; the message says which were tried and what to install."""
+
+
+def _probe_backend(backend: str) -> bool:
+    code = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
+    env = dict(os.environ, MUJOCO_GL=backend)
+    try:
+        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return run.returncode == 0
+
+
+def backend_error(cause: BaseException) -> RenderBackendError:
+    """A :class:`RenderBackendError` that names the tried and the working ``MUJOCO_GL`` values."""
+    current = os.environ.get("MUJOCO_GL", "(unset)")
+    working = [b for b in GL_BACKENDS if b != current and _probe_backend(b)]
+    hint = (
+        f"these work here: {', '.join(working)} -- set MUJOCO_GL to one of them"
+        if working
+        else "none of " + ", ".join(GL_BACKENDS) + " works: install EGL/Mesa (Debian: "
+        "apt-get install libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6) "
+        "and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+    )
+    return RenderBackendError(f"could not start OpenGL with MUJOCO_GL={current} ({cause}); {hint}")
+
+
+class RoomRenderer:
+    """Renders one model's cameras into reusable buffers."""
+
+    def __init__(self, model: mujoco.MjModel, max_width: int, max_height: int) -> None:
+        self.model = model
+        try:
+            self._gl = mujoco.GLContext(max_width, max_height)
+            self._gl.make_current()
+        except Exception as err:  # mujoco raises several types depending on the backend
+            raise backend_error(err) from err
+        self._thread = threading.get_ident()
+        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
+        for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE"):
+            self._scene.flags[getattr(mujoco.mjtRndFlag, flag)] = 0
+        self._option = mujoco.MjvOption()
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._buffers: dict[tuple[int, int], np.ndarray] = {}
+        self._closed = False
+
+    def _groups(self, *groups: int) -> None:
+        self._option.geomgroup[:] = 0
+        for g in groups:
+            self._option.geomgroup[g] = 1
+
+    def _draw(self, data: mujoco.MjData, camera: int, width: int, height: int) -> np.ndarray:
+        if self._closed:
+            raise RuntimeError("render called after close()")
+        if threading.get_ident() != self._thread:
+            self._gl.make_current()
+            self._thread = threading.get_ident()
+        self._cam.fixedcamid = camera
+        mujoco.mjv_updateScene(
+            self.model, data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
+        rect = mujoco.MjrRect(0, 0, width, height)
+        mujoco.mjr_render(rect, self._scene, self._ctx)
+        buf = self._buffers.get((width, height))
+        if buf is None:
+            buf = self._buffers[(width, height)] = np.empty((height, width, 3), np.uint8)
+        mujoco.mjr_readPixels(buf, None, rect, self._ctx)
+        return buf
+
+    def rgb(self, data: mujoco.MjData, camera: int, width: int, height: int) -> np.ndarray:
+        """An RGB image (height, width, 3) uint8 from a fixed camera, ceiling included."""
+        self._groups(GROUP_ROOM, GROUP_OBJECT, GROUP_CEILING)
+        return np.flipud(self._draw(data, camera, width, height)).copy()
+
+    def top_down(self, data: mujoco.MjData, camera: int, size: int) -> np.ndarray:
+        """The orthographic map camera's RGB image (size, size, 3), without the ceiling."""
+        self._groups(GROUP_ROOM, GROUP_OBJECT)
+        return np.flipud(self._draw(data, camera, size, size)).copy()
+
+    def segmentation(self, data: mujoco.MjData, camera: int, width: int, height: int) -> np.ndarray:
+        """Geom id of every pixel (height, width) int32; -1 where no geom is drawn."""
+        self._groups(GROUP_ROOM, GROUP_OBJECT, GROUP_CEILING)
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        try:
+            img = self._draw(data, camera, width, height).astype(np.int32)
+        finally:
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 0
+        segid = img[..., 0] + (img[..., 1] << 8) + (img[..., 2] << 16)
+        n = self._scene.ngeom
+        lookup = np.full(n + 1, -1, np.int32)
+        geoms = self._scene.geoms
+        for i in range(n):
+            g = geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lookup[g.segid + 1] = g.objid
+        return np.flipud(lookup[np.clip(segid, 0, n)])
+
+    def close(self) -> None:
+        """Free the GL resources (safe to call twice)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._ctx.free()
+        self._gl.free()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+__all__ = ["GROUP_HIDDEN", "RenderBackendError", "RoomRenderer", "backend_error"]

@@ -1,0 +1,175 @@
+"""Procedural scenes: which objects an episode has and where they stand (paper, Appendix "Object creation and placement")."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from env.catalog import COLORS, SIZE_SCALE, SIZES
+from env.config import EnvConfig, RoomConfig
+from env.shapes import SHAPES, shape_parts
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One object of a scene: its type, colour, size and pose on the floor."""
+
+    shape: str
+    """One of ``env.SHAPES``."""
+    color: str
+    """One of ``env.COLORS``."""
+    size: str
+    """One of ``env.SIZES``."""
+    position: tuple[float, float]
+    """Centre of the object's footprint on the floor (x, y), metres."""
+    yaw: float
+    """Rotation about the vertical axis, degrees."""
+    radius: float
+    """Radius of the object's footprint circle (for placement and collisions), metres."""
+
+
+class PlacementError(ValueError):
+    """No scene satisfying the placement rules (and the constraint hook) was found."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The objects of an episode and where the agent starts."""
+
+    objects: list[ObjectSpec]
+    """The episode's objects, in slot order."""
+    agent_position: tuple[float, float]
+    """The agent's starting position (x, y), metres."""
+    agent_yaw: float
+    """The agent's starting heading, degrees (0 looks along +x)."""
+
+
+Constraint = Callable[[list[ObjectSpec]], bool]
+
+
+def footprint_radius(shape: str, size: str, room: RoomConfig) -> float:
+    """Radius of the circle around an upright object's footprint, whatever its yaw, metres."""
+    corners = np.concatenate([p.corners() for p in shape_parts(shape)])
+    return float(np.hypot(corners[:, 0], corners[:, 1]).max()) * SIZE_SCALE[size] * room.object_scale
+
+
+def distance_to_cut(room: RoomConfig, xy: np.ndarray) -> np.ndarray:
+    """Distance from points (..., 2) to the rectangle cut out of the room's corner."""
+    x0, y0 = room.width - room.cut_width, room.depth - room.cut_depth
+    dx = np.maximum(x0 - xy[..., 0], 0.0)
+    dy = np.maximum(y0 - xy[..., 1], 0.0)
+    if room.cut_width == 0 or room.cut_depth == 0:
+        return np.full(xy.shape[:-1], np.inf)
+    return np.hypot(dx, dy)
+
+
+def circle_fits(room: RoomConfig, xy: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
+    """Whether circles of ``radius`` centred at ``xy`` (..., 2) lie inside the L-shaped floor."""
+    x, y = xy[..., 0], xy[..., 1]
+    inside = (x >= radius) & (x <= room.width - radius) & (y >= radius) & (y <= room.depth - radius)
+    return inside & (distance_to_cut(room, xy) >= radius)
+
+
+def _uniform_in_room(rng: np.random.Generator, room: RoomConfig, margin: float) -> np.ndarray | None:
+    for _ in range(64):
+        xy = rng.uniform([margin, margin], [room.width - margin, room.depth - margin])
+        if circle_fits(room, xy, margin):
+            return xy
+    return None
+
+
+def check_capacity(cfg: EnvConfig) -> None:
+    """Raise a ``ValueError`` when ``max_objects`` cannot possibly fit in the room."""
+    clearance = 2 * cfg.agent.radius + cfg.room.object_gap
+    typical = 0.5 * cfg.room.object_scale * SIZE_SCALE["medium"]  # a medium object's footprint radius
+    needed = (cfg.max_objects + 1) * math.pi * (typical + clearance / 2) ** 2
+    if needed > 0.6 * cfg.room.area:
+        raise ValueError(
+            f"{cfg.max_objects} objects do not fit in a room of {cfg.room.area:.1f} m^2 with object_scale "
+            f"{cfg.room.object_scale} m (they need about {needed / 0.6:.1f} m^2): lower max_objects or "
+            "object_scale, or enlarge the room"
+        )
+
+
+def _place(
+    rng: np.random.Generator, cfg: EnvConfig, kinds: list[tuple[str, str, str]]
+) -> Scene | None:
+    """One attempt at placing objects and the agent with clear passages around every object.
+
+    Keeping a gap of one agent diameter (plus ``object_gap``) between any two objects and
+    between objects and walls makes the inflated obstacles disjoint, so the free space is
+    connected and every object can be reached.
+    """
+    room, agent_r = cfg.room, cfg.agent.radius
+    clearance = 2 * agent_r + room.object_gap
+    agent_xy = _uniform_in_room(rng, room, agent_r + room.object_gap)
+    if agent_xy is None:
+        return None
+    centres: list[np.ndarray] = [agent_xy]
+    radii: list[float] = [agent_r - clearance / 2]  # the agent needs only its own radius of room
+    objects = []
+    for shape, color, size in kinds:
+        r = footprint_radius(shape, size, room)
+        for _ in range(100):
+            xy = _uniform_in_room(rng, room, r + clearance)
+            if xy is None:
+                continue
+            gaps = np.hypot(*(np.asarray(centres) - xy).T) - np.asarray(radii) - r
+            if (gaps >= clearance).all():
+                break
+        else:
+            return None
+        centres.append(xy)
+        radii.append(r)
+        yaw = float(rng.uniform(-180.0, 180.0))
+        objects.append(ObjectSpec(shape, color, size, (float(xy[0]), float(xy[1])), yaw, r))
+    return Scene(objects, (float(agent_xy[0]), float(agent_xy[1])), float(rng.uniform(-180.0, 180.0)))
+
+
+def sample_scene(
+    rng: np.random.Generator,
+    cfg: EnvConfig,
+    constraint: Constraint | None = None,
+    num_objects: int | None = None,
+) -> Scene:
+    """Draw a scene: object count, type, colour and size uniform; placements random.
+
+    The whole scene is drawn again until ``constraint(objects)`` holds (the paper's
+    "checking the constraints and regenerating the placement"), at most
+    ``cfg.max_placement_tries`` times; past that a :class:`PlacementError` says why.
+    """
+    if num_objects is not None and not 0 <= num_objects <= cfg.max_objects:
+        raise ValueError(f"num_objects={num_objects} is outside 0..max_objects={cfg.max_objects}")
+    unplaced = 0
+    for _ in range(cfg.max_placement_tries):
+        n = num_objects if num_objects is not None else int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
+        kinds = [
+            (SHAPES[rng.integers(len(SHAPES))], COLORS[rng.integers(len(COLORS))], SIZES[rng.integers(len(SIZES))])
+            for _ in range(n)
+        ]
+        scene = _place(rng, cfg, kinds)
+        if scene is None:
+            unplaced += 1
+        elif constraint is None or constraint(scene.objects):
+            return scene
+    why = (
+        f"{unplaced} of them could not place all objects: the room is too crowded"
+        if unplaced
+        else "the constraint was never satisfied"
+    )
+    raise PlacementError(f"no valid scene in {cfg.max_placement_tries} tries ({why})")
+
+
+def place_objects(rng: np.random.Generator, cfg: EnvConfig, objects: list[ObjectSpec]) -> Scene:
+    """A scene with the given objects where they are, and the agent at a free random spot."""
+    room = cfg.room
+    for _ in range(cfg.max_placement_tries):
+        xy = _uniform_in_room(rng, room, cfg.agent.radius)
+        if xy is None:
+            continue
+        if all(np.hypot(*(np.asarray(o.position) - xy)) >= o.radius + cfg.agent.radius for o in objects):
+            return Scene(list(objects), (float(xy[0]), float(xy[1])), float(rng.uniform(-180.0, 180.0)))
+    raise PlacementError("no free spot for the agent among the given objects")
