@@ -17,19 +17,19 @@ from typing import Any
 class RoomConfig:
     """The L-shaped room and the scale of its objects."""
 
-    width: float = 8.0
+    width: float = 9.0
     """Extent of the room's bounding rectangle along x, metres."""
-    depth: float = 8.0
+    depth: float = 9.0
     """Extent of the room's bounding rectangle along y, metres."""
-    cut_width: float = 4.0
+    cut_width: float = 4.5
     """Width (x) of the rectangle cut from the (+x, +y) corner to make the L, metres."""
-    cut_depth: float = 4.0
+    cut_depth: float = 4.5
     """Depth (y) of the rectangle cut from the (+x, +y) corner to make the L, metres."""
     wall_height: float = 2.5
     """Height of the walls, metres."""
     wall_thickness: float = 0.1
     """Thickness of the walls, metres."""
-    object_scale: float = 0.7
+    object_scale: float = 0.6
     """Largest extent of a "large" object, metres; small and medium are fractions of it."""
     object_gap: float = 0.1
     """Extra clearance kept between objects (on top of the agent's width) at placement, metres."""

@@ -10,7 +10,7 @@ from PIL import Image, ImageDraw
 
 from env.config import EnvConfig
 
-PATH_RGB = (20, 20, 20)
+PATH_RGB = (0, 0, 0)
 AGENT_RGB = (255, 255, 255)
 AGENT_EDGE_RGB = (0, 0, 0)
 
@@ -34,7 +34,7 @@ def draw_map(
     draw = ImageDraw.Draw(img)
     pts = world_to_map(cfg, np.asarray(path))
     if len(pts) > 1:
-        draw.line([tuple(p) for p in pts], fill=PATH_RGB, width=max(1, cfg.map_size // 200))
+        draw.line([tuple(p) for p in pts], fill=PATH_RGB, width=max(2, cfg.map_size // 128))
     x, y = pts[-1]
     scale = cfg.agent.radius / (max(cfg.room.width, cfg.room.depth) * 1.04) * cfg.map_size * 1.6
     a = math.radians(yaw)

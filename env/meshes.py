@@ -10,7 +10,7 @@ geom -- rendering cost grows with the number of geoms far more than with triangl
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,7 +73,9 @@ def _outward(vertices: np.ndarray, faces: list[tuple[int, int, int]]) -> Mesh:
     return mesh if mesh.volume() >= 0 else Mesh(mesh.vertices, mesh.faces[:, ::-1].copy())
 
 
-def box(half: Sequence[float], pos: Sequence[float] = (0.0, 0.0, 0.0), euler: Sequence[float] = (0.0, 0.0, 0.0)) -> Mesh:
+def box(
+    half: Sequence[float], pos: Sequence[float] = (0.0, 0.0, 0.0), euler: Sequence[float] = (0.0, 0.0, 0.0)
+) -> Mesh:
     """An axis-aligned box of half-extents ``half`` (8 vertices), then moved."""
     hx, hy, hz = half
     v = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
@@ -129,26 +131,107 @@ def circle(radius_x: float, radius_y: float, z: float, segments: int, phase: flo
     return np.stack([radius_x * np.cos(t), radius_y * np.sin(t), np.full(segments, z)], axis=1)
 
 
-def superellipse(a: float, b: float, z: float, segments: int, power: float = 4.0) -> np.ndarray:
-    """A rounded rectangle |x/a|^p + |y/b|^p = 1 of ``segments`` points at height ``z``."""
-    t = np.arange(segments) * 2 * math.pi / segments + math.pi / segments
+def superellipse(
+    a: float, b: float, z: float, segments: int, power: float = 4.0, phase: float | None = None
+) -> np.ndarray:
+    """A rounded rectangle |x/a|^p + |y/b|^p = 1 of ``segments`` points at height ``z``.
+
+    ``power`` < 1 gives a star with concave sides (a pillow's plan, turned 45 degrees).
+    The default ``phase`` puts no point on the axes, so p > 2 corners stay rounded.
+    """
+    t = np.arange(segments) * 2 * math.pi / segments + (math.pi / segments if phase is None else phase)
     c, s = np.cos(t), np.sin(t)
     e = 2.0 / power
-    return np.stack([a * np.sign(c) * np.abs(c) ** e, b * np.sign(s) * np.abs(s) ** e, np.full(segments, z)], axis=1)
+    return np.stack(
+        [a * np.sign(c) * np.abs(c) ** e, b * np.sign(s) * np.abs(s) ** e, np.full(segments, z)], axis=1
+    )
 
 
-def lathe(profile: Sequence[tuple[float, float]], segments: int = 16, sy: float = 1.0, phase: float = 0.0) -> Mesh:
+def lathe(
+    profile: Sequence[tuple[float, float]],
+    segments: int = 16,
+    sy: float = 1.0,
+    phase: float = 0.0,
+    closed: bool = False,
+) -> Mesh:
     """Surface of revolution about z of a (radius, z) polyline; ends on the axis become poles.
 
-    ``sy`` squashes the y radius (oval vessels); ``segments`` = 6 gives hexagonal bodies.
+    ``sy`` squashes the y radius (oval vessels); ``segments`` = 6 gives hexagonal bodies;
+    ``closed`` treats the profile as a loop off the axis (rings, tape rolls, lamp shades).
     """
     rings = [circle(r, r * sy, z, segments, phase) for r, z in profile]
-    return loft(rings)
+    return loft(rings, closed=closed)
 
 
-def sphere(radius: float, segments: int = 14, stacks: int = 7, center: Sequence[float] = (0.0, 0.0, 0.0)) -> Mesh:
+def cylinder(radius: float, z0: float, z1: float, segments: int = 12) -> Mesh:
+    """A capped cylinder about z from ``z0`` to ``z1`` (a frustum-free lathe)."""
+    return lathe([(0.0, z0), (radius, z0), (radius, z1), (0.0, z1)], segments)
+
+
+def frustum(r0: float, r1: float, z0: float, z1: float, segments: int = 12) -> Mesh:
+    """A truncated cone about z, radius ``r0`` at ``z0`` and ``r1`` at ``z1`` (``r1`` = 0: a cone)."""
+    return lathe([(0.0, z0), (r0, z0), (r1, z1), (0.0, z1)], segments)
+
+
+def dome(radius: float, z0: float = 0.0, segments: int = 12, stacks: int = 4) -> Mesh:
+    """A half-sphere standing on its flat face at ``z0``."""
+    prof = [(0.0, z0)] + [
+        (radius * math.cos(math.pi / 2 * i / stacks), z0 + radius * math.sin(math.pi / 2 * i / stacks))
+        for i in range(stacks + 1)
+    ]
+    return lathe(prof, segments)
+
+
+def wedge(width: float, height: float, half_length: float, apex: float = 0.5) -> Mesh:
+    """A triangular prism along y: base ``width`` on z = 0 (centred on x = 0), ridge at ``height``.
+
+    ``apex`` places the ridge across the base (0.5: symmetric roof, 0 or 1: a ramp).
+    """
+    tri = [(-width / 2, 0.0), (width / 2, 0.0), (-width / 2 + apex * width, height)]
+    return extrude(tri, half_length, axis="y")
+
+
+def sheet(
+    half_x: float,
+    half_y: float,
+    thickness: float,
+    height: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    n: int = 7,
+) -> Mesh:
+    """A thin cloth: an n x n grid whose top follows ``height(x, y)``, thickened downwards."""
+    u = np.linspace(-half_x, half_x, n)
+    v = np.linspace(-half_y, half_y, n)
+    gx, gy = np.meshgrid(u, v, indexing="ij")
+    top = np.stack([gx, gy, height(gx, gy)], axis=-1).reshape(-1, 3)
+    bottom = top - np.array([0.0, 0.0, thickness])
+    verts = np.concatenate([top, bottom])
+    off = n * n
+    faces: list[tuple[int, int, int]] = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+            faces += [(a, b, c), (a, c, d), (a + off, c + off, b + off), (a + off, d + off, c + off)]
+    # boundary walk, counter-clockwise seen from above
+    edge = (
+        [i * n for i in range(n - 1)]
+        + [(n - 1) * n + j for j in range(n - 1)]
+        + [i * n + n - 1 for i in range(n - 1, 0, -1)]
+        + [j for j in range(n - 1, 0, -1)]
+    )
+    for k in range(len(edge)):
+        a, b = edge[k], edge[(k + 1) % len(edge)]
+        faces += [(a, a + off, b + off), (a, b + off, b)]
+    return _outward(verts, faces)
+
+
+def sphere(
+    radius: float, segments: int = 14, stacks: int = 7, center: Sequence[float] = (0.0, 0.0, 0.0)
+) -> Mesh:
     """A UV sphere: rounder than MuJoCo's primitive at the coarse tessellation used for speed."""
-    profile = [(radius * math.sin(math.pi * i / stacks), -radius * math.cos(math.pi * i / stacks)) for i in range(stacks + 1)]
+    profile = [
+        (radius * math.sin(math.pi * i / stacks), -radius * math.cos(math.pi * i / stacks))
+        for i in range(stacks + 1)
+    ]
     return lathe(profile, segments).moved(center)
 
 
@@ -194,6 +277,12 @@ def _triangulate(poly: np.ndarray) -> list[tuple[int, int, int]]:
         else:
             raise ValueError("polygon is not simple; cannot triangulate")
     tris.append((idx[0], idx[1], idx[2]))
+    # a self-intersecting outline can still be clipped into ears; its triangles then
+    # cover more than the polygon's area
+    covered = sum(abs(cross(poly[a], poly[b], poly[c])) for a, b, c in tris) / 2
+    area = abs(float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))) / 2
+    if not math.isclose(covered, area, rel_tol=1e-6, abs_tol=1e-12):
+        raise ValueError("polygon is not simple; cannot triangulate")
     return tris
 
 

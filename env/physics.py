@@ -19,7 +19,7 @@ from env.actions import ActionSpec
 from env.catalog import ACCENT_RGB, COLOR_RGB, SIZE_SCALE, quat_to_mat
 from env.config import EnvConfig
 from env.room import GROUP_CEILING, GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM, build_model, max_parts, mesh_name
-from env.scene import ObjectSpec, Scene, circle_fits, distance_to_cut
+from env.scene import ObjectSpec, Scene, circle_fits, distance_to_cut, validate_object
 from env.shapes import shape_parts
 
 _KIND_TO_TYPE = {
@@ -91,6 +91,7 @@ class RoomPhysics:
         # body" and would skip their offsets; they move per episode, so clear that shortcut.
         m.geom_sameframe[self.slot_geoms.ravel()] = 0
         self.objects: list[ObjectSpec] = []
+        self._moved: set[int] = set()  # slots whose pose must be copied to MuJoCo at the next sync
         self.held: Held | None = None
         self.position = np.zeros(2)
         self.yaw = 0.0
@@ -101,6 +102,8 @@ class RoomPhysics:
         """Write a scene's objects into the slots and put the agent at its start."""
         if len(scene.objects) > self.cfg.max_objects:
             raise ValueError(f"{len(scene.objects)} objects but the model has {self.cfg.max_objects} slots")
+        for obj in scene.objects:
+            validate_object(obj)
         m = self.model
         n = len(scene.objects)
         self.objects = list(scene.objects)
@@ -172,6 +175,7 @@ class RoomPhysics:
         centre = (self.obj_pos[i] + self.obj_rot[i] @ self.obj_centre_local[i])[:2]
         self.fp_centre[i] = centre
         self.fp_radius[i] = float(np.hypot(*(world[:, :2] - centre).T).max())
+        self._moved.add(i)
         yaw = math.degrees(math.atan2(self.obj_rot[i][1, 0], self.obj_rot[i][0, 0]))
         o = self.objects[i]
         self.objects[i] = ObjectSpec(o.shape, o.color, o.size, (float(centre[0]), float(centre[1])), yaw, self.fp_radius[i])
@@ -195,9 +199,10 @@ class RoomPhysics:
         d = self.data
         d.mocap_pos[self.agent_mocap] = self.camera_pos
         d.mocap_quat[self.agent_mocap] = mat_to_quat(self.body_rot)
-        for i in range(len(self.objects)):
+        for i in self._moved:
             d.mocap_pos[self.slot_mocap[i]] = self.obj_pos[i]
             d.mocap_quat[self.slot_mocap[i]] = mat_to_quat(self.obj_rot[i])
+        self._moved.clear()
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_camlight(self.model, d)
 

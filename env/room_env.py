@@ -112,17 +112,20 @@ class RoomEnv(gym.Env):
 
     def _info(self, reward: float) -> dict[str, Any]:
         p = self.physics
+        n = len(p.objects)
+        pad = self.cfg.max_objects - n  # per-object arrays have max_objects entries, so vector envs can stack them
         info = {
             "objects": list(p.objects),
+            "num_objects": n,
             "agent_position": p.position.copy(),
             "agent_yaw": p.yaw,
             "agent_pitch": p.pitch,
             "held": -1 if p.held is None else p.held.slot,
-            "visiting": self.task.previous.copy(),
-            "rewarded": self.task.rewarded.copy(),
+            "visiting": np.pad(self.task.previous, (0, pad)),
+            "rewarded": np.pad(self.task.rewarded, (0, pad)),
             "visits": self.task.visits,
             "rounds": self.task.rounds,
         }
         if self.cfg.track_visibility:
-            info["visible_pixels"] = p.visible_pixels(self.segmentation())
+            info["visible_pixels"] = np.pad(p.visible_pixels(self.segmentation()), (0, pad))
         return info

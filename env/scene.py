@@ -31,6 +31,13 @@ class ObjectSpec:
     """Radius of the object's footprint circle (for placement and collisions), metres."""
 
 
+def validate_object(obj: ObjectSpec) -> None:
+    """Raise a ``ValueError`` naming an unknown shape, colour or size of an object."""
+    for what, value, known in (("shape", obj.shape, SHAPES), ("color", obj.color, COLORS), ("size", obj.size, SIZES)):
+        if value not in known:
+            raise ValueError(f"unknown {what} {value!r}; known {what}s: {', '.join(known)}")
+
+
 class PlacementError(ValueError):
     """No scene satisfying the placement rules (and the constraint hook) was found."""
 
@@ -48,6 +55,7 @@ class Scene:
 
 
 Constraint = Callable[[list[ObjectSpec]], bool]
+_PLACEMENT_RETRIES = 20
 
 
 def footprint_radius(shape: str, size: str, room: RoomConfig) -> float:
@@ -143,24 +151,29 @@ def sample_scene(
     """
     if num_objects is not None and not 0 <= num_objects <= cfg.max_objects:
         raise ValueError(f"num_objects={num_objects} is outside 0..max_objects={cfg.max_objects}")
-    unplaced = 0
+    unplaced = rejected = 0
     for _ in range(cfg.max_placement_tries):
         n = num_objects if num_objects is not None else int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
         kinds = [
             (SHAPES[rng.integers(len(SHAPES))], COLORS[rng.integers(len(COLORS))], SIZES[rng.integers(len(SIZES))])
             for _ in range(n)
         ]
-        scene = _place(rng, cfg, kinds)
+        # Retry the placement of the same objects before drawing new ones, so that crowded
+        # rooms do not bias the draw towards fewer or smaller objects.
+        for _ in range(_PLACEMENT_RETRIES):
+            scene = _place(rng, cfg, kinds)
+            if scene is not None:
+                break
         if scene is None:
             unplaced += 1
         elif constraint is None or constraint(scene.objects):
             return scene
-    why = (
-        f"{unplaced} of them could not place all objects: the room is too crowded"
-        if unplaced
-        else "the constraint was never satisfied"
+        else:
+            rejected += 1
+    raise PlacementError(
+        f"no valid scene in {cfg.max_placement_tries} tries: {rejected} failed the constraint, {unplaced} could "
+        f"not place all their objects ({_PLACEMENT_RETRIES} placements each; the room is too crowded for them)"
     )
-    raise PlacementError(f"no valid scene in {cfg.max_placement_tries} tries ({why})")
 
 
 def place_objects(rng: np.random.Generator, cfg: EnvConfig, objects: list[ObjectSpec]) -> Scene:

@@ -1,0 +1,63 @@
+"""Demo: one episode of the room, written as an egocentric GIF and a top-down map.
+
+``python -m env.demo --out out/demo --seed 0 --steps 300`` (the scripted explorer acts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from env.config import preset
+from env.explorer import RandomWalkExplorer
+
+
+def main(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper", upscale: int = 4) -> dict:
+    """Run the explorer for ``steps`` steps; write ``ego.gif``, ``map.png`` and ``episode.json``."""
+    from env.room_env import RoomEnv
+
+    cfg = preset(preset_name)
+    env = RoomEnv(cfg)
+    obs, info = env.reset(seed=seed)
+    policy = RandomWalkExplorer(np.random.default_rng(seed))
+    frames, total = [obs["rgb"]], 0.0
+    for _ in tqdm(range(steps), desc="demo episode", unit="step"):
+        obs, reward, _, truncated, info = env.step(policy.act(env.physics.position))
+        frames.append(obs["rgb"])
+        total += reward
+        if truncated:
+            break
+    out.mkdir(parents=True, exist_ok=True)
+    big = [Image.fromarray(np.kron(f, np.ones((upscale, upscale, 1), np.uint8))) for f in frames[::2]]
+    big[0].save(out / "ego.gif", save_all=True, append_images=big[1:], duration=1000 * 2 // 30, loop=0)
+    Image.fromarray(env.render_map()).save(out / "map.png")
+    summary = {
+        "seed": seed,
+        "steps": len(frames) - 1,
+        "reward": total,
+        "visits": info["visits"],
+        "objects": [{"shape": o.shape, "color": o.color, "size": o.size} for o in info["objects"]],
+    }
+    (out / "episode.json").write_text(json.dumps(summary, indent=2))
+    env.close()
+    return summary
+
+
+def cli() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for ego.gif, map.png, episode.json")
+    parser.add_argument("--seed", type=int, default=0, help="room and policy seed")
+    parser.add_argument("--steps", type=int, default=300, help="agent steps (at most the episode length)")
+    parser.add_argument("--preset", default="paper", help="environment preset: paper or cpu")
+    args = parser.parse_args()
+    summary = main(args.out, args.seed, args.steps, args.preset)
+    print(f"wrote {args.out}/ego.gif, map.png, episode.json: {summary['steps']} steps, reward {summary['reward']:.0f}")
+
+
+if __name__ == "__main__":
+    cli()

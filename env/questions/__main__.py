@@ -1,0 +1,5 @@
+"""``python -m env.questions stats [--json]`` and ``python -m env.questions sample --seed S [--json]``."""
+
+from env.questions.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,99 @@
+"""The question as an observation and the answer alongside (paper, Appendix "Environment": "the
+environment provides the ground-truth answer instead of the reward").
+
+:class:`QuestionWrapper` wraps a :class:`env.room_env.RoomEnv`: at every reset it draws a
+level, plans a balanced episode (:mod:`env.questions.sample`), passes the plan's
+constraint and object count to the room's ``reset`` options, and picks the question
+from the room it gets.  Observations gain ``"question"``: the question's token ids,
+int64 of length :data:`~env.questions.vocab.MAX_QUESTION_TOKENS`, padded with 0.  The
+question text, level, answer and answer id go in ``info`` at every step; the reward is
+the room's exploration reward, untouched.
+
+The answer is fixed at reset.  Counts, colours and existence cannot change during an
+episode, but the agent can carry objects and so change what is near what; the probe
+reads the answer of the room as it was drawn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from env.questions.config import QuestionConfig
+from env.questions.sample import episode_constraint, plan_episode, sample_question
+from env.questions.templates import LEVELS, Question
+from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
+
+_SEED_SALT = 0x51A  # the wrapper's stream differs from the room's when both are seeded alike
+
+
+class QuestionWrapper(gym.Wrapper):
+    """Adds a question of one of ``levels`` to each episode of a room environment.
+
+    ``reset`` takes one more option, ``level``, to ask a given level in that episode.
+    With the room's ``objects`` or ``scene`` options the room is used as given, and the
+    question is any valid one of the level (unbalanced).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        levels: Sequence[str] = LEVELS,
+        split: str = "all",
+        qcfg: QuestionConfig | None = None,
+    ) -> None:
+        super().__init__(env)
+        unknown = [level for level in levels if level not in LEVELS]
+        if unknown or not levels:
+            raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
+        self.levels = tuple(levels)
+        self.split = split
+        self.env_cfg = env.unwrapped.cfg
+        self.qcfg = qcfg or QuestionConfig.for_env(self.env_cfg)
+        self.vocab = vocabulary(self.qcfg.count_values)
+        spaces = dict(env.observation_space.spaces)
+        spaces["question"] = gym.spaces.Box(0, len(self.vocab) - 1, (MAX_QUESTION_TOKENS,), np.int64)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.question: Question | None = None
+        self._tokens = np.zeros(MAX_QUESTION_TOKENS, dtype=np.int64)
+        self._rng = np.random.default_rng()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng([seed, _SEED_SALT])
+        options = dict(options or {})
+        level = options.pop("level", None) or self.levels[int(self._rng.integers(len(self.levels)))]
+        plan = plan_episode(self._rng, level, self.env_cfg, self.split, self.qcfg)
+        given_room = "objects" in options or "scene" in options
+        if not given_room:
+            options.update(constraint=episode_constraint(plan), num_objects=plan.num_objects)
+        obs, info = self.env.reset(seed=seed, options=options)
+        objects = info["objects"]
+        question = sample_question(self._rng, objects, level if given_room else plan, self.split, self.qcfg)
+        if question is None:
+            raise ValueError(f"the given room has no valid {level!r} question")
+        self.question = question
+        self._tokens = self.vocab.encode(question.text)
+        return self._observe(obs), self._info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._observe(obs), reward, terminated, truncated, self._info(info)
+
+    def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {**obs, "question": self._tokens.copy()}
+
+    def _info(self, info: dict[str, Any]) -> dict[str, Any]:
+        q = self.question
+        if q is None:
+            raise RuntimeError("call reset() before step()")
+        return {
+            **info,
+            "level": q.level,
+            "question": q.text,
+            "answer": q.answer,
+            "answer_id": self.vocab.answer_id(q.answer),
+        }
