@@ -20,4 +20,15 @@ ENV_ID = "ProbingRoom-v0"
 if ENV_ID not in _gym.registry:
     _gym.register(id=ENV_ID, entry_point="env.room_env:RoomEnv", max_episode_steps=None)
 
-__all__ = ["ACTIONS", "COLORS", "ENV_ID", "PRESETS", "SHAPES", "SIZES", "AgentConfig", "EnvConfig", "RoomConfig", "preset"]
+__all__ = [
+    "ACTIONS",
+    "COLORS",
+    "ENV_ID",
+    "PRESETS",
+    "SHAPES",
+    "SIZES",
+    "AgentConfig",
+    "EnvConfig",
+    "RoomConfig",
+    "preset",
+]

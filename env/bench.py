@@ -119,13 +119,19 @@ def cli() -> None:
         print(json.dumps(result))
         return
     one, low = result["paper_96x72_20_objects"], result["cpu_resolution_20_objects"]
-    print(f"1 env, 1 core, 96x72, 20 objects: {one['steps_per_second']:.0f} steps/s "
-          f"(windows {one['min']:.0f}-{one['max']:.0f})")
-    print(f"   per step: kinematics {one['us_kinematics']:.0f} µs, reward {one['us_reward']:.0f} µs, "
-          f"render {one['us_render']:.0f} µs")
+    print(
+        f"1 env, 1 core, 96x72, 20 objects: {one['steps_per_second']:.0f} steps/s "
+        f"(windows {one['min']:.0f}-{one['max']:.0f})"
+    )
+    print(
+        f"   per step: kinematics {one['us_kinematics']:.0f} µs, reward {one['us_reward']:.0f} µs, "
+        f"render {one['us_render']:.0f} µs"
+    )
     print(f"1 env, 1 core, {result['cpu_resolution']}, 20 objects: {low['steps_per_second']:.0f} steps/s")
-    print(f"{result['processes']} envs on {result['processes']} processes, 96x72: "
-          f"{result['steps_per_second_all_cores_96x72']:.0f} steps/s in total")
+    print(
+        f"{result['processes']} envs on {result['processes']} processes, 96x72: "
+        f"{result['steps_per_second_all_cores_96x72']:.0f} steps/s in total"
+    )
 
 
 if __name__ == "__main__":

@@ -76,6 +76,8 @@ class AgentConfig:
     """Closest a held object can be pulled, metres from the camera."""
     hold_step: float = 0.04
     """Distance a PUSH/PULL step moves a held object, metres."""
+    grab_lift: float = 0.25
+    """Height a grabbed object is lifted off the floor, metres (so that it can be spun)."""
     spin_step: float = 6.0
     """Rotation of a held object per SPIN step, degrees."""
 
@@ -119,9 +121,7 @@ class EnvConfig:
         if self.width < 8 or self.height < 8:
             raise ValueError(f"frame size {self.width}x{self.height} is too small (at least 8x8)")
         if self.width > 2048 or self.height > 2048:
-            raise ValueError(
-                f"frame size {self.width}x{self.height} is larger than the offscreen buffer (2048x2048)"
-            )
+            raise ValueError(f"frame size {self.width}x{self.height} is larger than the offscreen buffer (2048x2048)")
         if not 0 <= self.min_objects <= self.max_objects:
             raise ValueError(f"need 0 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}")
         if self.episode_steps < 1 or self.action_repeat < 1:

@@ -26,9 +26,7 @@ def world_to_map(cfg: EnvConfig, xy: np.ndarray | Sequence[float]) -> np.ndarray
     return np.stack([col, row], axis=-1)
 
 
-def draw_map(
-    image: np.ndarray, cfg: EnvConfig, path: Sequence[tuple[float, float]], yaw: float
-) -> np.ndarray:
+def draw_map(image: np.ndarray, cfg: EnvConfig, path: Sequence[tuple[float, float]], yaw: float) -> np.ndarray:
     """The map image with the path as a line and the agent as an arrowhead at its end."""
     img = Image.fromarray(image)
     draw = ImageDraw.Draw(img)

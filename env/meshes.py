@@ -85,9 +85,7 @@ def box(
     return _outward(v, faces).moved(pos, euler)
 
 
-def loft(
-    rings: Sequence[np.ndarray], cap_start: bool = True, cap_end: bool = True, closed: bool = False
-) -> Mesh:
+def loft(rings: Sequence[np.ndarray], cap_start: bool = True, cap_end: bool = True, closed: bool = False) -> Mesh:
     """Surface through rings of equal vertex count (each K x 3, in order), capped by centre fans.
 
     ``closed`` joins the last ring back to the first (a torus-like tube, no caps).  A ring
@@ -142,9 +140,7 @@ def superellipse(
     t = np.arange(segments) * 2 * math.pi / segments + (math.pi / segments if phase is None else phase)
     c, s = np.cos(t), np.sin(t)
     e = 2.0 / power
-    return np.stack(
-        [a * np.sign(c) * np.abs(c) ** e, b * np.sign(s) * np.abs(s) ** e, np.full(segments, z)], axis=1
-    )
+    return np.stack([a * np.sign(c) * np.abs(c) ** e, b * np.sign(s) * np.abs(s) ** e, np.full(segments, z)], axis=1)
 
 
 def lathe(
@@ -224,13 +220,10 @@ def sheet(
     return _outward(verts, faces)
 
 
-def sphere(
-    radius: float, segments: int = 14, stacks: int = 7, center: Sequence[float] = (0.0, 0.0, 0.0)
-) -> Mesh:
+def sphere(radius: float, segments: int = 14, stacks: int = 7, center: Sequence[float] = (0.0, 0.0, 0.0)) -> Mesh:
     """A UV sphere: rounder than MuJoCo's primitive at the coarse tessellation used for speed."""
     profile = [
-        (radius * math.sin(math.pi * i / stacks), -radius * math.cos(math.pi * i / stacks))
-        for i in range(stacks + 1)
+        (radius * math.sin(math.pi * i / stacks), -radius * math.cos(math.pi * i / stacks)) for i in range(stacks + 1)
     ]
     return lathe(profile, segments).moved(center)
 
@@ -345,8 +338,7 @@ def tube(path: Sequence[Sequence[float]], radius: float, sides: int = 5, closed:
     normals, binormals = _frames(p, closed)
     ang = np.arange(sides) * 2 * math.pi / sides
     rings = [
-        p[i] + radius * (np.cos(ang)[:, None] * normals[i] + np.sin(ang)[:, None] * binormals[i])
-        for i in range(len(p))
+        p[i] + radius * (np.cos(ang)[:, None] * normals[i] + np.sin(ang)[:, None] * binormals[i]) for i in range(len(p))
     ]
     return loft(rings, closed=closed)
 

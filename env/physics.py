@@ -18,7 +18,7 @@ import numpy as np
 from env.actions import ActionSpec
 from env.catalog import ACCENT_RGB, COLOR_RGB, SIZE_SCALE, quat_to_mat
 from env.config import EnvConfig
-from env.room import GROUP_CEILING, GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM, build_model, max_parts, mesh_name
+from env.room import GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM, build_model, max_parts, mesh_name
 from env.scene import ObjectSpec, Scene, circle_fits, distance_to_cut, validate_object
 from env.shapes import shape_parts
 
@@ -178,7 +178,9 @@ class RoomPhysics:
         self._moved.add(i)
         yaw = math.degrees(math.atan2(self.obj_rot[i][1, 0], self.obj_rot[i][0, 0]))
         o = self.objects[i]
-        self.objects[i] = ObjectSpec(o.shape, o.color, o.size, (float(centre[0]), float(centre[1])), yaw, self.fp_radius[i])
+        self.objects[i] = ObjectSpec(
+            o.shape, o.color, o.size, (float(centre[0]), float(centre[1])), yaw, self.fp_radius[i]
+        )
 
     # ----------------------------------------------------------------- named accessors
     @property
@@ -236,7 +238,7 @@ class RoomPhysics:
         """A held object must stay above the floor and inside the walls."""
         pos, rot = self._held_pose(held, position, body_rot)
         world = self.obj_corners_local[held.slot] @ rot.T + pos
-        if world[:, 2].min() < 0.0:
+        if world[:, 2].min() < -1e-6:
             return False
         centre = (pos + rot @ self.obj_centre_local[held.slot])[:2]
         radius = float(np.hypot(*(world[:, :2] - centre).T).max())
@@ -283,8 +285,11 @@ class RoomPhysics:
         slot, dist = self.ray(self.camera_pos, rot[:, 0].copy())
         if slot < 0 or dist > self.cfg.agent.reach:
             return
-        rel_pos = rot.T @ (self.obj_pos[slot] - self.camera_pos)
-        self.held = Held(slot, rot.T @ self.obj_rot[slot], rel_pos)
+        rel_rot = rot.T @ self.obj_rot[slot]
+        held = Held(slot, rel_rot, rot.T @ (self.obj_pos[slot] - self.camera_pos))
+        # Lift it off the floor (as a hand would), where it fits, so that it can be spun.
+        lifted = Held(slot, rel_rot, held.pos + rot.T @ np.array([0.0, 0.0, self.cfg.agent.grab_lift]))
+        self.held = lifted if self._held_fits(lifted, self.position, rot) else held
 
     def _manipulate(self, spec: ActionSpec) -> None:
         held, a = self.held, self.cfg.agent

@@ -84,9 +84,7 @@ class RoomRenderer:
             self._gl.make_current()
             self._thread = threading.get_ident()
         self._cam.fixedcamid = camera
-        mujoco.mjv_updateScene(
-            self.model, data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
-        )
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         rect = mujoco.MjrRect(0, 0, width, height)
         mujoco.mjr_render(rect, self._scene, self._ctx)
         buf = self._buffers.get((width, height))

@@ -102,9 +102,7 @@ def check_capacity(cfg: EnvConfig) -> None:
         )
 
 
-def _place(
-    rng: np.random.Generator, cfg: EnvConfig, kinds: list[tuple[str, str, str]]
-) -> Scene | None:
+def _place(rng: np.random.Generator, cfg: EnvConfig, kinds: list[tuple[str, str, str]]) -> Scene | None:
     """One attempt at placing objects and the agent with clear passages around every object.
 
     Keeping a gap of one agent diameter (plus ``object_gap``) between any two objects and

@@ -58,9 +58,7 @@ def _ball(radius: float) -> Mesh:
     return mh.sphere(radius, 16, 8, (0.0, 0.0, radius))
 
 
-def _wheels(
-    xs: tuple[float, ...], half_track: float, radius: float, half_width: float, segments: int = 10
-) -> Mesh:
+def _wheels(xs: tuple[float, ...], half_track: float, radius: float, half_width: float, segments: int = 10) -> Mesh:
     """Pairs of wheels (axles along y) at the given x positions, resting on z = 0."""
     wheel = mh.cylinder(radius, -half_width, half_width, segments).moved(euler=(90, 0, 0))
     return mh.merge([wheel.moved((x, s * half_track, radius)) for x in xs for s in (-1, 1)])
@@ -150,9 +148,7 @@ def chair() -> list[Part]:
     # thin legs and a tall open back: the stool has no back, the arm chair is solid
     s, seat_z, leg = 0.21, 0.44, 0.018
     legs = [
-        mh.box((leg, leg, seat_z / 2), (x * (s - leg), y * (s - leg), seat_z / 2))
-        for x in (-1, 1)
-        for y in (-1, 1)
+        mh.box((leg, leg, seat_z / 2), (x * (s - leg), y * (s - leg), seat_z / 2)) for x in (-1, 1) for y in (-1, 1)
     ]
     seat = mh.box((s, s, 0.025), (0, 0, seat_z + 0.025))
     posts = [mh.box((leg, leg, 0.22), (-(s - leg), y * (s - leg), seat_z + 0.25)) for y in (-1, 1)]
@@ -186,9 +182,7 @@ def arm_chair() -> list[Part]:
     arms = [mh.box((d, 0.1, 0.1), (0, y * (w - 0.1), 0.4)) for y in (-1, 1)]
     # rounded arm tops make it read as upholstered, not as a crate
     rolls = [mh.cylinder(0.1, -d, d, 10).moved((0, y * (w - 0.1), 0.5), (0, 90, 0)) for y in (-1, 1)]
-    feet = [
-        mh.box((0.03, 0.03, 0.03), (x * (d - 0.05), y * (w - 0.05), 0.03)) for x in (-1, 1) for y in (-1, 1)
-    ]
+    feet = [mh.box((0.03, 0.03, 0.03), (x * (d - 0.05), y * (w - 0.05), 0.03)) for x in (-1, 1) for y in (-1, 1)]
     return [_part(base, cushion, back, *arms, *rolls, *feet)]
 
 
@@ -197,9 +191,7 @@ def dining_table() -> list[Part]:
     # wider than tall, open underneath -- the tv cabinet and bed are solid below the top
     lx, ly, h, leg = 0.6, 0.38, 0.74, 0.03
     top = mh.box((lx, ly, 0.022), (0, 0, h - 0.022))
-    legs = [
-        mh.box((leg, leg, h / 2), (x * (lx - 0.06), y * (ly - 0.06), h / 2)) for x in (-1, 1) for y in (-1, 1)
-    ]
+    legs = [mh.box((leg, leg, h / 2), (x * (lx - 0.06), y * (ly - 0.06), h / 2)) for x in (-1, 1) for y in (-1, 1)]
     aprons = [mh.box((lx - 0.06, 0.012, 0.04), (0, y * (ly - 0.06), h - 0.08)) for y in (-1, 1)]
     return [_part(top, *legs, *aprons)]
 
@@ -242,9 +234,7 @@ def bed() -> list[Part]:
     # a tall headboard and pillows on a soft mattress mark the bed from any side
     lx, ly = 1.0, 0.7
     base = mh.box((lx, ly, 0.1), (0, 0, 0.22))
-    legs = [
-        mh.box((0.04, 0.04, 0.06), (x * (lx - 0.06), y * (ly - 0.06), 0.06)) for x in (-1, 1) for y in (-1, 1)
-    ]
+    legs = [mh.box((0.04, 0.04, 0.06), (x * (lx - 0.06), y * (ly - 0.06), 0.06)) for x in (-1, 1) for y in (-1, 1)]
     head = mh.box((0.04, ly + 0.02, 0.45), (-lx - 0.02, 0, 0.45))
     foot = mh.box((0.04, ly + 0.02, 0.24), (lx + 0.02, 0, 0.24))
     mattress = mh.loft([mh.superellipse((lx - 0.02) * s, (ly - 0.02) * s, z, 14, 6) for s, z in
@@ -461,9 +451,7 @@ def pencil() -> list[Part]:
     # hexagonal wood, sharpened cone, dark graphite tip and ferrule
     body = mh.lathe([(0, 0), (r, 0), (r, length - 0.04), (0.003, length - 0.004), (0, length - 0.004)], 6)
     tip = mh.frustum(0.0035, 0.0, length - 0.006, length, 6)
-    ferrule = mh.lathe(
-        [(r * 1.06, 0.012), (r * 1.06, 0.03), (r * 0.9, 0.03), (r * 0.9, 0.012)], 6, closed=True
-    )
+    ferrule = mh.lathe([(r * 1.06, 0.012), (r * 1.06, 0.03), (r * 0.9, 0.03), (r * 0.9, 0.012)], 6, closed=True)
     lay = ((0, r * math.cos(math.pi / 6), 0), (0, 90, 0))
     return [body.moved(*lay).part(), (tip + ferrule).moved(*lay).part(accent=True)]
 
@@ -529,9 +517,7 @@ def bathtub() -> list[Part]:
     inner = [(0.355, 0.155, 0.35), (0.335, 0.14, 0.2), (0.28, 0.1, 0.11)]
     rings = [mh.superellipse(a, b, z, 20, 3.0) for a, b, z in outer + inner]
     tub = mh.loft(rings)
-    feet = [
-        mh.frustum(0.02, 0.035, 0.0, 0.08, 6).moved((x * 0.25, y * 0.1, 0)) for x in (-1, 1) for y in (-1, 1)
-    ]
+    feet = [mh.frustum(0.02, 0.035, 0.0, 0.08, 6).moved((x * 0.25, y * 0.1, 0)) for x in (-1, 1) for y in (-1, 1)]
     tap = mh.tube([[-0.37, 0, 0.33], [-0.37, 0, 0.43], [-0.3, 0, 0.43], [-0.3, 0, 0.39]], 0.012, 4)
     return [_part(tub, *feet), tap.part(accent=True)]
 
@@ -544,9 +530,7 @@ def wash_basin() -> list[Part]:
     inner = [(0.155, 0.25, 0.8), (0.13, 0.21, 0.74), (0.07, 0.12, 0.7)]
     basin = mh.loft([mh.superellipse(a, b, z, 18, 3.5) for a, b, z in outer + inner])
     splash = mh.box((0.015, 0.28, 0.07), (-0.165, 0, 0.87))
-    pedestal = mh.lathe(
-        [(0, 0), (0.11, 0), (0.1, 0.03), (0.065, 0.1), (0.06, 0.5), (0.09, 0.63), (0, 0.63)], 12
-    )
+    pedestal = mh.lathe([(0, 0), (0.11, 0), (0.1, 0.03), (0.065, 0.1), (0.06, 0.5), (0.09, 0.63), (0, 0.63)], 12)
     tap = mh.tube([[-0.14, 0, 0.79], [-0.14, 0, 0.92], [-0.06, 0, 0.92], [-0.06, 0, 0.87]], 0.016, 4)
     drain = mh.cylinder(0.025, 0.699, 0.705, 8)
     return [_part(basin, splash, pedestal), _part(tap, drain, accent=True)]
@@ -603,12 +587,8 @@ def car() -> list[Part]:
                (-0.16, 0.15), (-0.225, 0.14), (-0.235, 0.1), (-0.225, 0.04)]  # fmt: skip
     body = mh.extrude(profile, hy, "y")
     side = mh.extrude([(0.065, 0.15), (0.025, 0.2), (-0.095, 0.204), (-0.14, 0.152)], hy + 0.002, "y")
-    screen = mh.box(
-        (0.003, hy - 0.012, 0.028), (0.052, 0, 0.178), (0, -math.degrees(math.atan2(0.06, 0.065)), 0)
-    )
-    rear = mh.box(
-        (0.003, hy - 0.012, 0.026), (-0.128, 0, 0.182), (0, math.degrees(math.atan2(0.06, 0.065)), 0)
-    )
+    screen = mh.box((0.003, hy - 0.012, 0.028), (0.052, 0, 0.178), (0, -math.degrees(math.atan2(0.06, 0.065)), 0))
+    rear = mh.box((0.003, hy - 0.012, 0.026), (-0.128, 0, 0.182), (0, math.degrees(math.atan2(0.06, 0.065)), 0))
     wheels = _wheels((-0.14, 0.14), hy - 0.005, 0.052, 0.022)
     return [body.part(), _part(side, screen, rear, wheels, accent=True)]
 
@@ -643,9 +623,7 @@ def train() -> list[Part]:
 @shape("carriage")
 def carriage() -> list[Part]:
     # a pram: deep basket with a hood, big wheels and a push handle
-    arc = [
-        (-0.06 + 0.25 * math.cos(a), 0.55 + 0.22 * math.sin(a)) for a in np.radians(np.linspace(180, 40, 6))
-    ]
+    arc = [(-0.06 + 0.25 * math.cos(a), 0.55 + 0.22 * math.sin(a)) for a in np.radians(np.linspace(180, 40, 6))]
     # side outline: the basket's curved belly, then the hood's arc back over the rear half
     profile = [(0.3, 0.56), (0.27, 0.44), (0.2, 0.36), (0.05, 0.32), (-0.12, 0.33), (-0.25, 0.4),
                (-0.305, 0.5)]  # fmt: skip
@@ -653,9 +631,7 @@ def carriage() -> list[Part]:
     body = mh.extrude(profile, 0.17, "y")
     handle = [mh.tube([[-0.28, s * 0.15, 0.45], [-0.45, s * 0.15, 0.8]], 0.012, 4) for s in (-1, 1)]
     grip = mh.tube([[-0.45, -0.17, 0.8], [-0.45, 0.17, 0.8]], 0.016, 5)
-    struts = [
-        mh.tube([[x * 0.7, s * 0.15, 0.36], [x, s * 0.2, 0.1]], 0.01, 4) for x in (-0.2, 0.2) for s in (-1, 1)
-    ]
+    struts = [mh.tube([[x * 0.7, s * 0.15, 0.36], [x, s * 0.2, 0.1]], 0.01, 4) for x in (-0.2, 0.2) for s in (-1, 1)]
     wheels = _wheels((-0.2, 0.2), 0.2, 0.1, 0.015, 12)
     # the dark opening of the basket, seen from the agent's eye height
     inside = mh.box((0.12, 0.15, 0.003), (0.17, 0, 0.575))
@@ -693,9 +669,7 @@ def helicopter() -> list[Part]:
     tail_rotor = mh.box((0.006, 0.004, 0.065), (-0.35, 0.014, 0.25))
     glass = mh.ellipsoid((0.11, 0.09, 0.075), (0.1, 0, 0.19), segments=10, stacks=5)
     skids = [mh.tube([[-0.12, y, 0.012], [0.15, y, 0.012], [0.2, y, 0.045]], 0.01, 4) for y in (-0.09, 0.09)]
-    struts = [
-        mh.tube([[x, y * 0.09, 0.01], [x, y * 0.05, 0.1]], 0.007, 4) for x in (-0.04, 0.1) for y in (-1, 1)
-    ]
+    struts = [mh.tube([[x, y * 0.09, 0.01], [x, y * 0.05, 0.1]], 0.007, 4) for x in (-0.04, 0.1) for y in (-1, 1)]
     return [_part(cabin, boom, fin, mast, *blades, tail_rotor), _part(glass, *skids, *struts, accent=True)]
 
 
@@ -723,9 +697,7 @@ def boat() -> list[Part]:
 @shape("rocket")
 def rocket() -> list[Part]:
     # upright on three fins, with a dark nozzle and porthole
-    body = mh.lathe(
-        [(0, 0.06), (0.05, 0.06), (0.052, 0.2), (0.05, 0.31), (0.04, 0.38), (0.022, 0.44), (0, 0.47)], 14
-    )
+    body = mh.lathe([(0, 0.06), (0.05, 0.06), (0.052, 0.2), (0.05, 0.31), (0.04, 0.38), (0.022, 0.44), (0, 0.47)], 14)
     fin = mh.extrude([(0.045, 0.2), (0.045, 0.06), (0.12, 0.0), (0.12, 0.07)], 0.006, "y")
     fins = [fin.moved(euler=(0, 0, a)) for a in (0, 120, 240)]
     nozzle = mh.lathe([(0, 0.02), (0.036, 0.02), (0.028, 0.062), (0, 0.062)], 10)
@@ -745,9 +717,7 @@ def teddy() -> list[Part]:
     body = mh.ellipsoid((0.1, 0.12, 0.14), (0, 0, 0.16), segments=10, stacks=5)
     limbs = [mh.ellipsoid((0.04, 0.04, 0.1), (0.05, y * 0.13, 0.2), (y * -20, 25, 0), 8, 4) for y in (-1, 1)]
     legs = [mh.ellipsoid((0.11, 0.05, 0.05), (0.1, y * 0.075, 0.05), segments=8, stacks=4) for y in (-1, 1)]
-    face = [mh.sphere(0.014, 6, 3, (0.09, y, 0.39)) for y in (-0.04, 0.04)] + [
-        mh.sphere(0.018, 6, 3, (0.133, 0, 0.35))
-    ]
+    face = [mh.sphere(0.014, 6, 3, (0.09, y, 0.39)) for y in (-0.04, 0.04)] + [mh.sphere(0.018, 6, 3, (0.133, 0, 0.35))]
     return [_part(head, *ears, muzzle), _part(body, *limbs, *legs), _part(*face, accent=True)]
 
 

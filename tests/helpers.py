@@ -10,7 +10,9 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec, Scene, footprint_radius
 
 
-def obj(shape: str, color: str, xy: tuple[float, float], size: str = "medium", yaw: float = 0.0, env=None) -> ObjectSpec:
+def obj(
+    shape: str, color: str, xy: tuple[float, float], size: str = "medium", yaw: float = 0.0, env=None
+) -> ObjectSpec:
     """An ObjectSpec with the right footprint radius for the env's room."""
     room = env.cfg.room if env is not None else None
     from env.config import RoomConfig

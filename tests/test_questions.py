@@ -144,11 +144,7 @@ def fake_room(rng: np.random.Generator, env_cfg, constraint, num_objects) -> lis
     """A stand-in for the room's sampler: uniform attributes and positions, redrawn until the constraint
     holds."""
     for _ in range(5000):
-        n = (
-            num_objects
-            if num_objects is not None
-            else int(rng.integers(env_cfg.min_objects, env_cfg.max_objects + 1))
-        )
+        n = num_objects if num_objects is not None else int(rng.integers(env_cfg.min_objects, env_cfg.max_objects + 1))
         objects = [
             ObjectSpec(
                 SHAPES[rng.integers(50)],
@@ -181,10 +177,7 @@ def test_every_well_posed_template_question_is_generated(objects):
     """Over every template question about the room's shapes (and two absent ones): the evaluator
     finds an answer exactly where the generator asks the question (nothing ambiguous, nothing missed)."""
     generated = {q.text: q.answer for q in enumerate_questions(objects, QCFG)}
-    present = (
-        sorted({o.shape for o in objects})
-        + [s for s in SHAPES[:3] if s not in {o.shape for o in objects}][:2]
-    )
+    present = sorted({o.shape for o in objects}) + [s for s in SHAPES[:3] if s not in {o.shape for o in objects}][:2]
     for level in LEVELS:
         for slots in question_slots(level):
             if any(s in SHAPES and s not in present for s in slots):
@@ -207,18 +200,10 @@ def test_grammar():
     assert render("count_shape", ("scissors",)) == "How many scissors are there?"
     assert render("count_shape", ("teddy",)) == "How many teddies are there?"
     assert render("count_color", ("red",)) == "How many red objects are there?"
-    assert (
-        render("compare_n_shape", ("bus", "tv cabinet"))
-        == "Are there the same number of buses as tv cabinets?"
-    )
-    assert (
-        render("compare_n_color", ("red", "blue"))
-        == "Are there the same number of red objects as blue objects?"
-    )
+    assert render("compare_n_shape", ("bus", "tv cabinet")) == "Are there the same number of buses as tv cabinets?"
+    assert render("compare_n_color", ("red", "blue")) == "Are there the same number of red objects as blue objects?"
     assert render("near_color", ("cushion", "bed")) == "What is the color of the cushion near the bed?"
-    assert (
-        render("near_shape", ("red", "tape dispenser")) == "What is the red object near the tape dispenser?"
-    )
+    assert render("near_shape", ("red", "tape dispenser")) == "What is the red object near the tape dispenser?"
     assert render("shape", ("aquamarine",)) == "What shape is the aquamarine object?"
     assert render("color", ("potted plant",)) == "What is the color of the potted plant?"
 
@@ -267,9 +252,7 @@ def test_answer_first_levels_are_balanced():
     rng = np.random.default_rng(1)
     cfg = preset("paper")
     for level in ("existence_shape", "count_color"):
-        answers = Counter(
-            sample_episode(rng, level, cfg, qcfg=QCFG, draw_room=fake_room)[1].answer for _ in range(240)
-        )
+        answers = Counter(sample_episode(rng, level, cfg, qcfg=QCFG, draw_room=fake_room)[1].answer for _ in range(240))
         expected = 240 / len(answers)
         assert len(answers) == (2 if level == "existence_shape" else 4)
         assert all(abs(c - expected) < 4 * math.sqrt(expected) for c in answers.values()), answers
@@ -412,9 +395,7 @@ class FakeRoomEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         options = options or {}
-        self.objects = fake_room(
-            self.np_random, self.cfg, options.get("constraint"), options.get("num_objects")
-        )
+        self.objects = fake_room(self.np_random, self.cfg, options.get("constraint"), options.get("num_objects"))
         return {"rgb": np.zeros((4, 4, 3), np.uint8)}, {"objects": self.objects}
 
     def step(self, action):

@@ -31,7 +31,18 @@ def test_room_compiles_with_all_slots(name):
 
 def test_catalogue_and_actions_are_exported():
     assert len(env.SHAPES) == 50 and len(set(env.SHAPES)) == 50
-    assert env.COLORS == ["aquamarine", "blue", "green", "magenta", "orange", "purple", "pink", "red", "white", "yellow"]
+    assert env.COLORS == [
+        "aquamarine",
+        "blue",
+        "green",
+        "magenta",
+        "orange",
+        "purple",
+        "pink",
+        "red",
+        "white",
+        "yellow",
+    ]
     assert env.SIZES == ["small", "medium", "large"]
     assert len(env.ACTIONS) == 26 and env.ACTIONS[0] == "NOOP" and env.ACTIONS[13] == "GRAB+MOVE_LEFT"
 

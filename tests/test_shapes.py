@@ -62,9 +62,7 @@ def test_meshes_are_closed_and_outward(name: str) -> None:
     for p in shapes.shape_parts(name):
         if p.kind != "mesh":
             continue
-        edges = Counter(
-            (int(a), int(b)) for t in p.faces for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))
-        )
+        edges = Counter((int(a), int(b)) for t in p.faces for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])))
         assert all(n == 1 and edges[(b, a)] == 1 for (a, b), n in edges.items())
         mesh = mh.Mesh(np.asarray(p.vertices), np.asarray(p.faces))
         assert mesh.volume() > 0

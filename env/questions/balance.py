@@ -48,9 +48,7 @@ def balanced_answer_distribution(
 ) -> dict[tuple[tuple[str, ...], str], float]:
     """The episode sampler's joint ``P(q, a)``: ``q`` uniform, ``a`` uniform over ``q``'s reachable ones."""
     qcfg = qcfg or QuestionConfig()
-    allowed = (
-        compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split) if level == "shape" else None
-    )
+    allowed = compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split) if level == "shape" else None
     slots = list(question_slots(level))
     joint: dict[tuple[tuple[str, ...], str], float] = {}
     for q in slots:
@@ -92,18 +90,14 @@ def _pair_equal_prob(n: int, p: float, k: int) -> float:
     return math.comb(n, k) * math.comb(n - k, k) * p ** (2 * k) * (1 - 2 * p) ** (n - 2 * k)
 
 
-def enumeration_answer_probs(
-    level: str, n_objects: int, qcfg: QuestionConfig | None = None
-) -> dict[str, float]:
+def enumeration_answer_probs(level: str, n_objects: int, qcfg: QuestionConfig | None = None) -> dict[str, float]:
     """``P(a | q valid)`` for any question string of a skewed level, ``n_objects`` i.i.d. uniform objects."""
     qcfg = qcfg or QuestionConfig()
     n = n_objects
     kinds = len(SHAPES) if level.endswith("shape") else len(COLORS)
     p = 1.0 / kinds
     if level in ("count_shape", "count_color"):
-        raw = {
-            str(k): math.comb(n, k) * p**k * (1 - p) ** (n - k) if k <= n else 0.0 for k in qcfg.count_values
-        }
+        raw = {str(k): math.comb(n, k) * p**k * (1 - p) ** (n - k) if k <= n else 0.0 for k in qcfg.count_values}
     elif level == "existence_shape":
         raw = {YES: 1 - (1 - p) ** n, NO: (1 - p) ** n}
     elif level in ("compare_n_color", "compare_n_shape"):

@@ -25,9 +25,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     for p in (stats, sample):
         p.add_argument("--json", action="store_true", help="print one JSON object")
         p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="room preset (env.config)")
-        p.add_argument(
-            "--split", default="all", choices=SPLITS, help="compositional split of shape questions"
-        )
+        p.add_argument("--split", default="all", choices=SPLITS, help="compositional split of shape questions")
     return parser.parse_args(argv)
 
 
@@ -36,9 +34,7 @@ def main(argv: Sequence[str] | None = None, draw_room: RoomSampler = scene_sampl
     args = parse_args(argv)
     env_cfg = preset(args.preset)
     if args.command == "stats":
-        report = question_stats(
-            env_cfg, n_rooms=args.rooms, seed=args.seed, split=args.split, draw_room=draw_room
-        )
+        report = question_stats(env_cfg, n_rooms=args.rooms, seed=args.seed, split=args.split, draw_room=draw_room)
         text = json.dumps(report, indent=2) if args.json else format_stats(report)
     else:
         room = room_report(args.seed, env_cfg, split=args.split, draw_room=draw_room)

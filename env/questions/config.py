@@ -55,9 +55,7 @@ class QuestionConfig:
 
     def __post_init__(self) -> None:
         if not 0 <= self.near_distance < self.far_distance:
-            raise ValueError(
-                f"need 0 <= near_distance < far_distance, got {self.near_distance}, {self.far_distance}"
-            )
+            raise ValueError(f"need 0 <= near_distance < far_distance, got {self.near_distance}, {self.far_distance}")
         if len(set(self.count_values)) != len(self.count_values) or min(self.count_values, default=-1) < 0:
             raise ValueError(f"count_values must be distinct non-negative integers, got {self.count_values}")
         unknown = sorted(set(self.min_objects) - set(DEFAULT_MIN_OBJECTS))

@@ -77,9 +77,7 @@ def _compare(objects: Objects, level: str) -> Iterator[Question]:
             yield _question(level, (a, b), YES if counts[a] == counts[b] else NO)
 
 
-def _near_referent(
-    anchor: ObjectSpec, candidates: list[ObjectSpec], qcfg: QuestionConfig
-) -> ObjectSpec | None:
+def _near_referent(anchor: ObjectSpec, candidates: list[ObjectSpec], qcfg: QuestionConfig) -> ObjectSpec | None:
     """The one candidate near the anchor, if exactly one is and all others are far."""
     gaps = [footprint_gap(anchor, o) for o in candidates]
     near = [o for o, g in zip(candidates, gaps, strict=True) if g <= qcfg.near_distance]
@@ -94,9 +92,7 @@ def _near(objects: Objects, level: str, qcfg: QuestionConfig) -> Iterator[Questi
     by_shape = level == "near_color"  # near_color asks about a shape, near_shape about a colour
     for anchor in sorted(anchors, key=lambda o: SHAPES.index(o.shape)):
         others = [o for o in objects if o is not anchor]
-        kinds = sorted(
-            {o.shape if by_shape else o.color for o in others}, key=(SHAPES if by_shape else COLORS).index
-        )
+        kinds = sorted({o.shape if by_shape else o.color for o in others}, key=(SHAPES if by_shape else COLORS).index)
         for kind in kinds:
             candidates = [o for o in others if (o.shape if by_shape else o.color) == kind]
             referent = _near_referent(anchor, candidates, qcfg)

@@ -58,8 +58,6 @@ def compositional_split(seed: int = 0, holdout: int = 2) -> CompositionalSplit:
     rng = np.random.default_rng(seed)
     shapes = [SHAPES[i] for i in rng.permutation(len(SHAPES))]
     colors = [COLORS[i] for i in rng.permutation(len(COLORS))]
-    test = frozenset(
-        (colors[(p + m) % len(colors)], shape) for p, shape in enumerate(shapes) for m in range(holdout)
-    )
+    test = frozenset((colors[(p + m) % len(colors)], shape) for p, shape in enumerate(shapes) for m in range(holdout))
     every = frozenset((c, s) for c in COLORS for s in SHAPES)
     return CompositionalSplit(train=every - test, test=test)

@@ -57,9 +57,7 @@ class Vocabulary:
         """The question's words; raises :class:`QuestionTextError` for empty, over-long or unknown words."""
         words = normalise(text).split()
         if not words:
-            raise QuestionTextError(
-                "the question is empty: type a question such as 'What is the color of the chair?'"
-            )
+            raise QuestionTextError("the question is empty: type a question such as 'What is the color of the chair?'")
         unknown = tuple(dict.fromkeys(w for w in words if w not in self._ids))
         if unknown:
             raise QuestionTextError(self._unknown_message(unknown), unknown)
