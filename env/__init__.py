@@ -1,12 +1,17 @@
 """The room of "Probing Emergent Semantics in Predictive Agents via Question Answering" in MuJoCo.
 
 Importing ``env`` selects headless EGL rendering unless ``MUJOCO_GL`` is already set
-(``osmesa`` is the fallback for machines without EGL).
+(``osmesa`` is the fallback for machines without EGL) and single-threaded llvmpipe
+rasterising unless ``LP_NUM_THREADS`` is set.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Mesa's llvmpipe (the CPU renderer) splits each frame across rasteriser threads; for
+# 96x72 frames the hand-off costs more than it saves: drawing in the calling thread is
+# about 2x faster and leaves the other cores to other envs.
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 import gymnasium as _gym  # noqa: E402
 

@@ -22,7 +22,7 @@ import numpy as np
 from env.config import EnvConfig, preset
 
 
-def _windows(env, seconds: float, rng: np.random.Generator, windows: int = 5) -> list[float]:
+def _windows(env, seconds: float, rng: np.random.Generator, fixed: bool, windows: int = 5) -> list[float]:
     rates = []
     per = seconds / windows
     for _ in range(windows):
@@ -31,21 +31,26 @@ def _windows(env, seconds: float, rng: np.random.Generator, windows: int = 5) ->
             _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
             n += 1
             if term or trunc:
-                env.reset(options={"num_objects": env.cfg.max_objects})
+                env.reset(options={"num_objects": env.cfg.max_objects} if fixed else None)
         rates.append(n / (time.perf_counter() - t0))
     return rates
 
 
-def bench_one(cfg: EnvConfig, seconds: float, seed: int = 0) -> dict[str, float]:
-    """Steps/s of one env in this process (median of 5 windows), plus a per-step time breakdown in µs."""
+def bench_one(cfg: EnvConfig, seconds: float, seed: int = 0, fixed: bool = True) -> dict[str, float]:
+    """Steps/s of one env in this process (median of 5 windows), plus a per-step time breakdown in µs.
+
+    ``fixed``: every episode has ``max_objects`` objects; otherwise the config's own range (resets included).
+    """
     import torch  # noqa: F401  (import cost out of the timed region; the trainer has it loaded)
 
     from env.room_env import RoomEnv
 
     env = RoomEnv(cfg)
     rng = np.random.default_rng(seed)
-    env.reset(seed=seed, options={"num_objects": cfg.max_objects})
-    rates = _windows(env, seconds * 0.7, rng)
+    env.reset(seed=seed, options={"num_objects": cfg.max_objects} if fixed else None)
+    for _ in range(200):  # warm up: llvmpipe compiles its shaders on the first frames
+        env.step(int(rng.integers(env.action_space.n)))
+    rates = _windows(env, seconds * 0.7, rng, fixed)
     # Breakdown: time each part of a step separately.
     from env.actions import action_spec
 
@@ -96,7 +101,9 @@ def main(seconds: float = 10.0, processes: int | None = None) -> dict:
     cpu = replace(preset("cpu"), max_objects=20, min_objects=20, room=replace(preset("paper").room))
     one = bench_one(paper, seconds)
     low = bench_one(cpu, seconds)
+    cpu_preset = bench_one(preset("cpu"), seconds, fixed=False)
     return {
+        "cpu_preset": cpu_preset,
         "steps_per_second": one["steps_per_second"],
         "paper_96x72_20_objects": one,
         "cpu_resolution": f"{cpu.width}x{cpu.height}",
@@ -109,7 +116,7 @@ def main(seconds: float = 10.0, processes: int | None = None) -> dict:
 def cli() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--seconds", type=float, default=10.0, help="time per measurement (there are 3)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="time per measurement (there are 4)")
     parser.add_argument("--processes", type=int, default=None, help="processes for the all-cores figure")
     args = parser.parse_args()
     if args.seconds <= 0:
@@ -128,6 +135,8 @@ def cli() -> None:
         f"render {one['us_render']:.0f} µs"
     )
     print(f"1 env, 1 core, {result['cpu_resolution']}, 20 objects: {low['steps_per_second']:.0f} steps/s")
+    c = result["cpu_preset"]
+    print(f"1 env, 1 core, the cpu preset as it is (2-6 objects, resets included): {c['steps_per_second']:.0f} steps/s")
     print(
         f"{result['processes']} envs on {result['processes']} processes, 96x72: "
         f"{result['steps_per_second_all_cores_96x72']:.0f} steps/s in total"

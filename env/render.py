@@ -47,7 +47,10 @@ def backend_error(cause: BaseException) -> RenderBackendError:
         "apt-get install libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6) "
         "and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
     )
-    return RenderBackendError(f"could not start OpenGL with MUJOCO_GL={current} ({cause}); {hint}")
+    return RenderBackendError(
+        f"could not start OpenGL with MUJOCO_GL={current} ({cause}); {hint}. MuJoCo reads MUJOCO_GL when it "
+        "is first imported: import env before mujoco, or set MUJOCO_GL before Python starts"
+    )
 
 
 class RoomRenderer:
@@ -58,10 +61,10 @@ class RoomRenderer:
         try:
             self._gl = mujoco.GLContext(max_width, max_height)
             self._gl.make_current()
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
         except Exception as err:  # mujoco raises several types depending on the backend
             raise backend_error(err) from err
         self._thread = threading.get_ident()
-        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE"):

@@ -113,7 +113,6 @@ class RoomEnv(gym.Env):
     def _info(self, reward: float) -> dict[str, Any]:
         p = self.physics
         n = len(p.objects)
-        pad = self.cfg.max_objects - n  # per-object arrays have max_objects entries, so vector envs can stack them
         info = {
             "objects": list(p.objects),
             "num_objects": n,
@@ -121,11 +120,18 @@ class RoomEnv(gym.Env):
             "agent_yaw": p.yaw,
             "agent_pitch": p.pitch,
             "held": -1 if p.held is None else p.held.slot,
-            "visiting": np.pad(self.task.previous, (0, pad)),
-            "rewarded": np.pad(self.task.rewarded, (0, pad)),
+            "visiting": _padded(self.task.previous, self.cfg.max_objects),
+            "rewarded": _padded(self.task.rewarded, self.cfg.max_objects),
             "visits": self.task.visits,
             "rounds": self.task.rounds,
         }
         if self.cfg.track_visibility:
-            info["visible_pixels"] = np.pad(p.visible_pixels(self.segmentation()), (0, pad))
+            info["visible_pixels"] = _padded(p.visible_pixels(self.segmentation()), self.cfg.max_objects)
         return info
+
+
+def _padded(values: np.ndarray, length: int) -> np.ndarray:
+    """Per-object values padded to ``max_objects`` entries, so that vector envs can stack them."""
+    out = np.zeros(length, values.dtype)
+    out[: len(values)] = values
+    return out

@@ -1,10 +1,14 @@
-"""Procedural scenes: which objects an episode has and where they stand (paper, Appendix "Object creation and placement")."""
+"""Procedural scenes: which objects an episode has and where they stand.
+
+Paper, Appendix "Object creation and placement".
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -60,8 +64,13 @@ _PLACEMENT_RETRIES = 20
 
 def footprint_radius(shape: str, size: str, room: RoomConfig) -> float:
     """Radius of the circle around an upright object's footprint, whatever its yaw, metres."""
+    return _unit_footprint(shape) * SIZE_SCALE[size] * room.object_scale
+
+
+@lru_cache(maxsize=None)
+def _unit_footprint(shape: str) -> float:
     corners = np.concatenate([p.corners() for p in shape_parts(shape)])
-    return float(np.hypot(corners[:, 0], corners[:, 1]).max()) * SIZE_SCALE[size] * room.object_scale
+    return float(np.hypot(corners[:, 0], corners[:, 1]).max())
 
 
 def distance_to_cut(room: RoomConfig, xy: np.ndarray) -> np.ndarray:
@@ -81,12 +90,13 @@ def circle_fits(room: RoomConfig, xy: np.ndarray, radius: float | np.ndarray) ->
     return inside & (distance_to_cut(room, xy) >= radius)
 
 
-def _uniform_in_room(rng: np.random.Generator, room: RoomConfig, margin: float) -> np.ndarray | None:
-    for _ in range(64):
-        xy = rng.uniform([margin, margin], [room.width - margin, room.depth - margin])
-        if circle_fits(room, xy, margin):
-            return xy
-    return None
+def _uniform_in_room(rng: np.random.Generator, room: RoomConfig, margin: float, count: int = 64) -> np.ndarray:
+    """Up to ``count`` points drawn uniformly where a circle of radius ``margin`` fits (k, 2)."""
+    lo, hi = [margin, margin], [room.width - margin, room.depth - margin]
+    if hi[0] <= lo[0] or hi[1] <= lo[1]:
+        return np.zeros((0, 2))
+    xy = rng.uniform(lo, hi, size=(count, 2))
+    return xy[circle_fits(room, xy, margin)]
 
 
 def check_capacity(cfg: EnvConfig) -> None:
@@ -111,27 +121,25 @@ def _place(rng: np.random.Generator, cfg: EnvConfig, kinds: list[tuple[str, str,
     """
     room, agent_r = cfg.room, cfg.agent.radius
     clearance = 2 * agent_r + room.object_gap
-    agent_xy = _uniform_in_room(rng, room, agent_r + room.object_gap)
-    if agent_xy is None:
+    starts = _uniform_in_room(rng, room, agent_r + room.object_gap, count=8)
+    if len(starts) == 0:
         return None
-    centres: list[np.ndarray] = [agent_xy]
-    radii: list[float] = [agent_r - clearance / 2]  # the agent needs only its own radius of room
+    agent_xy = starts[0]
+    centres = np.zeros((len(kinds) + 1, 2))
+    radii = np.zeros(len(kinds) + 1)
+    centres[0], radii[0] = agent_xy, agent_r - clearance / 2  # the agent needs only its own radius of room
     objects = []
-    for shape, color, size in kinds:
+    for k, (shape, color, size) in enumerate(kinds, start=1):
         r = footprint_radius(shape, size, room)
-        for _ in range(100):
-            xy = _uniform_in_room(rng, room, r + clearance)
-            if xy is None:
-                continue
-            gaps = np.hypot(*(np.asarray(centres) - xy).T) - np.asarray(radii) - r
-            if (gaps >= clearance).all():
-                break
-        else:
+        # 128 candidate spots at once; take the first that keeps every gap.
+        xy = _uniform_in_room(rng, room, r + clearance, count=128)
+        gaps = np.linalg.norm(xy[:, None, :] - centres[None, :k], axis=-1) - radii[:k] - r
+        ok = np.flatnonzero((gaps >= clearance).all(axis=1))
+        if ok.size == 0:
             return None
-        centres.append(xy)
-        radii.append(r)
+        centres[k], radii[k] = xy[ok[0]], r
         yaw = float(rng.uniform(-180.0, 180.0))
-        objects.append(ObjectSpec(shape, color, size, (float(xy[0]), float(xy[1])), yaw, r))
+        objects.append(ObjectSpec(shape, color, size, (float(centres[k, 0]), float(centres[k, 1])), yaw, r))
     return Scene(objects, (float(agent_xy[0]), float(agent_xy[1])), float(rng.uniform(-180.0, 180.0)))
 
 
@@ -178,9 +186,7 @@ def place_objects(rng: np.random.Generator, cfg: EnvConfig, objects: list[Object
     """A scene with the given objects where they are, and the agent at a free random spot."""
     room = cfg.room
     for _ in range(cfg.max_placement_tries):
-        xy = _uniform_in_room(rng, room, cfg.agent.radius)
-        if xy is None:
-            continue
-        if all(np.hypot(*(np.asarray(o.position) - xy)) >= o.radius + cfg.agent.radius for o in objects):
-            return Scene(list(objects), (float(xy[0]), float(xy[1])), float(rng.uniform(-180.0, 180.0)))
+        for xy in _uniform_in_room(rng, room, cfg.agent.radius, count=16):
+            if all(np.hypot(*(np.asarray(o.position) - xy)) >= o.radius + cfg.agent.radius for o in objects):
+                return Scene(list(objects), (float(xy[0]), float(xy[1])), float(rng.uniform(-180.0, 180.0)))
     raise PlacementError("no free spot for the agent among the given objects")
