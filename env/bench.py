@@ -16,6 +16,7 @@ import os
 import statistics
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -113,14 +114,37 @@ def main(seconds: float = 10.0, processes: int | None = None) -> dict:
     }
 
 
+def markdown_table(result: dict) -> str:
+    """The README's table of a :func:`main` result."""
+    one, low, c = result["paper_96x72_20_objects"], result["cpu_resolution_20_objects"], result["cpu_preset"]
+    rows = [
+        ("1 env, 1 core, 96x72, 20 objects", one["steps_per_second"], "1,000"),
+        (f"1 env, 1 core, {result['cpu_resolution']}, 20 objects", low["steps_per_second"], "2,000"),
+        ("1 env, 1 core, `cpu` preset (48x36, 2-6 objects, resets included)", c["steps_per_second"], "2,000"),
+        (f"{result['processes']} envs, {result['processes']} processes, 96x72, 20 objects (total)",
+         result["steps_per_second_all_cores_96x72"], ""),
+    ]  # fmt: skip
+    lines = ["| measurement | steps/s | target |", "|---|---:|---:|"]
+    lines += [f"| {name} | {rate:,.0f} | {target} |" for name, rate, target in rows]
+    split = (
+        f"kinematics {one['us_kinematics']:.0f} µs, visit test {one['us_reward']:.0f} µs, "
+        f"rendering {one['us_render']:.0f} µs"
+    )
+    return "\n".join(lines) + "\n\nPer step (96x72, 20 objects): " + split
+
+
 def cli() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--from-json", type=Path, default=None, help="print the Markdown table of a saved --json run")
     parser.add_argument("--seconds", type=float, default=10.0, help="time per measurement (there are 4)")
     parser.add_argument("--processes", type=int, default=None, help="processes for the all-cores figure")
     args = parser.parse_args()
     if args.seconds <= 0:
         parser.error("--seconds must be > 0")
+    if args.from_json is not None:
+        print(markdown_table(json.loads(args.from_json.read_text())))
+        return
     result = main(args.seconds, args.processes)
     if args.json:
         print(json.dumps(result))

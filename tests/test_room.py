@@ -189,3 +189,27 @@ def test_vector_env_steps_in_parallel():
         assert not np.array_equal(obs["rgb"][0], obs["rgb"][1])
     finally:
         venv.close()
+
+
+def test_bench_reports_steps_per_second():
+    from env.bench import bench_one, markdown_table
+
+    out = bench_one(preset("cpu"), seconds=0.3, fixed=False)
+    assert out["steps_per_second"] > 0 and out["us_render"] > 0
+    fake = {
+        "paper_96x72_20_objects": out,
+        "cpu_resolution_20_objects": out,
+        "cpu_preset": out,
+        "cpu_resolution": "48x36",
+        "processes": 2,
+        "steps_per_second_all_cores_96x72": 1.0,
+    }
+    assert markdown_table(fake).count("\n|") == 5
+
+
+def test_demo_writes_its_files(tmp_path):
+    from env.demo import main
+
+    summary = main(tmp_path, seed=1, steps=20, preset_name="cpu")
+    assert summary["steps"] == 20
+    assert (tmp_path / "ego.gif").stat().st_size > 0 and (tmp_path / "map.png").stat().st_size > 0
