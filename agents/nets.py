@@ -1,0 +1,299 @@
+"""The agents' networks (paper Appendix A, "Agents"): frame encoder, LSTM core, policy and value heads.
+
+* :class:`PaperResNet`, the paper's input encoder: 6 bottleneck residual blocks of 64 channels
+  (bottleneck 32), strides (2, 1, 2, 1, 2, 1), ReLU, no batch-norm, then flatten and a linear
+  layer to a 500-d frame embedding.  :class:`ConvEncoder` is a cheaper 3-layer conv net for the
+  ``cpu`` preset (the ResNet trains at about 30 frames/s on 2 cores).
+* :class:`AgentCore`, a 2-layer LSTM of 256 units fed [frame embedding, one-hot previous action,
+  previous reward], unrolled one step at a time so that its state can be reset at episode starts.
+* :class:`PolicyValueHeads`, single-hidden-layer MLPs of 200 units for the 26 action logits and
+  the value baseline.
+* :class:`LSTMAgent` composes them: the paper's "LSTM" agent and the body of the predictive ones.
+
+All sequences are time-major ``[T, B, ...]``.
+
+Agent state protocol
+--------------------
+This is what the QA probe (and the simulation network of the predictive agents) reads, and what
+any user's agent has to provide to be probed post-hoc:
+
+* A recurrent state is a :class:`CoreState` ``(h, c)``, each ``[num_layers, B, hidden]`` (the
+  layout of ``torch.nn.LSTM``; layer 0 is the bottom layer).  The initial state is all zeros.
+* An unroll of T steps returns ``states``: a :class:`CoreState` whose ``h`` and ``c`` are
+  ``[T, num_layers, B, hidden]``; ``states.h[t]`` / ``states.c[t]`` is the state *after* the core
+  consumed step t (so ``states.h[t, -1]`` equals ``core_outputs[t]``), i.e. the agent's memory
+  once it has seen frame t.  ``final_state`` is the state after the last step (``states[:, -1]``
+  without the time axis); feed it as ``state`` of the next unroll to continue.
+* ``notdone[t]`` is False where frame t is the first of a new episode.  Before step t the state
+  is multiplied by ``notdone[t]`` (torchbeast ``AtariNet``, cleanrl ``ppo_atari_lstm``), and the
+  previous action and reward inputs are zeroed there too, so the first step of an episode sees
+  exactly what it would see from a fresh initial state, whatever the actor wrote in those slots.
+  The first frame after ``env.reset()`` (an actor's very first frame included) has notdone False.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from env.actions import NUM_ACTIONS
+
+EncoderKind = Literal["resnet", "conv"]
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Sizes of the agent's networks; the defaults are the paper's (Appendix A, hyper-parameter table)."""
+
+    encoder: EncoderKind = "resnet"
+    """Frame encoder: the paper's ``"resnet"`` or the cheaper 3-layer ``"conv"``."""
+    embedding_size: int = 500
+    """Size of the frame embedding z_t (the encoder's final linear layer)."""
+    lstm_size: int = 256
+    """Hidden units per layer of the LSTM core."""
+    lstm_layers: int = 2
+    """Number of stacked LSTM layers in the core."""
+    head_size: int = 200
+    """Hidden units of the policy MLP and, separately, of the value MLP."""
+    resnet_channels: int = 64
+    """Channels of each residual block's output (``"resnet"`` only)."""
+    resnet_bottleneck: int = 32
+    """Channels inside each residual block's bottleneck (``"resnet"`` only)."""
+    resnet_strides: tuple[int, ...] = (2, 1, 2, 1, 2, 1)
+    """Stride of each residual block, one entry per block (``"resnet"`` only)."""
+    conv_channels: tuple[int, ...] = (32, 64, 64)
+    """Output channels of each 3x3, stride-2 conv layer (``"conv"`` only)."""
+
+    def __post_init__(self) -> None:
+        if self.encoder not in ("resnet", "conv"):
+            raise ValueError(f"NetConfig.encoder must be 'resnet' or 'conv', got {self.encoder!r}")
+        for name in ("embedding_size", "lstm_size", "lstm_layers", "head_size", "resnet_channels", "resnet_bottleneck"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"NetConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("resnet_strides", "conv_channels"):
+            values = getattr(self, name)
+            if not values or min(values) < 1:
+                raise ValueError(f"NetConfig.{name} must be a non-empty tuple of positive ints, got {values}")
+
+
+def frames_to_float(obs_rgb: torch.Tensor) -> torch.Tensor:
+    """uint8 frames ``[..., H, W, 3]`` -> float ``[N, 3, H, W]`` in [0, 1], leading dims flattened."""
+    if obs_rgb.dtype != torch.uint8:
+        raise TypeError(f"frames must be uint8 RGB, got {obs_rgb.dtype}")
+    frames = obs_rgb.reshape(-1, *obs_rgb.shape[-3:])  # [N, H, W, 3]
+    return frames.permute(0, 3, 1, 2).float().div_(255.0)  # [N, 3, H, W]
+
+
+def _conv_out(size: int, stride: int) -> int:
+    """Output length of a 3x3 conv with padding 1 (or a 1x1 conv, padding 0) at this stride."""
+    return (size - 1) // stride + 1
+
+
+class BottleneckBlock(nn.Module):
+    """Pre-activation bottleneck residual block (He et al. 2016) without batch-norm.
+
+    ``y = shortcut(x) + W_expand relu(W_3x3,stride relu(W_reduce relu(x)))``, where the shortcut is
+    the identity, or a strided 1x1 projection when the stride or the channel count changes.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, bottleneck: int, stride: int) -> None:
+        super().__init__()
+        self.reduce = nn.Conv2d(in_channels, bottleneck, kernel_size=1)
+        self.conv = nn.Conv2d(bottleneck, bottleneck, kernel_size=3, stride=stride, padding=1)
+        self.expand = nn.Conv2d(bottleneck, out_channels, kernel_size=1)
+        self.shortcut: nn.Module = (
+            nn.Identity()
+            if stride == 1 and in_channels == out_channels
+            else nn.Conv2d(in_channels, out_channels, kernel_size=1, stride=stride)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.reduce(F.relu(x))
+        y = self.conv(F.relu(y))
+        y = self.expand(F.relu(y))
+        return self.shortcut(x) + y
+
+
+class PaperResNet(nn.Module):
+    """The paper's frame encoder: bottleneck residual blocks, flatten, linear + ReLU to the embedding."""
+
+    def __init__(
+        self,
+        height: int,
+        width: int,
+        embedding_size: int = 500,
+        channels: int = 64,
+        bottleneck: int = 32,
+        strides: tuple[int, ...] = (2, 1, 2, 1, 2, 1),
+    ) -> None:
+        super().__init__()
+        blocks = []
+        in_channels = 3
+        for stride in strides:
+            blocks.append(BottleneckBlock(in_channels, channels, bottleneck, stride))
+            in_channels = channels
+            height, width = _conv_out(height, stride), _conv_out(width, stride)
+        self.blocks = nn.Sequential(*blocks)
+        self.fc = nn.Linear(channels * height * width, embedding_size)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """frames [N, 3, H, W] float in [0, 1] -> embeddings [N, embedding_size]."""
+        x = F.relu(self.blocks(frames))  # final activation of the pre-activation stack
+        return F.relu(self.fc(torch.flatten(x, 1)))
+
+
+class ConvEncoder(nn.Module):
+    """A cheaper frame encoder: 3x3 stride-2 conv layers with ReLU, flatten, linear + ReLU."""
+
+    def __init__(self, height: int, width: int, embedding_size: int, channels: tuple[int, ...] = (32, 64, 64)) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        in_channels = 3
+        for out_channels in channels:
+            layers += [nn.Conv2d(in_channels, out_channels, kernel_size=3, stride=2, padding=1), nn.ReLU()]
+            in_channels = out_channels
+            height, width = _conv_out(height, 2), _conv_out(width, 2)
+        self.convs = nn.Sequential(*layers)
+        self.fc = nn.Linear(in_channels * height * width, embedding_size)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """frames [N, 3, H, W] float in [0, 1] -> embeddings [N, embedding_size]."""
+        return F.relu(self.fc(torch.flatten(self.convs(frames), 1)))
+
+
+def make_encoder(cfg: NetConfig, height: int, width: int) -> nn.Module:
+    """The frame encoder ``cfg.encoder`` names, for frames of ``height`` x ``width`` pixels."""
+    if cfg.encoder == "resnet":
+        return PaperResNet(
+            height, width, cfg.embedding_size, cfg.resnet_channels, cfg.resnet_bottleneck, cfg.resnet_strides
+        )
+    return ConvEncoder(height, width, cfg.embedding_size, cfg.conv_channels)
+
+
+class CoreState(NamedTuple):
+    """LSTM state: ``h`` and ``c`` each [num_layers, B, hidden] (or [T, num_layers, B, hidden] per step)."""
+
+    h: torch.Tensor
+    c: torch.Tensor
+
+
+class CoreOutput(NamedTuple):
+    """An unroll of :class:`AgentCore`."""
+
+    outputs: torch.Tensor  # [T, B, hidden], top-layer h of each step
+    states: CoreState  # h, c each [T, num_layers, B, hidden], the state after each step
+    final_state: CoreState  # h, c each [num_layers, B, hidden], the state after the last step
+
+
+class AgentCore(nn.Module):
+    """Stacked LSTM unrolled step by step, its state multiplied by ``notdone`` before every step."""
+
+    def __init__(self, input_size: int, hidden_size: int = 256, num_layers: int = 2) -> None:
+        super().__init__()
+        self.hidden_size = hidden_size
+        self.num_layers = num_layers
+        self.lstm = nn.LSTM(input_size, hidden_size, num_layers)
+
+    def initial_state(self, batch_size: int, device: torch.device | None = None) -> CoreState:
+        """All-zero state for ``batch_size`` sequences."""
+        shape = (self.num_layers, batch_size, self.hidden_size)
+        return CoreState(torch.zeros(shape, device=device), torch.zeros(shape, device=device))
+
+    def forward(self, inputs: torch.Tensor, notdone: torch.Tensor, state: CoreState) -> CoreOutput:
+        """Unroll over inputs [T, B, input_size] with notdone [T, B] from ``state`` ([num_layers, B, hidden])."""
+        if inputs.dim() != 3 or notdone.shape != inputs.shape[:2]:
+            raise ValueError(
+                f"inputs must be [T, B, I] and notdone [T, B], got {tuple(inputs.shape)}, {tuple(notdone.shape)}"
+            )
+        h, c = state
+        hs, cs, outputs = [], [], []
+        for t in range(inputs.shape[0]):
+            mask = notdone[t].to(h.dtype).view(1, -1, 1)  # [1, B, 1]
+            output, (h, c) = self.lstm(inputs[t : t + 1], (h * mask, c * mask))
+            outputs.append(output[0])
+            hs.append(h)
+            cs.append(c)
+        return CoreOutput(
+            outputs=torch.stack(outputs),  # [T, B, hidden]
+            states=CoreState(torch.stack(hs), torch.stack(cs)),  # [T, num_layers, B, hidden]
+            final_state=CoreState(h, c),
+        )
+
+
+class PolicyValueHeads(nn.Module):
+    """Policy logits and value baseline, each from its own single-hidden-layer ReLU MLP."""
+
+    def __init__(self, input_size: int, hidden_size: int = 200, num_actions: int = NUM_ACTIONS) -> None:
+        super().__init__()
+        self.policy = nn.Sequential(nn.Linear(input_size, hidden_size), nn.ReLU(), nn.Linear(hidden_size, num_actions))
+        self.value = nn.Sequential(nn.Linear(input_size, hidden_size), nn.ReLU(), nn.Linear(hidden_size, 1))
+
+    def forward(self, core_outputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """core_outputs [T, B, input_size] -> (logits [T, B, num_actions], values [T, B])."""
+        return self.policy(core_outputs), self.value(core_outputs).squeeze(-1)
+
+
+class AgentOutput(NamedTuple):
+    """One unroll of :class:`LSTMAgent` (see the module docstring for the state protocol)."""
+
+    logits: torch.Tensor  # [T, B, num_actions]
+    values: torch.Tensor  # [T, B]
+    core_outputs: torch.Tensor  # [T, B, lstm_size]
+    states: CoreState  # h, c each [T, lstm_layers, B, lstm_size]
+    final_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
+    embeddings: torch.Tensor  # [T, B, embedding_size], frame embeddings z_t
+
+
+class LSTMAgent(nn.Module):
+    """Encoder + LSTM core + policy/value heads: the paper's LSTM agent."""
+
+    def __init__(self, cfg: NetConfig, frame_height: int, frame_width: int, num_actions: int = NUM_ACTIONS) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.num_actions = num_actions
+        self.encoder = make_encoder(cfg, frame_height, frame_width)
+        self.core = AgentCore(cfg.embedding_size + num_actions + 1, cfg.lstm_size, cfg.lstm_layers)
+        self.heads = PolicyValueHeads(cfg.lstm_size, cfg.head_size, num_actions)
+
+    def initial_state(self, batch_size: int) -> CoreState:
+        """All-zero core state for ``batch_size`` sequences, on the agent's device."""
+        return self.core.initial_state(batch_size, device=next(self.parameters()).device)
+
+    def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
+        """uint8 frames [T, B, H, W, 3] -> frame embeddings [T, B, embedding_size]."""
+        return self.encoder(frames_to_float(obs_rgb)).view(*obs_rgb.shape[:2], -1)
+
+    def forward(
+        self,
+        obs_rgb: torch.Tensor,
+        prev_action: torch.Tensor,
+        prev_reward: torch.Tensor,
+        notdone: torch.Tensor,
+        state: CoreState | None = None,
+    ) -> AgentOutput:
+        """Unroll the agent over T steps of B sequences.
+
+        Args:
+            obs_rgb: [T, B, H, W, 3] uint8 frames.
+            prev_action: [T, B] long, the action taken before frame t (ignored where ``notdone`` is False).
+            prev_reward: [T, B] the reward received before frame t (ignored where ``notdone`` is False).
+            notdone: [T, B] bool, False where frame t starts a new episode.
+            state: core state at the start of the unroll; all zeros when None.
+        """
+        if obs_rgb.dim() != 5:
+            raise ValueError(f"obs_rgb must be [T, B, H, W, 3], got {tuple(obs_rgb.shape)}")
+        if state is None:
+            state = self.initial_state(obs_rgb.shape[1])
+        embeddings = self.encode(obs_rgb)  # [T, B, E]
+        mask = notdone.to(embeddings.dtype).unsqueeze(-1)  # [T, B, 1]
+        one_hot_action = F.one_hot(prev_action, self.num_actions).to(embeddings.dtype)  # [T, B, A]
+        core_inputs = torch.cat(
+            [embeddings, one_hot_action * mask, prev_reward.unsqueeze(-1).to(embeddings.dtype) * mask], dim=-1
+        )
+        core = self.core(core_inputs, notdone, state)
+        logits, values = self.heads(core.outputs)
+        return AgentOutput(logits, values, core.outputs, core.states, core.final_state, embeddings)

@@ -1,0 +1,169 @@
+"""The agent networks: encoder shapes, the notdone reset of the LSTM core, the state protocol, unroll splits."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from agents import losses
+from agents.nets import (
+    AgentCore,
+    ConvEncoder,
+    CoreState,
+    LSTMAgent,
+    NetConfig,
+    PaperResNet,
+    frames_to_float,
+    make_encoder,
+)
+from env.actions import NUM_ACTIONS
+
+FRAME_SIZES = [(36, 48), (72, 96)]  # (height, width): the cpu and paper presets
+TINY = NetConfig(encoder="conv", embedding_size=16, lstm_size=8, lstm_layers=2, head_size=8, conv_channels=(4, 8, 8))
+
+
+def random_inputs(T: int, B: int, height: int = 36, width: int = 48, seed: int = 0) -> dict[str, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    return {
+        "obs_rgb": torch.randint(0, 256, (T, B, height, width, 3), generator=gen, dtype=torch.uint8),
+        "prev_action": torch.randint(0, NUM_ACTIONS, (T, B), generator=gen),
+        "prev_reward": torch.rand(T, B, generator=gen),
+        "notdone": torch.ones(T, B, dtype=torch.bool),
+    }
+
+
+@pytest.mark.parametrize(("height", "width"), FRAME_SIZES)
+def test_paper_resnet_output_shape(height: int, width: int) -> None:
+    torch.manual_seed(0)
+    encoder = PaperResNet(height, width)
+    assert len(encoder.blocks) == 6
+    out = encoder(torch.rand(2, 3, height, width))
+    assert out.shape == (2, 500)
+
+
+@pytest.mark.parametrize(("height", "width"), FRAME_SIZES)
+@pytest.mark.parametrize("kind", ["resnet", "conv"])
+def test_encoder_output_shape(kind: str, height: int, width: int) -> None:
+    torch.manual_seed(0)
+    encoder = make_encoder(NetConfig(encoder=kind, embedding_size=32), height, width)
+    assert isinstance(encoder, PaperResNet if kind == "resnet" else ConvEncoder)
+    assert encoder(torch.rand(3, 3, height, width)).shape == (3, 32)
+
+
+def test_resnet_has_no_batch_norm() -> None:
+    encoder = PaperResNet(36, 48)
+    assert not any(isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for m in encoder.modules())
+
+
+def test_frames_are_scaled_to_unit_interval() -> None:
+    frames = torch.tensor([[[[0, 128, 255]]]], dtype=torch.uint8)  # [1, 1, 1, 3]
+    out = frames_to_float(frames)
+    assert out.shape == (1, 3, 1, 1)
+    torch.testing.assert_close(out.flatten(), torch.tensor([0.0, 128 / 255, 1.0]))
+    with pytest.raises(TypeError):
+        frames_to_float(frames.float())
+
+
+def test_net_config_rejects_unknown_encoder() -> None:
+    with pytest.raises(ValueError, match="encoder"):
+        NetConfig(encoder="mlp")  # type: ignore[arg-type]
+
+
+def test_core_reset_at_episode_start() -> None:
+    """A notdone=0 step gives the state a fresh core gives; a notdone=1 step does not."""
+    torch.manual_seed(0)
+    core = AgentCore(input_size=4, hidden_size=3, num_layers=2)
+    T, B = 4, 2
+    inputs = torch.randn(T, B, 4)
+    start = CoreState(torch.randn(2, B, 3), torch.randn(2, B, 3))  # a non-trivial carried-over state
+    notdone = torch.ones(T, B, dtype=torch.bool)
+    notdone[2, 0] = False  # sequence 0: frame 2 starts a new episode
+    out = core(inputs, notdone, start)
+    fresh = core(inputs[2:], torch.ones(2, B, dtype=torch.bool), core.initial_state(B))
+    for t in (2, 3):
+        torch.testing.assert_close(out.states.h[t, :, 0], fresh.states.h[t - 2, :, 0])
+        torch.testing.assert_close(out.states.c[t, :, 0], fresh.states.c[t - 2, :, 0])
+    no_reset = core(inputs, torch.ones(T, B, dtype=torch.bool), start)
+    assert not torch.allclose(no_reset.states.h[2, :, 0], fresh.states.h[0, :, 0], atol=1e-3)
+    assert not torch.allclose(out.states.h[2, :, 1], fresh.states.h[0, :, 1], atol=1e-3)  # sequence 1 carried on
+    torch.testing.assert_close(out.states.h[:, :, 1], no_reset.states.h[:, :, 1])
+
+
+def test_core_state_protocol_shapes() -> None:
+    torch.manual_seed(0)
+    core = AgentCore(input_size=5, hidden_size=6, num_layers=2)
+    T, B = 3, 2
+    out = core(torch.randn(T, B, 5), torch.ones(T, B, dtype=torch.bool), core.initial_state(B))
+    assert out.outputs.shape == (T, B, 6)
+    assert out.states.h.shape == out.states.c.shape == (T, 2, B, 6)
+    assert out.final_state.h.shape == (2, B, 6)
+    torch.testing.assert_close(out.states.h[:, -1], out.outputs)  # top layer's h is the output
+    torch.testing.assert_close(out.final_state.h, out.states.h[-1])
+    torch.testing.assert_close(out.final_state.c, out.states.c[-1])
+
+
+def test_agent_output_shapes_with_paper_sizes() -> None:
+    torch.manual_seed(0)
+    T, B = 2, 1
+    agent = LSTMAgent(NetConfig(), frame_height=36, frame_width=48)
+    out = agent(**random_inputs(T, B), state=agent.initial_state(B))
+    assert out.logits.shape == (T, B, NUM_ACTIONS)
+    assert out.values.shape == (T, B)
+    assert out.core_outputs.shape == (T, B, 256)
+    assert out.states.h.shape == out.states.c.shape == (T, 2, B, 256)
+    assert out.final_state.h.shape == (2, B, 256)
+    assert out.embeddings.shape == (T, B, 500)
+
+
+def test_agent_reset_ignores_previous_action_and_reward() -> None:
+    """At an episode start the agent acts as a fresh one, whatever state, action and reward preceded it."""
+    torch.manual_seed(0)
+    agent = LSTMAgent(TINY, 36, 48)
+    inputs = random_inputs(3, 2, seed=1)
+    inputs["notdone"][1] = False  # frame 1 starts a new episode in both sequences
+    carried = CoreState(torch.randn(2, 2, 8), torch.randn(2, 2, 8))
+    out = agent(**inputs, state=carried)
+    fresh_inputs = {k: v[1:].clone() for k, v in inputs.items()}
+    fresh_inputs["prev_action"][0] = (fresh_inputs["prev_action"][0] + 1) % NUM_ACTIONS  # ignored at a reset
+    fresh_inputs["prev_reward"][0] += 1.0  # ignored at a reset
+    fresh = agent(**fresh_inputs, state=agent.initial_state(2))
+    torch.testing.assert_close(out.logits[1:], fresh.logits)
+    torch.testing.assert_close(out.states.h[1:], fresh.states.h)
+    torch.testing.assert_close(out.states.c[1:], fresh.states.c)
+
+
+@pytest.mark.parametrize("B", [1, 3])
+def test_split_unroll_equals_full_unroll(B: int) -> None:
+    torch.manual_seed(0)
+    agent = LSTMAgent(TINY, 36, 48)
+    T = 6
+    inputs = random_inputs(T, B, seed=2)
+    inputs["notdone"][4, 0] = False  # one episode boundary inside the second half
+    full = agent(**inputs, state=agent.initial_state(B))
+    first = agent(**{k: v[:3] for k, v in inputs.items()}, state=agent.initial_state(B))
+    second = agent(**{k: v[3:] for k, v in inputs.items()}, state=first.final_state)
+    torch.testing.assert_close(torch.cat([first.logits, second.logits]), full.logits)
+    torch.testing.assert_close(torch.cat([first.values, second.values]), full.values)
+    torch.testing.assert_close(torch.cat([first.states.h, second.states.h]), full.states.h)
+    torch.testing.assert_close(torch.cat([first.states.c, second.states.c]), full.states.c)
+    torch.testing.assert_close(second.final_state.h, full.final_state.h)
+
+
+def test_impala_loss_reaches_every_agent_parameter() -> None:
+    torch.manual_seed(0)
+    agent = LSTMAgent(TINY, 36, 48)
+    T, B = 4, 2
+    inputs = random_inputs(T + 1, B, seed=3)  # T + 1 steps: the last one only bootstraps
+    out = agent(**inputs)
+    loss = losses.impala_loss(
+        learner_logits=out.logits[:-1],
+        learner_values=out.values[:-1],
+        bootstrap_value=out.values[-1],
+        behaviour_logits=torch.randn(T, B, NUM_ACTIONS),
+        actions=inputs["prev_action"][1:],
+        rewards=inputs["prev_reward"][1:],
+        discounts=torch.full((T, B), 0.99),
+    )
+    loss["total_loss"].backward()
+    for name, param in agent.named_parameters():
+        assert param.grad is not None and param.grad.abs().sum() > 0, name
