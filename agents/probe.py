@@ -1,0 +1,159 @@
+"""The question-answering probe (paper, Section 4 "Training the QA-decoder"; Appendix "QA network architecture").
+
+A question is embedded by a word-embedding table and a small LSTM whose hidden
+states are summed over the non-padding tokens.  A decoder LSTM, started from the
+agent's recurrent state ``(h, c)``, is unrolled for a fixed number of steps with
+the question embedding as input at every step; an MLP on its final top-layer
+hidden state gives logits over the whole vocabulary (answers and words alike,
+as in the paper).
+
+The probe reads an agent only through its LSTM state, so any agent that exposes
+``(h, c)`` shaped like ``torch.nn.LSTM``'s state can be probed.  By default the
+state is detached, so the QA loss never reaches the agent (the paper's
+stop-gradient); ``stop_gradient=False`` is the "No SG" oracle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
+
+LSTMState = tuple[Tensor, Tensor]
+
+
+def _vocabulary_size() -> int:
+    return len(vocabulary())
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    """The QA probe; defaults are the paper's table except where it contradicts its text.
+
+    The answer MLP follows the Appendix text, "a two-layer MLP (sizes 256, 256)", rather than
+    the table's "200 units": the text names both layers, the table's 200 looks copied from the
+    policy and value MLP rows above it.
+    """
+
+    vocab_size: int = field(default_factory=_vocabulary_size)
+    """Entries in the shared vocabulary: the word-embedding rows and the answer logits."""
+    pad_id: int = 0
+    """Token id of padding; masked out of the question embedding."""
+    max_question_tokens: int = MAX_QUESTION_TOKENS
+    """Length every tokenised question is padded to (the question LSTM's unroll)."""
+    word_dim: int = 32
+    """Size of a word embedding."""
+    question_hidden: int = 64
+    """Units of the single-layer question LSTM (also the question embedding's size)."""
+    decoder_layers: int = 2
+    """Layers of the decoder LSTM; must equal the probed agent's LSTM layers."""
+    decoder_hidden: int = 256
+    """Units per decoder LSTM layer; must equal the probed agent's LSTM units."""
+    decoding_steps: int = 12
+    """Steps the decoder is unrolled for (the paper's depth ablation varies it, 12 in the main results)."""
+    mlp_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the answer MLP (ReLU), followed by a linear layer to ``vocab_size`` logits."""
+    stop_gradient: bool = True
+    """Detach the agent state so the QA loss cannot train the agent; ``False`` is the No-SG oracle."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "vocab_size",
+            "max_question_tokens",
+            "word_dim",
+            "question_hidden",
+            "decoder_layers",
+            "decoder_hidden",
+            "decoding_steps",
+        ):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ProbeConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.pad_id < self.vocab_size:
+            raise ValueError(f"pad_id {self.pad_id} is outside the vocabulary of {self.vocab_size}")
+        object.__setattr__(self, "mlp_hidden", tuple(self.mlp_hidden))
+
+
+class QuestionEncoder(nn.Module):
+    """Word embeddings, an LSTM over the padded question, hidden states summed over real tokens."""
+
+    def __init__(self, cfg: ProbeConfig) -> None:
+        super().__init__()
+        self.pad_id = cfg.pad_id
+        self.embed = nn.Embedding(cfg.vocab_size, cfg.word_dim, padding_idx=cfg.pad_id)
+        self.lstm = nn.LSTM(cfg.word_dim, cfg.question_hidden)
+
+    def forward(self, questions: Tensor) -> Tensor:
+        """Question ids ``[N, L]`` (padded with ``pad_id`` at the end) -> embedding ``[N, question_hidden]``.
+
+        The LSTM is causal and padding comes last, so masking the summed states makes the
+        embedding independent of how much padding follows the words.
+        """
+        tokens = questions.t()  # [L, N]
+        outputs, _ = self.lstm(self.embed(tokens))  # [L, N, Q]
+        mask = (tokens != self.pad_id).unsqueeze(-1).to(outputs.dtype)  # [L, N, 1]
+        return (outputs * mask).sum(0)
+
+
+class QAProbe(nn.Module):
+    """The QA decoder: ``(agent state, question) -> answer logits``."""
+
+    def __init__(self, cfg: ProbeConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or ProbeConfig()
+        c = self.cfg
+        self.question_encoder = QuestionEncoder(c)
+        self.decoder = nn.LSTM(c.question_hidden, c.decoder_hidden, num_layers=c.decoder_layers)
+        layers: list[nn.Module] = []
+        width = c.decoder_hidden
+        for size in c.mlp_hidden:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        layers.append(nn.Linear(width, c.vocab_size))
+        self.answer_mlp = nn.Sequential(*layers)
+
+    def forward(self, state: LSTMState, questions: Tensor) -> Tensor:
+        """Answer logits for each agent state.
+
+        ``state`` is ``(h, c)``, each ``[layers, B, hidden]`` (one step) or ``[T, layers, B, hidden]``
+        (an unroll, time-major).  ``questions`` are ids ``[B, L]`` (one question per trajectory, asked at
+        every step of an unroll) or ``[T, B, L]``.  Returns logits ``[B, V]`` or ``[T, B, V]``.
+        """
+        h, c = state
+        if self.cfg.stop_gradient:
+            h, c = h.detach(), c.detach()
+        if h.dim() == 3:
+            return self._decode((h, c), self.question_encoder(questions))
+        steps, layers, batch, hidden = h.shape
+        if questions.dim() == 2:
+            q = self.question_encoder(questions).expand(steps, -1, -1)  # [T, B, Q]
+        else:
+            q = self.question_encoder(questions.reshape(steps * batch, -1))  # [T * B, Q]
+        h = h.permute(1, 0, 2, 3).reshape(layers, steps * batch, hidden)
+        c = c.permute(1, 0, 2, 3).reshape(layers, steps * batch, hidden)
+        logits = self._decode((h, c), q.reshape(steps * batch, -1))
+        return logits.view(steps, batch, -1)
+
+    def _decode(self, state: LSTMState, q: Tensor) -> Tensor:
+        h, c = state  # [layers, N, hidden] each; q: [N, Q]
+        expected = (self.cfg.decoder_layers, q.shape[0], self.cfg.decoder_hidden)
+        if tuple(h.shape) != expected or tuple(c.shape) != expected:
+            raise ValueError(
+                f"agent state of shape h {tuple(h.shape)}, c {tuple(c.shape)} does not match the probe's "
+                f"decoder (layers, batch, hidden) = {expected}"
+            )
+        inputs = q.unsqueeze(0).expand(self.cfg.decoding_steps, -1, -1)  # [S, N, Q]
+        outputs, _ = self.decoder(inputs, (h.contiguous(), c.contiguous()))  # [S, N, hidden]
+        return self.answer_mlp(outputs[-1])  # [N, V]
+
+
+def qa_loss(logits: Tensor, answer_ids: Tensor) -> Tensor:
+    """Mean cross-entropy of answer logits ``[..., V]`` against answer ids ``[...]``."""
+    return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), answer_ids.reshape(-1))
+
+
+def qa_accuracy(logits: Tensor, answer_ids: Tensor) -> Tensor:
+    """Fraction of top-1 answers that are correct (a 0-d tensor)."""
+    return (logits.argmax(-1) == answer_ids).float().mean()

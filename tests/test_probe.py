@@ -1,0 +1,161 @@
+"""The QA probe: shapes, stop-gradient, padding invariance, its loss, and that it can read a state."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from agents.probe import ProbeConfig, QAProbe, QuestionEncoder, qa_accuracy, qa_loss
+from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny tensors: one thread avoids OpenMP spinning against whatever else shares the 2 cores."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+LAYERS, HIDDEN = 2, 16
+
+
+def small_config(**overrides) -> ProbeConfig:
+    base = dict(decoder_hidden=HIDDEN, decoding_steps=3, mlp_hidden=(32,), question_hidden=16, word_dim=8)
+    return ProbeConfig(**{**base, **overrides})
+
+
+def random_questions(*lead: int, vocab: int, generator: torch.Generator) -> torch.Tensor:
+    """Ids ``[*lead, 15]``: 1-15 real tokens, then padding."""
+    ids = torch.randint(1, vocab, (*lead, MAX_QUESTION_TOKENS), generator=generator)
+    lengths = torch.randint(1, MAX_QUESTION_TOKENS + 1, lead, generator=generator)
+    return ids * (torch.arange(MAX_QUESTION_TOKENS) < lengths.unsqueeze(-1))
+
+
+def test_default_config_follows_vocabulary_and_paper():
+    cfg = ProbeConfig()
+    assert cfg.vocab_size == len(vocabulary()) and cfg.pad_id == 0 and cfg.max_question_tokens == 15
+    assert (cfg.word_dim, cfg.question_hidden, cfg.decoder_layers, cfg.decoder_hidden) == (32, 64, 2, 256)
+    assert cfg.decoding_steps == 12 and cfg.mlp_hidden == (256, 256) and cfg.stop_gradient
+    question = torch.from_numpy(vocabulary().encode("what is the color of the chair"))
+    h = torch.zeros(2, 1, 256)
+    assert QAProbe(cfg)((h, h), question[None]).shape == (1, cfg.vocab_size)
+
+
+@pytest.mark.parametrize("timed_questions", [False, True])
+def test_shapes_for_a_step_and_an_unroll(timed_questions: bool):
+    cfg = small_config()
+    probe = QAProbe(cfg)
+    g = torch.Generator().manual_seed(0)
+    steps, batch = 5, 3
+    h, c = torch.randn(LAYERS, batch, HIDDEN), torch.randn(LAYERS, batch, HIDDEN)
+    questions = random_questions(batch, vocab=cfg.vocab_size, generator=g)
+    assert probe((h, c), questions).shape == (batch, cfg.vocab_size)
+    ht, ct = torch.randn(steps, LAYERS, batch, HIDDEN), torch.randn(steps, LAYERS, batch, HIDDEN)
+    timed = questions.expand(steps, -1, -1) if timed_questions else questions
+    logits = probe((ht, ct), timed)
+    assert logits.shape == (steps, batch, cfg.vocab_size)
+    # The unroll is the same as probing each step on its own.
+    torch.testing.assert_close(logits[2], probe((ht[2], ct[2]), questions))
+
+
+def test_mismatched_state_is_a_clear_error():
+    probe = QAProbe(small_config())
+    h = torch.zeros(1, 2, HIDDEN)
+    with pytest.raises(ValueError, match="does not match"):
+        probe((h, h), torch.ones(2, MAX_QUESTION_TOKENS, dtype=torch.long))
+
+
+def test_question_embedding_ignores_padding():
+    cfg = small_config()
+    encoder = QuestionEncoder(cfg)
+    words = torch.tensor([[5, 9, 2, 7]])
+    padded = torch.cat([words, torch.zeros(1, MAX_QUESTION_TOKENS - 4, dtype=torch.long)], 1)
+    longer = torch.cat([words, torch.zeros(1, 20, dtype=torch.long)], 1)
+    other = torch.tensor([[3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3, 3]])
+    with torch.no_grad():
+        alone = encoder(words)
+        torch.testing.assert_close(encoder(padded), alone)
+        torch.testing.assert_close(encoder(longer), alone)
+        torch.testing.assert_close(encoder(torch.cat([padded, other]))[:1], alone)
+        assert not torch.allclose(encoder(padded[:, :3]), alone)
+
+
+def test_qa_loss_value_and_gradient():
+    vocab = 7
+    logits = torch.zeros(3, 2, vocab, requires_grad=True)
+    answers = torch.tensor([[1, 2], [3, 4], [5, 6]])
+    loss = qa_loss(logits, answers)
+    assert loss.item() == pytest.approx(math.log(vocab))
+    loss.backward()
+    expected = torch.full((3, 2, vocab), 1 / vocab) - nn.functional.one_hot(answers, vocab)
+    torch.testing.assert_close(logits.grad, expected / 6)
+    sharp = 50 * nn.functional.one_hot(answers, vocab).float()
+    assert qa_loss(sharp, answers).item() < 1e-6 and qa_accuracy(sharp, answers).item() == 1.0
+
+
+def _agent_and_probe_loss(stop_gradient: bool) -> tuple[nn.LSTM, tuple[torch.Tensor, torch.Tensor]]:
+    """A stand-in agent core unrolled over 4 steps, its per-step states probed with the QA loss."""
+    torch.manual_seed(0)
+    agent = nn.LSTM(6, HIDDEN, num_layers=LAYERS)
+    probe = QAProbe(small_config(stop_gradient=stop_gradient))
+    state = (torch.zeros(LAYERS, 3, HIDDEN), torch.zeros(LAYERS, 3, HIDDEN))
+    hs, cs = [], []
+    for x in torch.randn(4, 3, 6):
+        _, state = agent(x[None], state)
+        hs.append(state[0])
+        cs.append(state[1])
+    h, c = torch.stack(hs), torch.stack(cs)  # [T, layers, B, hidden]
+    h.retain_grad()
+    c.retain_grad()
+    questions = torch.randint(1, probe.cfg.vocab_size, (3, MAX_QUESTION_TOKENS))
+    qa_loss(probe((h, c), questions), torch.randint(probe.cfg.vocab_size, (4, 3))).backward()
+    return agent, (h, c)
+
+
+def test_stop_gradient_keeps_the_qa_loss_out_of_the_agent():
+    agent, (h, c) = _agent_and_probe_loss(stop_gradient=True)
+    assert h.grad is None and c.grad is None
+    for name, p in agent.named_parameters():
+        assert p.grad is None or torch.count_nonzero(p.grad) == 0, name
+
+
+def test_no_sg_oracle_trains_the_agent():
+    agent, (h, c) = _agent_and_probe_loss(stop_gradient=False)
+    assert h.grad is not None and torch.count_nonzero(h.grad) > 0 and torch.count_nonzero(c.grad) > 0
+    for name, p in agent.named_parameters():
+        assert p.grad is not None and torch.count_nonzero(p.grad) > 0, name
+
+
+def test_probe_learns_to_read_facts_from_the_state():
+    """Two facts a, b in 0..3 are written into the state; question 5 asks for a, question 6 for b."""
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    cfg = small_config()
+    probe = QAProbe(cfg)
+    codes_a, codes_b = torch.randn(4, HIDDEN, generator=g), torch.randn(4, HIDDEN, generator=g)
+    opt = torch.optim.Adam(probe.parameters(), lr=3e-3)
+
+    def batch(n: int) -> tuple[tuple[torch.Tensor, torch.Tensor], torch.Tensor, torch.Tensor]:
+        a, b = torch.randint(4, (n,), generator=g), torch.randint(4, (n,), generator=g)
+        h = (codes_a[a] + codes_b[b]).expand(LAYERS, -1, -1)  # [layers, n, hidden]
+        asks_a = torch.rand(n, generator=g) < 0.5
+        questions = torch.zeros(n, MAX_QUESTION_TOKENS, dtype=torch.long)
+        questions[:, 0] = torch.where(asks_a, 5, 6)
+        questions[:, 1] = torch.randint(7, 20, (n,), generator=g)  # a distracting word
+        answers = torch.where(asks_a, 10 + a, 20 + b)
+        return (h, torch.zeros_like(h)), questions, answers
+
+    for _ in range(300):
+        state, questions, answers = batch(64)
+        loss = qa_loss(probe(state, questions), answers)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    state, questions, answers = batch(512)
+    with torch.no_grad():
+        assert qa_accuracy(probe(state, questions), answers).item() > 0.95
