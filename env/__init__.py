@@ -13,6 +13,17 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # about 2x faster and leaves the other cores to other envs.
 os.environ.setdefault("LP_NUM_THREADS", "0")
 
+from env.glcheck import GL_BACKENDS, RenderBackendError, backend_error  # noqa: E402
+
+if os.environ["MUJOCO_GL"] not in GL_BACKENDS + ("disable", "cgl", "wgl"):
+    raise RenderBackendError(
+        f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not a MuJoCo rendering backend; use one of {', '.join(GL_BACKENDS)}"
+    )
+try:
+    import mujoco as _mujoco  # noqa: E402,F401  (reads MUJOCO_GL once, here)
+except Exception as _err:  # a broken EGL/OSMesa fails at import
+    raise backend_error(_err) from _err
+
 import gymnasium as _gym  # noqa: E402
 
 from env.actions import ACTIONS  # noqa: E402

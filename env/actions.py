@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class ActionSpec:
@@ -58,10 +60,9 @@ NUM_ACTIONS = len(ACTIONS)
 
 def action_spec(index: int) -> ActionSpec:
     """The spec of an action index; anything but an int in 0..25 raises a ``ValueError``."""
-    try:
-        i = int(index)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be an integer in 0..{NUM_ACTIONS - 1}, got {index!r}") from None
-    if i != index or not 0 <= i < NUM_ACTIONS:
+    is_int = isinstance(index, int | np.integer) and not isinstance(index, bool | np.bool_)
+    if isinstance(index, np.ndarray) and index.shape == () and np.issubdtype(index.dtype, np.integer):
+        index, is_int = int(index), True  # a 0-d integer array, as gymnasium's spaces sample
+    if not is_int or not 0 <= int(index) < NUM_ACTIONS:
         raise ValueError(f"action must be an integer in 0..{NUM_ACTIONS - 1}, got {index!r}")
-    return ACTION_SPECS[i]
+    return ACTION_SPECS[int(index)]

@@ -95,8 +95,9 @@ def bench_parallel(cfg: EnvConfig, seconds: float, processes: int) -> float:
     return total
 
 
-def main(seconds: float = 10.0, processes: int | None = None) -> dict:
-    """Run every measurement and return the figures as one dict."""
+def main(seconds: float = 40.0, processes: int | None = None) -> dict:
+    """Run the four measurements in about ``seconds`` (plus start-up) and return the figures as one dict."""
+    seconds = seconds / 4
     processes = processes or os.cpu_count() or 1
     paper = replace(preset("paper"), max_objects=20, min_objects=20)
     cpu = replace(preset("cpu"), max_objects=20, min_objects=20, room=replace(preset("paper").room))
@@ -137,7 +138,9 @@ def cli() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from-json", type=Path, default=None, help="print the Markdown table of a saved --json run")
-    parser.add_argument("--seconds", type=float, default=10.0, help="time per measurement (there are 4)")
+    parser.add_argument(
+        "--seconds", type=float, default=40.0, help="time budget of the four measurements together (plus start-up)"
+    )
     parser.add_argument("--processes", type=int, default=None, help="processes for the all-cores figure")
     args = parser.parse_args()
     if args.seconds <= 0:

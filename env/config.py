@@ -38,6 +38,8 @@ class RoomConfig:
         for f in ("width", "depth", "wall_height", "wall_thickness", "object_scale"):
             if not getattr(self, f) > 0:
                 raise ValueError(f"RoomConfig.{f} must be > 0, got {getattr(self, f)}")
+        if self.object_gap < 0:
+            raise ValueError(f"RoomConfig.object_gap must be >= 0, got {self.object_gap}")
         if not (0 <= self.cut_width < self.width and 0 <= self.cut_depth < self.depth):
             raise ValueError(
                 f"the L cut ({self.cut_width} x {self.cut_depth}) must be smaller than the room "
@@ -81,6 +83,20 @@ class AgentConfig:
     spin_step: float = 6.0
     """Rotation of a held object per SPIN step, degrees."""
 
+    def __post_init__(self) -> None:
+        for f in ("radius", "eye_height", "move_step", "turn_step", "pitch_step", "reach", "hold_min", "hold_step"):
+            if not getattr(self, f) > 0:
+                raise ValueError(f"AgentConfig.{f} must be > 0, got {getattr(self, f)}")
+        if not 0 < self.fovy < 180:
+            raise ValueError(f"AgentConfig.fovy must be in (0, 180) degrees, got {self.fovy}")
+        if not 0 <= self.pitch_limit < 90 or abs(self.initial_pitch) > self.pitch_limit:
+            raise ValueError(
+                f"need 0 <= pitch_limit < 90 and |initial_pitch| <= pitch_limit, got {self.pitch_limit}, "
+                f"{self.initial_pitch}"
+            )
+        if self.hold_min >= self.reach:
+            raise ValueError(f"AgentConfig.hold_min ({self.hold_min}) must be below reach ({self.reach})")
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -102,12 +118,10 @@ class EnvConfig:
     """Agent steps per episode (900 = 30 s at 30 steps/s with action_repeat 1)."""
     action_repeat: int = 1
     """Simulation steps each agent action is repeated for (the frame is rendered once)."""
-    control_hz: float = 30.0
-    """Simulation steps per second of simulated time."""
     visit_distance: float = 1.0
     """A visit: the object's footprint is within this distance of the agent's body, metres..."""
     visit_fov_fraction: float = 0.8
-    """...its centre is inside this fraction of the horizontal field of view, and nothing blocks the line of sight."""
+    """...its centre is inside this fraction of the field of view (both ways), and nothing blocks the line of sight."""
     track_visibility: bool = False
     """Render a segmentation image every step and report per-object visible pixels (privileged; costs a render)."""
     map_size: int = 256
@@ -118,6 +132,19 @@ class EnvConfig:
     """Scenes drawn before the placement-constraint hook gives up with an error."""
 
     def __post_init__(self) -> None:
+        # Nested configs given as dicts (from JSON or preset(..., room={...})) become dataclasses.
+        for name, cls in (("room", RoomConfig), ("agent", AgentConfig)):
+            value = getattr(self, name)
+            if isinstance(value, dict):
+                object.__setattr__(self, name, _from_dict(cls, value))
+            elif not isinstance(value, cls):
+                raise ValueError(f"EnvConfig.{name} must be a {cls.__name__} or a dict, got {type(value).__name__}")
+        if not 0 < self.visit_fov_fraction <= 1:
+            raise ValueError(f"visit_fov_fraction must be in (0, 1], got {self.visit_fov_fraction}")
+        if self.visit_distance < 0:
+            raise ValueError(f"visit_distance must be >= 0, got {self.visit_distance}")
+        if not 16 <= self.map_size <= 2048:
+            raise ValueError(f"map_size must be in 16..2048 pixels, got {self.map_size}")
         if self.width < 8 or self.height < 8:
             raise ValueError(f"frame size {self.width}x{self.height} is too small (at least 8x8)")
         if self.width > 2048 or self.height > 2048:

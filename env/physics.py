@@ -49,6 +49,27 @@ def rot_x(deg: float) -> np.ndarray:
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
+def _visit_targets(parts: list, scale: float, centre: np.ndarray, most: int = 12) -> np.ndarray:
+    """Points of an object (its frame) for line-of-sight rays: the box centre, part centres, mesh face centres.
+
+    Hollow shapes (a stool, a table) have nothing at their box centre, so a ray aimed there alone
+    would miss them; any ray that hits the object counts.
+    """
+    points = [centre]
+    for part in parts:
+        if part.kind == "mesh" and part.faces:
+            v = np.asarray(part.vertices) * scale
+            faces = np.asarray(part.faces)
+            local = v[faces].mean(axis=1)  # face centroids, part frame
+            points.extend(local @ quat_to_mat(np.asarray(part.quat)).T + np.asarray(part.pos) * scale)
+        else:
+            points.append(np.asarray(part.pos) * scale)
+    pts = np.asarray(points)
+    if len(pts) > most:  # the centre, then an even spread over the rest
+        pts = np.concatenate([pts[:1], pts[1:][np.linspace(0, len(pts) - 2, most - 1).round().astype(int)]])
+    return pts
+
+
 def mat_to_quat(mat: np.ndarray) -> np.ndarray:
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(mat).ravel())
@@ -111,6 +132,8 @@ class RoomPhysics:
         self.obj_pos = np.zeros((n, 3))
         self.obj_rot = np.zeros((n, 3, 3))
         self.obj_centre_local = np.zeros((n, 3))
+        self.obj_bound_radius = np.zeros(n)
+        self.obj_targets_local: list[np.ndarray] = []  # points on each object that a visit ray may aim at
         self.obj_corners_local: list[np.ndarray] = []  # per object: every part's box corners (K, 3)
         self.fp_centre = np.zeros((n, 2))
         self.fp_radius = np.zeros(n)
@@ -150,7 +173,12 @@ class RoomPhysics:
                 mquat = np.empty(4)
                 mujoco.mju_mulQuat(mquat, quat, m.mesh_quat[mesh])
                 quat = mquat
-                half = np.abs(np.asarray(part.vertices)).max(axis=0) * scale + np.linalg.norm(m.mesh_pos[mesh])
+                # Bounds in the mesh's own (re-centred, possibly rotated) frame, where MuJoCo's ray test reads them.
+                adr, count = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+                verts = m.mesh_vert[adr : adr + count]
+                lo, hi = verts.min(axis=0), verts.max(axis=0)
+                aabb = np.concatenate([(lo + hi) / 2, (hi - lo) / 2])
+                rbound = float(np.linalg.norm(verts, axis=1).max())
                 m.geom_size[geom] = 1.0
             else:
                 m.geom_dataid[geom] = -1
@@ -158,14 +186,17 @@ class RoomPhysics:
                 size[: len(part.size)] = np.asarray(part.size) * scale
                 m.geom_size[geom] = size
                 half = part.local_half_extents() * scale
+                aabb, rbound = np.concatenate([np.zeros(3), half]), float(np.linalg.norm(half))
             m.geom_pos[geom] = pos
             m.geom_quat[geom] = quat
-            m.geom_aabb[geom] = (0.0, 0.0, 0.0, *half)
-            m.geom_rbound[geom] = float(np.linalg.norm(half))
+            m.geom_aabb[geom] = aabb
+            m.geom_rbound[geom] = rbound
             corners.append(part.corners() * scale)
         pts = np.concatenate(corners)
         self.obj_corners_local.append(pts)
         self.obj_centre_local[i] = (pts.min(axis=0) + pts.max(axis=0)) / 2
+        self.obj_bound_radius[i] = float(np.linalg.norm(pts - self.obj_centre_local[i], axis=1).max())
+        self.obj_targets_local.append(_visit_targets(parts, scale, self.obj_centre_local[i]))
         self.obj_rot[i] = rot_z(obj.yaw)
         self.obj_pos[i] = (obj.position[0], obj.position[1], 0.0)
         self._update_footprint(i)
@@ -192,6 +223,10 @@ class RoomPhysics:
     def camera_pos(self) -> np.ndarray:
         return np.array([self.position[0], self.position[1], self.cfg.agent.eye_height])
 
+    def visit_targets(self, i: int) -> np.ndarray:
+        """World points of object ``i`` that a line-of-sight ray may aim at (k, 3)."""
+        return self.obj_targets_local[i] @ self.obj_rot[i].T + self.obj_pos[i]
+
     def object_centres(self) -> np.ndarray:
         """World centres of the objects' bounding boxes (n, 3)."""
         return self.obj_pos + np.einsum("nij,nj->ni", self.obj_rot, self.obj_centre_local)
@@ -217,38 +252,45 @@ class RoomPhysics:
         return int(self.geom_slot[geom[0]]), float(dist)
 
     # ----------------------------------------------------------------- collisions
-    def penetration(self, position: np.ndarray, held: Held | None) -> float:
-        """How deep the agent (and a held object) at ``position`` cut into walls or objects; <= 0 is free."""
+    def depths(self, position: np.ndarray, held: Held | None) -> np.ndarray:
+        """How deep the agent's body at ``position`` cuts into the walls (entry 0) and each object; <= 0 is free."""
         room, r = self.cfg.room, self.cfg.agent.radius
         x, y = position
-        depth = max(r - x, r - y, x + r - room.width, y + r - room.depth, r - float(distance_to_cut(room, position)))
-        others = np.ones(len(self.objects), bool)
-        if held is not None:
-            others[held.slot] = False
-        if others.any():
-            gaps = np.hypot(*(self.fp_centre[others] - position).T) - self.fp_radius[others] - r
-            depth = max(depth, float(-gaps.min()))
-        return depth
+        out = np.full(1 + len(self.objects), -np.inf)
+        out[0] = max(r - x, r - y, x + r - room.width, y + r - room.depth, r - float(distance_to_cut(room, position)))
+        if self.objects:
+            out[1:] = r + self.fp_radius - np.hypot(*(self.fp_centre - position).T)
+            if held is not None:
+                out[1 + held.slot] = -np.inf  # a carried object moves with the body
+        return out
 
     def _held_pose(self, held: Held, position: np.ndarray, body_rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cam = np.array([position[0], position[1], self.cfg.agent.eye_height])
         return cam + body_rot @ held.pos, body_rot @ held.rot
 
     def _held_fits(self, held: Held, position: np.ndarray, body_rot: np.ndarray) -> bool:
-        """A held object must stay above the floor and inside the walls."""
+        """A held object stays above the floor, inside the walls, clear of the other objects and of the body."""
+        i = held.slot
         pos, rot = self._held_pose(held, position, body_rot)
-        world = self.obj_corners_local[held.slot] @ rot.T + pos
+        world = self.obj_corners_local[i] @ rot.T + pos
         if world[:, 2].min() < -1e-6:
             return False
-        centre = (pos + rot @ self.obj_centre_local[held.slot])[:2]
+        centre = (pos + rot @ self.obj_centre_local[i])[:2]
         radius = float(np.hypot(*(world[:, :2] - centre).T).max())
-        return bool(circle_fits(self.cfg.room, centre, radius))
+        if not circle_fits(self.cfg.room, centre, radius):
+            return False
+        if np.hypot(*(centre - position)) < radius + self.cfg.agent.radius - 1e-9:
+            return False
+        others = np.arange(len(self.objects)) != i
+        gaps = np.hypot(*(self.fp_centre[others] - centre).T) - self.fp_radius[others] - radius
+        return bool((gaps >= -1e-9).all())
 
     def _accept(self, position: np.ndarray, body_rot: np.ndarray) -> bool:
+        """A move may not cut deeper into any one obstacle (so it can always back out of an overlap)."""
         if self.held is not None and not self._held_fits(self.held, position, body_rot):
             return False
-        before = self.penetration(self.position, self.held)
-        return self.penetration(position, self.held) <= max(0.0, before) + 1e-9
+        before = np.maximum(self.depths(self.position, self.held), 0.0)
+        return bool((self.depths(position, self.held) <= before + 1e-9).all())
 
     # ----------------------------------------------------------------- actions
     def apply(self, spec: ActionSpec) -> None:
@@ -301,8 +343,11 @@ class RoomPhysics:
             axis, sign = spec.spin
             rot = (rot_z, rot_y, rot_x)[axis](sign * a.spin_step) @ rot
         if spec.push:
+            # Between hold_min from the object's surface (the camera never enters it) and reach
+            # (or where it already is, if grabbed at the edge of reach).
             dist = float(np.linalg.norm(centre))
-            new = float(np.clip(dist + spec.push * a.hold_step, a.hold_min, a.reach))
+            near = a.hold_min + self.obj_bound_radius[held.slot]
+            new = float(np.clip(dist + spec.push * a.hold_step, min(near, dist), max(a.reach, dist)))
             centre = centre * (new / max(dist, 1e-9))
         candidate = Held(held.slot, rot, centre - rot @ local_c)
         if self._held_fits(candidate, self.position, self.body_rot):

@@ -9,48 +9,16 @@ copies flags and re-binds the context on every frame, which costs a third of a
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import threading
 
 import mujoco
 import numpy as np
 
+from env.glcheck import RenderBackendError, backend_error
 from env.room import GROUP_CEILING, GROUP_HIDDEN, GROUP_OBJECT, GROUP_ROOM
 
-GL_BACKENDS = ("egl", "osmesa", "glfw")
-
-
-class RenderBackendError(RuntimeError):
-    """No OpenGL backend could start; the message says which were tried and what to install."""
-
-
-def _probe_backend(backend: str) -> bool:
-    code = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free()"
-    env = dict(os.environ, MUJOCO_GL=backend)
-    try:
-        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=60)
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return run.returncode == 0
-
-
-def backend_error(cause: BaseException) -> RenderBackendError:
-    """A :class:`RenderBackendError` that names the tried and the working ``MUJOCO_GL`` values."""
-    current = os.environ.get("MUJOCO_GL", "(unset)")
-    working = [b for b in GL_BACKENDS if b != current and _probe_backend(b)]
-    hint = (
-        f"these work here: {', '.join(working)} -- set MUJOCO_GL to one of them"
-        if working
-        else "none of " + ", ".join(GL_BACKENDS) + " works: install EGL/Mesa (Debian: "
-        "apt-get install libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa (libosmesa6) "
-        "and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
-    )
-    return RenderBackendError(
-        f"could not start OpenGL with MUJOCO_GL={current} ({cause}); {hint}. MuJoCo reads MUJOCO_GL when it "
-        "is first imported: import env before mujoco, or set MUJOCO_GL before Python starts"
-    )
+# The renderer whose GL context is current in each thread: several envs may share a thread.
+_current = threading.local()
 
 
 class RoomRenderer:
@@ -64,7 +32,7 @@ class RoomRenderer:
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_50)
         except Exception as err:  # mujoco raises several types depending on the backend
             raise backend_error(err) from err
-        self._thread = threading.get_ident()
+        _current.renderer = self
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE"):
@@ -75,6 +43,11 @@ class RoomRenderer:
         self._buffers: dict[tuple[int, int], np.ndarray] = {}
         self._closed = False
 
+    def _make_current(self) -> None:
+        if getattr(_current, "renderer", None) is not self:
+            self._gl.make_current()
+            _current.renderer = self
+
     def _groups(self, *groups: int) -> None:
         self._option.geomgroup[:] = 0
         for g in groups:
@@ -83,9 +56,7 @@ class RoomRenderer:
     def _draw(self, data: mujoco.MjData, camera: int, width: int, height: int) -> np.ndarray:
         if self._closed:
             raise RuntimeError("render called after close()")
-        if threading.get_ident() != self._thread:
-            self._gl.make_current()
-            self._thread = threading.get_ident()
+        self._make_current()
         self._cam.fixedcamid = camera
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         rect = mujoco.MjrRect(0, 0, width, height)
@@ -130,8 +101,13 @@ class RoomRenderer:
         if self._closed:
             return
         self._closed = True
-        self._ctx.free()
-        self._gl.free()
+        try:
+            self._make_current()  # free this context's resources, not whichever is current
+            self._ctx.free()
+            self._gl.free()
+        finally:
+            if getattr(_current, "renderer", None) is self:
+                _current.renderer = None
 
     def __del__(self) -> None:
         try:

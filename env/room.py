@@ -120,6 +120,9 @@ def build_xml(cfg: EnvConfig) -> str:
     scene = "\n".join(_floor_and_walls(cfg) + slots)
     return f"""<mujoco model="probing_room">
   <compiler angle="degree"/>
+  <!-- znear/zfar are multiples of the model's extent; the hidden slots parked outside the room
+       would inflate it to tens of metres and clip everything near the camera. -->
+  <statistic extent="1" center="{r.width / 2:.4g} {r.depth / 2:.4g} 1"/>
   <visual>
     <global offwidth="{side}" offheight="{side}" fovy="{a.fovy}"/>
     {quality}

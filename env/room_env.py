@@ -18,7 +18,7 @@ from env.config import EnvConfig
 from env.mapview import draw_map
 from env.physics import RoomPhysics
 from env.render import RoomRenderer
-from env.scene import Scene, check_capacity, place_objects, sample_scene
+from env.scene import ObjectSpec, Scene, check_capacity, place_objects, sample_scene
 from env.task import ExplorationTask
 
 
@@ -58,12 +58,23 @@ class RoomEnv(gym.Env):
         unknown = set(options) - {"constraint", "num_objects", "objects", "scene"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: constraint, num_objects, objects, scene")
+        constraint, num = options.get("constraint"), options.get("num_objects")
+        if constraint is not None and not callable(constraint):
+            raise ValueError(f"reset option 'constraint' must be a callable on the list of objects, got {constraint!r}")
+        if num is not None and (not isinstance(num, int | np.integer) or isinstance(num, bool)):
+            raise ValueError(f"reset option 'num_objects' must be an integer, got {num!r}")
         if "scene" in options:
             scene = options["scene"]
+            if not isinstance(scene, Scene):
+                raise ValueError(f"reset option 'scene' must be an env.scene.Scene, got {type(scene).__name__}")
         elif "objects" in options:
-            scene = place_objects(self.np_random, self.cfg, options["objects"])
+            objects = list(options["objects"])
+            bad = [o for o in objects if not isinstance(o, ObjectSpec)]
+            if bad:
+                raise ValueError(f"reset option 'objects' must hold env.scene.ObjectSpec, got {bad[0]!r}")
+            scene = place_objects(self.np_random, self.cfg, objects)
         else:
-            scene = sample_scene(self.np_random, self.cfg, options.get("constraint"), options.get("num_objects"))
+            scene = sample_scene(self.np_random, self.cfg, constraint, None if num is None else int(num))
         self.scene = scene
         self.physics.set_scene(scene)
         self.task.reset(self.physics)

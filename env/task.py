@@ -11,8 +11,9 @@ The visit condition:
   ``EnvConfig.visit_distance`` metres,
 * the object's centre lies inside ``visit_fov_fraction`` of the camera's horizontal
   and vertical field of view, and
-* a ray from the camera to that centre hits the object first (no wall or other
-  object in between).
+* a ray from the camera to the object hits it first (no wall or other object in
+  between): rays aim at the object's centre and at up to 11 points on its parts
+  (mesh face centres), so that hollow shapes -- a stool, a table -- count too.
 """
 
 from __future__ import annotations
@@ -47,8 +48,7 @@ def visit_condition(physics: RoomPhysics) -> np.ndarray:
             continue
         if abs(math.atan2(local[1], local[0])) > half_h or abs(math.atan2(local[2], local[0])) > half_v:
             continue
-        slot, _ = physics.ray(cam, centres[i] - cam)
-        out[i] = slot == i
+        out[i] = any(physics.ray(cam, target - cam)[0] == i for target in physics.visit_targets(i))
     return out
 
 

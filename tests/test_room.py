@@ -84,14 +84,12 @@ def test_same_seed_same_room_and_frames(make_env):
 def test_episode_length_and_action_repeat(make_env):
     e = make_env(preset("cpu", episode_steps=7, action_repeat=3))
     e.reset(seed=0)
-    start = e.physics.position.copy()
     teleport(e, (1.0, 1.0), 0.0)
     for i in range(7):
         _, _, _, trunc, _ = e.step(ACTIONS.index("LOOK_LEFT"))
         assert trunc == (i == 6)
     expected = (7 * 3 * e.cfg.agent.turn_step + 180) % 360 - 180
     assert e.physics.yaw == pytest.approx(expected)
-    assert start.shape == (2,)
 
 
 @pytest.mark.parametrize("yaw", [0.0, 90.0, 180.0, -90.0, 45.0])
@@ -160,6 +158,15 @@ def test_bad_configurations_raise_clear_errors(make_env):
         RoomConfig(width=4, depth=4, cut_width=5)
     with pytest.raises(ValueError, match="unknown preset"):
         preset("gpu")
+    with pytest.raises(ValueError, match="radius must be > 0"):
+        preset("cpu", agent={"radius": -0.2})
+    with pytest.raises(ValueError, match="hold_min"):
+        preset("cpu", agent={"hold_min": 2.0})
+    with pytest.raises(ValueError, match="visit_fov_fraction"):
+        preset("cpu", visit_fov_fraction=-1)
+    with pytest.raises(ValueError, match="map_size"):
+        preset("cpu", map_size=0)
+    assert preset("cpu", room={"width": 6.0}).room.width == 6.0
     with pytest.raises(ValueError, match="unknown EnvConfig fields"):
         EnvConfig.from_dict({"widht": 96})
     e = make_env()
@@ -167,7 +174,7 @@ def test_bad_configurations_raise_clear_errors(make_env):
         with pytest.raises(ValueError, match="unknown (shape|color)"):
             set_scene(e, [obj("chair", "red", (2, 1), env=e).__class__(bad[0], bad[1], "medium", (2, 1), 0, 0.3)])
     e.reset(seed=0)
-    for bad in (26, -1, 2.5, "forward", None):
+    for bad in (26, -1, 2.5, 3.0, True, "forward", None):
         with pytest.raises(ValueError, match="action must be an integer"):
             e.step(bad)
 
@@ -213,3 +220,32 @@ def test_demo_writes_its_files(tmp_path):
     summary = main(tmp_path, seed=1, steps=20, preset_name="cpu")
     assert summary["steps"] == 20
     assert (tmp_path / "ego.gif").stat().st_size > 0 and (tmp_path / "map.png").stat().st_size > 0
+
+
+def test_nothing_near_the_camera_is_clipped(make_env):
+    e = make_env(preset("paper"))  # 20 slots: the model's extent must not push the near plane out
+    set_scene(e, [obj("chair", "red", (2.0, 1.2), env=e)], agent_xy=(1.0, 3.0))
+    teleport(e, (1.0, e.cfg.agent.radius + 0.1), -90.0, 0.0)  # a wall 0.3 m ahead
+    frame = e.renderer.rgb(e.physics.data, e.physics.ego_camera, e.cfg.width, e.cfg.height)
+    assert (frame.sum(axis=-1) > 0).all()  # the wall fills the frame: no blank pixels
+    from tests.helpers import face
+
+    face(e, 0, 0.5)
+    assert e.physics.visible_pixels(e.segmentation())[0] > 200
+
+
+def test_two_rooms_in_one_thread_render_independently(make_env):
+    a = make_env(preset("paper"))
+    b = make_env(preset("cpu"))
+    c = make_env(preset("cpu", width=64, height=48))
+    fresh = make_env(preset("paper"))
+    oa, _ = a.reset(seed=5)
+    b.reset(seed=5)
+    ofresh, _ = fresh.reset(seed=5)
+    np.testing.assert_array_equal(oa["rgb"], ofresh["rgb"])
+    c.close()
+    for act in (1, 5, 1, 7):
+        oa, *_ = a.step(act)
+        b.step(act)
+        ofresh, *_ = fresh.step(act)
+        np.testing.assert_array_equal(oa["rgb"], ofresh["rgb"])

@@ -20,7 +20,7 @@ from env.scene import circle_fits, sample_scene
 def spec_env():
     from env.room_env import RoomEnv
 
-    e = RoomEnv(replace(preset("paper"), max_objects=1, min_objects=1, track_visibility=True))
+    e = RoomEnv(replace(preset("paper"), track_visibility=True))  # the shipped 20-slot model
     yield e
     e.close()
 
@@ -47,14 +47,13 @@ def test_colours_are_distinguishable_under_the_room_lighting(spec_env):
     means = {c: _mean_colour(spec_env, c) for c in COLORS}
     room = render_shape(spec_env, "cube block", "red")
     seg = spec_env.segmentation()
-    background = room[seg < 0].astype(float).mean(axis=0) if (seg < 0).any() else None
-    walls = room[spec_env.physics.geom_slot[np.clip(seg, 0, None)] < 0].astype(float).mean(axis=0)
+    assert (seg >= 0).all()  # every pixel shows a geom: floor, walls, ceiling or the object
+    walls = room[spec_env.physics.geom_slot[seg] < 0].astype(float).mean(axis=0)
     for a, b in itertools.combinations(COLORS, 2):
         d = np.linalg.norm(means[a] - means[b])
         assert d > 40, f"{a} and {b} render too alike: {means[a].round()} vs {means[b].round()}"
     for c in COLORS:  # and no object colour looks like the walls and floor
         assert np.linalg.norm(means[c] - walls) > 40, c
-    assert background is None or background.shape == (3,)
 
 
 def _reachable_cells(cfg, scene, step: float = 0.05):

@@ -8,6 +8,7 @@ import pytest
 from env.actions import ACTIONS
 from env.config import preset
 from env.render import backend_error
+from env.scene import circle_fits
 from env.task import visit_condition
 from tests.helpers import face, obj, set_scene, teleport
 
@@ -44,8 +45,11 @@ def test_visit_pays_once_then_refreshes_after_all_objects(make_env):
 
 def test_no_visit_when_far_or_not_in_view(make_env):
     e = two_objects(make_env)
-    face(e, 0, e.cfg.visit_distance + 1.0 + e.physics.fp_radius[0])
+    # Beyond visit distance, in plain view (from inside the room, looking along +y at the cube).
+    face(e, 0, e.cfg.visit_distance + 0.4 + e.physics.fp_radius[0] + e.cfg.agent.radius, from_angle=90.0)
+    assert circle_fits(e.cfg.room, e.physics.position, e.cfg.agent.radius)
     assert not visit_condition(e.physics)[0]
+    assert e.physics.ray(e.physics.camera_pos, e.physics.object_centres()[0] - e.physics.camera_pos)[0] == 0
     face(e, 0, 1.0)
     assert visit_condition(e.physics)[0]
     e.physics.yaw += 120.0  # turn away
@@ -125,8 +129,6 @@ def test_segmentation_counts_visible_pixels(make_env):
     px = info["visible_pixels"]
     assert px.shape == (e.cfg.max_objects,)
     assert px[0] > 50 and px[1] == 0 and px[2:].sum() == 0
-    rgb = e.render()
-    assert rgb is None  # no render_mode asked for
 
 
 def test_backend_error_names_what_was_tried(monkeypatch):
@@ -135,3 +137,44 @@ def test_backend_error_names_what_was_tried(monkeypatch):
     msg = str(err)
     assert "MUJOCO_GL=nonsense" in msg and "boom" in msg
     assert "egl" in msg and ("work here" in msg or "install" in msg)
+
+
+@pytest.mark.parametrize("size", ["small", "large"])
+def test_every_shape_can_be_visited_from_every_side(make_env, size):
+    import env
+
+    e = make_env(preset("paper"))
+    for shape in env.SHAPES:
+        set_scene(e, [obj(shape, "red", (4.5, 2.2), size=size, env=e, yaw=17.0)], agent_xy=(1.0, 1.0))
+        for k in range(8):
+            face(e, 0, e.physics.fp_radius[0] + e.cfg.agent.radius + 0.4, from_angle=k * 45.0)
+            assert visit_condition(e.physics)[0], f"a {size} {shape} is not visited from {k * 45} degrees"
+
+
+def test_a_held_object_cannot_be_carried_into_another(make_env):
+    e = make_env(preset("cpu"))
+    set_scene(e, [obj("cube block", "red", (2.0, 1.2), env=e), obj("chair", "blue", (3.6, 1.2), env=e)], (1.0, 3.0))
+    face(e, 0, 0.9)
+    e.step(GRAB)
+    for _ in range(40):
+        e.step(ACTIONS.index("GRAB+MOVE_FORWARD"))
+    p = e.physics
+    gap = np.hypot(*(p.fp_centre[0] - p.fp_centre[1])) - p.fp_radius[0] - p.fp_radius[1]
+    assert gap >= -1e-9
+    e.step(NOOP)
+    gap = np.hypot(*(p.fp_centre[0] - p.fp_centre[1])) - p.fp_radius[0] - p.fp_radius[1]
+    assert gap >= -1e-9  # and it is dropped clear of it too
+
+
+def test_pulling_close_never_puts_the_camera_inside_the_object(make_env):
+    e = make_env(preset("cpu"))
+    set_scene(e, [obj("cuboid block", "red", (2.5, 1.2), env=e, size="large")], agent_xy=(1.0, 3.0))
+    face(e, 0, 1.2)
+    e.step(GRAB)
+    for _ in range(60):
+        e.step(ACTIONS.index("GRAB+PULL_OBJECT_CLOSE"))
+    p = e.physics
+    dist = np.linalg.norm(p.object_centres()[0] - p.camera_pos)
+    assert dist >= p.obj_bound_radius[0] + e.cfg.agent.hold_min - 1e-6
+    _, _, _, _, info = e.step(ACTIONS.index("GRAB"))
+    assert (e.render() is None) and info["held"] == 0

@@ -1,0 +1,325 @@
+"""IMPALA training: the learner step, actors and their rollout layout, checkpoints, resume, the entry point."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import safetensors.torch
+import torch
+from torch import nn
+
+from agents.actors import ActorError, ActorSetup, Batch, ProcessActorPool, RolloutSpec
+from agents.checkpoint import (
+    MODEL_FILE,
+    STATE_FILE,
+    CheckpointError,
+    TrainingCounters,
+    list_checkpoints,
+    load_checkpoint,
+    restore,
+    save_checkpoint,
+)
+from agents.config import ActorConfig, ImpalaConfig, TrainConfig, preset
+from agents.learner import ZeroFramesAgent, learn_step, make_agent, make_optimizer
+from agents.nets import AgentOutput, CoreState, LSTMAgent, NetConfig
+from agents.train import build_run, main
+from env.actions import NUM_ACTIONS
+from env.config import preset as env_preset
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_NET = NetConfig(
+    encoder="conv", embedding_size=16, lstm_size=8, lstm_layers=2, head_size=8, conv_channels=(4, 8, 8)
+)
+T, B = 10, 2
+UPDATES = 4
+
+
+def tiny_config(out: Path, agent: str = "lstm", updates: int = UPDATES) -> TrainConfig:
+    """The cpu preset cut down: 1 actor with 2 envs, unrolls of 10, batches of 2."""
+    return preset(
+        "cpu",
+        agent=agent,
+        out_dir=str(out),
+        impala=replace(preset("cpu").impala, unroll_length=T, batch_size=B),
+        actor=ActorConfig(num_actors=1, envs_per_actor=2, num_buffers=8, batch_timeout_seconds=60),
+        total_frames=updates * T * B,
+    )
+
+
+def random_batch(height: int = 36, width: int = 48, seed: int = 0, net: NetConfig = TINY_NET) -> Batch:
+    gen = torch.Generator().manual_seed(seed)
+    notdone = torch.ones(T + 1, B, dtype=torch.bool)
+    notdone[4, 0] = False  # an episode boundary inside the unroll
+    return Batch(
+        rgb=torch.randint(0, 256, (T + 1, B, height, width, 3), generator=gen, dtype=torch.uint8),
+        question=torch.zeros(T + 1, B, 15, dtype=torch.int64),
+        answer_id=torch.zeros(T + 1, B, dtype=torch.int64),
+        notdone=notdone,
+        prev_action=torch.randint(0, NUM_ACTIONS, (T + 1, B), generator=gen),
+        prev_reward=(torch.rand(T + 1, B, generator=gen) < 0.3).float(),
+        action=torch.randint(0, NUM_ACTIONS, (T + 1, B), generator=gen),
+        behaviour_logits=torch.randn(T + 1, B, NUM_ACTIONS, generator=gen),
+        initial_state=CoreState(
+            torch.randn(net.lstm_layers, B, net.lstm_size, generator=gen),
+            torch.randn(net.lstm_layers, B, net.lstm_size, generator=gen),
+        ),
+    )
+
+
+def metrics_lines(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+# ----------------------------------------------------------------------------- config
+def test_presets_round_trip_through_json() -> None:
+    for name in ("cpu", "paper"):
+        cfg = preset(name)
+        assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(ValueError, match="num_buffers"):
+        replace(preset("cpu"), actor=ActorConfig(num_actors=1, envs_per_actor=16, num_buffers=20))
+
+
+# ----------------------------------------------------------------------------- learner
+class ScaleLoss(nn.Module):
+    """A stand-in auxiliary loss with its own parameter: (w * sum of core outputs)^2."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.w = nn.Parameter(torch.tensor(1.0))
+
+    def forward(self, batch: Batch, output: AgentOutput) -> dict[str, torch.Tensor]:
+        return {"scale": (self.w * output.core_outputs.mean()) ** 2 + self.w**2}
+
+
+def test_learn_step_reduces_the_loss_on_a_fixed_batch() -> None:
+    torch.manual_seed(0)
+    model = LSTMAgent(TINY_NET, 36, 48)
+    aux = ScaleLoss()
+    # discount 0: the value targets are the rewards themselves, a fixed regression target
+    cfg = ImpalaConfig(unroll_length=T, batch_size=B, learning_rate=3e-3, discount=0.0)
+    optimizer = make_optimizer(model, [aux], cfg)
+    batch = random_batch()
+    history = [learn_step(model, [aux], optimizer, batch, cfg) for _ in range(40)]
+    first, last = history[0], history[-1]
+    assert last["baseline_loss"] < 0.5 * first["baseline_loss"]
+    assert last["aux/scale"] < first["aux/scale"]
+    assert aux.w.item() < 1.0  # the auxiliary loss's own parameter is optimised
+    expected = first["pg_loss"] + cfg.baseline_cost * first["baseline_loss"] + cfg.entropy_cost * first["entropy_loss"]
+    assert first["total_loss"] == pytest.approx(expected + first["aux/scale"], rel=1e-5)
+    assert first["episode_starts"] == 1.0
+
+
+def test_question_only_agent_ignores_the_frames() -> None:
+    torch.manual_seed(0)
+    model = make_agent("question_only", TINY_NET, 36, 48)
+    assert isinstance(model, ZeroFramesAgent)
+    a, b = random_batch(seed=1), random_batch(seed=2)
+    out_a = model(a.rgb, a.prev_action, a.prev_reward, a.notdone, a.initial_state)
+    out_b = model(b.rgb, a.prev_action, a.prev_reward, a.notdone, a.initial_state)
+    assert torch.equal(out_a.logits, out_b.logits)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def _trained(seed: int, steps: int) -> tuple[LSTMAgent, torch.optim.Optimizer, ImpalaConfig]:
+    torch.manual_seed(seed)
+    model = LSTMAgent(TINY_NET, 36, 48)
+    cfg = ImpalaConfig(unroll_length=T, batch_size=B, learning_rate=1e-3)
+    optimizer = make_optimizer(model, [], cfg)
+    for _ in range(steps):
+        learn_step(model, [], optimizer, random_batch(), cfg)
+    return model, optimizer, cfg
+
+
+def test_checkpoint_restores_training_state_bit_exactly(tmp_path: Path) -> None:
+    model, optimizer, cfg = _trained(seed=0, steps=2)
+    counters = TrainingCounters(frames=40, updates=2, episodes=3, elapsed_seconds=1.5)
+    folder = save_checkpoint(tmp_path, preset("cpu"), {"env": "cpu"}, model, optimizer, [], counters)
+    learn_step(model, [], optimizer, random_batch(seed=5), cfg)  # the run that was never interrupted
+
+    fresh, fresh_optimizer, _ = _trained(seed=1, steps=0)  # another process: other weights, no Adam state
+    checkpoint = load_checkpoint(folder / MODEL_FILE)
+    restore(checkpoint, fresh, fresh_optimizer, [])
+    assert checkpoint.counters == counters
+    assert checkpoint.config == preset("cpu")
+    learn_step(fresh, [], fresh_optimizer, random_batch(seed=5), cfg)
+    for (name, a), (_, b) in zip(model.state_dict().items(), fresh.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+
+
+def test_checkpoint_keeps_the_latest_two(tmp_path: Path) -> None:
+    model, optimizer, _ = _trained(seed=0, steps=0)
+    for updates in (1, 2, 3, 3):
+        save_checkpoint(tmp_path, preset("cpu"), {}, model, optimizer, [], TrainingCounters(updates=updates))
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["00000002", "00000003"]
+    assert not [p for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.parametrize(
+    ("damage", "file", "message"),
+    [
+        (lambda p: p.write_bytes(p.read_bytes()[:-100]), MODEL_FILE, "truncated"),
+        (lambda p: p.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json at all"), STATE_FILE, "safetensors"),
+        (lambda p: p.write_text('{"train": {"agent": "lstm", "wings": 2}, "env": {}}'), "config.json", "wings"),
+        (lambda p: p.write_text('{"frames": 1, "upd'), "trainer.json", "not valid JSON"),
+        (lambda p: p.unlink(), STATE_FILE, "missing"),
+    ],
+)
+def test_damaged_checkpoint_gives_a_clear_error(tmp_path: Path, damage, file: str, message: str) -> None:
+    model, optimizer, _ = _trained(seed=0, steps=1)
+    folder = save_checkpoint(tmp_path, preset("cpu"), {}, model, optimizer, [], TrainingCounters(updates=1))
+    damage(folder / file)
+    with pytest.raises(CheckpointError, match=message) as info:
+        load_checkpoint(folder)
+    assert file in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_checkpoint_of_another_model_gives_a_clear_error(tmp_path: Path) -> None:
+    model, optimizer, _ = _trained(seed=0, steps=1)
+    folder = save_checkpoint(tmp_path, preset("cpu"), {}, model, optimizer, [], TrainingCounters(updates=1))
+    other = LSTMAgent(replace(TINY_NET, lstm_size=16), 36, 48)
+    with pytest.raises(CheckpointError, match="does not fit the model"):
+        restore(load_checkpoint(folder), other, make_optimizer(other, [], ImpalaConfig()), [])
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "nowhere")
+
+
+# ----------------------------------------------------------------------------- actors
+def make_pool(model: LSTMAgent, episode_steps: int = 7, envs: int = 2) -> ProcessActorPool:
+    env_cfg = env_preset("cpu", episode_steps=episode_steps)
+    spec = RolloutSpec(T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size)
+    setup = ActorSetup(env_cfg, questions=True, num_envs=envs, unroll_length=T, seed=(0,))
+    return ProcessActorPool(model, spec, setup, num_actors=1, num_buffers=4 * envs, batch_timeout_seconds=60)
+
+
+def replay(model: LSTMAgent, batch: Batch) -> AgentOutput:
+    with torch.no_grad():
+        return model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
+
+
+def test_actor_unrolls_follow_the_rollout_layout() -> None:
+    torch.manual_seed(0)
+    model = LSTMAgent(TINY_NET, 36, 48)
+    with make_pool(model) as pool:
+        first, second = pool.next_batch(2), pool.next_batch(2)  # envs 0 and 1, two unrolls each
+        time.sleep(0.5)
+        episodes = pool.episode_stats()
+    assert multiprocessing.active_children() == []
+    for name in Batch._fields[:-1]:  # slot T is repeated as the next unroll's slot 0
+        assert torch.equal(getattr(first, name)[-1], getattr(second, name)[0]), name
+    steps = torch.cat([torch.arange(T + 1), torch.arange(T, 2 * T + 1)])  # env step of each slot
+    notdone = torch.cat([first.notdone, second.notdone])
+    assert torch.equal(notdone, (steps % 7 != 0).unsqueeze(1).expand(-1, 2))  # 7-step episodes, first frame included
+    for batch in (first, second):
+        cont = batch.notdone[1:]
+        assert torch.equal(batch.prev_action[1:][cont], batch.action[:-1][cont])
+        out = replay(model, batch)  # the learner's replay from the stored state reproduces the behaviour policy
+        torch.testing.assert_close(out.logits, batch.behaviour_logits, rtol=1e-4, atol=1e-5)
+        assert (batch.answer_id >= 0).all() and (batch.question[..., 0] > 0).all()
+    out = replay(model, first)
+    torch.testing.assert_close(out.states.h[T - 1], second.initial_state.h, rtol=1e-4, atol=1e-5)
+    assert len(episodes) >= 4 and {e.length for e in episodes} == {7}
+
+
+def test_actor_failure_is_raised_by_the_learner() -> None:
+    torch.manual_seed(0)
+    model = LSTMAgent(TINY_NET, 72, 96)  # the paper's frame size in the cpu room: the actor's forward fails
+    with make_pool(model) as pool, pytest.raises(ActorError, match="actor 0 failed"):
+        pool.next_batch(2)
+    assert multiprocessing.active_children() == []
+
+
+# ----------------------------------------------------------------------------- the entry point
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("full")
+    return out, main(tiny_config(out))
+
+
+def test_main_smoke_run(full_run: tuple[Path, dict]) -> None:
+    out, summary = full_run
+    assert summary["updates"] == UPDATES and summary["frames"] == UPDATES * T * B
+    lines = metrics_lines(out)
+    assert [line["updates"] for line in lines] == [1, 2, 3, 4]
+    assert all(torch.isfinite(torch.tensor(line["total_loss"])) for line in lines)
+    checkpoint = load_checkpoint(summary["checkpoint"])
+    assert checkpoint.counters.updates == UPDATES and checkpoint.env_config["width"] == 48
+    assert multiprocessing.active_children() == []
+
+
+def test_main_question_only_smoke_run(tmp_path: Path) -> None:
+    summary = main(tiny_config(tmp_path, agent="question_only", updates=2))
+    assert summary["updates"] == 2 and summary["agent"] == "question_only"
+
+
+@pytest.mark.parametrize("agent", ["cpca", "simcore", "nosg"])
+def test_kinds_not_wired_yet_say_what_is_missing(tmp_path: Path, agent: str) -> None:
+    with pytest.raises(NotImplementedError, match=r"agents/\w+\.py"):
+        main(tiny_config(tmp_path, agent=agent))
+    assert multiprocessing.active_children() == []
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict]) -> None:
+    flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
+    flags += ["--actor.envs_per_actor", "2", "--actor.num_buffers", "8", "--checkpoint_every_seconds", "0.3"]
+    command = [sys.executable, "-m", "agents.train", "--preset", "cpu", "--out", str(tmp_path), "--frames", "10000000"]
+    run = subprocess.Popen(command + flags, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not list_checkpoints(tmp_path) and time.monotonic() < deadline and run.poll() is None:
+            time.sleep(0.1)
+        actors = _children(run.pid)
+        assert list_checkpoints(tmp_path) and actors, "the run wrote no checkpoint"
+    finally:
+        os.kill(run.pid, signal.SIGKILL)
+        run.wait()
+    deadline = time.monotonic() + 15
+    while any(_alive(pid) for pid in actors) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in actors), "actors outlived the learner"
+
+    saved = load_checkpoint(tmp_path)
+    done = saved.counters.updates
+    cfg = tiny_config(tmp_path, updates=done + 2)
+    state = build_run(replace(cfg, total_frames=10000000), resume=True)  # a fresh process state, restored
+    assert state.counters == saved.counters and state.counters.frames == done * T * B
+    weights = safetensors.torch.load_file(saved.folder / MODEL_FILE)
+    assert all(torch.equal(weights[k], v) for k, v in state.model.state_dict().items())
+    restored, stored = state.optimizer.state_dict()["state"], saved.optimizer_state["state"]
+    assert sorted(restored) == sorted(stored)
+    assert all(torch.equal(restored[i][k], stored[i][k]) for i in restored for k in restored[i])
+
+    summary = main(cfg, resume=True)
+    assert summary["updates"] == done + 2 and summary["frames"] == (done + 2) * T * B
+    assert summary["resumed_from"] == str(saved.folder)
+    assert [line["updates"] for line in metrics_lines(tmp_path)] == list(range(1, done + 3))
+    full = load_checkpoint(full_run[1]["checkpoint"])  # same shapes and names as an uninterrupted run
+    assert {k: v.shape for k, v in full.model_state.items()} == {k: v.shape for k, v in weights.items()}
