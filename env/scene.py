@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -67,7 +67,7 @@ def footprint_radius(shape: str, size: str, room: RoomConfig) -> float:
     return _unit_footprint(shape) * SIZE_SCALE[size] * room.object_scale
 
 
-@lru_cache(maxsize=None)
+@cache
 def _unit_footprint(shape: str) -> float:
     corners = np.concatenate([p.corners() for p in shape_parts(shape)])
     return float(np.hypot(corners[:, 0], corners[:, 1]).max())
