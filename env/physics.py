@@ -227,6 +227,17 @@ class RoomPhysics:
         """World points of object ``i`` that a line-of-sight ray may aim at (k, 3)."""
         return self.obj_targets_local[i] @ self.obj_rot[i].T + self.obj_pos[i]
 
+    def object_poses(self) -> np.ndarray:
+        """Every slot's 3D pose (max_objects, 7): position of the shape frame's origin, then quaternion (w, x, y, z).
+
+        Unused slots are zeros.  Unlike ``ObjectSpec`` this keeps a lifted or tilted object's full pose.
+        """
+        out = np.zeros((self.cfg.max_objects, 7))
+        for i in range(len(self.objects)):
+            out[i, :3] = self.obj_pos[i]
+            out[i, 3:] = mat_to_quat(self.obj_rot[i])
+        return out
+
     def object_centres(self) -> np.ndarray:
         """World centres of the objects' bounding boxes (n, 3)."""
         return self.obj_pos + np.einsum("nij,nj->ni", self.obj_rot, self.obj_centre_local)

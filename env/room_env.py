@@ -18,7 +18,15 @@ from env.config import EnvConfig
 from env.mapview import draw_map
 from env.physics import RoomPhysics
 from env.render import RoomRenderer
-from env.scene import ObjectSpec, Scene, check_capacity, place_objects, sample_scene
+from env.scene import (
+    ObjectSpec,
+    Scene,
+    check_capacity,
+    place_objects,
+    sample_scene,
+    validate_object,
+    validate_scene,
+)
 from env.task import ExplorationTask
 
 
@@ -67,6 +75,9 @@ class RoomEnv(gym.Env):
             scene = options["scene"]
             if not isinstance(scene, Scene):
                 raise ValueError(f"reset option 'scene' must be an env.scene.Scene, got {type(scene).__name__}")
+            for o in scene.objects:
+                validate_object(o)
+            validate_scene(self.cfg, scene.objects, scene.agent_position)
         elif "objects" in options:
             objects = list(options["objects"])
             bad = [o for o in objects if not isinstance(o, ObjectSpec)]
@@ -131,6 +142,7 @@ class RoomEnv(gym.Env):
             "agent_yaw": p.yaw,
             "agent_pitch": p.pitch,
             "held": -1 if p.held is None else p.held.slot,
+            "object_poses": p.object_poses(),
             "visiting": _padded(self.task.previous, self.cfg.max_objects),
             "rewarded": _padded(self.task.rewarded, self.cfg.max_objects),
             "visits": self.task.visits,

@@ -183,10 +183,32 @@ def sample_scene(
 
 
 def place_objects(rng: np.random.Generator, cfg: EnvConfig, objects: list[ObjectSpec]) -> Scene:
-    """A scene with the given objects where they are, and the agent at a free random spot."""
+    """A scene with the given objects where they are, and the agent at a free random spot.
+
+    Footprint radii are recomputed from the catalogue (a caller's ``radius`` is not trusted);
+    objects outside the room raise a ``ValueError`` that names them.
+    """
+    for o in objects:
+        validate_object(o)
+    fixed = [
+        ObjectSpec(o.shape, o.color, o.size, o.position, o.yaw, footprint_radius(o.shape, o.size, cfg.room))
+        for o in objects
+    ]
+    validate_scene(cfg, fixed)
     room = cfg.room
     for _ in range(cfg.max_placement_tries):
         for xy in _uniform_in_room(rng, room, cfg.agent.radius, count=16):
-            if all(np.hypot(*(np.asarray(o.position) - xy)) >= o.radius + cfg.agent.radius for o in objects):
-                return Scene(list(objects), (float(xy[0]), float(xy[1])), float(rng.uniform(-180.0, 180.0)))
+            if all(np.hypot(*(np.asarray(o.position) - xy)) >= o.radius + cfg.agent.radius for o in fixed):
+                return Scene(fixed, (float(xy[0]), float(xy[1])), float(rng.uniform(-180.0, 180.0)))
     raise PlacementError("no free spot for the agent among the given objects")
+
+
+def validate_scene(cfg: EnvConfig, objects: list[ObjectSpec], agent_xy: tuple[float, float] | None = None) -> None:
+    """Raise a ``ValueError`` if an object's footprint or the agent lies outside the L-shaped floor."""
+    outside = [
+        f"{o.shape} at {o.position}" for o in objects if not circle_fits(cfg.room, np.asarray(o.position), o.radius)
+    ]
+    if outside:
+        raise ValueError(f"objects outside the room: {', '.join(outside)}")
+    if agent_xy is not None and not circle_fits(cfg.room, np.asarray(agent_xy, dtype=float), cfg.agent.radius):
+        raise ValueError(f"the agent's start {agent_xy} is outside the room (radius {cfg.agent.radius} m)")

@@ -4,7 +4,9 @@
 visited, the rewards are refreshed and each object pays again.
 
 A *visit* of object ``i`` happens at step ``t`` when the visit condition holds at
-``t`` and did not hold at ``t - 1`` (so standing still next to an object pays once).
+``t`` and did not hold at ``t - 1`` (so standing still next to an object pays once; an
+object already in the visit condition when the episode starts pays only once the agent
+has left it and come back).
 The visit condition:
 
 * the gap between the agent's body and the object's footprint circle is at most

@@ -249,3 +249,22 @@ def test_two_rooms_in_one_thread_render_independently(make_env):
         b.step(act)
         ofresh, *_ = fresh.step(act)
         np.testing.assert_array_equal(oa["rgb"], ofresh["rgb"])
+
+
+def test_given_scenes_are_validated(make_env):
+    from env.scene import ObjectSpec, Scene
+
+    e = make_env()
+    with pytest.raises(ValueError, match="outside the room"):
+        set_scene(e, [obj("chair", "red", (4.5, 4.5), env=e)])  # in the L's cut corner
+    with pytest.raises(ValueError, match="agent's start"):
+        e.reset(options={"scene": Scene([], (4.0, 4.0), 0.0)})
+    # A caller's footprint radius is recomputed from the catalogue.
+    _, info = e.reset(options={"objects": [ObjectSpec("chair", "red", "medium", (2.0, 1.0), 0.0, 0.01)]})
+    assert info["objects"][0].radius == pytest.approx(obj("chair", "red", (2.0, 1.0), env=e).radius)
+    poses = info["object_poses"]
+    assert poses.shape == (e.cfg.max_objects, 7) and poses[0, 3:] @ poses[0, 3:] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="constraint"):
+        e.reset(options={"constraint": 5})
+    with pytest.raises(ValueError, match="num_objects"):
+        e.reset(options={"num_objects": 2.5})

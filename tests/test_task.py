@@ -61,12 +61,12 @@ def test_an_object_behind_another_is_not_visited(make_env):
     e = make_env(preset("cpu", visit_distance=2.0))
     cube = obj("cube block", "red", (1.0, 1.2), env=e, size="small")
     wardrobe = obj("wardrobe", "blue", (1.9, 1.2), env=e, size="large")
-    set_scene(e, [cube, wardrobe], agent_xy=(3.5, 3.0))
+    set_scene(e, [cube, wardrobe], agent_xy=(3.5, 2.5))
     face(e, 1, 1.0, from_angle=0.0)  # look at the cube through the wardrobe
     seen = visit_condition(e.physics)
     assert seen[1] and not seen[0]
     pose = (e.physics.position.copy(), e.physics.yaw, e.physics.pitch)
-    set_scene(e, [cube], agent_xy=(3.5, 3.0))
+    set_scene(e, [cube], agent_xy=(3.5, 2.5))
     teleport(e, *pose)
     assert visit_condition(e.physics)[0]  # without the wardrobe the cube is visited
 
