@@ -321,5 +321,7 @@ def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict])
     assert summary["updates"] == done + 2 and summary["frames"] == (done + 2) * T * B
     assert summary["resumed_from"] == str(saved.folder)
     assert [line["updates"] for line in metrics_lines(tmp_path)] == list(range(1, done + 3))
+    with pytest.raises(ValueError, match="--resume"):  # a fresh run never overwrites a run folder
+        build_run(cfg, resume=False)
     full = load_checkpoint(full_run[1]["checkpoint"])  # same shapes and names as an uninterrupted run
     assert {k: v.shape for k, v in full.model_state.items()} == {k: v.shape for k, v in weights.items()}

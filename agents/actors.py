@@ -1,0 +1,395 @@
+"""IMPALA actors (Espeholt et al. 2018; paper, Appendix A "Importance Weighted Actor-Learner Architecture").
+
+Actors run the behaviour policy in the room and hand unrolls to the learner.  The learner
+sees them only through :class:`ActorPool` (``start`` / ``next_batch`` / ``update_weights`` /
+``episode_stats`` / ``close``), so that actors on other machines (Ray) can replace
+:class:`ProcessActorPool` without touching the learner.
+
+:class:`ProcessActorPool` is the 2-core layout of monobeast and Sample Factory: actor
+processes started with ``spawn``, one torch thread each, each stepping ``envs_per_actor``
+rooms in-process with one batched, gradient-free forward pass over them, through a copy of
+the model in shared memory that the learner overwrites after each update (actors may read
+it mid-copy; V-trace corrects for the lag as for any stale policy).  Unrolls are written
+into shared-memory slots, one env's unroll per slot, passed by index through a free and a
+full queue.
+
+Rollout layout (slot t = 0..T of an unroll; slot T is repeated as slot 0 of the env's next
+unroll, the torchbeast convention):
+
+* ``rgb[t]`` frame x_t; ``question[t]`` / ``answer_id[t]`` the episode's question tokens and
+  answer id (zeros and -1 without the QuestionWrapper) -- stored for the QA probe, never fed
+  to the policy;
+* ``notdone[t]`` False where x_t is the first frame of an episode (an actor's first included);
+* ``prev_action[t]`` / ``prev_reward[t]`` the action that led to x_t and the reward it earned,
+  the model's inputs at x_t; so ``prev_reward[t + 1]`` is the reward r_t of ``action[t]``;
+* ``action[t]`` / ``behaviour_logits[t]`` the action sampled at x_t and the logits it came from;
+* ``initial_h`` / ``initial_c`` the core state before the agent consumed x_0.
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing
+import queue
+import traceback
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from agents.nets import CoreState
+from env.actions import NUM_ACTIONS
+from env.config import EnvConfig
+from env.questions.vocab import MAX_QUESTION_TOKENS
+
+_POLL_SECONDS = 0.2  # how often blocked actors and learner look for a stop, a dead peer or an error
+
+
+class Batch(NamedTuple):
+    """B unrolls of T + 1 steps, time-major (see the module docstring for what each slot holds)."""
+
+    rgb: torch.Tensor  # [T+1, B, H, W, 3] uint8
+    question: torch.Tensor  # [T+1, B, MAX_QUESTION_TOKENS] int64
+    answer_id: torch.Tensor  # [T+1, B] int64
+    notdone: torch.Tensor  # [T+1, B] bool
+    prev_action: torch.Tensor  # [T+1, B] int64
+    prev_reward: torch.Tensor  # [T+1, B] float32
+    action: torch.Tensor  # [T+1, B] int64
+    behaviour_logits: torch.Tensor  # [T+1, B, A] float32
+    initial_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
+
+    @property
+    def frames(self) -> int:
+        """New frames in the batch, T x B (slot T is the next unroll's slot 0)."""
+        return (self.rgb.shape[0] - 1) * self.rgb.shape[1]
+
+
+class EpisodeStats(NamedTuple):
+    """One finished episode of one actor."""
+
+    actor: int
+    episode_return: float
+    length: int
+
+
+class ActorError(RuntimeError):
+    """An actor died or raised; the message carries its traceback."""
+
+
+class ActorPool(Protocol):
+    """What the learner needs from its actors, wherever they run."""
+
+    def start(self) -> None:
+        """Start collecting unrolls."""
+
+    def next_batch(self, batch_size: int) -> Batch:
+        """The next ``batch_size`` unrolls; raises :class:`ActorError` or ``TimeoutError`` rather than hang."""
+
+    def update_weights(self, state_dict: Mapping[str, torch.Tensor]) -> None:
+        """Make the actors act with these weights from their next step on."""
+
+    def episode_stats(self) -> list[EpisodeStats]:
+        """Episodes finished since the last call."""
+
+    def close(self) -> None:
+        """Stop every actor and free its resources; safe to call twice."""
+
+
+@dataclass(frozen=True)
+class RolloutSpec:
+    """Shapes of one slot of the rollout buffers."""
+
+    unroll_length: int
+    height: int
+    width: int
+    lstm_layers: int
+    lstm_size: int
+    num_actions: int = NUM_ACTIONS
+    question_tokens: int = MAX_QUESTION_TOKENS
+
+    def shapes(self) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+        """Name -> (shape, dtype) of one env's unroll."""
+        steps = self.unroll_length + 1
+        state = ((self.lstm_layers, self.lstm_size), torch.float32)
+        return {
+            "rgb": ((steps, self.height, self.width, 3), torch.uint8),
+            "question": ((steps, self.question_tokens), torch.int64),
+            "answer_id": ((steps,), torch.int64),
+            "notdone": ((steps,), torch.bool),
+            "prev_action": ((steps,), torch.int64),
+            "prev_reward": ((steps,), torch.float32),
+            "action": ((steps,), torch.int64),
+            "behaviour_logits": ((steps, self.num_actions), torch.float32),
+            "initial_h": state,
+            "initial_c": state,
+        }
+
+
+def allocate_buffers(spec: RolloutSpec, num_buffers: int) -> dict[str, torch.Tensor]:
+    """Zeroed shared-memory tensors ``[num_buffers, *shape]`` for every entry of ``spec.shapes()``."""
+    return {
+        name: torch.zeros((num_buffers, *shape), dtype=dtype).share_memory_()
+        for name, (shape, dtype) in spec.shapes().items()
+    }
+
+
+def gather_batch(buffers: Mapping[str, torch.Tensor], indices: Sequence[int]) -> Batch:
+    """Copy the unrolls in slots ``indices`` into a time-major :class:`Batch` (the slots can then be reused)."""
+    idx = torch.as_tensor(indices, dtype=torch.long)
+    parts = {name: buf[idx].transpose(0, 1).contiguous() for name, buf in buffers.items()}  # [T+1, B, ...]
+    state = CoreState(parts.pop("initial_h"), parts.pop("initial_c"))  # [layers, B, hidden]
+    return Batch(**parts, initial_state=state)
+
+
+def make_env(env_cfg: EnvConfig, questions: bool) -> gym.Env:
+    """A room of ``env_cfg``, wrapped in the QuestionWrapper when ``questions``."""
+    from env.questions.wrapper import QuestionWrapper
+    from env.room_env import RoomEnv
+
+    room = RoomEnv(env_cfg)
+    return QuestionWrapper(room) if questions else room
+
+
+@dataclass(frozen=True)
+class ActorSetup:
+    """What an actor process needs besides the model, the buffers and the queues."""
+
+    env_cfg: EnvConfig
+    questions: bool
+    num_envs: int
+    unroll_length: int
+    seed: tuple[int, ...]
+
+
+class ActorLoop:
+    """One actor's envs and the pending step: inputs at the current frames, the action sampled there."""
+
+    def __init__(self, actor_id: int, setup: ActorSetup, model: nn.Module, stats: Any) -> None:
+        self.actor_id, self.model, self.stats = actor_id, model, stats
+        n = setup.num_envs
+        seeds = np.random.SeedSequence([*setup.seed, actor_id]).generate_state(n + 1)
+        self.generator = torch.Generator().manual_seed(int(seeds[-1]))
+        self.envs = [make_env(setup.env_cfg, setup.questions) for _ in range(n)]
+        first = [env.reset(seed=int(seed)) for env, seed in zip(self.envs, seeds[:n], strict=True)]
+        self.rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in first]))  # [N, H, W, 3]
+        self.question = torch.zeros(n, MAX_QUESTION_TOKENS, dtype=torch.int64)
+        self.answer_id = torch.full((n,), -1, dtype=torch.int64)
+        for i, (obs, info) in enumerate(first):
+            self._set_question(i, obs, info)
+        self.notdone = torch.zeros(n, dtype=torch.bool)  # every first frame starts an episode
+        self.prev_action = torch.zeros(n, dtype=torch.int64)
+        self.prev_reward = torch.zeros(n, dtype=torch.float32)
+        self.episode_return, self.episode_length = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.state: CoreState = model.initial_state(n)  # state before the current frames
+        self.infer()
+
+    def _set_question(self, i: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        if "question" in obs:
+            self.question[i] = torch.from_numpy(np.asarray(obs["question"]))
+            self.answer_id[i] = int(info["answer_id"])
+
+    @torch.no_grad()
+    def infer(self) -> None:
+        """Sample the action at the current frames; the policy sees frames, previous action and reward only."""
+        out = self.model(self.rgb[None], self.prev_action[None], self.prev_reward[None], self.notdone[None], self.state)
+        self.logits = out.logits[0]  # [N, A]
+        self.action = torch.multinomial(torch.softmax(self.logits, -1), 1, generator=self.generator).squeeze(-1)
+        self.next_state = out.final_state
+
+    def step_envs(self) -> None:
+        """Take the pending actions; envs whose episode ended start a new one (its frame has notdone False)."""
+        for i, env in enumerate(self.envs):
+            obs, reward, terminated, truncated, info = env.step(int(self.action[i]))
+            self.episode_return[i] += reward
+            self.episode_length[i] += 1
+            done = terminated or truncated
+            if done:
+                episode = EpisodeStats(self.actor_id, float(self.episode_return[i]), int(self.episode_length[i]))
+                self.stats.put(("episode", episode))
+                self.episode_return[i], self.episode_length[i] = 0.0, 0
+                obs, info = env.reset()
+            self.rgb[i] = torch.from_numpy(obs["rgb"])
+            self._set_question(i, obs, info)
+            self.notdone[i] = not done
+            self.prev_reward[i] = float(reward)
+        self.prev_action = self.action
+        self.state = self.next_state
+
+    def write(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, t: int) -> None:
+        """Store the pending step as slot ``t`` of the unrolls in slots ``idx`` (one per env)."""
+        for name in ("rgb", "question", "answer_id", "notdone", "prev_action", "prev_reward", "action"):
+            buffers[name][idx, t] = getattr(self, name)
+        buffers["behaviour_logits"][idx, t] = self.logits
+
+    def unroll(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, length: int, stop: Any) -> bool:
+        """Write one unroll of ``length`` + 1 steps per env; False if ``stop`` was set part-way."""
+        buffers["initial_h"][idx] = self.state.h.transpose(0, 1)  # [N, layers, hidden]
+        buffers["initial_c"][idx] = self.state.c.transpose(0, 1)
+        self.write(buffers, idx, 0)
+        for t in range(1, length + 1):
+            if stop.is_set():
+                return False
+            self.step_envs()
+            self.infer()
+            self.write(buffers, idx, t)
+        return True
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _next_free(free_queue: Any, stop: Any) -> int | None:
+    """A free slot index, or None once stopped, sent the sentinel, or orphaned by the learner's death."""
+    parent = multiprocessing.parent_process()
+    while not stop.is_set() and (parent is None or parent.is_alive()):
+        try:
+            return free_queue.get(timeout=_POLL_SECONDS)
+        except queue.Empty:
+            continue
+    return None
+
+
+def run_actor(
+    actor_id: int,
+    setup: ActorSetup,
+    model: nn.Module,
+    buffers: Mapping[str, torch.Tensor],
+    queues: tuple[Any, Any, Any],
+    stop: Any,
+) -> None:
+    """Body of an actor process: fill free slots with unrolls until stopped; errors go to the stats queue."""
+    torch.set_num_threads(1)
+    free_queue, full_queue, stats = queues
+    full_queue.cancel_join_thread()  # never block this process's exit on a learner that stopped reading
+    stats.cancel_join_thread()
+    loop = None
+    try:
+        loop = ActorLoop(actor_id, setup, model, stats)
+        while True:
+            indices = [_next_free(free_queue, stop) for _ in range(setup.num_envs)]
+            if any(i is None for i in indices):
+                return
+            if not loop.unroll(buffers, torch.tensor(indices), setup.unroll_length, stop):
+                return
+            for i in indices:
+                full_queue.put(i)
+    except Exception:  # noqa: BLE001 - reported to the learner, which raises it
+        stats.put(("error", actor_id, traceback.format_exc()))
+    finally:
+        if loop is not None:
+            loop.close()
+
+
+class ProcessActorPool:
+    """Actor processes on this machine, sharing rollout slots and the model's weights with the learner."""
+
+    def __init__(
+        self,
+        model: nn.Module,
+        spec: RolloutSpec,
+        setup: ActorSetup,
+        num_actors: int,
+        num_buffers: int,
+        batch_timeout_seconds: float = 300.0,
+    ) -> None:
+        if setup.unroll_length != spec.unroll_length:
+            raise ValueError(f"unroll lengths differ: setup {setup.unroll_length}, spec {spec.unroll_length}")
+        self.setup, self.num_actors, self.num_buffers = setup, num_actors, num_buffers
+        self.batch_timeout_seconds = batch_timeout_seconds
+        self._ctx = torch.multiprocessing.get_context("spawn")
+        self.model = copy.deepcopy(model).share_memory()
+        self.buffers = allocate_buffers(spec, num_buffers)
+        self._free, self._full, self._stats = self._ctx.Queue(), self._ctx.Queue(), self._ctx.Queue()
+        self._stop = self._ctx.Event()
+        self.processes: list[Any] = []
+        self._episodes: list[EpisodeStats] = []
+        self._closed = False
+
+    def start(self) -> None:
+        """Spawn the actor processes (daemons, so they never outlive the learner) and hand out every slot."""
+        if self.processes:
+            raise RuntimeError("ProcessActorPool.start() called twice")
+        for i in range(self.num_buffers):
+            self._free.put(i)
+        queues = (self._free, self._full, self._stats)
+        for actor_id in range(self.num_actors):
+            args = (actor_id, self.setup, self.model, self.buffers, queues, self._stop)
+            process = self._ctx.Process(target=run_actor, args=args, daemon=True, name=f"actor-{actor_id}")
+            process.start()
+            self.processes.append(process)
+
+    def next_batch(self, batch_size: int) -> Batch:
+        """The next ``batch_size`` full slots as a :class:`Batch`; the slots go back to the actors at once."""
+        if batch_size + self.num_actors * self.setup.num_envs > self.num_buffers:
+            raise ValueError(f"{self.num_buffers} slots cannot feed batches of {batch_size} without deadlock")
+        waited, indices = 0.0, []
+        while len(indices) < batch_size:
+            try:
+                indices.append(self._full.get(timeout=_POLL_SECONDS))
+                continue
+            except queue.Empty:
+                waited += _POLL_SECONDS
+            self._drain_stats()
+            self._check_alive()
+            if waited > self.batch_timeout_seconds:
+                raise TimeoutError(f"no batch of {batch_size} unrolls within {self.batch_timeout_seconds} s")
+        batch = gather_batch(self.buffers, indices)
+        for i in indices:
+            self._free.put(i)
+        return batch
+
+    def update_weights(self, state_dict: Mapping[str, torch.Tensor]) -> None:
+        """Copy the learner's weights into the shared model, in place."""
+        self.model.load_state_dict(state_dict)
+
+    def episode_stats(self) -> list[EpisodeStats]:
+        """Episodes finished since the last call (raises :class:`ActorError` if an actor failed)."""
+        self._drain_stats()
+        episodes, self._episodes = self._episodes, []
+        return episodes
+
+    def _drain_stats(self) -> None:
+        while True:
+            try:
+                message = self._stats.get_nowait()
+            except queue.Empty:
+                return
+            if message[0] == "error":
+                raise ActorError(f"actor {message[1]} failed:\n{message[2]}")
+            self._episodes.append(message[1])
+
+    def _check_alive(self) -> None:
+        for process in self.processes:
+            if not process.is_alive():
+                self._drain_stats()  # its traceback, if it sent one
+                raise ActorError(f"{process.name} exited with code {process.exitcode}")
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the actors (event and sentinels), join them, terminate stragglers; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        for _ in self.processes:
+            self._free.put(None)
+        for process in self.processes:
+            process.join(timeout)
+        for process in self.processes:
+            if process.is_alive():
+                process.kill()
+                process.join(timeout)
+        for q in (self._free, self._full, self._stats):
+            q.cancel_join_thread()
+            q.close()
+
+    def __enter__(self) -> ProcessActorPool:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,145 @@
+"""The IMPALA learner (Espeholt et al. 2018; paper, Appendix A "Importance Weighted Actor-Learner Architecture").
+
+"During one learning update the agent network is unrolled, all the losses (RL and auxiliary
+ones) are evaluated and the gradients computed": :func:`learn_step` replays a
+:class:`~agents.actors.Batch` from the core state stored at the start of each unroll (the
+``notdone`` masks resetting it at episode starts), computes the V-trace actor-critic loss of
+:func:`agents.losses.impala_loss`, adds every :class:`AuxiliaryLoss`, clips the global
+gradient norm and takes an Adam step.
+
+Auxiliary losses (the predictive agents' CPC|A and SimCore, the QA probe) plug in through
+the :class:`AuxiliaryLoss` protocol; any ``torch.nn.Module`` with that ``forward`` fits.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any, Protocol
+
+import torch
+from torch import nn
+
+from agents.actors import Batch
+from agents.config import AgentKind, ImpalaConfig
+from agents.losses import impala_loss
+from agents.nets import AgentOutput, LSTMAgent, NetConfig
+
+
+class ZeroFramesAgent(LSTMAgent):
+    """The paper's question-only baseline: "a question-only agent that receives zero-masked observations".
+
+    The mask sits in the model's input path (:meth:`encode`), so actors and learner agree and a
+    probe reading its state learns nothing from the frames.  The previous action and reward
+    are still fed to the core: they are the agent's own history, not observations of the room.
+    """
+
+    def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
+        """Embeddings of all-black frames: uint8 [T, B, H, W, 3] -> [T, B, embedding_size]."""
+        return super().encode(torch.zeros_like(obs_rgb))
+
+
+AGENT_CLASSES: dict[str, type[LSTMAgent]] = {
+    "lstm": LSTMAgent,
+    "question_only": ZeroFramesAgent,
+    # The predictive agents and the No-SG oracle share the LSTM agent's body; their extra
+    # parts are auxiliary losses (agents.train.make_auxiliary_losses).
+    "cpca": LSTMAgent,
+    "simcore": LSTMAgent,
+    "nosg": LSTMAgent,
+}
+
+
+def make_agent(kind: AgentKind, net: NetConfig, frame_height: int, frame_width: int) -> LSTMAgent:
+    """The acting network of agent ``kind`` for frames of ``frame_height`` x ``frame_width``."""
+    if kind not in AGENT_CLASSES:
+        raise ValueError(f"unknown agent kind {kind!r}; choose one of {sorted(AGENT_CLASSES)}")
+    return AGENT_CLASSES[kind](net, frame_height, frame_width)
+
+
+class AuxiliaryLoss(Protocol):
+    """A loss the learner adds to the IMPALA loss, with its own parameters and state.
+
+    ``__call__(batch, output)`` receives the batch and the learner's :class:`AgentOutput` of all
+    T + 1 steps (``output.states`` follows the agent state protocol of :mod:`agents.nets`; slot T
+    is also the next unroll's slot 0) and returns named scalar losses, each already weighted and,
+    like the IMPALA terms, summed over T x B.  Their sum is added to the total and each one is
+    logged as ``aux/<name>``.  ``parameters()`` are optimised with the agent's (Adam);
+    ``state_dict()`` / ``load_state_dict()`` (tensors only, e.g. GECO's multiplier) go in checkpoints.
+    """
+
+    def __call__(self, batch: Batch, output: AgentOutput) -> Mapping[str, torch.Tensor]: ...
+
+    def parameters(self) -> Iterator[nn.Parameter]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> Any: ...
+
+
+def trainable_parameters(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[nn.Parameter]:
+    """The agent's parameters followed by each auxiliary loss's, in a fixed order (the optimizer's)."""
+    params = list(model.parameters())
+    for aux in aux_losses:
+        params += list(aux.parameters())
+    return params
+
+
+def make_optimizer(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss], cfg: ImpalaConfig) -> torch.optim.Adam:
+    """Adam over the agent's and the auxiliary losses' parameters with the config's lr, betas and eps."""
+    return torch.optim.Adam(
+        trainable_parameters(model, aux_losses), lr=cfg.learning_rate, betas=cfg.adam_betas, eps=cfg.adam_eps
+    )
+
+
+def compute_losses(
+    model: LSTMAgent, aux_losses: Sequence[AuxiliaryLoss], batch: Batch, cfg: ImpalaConfig
+) -> dict[str, torch.Tensor]:
+    """Replay ``batch`` from its stored initial state and evaluate every loss (``total_loss`` included)."""
+    output = model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
+    rewards = batch.prev_reward[1:]  # [T, B], r_t of action[t]
+    if cfg.clip_rewards:
+        rewards = rewards.clamp(-1.0, 1.0)
+    discounts = batch.notdone[1:].to(rewards.dtype) * cfg.discount  # [T, B], 0 where x_{t+1} starts an episode
+    losses = impala_loss(
+        learner_logits=output.logits[:-1],
+        learner_values=output.values[:-1],
+        bootstrap_value=output.values[-1],
+        behaviour_logits=batch.behaviour_logits[:-1],
+        actions=batch.action[:-1],
+        rewards=rewards,
+        discounts=discounts,
+        baseline_cost=cfg.baseline_cost,
+        entropy_cost=cfg.entropy_cost,
+    )
+    for aux in aux_losses:
+        for name, value in aux(batch, output).items():
+            key = f"aux/{name}"
+            if key in losses:
+                raise ValueError(f"two auxiliary losses are both named {name!r}")
+            losses[key] = value
+            losses["total_loss"] = losses["total_loss"] + value
+    return losses
+
+
+def learn_step(
+    model: LSTMAgent,
+    aux_losses: Sequence[AuxiliaryLoss],
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    cfg: ImpalaConfig,
+) -> dict[str, float]:
+    """One learner update on ``batch``: losses, backward, gradient-norm clip, optimizer step.
+
+    Returns every loss of :func:`compute_losses` as a float, plus ``grad_norm`` (before clipping)
+    and ``episode_starts`` (the number of first frames in the batch's T new steps).
+    """
+    losses = compute_losses(model, aux_losses, batch, cfg)
+    optimizer.zero_grad(set_to_none=True)
+    losses["total_loss"].backward()
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    grad_norm = nn.utils.clip_grad_norm_(params, cfg.grad_norm_clip)
+    optimizer.step()
+    metrics = {name: float(value.detach()) for name, value in losses.items()}
+    metrics["grad_norm"] = float(grad_norm)
+    metrics["episode_starts"] = float((~batch.notdone[1:]).sum())
+    return metrics
