@@ -45,3 +45,39 @@ class RandomWalkExplorer:
                 self._queue = [FORWARD] * int(self.rng.integers(1, 6))
         self._last_action = self._queue.pop(0)
         return self._last_action
+
+
+def baseline_returns(preset_name: str = "cpu", episodes: int = 150, seed: int = 0) -> dict[str, dict[str, float]]:
+    """Mean exploration return (and its standard error) of a uniform random policy and of the random walk."""
+    from env.config import preset
+    from env.room_env import RoomEnv
+
+    room = RoomEnv(preset(preset_name))
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name in ("uniform_random", "random_walk"):
+        walker, returns = RandomWalkExplorer(rng), []
+        for ep in range(episodes):
+            room.reset(seed=seed * 100_000 + ep)
+            walker.reset()
+            total, done = 0.0, False
+            while not done:
+                a = int(rng.integers(len(ACTIONS))) if name == "uniform_random" else walker.act(room.physics.position)
+                _, r, term, trunc, _ = room.step(a)
+                total, done = total + r, term or trunc
+            returns.append(total)
+        out[name] = {"mean": float(np.mean(returns)), "sem": float(np.std(returns) / np.sqrt(len(returns)))}
+    room.close()
+    return out
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description="Exploration return of scripted baselines (no learning).")
+    parser.add_argument("--preset", default="cpu", help="environment preset")
+    parser.add_argument("--episodes", type=int, default=150, help="episodes per policy")
+    parser.add_argument("--seed", type=int, default=0, help="seed of rooms and policies")
+    args = parser.parse_args()
+    print(json.dumps(baseline_returns(args.preset, args.episodes, args.seed)))
