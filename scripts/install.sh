@@ -2,7 +2,7 @@
 # Installs everything a fresh Debian machine lacks: the GL libraries for headless MuJoCo
 # rendering (EGL, with OSMesa as the fallback), the CPU build of PyTorch and this project.
 #   bash scripts/install.sh          # runtime
-#   bash scripts/install.sh --dev    # plus the test tools
+#   bash scripts/install.sh --dev    # plus the test tools and the web app (fastapi, uvicorn)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,5 +19,5 @@ fi
 # The CPU wheel first: an unpinned torch would pull a multi-GB CUDA build.
 python -m pip install -q --disable-pip-version-check "torch==2.13.0"
 extra=""
-[ "${1:-}" = "--dev" ] && extra="[dev]"
+[ "${1:-}" = "--dev" ] && extra="[dev,app]"
 python -m pip install -q --disable-pip-version-check -e ".${extra}"

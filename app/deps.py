@@ -1,0 +1,42 @@
+"""FastAPI dependencies as ``Annotated`` aliases (the FastAPI template's style)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, HTTPException
+from starlette.requests import HTTPConnection
+
+from app.agent import InspectedAgent
+from app.sessions import Session, SessionManager
+from app.settings import ServerSettings
+
+
+def get_settings(conn: HTTPConnection) -> ServerSettings:
+    return conn.app.state.settings
+
+
+def get_agent(conn: HTTPConnection) -> InspectedAgent:
+    return conn.app.state.agent
+
+
+def get_manager(conn: HTTPConnection) -> SessionManager:
+    return conn.app.state.manager
+
+
+Settings = Annotated[ServerSettings, Depends(get_settings)]
+Agent = Annotated[InspectedAgent, Depends(get_agent)]
+Manager = Annotated[SessionManager, Depends(get_manager)]
+
+
+def get_session(session_id: str, manager: Manager) -> Session:
+    """The session of the path, or 404."""
+    try:
+        session = manager.get(session_id)
+    except KeyError:
+        raise HTTPException(404, f"no session {session_id!r}; create one with POST /api/sessions") from None
+    session.touch()
+    return session
+
+
+LiveSession = Annotated[Session, Depends(get_session)]

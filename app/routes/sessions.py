@@ -1,0 +1,92 @@
+"""Sessions under ``/api/sessions``: create, list, read, delete, control, frames and one-shot answers."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Response
+
+from app.deps import Agent, LiveSession, Manager, Settings
+from app.questions import QuestionRejected, check_question
+from app.schemas import AnswerResponse, AskQuestion, Control, CreateSession, QuestionProblem, SessionInfo, SessionList
+from app.sessions import SessionLimitError
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+_BUSY = {503: {"description": "every session slot is in use"}}
+_NOT_FOUND = {404: {"description": "no such session"}}
+
+
+@router.post("", status_code=201, response_model=SessionInfo, responses=_BUSY)
+def create_session(body: CreateSession, manager: Manager, response: Response) -> dict[str, object]:
+    """Start an episode of the agent in a room (random, or ``seed``) suggesting a question of ``level``."""
+    try:
+        session = manager.create(seed=body.seed, level=body.level)
+    except SessionLimitError as e:
+        raise HTTPException(503, str(e), headers={"Retry-After": "10"}) from None
+    except ValueError as e:
+        raise HTTPException(422, str(e)) from None
+    response.headers["Location"] = f"/api/sessions/{session.id}"
+    return session.status()
+
+
+@router.get("", response_model=SessionList)
+def list_sessions(manager: Manager, settings: Settings) -> dict[str, object]:
+    """The open sessions."""
+    return {"sessions": [s.status() for s in manager.list()], "max_sessions": settings.max_sessions}
+
+
+@router.get("/{session_id}", response_model=SessionInfo, responses=_NOT_FOUND)
+def read_session(session: LiveSession) -> dict[str, object]:
+    """A session's counters and playback state."""
+    return session.status()
+
+
+@router.delete("/{session_id}", status_code=204, responses=_NOT_FOUND)
+def delete_session(session_id: str, manager: Manager) -> Response:
+    """Stop a session and free its slot."""
+    if not manager.close(session_id):
+        raise HTTPException(404, f"no session {session_id!r}")
+    return Response(status_code=204)
+
+
+@router.post("/{session_id}/control", response_model=SessionInfo, responses=_NOT_FOUND)
+def control_session(body: Control, session: LiveSession, settings: Settings) -> dict[str, object]:
+    """Play, pause, single-step, restart the room or draw a new one; ``speed`` sets steps per second."""
+    try:
+        session.control(body.action, body.speed)
+    except ValueError as e:
+        raise HTTPException(422, str(e)) from None
+    if body.action in ("step", "restart", "new_room"):
+        session.wait_idle()
+    return session.status()
+
+
+@router.get("/{session_id}/frames/{view}.jpg", responses={**_NOT_FOUND, 200: {"content": {"image/jpeg": {}}}})
+def read_frame(view: str, session: LiveSession) -> Response:
+    """The latest egocentric view (``ego``, upscaled) or top-down map (``map``) as JPEG."""
+    snap = session.snapshot()
+    frames = {"ego": snap.ego_jpeg, "map": snap.map_jpeg}
+    if view not in frames:
+        raise HTTPException(404, f"no view {view!r}; choose ego or map")
+    return Response(frames[view], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+
+@router.post(
+    "/{session_id}/answer",
+    response_model=AnswerResponse,
+    responses={**_NOT_FOUND, 422: {"model": dict[str, QuestionProblem], "description": "a question to fix"}},
+)
+def answer_question(body: AskQuestion, session: LiveSession, agent: Agent, settings: Settings) -> dict[str, object]:
+    """The probe's top-5 answers on the agent's current state, and the ground truth where there is one."""
+    try:
+        ids = check_question(body.question, agent.vocab, settings.max_question_chars)
+    except QuestionRejected as e:
+        raise HTTPException(422, e.detail()) from None
+    snap = session.snapshot()
+    answers = session.answer(ids, snap)
+    return {
+        "question": body.question,
+        "step": snap.step,
+        "answers": [{"answer": a, "probability": p} for a, p in answers],
+        "ground_truth": session.ground_truth(body.question, snap),
+        "untrained": not agent.trained,
+    }

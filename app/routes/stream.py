@@ -1,0 +1,179 @@
+"""``WebSocket /api/sessions/{id}/stream``: frames and live answers of one session (issue 5, "Streaming").
+
+Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG`
+for the upscaled egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text
+update (step, reward, visits, playback state, and the probe's top 5 for the client's
+question with the ground truth).  Client to server: JSON text ``{"question": "..."}`` (or
+``null`` to stop asking); a refused question comes back as ``question_error`` in the next
+update.  Each client has a bounded queue of updates: a slow client loses the oldest ones
+instead of growing the server's memory.  When the last client of a session disconnects,
+the session is closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from app.deps import Manager, Settings
+from app.questions import QuestionRejected, check_question
+from app.sessions import Session, SessionManager, Snapshot
+from app.settings import ServerSettings
+
+EGO_TAG = b"\x01"
+MAP_TAG = b"\x02"
+log = logging.getLogger(__name__)
+router = APIRouter(tags=["stream"])
+
+Update = tuple[bytes | None, bytes | None, str]
+
+
+class StreamClient:
+    """One WebSocket client of a session: a producer of updates, a sender and a receiver of questions."""
+
+    def __init__(self, websocket: WebSocket, session: Session, settings: ServerSettings) -> None:
+        self.ws = websocket
+        self.session = session
+        self.settings = settings
+        self.queue: asyncio.Queue[Update] = asyncio.Queue(maxsize=settings.stream_queue_size)
+        self.wake = asyncio.Event()
+        self.dropped = 0
+        self.asked: tuple[str, np.ndarray] | None = None
+        self.question_error: dict[str, Any] | None = None
+        self._loop = asyncio.get_running_loop()
+
+    def _notify(self) -> None:
+        """Called from the session thread after each step."""
+        try:
+            self._loop.call_soon_threadsafe(self.wake.set)
+        except RuntimeError:  # the event loop has closed
+            pass
+
+    async def run(self) -> None:
+        """Stream until the client disconnects or a send fails."""
+        self.session.subscribe(self._notify)
+        self.wake.set()
+        tasks = [asyncio.create_task(c) for c in (self._produce(), self._send(), self._receive())]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for task in done:
+                if not task.cancelled() and task.exception() is not None:
+                    exc = task.exception()
+                    if not isinstance(exc, WebSocketDisconnect | RuntimeError):
+                        log.warning("stream of session %s ended: %r", self.session.id, exc)
+        finally:
+            self.session.unsubscribe(self._notify)
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+
+    async def _produce(self) -> None:
+        last_version = -1
+        while True:
+            await self.wake.wait()
+            self.wake.clear()
+            snap = self.session.snapshot()
+            fresh = snap.version != last_version
+            last_version = snap.version
+            text = await asyncio.to_thread(self._update_json, snap)
+            update = (snap.ego_jpeg if fresh else None, snap.map_jpeg if fresh else None, text)
+            if self.queue.full():  # drop the oldest update, never block the producer
+                self.queue.get_nowait()
+                self.dropped += 1
+            self.queue.put_nowait(update)
+
+    def _update_json(self, snap: Snapshot) -> str:
+        """The JSON update of ``snap`` with this client's answers (runs in a worker thread)."""
+        status = self.session.status()
+        asked = self.asked  # one read: the receiver may replace it meanwhile
+        question, ids = asked if asked is not None else (None, None)
+        answers, truth = None, None
+        if asked is not None:
+            answers = [{"answer": a, "probability": p} for a, p in self.session.answer(ids, snap)]
+            truth = self.session.ground_truth(question, snap)
+        update = {
+            "type": "update",
+            **{k: status[k] for k in ("id", "episode", "seed", "level", "suggested_question", "playing", "speed")},
+            "step": snap.step,
+            "episode_steps": status["episode_steps"],
+            "reward": snap.reward,
+            "episode_return": snap.episode_return,
+            "visits": snap.visits,
+            "done": snap.done,
+            "question": question,
+            "answers": answers,
+            "ground_truth": truth,
+            "question_error": self.question_error,
+            "untrained": status["untrained"],
+            "dropped": self.dropped,
+        }
+        return json.dumps(update)
+
+    async def _send(self) -> None:
+        while True:
+            ego, top_down, text = await self.queue.get()
+            if ego is not None:
+                await self.ws.send_bytes(EGO_TAG + ego)
+            if top_down is not None:
+                await self.ws.send_bytes(MAP_TAG + top_down)
+            await self.ws.send_text(text)
+
+    async def _receive(self) -> None:
+        while True:
+            message = await self.ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            self.session.touch()
+            if message.get("text") is not None:
+                self._set_question(message["text"])
+                self.wake.set()
+
+    def _set_question(self, text: str) -> None:
+        try:
+            body = json.loads(text)
+        except json.JSONDecodeError:
+            body = None
+        if not isinstance(body, dict) or not isinstance(body.get("question", ""), str | None):
+            self.question_error = {"message": 'send JSON like {"question": "What is the color of the chair?"}'}
+            return
+        question = body.get("question")
+        self.asked, self.question_error = None, None
+        if question is None:
+            return
+        try:
+            ids = check_question(question, self.session.agent.vocab, self.settings.max_question_chars)
+            self.asked = (question, ids)
+        except QuestionRejected as e:
+            self.question_error = e.detail()
+
+
+async def _release(manager: SessionManager, session: Session) -> None:
+    session.stream_clients -= 1
+    session.touch()
+    if session.stream_clients == 0:  # the last viewer left: free the session at once, join its thread later
+        if manager.detach(session.id) is not None:
+            await asyncio.to_thread(session.close)
+
+
+@router.websocket("/api/sessions/{session_id}/stream")
+async def stream_session(websocket: WebSocket, session_id: str, manager: Manager, settings: Settings) -> None:
+    """Binary tagged JPEG frames and JSON updates of a session; closes with 4404 if there is none."""
+    try:
+        session = manager.get(session_id)
+    except KeyError:
+        await websocket.close(code=4404, reason=f"no session {session_id!r}")
+        return
+    await websocket.accept()
+    session.stream_clients += 1
+    try:
+        await StreamClient(websocket, session, settings).run()
+    finally:
+        await _release(manager, session)
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client may have gone already
+            await websocket.close()

@@ -1,0 +1,73 @@
+"""Request and response bodies of the API (their JSON Schema is the OpenAPI schema's)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+
+class CreateSession(BaseModel):
+    """Start an episode: a given room (seed) and question level, or random ones."""
+
+    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="room seed; random when absent")
+    level: str | None = Field(None, description="question level (template) to suggest, e.g. 'color'; random if absent")
+
+
+class SessionInfo(BaseModel):
+    """A session's state."""
+
+    id: str
+    seed: int
+    level: str
+    suggested_question: str
+    episode: int
+    step: int
+    episode_steps: int
+    reward: float
+    episode_return: float
+    visits: int
+    done: bool
+    playing: bool
+    speed: float
+    stream_clients: int
+    untrained: bool
+
+
+class SessionList(BaseModel):
+    sessions: list[SessionInfo]
+    max_sessions: int
+
+
+class Control(BaseModel):
+    """A playback command; ``speed`` (agent steps per second) may come with any action."""
+
+    action: Literal["play", "pause", "step", "restart", "new_room"]
+    speed: float | None = Field(None, gt=0, description="agent steps per second")
+
+
+class AskQuestion(BaseModel):
+    question: str = Field(description="an English question, e.g. 'What is the color of the chair?'")
+
+
+class Answer(BaseModel):
+    answer: str
+    probability: float
+
+
+class AnswerResponse(BaseModel):
+    """The probe's top 5 on the agent's current state."""
+
+    question: str
+    step: int
+    answers: list[Answer]
+    ground_truth: str | None = Field(description="the correct answer; null if no template question in this room")
+    untrained: bool
+
+
+class QuestionProblem(BaseModel):
+    """Why a question was refused (the body's ``detail``)."""
+
+    message: str
+    unknown_words: list[str]
+    suggestions: dict[str, list[str]]

@@ -1,0 +1,432 @@
+"""Sessions: one episode of the agent in the room per client, run off the event loop (issue 5, "Sessions").
+
+A :class:`Session` owns a room (and its GL context) in its own thread, which steps the room
+and the agent's policy at the session's speed and publishes a :class:`Snapshot` after every
+step: the egocentric view and the top-down map as JPEG, the counters and the agent's
+recurrent state.  The probe answers questions on the latest snapshot's state
+(:meth:`Session.answer`) from any thread.  The :class:`SessionManager` enforces the session
+limit, reaps idle sessions and joins every thread on shutdown.
+"""
+
+from __future__ import annotations
+
+import io
+import secrets
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from PIL import Image
+
+from agents.nets import CoreState
+from app.agent import InspectedAgent
+from app.settings import ServerSettings
+from env.questions.generate import match_question
+from env.questions.templates import LEVELS
+from env.questions.vocab import normalise
+from env.questions.wrapper import QuestionWrapper
+from env.room_env import RoomEnv
+from env.scene import ObjectSpec
+
+ACTIONS = ("play", "pause", "step", "restart", "new_room")
+START_TIMEOUT_SECONDS = 60.0
+
+
+class SessionLimitError(RuntimeError):
+    """Every session slot is taken."""
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What a session shows after one step (immutable: handed between threads as is)."""
+
+    version: int
+    episode: int
+    step: int
+    reward: float
+    episode_return: float
+    visits: int
+    done: bool
+    seed: int
+    level: str
+    suggested_question: str
+    ego_jpeg: bytes
+    map_jpeg: bytes
+    state: CoreState
+    objects: tuple[ObjectSpec, ...]
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int, scale: int = 1) -> bytes:
+    """JPEG bytes of an (H, W, 3) uint8 image, upscaled ``scale`` times with nearest-neighbour pixels."""
+    if scale > 1:
+        rgb = np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()
+
+
+class Session:
+    """One episode at a time of the shared agent in a room of its own, stepped by its own thread."""
+
+    def __init__(
+        self, session_id: str, agent: InspectedAgent, settings: ServerSettings, seed: int, level: str | None
+    ) -> None:
+        if level is not None and level not in LEVELS:
+            raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
+        self.id = session_id
+        self.agent = agent
+        self.settings = settings
+        self.level = level
+        self.seed = seed
+        self.created = time.time()
+        self.last_active = time.monotonic()
+        self.stream_clients = 0
+        self._cond = threading.Condition()
+        self._commands: deque[str] = deque()
+        self._playing = settings.start_playing
+        self._speed = settings.steps_per_second
+        self._stop = False
+        self._working = False
+        self._snapshot: Snapshot | None = None
+        self._listeners: list[Callable[[], None]] = []
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._rng = np.random.default_rng(seed)
+        self._truth_cache: dict[tuple[int, str], str | None] = {}
+        self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
+
+    # ------------------------------------------------------------------ control (any thread)
+    def start(self) -> None:
+        """Start the thread and wait for the first frame; re-raises an error of the room's start-up."""
+        self._thread.start()
+        if not self._ready.wait(START_TIMEOUT_SECONDS):
+            self.close()
+            raise RuntimeError(f"session {self.id} did not start within {START_TIMEOUT_SECONDS:.0f} s")
+        if self._error is not None:
+            self._thread.join()
+            raise self._error
+
+    def control(self, action: str, speed: float | None = None) -> None:
+        """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room``, and a new speed (steps/s) if given."""
+        if action not in ACTIONS:
+            raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
+        if speed is not None and not 0 < speed <= self.settings.max_steps_per_second:
+            raise ValueError(f"speed must be in (0, {self.settings.max_steps_per_second:g}] steps per second")
+        self.touch()
+        with self._cond:
+            if speed is not None:
+                self._speed = float(speed)
+            done = self._snapshot is not None and self._snapshot.done
+            if action == "play":
+                self._playing = True
+                if done:  # playing a finished episode starts the next room
+                    self._commands.append("new_room")
+            elif action == "pause":
+                self._playing = False
+            else:
+                if action == "step":
+                    self._playing = False
+                self._commands.append("new_room" if action == "step" and done else action)
+            self._cond.notify_all()
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Wait until every queued command has been applied (or the session stopped); False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: self._stop or not self._thread.is_alive() or not (self._commands or self._working), timeout
+            )
+
+    def snapshot(self) -> Snapshot:
+        """The latest published snapshot."""
+        with self._cond:
+            assert self._snapshot is not None, "start() publishes the first snapshot"
+            return self._snapshot
+
+    def status(self) -> dict[str, object]:
+        """A JSON summary of the session."""
+        snap = self.snapshot()
+        with self._cond:
+            playing, speed = self._playing and not snap.done, self._speed
+        return {
+            "id": self.id,
+            "seed": snap.seed,
+            "level": snap.level,
+            "suggested_question": snap.suggested_question,
+            "episode": snap.episode,
+            "step": snap.step,
+            "episode_steps": self.agent.env_config.episode_steps,
+            "reward": snap.reward,
+            "episode_return": snap.episode_return,
+            "visits": snap.visits,
+            "done": snap.done,
+            "playing": playing,
+            "speed": speed,
+            "stream_clients": self.stream_clients,
+            "untrained": not self.agent.trained,
+        }
+
+    def answer(self, question_ids: np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
+        """The probe's top 5 on the agent's current state (or on ``snap``'s)."""
+        self.touch()
+        return self.agent.answer((snap or self.snapshot()).state, question_ids)
+
+    def ground_truth(self, text: str, snap: Snapshot | None = None) -> str | None:
+        """The correct answer of a template question in this room, None if it is none or ambiguous here."""
+        snap = snap or self.snapshot()
+        key = (snap.episode, normalise(text))
+        if key not in self._truth_cache:
+            if len(self._truth_cache) > 256:
+                self._truth_cache.clear()
+            q = match_question(text, snap.objects, self.agent.qcfg)
+            self._truth_cache[key] = None if q is None else q.answer
+        return self._truth_cache[key]
+
+    def subscribe(self, listener: Callable[[], None]) -> None:
+        """Call ``listener()`` (from the session thread; keep it quick) after every new snapshot."""
+        with self._cond:
+            self._listeners.append(listener)
+
+    def unsubscribe(self, listener: Callable[[], None]) -> None:
+        with self._cond:
+            if listener in self._listeners:
+                self._listeners.remove(listener)
+
+    def touch(self) -> None:
+        """Mark the session as in use now (idle reaping)."""
+        self.last_active = time.monotonic()
+
+    def idle_seconds(self, now: float | None = None) -> float:
+        """Seconds since the last request, 0 while a stream client is connected."""
+        return 0.0 if self.stream_clients > 0 else (now or time.monotonic()) - self.last_active
+
+    def request_stop(self) -> None:
+        """Ask the thread to stop after its current step, without waiting."""
+        with self._cond:
+            self._stop = True
+            self._listeners.clear()
+            self._cond.notify_all()
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the thread and wait for it (it closes the room and its GL context)."""
+        self.request_stop()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    # ------------------------------------------------------------------ the session thread
+    def _run(self) -> None:
+        torch.set_num_threads(1)
+        try:
+            self._env = QuestionWrapper(RoomEnv(self.agent.env_config), qcfg=self.agent.qcfg)
+        except BaseException as e:  # noqa: BLE001 -- handed to start()
+            self._error = e
+            self._ready.set()
+            return
+        try:
+            self._begin_episode(self.seed, episode=0)
+            self._ready.set()
+            while (command := self._next_command()) is not None:
+                self._apply(command)
+                with self._cond:
+                    self._working = False
+                    self._cond.notify_all()
+        except BaseException as e:  # noqa: BLE001 -- a crashed session is reported by start() or reaped
+            self._error = e
+        finally:
+            self._ready.set()
+            self._env.close()
+            with self._cond:
+                self._cond.notify_all()
+
+    def _next_command(self) -> str | None:
+        """The next thing to do: a queued command, a playback tick, or None to stop."""
+        with self._cond:
+            while True:
+                if self._stop:
+                    return None
+                if self._commands:
+                    self._working = True
+                    return self._commands.popleft()
+                if self._playing and not self._snapshot.done:
+                    wait = self._next_tick - time.monotonic()
+                    if wait <= 0:
+                        self._next_tick = max(self._next_tick + 1.0 / self._speed, time.monotonic())
+                        return "tick"
+                    self._cond.wait(wait)
+                else:
+                    self._cond.wait()
+
+    def _apply(self, command: str) -> None:
+        snap = self._snapshot
+        if command in ("tick", "step"):
+            if not snap.done:
+                self._step()
+        elif command == "restart":
+            self._begin_episode(snap.seed, snap.episode + 1)
+        elif command == "new_room":
+            self._begin_episode(int(self._rng.integers(2**31 - 1)), snap.episode + 1)
+
+    @torch.inference_mode()
+    def _begin_episode(self, seed: int, episode: int) -> None:
+        options = {"level": self.level} if self.level else None
+        obs, info = self._env.reset(seed=seed, options=options)
+        self._generator = torch.Generator().manual_seed(seed)
+        self._episode = (episode, seed, info["level"], info["question"], tuple(info["objects"]))
+        self._return, self._action = 0.0, 0
+        self._state = self.agent.model.initial_state(1)
+        self._act(obs["rgb"], prev_action=0, prev_reward=0.0, first=True)
+        self._next_tick = time.monotonic()
+        self._publish(step=0, reward=0.0, visits=int(info["visits"]), done=False)
+
+    @torch.inference_mode()
+    def _step(self) -> None:
+        obs, reward, terminated, truncated, info = self._env.step(self._action)
+        self._return += float(reward)
+        self._act(obs["rgb"], prev_action=self._action, prev_reward=float(reward), first=False)
+        step = self._snapshot.step + 1
+        self._publish(step=step, reward=float(reward), visits=int(info["visits"]), done=terminated or truncated)
+
+    def _act(self, rgb: np.ndarray, prev_action: int, prev_reward: float, first: bool) -> None:
+        """Feed one frame to the agent: its new state, and the next action sampled from its policy."""
+        out = self.agent.model(
+            torch.from_numpy(np.ascontiguousarray(rgb)).view(1, 1, *rgb.shape),
+            torch.tensor([[prev_action]]),
+            torch.tensor([[prev_reward]]),
+            torch.tensor([[not first]]),
+            self._state,
+        )
+        self._state = out.final_state
+        self._rgb = rgb
+        probs = torch.softmax(out.logits[0, 0], dim=-1)
+        self._action = int(torch.multinomial(probs, 1, generator=self._generator))
+
+    def _publish(self, step: int, reward: float, visits: int, done: bool) -> None:
+        episode, seed, level, question, objects = self._episode
+        s = self.settings
+        snap = Snapshot(
+            version=(self._snapshot.version + 1) if self._snapshot else 0,
+            episode=episode,
+            step=step,
+            reward=reward,
+            episode_return=self._return,
+            visits=visits,
+            done=done,
+            seed=seed,
+            level=level,
+            suggested_question=question,
+            ego_jpeg=encode_jpeg(self._rgb, s.jpeg_quality, s.display_scale),
+            map_jpeg=encode_jpeg(self._env.unwrapped.render_map(), s.jpeg_quality),
+            state=self._state,
+            objects=objects,
+        )
+        with self._cond:
+            self._snapshot = snap
+            listeners = list(self._listeners)
+        for listener in listeners:
+            listener()
+
+
+class SessionManager:
+    """The live sessions of a server: created up to a limit, reaped when idle, all closed on shutdown."""
+
+    def __init__(self, agent: InspectedAgent, settings: ServerSettings) -> None:
+        self.agent = agent
+        self.settings = settings
+        self._sessions: dict[str, Session] = {}
+        self._stopping: list[Session] = []
+        self._starting = 0
+        self._lock = threading.Lock()
+        self._rng = np.random.default_rng(settings.seed)
+
+    def create(self, seed: int | None = None, level: str | None = None) -> Session:
+        """Start a session (a random room unless ``seed``); :class:`SessionLimitError` past ``max_sessions``."""
+        if level is not None and level not in LEVELS:
+            raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
+        with self._lock:
+            if len(self._sessions) + self._starting >= self.settings.max_sessions:
+                raise SessionLimitError(
+                    f"busy: all {self.settings.max_sessions} sessions are in use; close one or try again later"
+                )
+            self._starting += 1
+            if seed is None:
+                seed = int(self._rng.integers(2**31 - 1))
+            session_id = secrets.token_urlsafe(8)
+        try:
+            session = Session(session_id, self.agent, self.settings, seed, level)
+            session.start()
+            with self._lock:
+                self._sessions[session_id] = session
+            return session
+        finally:
+            with self._lock:
+                self._starting -= 1
+
+    def get(self, session_id: str) -> Session:
+        """The live session ``session_id``; ``KeyError`` if there is none."""
+        with self._lock:
+            return self._sessions[session_id]
+
+    def list(self) -> list[Session]:
+        """The live sessions, oldest first."""
+        with self._lock:
+            return sorted(self._sessions.values(), key=lambda s: s.created)
+
+    def detach(self, session_id: str) -> Session | None:
+        """Forget a session and ask it to stop, without waiting (safe on the event loop); None if there was none.
+
+        Its thread is joined by :meth:`close`, by :meth:`shutdown` or when it ends on its own.
+        """
+        with self._lock:
+            session = self._sessions.pop(session_id, None)
+            if session is not None:
+                self._stopping = [s for s in self._stopping if s.alive] + [session]
+        if session is not None:
+            session.request_stop()
+        return session
+
+    def close(self, session_id: str) -> bool:
+        """Close and forget a session, waiting for its thread; False if there was none."""
+        session = self.detach(session_id)
+        if session is None:
+            return False
+        session.close()
+        return True
+
+    def reap_idle(self, now: float | None = None) -> list[str]:
+        """Close sessions idle past ``idle_timeout_seconds`` and those whose thread died; their ids."""
+        now = now or time.monotonic()
+        stale = [
+            s.id
+            for s in self.list()
+            if s.idle_seconds(now) > self.settings.idle_timeout_seconds or not s.alive
+        ]
+        return [sid for sid in stale if self.close(sid)]
+
+    def shutdown(self) -> None:
+        """Close every session and join its thread."""
+        for session in self.list():
+            self.close(session.id)
+        with self._lock:
+            stopping, self._stopping = self._stopping, []
+        for session in stopping:
+            session.close()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._sessions)
+
+
+async def reap_forever(manager: SessionManager, interval: float) -> None:
+    """Close idle sessions every ``interval`` seconds until cancelled (the app's lifespan runs it)."""
+    import asyncio
+
+    while True:
+        await asyncio.sleep(interval)
+        await asyncio.to_thread(manager.reap_idle)

@@ -1,0 +1,218 @@
+"""The web app's routes and WebSocket through FastAPI's TestClient (issue 5, "Tests"): tiny settings, cpu room."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import warnings
+
+import pytest
+
+with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+from starlette.websockets import WebSocketDisconnect  # noqa: E402
+
+from app.main import create_app  # noqa: E402
+from app.settings import ServerSettings  # noqa: E402
+
+JPEG = b"\xff\xd8"
+SETTINGS = ServerSettings(max_sessions=2, start_playing=False, seed=0, display_scale=2, idle_timeout_seconds=60)
+
+
+@pytest.fixture(scope="module")
+def client():
+    with TestClient(create_app(SETTINGS)) as c:
+        yield c
+
+
+@pytest.fixture
+def c(client):
+    """The shared client, with every session closed after the test."""
+    yield client
+    for s in client.get("/api/sessions").json()["sessions"]:
+        client.delete(f"/api/sessions/{s['id']}")
+
+
+def new_session(c, **body) -> dict:
+    r = c.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def session_ids(c) -> set[str]:
+    return {s["id"] for s in c.get("/api/sessions").json()["sessions"]}
+
+
+def test_health_says_untrained(c):
+    body = c.get("/api/health").json()
+    assert body["status"] == "ok" and body["agent"]["untrained"] is True and body["agent"]["kind"] == "lstm"
+    assert body["max_sessions"] == 2
+
+
+def test_page_and_static_files_are_served(c):
+    page = c.get("/")
+    assert page.status_code == 200 and "untrained-banner" in page.text
+    for name in ("app.js", "style.css"):
+        assert c.get(f"/static/{name}").status_code == 200
+    assert "/api/sessions/{session_id}/answer" in c.get("/openapi.json").json()["paths"]
+
+
+def test_vocabulary_lists_words_and_examples(c):
+    v = c.get("/api/vocabulary").json()
+    assert {"what", "color", "chair", "near"} <= set(v["words"]) and "rubber duck" in v["answers"]
+    assert set(v["examples"]) == set(v["levels"]) and v["max_question_chars"] == 200
+
+
+def test_create_list_read_delete(c):
+    s = new_session(c, seed=5, level="color")
+    assert s["seed"] == 5 and s["level"] == "color" and s["step"] == 0 and s["untrained"] is True
+    assert s["suggested_question"].startswith("What is the color of")
+    assert session_ids(c) == {s["id"]}
+    assert c.get(f"/api/sessions/{s['id']}").json()["id"] == s["id"]
+    assert c.delete(f"/api/sessions/{s['id']}").status_code == 204
+    assert session_ids(c) == set()
+    assert c.get(f"/api/sessions/{s['id']}").status_code == 404
+    assert c.delete(f"/api/sessions/{s['id']}").status_code == 404
+
+
+@pytest.mark.parametrize("body", [{"level": "colour"}, {"seed": -1}, {"seed": "x"}])
+def test_create_rejects_bad_input(c, body):
+    r = c.post("/api/sessions", json=body)
+    assert r.status_code == 422, r.text
+
+
+def test_busy_past_the_limit_and_delete_frees_a_slot(c):
+    first, _ = new_session(c), new_session(c)
+    r = c.post("/api/sessions", json={})
+    assert r.status_code == 503 and "busy" in r.json()["detail"]
+    c.delete(f"/api/sessions/{first['id']}")
+    new_session(c)
+
+
+def test_controls(c):
+    s = new_session(c, seed=7)
+    url = f"/api/sessions/{s['id']}/control"
+    assert c.post(url, json={"action": "step"}).json()["step"] == 1
+    assert c.post(url, json={"action": "step"}).json()["step"] == 2
+    restarted = c.post(url, json={"action": "restart"}).json()
+    assert restarted["step"] == 0 and restarted["seed"] == 7 and restarted["episode"] == 1
+    assert c.post(url, json={"action": "new_room"}).json()["seed"] != 7
+    c.post(url, json={"action": "play", "speed": 120})
+    deadline = time.monotonic() + 10
+    while c.get(f"/api/sessions/{s['id']}").json()["step"] < 3 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    paused = c.post(url, json={"action": "pause"}).json()
+    assert paused["step"] >= 3 and paused["playing"] is False and paused["speed"] == 120
+    for bad in ({"action": "jump"}, {"action": "play", "speed": 0}, {"action": "play", "speed": 1e6}):
+        assert c.post(url, json=bad).status_code == 422
+    assert c.post("/api/sessions/nope/control", json={"action": "play"}).status_code == 404
+
+
+def test_frames_are_jpeg(c):
+    s = new_session(c)
+    for view in ("ego", "map"):
+        r = c.get(f"/api/sessions/{s['id']}/frames/{view}.jpg")
+        assert r.status_code == 200 and r.content[:2] == JPEG
+    assert c.get(f"/api/sessions/{s['id']}/frames/side.jpg").status_code == 404
+
+
+def test_answer_gives_five_answers_and_the_ground_truth(c):
+    s = new_session(c, seed=3, level="color")
+    r = c.post(f"/api/sessions/{s['id']}/answer", json={"question": s["suggested_question"]})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    probs = [a["probability"] for a in body["answers"]]
+    assert len(probs) == 5 and probs == sorted(probs, reverse=True) and 0 < sum(probs) <= 1 + 1e-6
+    assert body["ground_truth"] is not None and body["untrained"] is True
+    other = c.post(f"/api/sessions/{s['id']}/answer", json={"question": "what is the color of the"}).json()
+    assert other["ground_truth"] is None and len(other["answers"]) == 5
+
+
+@pytest.mark.parametrize(
+    ("question", "expect"),
+    [
+        ("", "empty"),
+        ("   ", "empty"),
+        ("what " * 41, "at most 200"),
+        ("what is the colr of the chiar?", "colr"),
+        ("what is <script>", "less-than sign"),
+        ("what is\x00 the color", "control character"),
+        ("what colour is the café", "latin small letter e with acute"),
+        ("what is the color of the chair near the bed near the car near the chair near", "at most 15"),
+    ],
+)
+def test_bad_questions_get_a_422_a_person_can_act_on(c, question, expect):
+    s = new_session(c)
+    r = c.post(f"/api/sessions/{s['id']}/answer", json={"question": question})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert expect in detail["message"].lower()
+    if expect == "colr":
+        assert detail["unknown_words"] == ["colr", "chiar"] and "chair" in detail["suggestions"]["chiar"]
+
+
+@pytest.mark.parametrize("body", [{}, {"question": 3}, {"question": None}])
+def test_malformed_answer_bodies_get_a_422(c, body):
+    s = new_session(c)
+    assert c.post(f"/api/sessions/{s['id']}/answer", json=body).status_code == 422
+
+
+def read_until(ws, wanted, limit: int = 20) -> list:
+    """Messages until ``wanted(message)`` holds, at most ``limit`` of them."""
+    seen = []
+    for _ in range(limit):
+        m = ws.receive()
+        seen.append(m.get("bytes") if m.get("bytes") is not None else json.loads(m["text"]))
+        if wanted(seen[-1]):
+            return seen
+    raise AssertionError(f"not found in {len(seen)} messages")
+
+
+def wait_closed(c, session_id: str) -> bool:
+    deadline = time.monotonic() + 5
+    while session_id in session_ids(c) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return session_id not in session_ids(c)
+
+
+def test_stream_sends_frames_and_live_answers_and_frees_the_session(c):
+    s = new_session(c, seed=3, level="color")
+    with c.websocket_connect(f"/api/sessions/{s['id']}/stream") as ws:
+        first = read_until(ws, lambda m: isinstance(m, dict))
+        frames = [m for m in first if isinstance(m, bytes)]
+        assert frames[0][:1] == b"\x01" and frames[0][1:3] == JPEG and frames[1][:1] == b"\x02"
+        assert first[-1]["type"] == "update" and first[-1]["answers"] is None
+        ws.send_text(json.dumps({"question": s["suggested_question"]}))
+        update = read_until(ws, lambda m: isinstance(m, dict) and m["answers"])[-1]
+        assert len(update["answers"]) == 5 and update["ground_truth"] is not None and update["untrained"]
+        ws.send_text(json.dumps({"question": "what is the colr"}))
+        refused = read_until(ws, lambda m: isinstance(m, dict) and m["question_error"])[-1]
+        assert refused["question_error"]["unknown_words"] == ["colr"] and refused["answers"] is None
+        c.post(f"/api/sessions/{s['id']}/control", json={"action": "step"})
+        stepped = read_until(ws, lambda m: isinstance(m, dict) and m["step"] == 1)
+        assert any(isinstance(m, bytes) and m[:1] == b"\x01" for m in stepped)
+    assert wait_closed(c, s["id"])
+
+
+def test_stream_of_an_unknown_session_is_refused(c):
+    with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect("/api/sessions/nope/stream") as ws:
+        ws.receive()
+    assert e.value.code == 4404
+
+
+def test_idle_sessions_are_reaped(c):
+    s = new_session(c)
+    manager = c.app.state.manager
+    assert manager.reap_idle() == []
+    assert manager.reap_idle(now=time.monotonic() + SETTINGS.idle_timeout_seconds + 1) == [s["id"]]
+    assert session_ids(c) == set()
+
+
+def test_shutdown_joins_every_session_thread():
+    with TestClient(create_app(SETTINGS)) as c:
+        new_session(c)
+        c.post(f"/api/sessions/{new_session(c)['id']}/control", json={"action": "play"})
+    assert not [t for t in threading.enumerate() if t.name.startswith("session-")]
