@@ -1,12 +1,16 @@
 """Typed configuration of training (paper, Appendix A "Network architectures and Training setup" and its table).
 
 One frozen dataclass per component: :class:`ImpalaConfig` (the learner),
-:class:`ActorConfig` (the actor processes) and :class:`TrainConfig` (a whole run, holding
-the :class:`~agents.nets.NetConfig` of the agent).  The two presets, ``paper`` and
-``cpu``, sit side by side in :data:`PRESETS`; a comment marks every value that is not the
-paper's table (or that the table does not give).  :func:`add_arguments` and
-:func:`apply_arguments` turn every leaf field into a ``--section.field`` command-line flag
-whose help is the field's docstring.
+:class:`ActorConfig` (the actor processes), :class:`AuxiliaryConfig` (how the auxiliary
+losses are weighted) and :class:`TrainConfig` (a whole run, holding the
+:class:`~agents.nets.NetConfig` of the agent and the configs of its heads:
+:class:`~agents.simulation.SimulationConfig`, :class:`~agents.cpca.CpcConfig`,
+:class:`~agents.simcore.SimCoreConfig`, :class:`~agents.probe.ProbeConfig`).  The two
+presets, ``paper`` and ``cpu``, sit side by side in :data:`PRESETS`; a comment marks every
+value that is not the paper's table (or that the table does not give).  :func:`add_arguments`
+and :func:`apply_arguments` turn every leaf field into a ``--section.field`` command-line flag
+whose help is the field's docstring, except the :data:`DERIVED_FIELDS` that
+:class:`TrainConfig` sets from the network, the room and the agent kind.
 """
 
 from __future__ import annotations
@@ -21,8 +25,15 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from functools import cache
 from typing import Any, Literal
 
+from agents.cpca import CpcConfig
 from agents.nets import NetConfig
+from agents.probe import ProbeConfig
+from agents.simcore import SimCoreConfig
+from agents.simulation import SimulationConfig
+from env.actions import NUM_ACTIONS
 from env.config import PRESETS as ENV_PRESETS
+from env.questions.config import QuestionConfig
+from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
 
 AgentKind = Literal["lstm", "cpca", "simcore", "question_only", "nosg"]
 AGENT_KINDS: tuple[str, ...] = typing.get_args(AgentKind)
@@ -87,6 +98,60 @@ class ActorConfig:
 
 
 @dataclass(frozen=True)
+class AuxiliaryConfig:
+    """How the auxiliary heads' losses enter the learner's total (the paper gives no weights).
+
+    The IMPALA terms are sums over the T x B steps of a batch, while the heads report means
+    (CPC|A: binary cross-entropy per prediction; SimCore: GECO's Lagrangian per modelled pixel
+    value; QA: cross-entropy per question asked).  The learner adds ``cost x T x B x mean``, so
+    every cost is a weight per frame, on the scale of the IMPALA terms and independent of T and B.
+    At cost 1, on rendered rollouts of the ``cpu`` preset at initialisation, the gradient norms on
+    the encoder and core are: IMPALA 3.2, CPC|A 3.1, normalised SimCore 2.4 / 1.3 / 1.4 at lambda
+    1 / 1e2 / 1e4 (unnormalised: 5 / 140 / 1.3e4, which the norm clip of 40 would turn into a
+    near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
+    """
+
+    cpca_cost: float = 1.0
+    """Weight per frame of CPC|A's mean binary cross-entropy (about 1.4 at chance)."""
+    simcore_cost: float = 1.0
+    """Weight per frame of SimCore's loss, GECO's Lagrangian divided by 1 + lambda when simcore_normalise."""
+    simcore_normalise: bool = True
+    """Use ``(KL + lambda C) / (1 + lambda)``: GECO still sets the KL/reconstruction balance, but its multiplier
+    (which grows to ~1e4) no longer scales SimCore's gradient on the agent, nor the global gradient-norm clip."""
+    qa_cost: float = 1.0
+    """Weight per frame of the QA probe's mean cross-entropy (for ``nosg`` the weight of the supervised oracle)."""
+    qa_steps_per_trajectory: int = 4
+    """Steps drawn per trajectory (distinct, uniform over the T new steps) for the QA loss; >= T uses every step."""
+
+    def __post_init__(self) -> None:
+        for name in ("cpca_cost", "simcore_cost", "qa_cost"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"AuxiliaryConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.qa_steps_per_trajectory < 1:
+            steps = self.qa_steps_per_trajectory
+            raise ValueError(f"AuxiliaryConfig.qa_steps_per_trajectory must be >= 1, got {steps}")
+
+
+# Fields of the heads' configs that TrainConfig derives (from the net, the room and the agent kind): no flags.
+DERIVED_FIELDS: tuple[str, ...] = (
+    "simulation.num_actions",
+    "simulation.layers",
+    "simulation.hidden",
+    "cpca.state_dim",
+    "cpca.embedding_dim",
+    "simcore.state_dim",
+    "simcore.frame_height",
+    "simcore.frame_width",
+    "probe.vocab_size",
+    "probe.pad_id",
+    "probe.max_question_tokens",
+    "probe.decoder_layers",
+    "probe.decoder_hidden",
+    "probe.stop_gradient",
+)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """A training run: which agent, which room, the networks, the learner, the actors and the budget."""
 
@@ -102,6 +167,16 @@ class TrainConfig:
     """The learner's hyper-parameters."""
     actor: ActorConfig = field(default_factory=ActorConfig)
     """The actor processes."""
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    """The predictive agents' simulation network and its overshoots (``cpca`` and ``simcore``)."""
+    cpca: CpcConfig = field(default_factory=CpcConfig)
+    """The CPC|A discriminator and its negatives (``cpca``)."""
+    simcore: SimCoreConfig = field(default_factory=SimCoreConfig)
+    """SimCore's ConvDRAW and GECO (``simcore``)."""
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
+    """The QA probe, trained online whenever ``questions`` is set."""
+    auxiliary: AuxiliaryConfig = field(default_factory=AuxiliaryConfig)
+    """Weights of the auxiliary losses and the steps the QA loss is evaluated on."""
     total_frames: int = 1_000_000_000
     """Stop once the learner has consumed this many frames (T x B per update)."""
     checkpoint_every_seconds: float = 180.0
@@ -126,6 +201,33 @@ class TrainConfig:
             )
         if self.total_frames < 0 or self.checkpoint_every_seconds <= 0 or self.learner_threads < 1:
             raise ValueError("total_frames must be >= 0, checkpoint_every_seconds > 0, learner_threads >= 1")
+        if self.agent == "nosg" and not self.questions:
+            raise ValueError("the nosg agent is trained by the QA loss: it needs questions=True")
+        self._derive_head_configs()
+
+    def _derive_head_configs(self) -> None:
+        """Set the :data:`DERIVED_FIELDS`: the heads read the agent's state, its embeddings and the room's frames."""
+        env_cfg = ENV_PRESETS[self.env_preset]
+        net = self.net
+        simulation = replace(self.simulation, num_actions=NUM_ACTIONS, layers=net.lstm_layers, hidden=net.lstm_size)
+        derived = {
+            "simulation": simulation,
+            "cpca": replace(self.cpca, state_dim=simulation.hidden, embedding_dim=net.embedding_size),
+            "simcore": replace(
+                self.simcore, state_dim=simulation.hidden, frame_height=env_cfg.height, frame_width=env_cfg.width
+            ),
+            "probe": replace(
+                self.probe,
+                vocab_size=len(vocabulary(QuestionConfig.for_env(env_cfg).count_values)),
+                pad_id=0,
+                max_question_tokens=MAX_QUESTION_TOKENS,
+                decoder_layers=net.lstm_layers,
+                decoder_hidden=net.lstm_size,
+                stop_gradient=self.agent != "nosg",
+            ),
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict of every field (nested sections as dicts)."""
@@ -150,6 +252,31 @@ PRESETS: dict[str, TrainConfig] = {
             grad_norm_clip=40.0,  # not in the table (torchbeast)
         ),
         actor=ActorConfig(num_actors=8, envs_per_actor=8, num_buffers=192),  # not in the paper ("N actors")
+        simulation=SimulationConfig(overshoot=16, simulations_per_trajectory=6, evaluations_per_overshoot=2),
+        cpca=CpcConfig(
+            hidden=512,  # the Appendix text's 512, not the table's 64 (see CpcConfig)
+            num_negatives=4,  # not in the paper
+            negatives="batch",  # the Appendix text: "random time points in the same batch of trajectories"
+        ),
+        simcore=SimCoreConfig(
+            draw_steps=8,
+            kappa=0.0015,
+            target_downsample=1,  # full resolution
+            latent_downsample=4,  # not in the table (Gregor et al. 2019's ConvDRAW): a 24x18 latent grid
+            hidden_channels=64,  # not in the table
+            geco_step_size=1.0,  # not in the table (see SimCoreConfig)
+        ),
+        probe=ProbeConfig(
+            decoding_steps=12,
+            mlp_hidden=(256, 256),  # the Appendix text's two layers of 256, not the table's 200 (see ProbeConfig)
+        ),
+        auxiliary=AuxiliaryConfig(
+            cpca_cost=1.0,  # not in the paper
+            simcore_cost=1.0,  # not in the paper
+            simcore_normalise=True,  # not in the paper (GECO's plain Lagrangian is simcore_normalise=False)
+            qa_cost=1.0,  # not in the paper
+            qa_steps_per_trajectory=50,  # "loss over the episode's steps": every step of the unroll
+        ),
         total_frames=1_000_000_000,  # not in the paper
     ),
     # 2-core machines: one actor process beside the learner, the cheap conv encoder, the small room.
@@ -162,6 +289,30 @@ PRESETS: dict[str, TrainConfig] = {
         ),
         # Not in the paper: one core steps 32 rooms (one batched forward per step), the other learns.
         actor=ActorConfig(num_actors=1, envs_per_actor=32, num_buffers=96),
+        simulation=SimulationConfig(
+            overshoot=4,  # paper: 16; short horizons first (the issue's pilot), 16 once they learn
+            simulations_per_trajectory=6,
+            evaluations_per_overshoot=2,
+        ),
+        cpca=CpcConfig(hidden=512, num_negatives=4, negatives="batch"),  # as paper (~40 ms per B=16 batch)
+        simcore=SimCoreConfig(
+            draw_steps=8,
+            kappa=0.0015,
+            target_downsample=2,  # paper: 1; frames modelled at 24x18 (agents/bench_heads.py)
+            latent_downsample=3,  # paper: 4; an 8x6 latent grid, ~0.3 s per B=16 batch on one core
+            hidden_channels=16,  # paper: 64; the finer 12x9 grid costs twice as much
+            geco_step_size=1.0,
+        ),
+        probe=ProbeConfig(decoding_steps=12, mlp_hidden=(256, 256)),  # as paper
+        auxiliary=AuxiliaryConfig(
+            cpca_cost=1.0,
+            simcore_cost=1.0,
+            simcore_normalise=True,
+            qa_cost=1.0,
+            # paper: every step, ~1 s per B=32 update on one core; 4 steps (128 states) ~0.09 s.  Question and
+            # answer are fixed within an episode, so more steps of one trajectory add little supervision.
+            qa_steps_per_trajectory=4,
+        ),
         total_frames=5_000_000,  # not in the paper; about 1.5 hours at ~1,000 frames/s, ~3,000 updates
     ),
 }
@@ -230,10 +381,13 @@ def _parse_bool(text: str) -> bool:
 
 
 def add_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
-    """Add a ``--section.field`` flag per leaf field of :class:`TrainConfig` but ``skip``; unset flags stay None."""
+    """Add a ``--section.field`` flag per leaf field of :class:`TrainConfig` but ``skip`` and the derived ones.
+
+    Unset flags stay None.
+    """
     group = parser.add_argument_group("config fields (default: the preset's value)")
     for name, hint, doc in _leaf_fields(TrainConfig):
-        if name in skip:
+        if name in skip or name in DERIVED_FIELDS:
             continue
         kwargs: dict[str, Any] = {"default": None, "help": doc.replace("%", "%%")}
         if typing.get_origin(hint) is Literal:

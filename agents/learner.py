@@ -4,17 +4,20 @@
 ones) are evaluated and the gradients computed": :func:`learn_step` replays a
 :class:`~agents.actors.Batch` from the core state stored at the start of each unroll (the
 ``notdone`` masks resetting it at episode starts), computes the V-trace actor-critic loss of
-:func:`agents.losses.impala_loss`, adds every :class:`AuxiliaryLoss`, clips the global
-gradient norm and takes an Adam step.
+:func:`agents.losses.impala_loss`, adds every :class:`AuxiliaryLoss`, clips the gradient
+norm of each parameter group and takes an Adam step.
 
-Auxiliary losses (the predictive agents' CPC|A and SimCore, the QA probe) plug in through
-the :class:`AuxiliaryLoss` protocol; any ``torch.nn.Module`` with that ``forward`` fits.
+Auxiliary losses (the predictive agents' CPC|A and SimCore, the QA probe; :mod:`agents.auxiliary`)
+plug in through the :class:`AuxiliaryLoss` protocol; any ``torch.nn.Module`` with that ``forward``
+fits.  A loss that declares ``trains_agent = False`` (the stop-gradient probe) is an observer: its
+parameters form a second Adam parameter group whose gradient norm is clipped on its own, so that
+it cannot change the agent's update even through the global clip.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import torch
 from torch import nn
@@ -56,18 +59,30 @@ def make_agent(kind: AgentKind, net: NetConfig, frame_height: int, frame_width: 
     return AGENT_CLASSES[kind](net, frame_height, frame_width)
 
 
+class AuxiliaryOutput(NamedTuple):
+    """What an auxiliary loss may return instead of its losses alone: the losses and metrics to log."""
+
+    losses: Mapping[str, torch.Tensor]
+    """Named scalar losses, weighted and on the scale of the IMPALA sums; added to the total."""
+    metrics: Mapping[str, torch.Tensor | float]
+    """Named scalars logged under their own names (e.g. ``qa_accuracy``), never differentiated."""
+
+
 class AuxiliaryLoss(Protocol):
     """A loss the learner adds to the IMPALA loss, with its own parameters and state.
 
     ``__call__(batch, output)`` receives the batch and the learner's :class:`AgentOutput` of all
     T + 1 steps (``output.states`` follows the agent state protocol of :mod:`agents.nets`; slot T
     is also the next unroll's slot 0) and returns named scalar losses, each already weighted and,
-    like the IMPALA terms, summed over T x B.  Their sum is added to the total and each one is
-    logged as ``aux/<name>``.  ``parameters()`` are optimised with the agent's (Adam);
-    ``state_dict()`` / ``load_state_dict()`` (tensors only, e.g. GECO's multiplier) go in checkpoints.
+    like the IMPALA terms, summed over T x B -- either as a mapping or as an :class:`AuxiliaryOutput`
+    that adds metrics.  The losses' sum is added to the total and each one is logged as
+    ``aux/<name>``; metrics are logged under their own names.  ``parameters()`` are optimised with
+    the agent's (Adam); ``state_dict()`` / ``load_state_dict()`` (tensors only, e.g. GECO's
+    multiplier) go in checkpoints.  An optional attribute ``trains_agent`` (True when absent) set
+    to False declares an observer whose gradient never reaches the agent (see the module docstring).
     """
 
-    def __call__(self, batch: Batch, output: AgentOutput) -> Mapping[str, torch.Tensor]: ...
+    def __call__(self, batch: Batch, output: AgentOutput) -> Mapping[str, torch.Tensor] | AuxiliaryOutput: ...
 
     def parameters(self) -> Iterator[nn.Parameter]: ...
 
@@ -76,25 +91,37 @@ class AuxiliaryLoss(Protocol):
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> Any: ...
 
 
-def trainable_parameters(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[nn.Parameter]:
-    """The agent's parameters followed by each auxiliary loss's, in a fixed order (the optimizer's)."""
-    params = list(model.parameters())
+def trains_agent(aux: AuxiliaryLoss) -> bool:
+    """Whether ``aux``'s gradient may reach the agent (False only for declared observers)."""
+    return bool(getattr(aux, "trains_agent", True))
+
+
+def parameter_groups(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[dict[str, Any]]:
+    """Adam's parameter groups: ``agent`` (the agent and the losses that train it), then ``observers`` if any."""
+    agent = list(model.parameters())
+    observers: list[nn.Parameter] = []
     for aux in aux_losses:
-        params += list(aux.parameters())
-    return params
+        (agent if trains_agent(aux) else observers).extend(aux.parameters())
+    groups = [{"name": "agent", "params": agent}]
+    if observers:
+        groups.append({"name": "observers", "params": observers})
+    return groups
 
 
 def make_optimizer(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss], cfg: ImpalaConfig) -> torch.optim.Adam:
-    """Adam over the agent's and the auxiliary losses' parameters with the config's lr, betas and eps."""
+    """Adam over the groups of :func:`parameter_groups` with the config's lr, betas and eps."""
     return torch.optim.Adam(
-        trainable_parameters(model, aux_losses), lr=cfg.learning_rate, betas=cfg.adam_betas, eps=cfg.adam_eps
+        parameter_groups(model, aux_losses), lr=cfg.learning_rate, betas=cfg.adam_betas, eps=cfg.adam_eps
     )
 
 
 def compute_losses(
     model: LSTMAgent, aux_losses: Sequence[AuxiliaryLoss], batch: Batch, cfg: ImpalaConfig
 ) -> dict[str, torch.Tensor]:
-    """Replay ``batch`` from its stored initial state and evaluate every loss (``total_loss`` included)."""
+    """Replay ``batch`` from its stored initial state and evaluate every loss (``total_loss`` included).
+
+    The auxiliary losses' metrics are in the returned dict too, detached, under their own names.
+    """
     output = model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
     rewards = batch.prev_reward[1:]  # [T, B], r_t of action[t]
     if cfg.clip_rewards:
@@ -111,14 +138,21 @@ def compute_losses(
         baseline_cost=cfg.baseline_cost,
         entropy_cost=cfg.entropy_cost,
     )
+    metrics: dict[str, torch.Tensor] = {}
     for aux in aux_losses:
-        for name, value in aux(batch, output).items():
+        result = aux(batch, output)
+        aux_out = result if isinstance(result, AuxiliaryOutput) else AuxiliaryOutput(result, {})
+        for name, value in aux_out.losses.items():
             key = f"aux/{name}"
             if key in losses:
                 raise ValueError(f"two auxiliary losses are both named {name!r}")
             losses[key] = value
             losses["total_loss"] = losses["total_loss"] + value
-    return losses
+        for name, value in aux_out.metrics.items():
+            if name in metrics or name in losses:
+                raise ValueError(f"auxiliary metric {name!r} is logged twice")
+            metrics[name] = torch.as_tensor(value).detach()
+    return {**losses, **metrics}
 
 
 def learn_step(
@@ -130,16 +164,20 @@ def learn_step(
 ) -> dict[str, float]:
     """One learner update on ``batch``: losses, backward, gradient-norm clip, optimizer step.
 
-    Returns every loss of :func:`compute_losses` as a float, plus ``grad_norm`` (before clipping)
-    and ``episode_starts`` (the number of first frames in the batch's T new steps).
+    Each parameter group's gradient norm is clipped on its own (see :func:`parameter_groups`).
+    Returns every loss and metric of :func:`compute_losses` as a float, plus ``grad_norm`` (the
+    agent group's, before clipping), ``grad_norm/<group>`` for the other groups, and
+    ``episode_starts`` (the number of first frames in the batch's T new steps).
     """
     losses = compute_losses(model, aux_losses, batch, cfg)
     optimizer.zero_grad(set_to_none=True)
     losses["total_loss"].backward()
-    params = [p for group in optimizer.param_groups for p in group["params"]]
-    grad_norm = nn.utils.clip_grad_norm_(params, cfg.grad_norm_clip)
-    optimizer.step()
     metrics = {name: float(value.detach()) for name, value in losses.items()}
-    metrics["grad_norm"] = float(grad_norm)
+    for index, group in enumerate(optimizer.param_groups):
+        # Group 0 is the agent's (checkpoints from before the groups were named hold only that one).
+        name = "agent" if index == 0 else group.get("name", f"group{index}")
+        grad_norm = nn.utils.clip_grad_norm_(group["params"], cfg.grad_norm_clip)
+        metrics["grad_norm" if name == "agent" else f"grad_norm/{name}"] = float(grad_norm)
+    optimizer.step()
     metrics["episode_starts"] = float((~batch.notdone[1:]).sum())
     return metrics

@@ -27,6 +27,7 @@ import torch
 from tqdm import tqdm
 
 from agents.actors import ActorSetup, EpisodeStats, ProcessActorPool, RolloutSpec
+from agents.auxiliary import CpcAuxLoss, ProbeAuxLoss, SimCoreAuxLoss
 from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoint, restore, save_checkpoint
 from agents.config import AGENT_KINDS, PRESETS, TrainConfig, add_arguments, apply_arguments, preset
 from agents.learner import AuxiliaryLoss, learn_step, make_agent, make_optimizer
@@ -36,24 +37,23 @@ from env.config import preset as env_preset
 
 METRICS_FILE = "metrics.jsonl"
 RETURN_WINDOW = 100  # episodes averaged for the progress bar, the metrics and the summary
+QA_WINDOW = 100  # last-step answers averaged for the progress bar and the summary
 _RESUMABLE = ("total_frames", "checkpoint_every_seconds", "actor", "learner_threads")  # may change on --resume
-
-MISSING_PARTS = {
-    "cpca": "the simulation network (agents/simulation.py) and the CPC|A loss (agents/cpca.py)",
-    "simcore": "the simulation network (agents/simulation.py) and the ConvDRAW + GECO loss (agents/simcore.py)",
-    "nosg": "the QA probe (agents/probe.py) trained without its stop-gradient",
-}
 
 
 def make_auxiliary_losses(cfg: TrainConfig, model: LSTMAgent) -> list[AuxiliaryLoss]:
-    """The auxiliary losses of ``cfg.agent`` (none for ``lstm`` and ``question_only``)."""
-    if cfg.agent in MISSING_PARTS:
-        raise NotImplementedError(
-            f"agent kind {cfg.agent!r} is not wired into training yet: it needs {MISSING_PARTS[cfg.agent]} as an "
-            "agents.learner.AuxiliaryLoss returned by agents.train.make_auxiliary_losses; "
-            "the kinds that train now are 'lstm' and 'question_only'"
-        )
-    return []
+    """The auxiliary losses of ``cfg.agent`` (its predictive head), then the QA probe when the run has questions."""
+    if model.cfg != cfg.net:
+        raise ValueError(f"the model's NetConfig {model.cfg} is not the run's {cfg.net}")
+    weights = cfg.auxiliary
+    losses: list[AuxiliaryLoss] = []
+    if cfg.agent == "cpca":
+        losses.append(CpcAuxLoss(cfg.simulation, cfg.cpca, weights.cpca_cost))
+    elif cfg.agent == "simcore":
+        losses.append(SimCoreAuxLoss(cfg.simulation, cfg.simcore, weights.simcore_cost, weights.simcore_normalise))
+    if cfg.questions:  # the probe's stop_gradient is off for nosg only (TrainConfig derives it)
+        losses.append(ProbeAuxLoss(cfg.probe, weights.qa_steps_per_trajectory, weights.qa_cost))
+    return losses
 
 
 @dataclass
@@ -136,6 +136,7 @@ class MetricsLog:
         _truncate_metrics(path, state.counters.updates)  # lines past the checkpoint (or of a run that never saved)
         self.file = path.open("a")
         self.returns: collections.deque[float] = collections.deque(maxlen=RETURN_WINDOW)
+        self.answers: collections.deque[float] = collections.deque(maxlen=QA_WINDOW)  # 1.0 correct, 0.0 wrong
         self.start_time, self.start_frames = time.monotonic(), state.counters.frames
         self.tensorboard = _tensorboard_writer(self.out)
         self.bar = tqdm(
@@ -155,9 +156,17 @@ class MetricsLog:
         """Mean return of the last RETURN_WINDOW episodes, None before the first."""
         return sum(self.returns) / len(self.returns) if self.returns else None
 
+    def mean_qa_accuracy(self) -> float | None:
+        """Top-1 QA accuracy at the last step of the last QA_WINDOW episodes the learner saw, None before one."""
+        return sum(self.answers) / len(self.answers) if self.answers else None
+
     def record(self, counters: TrainingCounters, metrics: dict[str, float], episodes: list[EpisodeStats]) -> None:
         """Log one update."""
         self.returns.extend(e.episode_return for e in episodes)
+        if "qa_answers" in metrics:
+            count = round(metrics["qa_answers"])
+            correct = round(metrics["qa_accuracy"] * count)
+            self.answers.extend([1.0] * correct + [0.0] * (count - correct))
         line = {
             "updates": counters.updates,
             "frames": counters.frames,
@@ -165,6 +174,7 @@ class MetricsLog:
             "elapsed_seconds": round(counters.elapsed_seconds, 3),
             "frames_per_second": round(self.frames_per_second(counters), 1),
             "episode_return_mean": self.mean_return(),
+            "qa_accuracy_mean": self.mean_qa_accuracy(),
             **metrics,
         }
         self.file.write(json.dumps(line) + "\n")
@@ -173,10 +183,11 @@ class MetricsLog:
             for key, value in line.items():
                 if key not in ("updates", "frames") and value is not None:
                     self.tensorboard.add_scalar(key, value, counters.frames)
-        mean = self.mean_return()
+        mean, qa = self.mean_return(), self.mean_qa_accuracy()
         self.bar.set_postfix(
             fps=f"{line['frames_per_second']:.0f}",
             ret="-" if mean is None else f"{mean:.2f}",
+            qa="-" if qa is None else f"{qa:.2f}",
             upd=counters.updates,
             refresh=False,
         )
@@ -266,6 +277,7 @@ def main(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         "episodes": state.counters.episodes,
         "frames_per_second": log.frames_per_second(state.counters),
         "episode_return_mean": log.mean_return(),
+        "qa_accuracy_mean": log.mean_qa_accuracy(),
         "elapsed_seconds": state.counters.elapsed_seconds,
         "checkpoint": str(folder),
         "resumed_from": None if state.resumed_from is None else str(state.resumed_from),

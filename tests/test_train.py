@@ -261,13 +261,6 @@ def test_main_question_only_smoke_run(tmp_path: Path) -> None:
     assert summary["updates"] == 2 and summary["agent"] == "question_only"
 
 
-@pytest.mark.parametrize("agent", ["cpca", "simcore", "nosg"])
-def test_kinds_not_wired_yet_say_what_is_missing(tmp_path: Path, agent: str) -> None:
-    with pytest.raises(NotImplementedError, match=r"agents/\w+\.py"):
-        main(tiny_config(tmp_path, agent=agent))
-    assert multiprocessing.active_children() == []
-
-
 def _children(pid: int) -> list[int]:
     kids = []
     for stat in Path("/proc").glob("[0-9]*/stat"):

@@ -1,0 +1,140 @@
+"""The learner's auxiliary losses (paper, Section 4 "Auxiliary Predictive Losses" and "Training the QA-decoder").
+
+Each is a ``torch.nn.Module`` implementing :class:`agents.learner.AuxiliaryLoss` on the learner's
+replay of a batch (all T + 1 slots of ``output.states`` and ``output.embeddings``):
+
+* :class:`CpcAuxLoss` (agent kind ``cpca``): the simulation network started from the agent's
+  states, CPC|A scoring its simulated states against the frame embeddings z_{t+k};
+* :class:`SimCoreAuxLoss` (``simcore``): the same simulation, ConvDRAW + GECO modelling the
+  frames x_{t+k};
+* :class:`ProbeAuxLoss` (every kind whose run has questions): the QA probe, trained online on
+  the episode's question at a few steps of each trajectory, with the paper's top-1 accuracy at
+  the last step of each episode logged as ``qa_accuracy``.  Its gradient stops at the agent's
+  state (an observer, ``trains_agent = False``) except for ``nosg``, the No-SG oracle.
+
+Time conventions (:mod:`agents.actors`): simulations start at slots 0..T-1 and are fed the
+actions sampled there (``batch.action``, the policy gradient's, not the core's ``prev_action``);
+slot T, repeated as the next unroll's slot 0, is only ever a target here, so every state starts
+simulations in exactly one batch.  The QA loss and accuracy read slots 0..T-1 for the same reason;
+slot t is the last step of its episode when ``notdone[t + 1]`` is False.
+
+Weighting (:class:`agents.config.AuxiliaryConfig`): each head reports a mean, and the loss added
+to the total is ``cost x T x B x mean``, the scale of the IMPALA sums.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from agents.actors import Batch
+from agents.cpca import CpcA, CpcConfig
+from agents.learner import AuxiliaryOutput
+from agents.nets import AgentOutput, frames_to_float
+from agents.probe import ProbeConfig, QAProbe, qa_accuracy, qa_loss
+from agents.simcore import SimCore, SimCoreConfig
+from agents.simulation import SimulationConfig, SimulationNetwork, gather_time
+
+
+class CpcAuxLoss(nn.Module):
+    """The CPC|A agent's auxiliary loss: simulation network + CPC|A discriminator."""
+
+    def __init__(self, simulation: SimulationConfig, cpca: CpcConfig, cost: float = 1.0) -> None:
+        super().__init__()
+        self.simulation = SimulationNetwork(simulation)
+        self.cpca = CpcA(cpca)
+        self.cost = cost
+
+    def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
+        sim = self.simulation(output.states, batch.action, batch.notdone)  # M predictions per trajectory
+        bce, accuracy = self.cpca(sim, output.embeddings)
+        return AuxiliaryOutput(
+            losses={"cpca_loss": self.cost * batch.frames * bce},
+            metrics={"cpca_bce": bce.detach(), "cpca_accuracy": accuracy, "cpca_valid": sim.valid.float().mean()},
+        )
+
+
+class SimCoreAuxLoss(nn.Module):
+    """The SimCore agent's auxiliary loss: simulation network + ConvDRAW trained with GECO.
+
+    With ``normalise`` the loss is GECO's Lagrangian ``KL + lambda C`` divided by ``1 + lambda``
+    (a convex combination of the KL and the constraint): the multiplier still sets their balance,
+    but no longer the size of SimCore's gradient on the agent, which would otherwise grow with
+    lambda (to ~1e4) until the global gradient-norm clip scaled the RL gradient away.
+    """
+
+    def __init__(
+        self, simulation: SimulationConfig, simcore: SimCoreConfig, cost: float = 1.0, normalise: bool = True
+    ) -> None:
+        super().__init__()
+        self.simulation = SimulationNetwork(simulation)
+        self.simcore = SimCore(simcore)
+        self.cost, self.normalise = cost, normalise
+
+    def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
+        sim = self.simulation(output.states, batch.action, batch.notdone)
+        targets = frames_to_float(gather_time(batch.rgb, sim.target_time))  # [M * B, 3, H, W] in [0, 1]
+        out = self.simcore(sim.states, targets, sim.valid)
+        loss = out.loss / (1.0 + out.multiplier) if self.normalise else out.loss
+        return AuxiliaryOutput(
+            losses={"simcore_loss": self.cost * batch.frames * loss},
+            metrics={
+                "simcore_err": out.err,
+                "simcore_kl": out.kl,
+                "simcore_lambda": out.multiplier,
+                "simcore_constraint_ma": out.constraint_ma,
+                "simcore_geco_loss": out.loss.detach(),
+            },
+        )
+
+
+def sample_steps(steps: int, batch: int, count: int, device: torch.device | str = "cpu") -> Tensor:
+    """``min(count, steps)`` distinct steps per trajectory, uniform over ``0..steps-1``: ``[S, B]`` long."""
+    if count >= steps:
+        return torch.arange(steps, device=device).unsqueeze(1).expand(steps, batch)
+    return torch.rand(steps, batch, device=device).argsort(dim=0)[:count]
+
+
+def gather_states(x: Tensor, time: Tensor) -> Tensor:
+    """Per-step agent states ``x`` ``[T, layers, B, hidden]`` at ``time`` ``[S, B]`` -> ``[S, layers, B, hidden]``."""
+    columns = torch.arange(x.shape[2], device=x.device)
+    return x[time, :, columns].permute(0, 2, 1, 3)  # advanced indices first: [S, B, layers, hidden] before
+
+
+class ProbeAuxLoss(nn.Module):
+    """The QA probe trained online: cross-entropy at sampled steps, top-1 accuracy at the episodes' last steps.
+
+    The loss is the mean cross-entropy over ``steps_per_trajectory`` distinct steps drawn per
+    trajectory, an unbiased estimate of the mean over every step (the paper's "loss over the
+    episode's steps") at a fraction of the cost; the question and its answer are fixed within an
+    episode, so the steps of one trajectory are largely redundant supervision.
+    """
+
+    def __init__(self, cfg: ProbeConfig, steps_per_trajectory: int = 4, cost: float = 1.0) -> None:
+        super().__init__()
+        self.probe = QAProbe(cfg)
+        self.steps_per_trajectory, self.cost = steps_per_trajectory, cost
+        self.trains_agent = not cfg.stop_gradient
+
+    def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
+        h, c = output.states  # [T + 1, layers, B, hidden] each
+        steps, width = batch.notdone.shape[0] - 1, batch.notdone.shape[1]
+        chosen = sample_steps(steps, width, self.steps_per_trajectory, h.device)  # [S, B] in 0..T-1
+        logits = self.probe((gather_states(h, chosen), gather_states(c, chosen)), gather_time(batch.question, chosen))
+        answers = gather_time(batch.answer_id, chosen)  # [S, B], -1 where the run had no question
+        asked = answers >= 0
+        cross_entropy = qa_loss(logits[asked], answers[asked]) if bool(asked.any()) else logits.sum() * 0.0
+        metrics = {"qa_cross_entropy": cross_entropy.detach(), **self.last_step_accuracy(batch, output)}
+        return AuxiliaryOutput({"qa_loss": self.cost * batch.frames * cross_entropy}, metrics)
+
+    @torch.no_grad()
+    def last_step_accuracy(self, batch: Batch, output: AgentOutput) -> dict[str, Tensor | float]:
+        """``qa_accuracy`` and ``qa_answers`` over the episodes that end in the batch (empty if none does)."""
+        last = ~batch.notdone[1:] & (batch.answer_id[:-1] >= 0)  # [T, B]: slot t ends its episode
+        t, b = last.nonzero(as_tuple=True)
+        if t.numel() == 0:
+            return {}
+        h, c = output.states
+        state = (h[t, :, b].transpose(0, 1), c[t, :, b].transpose(0, 1))  # [layers, n, hidden]
+        logits = self.probe(state, batch.question[t, b])  # [n, V]
+        return {"qa_accuracy": qa_accuracy(logits, batch.answer_id[t, b]), "qa_answers": float(t.numel())}
