@@ -318,3 +318,19 @@ def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict])
         build_run(cfg, resume=False)
     full = load_checkpoint(full_run[1]["checkpoint"])  # same shapes and names as an uninterrupted run
     assert {k: v.shape for k, v in full.model_state.items()} == {k: v.shape for k, v in weights.items()}
+
+
+def test_plot_writes_curves_from_metrics(tmp_path):
+    import json
+
+    from agents.plot import plot_runs
+
+    run = tmp_path / "run"
+    run.mkdir()
+    rows = [{"frames": 1600 * i, "episode_return_mean": 0.1 * i, "frames_per_second": 800.0} for i in range(1, 30)]
+    (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+    out = tmp_path / "curves.png"
+    plot_runs([run], out)
+    assert out.stat().st_size > 1000
+    with pytest.raises(FileNotFoundError, match="no metrics file"):
+        plot_runs([tmp_path / "missing"], out)

@@ -1,0 +1,82 @@
+"""Training curves of runs: ``python -m agents.plot runs/A runs/B --out curves.png``.
+
+Reads each run's ``metrics.jsonl`` (or a metrics file given directly) and plots episode
+return, frames per second and, where logged, QA accuracy against frames, with the
+scripted baselines of ``docs/baseline_returns_cpu.json`` as horizontal lines if present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def read_metrics(path: Path) -> list[dict]:
+    """The rows of a run's metrics.jsonl; a clear error if there is none."""
+    file = path / "metrics.jsonl" if path.is_dir() else path
+    if not file.is_file():
+        raise FileNotFoundError(f"no metrics file at {file} (expected a run folder or a metrics.jsonl)")
+    return [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
+
+
+def smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average (window clipped at the start)."""
+    out = np.empty_like(values, dtype=float)
+    for i in range(len(values)):
+        out[i] = np.nanmean(values[max(0, i - window + 1) : i + 1])
+    return out
+
+
+def plot_runs(runs: list[Path], out: Path, baselines: Path | None = None, window: int = 20) -> None:
+    import matplotlib
+    import matplotlib.ticker
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [
+        ("episode_return_mean", "episode return"),
+        ("frames_per_second", "frames/s"),
+        ("qa_accuracy", "QA accuracy"),
+    ]
+    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 3.6))
+    for run in runs:
+        rows = read_metrics(run)
+        frames = np.array([r["frames"] for r in rows], dtype=float)
+        for ax, (key, _) in zip(axes, keys, strict=True):
+            vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
+            if np.isfinite(vals).any():
+                ax.plot(frames, smooth(vals, window), label=run.name if run.is_dir() else run.stem)
+    if baselines is not None and baselines.is_file():
+        for name, stats in json.loads(baselines.read_text()).items():
+            axes[0].axhline(stats["mean"], ls="--", lw=1, color="grey")
+            axes[0].annotate(name.replace("_", " "), (0, stats["mean"]), fontsize=8, color="grey", va="bottom")
+    millions = matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}M")
+    for ax, (_, label) in zip(axes, keys, strict=True):
+        ax.xaxis.set_major_formatter(millions)
+        ax.set_xlabel("frames")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def cli() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders (or metrics.jsonl files)")
+    parser.add_argument("--out", type=Path, default=Path("curves.png"), help="PNG to write")
+    parser.add_argument("--baselines", type=Path, default=Path("docs/baseline_returns_cpu.json"))
+    parser.add_argument("--window", type=int, default=20, help="moving-average window, in logged updates")
+    args = parser.parse_args()
+    plot_runs(args.runs, args.out, args.baselines, args.window)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    cli()
