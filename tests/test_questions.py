@@ -432,3 +432,27 @@ def test_question_wrapper_on_the_room():
         assert wrapped.step(0)[0]["rgb"].shape == (36, 48, 3)
     finally:
         env.close()
+
+
+def test_wrapper_replans_when_a_room_cannot_be_placed(monkeypatch):
+    """A rare plan that exhausts the placement tries must not end a training run."""
+    from env.config import preset
+    from env.questions.wrapper import QuestionWrapper
+    from env.room_env import RoomEnv
+    from env.scene import PlacementError
+
+    room = RoomEnv(preset("cpu"))
+    wrapped = QuestionWrapper(room, levels=("count_shape",))
+    real_reset, calls = room.reset, []
+
+    def flaky_reset(**kwargs):
+        calls.append(kwargs.get("seed"))
+        if len(calls) == 1:
+            raise PlacementError("no valid scene in 1000 tries (test)")
+        return real_reset(**kwargs)
+
+    monkeypatch.setattr(room, "reset", flaky_reset)
+    obs, info = wrapped.reset(seed=3)
+    assert wrapped.replans == 1 and calls == [3, None]
+    assert info["level"] == "count_shape" and obs["question"].any()
+    room.close()

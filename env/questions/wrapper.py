@@ -26,8 +26,10 @@ from env.questions.config import QuestionConfig
 from env.questions.sample import episode_constraint, plan_episode, sample_question
 from env.questions.templates import LEVELS, Question
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
+from env.scene import PlacementError
 
 _SEED_SALT = 0x51A  # the wrapper's stream differs from the room's when both are seeded alike
+_PLAN_ATTEMPTS = 5  # plans tried per reset before a PlacementError is let through
 
 
 class QuestionWrapper(gym.Wrapper):
@@ -60,17 +62,29 @@ class QuestionWrapper(gym.Wrapper):
         self.question: Question | None = None
         self._tokens = np.zeros(MAX_QUESTION_TOKENS, dtype=np.int64)
         self._rng = np.random.default_rng()
+        self.replans = 0
+        """Resets that needed a second plan because the first could not be placed (rare; for diagnostics)."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._rng = np.random.default_rng([seed, _SEED_SALT])
         options = dict(options or {})
         level = options.pop("level", None) or self.levels[int(self._rng.integers(len(self.levels)))]
-        plan = plan_episode(self._rng, level, self.env_cfg, self.split, self.qcfg)
         given_room = "objects" in options or "scene" in options
-        if not given_room:
-            options.update(constraint=episode_constraint(plan), num_objects=plan.num_objects)
-        obs, info = self.env.reset(seed=seed, options=options)
+        for attempt in range(_PLAN_ATTEMPTS):
+            plan = plan_episode(self._rng, level, self.env_cfg, self.split, self.qcfg)
+            if not given_room:
+                options.update(constraint=episode_constraint(plan), num_objects=plan.num_objects)
+            try:
+                # Only the first attempt reseeds the room; a retry continues its random stream.
+                obs, info = self.env.reset(seed=seed if attempt == 0 else None, options=options)
+                break
+            except PlacementError:
+                # A rare plan (a count of 3 in a small room) can exhaust the placement tries: draw
+                # another plan of the same level rather than end a training run.
+                if given_room or attempt == _PLAN_ATTEMPTS - 1:
+                    raise
+                self.replans += 1
         objects = info["objects"]
         question = sample_question(self._rng, objects, level if given_room else plan, self.split, self.qcfg)
         if question is None:
