@@ -201,11 +201,16 @@ class RoomPhysics:
         self.obj_pos[i] = (obj.position[0], obj.position[1], 0.0)
         self._update_footprint(i)
 
+    def _footprint_at(self, i: int, pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        """Object ``i``'s footprint circle (centre, radius) and its world corners (k, 3) at a pose."""
+        world = self.obj_corners_local[i] @ rot.T + pos
+        centre = (pos + rot @ self.obj_centre_local[i])[:2]
+        return centre, float(np.hypot(*(world[:, :2] - centre).T).max()), world
+
     def _update_footprint(self, i: int) -> None:
-        world = self.obj_corners_local[i] @ self.obj_rot[i].T + self.obj_pos[i]
-        centre = (self.obj_pos[i] + self.obj_rot[i] @ self.obj_centre_local[i])[:2]
+        centre, radius, _ = self._footprint_at(i, self.obj_pos[i], self.obj_rot[i])
         self.fp_centre[i] = centre
-        self.fp_radius[i] = float(np.hypot(*(world[:, :2] - centre).T).max())
+        self.fp_radius[i] = radius
         self._moved.add(i)
         yaw = math.degrees(math.atan2(self.obj_rot[i][1, 0], self.obj_rot[i][0, 0]))
         o = self.objects[i]
@@ -282,12 +287,9 @@ class RoomPhysics:
     def _held_fits(self, held: Held, position: np.ndarray, body_rot: np.ndarray) -> bool:
         """A held object stays above the floor, inside the walls, clear of the other objects and of the body."""
         i = held.slot
-        pos, rot = self._held_pose(held, position, body_rot)
-        world = self.obj_corners_local[i] @ rot.T + pos
+        centre, radius, world = self._footprint_at(i, *self._held_pose(held, position, body_rot))
         if world[:, 2].min() < -1e-6:
             return False
-        centre = (pos + rot @ self.obj_centre_local[i])[:2]
-        radius = float(np.hypot(*(world[:, :2] - centre).T).max())
         if not circle_fits(self.cfg.room, centre, radius):
             return False
         if np.hypot(*(centre - position)) < radius + self.cfg.agent.radius - 1e-9:
