@@ -1,0 +1,60 @@
+"""The results table: our rows from evaluation files, the paper's from the transcribed Table 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from agents.report import COLUMNS, PAPER_TABLE2, cell, cli, load_result, markdown_table, parse_named
+
+
+def _result(acc: float) -> dict:
+    entry = {"accuracy": acc, "ci95": [acc - 0.05, acc + 0.05], "n": 100, "ceiling": 0.25}
+    return {c: dict(entry) for c in COLUMNS}
+
+
+def test_paper_table_covers_every_column() -> None:
+    for row in PAPER_TABLE2.values():
+        assert set(row) == set(COLUMNS)
+    # Spot checks against the paper's Table 2.
+    assert PAPER_TABLE2["SimCore"]["color"] == (81, 3)
+    assert PAPER_TABLE2["Question-only"]["overall"] == (29, 3)
+
+
+def test_cell_formats_percent_and_half_width() -> None:
+    assert cell({"accuracy": 0.5, "ci95": [0.4, 0.6]}) == "50 ± 10"
+    assert cell({"accuracy": None, "ci95": [0, 1]}) == "–"
+    assert cell(None) == "–"
+
+
+def test_markdown_table_has_our_rows_below_the_papers() -> None:
+    table = markdown_table({"simcore": _result(0.5)})
+    lines = table.splitlines()
+    assert lines[-2].startswith("| **ours: simcore** |") and "50 ± 5" in lines[-2]
+    assert lines[-1].startswith("| ours: question-only ceiling |") and "25" in lines[-1]
+    assert sum(line.startswith("| paper:") for line in lines) == len(PAPER_TABLE2)
+
+
+def test_bad_files_give_clear_errors(tmp_path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not JSON"):
+        load_result(bad)
+    with pytest.raises(ValueError, match="no such evaluation file"):
+        load_result(tmp_path / "missing.json")
+    other = tmp_path / "other.json"
+    other.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="'overall'"):
+        load_result(other)
+
+
+def test_cli_writes_markdown_and_figure(tmp_path, capsys) -> None:
+    path = tmp_path / "lstm.json"
+    path.write_text(json.dumps(_result(0.3)))
+    md, png = tmp_path / "t.md", tmp_path / "t.png"
+    cli([f"lstm={path}", "--markdown", str(md), "--figure", str(png)])
+    assert "ours: lstm" in capsys.readouterr().out
+    assert md.read_text().startswith("| |")
+    assert png.stat().st_size > 1000
+    assert list(parse_named([str(path)])) == ["lstm"]
