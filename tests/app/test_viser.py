@@ -1,0 +1,236 @@
+"""The viser 3D view (issue 5, "viser"): started and stopped by the app's lifespan, built from a session's room.
+
+No browser: the scene and the panel are checked through the view's handles, and the GUI's
+question box through its callback (assigning a GUI value in Python runs it at once).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+from app.main import create_app  # noqa: E402
+from app.sessions import SessionManager  # noqa: E402
+from app.settings import ServerSettings  # noqa: E402
+from app.viser_geometry import geom_mesh  # noqa: E402
+from app.viser_view import NEWEST, ViserView  # noqa: E402
+from env.room import GROUP_ROOM  # noqa: E402
+from env.shapes import shape_parts  # noqa: E402
+
+SETTINGS = ServerSettings(
+    max_sessions=3, start_playing=False, seed=0, display_scale=2, idle_timeout_seconds=60, viser=True, viser_port=0
+)
+
+
+def port_is_free(port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((SETTINGS.host, port))
+        except OSError:
+            return False
+        return True
+
+
+@pytest.fixture(scope="module")
+def client():
+    with TestClient(create_app(SETTINGS)) as c:
+        yield c
+
+
+@pytest.fixture
+def c(client):
+    """The shared client, following the newest session, with every session closed after the test."""
+    yield client
+    client.post("/api/viser/follow", json={"session": None})
+    for s in client.get("/api/sessions").json()["sessions"]:
+        client.delete(f"/api/sessions/{s['id']}")
+
+
+def new_session(c, **body) -> dict:
+    r = c.post("/api/sessions", json=body)
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def view_of(c) -> ViserView:
+    return c.app.state.viser
+
+
+def test_lifespan_starts_viser_on_a_free_port_and_the_api_says_where(c):
+    view = view_of(c)
+    assert view.port > 0 and not port_is_free(view.port)  # 0 asked for a free port; viser holds it
+    body = c.get("/api/viser").json()
+    assert body["enabled"] is True and body["port"] == view.port
+    assert body["url"] == f"http://testserver:{view.port}/"  # as reached from the request's host
+    assert body["following"] is None
+
+
+def test_the_scene_is_built_from_the_sessions_room(c):
+    s = new_session(c, seed=4)
+    view = view_of(c)
+    assert view.follow(None).id == s["id"]  # the newest session is followed
+    assert view.refresh()
+    snap = c.app.state.manager.get(s["id"]).snapshot()
+    model = view._physics[view._cfg].model
+    room_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == 0 and model.geom_group[g] == GROUP_ROOM]
+    assert len(view.room) == len(room_geoms) and {"floor0", "wall0"} <= set(view.room)
+    assert len(view._objects) == len(snap.objects) >= 1
+    for i, obj in enumerate(snap.objects):
+        parts = [h for h in view.server.scene._handle_from_node_name if h.startswith(f"/objects/obj{i}/part")]
+        assert len(parts) == len(shape_parts(obj.shape)), obj.shape
+        np.testing.assert_allclose(view._objects[i].position, snap.pose.object_poses[i, :3], atol=1e-6)
+    assert "Episode 0" in view.status.content and s["id"] in view.status.content
+
+
+def test_every_geom_kind_becomes_a_closed_mesh(c):
+    view = view_of(c)
+    model = view._physics[view._cfg].model
+    for g in range(model.ngeom):
+        if model.geom_group[g] == GROUP_ROOM or model.geom_dataid[g] >= 0:
+            vertices, faces = geom_mesh(model, g)
+            assert vertices.shape[1] == 3 and faces.shape[1] == 3 and faces.max() < len(vertices)
+
+
+def test_the_view_follows_the_session_as_it_steps(c):
+    s = new_session(c, seed=5)
+    session = c.app.state.manager.get(s["id"])
+    view = view_of(c)
+    view.follow(s["id"])
+    view.refresh()
+    for _ in range(3):
+        c.post(f"/api/sessions/{s['id']}/control", json={"action": "step"})
+    assert view.refresh()
+    snap = session.snapshot()
+    assert snap.step == 3 and view._drawn == (s["id"], snap.version)
+    eye = session.agent.env_config.agent.eye_height
+    np.testing.assert_allclose(view.agent_frame.position, (*snap.pose.agent_position, eye), atol=1e-6)
+    assert view._path is not None and len(view._path.points) == len(snap.pose.trajectory) - 1 == 3
+    h, w = session.agent.env_config.height, session.agent.env_config.width
+    assert view.frustum.image.shape == (h, w, 3) and view.ego_image.image.shape == (2 * h, 2 * w, 3)
+    assert not view.refresh()  # nothing new: nothing sent
+
+
+def test_an_object_that_moves_moves_in_the_scene(c):
+    s = new_session(c, seed=6)
+    view = view_of(c)
+    view.follow(s["id"])
+    view.refresh()
+    snap = c.app.state.manager.get(s["id"]).snapshot()
+    poses = snap.pose.object_poses.copy()
+    poses[0, :3] += (0.0, 0.0, 0.3)  # as if held and lifted
+    moved = dataclasses.replace(snap, pose=dataclasses.replace(snap.pose, object_poses=poses, held=0))
+    with view._lock:
+        view._draw_pose(moved, view.ego_image.image)
+    np.testing.assert_allclose(view._objects[0].position, poses[0, :3], atol=1e-6)
+
+
+def test_the_gui_answers_a_typed_question_and_explains_a_refusal(c):
+    s = new_session(c, seed=3, level="color")
+    view = view_of(c)
+    view.follow(s["id"])
+    view.question.value = s["suggested_question"]  # what typing in the panel does
+    assert len(view.answers) == 5 and view.answers == sorted(view.answers, key=lambda a: -a[1])
+    assert view.answers[0][0] in view.answers_box.content
+    view.show_truth.value = True
+    assert "Ground truth" in view.answers_box.content
+    view.question.value = "what is the colr of the chiar"
+    assert view.answers == [] and "chiar" in view.answers_box.content and "chair" in view.answers_box.content
+    view.ask("")
+    assert view.answers == [] and "Type a question" in view.answers_box.content
+    view.show_truth.value = False
+
+
+def test_playback_buttons_and_the_session_dropdown(c):
+    first, second = new_session(c, seed=1), new_session(c, seed=2)
+    view = view_of(c)
+    view.follow(None)
+    assert view.following.id == second["id"]
+    assert set(view.session_dropdown.options) == {NEWEST, first["id"], second["id"]}
+    view.session_dropdown.value = first["id"]  # what picking in the panel does
+    assert view.following.id == first["id"] and c.get("/api/viser").json()["pinned"] is True
+    view._on_playback("Step")
+    view.following.wait_idle()
+    assert c.get(f"/api/sessions/{first['id']}").json()["step"] == 1
+    c.delete(f"/api/sessions/{first['id']}")  # the pinned session closes: back to the newest
+    view._sync_sessions()
+    assert view.following.id == second["id"] and view.session_dropdown.value == NEWEST
+
+
+def test_the_page_can_make_viser_follow_its_session(c):
+    first, _ = new_session(c), new_session(c)
+    r = c.post("/api/viser/follow", json={"session": first["id"]})
+    assert r.status_code == 200 and r.json()["following"] == first["id"] and r.json()["pinned"] is True
+    assert c.post("/api/viser/follow", json={"session": "nope"}).status_code == 404
+    assert c.post("/api/viser/follow", json={"session": 3}).status_code == 422
+    page = c.get("/").text
+    assert 'id="viser-frame"' in page and "/api/viser/follow" in c.get("/static/app.js").text
+
+
+def test_with_no_session_the_scene_is_empty(c):
+    s = new_session(c)
+    view = view_of(c)
+    view.follow(None)
+    view.refresh()
+    assert view._objects
+    c.delete(f"/api/sessions/{s['id']}")
+    view._sync_sessions()
+    view.refresh()
+    assert view.following is None and view._objects == [] and "No session" in view.status.content
+
+
+def test_the_updater_thread_draws_each_step_without_blocking_the_session():
+    """A view that draws without a browser keeps up with a session playing at full speed."""
+    from app.agent import load_agents
+
+    settings = dataclasses.replace(SETTINGS, viser_max_hz=60.0)
+    agent = next(iter(load_agents(settings).values()))
+    manager = SessionManager(agent, settings)
+    view = ViserView(manager, settings, only_when_watched=False)
+    try:
+        session = manager.create(seed=7)
+        session.control("play", speed=settings.max_steps_per_second)
+        deadline = time.monotonic() + 20
+        while (view._drawn is None or view._drawn[1] < 5) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert view._drawn is not None and view._drawn[0] == session.id and view._drawn[1] >= 5
+        session.control("pause")
+        assert session.wait_idle()
+    finally:
+        view.close()
+        manager.shutdown()
+    assert port_is_free(view.port)
+
+
+def test_viser_s_port_is_freed_on_shutdown():
+    with TestClient(create_app(SETTINGS)) as c:
+        view = c.app.state.viser
+        port = view.port
+        new_session(c)
+        assert not port_is_free(port)
+    assert port_is_free(port)
+    assert not view._thread.is_alive() and view.following is None
+
+
+def test_viser_off_by_default_and_the_api_says_how_to_turn_it_on():
+    assert ServerSettings().viser is False
+    with TestClient(create_app(dataclasses.replace(SETTINGS, viser=False))) as c:
+        assert c.app.state.viser is None
+        body = c.get("/api/viser").json()
+        assert body["enabled"] is False and "--no-viser" in body["hint"]
+        assert c.post("/api/viser/follow", json={"session": None}).status_code == 409
+
+
+@pytest.mark.parametrize("bad", [{"viser_port": -1}, {"viser_port": 70000}, {"viser_max_hz": 0}])
+def test_bad_viser_settings_are_refused(bad):
+    with pytest.raises(ValueError, match="viser"):
+        ServerSettings(**bad)
