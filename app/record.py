@@ -1,0 +1,150 @@
+"""``python -m app.record``: record one episode of the agent to a rerun ``.rrd`` file, without the server (issue 5).
+
+    python -m app.record --checkpoint C --seed S --question Q --out X.rrd [--steps N] [--level L]
+
+The episode runs in a :class:`~app.sessions.Session` exactly as the server's would, recorded by
+the same :class:`~app.recording_service.RecordingService` (so the file has the server's entities
+and blueprint, and a ``X.json`` summary beside it), answering ``Q`` at every step.  Without
+``--checkpoint`` the agent and its probe are untrained (they act and answer at random), and the
+command says so.  A question the probe cannot take fails at once with the API's message.  Open
+the file with ``rerun X.rrd`` or, with the server running, from the page's recordings list.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from agents.checkpoint import CheckpointError
+from agents.config import AGENT_KINDS
+from app.paths import UnsafeNameError, check_name
+from app.questions import QuestionRejected, check_question
+from env.config import PRESETS as ENV_PRESETS
+from env.questions.templates import LEVELS
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """One recorded episode."""
+
+    out: str
+    """The ``.rrd`` file to write; its name (without ``.rrd``) uses letters, digits, ``_`` or ``-``."""
+    question: str
+    """The question the probe answers at every step."""
+    checkpoint: str | None = None
+    """Checkpoint folder, its ``model.safetensors`` or a run folder; None records an untrained agent."""
+    seed: int = 0
+    """Seed of the room (and of an untrained agent's weights)."""
+    steps: int | None = None
+    """Steps to record after the first frame; None: the whole episode."""
+    level: str | None = None
+    """Question level of the room's suggested question (``color``, ...); None draws one."""
+    agent: str = "lstm"
+    """Agent kind without a checkpoint."""
+    preset: str = "cpu"
+    """Room and network preset without a checkpoint."""
+    overwrite: bool = False
+    """Replace ``out`` if it exists (else refuse)."""
+
+    def __post_init__(self) -> None:
+        path = Path(self.out)
+        if path.suffix != ".rrd":
+            raise ValueError(f"--out must name an .rrd file, got {self.out!r}")
+        check_name(path.stem, "--out file name")
+        if self.steps is not None and self.steps < 0:
+            raise ValueError(f"--steps must be >= 0, got {self.steps}")
+        if self.level is not None and self.level not in LEVELS:
+            raise ValueError(f"unknown level {self.level!r}; choose one of {', '.join(LEVELS)}")
+
+
+def main(cfg: RecordConfig) -> dict:
+    """Record the episode; the recording's summary (name, steps, size, ...).
+
+    Raises :class:`~app.questions.QuestionRejected` for a question the probe cannot take and
+    ``FileExistsError`` when ``cfg.out`` exists and ``overwrite`` is off.
+    """
+    from app.agent import load_inspected_agent
+    from app.recording_service import RecordingService
+    from app.sessions import Session
+    from app.settings import ServerSettings
+
+    torch.set_num_threads(1)
+    out = Path(cfg.out)
+    if out.exists() and not cfg.overwrite:
+        raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+    settings = ServerSettings(
+        checkpoint=cfg.checkpoint,
+        agent=cfg.agent,
+        preset=cfg.preset,
+        seed=cfg.seed,
+        start_playing=False,
+        display_scale=1,
+        recordings_dir=str(out.parent),
+        rerun_viewer=False,
+        max_recording_steps=10**9,
+    )
+    agent = load_inspected_agent(settings)
+    ids = check_question(cfg.question, agent.vocab, settings.max_question_chars)
+    if not agent.trained:
+        print("python -m app.record: no --checkpoint, recording an untrained agent (it acts and answers at random)")
+    service = RecordingService(settings)
+    if out.exists():
+        service.delete(out.stem)
+    session = Session("record", agent, settings, cfg.seed, cfg.level)
+    session.start()
+    try:
+        service.start(session, out.stem, (cfg.question, ids))
+        steps = agent.env_config.episode_steps if cfg.steps is None else cfg.steps
+        for _ in range(steps):
+            if session.snapshot().done:
+                break
+            session.control("step")
+            session.wait_idle()
+        return service.stop(session.id)
+    finally:
+        session.close()
+        service.close()
+
+
+def parse_args(argv: list[str] | None = None) -> RecordConfig:
+    """The config from the command line (a usage error for a bad value)."""
+    p = argparse.ArgumentParser(prog="python -m app.record", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="the .rrd file to write (name: letters, digits, _ or -)")
+    p.add_argument(
+        "--question", required=True, help="question answered at every step, e.g. 'What is the color of the chair?'"
+    )
+    p.add_argument("--checkpoint", default=None, help="checkpoint folder; without it the agent is untrained")
+    p.add_argument("--seed", type=int, default=0, help="room seed (default 0)")
+    p.add_argument("--steps", type=int, default=None, help="steps to record (default: the whole episode)")
+    p.add_argument("--level", default=None, choices=LEVELS, help="level of the room's suggested question")
+    p.add_argument("--agent", default="lstm", choices=AGENT_KINDS, help="agent kind without a checkpoint")
+    p.add_argument("--preset", default="cpu", choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    a = p.parse_args(argv)
+    try:
+        return RecordConfig(**vars(a))
+    except (ValueError, UnsafeNameError) as e:
+        p.error(str(e))
+
+
+def cli(argv: list[str] | None = None) -> int:
+    """Parse, record, print where the file is; exit status 2 for a bad question or an existing file."""
+    cfg = parse_args(argv)
+    try:
+        done = main(cfg)
+    except QuestionRejected as e:
+        print(f"python -m app.record: bad --question: {e.message}", file=sys.stderr)
+        return 2
+    except (FileExistsError, CheckpointError) as e:
+        print(f"python -m app.record: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {cfg.out}: {done['steps']} steps, {done['size'] / 1e6:.2f} MB (open it with: rerun {cfg.out})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

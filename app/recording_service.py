@@ -1,0 +1,312 @@
+"""Recording sessions from the server (issue 5, "rerun"): the recordings folder and each session's recorders.
+
+A :class:`RecordingService` (``app.state.recordings``) starts and stops, per session, one file
+recording (``<recordings_dir>/<name>.rrd``) and one live stream to the viewer's gRPC server.
+Both are :class:`~app.recording.EpisodeRecorder` s fed by a listener on the session thread: a
+new snapshot is logged as a step (with the objects' visible pixels from a segmentation render
+done right there, where the room's GL context lives); a re-published snapshot (the followed
+question changed) re-logs the answers.  The question answered is the one the session follows
+(what the page's user types), else the recording's own, else the episode's suggested one.
+
+Every recording ends cleanly: on request, after ``max_recording_steps``, or when its session
+ends for any reason (deleted, reaped, its last stream client gone, server shutdown) through
+:meth:`~app.sessions.Session.on_close`.  A finished file gets a ``<name>.json`` summary
+beside it.  Names come only through :func:`app.paths.safe_child`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from app.paths import UnsafeNameError, check_name, safe_child
+from app.recording import EpisodeRecorder, count_steps, visible_pixels
+from app.rerun_viewer import RerunViewer
+from app.sessions import Session
+from app.settings import ServerSettings
+
+log = logging.getLogger(__name__)
+SUFFIX = ".rrd"
+
+
+class RecordingConflict(RuntimeError):
+    """The request clashes with the current state (already recording, name taken, still being written)."""
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def write_summary(path: Path, recorder: EpisodeRecorder, **extra: object) -> None:
+    """The ``<name>.json`` beside a finished ``<name>.rrd``: steps, agent and question, for the list."""
+    summary = {"name": recorder.name, "steps": recorder.steps, "agent": recorder.agent.name, **extra}
+    summary["rerun_sdk"] = rr.__version__
+    path.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+
+
+@dataclass
+class SessionRecorders:
+    """The recorders of one session and the question the recording answers when the session follows none."""
+
+    session: Session
+    question: tuple[str, np.ndarray] | None = None
+    file: EpisodeRecorder | None = None
+    live: EpisodeRecorder | None = None
+    started: str = field(default_factory=_now)
+    listener: Callable[[], None] | None = None
+
+    def active(self) -> list[EpisodeRecorder]:
+        return [r for r in (self.file, self.live) if r is not None]
+
+
+class RecordingService:
+    """Recordings of the server's sessions, the recordings folder, and the rerun viewer they open in."""
+
+    def __init__(self, settings: ServerSettings, viewer: RerunViewer | None = None) -> None:
+        self.settings = settings
+        self.folder = Path(settings.recordings_dir)
+        self.viewer = viewer or RerunViewer(
+            settings.rerun_viewer, settings.host, settings.rerun_grpc_port, settings.rerun_web_port, settings.port
+        )
+        self._lock = threading.RLock()
+        self._by_session: dict[str, SessionRecorders] = {}
+        self._hooked: set[str] = set()  # sessions whose end already stops their recordings
+        self._finishing: list[EpisodeRecorder] = []  # stopped, footer and summary not yet written
+
+    # ------------------------------------------------------------------ per session
+    def start(self, session: Session, name: str | None = None, question: tuple[str, np.ndarray] | None = None) -> dict:
+        """Record ``session`` to ``<name>.rrd`` (a name from the session id and the time if none)."""
+        stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        name = check_name(name or f"session-{session.id}-{stamp}", "recording name")
+        path = safe_child(self.folder, name, SUFFIX, "recording name")
+        with self._lock:
+            current = self._by_session.get(session.id)
+            if current is not None and current.file is not None:
+                raise RecordingConflict(
+                    f"session {session.id} is already recording to {current.file.name!r}; stop it first"
+                )
+            if path.exists() or self.in_progress(name) is not None:
+                raise RecordingConflict(f"a recording named {name!r} exists; choose another name or delete it")
+            self.folder.mkdir(parents=True, exist_ok=True)
+            recorder = EpisodeRecorder(
+                session.agent, f"{session.id}-{stamp}", name, path=path, jpeg_quality=self.settings.jpeg_quality
+            )
+            entry = self._entry(session)
+            if question is not None:
+                entry.question = question
+            entry.file, entry.started = recorder, _now()
+        self._log_now(entry, recorder)
+        self._finish_if_ended(session)
+        return self.status(session.id)
+
+    def stop(self, session_id: str) -> dict | None:
+        """Finish the session's file recording; its summary, or None if it was not recording."""
+        with self._lock:
+            entry = self._by_session.get(session_id)
+            recorder = entry.file if entry else None
+            if recorder is None:
+                return None
+            entry.file = None
+            self._finishing.append(recorder)  # still listed as being written until its summary exists
+            self._forget_if_idle(entry)
+        try:
+            recorder.close()
+            extra = {"session": session_id, "question": recorder.question, "created": entry.started}
+            write_summary(recorder.path, recorder, **extra, finished=_now())
+        finally:
+            with self._lock:
+                self._finishing.remove(recorder)
+        return self.describe(recorder.name)
+
+    def follow_live(self, session: Session, question: tuple[str, np.ndarray] | None = None) -> dict:
+        """Stream ``session`` to the viewer's gRPC server (started on first use)."""
+        url = self.viewer.grpc_url()
+        with self._lock:
+            entry = self._entry(session)
+            if question is not None:
+                entry.question = question
+            recorder = None
+            if entry.live is None:
+                recorder = entry.live = EpisodeRecorder(
+                    session.agent,
+                    f"{session.id}-live-{dt.datetime.now():%Y%m%d-%H%M%S}",
+                    f"session {session.id} (live)",
+                    grpc_url=url,
+                    jpeg_quality=self.settings.jpeg_quality,
+                )
+        if recorder is not None:
+            self._log_now(entry, recorder)
+            self._finish_if_ended(session)
+        return self.status(session.id)
+
+    def unfollow_live(self, session_id: str) -> bool:
+        """Stop streaming the session live; False if it was not."""
+        with self._lock:
+            entry = self._by_session.get(session_id)
+            recorder = entry.live if entry else None
+            if recorder is None:
+                return False
+            entry.live = None
+            self._forget_if_idle(entry)
+        recorder.close()
+        return True
+
+    def status(self, session_id: str) -> dict:
+        """What the session records now."""
+        with self._lock:
+            entry = self._by_session.get(session_id)
+            file, live = (entry.file, entry.live) if entry else (None, None)
+        return {
+            "session": session_id,
+            "recording": None if file is None else {"name": file.name, "steps": file.steps, "url": _url(file.name)},
+            "live": live is not None,
+            "grpc_port": self.viewer.grpc_port if live is not None else None,
+        }
+
+    def _entry(self, session: Session) -> SessionRecorders:
+        entry = self._by_session.get(session.id)
+        if entry is None:
+            entry = self._by_session[session.id] = SessionRecorders(session)
+            entry.listener = lambda: self._on_snapshot(entry)
+            session.subscribe(entry.listener)
+            if session.id not in self._hooked:
+                self._hooked.add(session.id)
+                session.on_close(lambda: self._on_session_end(session.id, ended=True))
+        return entry
+
+    def _finish_if_ended(self, session: Session) -> None:
+        # A session whose thread ended before the recorder was attached would never call its close hook again.
+        if not session.alive:
+            self._on_session_end(session.id)
+
+    def _forget_if_idle(self, entry: SessionRecorders) -> None:
+        if not entry.active() and self._by_session.get(entry.session.id) is entry:
+            del self._by_session[entry.session.id]
+            entry.session.unsubscribe(entry.listener)
+
+    def _question_for(self, entry: SessionRecorders) -> tuple[str | None, np.ndarray | None]:
+        followed = entry.session.question.question
+        if followed is not None:
+            return followed, entry.session.agent.vocab.encode(followed)
+        return entry.question if entry.question is not None else (None, None)
+
+    def _log_now(self, entry: SessionRecorders, recorder: EpisodeRecorder) -> None:
+        """The current snapshot as the recording's first step (no visibility: the GL context is elsewhere)."""
+        recorder.set_question(*self._question_for(entry))
+        recorder.log_step(entry.session.snapshot())
+
+    def _on_snapshot(self, entry: SessionRecorders) -> None:
+        """Listener on the session thread: log a new step, or the answers to a changed question."""
+        with self._lock:
+            if self._by_session.get(entry.session.id) is not entry:
+                return
+            recorders = entry.active()
+        if not recorders:
+            return
+        try:
+            snap = entry.session.snapshot()
+            text, ids = self._question_for(entry)
+            for r in recorders:
+                if r.question_text != text:
+                    r.set_question(text, ids)
+            if any(r.is_new(snap) for r in recorders):
+                visible = visible_pixels(entry.session.room)
+                for r in recorders:
+                    r.log_step(snap, visible)
+        except Exception:  # never let a recorder stop the session: drop the recording instead
+            log.exception("recording of session %s failed; stopping it", entry.session.id)
+            self._on_session_end(entry.session.id)
+            return
+        if entry.file is not None and entry.file.steps >= self.settings.max_recording_steps:
+            self.stop(entry.session.id)
+
+    def _on_session_end(self, session_id: str, ended: bool = False) -> None:
+        self.stop(session_id)
+        self.unfollow_live(session_id)
+        if ended:
+            with self._lock:
+                self._hooked.discard(session_id)
+
+    # ------------------------------------------------------------------ the folder
+    def path_of(self, name: str) -> Path:
+        """The file of a recording name (``x`` or ``x.rrd``); UnsafeNameError, or FileNotFoundError if none."""
+        stem = name[: -len(SUFFIX)] if name.endswith(SUFFIX) else name
+        path = safe_child(self.folder, stem, SUFFIX, "recording name")
+        if not path.is_file():
+            raise FileNotFoundError(f"no recording {stem!r}; GET /api/recordings lists them")
+        return path
+
+    def in_progress(self, stem: str) -> EpisodeRecorder | None:
+        """The recorder writing ``<stem>.rrd`` now, if any."""
+        with self._lock:
+            writing = [e.file for e in self._by_session.values() if e.file is not None] + self._finishing
+            return next((r for r in writing if r.name == stem), None)
+
+    def describe(self, stem: str) -> dict:
+        """One recording of the folder: name, size, creation time, steps and links."""
+        path = self.path_of(stem)
+        summary_file = path.with_suffix(".json")
+        summary: dict = {}
+        if summary_file.is_file():
+            try:
+                summary = json.loads(summary_file.read_text())
+            except (OSError, ValueError):
+                summary = {}
+        recorder = self.in_progress(path.stem)
+        steps = recorder.steps if recorder is not None else summary.get("steps")
+        if steps is None and recorder is None:
+            try:
+                steps = count_steps(path)
+            except Exception:  # noqa: BLE001 -- a damaged file is still listed, without a step count
+                steps = None
+        stat = path.stat()
+        return {
+            "name": path.stem,
+            "file": path.name,
+            "size": stat.st_size,
+            "created": summary.get("created")
+            or dt.datetime.fromtimestamp(stat.st_mtime, dt.UTC).isoformat(timespec="seconds"),
+            "steps": steps,
+            "recording": recorder is not None,
+            "agent": summary.get("agent"),
+            "question": summary.get("question"),
+            "url": _url(path.stem),
+        }
+
+    def list(self) -> list[dict]:
+        """Every ``.rrd`` of the folder, newest first."""
+        if not self.folder.is_dir():
+            return []
+        out = []
+        for path in self.folder.glob(f"*{SUFFIX}"):
+            try:
+                out.append(self.describe(path.stem))
+            except (UnsafeNameError, FileNotFoundError):  # a file someone put there with an odd name
+                continue
+        return sorted(out, key=lambda d: d["created"], reverse=True)
+
+    def delete(self, name: str) -> None:
+        """Remove a finished recording and its summary."""
+        path = self.path_of(name)
+        if self.in_progress(path.stem):
+            raise RecordingConflict(f"recording {path.stem!r} is still being written; stop it first")
+        path.unlink()
+        path.with_suffix(".json").unlink(missing_ok=True)
+
+    def close(self) -> None:
+        """Finish every recording (sessions normally did already) and stop the live server."""
+        for session_id in list(self._by_session):
+            self._on_session_end(session_id)
+        self.viewer.close()
+
+
+def _url(stem: str) -> str:
+    return f"/api/recordings/{stem}{SUFFIX}"
