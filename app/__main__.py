@@ -1,10 +1,12 @@
-"""``python -m app`` (or ``probing-app``): serve the inspector with uvicorn on localhost:8000."""
+"""``python -m app`` (or ``probing-app``): serve the inspector on localhost:8000 and its viser 3D view on :8080."""
 
 from __future__ import annotations
 
 import argparse
 
+from agents.checkpoint import CheckpointError
 from agents.config import AGENT_KINDS
+from app.agent import DEFAULT_COMPARE_KINDS, load_agents
 from app.settings import ServerSettings
 from env.config import PRESETS as ENV_PRESETS
 
@@ -18,22 +20,66 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
     p.add_argument("--checkpoint", default=None, help="checkpoint folder, model.safetensors or run folder")
     p.add_argument("--agent", default=d.agent, choices=AGENT_KINDS, help="agent kind without a checkpoint")
     p.add_argument("--preset", default=d.preset, choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
-    p.add_argument("--max-sessions", type=int, default=d.max_sessions, help="most sessions at once")
-    p.add_argument("--seed", type=int, default=None, help="seed of the untrained agent and the rooms")
-    a = p.parse_args(argv)
-    return ServerSettings(
-        host=a.host, port=a.port, checkpoint=a.checkpoint, agent=a.agent, preset=a.preset,
-        max_sessions=a.max_sessions, seed=a.seed,
+    p.add_argument(
+        "--compare",
+        nargs="+",
+        default=list(d.compare),
+        metavar="CKPT_OR_KIND",
+        help="agents for compare mode beside the main one: agent kinds (untrained) or checkpoint folders "
+        f"(default: every exported agent under --checkpoints-dir, else untrained {', '.join(DEFAULT_COMPARE_KINDS)})",
     )
+    p.add_argument("--checkpoints-dir", default=d.checkpoints_dir, help="folder of exported agents")
+    p.add_argument("--max-sessions", type=int, default=d.max_sessions, help="most sessions at once")
+    p.add_argument(
+        "--max-steps-per-second", type=float, default=d.max_steps_per_second, help="fastest speed a client may ask"
+    )
+    p.add_argument("--seed", type=int, default=None, help="seed of the untrained agent and the rooms")
+    p.add_argument(
+        "--viser", action=argparse.BooleanOptionalAction, default=True, help="serve the viser 3D view (default: on)"
+    )
+    p.add_argument("--viser-port", type=int, default=d.viser_port, help="viser's port (0: a free one)")
+    p.add_argument(
+        "--rerun-viewer",
+        action=argparse.BooleanOptionalAction,
+        default=d.rerun_viewer,
+        help="serve rerun's web viewer under /rerun/ and live following (default: on; both start on first use)",
+    )
+    p.add_argument("--rerun-grpc-port", type=int, default=d.rerun_grpc_port, help="live gRPC port (0: a free one)")
+    p.add_argument("--recordings-dir", default=d.recordings_dir, help="folder of the sessions' .rrd recordings")
+    a = p.parse_args(argv)
+    try:
+        return ServerSettings(
+            host=a.host,
+            port=a.port,
+            checkpoint=a.checkpoint,
+            agent=a.agent,
+            preset=a.preset,
+            compare=tuple(a.compare),
+            checkpoints_dir=a.checkpoints_dir,
+            max_sessions=a.max_sessions,
+            max_steps_per_second=a.max_steps_per_second,
+            seed=a.seed,
+            viser=a.viser,
+            viser_port=a.viser_port,
+            rerun_viewer=a.rerun_viewer,
+            rerun_grpc_port=a.rerun_grpc_port,
+            recordings_dir=a.recordings_dir,
+        )
+    except ValueError as e:
+        p.error(str(e))
 
 
 def main(settings: ServerSettings) -> None:
-    """Run the server until interrupted."""
+    """Load the agents (exit with the reason if a checkpoint cannot be used), then serve until interrupted."""
     import uvicorn
 
     from app.main import create_app
 
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=5)
+    try:
+        agents = load_agents(settings)
+    except CheckpointError as e:
+        raise SystemExit(f"python -m app: cannot use a checkpoint: {e}") from None
+    uvicorn.run(create_app(settings, agents), host=settings.host, port=settings.port, timeout_graceful_shutdown=5)
 
 
 def cli() -> None:

@@ -1,20 +1,27 @@
-"""The agent a server's sessions run and the QA probe that reads its state (paper, Section 4).
+"""The agents a server's sessions run and the QA probes that read their state (paper, Section 4).
 
-One :class:`InspectedAgent` is built at start-up and shared by every session: the acting
-network (from ``--checkpoint``, or untrained from the preset's config), a QA probe on its
-LSTM state, the room config and the question vocabulary.  Inference only, under
-``torch.inference_mode``; the modules are never changed after loading, so session threads
-may call them at once.  Until checkpoints carry probe weights the probe is untrained.
+Agents are built at start-up and shared by every session: each :class:`InspectedAgent` holds
+the acting network (from a checkpoint, or untrained from the preset's config), a QA probe on
+its LSTM state (the checkpoint's trained probe where it has one), the room config and the
+question vocabulary.  Inference only, under ``torch.inference_mode``; the modules are never
+changed after loading, so session threads may call them at once.
+
+:func:`load_agents` builds the server's registry: the main agent (``--checkpoint`` or
+``--agent``) first, then the agents of compare mode (``--compare``, else every exported agent
+under ``checkpoints/``, else untrained ``lstm``, ``cpca`` and ``simcore`` agents).  Sessions
+pick an agent by its registry name only, so no request can make the server read a path.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.checkpoint import MODEL_FILE, CheckpointError, load_checkpoint
+from agents.config import AGENT_KINDS
 from agents.config import preset as train_preset
 from agents.learner import make_agent
 from agents.nets import CoreState, LSTMAgent
@@ -25,10 +32,13 @@ from env.config import preset as env_preset
 from env.questions.config import QuestionConfig
 from env.questions.vocab import Vocabulary, vocabulary
 
+DEFAULT_COMPARE_KINDS = ("lstm", "cpca", "simcore")
+"""Untrained agents offered for compare mode while no exported agent exists."""
+
 
 @dataclass
 class InspectedAgent:
-    """The shared, read-only models of a server."""
+    """The shared, read-only models of one agent of a server."""
 
     kind: str
     """Agent kind (``lstm``, ``simcore``, ...)."""
@@ -48,8 +58,11 @@ class InspectedAgent:
     """True when the probe's weights came from a checkpoint."""
     source: str
     """Where the weights came from, for people ("untrained (cpu preset)" or the checkpoint folder)."""
+    name: str = ""
+    """Name in the server's registry (``GET /api/agents``); the kind when left empty."""
 
     def __post_init__(self) -> None:
+        self.name = self.name or self.kind
         answers = [self.vocab.entries.index(a) for a in self.vocab.answers]
         self._answer_ids = torch.tensor(answers, dtype=torch.long)
 
@@ -69,6 +82,7 @@ class InspectedAgent:
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page."""
         return {
+            "name": self.name,
             "kind": self.kind,
             "trained": self.trained,
             "probe_trained": self.probe_trained,
@@ -79,44 +93,137 @@ class InspectedAgent:
         }
 
 
-def _probe_for(vocab: Vocabulary, model: LSTMAgent) -> QAProbe:
-    cfg = ProbeConfig(
-        vocab_size=len(vocab), decoder_layers=model.cfg.lstm_layers, decoder_hidden=model.cfg.lstm_size
-    )
-    return QAProbe(cfg)
-
-
-def load_inspected_agent(settings: ServerSettings) -> InspectedAgent:
-    """The agent of ``settings``: the checkpoint's, or an untrained one of the preset (seeded by ``settings.seed``)."""
-    if settings.checkpoint is not None:
-        ckpt = load_checkpoint(settings.checkpoint)
-        kind, net, env_cfg = ckpt.config.agent, ckpt.config.net, EnvConfig.from_dict(ckpt.env_config)
-        source = str(ckpt.folder)
-    else:
-        cfg = train_preset(settings.preset)
-        kind, net, env_cfg = settings.agent, cfg.net, env_preset(cfg.env_preset)
-        source = f"untrained ({settings.preset} preset)"
-    if settings.seed is not None:
-        torch.manual_seed(settings.seed)
-    model = make_agent(kind, net, env_cfg.height, env_cfg.width)  # type: ignore[arg-type]
-    if settings.checkpoint is not None:
-        try:
-            model.load_state_dict(ckpt.model_state, strict=True)
-        except RuntimeError as e:
-            raise CheckpointError(f"{ckpt.folder}: weights do not fit a {kind} agent ({e})") from e
-    qcfg = QuestionConfig.for_env(env_cfg)
-    vocab = vocabulary(qcfg.count_values)
-    probe = _probe_for(vocab, model)
+def _finish(kind: str, model: LSTMAgent, probe: QAProbe, env_cfg: EnvConfig, **flags: object) -> InspectedAgent:
     model.eval()
     probe.eval()
+    qcfg = QuestionConfig.for_env(env_cfg)
     return InspectedAgent(
         kind=kind,
         model=model,
         probe=probe,
         env_config=env_cfg,
         qcfg=qcfg,
-        vocab=vocab,
-        trained=settings.checkpoint is not None,
-        probe_trained=False,
-        source=source,
+        vocab=vocabulary(qcfg.count_values),
+        **flags,  # type: ignore[arg-type]
     )
+
+
+def untrained_agent(kind: str, preset: str, seed: int | None = None, name: str = "") -> InspectedAgent:
+    """An untrained agent of ``kind`` in the ``preset`` room, with an untrained probe (seeded when ``seed``)."""
+    if kind not in AGENT_KINDS:
+        raise ValueError(f"unknown agent kind {kind!r}; choose one of {', '.join(AGENT_KINDS)}")
+    cfg = train_preset(preset)
+    env_cfg = env_preset(cfg.env_preset)
+    if seed is not None:
+        torch.manual_seed(seed)
+    model = make_agent(kind, cfg.net, env_cfg.height, env_cfg.width)  # type: ignore[arg-type]
+    probe = QAProbe(cfg.probe)  # the preset's probe, sized for its vocabulary and the agent's LSTM
+    return _finish(
+        kind,
+        model,
+        probe,
+        env_cfg,
+        trained=False,
+        probe_trained=False,
+        source=f"untrained ({preset} preset)",
+        name=name,
+    )
+
+
+def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
+    """The agent of a checkpoint (a training checkpoint or an exported folder); :class:`CheckpointError` if unusable.
+
+    The probe's weights are the checkpoint's ``probe_state`` (an export's ``probe.safetensors`` or a
+    training checkpoint's QA loss state) when it has one; otherwise the probe is untrained and
+    ``probe_trained`` is False.  Everything is read through safetensors and JSON only.
+    """
+    ckpt = load_checkpoint(path)
+    kind, env_cfg = ckpt.config.agent, EnvConfig.from_dict(ckpt.env_config)
+    model = make_agent(kind, ckpt.config.net, env_cfg.height, env_cfg.width)
+    try:
+        model.load_state_dict(ckpt.model_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{ckpt.folder / MODEL_FILE}: weights do not fit a {kind} agent ({e})") from e
+    probe_cfg: ProbeConfig = ckpt.config.probe
+    expected_vocab = len(vocabulary(QuestionConfig.for_env(env_cfg).count_values))
+    if probe_cfg.vocab_size != expected_vocab:
+        raise CheckpointError(
+            f"{ckpt.folder}: its probe has {probe_cfg.vocab_size} vocabulary entries, the room's questions "
+            f"need {expected_vocab}; the checkpoint does not match this code's question suite"
+        )
+    probe = QAProbe(probe_cfg)
+    probe_state = ckpt.probe_state
+    if probe_state:
+        try:
+            probe.load_state_dict(probe_state, strict=True)
+        except RuntimeError as e:
+            raise CheckpointError(f"{ckpt.folder}: probe weights do not fit its probe config ({e})") from e
+    return _finish(
+        kind,
+        model,
+        probe,
+        env_cfg,
+        trained=True,
+        probe_trained=bool(probe_state),
+        source=str(ckpt.folder),
+        name=name or checkpoint_name(ckpt.folder),
+    )
+
+
+def checkpoint_name(folder: Path) -> str:
+    """A registry name for a checkpoint folder: its name, or ``<run>@<updates>`` for a run's numbered checkpoint."""
+    folder = Path(folder)
+    if folder.name.isdigit() and folder.parent.name == "checkpoints":
+        return f"{folder.parent.parent.name}@{int(folder.name)}"
+    return folder.name
+
+
+def load_inspected_agent(settings: ServerSettings) -> InspectedAgent:
+    """The main agent: the checkpoint's, or an untrained one of the preset (seeded by ``settings.seed``)."""
+    if settings.checkpoint is not None:
+        return checkpoint_agent(settings.checkpoint)
+    return untrained_agent(settings.agent, settings.preset, settings.seed)
+
+
+def exported_agents(folder: str | Path) -> list[Path]:
+    """The agent folders directly under ``folder`` (each with a ``model.safetensors``), sorted by name."""
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.iterdir() if p.is_dir() and (p / MODEL_FILE).is_file())
+
+
+def load_agents(settings: ServerSettings) -> dict[str, InspectedAgent]:
+    """The registry of a server, name -> agent: the main agent first, then the compare-mode agents.
+
+    Compare agents are ``settings.compare`` (agent kinds, untrained, or checkpoint paths), else
+    every exported agent under ``settings.checkpoints_dir``, else :data:`DEFAULT_COMPARE_KINDS`
+    untrained.  An agent already in the registry under the same name is not loaded twice.  Raises
+    :class:`CheckpointError` naming the path for a checkpoint that cannot be used.
+    """
+    main = load_inspected_agent(settings)
+    registry = {main.name: main}
+    specs: list[str | Path] = list(settings.compare) or list(exported_agents(settings.checkpoints_dir))
+    if not specs:
+        specs = list(DEFAULT_COMPARE_KINDS)
+    for i, spec in enumerate(specs, start=1):
+        if isinstance(spec, str) and spec in AGENT_KINDS:
+            if spec in registry:
+                continue
+            # Offset seeds: untrained agents of different kinds must not share their initial weights.
+            seed = None if settings.seed is None else settings.seed + i
+            agent = untrained_agent(spec, settings.preset, seed)
+        else:
+            if not Path(spec).exists():
+                raise CheckpointError(
+                    f"compare agent {str(spec)!r} is neither an agent kind ({', '.join(AGENT_KINDS)}) "
+                    "nor an existing checkpoint folder or model.safetensors file"
+                )
+            agent = checkpoint_agent(spec)
+            if agent.source in {a.source for a in registry.values()}:
+                continue
+        name, n = agent.name, 2
+        while agent.name in registry:
+            agent.name, n = f"{name}-{n}", n + 1
+        registry[agent.name] = agent
+    return registry

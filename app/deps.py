@@ -24,9 +24,14 @@ def get_manager(conn: HTTPConnection) -> SessionManager:
     return conn.app.state.manager
 
 
+def get_agents(conn: HTTPConnection) -> dict[str, InspectedAgent]:
+    return conn.app.state.manager.agents
+
+
 Settings = Annotated[ServerSettings, Depends(get_settings)]
 Agent = Annotated[InspectedAgent, Depends(get_agent)]
 Manager = Annotated[SessionManager, Depends(get_manager)]
+Agents = Annotated[dict[str, InspectedAgent], Depends(get_agents)]
 
 
 def get_session(session_id: str, manager: Manager) -> Session:

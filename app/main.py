@@ -12,23 +12,37 @@ from fastapi import FastAPI
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from app.agent import load_inspected_agent
-from app.routes import health, sessions, stream, vocabulary
+from app.agent import InspectedAgent, load_agents
+from app.recording_service import RecordingService
+from app.routes import agents as agents_route
+from app.routes import compare, health, recordings, sessions, stream, vocabulary
+from app.routes import viser as viser_route
 from app.sessions import SessionManager, reap_forever
 from app.settings import ServerSettings
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
 
-def create_app(settings: ServerSettings | None = None) -> FastAPI:
-    """The FastAPI app serving ``settings``'s agent; its lifespan owns the sessions and frees them all."""
+def create_app(settings: ServerSettings | None = None, agents: dict[str, InspectedAgent] | None = None) -> FastAPI:
+    """The FastAPI app serving ``settings``'s agents; its lifespan owns the sessions and frees them all.
+
+    ``agents`` is a registry already built by :func:`app.agent.load_agents` (``python -m app`` loads it
+    before serving, to report a bad checkpoint plainly); without it the lifespan builds one.
+    """
     settings = settings or ServerSettings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        agent = await asyncio.to_thread(load_inspected_agent, settings)
-        manager = SessionManager(agent, settings)
+        registry = agents or await asyncio.to_thread(load_agents, settings)
+        agent = next(iter(registry.values()))  # the main agent comes first
+        manager = SessionManager(agent, settings, registry)
         app.state.settings, app.state.agent, app.state.manager = settings, agent, manager
+        app.state.recordings = RecordingService(settings)  # rerun's viewer and gRPC server start on first use
+        app.state.viser = None
+        if settings.viser:  # imported here: apps without the 3D view never load viser
+            from app.viser_view import ViserView
+
+            app.state.viser = await asyncio.to_thread(ViserView, manager, settings)
         reaper = asyncio.create_task(reap_forever(manager, settings.reap_interval_seconds))
         try:
             yield
@@ -36,7 +50,10 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
             reaper.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await reaper
-            await asyncio.to_thread(manager.shutdown)
+            if app.state.viser is not None:  # stops viser's server and frees its port
+                await asyncio.to_thread(app.state.viser.close)
+            await asyncio.to_thread(manager.shutdown)  # each session's end finishes its recordings
+            await asyncio.to_thread(app.state.recordings.close)
 
     app = FastAPI(
         title="Probing emergent semantics: agent inspector",
@@ -44,8 +61,9 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
     )
-    for module in (health, sessions, stream, vocabulary):
+    for module in (health, sessions, stream, vocabulary, agents_route, compare, viser_route, recordings):
         app.include_router(module.router)
+    app.include_router(recordings.viewer_router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
 
     @app.get("/", include_in_schema=False)

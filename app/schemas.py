@@ -12,6 +12,7 @@ class CreateSession(BaseModel):
 
     seed: int | None = Field(None, ge=0, le=2**31 - 1, description="room seed; random when absent")
     level: str | None = Field(None, description="question level (template) to suggest, e.g. 'color'; random if absent")
+    agent: str | None = Field(None, max_length=200, description="agent name (GET /api/agents); the default if absent")
 
 
 class SessionInfo(BaseModel):
@@ -32,6 +33,8 @@ class SessionInfo(BaseModel):
     speed: float
     stream_clients: int
     untrained: bool
+    agent: str = Field(description="the name of the agent acting in this session (GET /api/agents)")
+    group: str | None = Field(None, description="the compare group this session belongs to, if any")
 
 
 class SessionList(BaseModel):
@@ -71,3 +74,39 @@ class QuestionProblem(BaseModel):
     message: str
     unknown_words: list[str]
     suggestions: dict[str, list[str]]
+
+
+class AgentInfo(BaseModel):
+    """An agent a session can run."""
+
+    name: str = Field(description="what to pass as ``agent`` to POST /api/sessions or POST /api/compare")
+    kind: str
+    trained: bool
+    probe_trained: bool
+    untrained: bool
+    source: str = Field(description="the checkpoint folder, or 'untrained (<preset> preset)'")
+    frame: list[int] = Field(description="egocentric frame size, [width, height]")
+    episode_steps: int
+
+
+class AgentList(BaseModel):
+    agents: list[AgentInfo]
+    default: str = Field(description="the agent of a session created without ``agent``")
+    compare_sizes: list[int] = Field(description="how many agents a compare group may hold")
+
+
+class CompareRequest(BaseModel):
+    """Compare mode: 2 or 3 different agents in the same room, each acting with its own policy."""
+
+    agents: list[str] = Field(min_length=2, max_length=3, description="agent names (GET /api/agents)")
+    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="room seed shared by all; random when absent")
+    level: str | None = Field(None, description="question level (template) to suggest; random if absent")
+
+
+class CompareGroup(BaseModel):
+    """The sessions of a compare group, in the order of the request's agents."""
+
+    group: str
+    seed: int
+    level: str
+    sessions: list[SessionInfo]

@@ -3,9 +3,11 @@
 A :class:`Session` owns a room (and its GL context) in its own thread, which steps the room
 and the agent's policy at the session's speed and publishes a :class:`Snapshot` after every
 step: the egocentric view and the top-down map as JPEG, the counters and the agent's
-recurrent state.  The probe answers questions on the latest snapshot's state
+recurrent state, and the probe's answers to the question the session follows with their
+timeline (:mod:`app.live`).  The probe answers other questions on the latest snapshot's state
 (:meth:`Session.answer`) from any thread.  The :class:`SessionManager` enforces the session
-limit, reaps idle sessions and joins every thread on shutdown.
+limit (a compare group of 2 or 3 agents in the same room takes one slot per agent), reaps idle
+sessions and joins every thread on shutdown.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import secrets
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -24,6 +27,7 @@ from PIL import Image
 
 from agents.nets import CoreState
 from app.agent import InspectedAgent
+from app.live import LiveAnswers, QuestionTracker
 from app.settings import ServerSettings
 from env.questions.generate import match_question
 from env.questions.templates import LEVELS
@@ -33,11 +37,31 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
 ACTIONS = ("play", "pause", "step", "restart", "new_room")
+COMPARE_SIZES = (2, 3)
+"""How many agents a compare group holds."""
 START_TIMEOUT_SECONDS = 60.0
 
 
 class SessionLimitError(RuntimeError):
     """Every session slot is taken."""
+
+
+@dataclass(frozen=True)
+class RoomPose:
+    """Where the agent and the objects are after a step (for 3D views; privileged, never shown to the agent)."""
+
+    agent_position: tuple[float, float]
+    """The agent's (x, y) on the floor, metres."""
+    agent_yaw: float
+    """Heading, degrees (0 looks along +x)."""
+    agent_pitch: float
+    """Camera pitch, degrees (negative looks down)."""
+    object_poses: np.ndarray
+    """(n, 7): each object's shape-frame position, then quaternion (w, x, y, z); a held object moves."""
+    held: int
+    """Slot of the held object, -1 for none."""
+    trajectory: np.ndarray
+    """(steps + 1, 2): the agent's (x, y) path this episode."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +82,10 @@ class Snapshot:
     map_jpeg: bytes
     state: CoreState
     objects: tuple[ObjectSpec, ...]
+    pose: RoomPose | None = None
+    live: LiveAnswers | None = None
+    rgb: np.ndarray | None = None
+    """The egocentric frame as the agent saw it (H, W, 3) uint8, not upscaled (for recordings)."""
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int, scale: int = 1) -> bytes:
@@ -73,7 +101,13 @@ class Session:
     """One episode at a time of the shared agent in a room of its own, stepped by its own thread."""
 
     def __init__(
-        self, session_id: str, agent: InspectedAgent, settings: ServerSettings, seed: int, level: str | None
+        self,
+        session_id: str,
+        agent: InspectedAgent,
+        settings: ServerSettings,
+        seed: int,
+        level: str | None,
+        group: str | None = None,
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
@@ -82,6 +116,8 @@ class Session:
         self.settings = settings
         self.level = level
         self.seed = seed
+        self.group = group
+        self.question = QuestionTracker()
         self.created = time.time()
         self.last_active = time.monotonic()
         self.stream_clients = 0
@@ -93,6 +129,8 @@ class Session:
         self._working = False
         self._snapshot: Snapshot | None = None
         self._listeners: list[Callable[[], None]] = []
+        self._close_hooks: list[Callable[[], None]] = []
+        self._ended = False
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._rng = np.random.default_rng(seed)
@@ -167,6 +205,8 @@ class Session:
             "speed": speed,
             "stream_clients": self.stream_clients,
             "untrained": not self.agent.trained,
+            "agent": self.agent.name,
+            "group": self.group,
         }
 
     def answer(self, question_ids: np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
@@ -184,6 +224,21 @@ class Session:
             q = match_question(text, snap.objects, self.agent.qcfg)
             self._truth_cache[key] = None if q is None else q.answer
         return self._truth_cache[key]
+
+    def follow_question(self, text: str, ids: np.ndarray) -> None:
+        """Answer ``text`` (checked; ``ids`` its tokens) after every step and keep its timeline."""
+        if self.question.set(text, ids):
+            self._queue("question")
+
+    def unfollow_question(self, text: str | None = None) -> None:
+        """Stop following the question (only if it is ``text``, when given)."""
+        if self.question.clear(text):
+            self._queue("question")
+
+    def _queue(self, command: str) -> None:
+        with self._cond:
+            self._commands.append(command)
+            self._cond.notify_all()
 
     def subscribe(self, listener: Callable[[], None]) -> None:
         """Call ``listener()`` (from the session thread; keep it quick) after every new snapshot."""
@@ -216,6 +271,19 @@ class Session:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
+    def on_close(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` once when the session thread ends (at once if it has ended): recorders finish here."""
+        with self._cond:
+            if not self._ended:
+                self._close_hooks.append(hook)
+                return
+        hook()
+
+    @property
+    def room(self) -> RoomEnv:
+        """The room; only touch it on the session thread (in a listener), which owns its GL context."""
+        return self._env.unwrapped
+
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
@@ -243,7 +311,11 @@ class Session:
             self._ready.set()
             self._env.close()
             with self._cond:
+                self._ended = True
+                hooks, self._close_hooks = self._close_hooks, []
                 self._cond.notify_all()
+            for hook in hooks:
+                hook()
 
     def _next_command(self) -> str | None:
         """The next thing to do: a queued command, a playback tick, or None to stop."""
@@ -272,6 +344,13 @@ class Session:
             self._begin_episode(snap.seed, snap.episode + 1)
         elif command == "new_room":
             self._begin_episode(int(self._rng.integers(2**31 - 1)), snap.episode + 1)
+        elif command == "question":  # the followed question changed: answer it now, frames unchanged
+            live = self.question.record(self.agent, snap.state, snap.step)
+            with self._cond:
+                self._snapshot = replace(snap, live=live)
+                listeners = list(self._listeners)
+            for listener in listeners:
+                listener()
 
     @torch.inference_mode()
     def _begin_episode(self, seed: int, episode: int) -> None:
@@ -281,6 +360,7 @@ class Session:
         self._episode = (episode, seed, info["level"], info["question"], tuple(info["objects"]))
         self._return, self._action = 0.0, 0
         self._state = self.agent.model.initial_state(1)
+        self.question.new_episode()
         self._act(obs["rgb"], prev_action=0, prev_reward=0.0, first=True)
         self._next_tick = time.monotonic()
         self._publish(step=0, reward=0.0, visits=int(info["visits"]), done=False)
@@ -307,6 +387,18 @@ class Session:
         probs = torch.softmax(out.logits[0, 0], dim=-1)
         self._action = int(torch.multinomial(probs, 1, generator=self._generator))
 
+    def _pose(self) -> RoomPose:
+        room = self._env.unwrapped
+        p = room.physics
+        return RoomPose(
+            agent_position=(float(p.position[0]), float(p.position[1])),
+            agent_yaw=float(p.yaw),
+            agent_pitch=float(p.pitch),
+            object_poses=p.object_poses()[: len(p.objects)],
+            held=-1 if p.held is None else p.held.slot,
+            trajectory=np.asarray(room.trajectory, dtype=float).reshape(-1, 2),
+        )
+
     def _publish(self, step: int, reward: float, visits: int, done: bool) -> None:
         episode, seed, level, question, objects = self._episode
         s = self.settings
@@ -325,6 +417,9 @@ class Session:
             map_jpeg=encode_jpeg(self._env.unwrapped.render_map(), s.jpeg_quality),
             state=self._state,
             objects=objects,
+            pose=self._pose(),
+            live=self.question.record(self.agent, self._state, step),
+            rgb=self._rgb,
         )
         with self._cond:
             self._snapshot = snap
@@ -336,8 +431,12 @@ class Session:
 class SessionManager:
     """The live sessions of a server: created up to a limit, reaped when idle, all closed on shutdown."""
 
-    def __init__(self, agent: InspectedAgent, settings: ServerSettings) -> None:
+    def __init__(
+        self, agent: InspectedAgent, settings: ServerSettings, agents: Mapping[str, InspectedAgent] | None = None
+    ) -> None:
         self.agent = agent
+        self.agents: dict[str, InspectedAgent] = dict(agents) if agents else {agent.name: agent}
+        """Every agent a session may run, by name; ``agent`` is the default."""
         self.settings = settings
         self._sessions: dict[str, Session] = {}
         self._stopping: list[Session] = []
@@ -345,28 +444,70 @@ class SessionManager:
         self._lock = threading.Lock()
         self._rng = np.random.default_rng(settings.seed)
 
-    def create(self, seed: int | None = None, level: str | None = None) -> Session:
-        """Start a session (a random room unless ``seed``); :class:`SessionLimitError` past ``max_sessions``."""
+    def create(self, seed: int | None = None, level: str | None = None, agent: str | None = None) -> Session:
+        """Start a session of ``agent`` (by name; the default agent if None) in a room (random unless ``seed``).
+
+        ``ValueError`` for an unknown level or agent, :class:`SessionLimitError` past ``max_sessions``.
+        """
+        chosen = self.agent if agent is None else self._agent(agent)
+        return self._start([chosen], seed, level, group=None)[0]
+
+    def create_group(
+        self, agents: Sequence[str], seed: int | None = None, level: str | None = None
+    ) -> tuple[str, list[Session]]:
+        """Compare mode: one session per named agent, all in the same room (``seed``) and level; (group id, sessions).
+
+        Each session takes a slot: :class:`SessionLimitError` unless ``len(agents)`` are free.
+        """
+        if len(agents) not in COMPARE_SIZES or len(set(agents)) != len(agents):
+            raise ValueError(f"a compare group takes 2 or 3 different agents, got {list(agents)!r}")
+        chosen = [self._agent(name) for name in agents]
+        rooms = {a.env_config for a in chosen}
+        if len(rooms) > 1:
+            raise ValueError(f"agents {', '.join(agents)} act in different rooms (presets); compare agents of one room")
+        return (group := secrets.token_urlsafe(6)), self._start(chosen, seed, level, group)
+
+    def _agent(self, name: str) -> InspectedAgent:
+        if name not in self.agents:
+            raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(self.agents)} (GET /api/agents)")
+        return self.agents[name]
+
+    def _start(
+        self, agents: list[InspectedAgent], seed: int | None, level: str | None, group: str | None
+    ) -> list[Session]:
+        """Reserve a slot per agent, then start their sessions in one room; all or none."""
         if level is not None and level not in LEVELS:
             raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
+        n = len(agents)
         with self._lock:
-            if len(self._sessions) + self._starting >= self.settings.max_sessions:
+            free = self.settings.max_sessions - len(self._sessions) - self._starting
+            if free < n:
                 raise SessionLimitError(
                     f"busy: all {self.settings.max_sessions} sessions are in use; close one or try again later"
+                    if free <= 0
+                    else f"busy: {n} sessions are needed and only {free} of {self.settings.max_sessions} are free"
                 )
-            self._starting += 1
+            self._starting += n
             if seed is None:
                 seed = int(self._rng.integers(2**31 - 1))
-            session_id = secrets.token_urlsafe(8)
+            ids = [secrets.token_urlsafe(8) for _ in agents]
+        sessions = [Session(i, a, self.settings, seed, level, group) for i, a in zip(ids, agents, strict=True)]
         try:
-            session = Session(session_id, self.agent, self.settings, seed, level)
-            session.start()
+            if n == 1:
+                sessions[0].start()
+            else:  # rooms start in parallel: each builds its own scene and GL context
+                with ThreadPoolExecutor(n, thread_name_prefix="session-start") as pool:
+                    errors = [f.exception() for f in [pool.submit(s.start) for s in sessions]]
+                if any(errors):
+                    for s in sessions:
+                        s.close()
+                    raise next(e for e in errors if e is not None)
             with self._lock:
-                self._sessions[session_id] = session
-            return session
+                self._sessions.update((s.id, s) for s in sessions)
+            return sessions
         finally:
             with self._lock:
-                self._starting -= 1
+                self._starting -= n
 
     def get(self, session_id: str) -> Session:
         """The live session ``session_id``; ``KeyError`` if there is none."""
@@ -402,11 +543,7 @@ class SessionManager:
     def reap_idle(self, now: float | None = None) -> list[str]:
         """Close sessions idle past ``idle_timeout_seconds`` and those whose thread died; their ids."""
         now = now or time.monotonic()
-        stale = [
-            s.id
-            for s in self.list()
-            if s.idle_seconds(now) > self.settings.idle_timeout_seconds or not s.alive
-        ]
+        stale = [s.id for s in self.list() if s.idle_seconds(now) > self.settings.idle_timeout_seconds or not s.alive]
         return [sid for sid in stale if self.close(sid)]
 
     def shutdown(self) -> None:

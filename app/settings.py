@@ -25,6 +25,10 @@ class ServerSettings:
     """Agent kind when no checkpoint is given (a checkpoint names its own)."""
     preset: str = "cpu"
     """Room and network preset when no checkpoint is given (``cpu`` or ``paper``)."""
+    compare: tuple[str, ...] = ()
+    """Compare-mode agents: kinds (untrained) or checkpoint paths; empty: those in checkpoints_dir, else 3 kinds."""
+    checkpoints_dir: str = "checkpoints"
+    """Folder of exported agents, one sub-folder each (model.safetensors, probe.safetensors, config.json)."""
     max_sessions: int = 4
     """Most sessions at once; creating one more answers 503 "busy"."""
     idle_timeout_seconds: float = 120.0
@@ -47,12 +51,31 @@ class ServerSettings:
     """Whether a new session starts playing at once (tests start paused)."""
     seed: int | None = None
     """Seed of the agent's initialisation when untrained and of the rooms' seeds; None draws one."""
+    viser: bool = False
+    """Serve the viser 3D view on a port of its own (off here so tests open no second port; ``python -m app``: on)."""
+    viser_port: int = 8080
+    """The viser server's port; 0 picks a free one, and a taken port makes viser try the next ones up."""
+    viser_max_hz: float = 15.0
+    """Most updates per second the viser view sends (the session thread never waits for it)."""
+    recordings_dir: str = "recordings"
+    """Folder of the sessions' rerun recordings (``<name>.rrd`` and a ``<name>.json`` summary each)."""
+    max_recording_steps: int = 5_000
+    """A recording stops by itself after this many steps (cpu preset: ~9 kB a step, so at most ~45 MB)."""
+    rerun_viewer: bool = True
+    """Serve rerun's bundled web viewer under /rerun/ and live following over gRPC (each started on first use)."""
+    rerun_grpc_port: int = 9876
+    """Port of the gRPC server that followed sessions stream to (started on first use); 0 picks a free one."""
+    rerun_web_port: int = 0
+    """Port of rerun's own web-viewer server, which the app relays under /rerun/; 0 picks a free one."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be in 0..65535, got {self.port}")
         if self.agent not in AGENT_KINDS:
             raise ValueError(f"unknown agent {self.agent!r}; choose one of {', '.join(AGENT_KINDS)}")
+        object.__setattr__(self, "compare", tuple(self.compare))
+        if any(not isinstance(c, str) or not c.strip() for c in self.compare):
+            raise ValueError(f"compare entries must be agent kinds or checkpoint paths, got {self.compare!r}")
         if self.preset not in ENV_PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(sorted(ENV_PRESETS))}")
         if self.max_sessions < 1:
@@ -67,3 +90,14 @@ class ServerSettings:
             raise ValueError(f"display_scale must be in 1..16, got {self.display_scale}")
         if self.stream_queue_size < 1 or self.max_question_chars < 1:
             raise ValueError("stream_queue_size and max_question_chars must be >= 1")
+        if not 0 <= self.viser_port <= 65535:
+            raise ValueError(f"viser_port must be in 0..65535 (0 picks a free port), got {self.viser_port}")
+        for name in ("rerun_grpc_port", "rerun_web_port"):
+            if not 0 <= getattr(self, name) <= 65535:
+                raise ValueError(f"{name} must be in 0..65535 (0 picks a free port), got {getattr(self, name)}")
+        if self.max_recording_steps < 1:
+            raise ValueError(f"max_recording_steps must be >= 1, got {self.max_recording_steps}")
+        if not self.recordings_dir.strip():
+            raise ValueError("recordings_dir must name a folder")
+        if not 0 < self.viser_max_hz <= 60:
+            raise ValueError(f"viser_max_hz must be in (0, 60] updates per second, got {self.viser_max_hz}")

@@ -1,9 +1,11 @@
-// The inspector page: one session per page, frames and answers over a WebSocket, controls over REST.
+// The inspector page: frames and answers over a WebSocket per session, controls over REST.
+// One session per page, or with ?compare=a,b[,c] (agent names; bare ?compare takes the first ones) a compare
+// group: 2 or 3 agents in the same room, side by side, answering the one question typed in the shared box.
 "use strict";
 
 const EGO_TAG = 1, MAP_TAG = 2;
 const $ = (id) => document.getElementById(id);
-const state = { session: null, ws: null, vocab: new Set(), urls: {}, lastTruth: null, sendTimer: null };
+const state = { session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false };
 
 function showError(text) {
   const el = $("error-banner");
@@ -23,55 +25,109 @@ async function api(method, path, body) {
   return data;
 }
 
-function showFrame(tag, blob) {
-  const id = tag === EGO_TAG ? "ego" : "map";
-  if (state.urls[id]) URL.revokeObjectURL(state.urls[id]);  // one live object URL per view
-  state.urls[id] = URL.createObjectURL(blob);
-  $(id).src = state.urls[id];
-}
-
-async function onBinary(blob) {
-  const tag = new Uint8Array(await blob.slice(0, 1).arrayBuffer())[0];
-  showFrame(tag, blob.slice(1, blob.size, "image/jpeg"));
-}
-
-function renderAnswers(update) {
-  const list = $("answers");
-  list.replaceChildren();
-  for (const a of update.answers || []) {
-    const li = document.createElement("li");
-    if ($("show-truth").checked && a.answer === update.ground_truth) li.className = "correct";
-    const label = document.createElement("span"); label.className = "label"; label.textContent = a.answer;
-    const track = document.createElement("span");
-    const bar = document.createElement("div"); bar.className = "bar";
-    bar.style.width = `${Math.max(1, Math.round(a.probability * 100))}%`;
-    track.appendChild(bar);
-    const pct = document.createElement("span"); pct.textContent = `${(a.probability * 100).toFixed(1)}%`;
-    li.append(label, track, pct);
-    list.appendChild(li);
-  }
-  state.lastTruth = update.question ? update.ground_truth : undefined;
-  renderTruth();
-}
-
-function renderTruth() {
-  const el = $("truth");
-  el.hidden = !$("show-truth").checked || state.lastTruth === undefined;
-  el.textContent = state.lastTruth === null ? "Ground truth: none (not a valid question in this room)"
-    : `Ground truth: ${state.lastTruth}`;
-}
-
-function onUpdate(u) {
-  $("counters").textContent =
-    `episode ${u.episode} (seed ${u.seed}) | step ${u.step}/${u.episode_steps} | return ${u.episode_return.toFixed(2)}` +
+function formatCounters(u) {
+  return `episode ${u.episode} (seed ${u.seed}) | step ${u.step}/${u.episode_steps} | return ${u.episode_return.toFixed(2)}` +
     ` | visits ${u.visits} | ${u.done ? "done" : u.playing ? "playing" : "paused"}` + (u.dropped ? ` | dropped ${u.dropped}` : "");
-  $("untrained-banner").hidden = !u.untrained;
-  if (!$("question").placeholder || $("question").dataset.suggested !== u.suggested_question) {
+}
+
+// One streamed session and the elements that show it: {ego, map, counters, answers, truth, timeline, caption}.
+class SessionView {
+  constructor(els) {
+    this.els = els;
+    this.id = null;
+    this.ws = null;
+    this.urls = {};
+    this.lastTruth = undefined;
+    this.last = null;
+    this.timeline = [];
+    this.generation = null;
+  }
+
+  connect(id) {
+    this.id = id;
+    const proto = location.protocol === "https:" ? "wss" : "ws";
+    const ws = new WebSocket(`${proto}://${location.host}/api/sessions/${id}/stream`);
+    ws.binaryType = "blob";
+    ws.onmessage = (ev) => (typeof ev.data === "string" ? this.onUpdate(JSON.parse(ev.data)) : this.onBinary(ev.data));
+    ws.onopen = () => { showError(""); onQuestionInput(); };
+    ws.onclose = () => showError("The stream closed: reload the page to start a new session.");
+    this.ws = ws;
+  }
+
+  async onBinary(blob) {
+    const tag = new Uint8Array(await blob.slice(0, 1).arrayBuffer())[0];
+    const key = tag === EGO_TAG ? "ego" : "map";
+    if (this.urls[key]) URL.revokeObjectURL(this.urls[key]);  // one live object URL per view
+    this.urls[key] = URL.createObjectURL(blob.slice(1, blob.size, "image/jpeg"));
+    this.els[key].src = this.urls[key];
+  }
+
+  onUpdate(u) {
+    this.last = u;
+    if (this.els.counters) this.els.counters.textContent = formatCounters(u);
+    this.lastTruth = u.question ? u.ground_truth : undefined;
+    if (!u.question) mergeTimeline(this, null);
+    else if (u.timeline) mergeTimeline(this, u.timeline);  // none yet for a new question: keep what is drawn
+    this.render();
+    sharedUpdate(this, u);
+  }
+
+  render() {
+    const u = this.last || { answers: [] };
+    const showTruth = $("show-truth").checked;
+    const list = this.els.answers;
+    list.replaceChildren();
+    for (const a of u.answers || []) {
+      const li = document.createElement("li");
+      if (showTruth && a.answer === u.ground_truth) li.className = "correct";
+      const label = document.createElement("span"); label.className = "label"; label.textContent = a.answer;
+      const track = document.createElement("span");
+      const bar = document.createElement("div"); bar.className = "bar";
+      bar.style.width = `${Math.max(1, Math.round(a.probability * 100))}%`;
+      track.appendChild(bar);
+      const pct = document.createElement("span"); pct.textContent = `${(a.probability * 100).toFixed(1)}%`;
+      li.append(label, track, pct);
+      list.appendChild(li);
+    }
+    const truth = this.els.truth;
+    truth.hidden = !showTruth || this.lastTruth === undefined;
+    truth.textContent = this.lastTruth === null ? "Ground truth: none (not a valid question in this room)"
+      : `Ground truth: ${this.lastTruth}`;
+    this.renderTimeline();
+  }
+
+  renderTimeline() {
+    const u = this.last;
+    const asked = u && u.question;
+    this.els.timeline.hidden = !asked;
+    if (!asked) { this.els.caption.textContent = ""; return; }
+    const truth = $("show-truth").checked ? this.lastTruth : undefined;
+    drawTimeline(this.els.timeline, this.timeline, u.episode_steps, truth);
+    const lastPoint = this.timeline[this.timeline.length - 1];
+    this.els.caption.textContent = lastPoint
+      ? `Top answer over the episode: now "${lastPoint[1]}" at ${(lastPoint[2] * 100).toFixed(0)}% (step ${lastPoint[0]})`
+      : "Top answer over the episode: waiting for the next step";
+  }
+
+  clearAnswers() {
+    if (this.last) this.last = { ...this.last, answers: [], question: null, timeline: null };
+    this.lastTruth = undefined;
+    mergeTimeline(this, null);
+    this.render();
+  }
+}
+
+// What every update changes outside its own view: the untrained banner, the suggested question, question errors.
+function sharedUpdate(view, u) {
+  if (view !== state.views[0]) return;
+  if (!state.compare) $("counters").textContent = formatCounters(u);
+  else $("counters").textContent = `compare: ${state.views.length} agents in room seed ${u.seed} | step ${u.step}/${u.episode_steps}`;
+  $("untrained-banner").hidden = !state.views.some((v) => v.last && v.last.untrained);
+  if ($("question").dataset.suggested !== u.suggested_question) {
     $("question").placeholder = u.suggested_question;
     $("question").dataset.suggested = u.suggested_question;
   }
-  $("question-hint").textContent = u.question_error ? u.question_error.message : "";
-  renderAnswers(u);
+  if (u.question_error) $("question-hint").textContent = u.question_error.message;
 }
 
 function markWords(text) {
@@ -106,26 +162,19 @@ function onQuestionInput() {
     : completions.length ? `Completions: ${completions.join(", ")}` : "";
   clearTimeout(state.sendTimer);
   state.sendTimer = setTimeout(() => {
-    if (!state.ws || state.ws.readyState !== WebSocket.OPEN) return;
     const valid = words.length > 0 && unknown.length === 0 && words.every((w) => state.vocab.has(w));
-    state.ws.send(JSON.stringify({ question: valid ? text : null }));
-    if (!valid) renderAnswers({ answers: [] });
+    for (const view of state.views) {  // the same question to every session (one in single mode)
+      if (!view.ws || view.ws.readyState !== WebSocket.OPEN) continue;
+      view.ws.send(JSON.stringify({ question: valid ? text : null }));
+      if (!valid) view.clearAnswers();
+    }
   }, 80);
-}
-
-function connect(id) {
-  const proto = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${proto}://${location.host}/api/sessions/${id}/stream`);
-  ws.binaryType = "blob";
-  ws.onmessage = (ev) => (typeof ev.data === "string" ? onUpdate(JSON.parse(ev.data)) : onBinary(ev.data));
-  ws.onopen = () => { showError(""); onQuestionInput(); };
-  ws.onclose = () => showError("The stream closed: reload the page to start a new session.");
-  state.ws = ws;
 }
 
 async function control(action) {
   try {
-    await api("POST", `/api/sessions/${state.session}/control`, { action, speed: Number($("speed").value) });
+    const speed = Number($("speed").value);
+    await Promise.all(state.views.map((v) => api("POST", `/api/sessions/${v.id}/control`, { action, speed })));
   } catch (e) { showError(e.message); }
 }
 
@@ -138,20 +187,82 @@ async function loadVocabulary() {
   }
 }
 
+function singleView() {
+  return new SessionView({
+    ego: $("ego"), map: $("map"), counters: null, answers: $("answers"), truth: $("truth"),
+    timeline: $("timeline"), caption: $("timeline-caption"),
+  });
+}
+
+function compareColumn(agent) {
+  const node = $("compare-column").content.firstElementChild.cloneNode(true);
+  const q = (sel) => node.querySelector(sel);
+  q(".agent-name").textContent = agent.name;
+  q(".agent-source").textContent = `${agent.kind}, ${agent.trained ? "trained" : "untrained"}` +
+    `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;
+  $("compare").appendChild(node);
+  return new SessionView({
+    ego: q(".ego"), map: q(".map"), counters: q(".counters"), answers: q(".answers"), truth: q(".truth"),
+    timeline: q(".timeline"), caption: q(".timeline-caption"),
+  });
+}
+
+async function startCompare(params, body, listed) {
+  const byName = Object.fromEntries(listed.agents.map((a) => [a.name, a]));
+  const asked = (params.get("compare") || "").split(",").map((s) => s.trim()).filter(Boolean);
+  const names = asked.length ? asked : listed.agents.slice(0, 3).map((a) => a.name);
+  if (names.length < 2) throw new Error("only one agent is loaded: start the server with --compare KIND_OR_CHECKPOINT ...");
+  const group = await api("POST", "/api/compare", { ...body, agents: names });
+  document.body.classList.add("compare-mode");
+  $("compare").hidden = false;
+  $("agent-info").textContent = `compare: ${names.join(" vs ")} (room seed ${group.seed})`;
+  state.views = group.sessions.map((s) => compareColumn(byName[s.agent] || { name: s.agent, kind: "?" }));
+  group.sessions.forEach((s, i) => state.views[i].connect(s.id));
+}
+
+// The viser 3D view runs on a port of its own: link to it and embed it, following this page's session.
+async function setupViser(sessionId) {
+  let v;
+  try { v = await api("GET", "/api/viser"); } catch (e) { return; }
+  if (!v.enabled) return;
+  const follow = () => api("POST", "/api/viser/follow", { session: sessionId }).catch((e) => showError(e.message));
+  $("viser-link").href = v.url;
+  $("viser-link").addEventListener("click", follow);
+  $("viser").hidden = false;
+  $("viser-panel").addEventListener("toggle", () => {
+    if (!$("viser-panel").open) return;
+    follow();
+    if (!$("viser-frame").getAttribute("src")) $("viser-frame").src = v.url;  // WebGL starts only once opened
+  });
+}
+
 async function start() {
   const params = new URLSearchParams(location.search);
   const body = {};
   if (params.has("seed")) body.seed = Number(params.get("seed"));
   if (params.has("level")) body.level = params.get("level");
+  state.compare = params.has("compare");
   try {
     const health = await api("GET", "/api/health");
-    $("agent-info").textContent = `${health.agent.kind} agent, ${health.agent.source}`;
     $("untrained-banner").hidden = !health.agent.untrained;
     await loadVocabulary();
-    const s = await api("POST", "/api/sessions", body);
-    state.session = s.id;
-    connect(s.id);
-  } catch (e) { showError(`Could not start a session: ${e.message}`); }
+    const listed = await api("GET", "/api/agents");
+    if (state.compare) {
+      await startCompare(params, body, listed);
+    } else {
+      if (params.has("agent")) body.agent = params.get("agent");
+      const s = await api("POST", "/api/sessions", body);
+      const agent = listed.agents.find((a) => a.name === s.agent) || health.agent;
+      $("agent-info").textContent = `${agent.name} agent (${agent.kind}), ${agent.source}` +
+        `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;
+      state.views = [singleView()];
+      state.views[0].connect(s.id);
+      setupViser(s.id);
+      setupRecordings(s.id);
+    }
+    state.session = state.views[0].id;
+    state.ws = state.views[0].ws;
+  } catch (e) { showError(`Could not start ${state.compare ? "compare mode" : "a session"}: ${e.message}`); }
 }
 
 for (const [id, action] of [["play", "play"], ["pause", "pause"], ["step", "step"], ["restart", "restart"], ["new-room", "new_room"]]) {
@@ -160,6 +271,6 @@ for (const [id, action] of [["play", "play"], ["pause", "pause"], ["step", "step
 $("speed").addEventListener("input", () => { $("speed-value").textContent = $("speed").value; });
 $("speed").addEventListener("change", () => control("play"));
 $("question").addEventListener("input", onQuestionInput);
-$("show-truth").addEventListener("change", renderTruth);
-window.addEventListener("beforeunload", () => { if (state.ws) state.ws.close(); });
+$("show-truth").addEventListener("change", () => state.views.forEach((v) => v.render()));
+window.addEventListener("beforeunload", () => state.views.forEach((v) => v.ws && v.ws.close()));
 start();

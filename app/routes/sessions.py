@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Response
 
-from app.deps import Agent, LiveSession, Manager, Settings
+from app.deps import LiveSession, Manager, Settings
 from app.questions import QuestionRejected, check_question
 from app.schemas import AnswerResponse, AskQuestion, Control, CreateSession, QuestionProblem, SessionInfo, SessionList
 from app.sessions import SessionLimitError
@@ -17,9 +17,9 @@ _NOT_FOUND = {404: {"description": "no such session"}}
 
 @router.post("", status_code=201, response_model=SessionInfo, responses=_BUSY)
 def create_session(body: CreateSession, manager: Manager, response: Response) -> dict[str, object]:
-    """Start an episode of the agent in a room (random, or ``seed``) suggesting a question of ``level``."""
+    """Start an episode of ``agent`` (the default one if absent) in a room (random, or ``seed``) asking ``level``."""
     try:
-        session = manager.create(seed=body.seed, level=body.level)
+        session = manager.create(seed=body.seed, level=body.level, agent=body.agent)
     except SessionLimitError as e:
         raise HTTPException(503, str(e), headers={"Retry-After": "10"}) from None
     except ValueError as e:
@@ -75,8 +75,9 @@ def read_frame(view: str, session: LiveSession) -> Response:
     response_model=AnswerResponse,
     responses={**_NOT_FOUND, 422: {"model": dict[str, QuestionProblem], "description": "a question to fix"}},
 )
-def answer_question(body: AskQuestion, session: LiveSession, agent: Agent, settings: Settings) -> dict[str, object]:
+def answer_question(body: AskQuestion, session: LiveSession, settings: Settings) -> dict[str, object]:
     """The probe's top-5 answers on the agent's current state, and the ground truth where there is one."""
+    agent = session.agent
     try:
         ids = check_question(body.question, agent.vocab, settings.max_question_chars)
     except QuestionRejected as e:

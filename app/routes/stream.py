@@ -3,11 +3,16 @@
 Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG`
 for the upscaled egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text
 update (step, reward, visits, playback state, and the probe's top 5 for the client's
-question with the ground truth).  Client to server: JSON text ``{"question": "..."}`` (or
-``null`` to stop asking); a refused question comes back as ``question_error`` in the next
-update.  Each client has a bounded queue of updates: a slow client loses the oldest ones
+question with the ground truth and the top answer's ``timeline``).  Client to server: JSON
+text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question becomes the one
+the session follows (:mod:`app.live`), a refused one comes back as ``question_error`` in the
+next update.  Each client has a bounded queue of updates: a slow client loses the oldest ones
 instead of growing the server's memory.  When the last client of a session disconnects,
 the session is closed.
+
+The timeline is sent incrementally: ``{"generation", "start", "points": [[step, answer,
+probability], ...]}`` holds the points from index ``start`` on; ``start`` 0 replaces what the
+client had (a new question or episode, or an update dropped for a slow client).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.deps import Manager, Settings
+from app.live import LiveAnswers
 from app.questions import QuestionRejected, check_question
 from app.sessions import Session, SessionManager, Snapshot
 from app.settings import ServerSettings
@@ -46,6 +52,7 @@ class StreamClient:
         self.dropped = 0
         self.asked: tuple[str, np.ndarray] | None = None
         self.question_error: dict[str, Any] | None = None
+        self._timeline_sent: tuple[int, int] | None = None  # (generation, points sent) of the session's timeline
         self._loop = asyncio.get_running_loop()
 
     def _notify(self) -> None:
@@ -81,22 +88,25 @@ class StreamClient:
             snap = self.session.snapshot()
             fresh = snap.version != last_version
             last_version = snap.version
-            text = await asyncio.to_thread(self._update_json, snap)
-            update = (snap.ego_jpeg if fresh else None, snap.map_jpeg if fresh else None, text)
             if self.queue.full():  # drop the oldest update, never block the producer
                 self.queue.get_nowait()
                 self.dropped += 1
-            self.queue.put_nowait(update)
+                self._timeline_sent = None  # its timeline points are lost: the next update resends them all
+            text = await asyncio.to_thread(self._update_json, snap)
+            self.queue.put_nowait((snap.ego_jpeg if fresh else None, snap.map_jpeg if fresh else None, text))
 
     def _update_json(self, snap: Snapshot) -> str:
         """The JSON update of ``snap`` with this client's answers (runs in a worker thread)."""
         status = self.session.status()
         asked = self.asked  # one read: the receiver may replace it meanwhile
         question, ids = asked if asked is not None else (None, None)
-        answers, truth = None, None
+        answers, truth, timeline = None, None, None
         if asked is not None:
-            answers = [{"answer": a, "probability": p} for a, p in self.session.answer(ids, snap)]
+            live = snap.live if snap.live is not None and snap.live.question == question else None
+            top = live.answers if live is not None else self.session.answer(ids, snap)
+            answers = [{"answer": a, "probability": p} for a, p in top]
             truth = self.session.ground_truth(question, snap)
+            timeline = self._timeline_update(live)
         update = {
             "type": "update",
             **{k: status[k] for k in ("id", "episode", "seed", "level", "suggested_question", "playing", "speed")},
@@ -110,10 +120,22 @@ class StreamClient:
             "answers": answers,
             "ground_truth": truth,
             "question_error": self.question_error,
+            "timeline": timeline,
             "untrained": status["untrained"],
             "dropped": self.dropped,
         }
         return json.dumps(update)
+
+    def _timeline_update(self, live: LiveAnswers | None) -> dict[str, Any] | None:
+        """The timeline points this client has not had yet (all of them after a fresh start)."""
+        if live is None:  # not this client's question (yet): whatever comes next is sent from the start
+            self._timeline_sent = None
+            return None
+        sent = self._timeline_sent
+        start = sent[1] if sent is not None and sent[0] == live.generation and sent[1] <= len(live.timeline) else 0
+        self._timeline_sent = (live.generation, len(live.timeline))
+        points = [[p.step, p.answer, p.probability] for p in live.timeline[start:]]
+        return {"generation": live.generation, "start": start, "points": points}
 
     async def _send(self) -> None:
         while True:
@@ -143,14 +165,19 @@ class StreamClient:
             self.question_error = {"message": 'send JSON like {"question": "What is the color of the chair?"}'}
             return
         question = body.get("question")
+        previous = self.asked[0] if self.asked is not None else None
         self.asked, self.question_error = None, None
-        if question is None:
-            return
         try:
+            if question is None:
+                return
             ids = check_question(question, self.session.agent.vocab, self.settings.max_question_chars)
             self.asked = (question, ids)
+            self.session.follow_question(question, ids)
         except QuestionRejected as e:
             self.question_error = e.detail()
+        finally:
+            if self.asked is None and previous is not None:
+                self.session.unfollow_question(previous)
 
 
 async def _release(manager: SessionManager, session: Session) -> None:
