@@ -1,7 +1,13 @@
 """The page in a real headless browser: Debian's chromium driven by Playwright (no browser download).
 
-The server runs in a thread on a free localhost port; the page must load, show the
-egocentric frames and the map, flag an unknown word and show five answers to a question.
+One server (uvicorn in a thread on a free localhost port, small settings, untrained agents) and
+one browser serve every test of the module.  The single-agent page must load, stream the
+egocentric frames and the map, flag an unknown word, show five answers to a question, draw
+the top-answer timeline and record a session that can then be downloaded; the compare page
+must show one streaming panel per agent, each answering the typed question.
+
+The cpu room's episodes last 100 steps (about 3 s at 30 steps/s), so tests that need the agent
+to move press Restart first instead of relying on the episode still running.
 """
 
 from __future__ import annotations
@@ -18,6 +24,19 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"
 )
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+COMPARE_AGENTS = ("cpca", "simcore")  # beside the main lstm agent: bare ?compare shows all three
+QUESTION = "How many red objects are there?"
+
+# True once a canvas shows the timeline's blue line (#4c7ea8): the grid and labels are grey, so blue pixels
+# exist only when at least two points were drawn.
+TIMELINE_DRAWN = """(canvas) => {
+  if (canvas.hidden || !canvas.width || !canvas.height) return false;
+  const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+  let blue = 0;
+  for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 0 && d[i + 2] - d[i] > 40) blue++;
+  return blue >= 10;
+}"""
 
 
 def _free_port() -> int:
@@ -27,15 +46,28 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server_url():
+def recordings_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("recordings")
+
+
+@pytest.fixture(scope="module")
+def server_url(recordings_dir):
     import uvicorn
 
     from app.main import create_app
     from app.settings import ServerSettings
 
     port = _free_port()
-    app = create_app(ServerSettings(port=port, max_sessions=2, seed=0, idle_timeout_seconds=60))
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    settings = ServerSettings(
+        port=port,
+        max_sessions=6,  # the single page (1) and a compare page (3), with room for a closing one
+        seed=0,
+        idle_timeout_seconds=60,
+        compare=COMPARE_AGENTS,
+        recordings_dir=str(recordings_dir),
+        rerun_viewer=False,  # recording to files needs no viewer; its 43 MB wasm would slow the tests down
+    )
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 60
@@ -49,18 +81,31 @@ def server_url():
 
 
 @pytest.fixture(scope="module")
-def page(server_url):
+def browser():
     with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"],
-        )
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(server_url)
-        yield page
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser
         browser.close()
 
 
+@pytest.fixture(scope="module")
+def page(browser, server_url):
+    """The single-agent page, shared by the tests that follow its one session."""
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    page.goto(server_url)
+    yield page
+    page.close()
+
+
+@pytest.fixture
+def fresh_page(browser, server_url):
+    """A page of its own (compare mode): closing it closes its sessions."""
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    yield page
+    page.close()
+
+
+# ---------------------------------------------------------------------- the single-agent page
 def test_page_streams_frames_and_the_map(page):
     page.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=30_000)
     page.wait_for_function("document.getElementById('map').naturalWidth > 0", timeout=30_000)
@@ -77,6 +122,88 @@ def test_unknown_word_is_flagged(page):
 
 
 def test_a_valid_question_gets_five_answers(page):
-    page.fill("#question", "How many red objects are there?")
+    page.fill("#question", QUESTION)
     page.wait_for_function("document.querySelectorAll('#answers li').length === 5", timeout=30_000)
     assert page.locator("#answers li").count() == 5
+
+
+def test_the_timeline_is_drawn_as_the_agent_plays(page):
+    page.fill("#question", QUESTION)
+    page.wait_for_function("document.querySelectorAll('#answers li').length === 5", timeout=30_000)
+    page.click("#restart")  # a fresh episode: the agent plays and the timeline starts from step 0
+    canvas = page.locator("#timeline")
+    canvas.wait_for(state="visible", timeout=10_000)
+    page.wait_for_function(f"({TIMELINE_DRAWN})(document.getElementById('timeline'))", timeout=30_000)
+    page.wait_for_function(
+        "/step ([2-9]|[1-9][0-9]+)\\)/.test(document.getElementById('timeline-caption').innerText)", timeout=30_000
+    )
+    assert page.locator("#timeline-caption").inner_text().startswith("Top answer over the episode: now")
+    page.check("#show-truth")
+    truth = page.locator("#truth")
+    truth.wait_for(state="visible", timeout=10_000)
+    assert truth.inner_text().startswith("Ground truth:")
+    page.uncheck("#show-truth")
+    assert truth.is_hidden()
+
+
+def test_a_recording_is_listed_and_downloads(page):
+    name = "from_the_browser"
+    page.wait_for_selector("#recordings:not([hidden])", timeout=30_000)
+    page.fill("#recording-name", name)
+    page.click("#record")
+    page.wait_for_function(f"document.getElementById('recording-status').innerText.includes({name!r})")
+    page.click("#restart")  # steps to record: the episode may have ended already
+    page.wait_for_function(
+        "/: ([3-9]|[1-9][0-9]+) steps/.test(document.getElementById('recording-status').innerText)",
+        timeout=30_000,
+    )
+    page.click("#record")  # now "Stop recording"
+    row = page.locator("#recordings-list tbody tr", has_text=name)
+    download = row.locator("a", has_text="download")
+    download.wait_for(timeout=15_000)
+    assert page.locator("#record").inner_text() == "Record"
+    assert int(row.locator("td").nth(1).inner_text()) >= 3  # the Steps column
+    href = download.get_attribute("href")
+    assert href == f"/api/recordings/{name}.rrd"
+    body = page.request.get(page.url.rstrip("/") + href).body()
+    assert body[:4] == b"RRF2" and len(body) > 1_000  # rerun's file header, and frames behind it
+
+
+# ---------------------------------------------------------------------- compare mode
+def _panels_stream_and_answer(page, count: int) -> None:
+    columns = page.locator("#compare .column")
+    page.wait_for_function(f"document.querySelectorAll('#compare .column').length === {count}", timeout=30_000)
+    page.wait_for_function(
+        "[...document.querySelectorAll('#compare .column img')].every((img) => img.naturalWidth > 0)",
+        timeout=30_000,
+    )
+    assert page.locator("#answers").is_hidden() and page.locator("#ego").is_hidden()  # single-only parts
+    page.fill("#question", QUESTION)
+    page.wait_for_function(
+        "[...document.querySelectorAll('#compare .column')].every((c) => c.querySelectorAll('.answers li').length"
+        " === 5)",
+        timeout=30_000,
+    )
+    for i in range(count):
+        assert columns.nth(i).locator(".answers li").count() == 5
+
+
+def test_compare_page_shows_every_agent_side_by_side(fresh_page, server_url):
+    fresh_page.goto(server_url + "?compare")
+    _panels_stream_and_answer(fresh_page, 3)
+    names = fresh_page.locator("#compare .column .agent-name").all_inner_texts()
+    assert names == ["lstm", *COMPARE_AGENTS]
+    assert "compare: lstm vs cpca vs simcore" in fresh_page.locator("#agent-info").inner_text()
+    fresh_page.click("#restart")  # every panel's agent plays a fresh episode: each draws its own timeline
+    fresh_page.wait_for_function(
+        f"[...document.querySelectorAll('#compare .column canvas.timeline')].every({TIMELINE_DRAWN})", timeout=30_000
+    )
+
+
+def test_compare_page_with_named_agents(fresh_page, server_url):
+    fresh_page.goto(server_url + "?compare=lstm,cpca&seed=5")
+    _panels_stream_and_answer(fresh_page, 2)
+    assert fresh_page.locator("#compare .column .agent-name").all_inner_texts() == ["lstm", "cpca"]
+    assert "room seed 5" in fresh_page.locator("#agent-info").inner_text()
+    seeds = fresh_page.locator("#compare .column .counters").all_inner_texts()
+    assert len(seeds) == 2 and all("(seed 5)" in s for s in seeds)  # the same room for both agents
