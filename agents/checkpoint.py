@@ -10,6 +10,19 @@ A checkpoint is a folder ``<run>/checkpoints/<updates, 8 digits>/`` holding
 * ``trainer.json``: the counters (frames, updates, episodes, elapsed seconds);
 * ``config.json``: ``{"train": TrainConfig.to_dict(), "env": EnvConfig.to_dict()}``.
 
+An *exported* serving folder (:mod:`agents.export`) holds ``model.safetensors`` (its metadata tagged
+``"export": "serving"``), ``probe.safetensors`` (the online-trained QA probe, when the run had
+questions), ``config.json``, ``trainer.json``, ``README.md`` and optionally ``eval.json``, and no
+``state.safetensors``: :func:`load_checkpoint` reads it with empty optimizer and auxiliary state
+(``exported=True``), and :func:`restore` / :func:`latest_checkpoint` refuse to resume or train into it.
+
+:attr:`Checkpoint.probe_state` is the QA probe's weights in either kind of folder, keyed as
+:class:`agents.probe.QAProbe`'s own ``state_dict`` (``question_encoder.*``, ``decoder.*``,
+``answer_mlp.*``): in a training checkpoint they are the auxiliary state of the
+:class:`agents.auxiliary.ProbeAuxLoss` -- the last auxiliary loss of a run with questions
+(:func:`agents.train.make_auxiliary_losses`) -- which wraps the probe as ``.probe``, so the
+``probe.`` prefix of its keys is stripped.
+
 Loading can therefore never execute code.  Writes are atomic twice over: each file is written
 to a temporary name and ``os.replace``-d, inside a temporary folder that is itself renamed into
 place once complete, so a run killed mid-save leaves the previous checkpoint intact.  Any
@@ -40,7 +53,10 @@ MODEL_FILE, STATE_FILE, TRAINER_FILE, CONFIG_FILE = (
     "trainer.json",
     "config.json",
 )
+PROBE_FILE = "probe.safetensors"  # exported folders only
 FORMAT = "probing-emergent-semantics/checkpoint/1"
+EXPORT_TAG = "serving"  # model.safetensors metadata "export" of an exported folder
+PROBE_PREFIX = "probe."  # ProbeAuxLoss holds its QAProbe as .probe
 KEEP = 2  # checkpoints kept per run; older ones are deleted after a successful save
 
 
@@ -74,6 +90,10 @@ class Checkpoint:
     aux_states: list[dict[str, torch.Tensor]]
     rng_state: torch.Tensor | None
     counters: TrainingCounters
+    probe_state: dict[str, torch.Tensor] | None = None
+    """The QA probe's ``QAProbe.state_dict()`` (see the module docstring), None if the run has no probe."""
+    exported: bool = False
+    """An exported serving folder: no optimizer, auxiliary or RNG state; it cannot be resumed."""
 
 
 # ----------------------------------------------------------------------------- writing
@@ -173,8 +193,30 @@ def list_checkpoints(run_dir: str | os.PathLike) -> list[Path]:
     return sorted(p for p in root.iterdir() if p.is_dir() and p.name.isdigit())
 
 
+def is_export(folder: str | os.PathLike) -> bool:
+    """Whether ``folder`` is an exported serving folder (its model.safetensors is tagged as an export)."""
+    path = Path(folder) / MODEL_FILE
+    if not path.is_file():
+        return False
+    try:
+        with safetensors.safe_open(str(path), framework="pt") as f:
+            return (f.metadata() or {}).get("export") == EXPORT_TAG
+    except (safetensors.SafetensorError, OSError, ValueError):
+        return False
+
+
+def _export_error(folder: Path) -> CheckpointError:
+    return CheckpointError(
+        f"{folder}: an exported serving checkpoint (agents.export) holds no optimizer or auxiliary state, so it "
+        "cannot be resumed or trained into; resume from the training run's folder (runs/NAME) instead, or "
+        "train into another --out"
+    )
+
+
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
-    """The newest checkpoint folder of a run, or None."""
+    """The newest checkpoint folder of a run, or None; CheckpointError if ``run_dir`` is an exported folder."""
+    if is_export(run_dir):
+        raise _export_error(Path(run_dir))
     found = list_checkpoints(run_dir)
     return found[-1] if found else None
 
@@ -256,11 +298,17 @@ def resolve_checkpoint_folder(path: str | os.PathLike) -> Path:
     return p
 
 
-def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
-    """Read a checkpoint (see :func:`resolve_checkpoint_folder` for ``path``); raises :class:`CheckpointError`."""
-    folder = resolve_checkpoint_folder(path)
-    model_state, _ = _read_safetensors(folder / MODEL_FILE)
-    state_tensors, metadata = _read_safetensors(folder / STATE_FILE)
+def _probe_from_aux(config: TrainConfig, aux_states: list[dict[str, Any]]) -> dict[str, torch.Tensor] | None:
+    """The QAProbe weights inside the ProbeAuxLoss state (the last auxiliary loss), prefix stripped."""
+    if not config.questions or not aux_states:
+        return None
+    state = aux_states[-1]
+    if not state or not all(key.startswith(PROBE_PREFIX) for key in state):
+        return None
+    return {key[len(PROBE_PREFIX) :]: value for key, value in state.items()}
+
+
+def _read_config(folder: Path) -> tuple[TrainConfig, dict[str, Any], TrainingCounters]:
     trainer = _read_json(folder / TRAINER_FILE)
     config = _read_json(folder / CONFIG_FILE)
     try:
@@ -272,6 +320,32 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         env_cfg = dict(config["env"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{folder / CONFIG_FILE}: not a training config ({type(e).__name__}: {e})") from e
+    return train_cfg, env_cfg, counters
+
+
+def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
+    """Read a training checkpoint or an exported folder (see :func:`resolve_checkpoint_folder` for ``path``).
+
+    Raises :class:`CheckpointError` naming the file that is missing, truncated or malformed.
+    """
+    folder = resolve_checkpoint_folder(path)
+    model_state, model_metadata = _read_safetensors(folder / MODEL_FILE)
+    train_cfg, env_cfg, counters = _read_config(folder)
+    if model_metadata.get("export") == EXPORT_TAG:
+        probe_state = _read_safetensors(folder / PROBE_FILE)[0] if (folder / PROBE_FILE).exists() else None
+        return Checkpoint(
+            folder=folder,
+            config=train_cfg,
+            env_config=env_cfg,
+            model_state=model_state,
+            optimizer_state={},
+            aux_states=[],
+            rng_state=None,
+            counters=counters,
+            probe_state=probe_state,
+            exported=True,
+        )
+    state_tensors, metadata = _read_safetensors(folder / STATE_FILE)
     aux_states = [_nest(state_tensors, f"aux/{i}/") for i in range(int(metadata.get("num_aux_losses", "0")))]
     return Checkpoint(
         folder=folder,
@@ -282,13 +356,19 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         aux_states=aux_states,
         rng_state=state_tensors.get("rng/torch"),
         counters=counters,
+        probe_state=_probe_from_aux(train_cfg, aux_states),
     )
 
 
 def restore(
     checkpoint: Checkpoint, model: nn.Module, optimizer: torch.optim.Optimizer, aux_losses: Sequence[Any]
 ) -> None:
-    """Load a checkpoint's weights, optimizer, auxiliary states and RNG into live objects, exactly."""
+    """Load a checkpoint's weights, optimizer, auxiliary states and RNG into live objects, exactly.
+
+    An exported folder raises :class:`CheckpointError`: it has no optimizer or auxiliary state to restore.
+    """
+    if checkpoint.exported:
+        raise _export_error(checkpoint.folder)
     try:
         model.load_state_dict(checkpoint.model_state, strict=True)
     except RuntimeError as e:

@@ -3,16 +3,20 @@
     python -m agents.evaluate --checkpoint runs/lstm-cpu-0 --episodes 1000 --seed 0 [--greedy] [--json]
 
 ``--checkpoint`` is a checkpoint folder, its ``model.safetensors`` (or any ``.safetensors`` in it),
-or a run folder (its latest checkpoint).  The agent and the probe trained online beside it
-(:class:`agents.auxiliary.ProbeAuxLoss`, saved in the checkpoint's auxiliary state) are loaded;
-a checkpoint trained without questions has no probe and raises :class:`CheckpointError`.
+a run folder (its latest checkpoint) or an exported serving folder (:mod:`agents.export`).  The
+agent and the probe trained online beside it (:class:`agents.auxiliary.ProbeAuxLoss`, saved in the
+checkpoint's auxiliary state or in an export's ``probe.safetensors``) are loaded; a checkpoint
+trained without questions has no probe and raises :class:`CheckpointError`.
 
 For every level, ``--episodes`` episodes of the checkpoint's room are played in-process by the
 agent's own policy -- by default *sampled* from its softmax, the paper's behaviour policy, with a
-seeded generator; ``--greedy`` takes the arg-max action instead.  At the episode's last step the
-probe answers the episode's question from the agent's state after it consumed the last frame
-(the state the online probe's ``qa_accuracy`` reads in training).  Two more blocks of
-``--episodes`` ``shape`` episodes are drawn from the compositional split's train and test pairs.
+generator seeded per block from ``--seed``; ``--greedy`` takes the arg-max action instead.  The
+episodes of a block run ``--batch-size`` rooms at a time in lock-step with one batched forward pass
+per step (:func:`agents.rollout.rollout`).  At the episode's last step the probe answers the
+episode's question from the agent's state after it consumed the last frame (the state the online
+probe's ``qa_accuracy`` reads in training; :func:`play_episode` is the batch-1 reference of the
+same thing).  Two more blocks of ``--episodes`` ``shape`` episodes are drawn from the
+compositional split's train and test pairs.
 
 Held-out seeds: the training actors seed their rooms with 32-bit values
 (``np.random.SeedSequence(...).generate_state``, all below 2**32); evaluation rooms get
@@ -40,9 +44,9 @@ import torch
 from tqdm import tqdm
 
 from agents.auxiliary import ProbeAuxLoss
-from agents.checkpoint import STATE_FILE, Checkpoint, CheckpointError, load_checkpoint
-from agents.learner import make_agent
+from agents.checkpoint import PROBE_FILE, STATE_FILE, Checkpoint, CheckpointError
 from agents.nets import CoreState, LSTMAgent
+from agents.rollout import load_policy, rollout
 from agents.train import make_auxiliary_losses
 from env.config import EnvConfig
 from env.questions import LEVELS
@@ -85,30 +89,25 @@ def summarise(outcomes: Sequence[bool]) -> dict[str, Any]:
 
 
 def load_agent(checkpoint_path: str | Path) -> LoadedAgent:
-    """The agent and its online-trained QA probe from a checkpoint; CheckpointError if it has no probe."""
-    ckpt = load_checkpoint(checkpoint_path)
-    cfg = ckpt.config
-    state_file = ckpt.folder / STATE_FILE
-    if not cfg.questions:
-        raise CheckpointError(f"{state_file}: the run trained without questions, so it holds no QA probe state")
-    try:
-        env_cfg = EnvConfig.from_dict(ckpt.env_config)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{ckpt.folder}: unreadable env config ({e})") from e
-    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
-    aux_losses = make_auxiliary_losses(cfg, model)
+    """The agent and its online-trained QA probe from a training or exported checkpoint; CheckpointError if no probe."""
+    policy = load_policy(checkpoint_path)
+    ckpt = policy.checkpoint
+    probe_file = ckpt.folder / (PROBE_FILE if ckpt.exported else STATE_FILE)
+    if not ckpt.config.questions:
+        raise CheckpointError(f"{probe_file}: the run trained without questions, so it holds no QA probe state")
+    aux_losses = make_auxiliary_losses(ckpt.config, policy.model)
     index = next(i for i, aux in enumerate(aux_losses) if isinstance(aux, ProbeAuxLoss))
-    if len(ckpt.aux_states) != len(aux_losses) or not ckpt.aux_states[index]:
-        raise CheckpointError(f"{state_file}: no QA probe state (aux/{index}/...) in the checkpoint")
     probe = aux_losses[index]
+    assert isinstance(probe, ProbeAuxLoss)
+    if ckpt.probe_state is None:
+        where = "" if ckpt.exported else f" (aux/{index}/probe.*)"
+        raise CheckpointError(f"{probe_file}: no QA probe state{where} in the checkpoint")
     try:
-        model.load_state_dict(ckpt.model_state, strict=True)
-        probe.load_state_dict(ckpt.aux_states[index], strict=True)
+        probe.probe.load_state_dict(ckpt.probe_state, strict=True)
     except RuntimeError as e:
-        raise CheckpointError(f"{ckpt.folder}: weights do not fit the run's agent or probe ({e})") from e
-    model.eval()
+        raise CheckpointError(f"{probe_file}: weights do not fit the run's QA probe ({e})") from e
     probe.eval()
-    return LoadedAgent(model, probe, env_cfg, ckpt)
+    return LoadedAgent(policy.model, probe, policy.env_cfg, ckpt)
 
 
 def eval_seeds(seed: int, block: int, count: int) -> list[int]:
@@ -142,46 +141,73 @@ def play_episode(
         action, reward, notdone = chosen.view(1, 1), torch.tensor([[float(r)]]), torch.ones(1, 1, dtype=bool)
 
 
+def _policy_generator(seed: int, block: int, greedy: bool) -> torch.Generator | None:
+    """The sampling generator of one block (None: greedy), so a block's actions do not depend on the others."""
+    if greedy:
+        return None
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, block, 1]).generate_state(1)[0]))
+
+
 def _run_block(
-    agent: LoadedAgent, env: QuestionWrapper, level: str, seeds: list[int], policy: torch.Generator | None, bar: tqdm
+    agent: LoadedAgent,
+    envs: Sequence[QuestionWrapper],
+    level: str,
+    seeds: list[int],
+    policy: torch.Generator | None,
+    bar: tqdm,
 ) -> list[bool]:
-    outcomes = []
-    for room_seed in seeds:
-        outcomes.append(play_episode(agent, env, room_seed, level, policy))
-        bar.update(1)
-    return outcomes
+    """Play a block's episodes in batches of ``len(envs)``; True where the probe answered right."""
+    done = rollout(
+        agent.model,
+        envs,
+        seeds,
+        options={"level": level},
+        greedy=policy is None,
+        generator=policy,
+        on_episodes=bar.update,
+    )
+    assert done.questions is not None and done.answer_ids is not None
+    with torch.no_grad():
+        answers = agent.probe.probe(done.state, done.questions).argmax(-1)
+    return (answers == done.answer_ids).tolist()
 
 
 def evaluate(
-    checkpoint_path: str | Path, episodes: int, seed: int, levels: Sequence[str] = LEVELS, greedy: bool = False
+    checkpoint_path: str | Path,
+    episodes: int,
+    seed: int,
+    levels: Sequence[str] = LEVELS,
+    greedy: bool = False,
+    batch_size: int = 32,
 ) -> dict[str, Any]:
     """Top-1 QA accuracy of a checkpoint's probe per level, overall and on the compositional split (see module doc)."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if episodes < 1 or batch_size < 1:
+        raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
     unknown = [level for level in levels if level not in LEVELS]
     if unknown or not levels:
         raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
     agent = load_agent(checkpoint_path)
-    policy = None if greedy else torch.Generator().manual_seed(seed)
     result: dict[str, Any] = {}
     pooled: list[bool] = []
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
-    with tqdm(total=total, desc="evaluate", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
-        env = QuestionWrapper(RoomEnv(agent.env_cfg), levels=tuple(levels))
-        try:
+    rooms = [RoomEnv(agent.env_cfg) for _ in range(min(batch_size, episodes))]
+    try:
+        with tqdm(total=total, desc="evaluate", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
+            envs = [QuestionWrapper(room, levels=tuple(levels)) for room in rooms]
             for level in levels:
-                outcomes = _run_block(agent, env, level, eval_seeds(seed, LEVELS.index(level), episodes), policy, bar)
+                block = LEVELS.index(level)
+                policy = _policy_generator(seed, block, greedy)
+                outcomes = _run_block(agent, envs, level, eval_seeds(seed, block, episodes), policy, bar)
                 result[level], pooled = summarise(outcomes), pooled + outcomes
-        finally:
-            env.close()
-        result["compositional"] = {}
-        for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
-            env = QuestionWrapper(RoomEnv(agent.env_cfg), levels=("shape",), split=split)
-            try:
-                outcomes = _run_block(agent, env, "shape", eval_seeds(seed, block, episodes), policy, bar)
-            finally:
-                env.close()
-            result["compositional"][split] = summarise(outcomes)
+            result["compositional"] = {}
+            for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
+                envs = [QuestionWrapper(room, levels=("shape",), split=split) for room in rooms]
+                policy = _policy_generator(seed, block, greedy)
+                outcomes = _run_block(agent, envs, "shape", eval_seeds(seed, block, episodes), policy, bar)
+                result["compositional"][split] = summarise(outcomes)
+    finally:
+        for room in rooms:
+            room.close()
     info = {"checkpoint": str(agent.checkpoint.folder), "policy": "greedy" if greedy else "sampled", "seed": seed}
     return {"overall": summarise(pooled), **result, **info}
 
@@ -194,6 +220,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (rooms and sampled actions)")
     parser.add_argument("--levels", default=",".join(LEVELS), help="comma-separated level codenames")
     parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    parser.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step (one forward pass)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     return parser.parse_args(argv)
@@ -216,7 +243,9 @@ def cli(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     levels = tuple(level for level in args.levels.split(",") if level)
     try:
-        result = evaluate(args.checkpoint, args.episodes, args.seed, levels, greedy=args.greedy)
+        result = evaluate(
+            args.checkpoint, args.episodes, args.seed, levels, greedy=args.greedy, batch_size=args.batch_size
+        )
     except CheckpointError as e:
         sys.exit(f"error: {e}")
     print(json.dumps(result, indent=2) if args.json else format_table(result))

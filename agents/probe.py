@@ -157,3 +157,9 @@ def qa_loss(logits: Tensor, answer_ids: Tensor) -> Tensor:
 def qa_accuracy(logits: Tensor, answer_ids: Tensor) -> Tensor:
     """Fraction of top-1 answers that are correct (a 0-d tensor)."""
     return (logits.argmax(-1) == answer_ids).float().mean()
+
+
+if __name__ == "__main__":
+    from agents.posthoc import cli
+
+    cli()

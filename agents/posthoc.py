@@ -1,0 +1,699 @@
+"""Post-hoc QA probing of a frozen agent on recorded episodes (paper, Sections 4-5; issue 4).
+
+The probe is model-agnostic: it reads an agent only through its recurrent state ``(h, c)``.  So an
+agent, ours or anyone's, can be probed after training: record the state it ends its episodes in,
+train a fresh :class:`agents.probe.QAProbe` on those frozen states, and score it on held-out rooms.
+
+    python -m agents.probe collect --checkpoint C --episodes N --seed S --out states.safetensors
+    python -m agents.probe train --train states_train.safetensors --test states_test.safetensors [--json]
+    python -m agents.probe run --checkpoint C --train-episodes 2000 --test-episodes 500 --seed S [--json]
+
+``collect`` plays N episodes with the agent's policy (:func:`agents.rollout.rollout`, batched) in
+unconstrained rooms of the checkpoint's preset, seeded from ``--seed`` (held out from training
+rooms as in :mod:`agents.evaluate`; give the train and the test file different seeds).  ``train``
+trains the probe with *many questions per episode*: every valid question of the room
+(:func:`env.questions.enumerate_questions`), thinned to balanced answers by
+:func:`env.questions.balanced_subset` (which assumes rooms drawn without a constraint, as
+``collect`` draws them); each batch draws a level uniformly, then a (room, question) pair
+uniformly within it; Adam on the cross-entropy.  One room's tens of questions are tens of facts
+learned from one episode, where the online probe of training sees one question per episode.
+``run`` does both in one go (temporary files, or ``--keep DIR``).
+
+Report (one JSON object with ``--json``): per level the test top-1 ``accuracy``, its Wilson 95%
+interval ``ci95`` and ``n`` (test pairs scored, at most ``--eval-per-level``; pairs of one room are
+correlated, so the interval is optimistic), the question-only ``ceiling``
+(:func:`env.questions.question_only_ceiling`, exact for balanced answers) and ``ceiling_empirical``
+(the majority answer of each question string on the training rooms); ``control``: the same probe
+trained the same way on all-zero states (what the question alone gives); ``online``, when the
+checkpoint has one: the probe trained online beside the agent, scored on the same pairs without
+retraining; ``overall`` pools the levels.  ``compositional``: a probe trained on ``shape``
+questions of the compositional split's train pairs only, scored on the train and test pairs of the
+test rooms (:mod:`env.questions.split`).  ``--out DIR`` saves the trained probe
+(:func:`save_probe`, :func:`load_probe`).
+
+State file protocol (how to probe your own agent)
+-------------------------------------------------
+A state file is a safetensors file with two float32 tensors and string metadata:
+
+* ``h`` and ``c``: ``[N, layers, hidden]``, the recurrent state of N episodes at the step the
+  questions are asked about (ours: after the agent consumed the episode's last frame).  Any
+  agent whose memory is an LSTM-like ``(h, c)`` fits; the probe's decoder LSTM is sized from it.
+* metadata ``"format"``: ``"probing-emergent-semantics/states/1"``;
+* metadata ``"episodes"``: a JSON list of N objects, in the tensors' order, each
+  ``{"objects": [{"shape", "color", "size", "position": [x, y], "yaw", "radius"}, ...],
+  "seed", "return"}``: the room's objects (``env.SHAPES``, ``env.COLORS``, ``env.SIZES``
+  names; position in metres on the floor; ``yaw`` degrees, optional; ``radius`` the footprint
+  circle's radius in metres, optional: computed for an upright object when absent); ``seed``
+  and ``return`` are informative and may be null;
+* metadata ``"env_config"``: a JSON object read by :meth:`env.config.EnvConfig.from_dict`
+  (missing fields take the ``paper`` defaults).  It fixes "near" and "far"
+  (:meth:`env.questions.QuestionConfig.for_env` scales them with ``room.object_scale``);
+* metadata ``"agent"``: a JSON object describing the agent, free-form (ours: kind,
+  checkpoint, frames, policy).
+
+:func:`write_states` writes one from tensors and :class:`env.scene.ObjectSpec` lists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import safetensors
+import safetensors.torch
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.evaluate import eval_seeds, summarise
+from agents.probe import ProbeConfig, QAProbe, qa_loss
+from agents.rollout import load_policy, rollout
+from env.config import EnvConfig
+from env.questions import LEVELS, QuestionConfig, balanced_subset, enumerate_questions, question_only_ceiling
+from env.questions.vocab import vocabulary
+from env.room_env import RoomEnv
+from env.scene import ObjectSpec, footprint_radius, validate_object
+
+STATES_FORMAT = "probing-emergent-semantics/states/1"
+PROBE_FORMAT = "probing-emergent-semantics/posthoc-probe/1"
+PROBE_WEIGHTS, PROBE_CONFIG = "probe.safetensors", "config.json"
+POSTHOC_BLOCK = 100  # seed block of collected rooms: apart from agents.evaluate's blocks 0..10
+EVAL_CHUNK = 1024
+
+
+class StatesFileError(ValueError):
+    """A state file that does not follow the protocol; the message names the file and the problem."""
+
+
+# ----------------------------------------------------------------------------- state files
+@dataclass
+class StateSet:
+    """The content of a state file (see the module docstring)."""
+
+    h: Tensor
+    """``[N, layers, hidden]`` float32."""
+    c: Tensor
+    """``[N, layers, hidden]`` float32."""
+    objects: list[list[ObjectSpec]]
+    """Each episode's room."""
+    seeds: list[int | None]
+    """Each episode's room seed (None if unknown)."""
+    returns: list[float | None]
+    """Each episode's return (None if unknown)."""
+    env_cfg: EnvConfig
+    """The room config the episodes ran in."""
+    agent: dict[str, Any]
+    """Free-form description of the agent."""
+
+
+def _object_json(o: ObjectSpec) -> dict[str, Any]:
+    return {
+        "shape": o.shape,
+        "color": o.color,
+        "size": o.size,
+        "position": [float(o.position[0]), float(o.position[1])],
+        "yaw": float(o.yaw),
+        "radius": float(o.radius),
+    }
+
+
+def write_states(
+    path: str | Path,
+    h: Tensor,
+    c: Tensor,
+    objects: Sequence[Sequence[ObjectSpec]],
+    env_cfg: EnvConfig,
+    agent: dict[str, Any],
+    seeds: Sequence[int | None] | None = None,
+    returns: Sequence[float | None] | None = None,
+) -> Path:
+    """Write a state file: ``h``, ``c`` ``[N, layers, hidden]`` and each episode's objects (module docstring)."""
+    n = len(objects)
+    seeds = list(seeds) if seeds is not None else [None] * n
+    returns = list(returns) if returns is not None else [None] * n
+    if h.shape != c.shape or h.dim() != 3 or h.shape[0] != n or len(seeds) != n or len(returns) != n:
+        raise ValueError(f"h {tuple(h.shape)}, c {tuple(c.shape)} must be [N, layers, hidden] for N={n} episodes")
+    episodes = [
+        {"objects": [_object_json(o) for o in objs], "seed": s, "return": r}
+        for objs, s, r in zip(objects, seeds, returns, strict=True)
+    ]
+    metadata = {
+        "format": STATES_FORMAT,
+        "episodes": json.dumps(episodes),
+        "env_config": json.dumps(env_cfg.to_dict()),
+        "agent": json.dumps(agent),
+    }
+    tensors = {"h": h.detach().float().cpu().contiguous(), "c": c.detach().float().cpu().contiguous()}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    safetensors.torch.save_file(tensors, str(path), metadata=metadata)
+    return path
+
+
+def _parse_object(d: Any, env_cfg: EnvConfig) -> ObjectSpec:
+    if not isinstance(d, dict) or not {"shape", "color", "size", "position"} <= set(d):
+        raise ValueError(f"an object needs shape, color, size and position, got {d!r}")
+    x, y = (float(v) for v in d["position"])
+    radius = d.get("radius")
+    radius = footprint_radius(d["shape"], d["size"], env_cfg.room) if radius is None else float(radius)
+    obj = ObjectSpec(str(d["shape"]), str(d["color"]), str(d["size"]), (x, y), float(d.get("yaw", 0.0)), radius)
+    validate_object(obj)
+    return obj
+
+
+def read_states(path: str | Path) -> StateSet:
+    """Read and check a state file; :class:`StatesFileError` says what does not follow the protocol."""
+    path = Path(path)
+    if not path.is_file():
+        raise StatesFileError(f"{path}: no such state file")
+    try:
+        tensors = safetensors.torch.load_file(str(path))
+        with safetensors.safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (safetensors.SafetensorError, OSError, ValueError) as e:
+        raise StatesFileError(f"{path}: not a readable safetensors file, truncated or corrupted ({e})") from e
+    if meta.get("format") != STATES_FORMAT:
+        raise StatesFileError(f"{path}: format tag is {meta.get('format')!r}, expected {STATES_FORMAT!r}")
+    h, c = tensors.get("h"), tensors.get("c")
+    if h is None or c is None or h.shape != c.shape or h.dim() != 3:
+        shapes = {k: tuple(v.shape) for k, v in tensors.items()}
+        raise StatesFileError(f"{path}: needs tensors h and c of one shape [N, layers, hidden], has {shapes}")
+    if not (torch.isfinite(h).all() and torch.isfinite(c).all()):
+        raise StatesFileError(f"{path}: h or c holds NaN or infinite values")
+    try:
+        env_cfg = EnvConfig.from_dict(json.loads(meta.get("env_config", "{}")))
+        episodes = json.loads(meta["episodes"])
+        agent = json.loads(meta.get("agent", "{}"))
+    except (KeyError, TypeError, ValueError) as e:
+        raise StatesFileError(f"{path}: metadata episodes / env_config / agent unreadable ({e})") from e
+    if not isinstance(episodes, list) or len(episodes) != h.shape[0]:
+        raise StatesFileError(f"{path}: {h.shape[0]} states but metadata lists {len(episodes)} episodes")
+    objects = []
+    for i, episode in enumerate(episodes):
+        try:
+            objects.append([_parse_object(d, env_cfg) for d in episode["objects"]])
+        except (KeyError, TypeError, ValueError) as e:
+            raise StatesFileError(f"{path}: episode {i}: {e}") from e
+    seeds = [e.get("seed") for e in episodes]
+    returns = [e.get("return") for e in episodes]
+    return StateSet(h.float(), c.float(), objects, seeds, returns, env_cfg, agent)
+
+
+# ----------------------------------------------------------------------------- collection
+def collect(
+    checkpoint: str | Path,
+    episodes: int,
+    seed: int,
+    out: str | Path,
+    batch_size: int = 32,
+    greedy: bool = False,
+    block: int = POSTHOC_BLOCK,
+) -> Path:
+    """Play ``episodes`` held-out rooms with the checkpoint's agent and write their final states (a state file)."""
+    if episodes < 1 or batch_size < 1:
+        raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
+    policy = load_policy(checkpoint)
+    seeds = eval_seeds(seed, block, episodes)
+    generator = None if greedy else torch.Generator().manual_seed(seeds[0])
+    rooms = [RoomEnv(policy.env_cfg) for _ in range(min(batch_size, episodes))]
+    try:
+        with tqdm(total=episodes, desc="collect", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
+            done = rollout(policy.model, rooms, seeds, greedy=greedy, generator=generator, on_episodes=bar.update)
+    finally:
+        for room in rooms:
+            room.close()
+    ckpt = policy.checkpoint
+    agent = {
+        "kind": ckpt.config.agent,
+        "checkpoint": str(ckpt.folder),
+        "frames": ckpt.counters.frames,
+        "updates": ckpt.counters.updates,
+        "policy": "greedy" if greedy else "sampled",
+        "state": "after the last consumed frame",
+    }
+    return write_states(out, done.h, done.c, done.objects, policy.env_cfg, agent, done.seeds, done.returns.tolist())
+
+
+# ----------------------------------------------------------------------------- questions
+@dataclass
+class QuestionSet:
+    """Question-answer pairs of a set of rooms, per level (rooms index the state file's episodes)."""
+
+    room: dict[str, Tensor]
+    """Per level, the episode index of each pair ``[n]``."""
+    tokens: dict[str, Tensor]
+    """Per level, tokenised questions ``[n, 15]``."""
+    answers: dict[str, Tensor]
+    """Per level, answer ids ``[n]``."""
+    texts: dict[str, list[str]]
+    """Per level, the question strings (for the empirical ceiling)."""
+
+
+def build_questions(
+    rooms: Sequence[Sequence[ObjectSpec]],
+    qcfg: QuestionConfig,
+    levels: Sequence[str],
+    rng: np.random.Generator,
+    split: str = "all",
+    per_room: int = 0,
+) -> QuestionSet:
+    """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0."""
+    vocab = vocabulary(qcfg.count_values)
+    cache: dict[str, np.ndarray] = {}
+    room, tokens, answers, texts = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
+    for r, objects in enumerate(rooms):
+        pairs = balanced_subset(rng, objects, enumerate_questions(objects, qcfg, split, levels), qcfg)
+        if 0 < per_room < len(pairs):
+            pairs = [pairs[i] for i in sorted(rng.choice(len(pairs), per_room, replace=False))]
+        for q in pairs:
+            if q.text not in cache:
+                cache[q.text] = vocab.encode(q.text)
+            room[q.level].append(r)
+            tokens[q.level].append(cache[q.text])
+            answers[q.level].append(vocab.answer_id(q.answer))
+            texts[q.level].append(q.text)
+    present = [lv for lv in levels if room[lv]]
+    return QuestionSet(
+        room={lv: torch.tensor(room[lv]) for lv in present},
+        tokens={lv: torch.from_numpy(np.stack(tokens[lv])) for lv in present},
+        answers={lv: torch.tensor(answers[lv]) for lv in present},
+        texts={lv: texts[lv] for lv in present},
+    )
+
+
+def empirical_ceiling_hits(train: QuestionSet, test: QuestionSet, level: str, index: Tensor) -> list[bool]:
+    """Per scored test pair: does the majority answer of its string on the training rooms get it right?"""
+    by_text: dict[str, Counter[int]] = defaultdict(Counter)
+    overall: Counter[int] = Counter()
+    if level in train.texts:
+        for text, a in zip(train.texts[level], train.answers[level].tolist(), strict=True):
+            by_text[text][a] += 1
+            overall[a] += 1
+    fallback = overall.most_common(1)[0][0] if overall else -1
+    answers = test.answers[level].tolist()
+    hits = []
+    for i in index.tolist():
+        text = test.texts[level][i]
+        guess = by_text[text].most_common(1)[0][0] if text in by_text else fallback
+        hits.append(guess == answers[i])
+    return hits
+
+
+# ----------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class PosthocConfig:
+    """How the post-hoc probe is trained and scored."""
+
+    updates: int = 1500
+    """Adam updates of each probe (main, control and compositional)."""
+    batch_size: int = 128
+    """Question-answer pairs per update."""
+    learning_rate: float = 1e-3
+    """Adam's learning rate."""
+    decoding_steps: int = 12
+    """Steps the probe's decoder is unrolled for (the paper's depth ablation varies it)."""
+    levels: tuple[str, ...] = LEVELS
+    """Levels trained and scored."""
+    eval_per_level: int = 2000
+    """Most test pairs scored per level (a fixed random subset)."""
+    questions_per_room: int = 0
+    """Training pairs kept per room; 0 keeps every balanced pair (the many-questions mode), 1 is the online regime."""
+    control: bool = True
+    """Also train the zero-state control."""
+    compositional: bool = True
+    """Also train and score the compositional-split probe on ``shape`` questions."""
+    seed: int = 0
+    """Seed of the question thinning, the batches and the probe's initialisation."""
+
+    def __post_init__(self) -> None:
+        for name in ("updates", "batch_size", "decoding_steps", "eval_per_level"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PosthocConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.questions_per_room < 0 or self.learning_rate <= 0:
+            raise ValueError("questions_per_room must be >= 0 and learning_rate > 0")
+        unknown = [lv for lv in self.levels if lv not in LEVELS]
+        if unknown or not self.levels:
+            raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
+
+
+def _states(h: Tensor, c: Tensor, rows: Tensor, zero: bool) -> tuple[Tensor, Tensor]:
+    """The probe's input ``(h, c)`` ``[layers, B, hidden]`` for episodes ``rows`` (zeros for the control)."""
+    hs, cs = h[rows].transpose(0, 1), c[rows].transpose(0, 1)
+    if zero:
+        return torch.zeros_like(hs), torch.zeros_like(cs)
+    return hs.contiguous(), cs.contiguous()
+
+
+def train_probe(
+    states: StateSet, qset: QuestionSet, probe_cfg: ProbeConfig, cfg: PosthocConfig, zero: bool, desc: str
+) -> tuple[QAProbe, float]:
+    """A fresh probe trained on frozen states (zeros if ``zero``); returns it and its mean loss over the last 10%."""
+    torch.manual_seed(cfg.seed)
+    probe = QAProbe(probe_cfg)
+    opt = torch.optim.Adam(probe.parameters(), lr=cfg.learning_rate)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    levels = list(qset.answers)
+    losses: list[float] = []
+    for _ in tqdm(range(cfg.updates), desc=desc, unit="update", file=sys.stderr, dynamic_ncols=True, leave=False):
+        pick_level = torch.randint(len(levels), (cfg.batch_size,), generator=gen)
+        rows, questions, answers = [], [], []
+        for i, lv in enumerate(levels):
+            count = int((pick_level == i).sum())
+            if count:
+                pick = torch.randint(len(qset.answers[lv]), (count,), generator=gen)
+                rows.append(qset.room[lv][pick])
+                questions.append(qset.tokens[lv][pick])
+                answers.append(qset.answers[lv][pick])
+        logits = probe(_states(states.h, states.c, torch.cat(rows), zero), torch.cat(questions))
+        loss = qa_loss(logits, torch.cat(answers))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    probe.eval()
+    return probe, float(np.mean(losses[-max(1, len(losses) // 10) :]))
+
+
+@torch.no_grad()
+def score(probe: QAProbe, states: StateSet, qset: QuestionSet, level: str, index: Tensor, zero: bool) -> list[bool]:
+    """Right/wrong of the probe's top-1 answer on the pairs ``index`` of a level."""
+    hits: list[bool] = []
+    for chunk in index.split(EVAL_CHUNK):
+        rows = qset.room[level][chunk]
+        logits = probe(_states(states.h, states.c, rows, zero), qset.tokens[level][chunk])
+        hits += (logits.argmax(-1) == qset.answers[level][chunk]).tolist()
+    return hits
+
+
+# ----------------------------------------------------------------------------- the report
+OnlineProbe = tuple[ProbeConfig, dict[str, Tensor]]
+
+
+def online_probe_of(checkpoint: str | Path) -> OnlineProbe | None:
+    """The online-trained probe of a checkpoint (its config and weights), or None if the run had none."""
+    ckpt = load_checkpoint(checkpoint)
+    return None if ckpt.probe_state is None else (ckpt.config.probe, ckpt.probe_state)
+
+
+def _probe_config(states: StateSet, qcfg: QuestionConfig, decoding_steps: int) -> ProbeConfig:
+    _, layers, hidden = states.h.shape
+    vocab_size = len(vocabulary(qcfg.count_values))
+    return ProbeConfig(
+        vocab_size=vocab_size, decoder_layers=layers, decoder_hidden=hidden, decoding_steps=decoding_steps
+    )
+
+
+def _check_pair(train: StateSet, test: StateSet) -> QuestionConfig:
+    """The question config both files share; ValueError if their states or rooms do not match."""
+    if train.h.shape[1:] != test.h.shape[1:]:
+        raise ValueError(
+            f"train states are {tuple(train.h.shape[1:])} per episode, test states {tuple(test.h.shape[1:])}"
+        )
+    qcfg = QuestionConfig.for_env(train.env_cfg)
+    if QuestionConfig.for_env(test.env_cfg) != qcfg:
+        raise ValueError("train and test files come from rooms with different object scales (near/far distances)")
+    overlap = {s for s in train.seeds if s is not None} & {s for s in test.seeds if s is not None}
+    if overlap:
+        print(f"warning: {len(overlap)} room seeds are in both the train and the test file", file=sys.stderr)
+    return qcfg
+
+
+def _online(online: OnlineProbe | None, pcfg: ProbeConfig) -> QAProbe | None:
+    if online is None:
+        return None
+    cfg, weights = online
+    if (cfg.decoder_layers, cfg.decoder_hidden) != (pcfg.decoder_layers, pcfg.decoder_hidden):
+        raise ValueError(f"the online probe reads {cfg.decoder_layers}x{cfg.decoder_hidden} states, not the file's")
+    probe = QAProbe(replace(cfg, stop_gradient=True))
+    try:
+        probe.load_state_dict(weights, strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"the online probe's weights do not fit its config ({e})") from e
+    return probe.eval()
+
+
+def _eval_index(qset: QuestionSet, level: str, limit: int, seed: int) -> Tensor:
+    gen = torch.Generator().manual_seed(seed + LEVELS.index(level))
+    return torch.randperm(len(qset.answers[level]), generator=gen)[:limit]
+
+
+def _score_levels(
+    probes: dict[str, tuple[QAProbe, bool]],
+    train: QuestionSet,
+    test: StateSet,
+    test_q: QuestionSet,
+    levels: list[str],
+    cfg: PosthocConfig,
+    qcfg: QuestionConfig,
+) -> dict[str, Any]:
+    """Per level (and pooled as ``overall``) each probe's top-1 accuracy beside the two ceilings."""
+    report: dict[str, Any] = {}
+    pooled: dict[str, list[bool]] = defaultdict(list)
+    weighted_ceiling = 0.0
+    for lv in levels:
+        idx = _eval_index(test_q, lv, cfg.eval_per_level, cfg.seed)
+        hits = {name: score(p, test, test_q, lv, idx, zero) for name, (p, zero) in probes.items()}
+        ceiling_hits = empirical_ceiling_hits(train, test_q, lv, idx)
+        analytic = question_only_ceiling(lv, "all", qcfg)
+        report[lv] = {
+            **summarise(hits["probe"]),
+            "ceiling": round(analytic, 4),
+            "ceiling_empirical": round(float(np.mean(ceiling_hits)), 4),
+            "train_pairs": len(train.answers[lv]),
+            **{name: summarise(h) for name, h in hits.items() if name != "probe"},
+        }
+        for name, h in hits.items():
+            pooled[name] += h
+        pooled["ceiling_empirical"] += ceiling_hits
+        weighted_ceiling += analytic * len(idx)
+    n = len(pooled["probe"])
+    report["overall"] = {
+        **summarise(pooled["probe"]),
+        "ceiling": round(weighted_ceiling / n, 4),
+        "ceiling_empirical": round(float(np.mean(pooled["ceiling_empirical"])), 4),
+        **{name: summarise(pooled[name]) for name in probes if name != "probe"},
+    }
+    return report
+
+
+def _compositional(
+    train: StateSet, test: StateSet, qcfg: QuestionConfig, pcfg: ProbeConfig, cfg: PosthocConfig
+) -> dict[str, Any] | None:
+    """A probe trained on the train split's ``shape`` pairs, scored on both splits' pairs of the test rooms."""
+    rng = np.random.default_rng([cfg.seed, 2])
+    train_q = build_questions(train.objects, qcfg, ("shape",), rng, "train", cfg.questions_per_room)
+    if "shape" not in train_q.answers:
+        return None
+    probe, loss = train_probe(train, train_q, pcfg, cfg, zero=False, desc="compositional")
+    out: dict[str, Any] = {}
+    for split in ("train", "test"):
+        q = build_questions(test.objects, qcfg, ("shape",), rng, split)
+        if "shape" not in q.answers:
+            out[split] = {**summarise([]), "ceiling": round(question_only_ceiling("shape", split, qcfg), 4)}
+            continue
+        idx = _eval_index(q, "shape", cfg.eval_per_level, cfg.seed)
+        out[split] = {
+            **summarise(score(probe, test, q, "shape", idx, zero=False)),
+            "ceiling": round(question_only_ceiling("shape", split, qcfg), 4),
+            "ceiling_empirical": round(float(np.mean(empirical_ceiling_hits(train_q, q, "shape", idx))), 4),
+        }
+    return {**out, "train_pairs": len(train_q.answers["shape"]), "final_loss": round(loss, 4)}
+
+
+def probe_states(
+    train: StateSet, test: StateSet, cfg: PosthocConfig | None = None, online: OnlineProbe | None = None
+) -> tuple[dict[str, Any], QAProbe]:
+    """Train the post-hoc probe (and its controls) on ``train`` and score it on ``test``: (report, probe)."""
+    cfg = cfg or PosthocConfig()
+    start = time.perf_counter()
+    qcfg = _check_pair(train, test)
+    train_q = build_questions(
+        train.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 0]), "all", cfg.questions_per_room
+    )
+    test_q = build_questions(test.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 1]))
+    levels = [lv for lv in cfg.levels if lv in train_q.answers and lv in test_q.answers]
+    if not levels:
+        raise ValueError("no level has both training and test questions: collect more episodes")
+    pcfg = _probe_config(train, qcfg, cfg.decoding_steps)
+    probe, loss = train_probe(train, train_q, pcfg, cfg, zero=False, desc="probe")
+    probes: dict[str, tuple[QAProbe, bool]] = {"probe": (probe, False)}
+    losses = {"probe": round(loss, 4)}
+    if cfg.control:
+        control, losses["control"] = train_probe(train, train_q, pcfg, cfg, zero=True, desc="control (zero state)")
+        probes["control"] = (control, True)
+    online_probe = _online(online, pcfg)
+    if online_probe is not None:
+        probes["online"] = (online_probe, False)
+    report = _score_levels(probes, train_q, test, test_q, levels, cfg, qcfg)
+    result = {"overall": report.pop("overall"), **report}
+    if cfg.compositional:
+        result["compositional"] = _compositional(train, test, qcfg, pcfg, cfg)
+    result |= {
+        "mode": "many_questions" if cfg.questions_per_room == 0 else f"{cfg.questions_per_room}_per_room",
+        "skipped_levels": [lv for lv in cfg.levels if lv not in levels],
+        "train_episodes": len(train.objects),
+        "test_episodes": len(test.objects),
+        "agent": train.agent,
+        "config": asdict(cfg),
+        "final_loss": {k: round(v, 4) for k, v in losses.items()},
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    return result, probe
+
+
+def save_probe(folder: str | Path, probe: QAProbe, result: dict[str, Any]) -> Path:
+    """Write a trained post-hoc probe: ``probe.safetensors`` (its state_dict) and ``config.json`` (config, report)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    weights = {k: v.detach().cpu().contiguous() for k, v in probe.state_dict().items()}
+    probe_cfg = asdict(probe.cfg)
+    safetensors.torch.save_file(
+        weights, str(folder / PROBE_WEIGHTS), metadata={"format": PROBE_FORMAT, "probe_config": json.dumps(probe_cfg)}
+    )
+    config = {"format": PROBE_FORMAT, "probe": probe_cfg, "result": result}
+    (folder / PROBE_CONFIG).write_text(json.dumps(config, indent=2) + "\n")
+    return folder
+
+
+def load_probe(folder: str | Path) -> QAProbe:
+    """A probe saved by :func:`save_probe`; :class:`CheckpointError` if the folder is missing or damaged."""
+    folder = Path(folder)
+    try:
+        config = json.loads((folder / PROBE_CONFIG).read_text())
+        probe = QAProbe(ProbeConfig(**config["probe"]))
+        probe.load_state_dict(safetensors.torch.load_file(str(folder / PROBE_WEIGHTS)), strict=True)
+    except (OSError, KeyError, TypeError, ValueError, RuntimeError, safetensors.SafetensorError) as e:
+        raise CheckpointError(f"{folder}: not a saved post-hoc probe ({type(e).__name__}: {e})") from e
+    return probe.eval()
+
+
+# ----------------------------------------------------------------------------- command line
+def format_report(result: dict[str, Any]) -> str:
+    """A human-readable table of :func:`probe_states`' report."""
+    extra = [name for name in ("control", "online") if name in result["overall"]]
+    head = f"{'level':<18} {'accuracy':>8}  {'95% CI':<15} {'n':>6} {'ceiling':>8} {'ceil(emp)':>9}"
+    lines = [head + "".join(f" {name:>8}" for name in extra)]
+    rows = [(lv, result[lv]) for lv in LEVELS if lv in result] + [("overall", result["overall"])]
+    comp = result.get("compositional") or {}
+    rows += [(f"compositional/{split}", comp[split]) for split in ("train", "test") if split in comp]
+    for name, r in rows:
+        acc = "-" if r["accuracy"] is None else f"{r['accuracy']:.3f}"
+        lo, hi = r["ci95"]
+        line = f"{name:<18} {acc:>8}  [{lo:.3f}, {hi:.3f}] {r['n']:>6} {r['ceiling']:>8.3f}"
+        line += f" {r['ceiling_empirical']:>9.3f}" if "ceiling_empirical" in r else f" {'-':>9}"
+        for key in extra:
+            line += f" {r[key]['accuracy']:>8.3f}" if key in r and r[key]["accuracy"] is not None else f" {'-':>8}"
+        lines.append(line)
+    lines.append(
+        f"{result['mode']}, {result['train_episodes']} train / {result['test_episodes']} test episodes, "
+        f"{result['seconds']} s"
+    )
+    return "\n".join(lines)
+
+
+def _train_arguments() -> argparse.ArgumentParser:
+    """The flags shared by ``train`` and ``run``."""
+    defaults = PosthocConfig()
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("probe training")
+    g.add_argument("--updates", type=int, default=defaults.updates, help="Adam updates per probe")
+    g.add_argument("--batch-size", type=int, default=defaults.batch_size, help="pairs per update")
+    g.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam's learning rate")
+    g.add_argument("--decoding-steps", type=int, default=defaults.decoding_steps, help="decoder unroll steps")
+    g.add_argument("--levels", default=",".join(LEVELS), help="comma-separated levels")
+    g.add_argument("--eval-per-level", type=int, default=defaults.eval_per_level, help="most test pairs per level")
+    g.add_argument("--questions-per-room", type=int, default=0, help="training pairs per room (0: all balanced)")
+    g.add_argument("--control", choices=("zero", "none"), default="zero", help="zero-state control, or none")
+    g.add_argument("--no-compositional", action="store_true", help="skip the compositional-split probe")
+    g.add_argument("--probe-seed", type=int, default=0, help="seed of the questions' thinning and the probe")
+    g.add_argument("--out", default=None, help="folder to save the trained probe in")
+    g.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
+    g.add_argument("--threads", type=int, default=1, help="torch threads")
+    return p
+
+
+def _posthoc_config(args: argparse.Namespace) -> PosthocConfig:
+    return PosthocConfig(
+        updates=args.updates,
+        batch_size=args.batch_size,
+        learning_rate=args.lr,
+        decoding_steps=args.decoding_steps,
+        levels=tuple(lv for lv in args.levels.split(",") if lv),
+        eval_per_level=args.eval_per_level,
+        questions_per_room=args.questions_per_room,
+        control=args.control == "zero",
+        compositional=not args.no_compositional,
+        seed=args.probe_seed,
+    )
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The ``python -m agents.probe`` command line (subcommands collect, train, run)."""
+    parser = argparse.ArgumentParser(prog="python -m agents.probe", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("collect", help="play episodes and write their final agent states")
+    c.add_argument("--checkpoint", required=True, help="checkpoint folder, run folder or exported folder")
+    c.add_argument("--episodes", type=int, required=True, help="episodes (rooms) to play")
+    c.add_argument("--seed", type=int, default=0, help="room and action seed (use another for the test file)")
+    c.add_argument("--out", required=True, help="state file to write (.safetensors)")
+    c.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step")
+    c.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    c.add_argument("--threads", type=int, default=1, help="torch threads")
+    shared = _train_arguments()
+    t = sub.add_parser("train", parents=[shared], help="train and score a probe on two state files")
+    t.add_argument("--train", required=True, help="state file of the training rooms")
+    t.add_argument("--test", required=True, help="state file of the test rooms")
+    t.add_argument("--online-probe", default=None, help="checkpoint whose online probe to score beside")
+    r = sub.add_parser("run", parents=[shared], help="collect train and test states, then train (one go)")
+    r.add_argument("--checkpoint", required=True, help="checkpoint folder, run folder or exported folder")
+    r.add_argument("--train-episodes", type=int, default=2000, help="training rooms")
+    r.add_argument("--test-episodes", type=int, default=500, help="test rooms")
+    r.add_argument("--seed", type=int, default=0, help="room and action seed")
+    r.add_argument("--rollout-batch", type=int, default=32, help="rooms stepped in lock-step")
+    r.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    r.add_argument("--keep", default=None, help="folder to keep the state files in (default: temporary)")
+    return parser.parse_args(argv)
+
+
+def _train_and_report(args: argparse.Namespace, train: Path, test: Path, online: OnlineProbe | None) -> None:
+    result, probe = probe_states(read_states(train), read_states(test), _posthoc_config(args), online)
+    result |= {"train_file": str(train), "test_file": str(test)}
+    if args.out:
+        result["saved_to"] = str(save_probe(args.out, probe, result))
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+
+
+def _run(args: argparse.Namespace) -> None:
+    with tempfile.TemporaryDirectory(prefix="posthoc-") as tmp:
+        folder = Path(args.keep or tmp)
+        train, test = folder / "states_train.safetensors", folder / "states_test.safetensors"
+        for path, episodes, block in ((train, args.train_episodes, 0), (test, args.test_episodes, 1)):
+            collect(args.checkpoint, episodes, args.seed, path, args.rollout_batch, args.greedy, POSTHOC_BLOCK + block)
+        _train_and_report(args, train, test, online_probe_of(args.checkpoint))
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    """Parse the command line and run the subcommand; bad inputs exit with their message."""
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        if args.command == "collect":
+            path = collect(args.checkpoint, args.episodes, args.seed, args.out, args.batch_size, args.greedy)
+            print(f"wrote {args.episodes} episodes' states to {path}", file=sys.stderr)
+        elif args.command == "train":
+            online = online_probe_of(args.online_probe) if args.online_probe else None
+            _train_and_report(args, Path(args.train), Path(args.test), online)
+        else:
+            _run(args)
+    except ValueError as e:  # CheckpointError, StatesFileError and bad settings: the message says what to fix
+        sys.exit(f"error: {e}")

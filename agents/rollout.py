@@ -1,0 +1,300 @@
+"""Batched in-process rollouts of a trained agent: N rooms stepped in lock-step, one forward pass per step.
+
+This is what evaluation (:mod:`agents.evaluate`) and the post-hoc probe (:mod:`agents.posthoc`) use to
+run an agent: the layout of the training actors (:class:`agents.actors.ActorLoop`), without the
+processes and shared memory.  :func:`rollout` plays one episode per seed in ``len(envs)`` rooms at a
+time; at every step the still-running rooms' frames go through the agent as one batch, the actions
+are sampled from its softmax (or taken greedily), and each room is stepped.  A room whose episode
+ends (``terminated`` or ``truncated``) drops out of the batch; the next chunk of seeds starts once
+every room of the chunk is done.
+
+What is recorded per episode (:class:`Rollout`): the agent's state ``(h, c)`` after it consumed the
+episode's last frame -- the frame at which it took its last action; the state an answer is read from
+in training and in :func:`agents.evaluate.play_episode` -- and optionally after chosen steps; the
+room's objects as they were at that frame (``info["objects"]``: carried objects have moved); the
+return, the number of actions, the room seed, and, in a :class:`~env.questions.wrapper.QuestionWrapper`,
+the episode's question tokens, answer id and level.
+
+    python -m agents.rollout [--checkpoint C] [--episodes 32] [--batch-sizes 1,16,32] [--json]
+
+benchmarks evaluation's batch-1 loop (:func:`agents.evaluate.play_episode`) against :func:`rollout`
+at each batch size, one torch thread, in the checkpoint's room (default: an untrained ``cpu``
+preset agent), and prints agent steps per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents.checkpoint import Checkpoint, CheckpointError, load_checkpoint
+from agents.learner import make_agent
+from agents.nets import CoreState, LSTMAgent
+from env.config import EnvConfig
+from env.scene import ObjectSpec
+
+
+@dataclass
+class LoadedPolicy:
+    """An agent's acting network and the room config of the checkpoint it came from."""
+
+    model: LSTMAgent
+    """The agent, in eval mode."""
+    env_cfg: EnvConfig
+    """The room it was trained in."""
+    checkpoint: Checkpoint
+    """Everything read from the checkpoint folder."""
+
+
+def load_policy(checkpoint_path: str | Path) -> LoadedPolicy:
+    """The agent of a checkpoint (training or exported folder, run folder or .safetensors); CheckpointError if bad."""
+    ckpt = load_checkpoint(checkpoint_path)
+    try:
+        env_cfg = EnvConfig.from_dict(ckpt.env_config)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{ckpt.folder}: unreadable env config ({e})") from e
+    cfg = ckpt.config
+    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
+    try:
+        model.load_state_dict(ckpt.model_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{ckpt.folder}: weights do not fit a {cfg.agent} agent of the run's config ({e})") from e
+    model.eval()
+    return LoadedPolicy(model, env_cfg, ckpt)
+
+
+@dataclass
+class Rollout:
+    """Episodes of :func:`rollout`, in the order of its seeds (N episodes, S recorded steps)."""
+
+    seeds: list[int]
+    """Room seed of each episode."""
+    h: torch.Tensor
+    """``[N, layers, hidden]`` float32: the core's h after it consumed the episode's last frame."""
+    c: torch.Tensor
+    """``[N, layers, hidden]`` float32: the core's c at the same step."""
+    returns: np.ndarray
+    """``[N]`` float64: the episode's summed reward."""
+    lengths: np.ndarray
+    """``[N]`` int64: actions taken (frames consumed) in the episode."""
+    objects: list[list[ObjectSpec]]
+    """The room's objects at the last consumed frame (``info["objects"]``)."""
+    steps: tuple[int, ...] = ()
+    """The steps t (0-based frames) whose states are in ``step_h`` / ``step_c``."""
+    step_h: torch.Tensor | None = None
+    """``[N, S, layers, hidden]``: h after consuming frame ``steps[s]``; NaN where the episode was shorter."""
+    step_c: torch.Tensor | None = None
+    """``[N, S, layers, hidden]``: c likewise."""
+    questions: torch.Tensor | None = None
+    """``[N, 15]`` int64 question tokens when the rooms are wrapped in a QuestionWrapper, else None."""
+    answer_ids: torch.Tensor | None = None
+    """``[N]`` int64 answer ids (QuestionWrapper only)."""
+    levels: list[str] | None = None
+    """Question level of each episode (QuestionWrapper only)."""
+
+    @property
+    def state(self) -> CoreState:
+        """The final states in the probe's layout: ``(h, c)`` each ``[layers, N, hidden]``."""
+        return CoreState(self.h.transpose(0, 1).contiguous(), self.c.transpose(0, 1).contiguous())
+
+
+def select_actions(logits: torch.Tensor, greedy: bool, generator: torch.Generator | None) -> torch.Tensor:
+    """Actions ``[B]`` from logits ``[B, A]``: the arg-max, or sampled from the softmax with ``generator``."""
+    if greedy:
+        return logits.argmax(-1)
+    return torch.multinomial(torch.softmax(logits, -1), 1, generator=generator).squeeze(-1)
+
+
+class _Chunk:
+    """Per-episode outputs of one chunk of episodes, filled as the episodes end."""
+
+    def __init__(self, k: int, layers: int, hidden: int, steps: int) -> None:
+        self.h = torch.zeros(k, layers, hidden)
+        self.c = torch.zeros(k, layers, hidden)
+        self.step_h = torch.full((k, steps, layers, hidden), float("nan"))
+        self.step_c = torch.full((k, steps, layers, hidden), float("nan"))
+        self.returns = np.zeros(k)
+        self.lengths = np.zeros(k, dtype=np.int64)
+        self.last: list[tuple[Mapping[str, Any], Mapping[str, Any]] | None] = [None] * k  # (obs, info) consumed last
+
+
+@torch.no_grad()
+def _play_chunk(
+    model: LSTMAgent,
+    envs: Sequence[gym.Env],
+    seeds: Sequence[int],
+    options: Mapping[str, Any] | None,
+    greedy: bool,
+    generator: torch.Generator | None,
+    step_index: Mapping[int, int],
+) -> _Chunk:
+    k = len(seeds)
+    layers, hidden = model.core.num_layers, model.core.hidden_size
+    out = _Chunk(k, layers, hidden, len(step_index))
+    current = [env.reset(seed=int(s), options=dict(options or {})) for env, s in zip(envs, seeds, strict=False)]
+    alive = np.arange(k)  # episode positions still running, in batch order
+    state = model.initial_state(k)
+    prev_action = torch.zeros(k, dtype=torch.long)
+    prev_reward = torch.zeros(k)
+    notdone = torch.zeros(k, dtype=torch.bool)  # every first frame starts an episode
+    t = 0
+    while alive.size:
+        rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in current]))  # [a, H, W, 3]
+        step = model(rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
+        state = step.final_state  # [layers, a, hidden]: the state that consumed these frames
+        actions = select_actions(step.logits[0], greedy, generator)  # [a]
+        if t in step_index:
+            rows = torch.from_numpy(alive)
+            out.step_h[rows, step_index[t]] = state.h.transpose(0, 1)
+            out.step_c[rows, step_index[t]] = state.c.transpose(0, 1)
+        keep, rewards, following = [], [], []
+        for j, i in enumerate(alive):
+            obs, reward, terminated, truncated, info = envs[i].step(int(actions[j]))
+            out.returns[i] += float(reward)
+            out.lengths[i] += 1
+            if terminated or truncated:
+                out.h[i], out.c[i] = state.h[:, j], state.c[:, j]
+                out.last[i] = current[j]
+            else:
+                keep.append(j)
+                rewards.append(float(reward))
+                following.append((obs, info))
+        if len(keep) < alive.size:  # some episodes ended: drop them from the batch
+            kept = torch.tensor(keep, dtype=torch.long)
+            state, actions = CoreState(state.h[:, kept], state.c[:, kept]), actions[kept]
+            alive = alive[keep]
+        current, prev_action = following, actions
+        prev_reward = torch.tensor(rewards, dtype=torch.float32)
+        notdone = torch.ones(len(keep), dtype=torch.bool)
+        t += 1
+    return out
+
+
+def rollout(
+    model: LSTMAgent,
+    envs: Sequence[gym.Env],
+    seeds: Sequence[int],
+    *,
+    options: Mapping[str, Any] | None = None,
+    greedy: bool = False,
+    generator: torch.Generator | None = None,
+    record_steps: Sequence[int] = (),
+    on_episodes: Callable[[int], None] | None = None,
+) -> Rollout:
+    """Play one episode per seed with ``model``'s policy, ``len(envs)`` rooms at a time (see the module doc).
+
+    ``envs`` are rooms of the model's frame size (:class:`~env.room_env.RoomEnv`, optionally wrapped in a
+    QuestionWrapper), reset with ``seed`` and ``options`` (e.g. ``{"level": "color"}``) for each episode.
+    Actions are sampled from the softmax with ``generator`` (arg-max if ``greedy``).  ``record_steps``
+    are frame indices whose states are kept as well; ``on_episodes(n)`` is called as chunks of n finish.
+    """
+    if not envs:
+        raise ValueError("rollout needs at least one env")
+    steps = tuple(int(s) for s in record_steps)
+    if any(s < 0 for s in steps) or len(set(steps)) != len(steps):
+        raise ValueError(f"record_steps must be distinct frame indices >= 0, got {list(record_steps)}")
+    step_index = {s: i for i, s in enumerate(steps)}
+    chunks = []
+    for start in range(0, len(seeds), len(envs)):
+        part = seeds[start : start + len(envs)]
+        chunks.append(_play_chunk(model, envs, part, options, greedy, generator, step_index))
+        if on_episodes is not None:
+            on_episodes(len(part))
+    return _merge(list(seeds), chunks, steps, model)
+
+
+def _merge(seeds: list[int], chunks: list[_Chunk], steps: tuple[int, ...], model: LSTMAgent) -> Rollout:
+    last = [pair for chunk in chunks for pair in chunk.last]
+    layers, hidden = model.core.num_layers, model.core.hidden_size
+    empty = torch.zeros(0, layers, hidden)
+
+    def cat(name: str) -> torch.Tensor:
+        return torch.cat([getattr(chunk, name) for chunk in chunks]) if chunks else empty
+
+    asked = bool(last) and all("question" in obs for obs, _ in last)  # type: ignore[misc]
+    return Rollout(
+        seeds=seeds,
+        h=cat("h"),
+        c=cat("c"),
+        returns=np.concatenate([chunk.returns for chunk in chunks]) if chunks else np.zeros(0),
+        lengths=np.concatenate([chunk.lengths for chunk in chunks]) if chunks else np.zeros(0, dtype=np.int64),
+        objects=[list(info["objects"]) for _, info in last],  # type: ignore[misc]
+        steps=steps,
+        step_h=cat("step_h") if steps and chunks else None,
+        step_c=cat("step_c") if steps and chunks else None,
+        questions=torch.from_numpy(np.stack([np.asarray(obs["question"], dtype=np.int64) for obs, _ in last]))
+        if asked
+        else None,
+        answer_ids=torch.tensor([int(info["answer_id"]) for _, info in last]) if asked else None,
+        levels=[str(info["level"]) for _, info in last] if asked else None,
+    )
+
+
+# ----------------------------------------------------------------------------- benchmark
+def benchmark(checkpoint: str | None, episodes: int, batch_sizes: Sequence[int], seed: int = 0) -> dict[str, Any]:
+    """Agent steps per second of evaluation's batch-1 loop and of :func:`rollout` at each batch size."""
+    from agents.auxiliary import ProbeAuxLoss
+    from agents.config import preset
+    from agents.evaluate import LoadedAgent, load_agent, play_episode
+    from env.config import preset as env_preset
+    from env.questions.wrapper import QuestionWrapper
+    from env.room_env import RoomEnv
+
+    if checkpoint is not None:
+        agent = load_agent(checkpoint)
+    else:
+        cfg = preset("cpu")
+        env_cfg = env_preset(cfg.env_preset)
+        torch.manual_seed(seed)
+        model = make_agent("lstm", cfg.net, env_cfg.height, env_cfg.width).eval()
+        agent = LoadedAgent(model, ProbeAuxLoss(cfg.probe).eval(), env_cfg, None)  # type: ignore[arg-type]
+    seeds = [seed * 100_000 + i for i in range(episodes)]
+    rooms = [QuestionWrapper(RoomEnv(agent.env_cfg), levels=("color",)) for _ in range(max(batch_sizes))]
+    result: dict[str, Any] = {"episodes": episodes, "episode_steps": agent.env_cfg.episode_steps}
+    try:
+        policy = torch.Generator().manual_seed(seed)
+        start = time.perf_counter()
+        for s in seeds:
+            play_episode(agent, rooms[0], s, "color", policy)
+        result["play_episode (batch 1)"] = episodes * agent.env_cfg.episode_steps / (time.perf_counter() - start)
+        for n in batch_sizes:
+            start = time.perf_counter()
+            done = rollout(agent.model, rooms[:n], seeds, options={"level": "color"}, generator=policy)
+            result[f"rollout (batch {n})"] = float(done.lengths.sum()) / (time.perf_counter() - start)
+    finally:
+        for room in rooms:
+            room.close()
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """CLI of the benchmark; prints agent steps per second (see the module doc)."""
+    parser = argparse.ArgumentParser(prog="python -m agents.rollout", description="rollout speed benchmark")
+    parser.add_argument("--checkpoint", default=None, help="checkpoint with a probe (default: untrained cpu agent)")
+    parser.add_argument("--episodes", type=int, default=32, help="episodes per measurement")
+    parser.add_argument("--batch-sizes", default="1,16,32", help="comma-separated rollout batch sizes")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    sizes = [int(n) for n in args.batch_sizes.split(",") if n]
+    result = benchmark(args.checkpoint, args.episodes, sizes)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    base = result["play_episode (batch 1)"]
+    for name, value in result.items():
+        if name.endswith(")"):
+            print(f"{name:<24} {value:>8.0f} steps/s  x{value / base:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""agents.export (serving checkpoints without optimizer state) and agents.checkpoint reading them back."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from agents import evaluate, export
+from agents.checkpoint import (
+    MODEL_FILE,
+    PROBE_FILE,
+    STATE_FILE,
+    CheckpointError,
+    is_export,
+    latest_checkpoint,
+    load_checkpoint,
+    restore,
+)
+from agents.learner import make_optimizer
+from agents.probe import QAProbe
+from agents.train import build_run, save
+from tests.test_auxiliary import small_config
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run folder with one checkpoint of an untrained tiny lstm run with questions (made in-process)."""
+    out = tmp_path_factory.mktemp("export-run")
+    cfg = replace(small_config("lstm", out), impala=replace(small_config("lstm").impala, learning_rate=3e-4))
+    save(build_run(cfg, resume=False))
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    eval_file = tmp_path_factory.mktemp("eval") / "eval.json"
+    eval_file.write_text(json.dumps(evaluate.evaluate(run_dir, 1, seed=0, levels=("color",))))
+    return export.export(run_dir, tmp_path_factory.mktemp("exports") / "tiny", eval_file)
+
+
+def test_training_checkpoints_expose_the_probe_weights_under_qaprobe_keys(run_dir: Path) -> None:
+    ckpt = load_checkpoint(run_dir)
+    assert not ckpt.exported and ckpt.probe_state is not None
+    probe = QAProbe(ckpt.config.probe)
+    assert set(ckpt.probe_state) == set(probe.state_dict())
+    probe.load_state_dict(ckpt.probe_state, strict=True)
+    aux = ckpt.aux_states[-1]  # the ProbeAuxLoss, which holds the probe as .probe
+    assert set(aux) == {f"probe.{k}" for k in ckpt.probe_state}
+    assert all(torch.equal(aux[f"probe.{k}"], v) for k, v in ckpt.probe_state.items())
+
+
+def test_export_round_trip(run_dir: Path, exported: Path) -> None:
+    source = load_checkpoint(run_dir)
+    files = {p.name for p in exported.iterdir()}
+    assert files == {MODEL_FILE, PROBE_FILE, "config.json", "trainer.json", "README.md", "eval.json"}
+    assert STATE_FILE not in files and is_export(exported) and not is_export(source.folder)
+    ckpt = load_checkpoint(exported)
+    assert ckpt.exported and ckpt.optimizer_state == {} and ckpt.aux_states == [] and ckpt.rng_state is None
+    assert ckpt.config == source.config and ckpt.counters == source.counters and ckpt.env_config == source.env_config
+    assert set(ckpt.model_state) == set(source.model_state)
+    assert all(torch.equal(ckpt.model_state[k], v) for k, v in source.model_state.items())
+    assert ckpt.probe_state is not None and source.probe_state is not None
+    assert all(torch.equal(ckpt.probe_state[k], v) for k, v in source.probe_state.items())
+    assert json.loads((exported / "eval.json").read_text())["color"]["n"] == 1
+
+
+def test_readme_states_kind_frames_command_and_evaluation(exported: Path) -> None:
+    text = (exported / "README.md").read_text()
+    assert "`lstm` agent" in text and "Frames seen: 0" in text
+    cfg = load_checkpoint(exported).config
+    assert f"python -m agents.train --agent lstm --preset cpu --seed 0 --out {cfg.out_dir}" in text
+    assert f"--frames {cfg.total_frames}" in text
+    # small_config changes the preset's network, unrolls, actors and learning rate: each is a flag and a list item.
+    assert "--impala.learning_rate 0.0003" in text and "`impala.learning_rate`: 0.0003 (preset: 0.0001)" in text
+    assert "--net.lstm_size 8" in text and "--actor.envs_per_actor 2" in text and "--net.conv_channels 4 8 8" in text
+    assert "probe.decoder_hidden" not in text  # derived fields follow the network
+    assert "compositional/train" in text  # the evaluation table
+
+
+def test_training_command_reproduces_the_config(run_dir: Path) -> None:
+    from agents.train import parse_args
+
+    cfg = load_checkpoint(run_dir).config
+    command, preset_name, _ = export.training_command(cfg)
+    assert preset_name == "cpu"
+    parsed, resume = parse_args(command.split()[3:])
+    assert parsed == cfg and not resume
+
+
+def test_evaluate_runs_on_an_exported_folder(run_dir: Path, exported: Path) -> None:
+    from_export = evaluate.evaluate(exported, 1, seed=0, levels=("color",))
+    from_run = json.loads((exported / "eval.json").read_text())
+    assert from_export["checkpoint"] == str(exported)
+    assert from_export["color"] == from_run["color"]
+    assert from_export["compositional"] == from_run["compositional"]
+
+
+def test_a_truncated_probe_file_is_a_checkpoint_error(exported: Path, tmp_path: Path) -> None:
+    copy = export.export(exported, tmp_path / "copy")
+    probe = copy / PROBE_FILE
+    probe.write_bytes(probe.read_bytes()[:-64])
+    with pytest.raises(CheckpointError, match=f"{PROBE_FILE}.*truncated"):
+        load_checkpoint(copy)
+
+
+def test_resuming_from_an_export_is_refused_clearly(run_dir: Path, exported: Path) -> None:
+    ckpt = load_checkpoint(exported)
+    state = build_run(replace(ckpt.config, out_dir=str(run_dir.parent / "fresh")), resume=False)
+    with pytest.raises(CheckpointError, match="exported serving checkpoint.*cannot be resumed"):
+        restore(ckpt, state.model, make_optimizer(state.model, state.aux_losses, ckpt.config.impala), state.aux_losses)
+    with pytest.raises(CheckpointError, match="exported serving checkpoint"):
+        build_run(replace(ckpt.config, out_dir=str(exported)), resume=True)
+    with pytest.raises(CheckpointError, match="exported"):
+        latest_checkpoint(exported)
+
+
+def test_export_without_questions_has_no_probe(tmp_path: Path) -> None:
+    save(build_run(replace(small_config("lstm", tmp_path / "noq"), questions=False), resume=False))
+    out = export.export(tmp_path / "noq", tmp_path / "noq-export")
+    assert not (out / PROBE_FILE).exists()
+    assert load_checkpoint(out).probe_state is None
+    assert "QA probe: none" in (out / "README.md").read_text()
+    with pytest.raises(CheckpointError, match="without questions"):
+        evaluate.load_agent(out)
+
+
+def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path: Path) -> None:
+    target = tmp_path / "again"
+    export.cli([str(exported), "--out", str(target)])
+    assert is_export(target)
+    with pytest.raises(SystemExit, match="already exists; pass --force"):
+        export.cli([str(exported), "--out", str(target)])
+    (target / "stale.txt").write_text("left over")
+    export.cli([str(exported), "--out", str(target), "--force"])
+    assert not (target / "stale.txt").exists() and is_export(target)
+    with pytest.raises(SystemExit, match="error: .*not a readable JSON"):
+        export.cli([str(exported), "--out", str(tmp_path / "bad"), "--eval", str(tmp_path / "missing.json")])

@@ -1,0 +1,279 @@
+"""The batched rollout (agents.rollout) and the post-hoc probe on recorded states (agents.posthoc)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import safetensors.torch
+import torch
+
+from agents import evaluate, posthoc
+from agents.nets import LSTMAgent
+from agents.rollout import rollout
+from agents.train import build_run, save
+from env import COLORS, SHAPES
+from env.config import preset as env_preset
+from env.questions import QuestionConfig
+from env.questions.wrapper import QuestionWrapper
+from env.room_env import RoomEnv
+from env.scene import ObjectSpec, footprint_radius
+from tests.test_auxiliary import small_config
+from tests.test_train import TINY_NET
+
+EPISODE_STEPS = 6
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def model() -> LSTMAgent:
+    torch.manual_seed(0)
+    return LSTMAgent(TINY_NET, 36, 48).eval()
+
+
+@pytest.fixture
+def rooms():
+    made: list[RoomEnv] = []
+
+    def factory(n: int, **overrides) -> list[RoomEnv]:
+        made.extend(RoomEnv(env_preset("cpu", episode_steps=EPISODE_STEPS, **overrides)) for _ in range(n))
+        return made[-n:]
+
+    yield factory
+    for room in made:
+        room.close()
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run folder with one checkpoint of an untrained tiny lstm run with questions (made in-process)."""
+    out = tmp_path_factory.mktemp("posthoc-run")
+    save(build_run(small_config("lstm", out), resume=False))
+    return out
+
+
+class EndsEarly(gym.Wrapper):
+    """Terminates the episode after ``3 + seed % 3`` steps (the room itself only truncates)."""
+
+    def reset(self, *, seed=None, options=None):
+        self.limit, self.steps = 3 + int(seed) % 3, 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        return obs, reward, terminated or self.steps >= self.limit, truncated, info
+
+
+# ----------------------------------------------------------------------------- rollout
+def test_batched_rollout_matches_one_room_at_a_time(model: LSTMAgent, rooms) -> None:
+    seeds = [11, 12, 13, 14, 15]  # chunks of 3 and 2
+    batched = rollout(model, rooms(3), seeds, greedy=True)
+    single = rollout(model, rooms(1), seeds, greedy=True)
+    assert batched.h.shape == (5, TINY_NET.lstm_layers, TINY_NET.lstm_size) == batched.c.shape
+    torch.testing.assert_close(batched.h, single.h, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(batched.c, single.c, atol=1e-5, rtol=1e-5)
+    assert batched.lengths.tolist() == [EPISODE_STEPS] * 5
+    np.testing.assert_allclose(batched.returns, single.returns)
+    assert batched.objects == single.objects and batched.seeds == seeds
+    assert len({tuple(o.shape for o in objs) for objs in batched.objects}) > 1  # the seeds give different rooms
+    assert batched.questions is None and batched.step_h is None
+
+
+def test_rollout_keeps_the_state_that_consumed_each_episodes_last_frame(model: LSTMAgent, rooms) -> None:
+    envs = [EndsEarly(room) for room in rooms(3)]
+    steps = (0, 2, 3, 4, 5)
+    done = rollout(model, envs, [0, 1, 2, 4], record_steps=steps, generator=torch.Generator().manual_seed(0))
+    assert done.lengths.tolist() == [3, 4, 5, 4]  # terminated rooms drop out of the batch, the others go on
+    assert done.step_h is not None and done.step_c is not None
+    for i, length in enumerate(done.lengths.tolist()):
+        last = steps.index(length - 1)
+        torch.testing.assert_close(done.step_h[i, last], done.h[i], atol=0, rtol=0)
+        torch.testing.assert_close(done.step_c[i, last], done.c[i], atol=0, rtol=0)
+        for s, t in enumerate(steps):
+            assert bool(torch.isnan(done.step_h[i, s]).all()) == (t >= length)
+    with pytest.raises(ValueError, match="distinct"):
+        rollout(model, envs, [0], record_steps=(1, 1))
+
+
+def test_evaluation_answers_from_the_rollout_as_play_episode_does(run_dir: Path, rooms) -> None:
+    agent = evaluate.load_agent(run_dir)
+    seeds = evaluate.eval_seeds(0, 0, 4)
+    reference = QuestionWrapper(rooms(1)[0], levels=("color",))
+    expected = [evaluate.play_episode(agent, reference, s, "color", None) for s in seeds]
+    envs = [QuestionWrapper(room, levels=("color",)) for room in rooms(3)]
+    done = rollout(agent.model, envs, seeds, options={"level": "color"}, greedy=True)
+    assert done.levels == ["color"] * 4 and done.questions is not None and done.answer_ids is not None
+    with torch.no_grad():
+        answers = agent.probe.probe(done.state, done.questions).argmax(-1)
+    assert (answers == done.answer_ids).tolist() == expected
+
+
+# ----------------------------------------------------------------------------- state files
+def one_object_rooms(n: int, seed: int) -> posthoc.StateSet:
+    """Rooms of one basketball whose colour is written one-hot into the state: a probe can read it."""
+    colours = np.random.default_rng(seed).integers(len(COLORS), size=n)
+    objects = [[ObjectSpec(SHAPES[0], COLORS[k], "medium", (2.0, 1.0), 0.0, 0.3)] for k in colours]
+    h = torch.zeros(n, 1, 16)
+    h[torch.arange(n), 0, torch.from_numpy(colours)] = 3.0
+    return posthoc.StateSet(
+        h, h.clone(), objects, list(range(seed * n, (seed + 1) * n)), [0.5] * n, env_preset("cpu"), {}
+    )
+
+
+def test_state_files_round_trip(tmp_path: Path) -> None:
+    s = one_object_rooms(5, 0)
+    path = posthoc.write_states(tmp_path / "s.safetensors", s.h, s.c, s.objects, s.env_cfg, {"kind": "mine"}, s.seeds)
+    back = posthoc.read_states(path)
+    assert torch.equal(back.h, s.h) and torch.equal(back.c, s.c)
+    assert back.objects == s.objects and back.seeds == s.seeds and back.returns == [None] * 5
+    assert back.env_cfg == s.env_cfg and back.agent == {"kind": "mine"}
+
+
+def _write_raw(path: Path, h: torch.Tensor, episodes: list, **meta: str) -> Path:
+    metadata = {"format": posthoc.STATES_FORMAT, "episodes": json.dumps(episodes), **meta}
+    safetensors.torch.save_file({"h": h, "c": h.clone()}, str(path), metadata=metadata)
+    return path
+
+
+def test_a_hand_written_state_file_needs_only_shape_colour_size_position(tmp_path: Path) -> None:
+    room = {"room": {"object_scale": 0.8}}
+    episodes = [{"objects": [{"shape": "cushion", "color": "blue", "size": "large", "position": [1, 2]}]}]
+    back = posthoc.read_states(_write_raw(tmp_path / "mine.safetensors", torch.zeros(1, 3, 4), episodes,
+                                          env_config=json.dumps(room)))  # fmt: skip
+    (obj,) = back.objects[0]
+    assert obj.position == (1.0, 2.0) and obj.yaw == 0.0
+    assert obj.radius == pytest.approx(footprint_radius("cushion", "large", back.env_cfg.room))
+    assert back.seeds == [None] and back.env_cfg.room.object_scale == 0.8
+
+
+@pytest.mark.parametrize(
+    ("h", "episodes", "message"),
+    [
+        (torch.zeros(2, 1, 4), [{"objects": []}], "2 states but metadata lists 1 episodes"),
+        (torch.zeros(1, 4), [{"objects": []}], r"h and c of one shape \[N, layers, hidden\]"),
+        (torch.full((1, 1, 4), float("nan")), [{"objects": []}], "NaN"),
+        (torch.zeros(1, 1, 4), [{"objects": [{"shape": "unicorn", "color": "red", "size": "small",
+                                              "position": [0, 0]}]}], "episode 0: unknown shape 'unicorn'"),
+        (torch.zeros(1, 1, 4), [{"objects": [{"shape": "cushion"}]}], "episode 0: an object needs shape, color"),
+    ],
+)  # fmt: skip
+def test_bad_state_files_say_what_is_wrong(tmp_path: Path, h: torch.Tensor, episodes: list, message: str) -> None:
+    with pytest.raises(posthoc.StatesFileError, match=message):
+        posthoc.read_states(_write_raw(tmp_path / "bad.safetensors", h, episodes))
+
+
+def test_truncated_or_foreign_files_are_state_file_errors(tmp_path: Path) -> None:
+    s = one_object_rooms(3, 0)
+    path = posthoc.write_states(tmp_path / "s.safetensors", s.h, s.c, s.objects, s.env_cfg, {})
+    path.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(posthoc.StatesFileError, match="truncated"):
+        posthoc.read_states(path)
+    safetensors.torch.save_file({"h": s.h, "c": s.c}, str(path), metadata={"format": "something/else"})
+    with pytest.raises(posthoc.StatesFileError, match="format tag"):
+        posthoc.read_states(path)
+    with pytest.raises(posthoc.StatesFileError, match="no such state file"):
+        posthoc.read_states(tmp_path / "absent.safetensors")
+
+
+# ----------------------------------------------------------------------------- the probe
+def test_the_probe_reads_what_the_state_holds_and_the_zero_control_does_not() -> None:
+    cfg = posthoc.PosthocConfig(
+        updates=80, batch_size=32, learning_rate=3e-3, decoding_steps=2, levels=("color",), compositional=False
+    )
+    result, probe = posthoc.probe_states(one_object_rooms(200, 0), one_object_rooms(100, 1), cfg)
+    color = result["color"]
+    assert color["n"] == 100 and color["train_pairs"] == 200 and color["ceiling"] == pytest.approx(0.1)
+    assert color["accuracy"] >= 0.8 > 0.3 >= color["control"]["accuracy"]
+    assert result["overall"]["accuracy"] == color["accuracy"] and result["mode"] == "many_questions"
+    assert probe.cfg.decoder_layers == 1 and probe.cfg.decoder_hidden == 16
+
+
+def test_questions_per_room_thins_the_training_pairs() -> None:
+    s = one_object_rooms(3, 0)
+    objects = [[*objs, replace(objs[0], shape=SHAPES[1], position=(3.0, 3.0))] for objs in s.objects]
+    qcfg = QuestionConfig.for_env(s.env_cfg)
+    every = posthoc.build_questions(objects, qcfg, ("color", "existence_shape"), np.random.default_rng(0))
+    one = posthoc.build_questions(objects, qcfg, ("color", "existence_shape"), np.random.default_rng(0), per_room=1)
+    assert len(every.answers["color"]) == 6  # two uniquely-shaped objects per room
+    assert sum(len(a) for a in one.answers.values()) == 3
+
+
+# ----------------------------------------------------------------------------- the command line
+@pytest.fixture(scope="module")
+def cli_run(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """``python -m agents.probe run`` on the tiny checkpoint, keeping its state files and saving the probe."""
+    out = tmp_path_factory.mktemp("posthoc-cli")
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        posthoc.cli(["run", "--checkpoint", str(run_dir), "--train-episodes", "4", "--test-episodes", "3",
+                     "--rollout-batch", "2", "--updates", "2", "--batch-size", "8", "--decoding-steps", "2",
+                     "--keep", str(out), "--out", str(out / "probe"), "--json"])  # fmt: skip
+    return json.loads(stdout.getvalue()), out
+
+
+def test_run_collects_trains_and_reports_every_level_with_controls(cli_run: tuple[dict, Path]) -> None:
+    result, _ = cli_run
+    assert result["train_episodes"] == 4 and result["test_episodes"] == 3
+    assert result["agent"]["kind"] == "lstm" and result["agent"]["policy"] == "sampled"
+    scored = [lv for lv in posthoc.LEVELS if lv in result]
+    assert scored and set(scored) | set(result["skipped_levels"]) == set(posthoc.LEVELS)
+    for lv in scored + ["overall"]:
+        r = result[lv]
+        assert 0 <= r["accuracy"] <= 1 and r["n"] >= 1 and 0 < r["ceiling"] <= 1
+        assert {"control", "online"} <= set(r)  # zero-state control, and the checkpoint's online probe
+    assert set(result["compositional"]) >= {"train", "test", "train_pairs"}
+    assert set(result["final_loss"]) == {"probe", "control"}
+
+
+def test_run_keeps_readable_state_files(cli_run: tuple[dict, Path], run_dir: Path) -> None:
+    _, out = cli_run
+    train = posthoc.read_states(out / "states_train.safetensors")
+    test = posthoc.read_states(out / "states_test.safetensors")
+    assert train.h.shape == (4, TINY_NET.lstm_layers, TINY_NET.lstm_size) and test.h.shape[0] == 3
+    assert not set(train.seeds) & set(test.seeds) and min(train.seeds) >= evaluate.EVAL_SEED_OFFSET
+    assert all(2 <= len(objs) <= 6 for objs in train.objects)
+    assert train.env_cfg.episode_steps == 100 and train.agent["checkpoint"].startswith(str(run_dir))
+
+
+def test_the_saved_probe_loads_and_answers_as_trained(cli_run: tuple[dict, Path]) -> None:
+    _, out = cli_run
+    probe = posthoc.load_probe(out / "probe")
+    assert json.loads((out / "probe" / "config.json").read_text())["probe"]["decoding_steps"] == 2
+    test = posthoc.read_states(out / "states_test.safetensors")
+    q = torch.ones(3, 15, dtype=torch.long)
+    logits = probe((test.h.transpose(0, 1), test.c.transpose(0, 1)), q)
+    assert logits.shape == (3, probe.cfg.vocab_size) and torch.isfinite(logits).all()
+    (out / "probe" / "probe.safetensors").write_bytes(b"garbage")
+    with pytest.raises(posthoc.CheckpointError, match="not a saved post-hoc probe"):
+        posthoc.load_probe(out / "probe")
+
+
+def test_train_on_state_files_and_clear_errors(
+    cli_run: tuple[dict, Path], run_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, out = cli_run
+    train, test = str(out / "states_train.safetensors"), str(out / "states_test.safetensors")
+    posthoc.cli(["train", "--train", train, "--test", test, "--updates", "1", "--decoding-steps", "1",
+                 "--levels", "color,existence_shape", "--control", "none", "--no-compositional",
+                 "--online-probe", str(run_dir)])  # fmt: skip
+    table = capsys.readouterr().out
+    assert "existence_shape" in table and "overall" in table and "count_shape" not in table
+    assert "online" in table.splitlines()[0] and "control" not in table
+    with pytest.raises(SystemExit, match="error: .*no such state file"):
+        posthoc.cli(["train", "--train", train, "--test", str(out / "nope.safetensors")])
+    with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
+        posthoc.cli(["collect", "--checkpoint", str(out / "nothing"), "--episodes", "1", "--out", str(out / "x")])
