@@ -510,6 +510,24 @@ def _compositional(
     return {**out, "train_pairs": len(train_q.answers["shape"]), "final_loss": round(loss, 4)}
 
 
+def state_statistics(h: Tensor, c: Tensor) -> dict[str, float]:
+    """How much the states say about their episodes: magnitudes, and spread across episodes.
+
+    ``h`` and ``c`` are ``[N, layers, hidden]``.  ``h_spread`` and ``c_spread`` are the standard
+    deviation across episodes, averaged over units; ``h_saturated`` is the fraction of entries with
+    ``|h| > 0.95`` (the LSTM's output near tanh's limits).  A state whose spread is tiny beside its
+    magnitude is nearly the same in every room, and no probe can read the room out of it.
+    """
+    h, c = h.float(), c.float()
+    return {
+        "h_mean_abs": round(float(h.abs().mean()), 4),
+        "h_spread": round(float(h.std(0).mean()), 4) if len(h) > 1 else 0.0,
+        "h_saturated": round(float((h.abs() > 0.95).float().mean()), 4),
+        "c_mean_abs": round(float(c.abs().mean()), 4),
+        "c_spread": round(float(c.std(0).mean()), 4) if len(c) > 1 else 0.0,
+    }
+
+
 def probe_states(
     train: StateSet, test: StateSet, cfg: PosthocConfig | None = None, online: OnlineProbe | None = None
 ) -> tuple[dict[str, Any], QAProbe]:
@@ -544,6 +562,7 @@ def probe_states(
         "train_episodes": len(train.objects),
         "test_episodes": len(test.objects),
         "agent": train.agent,
+        "state_statistics": state_statistics(train.h, train.c),
         "config": asdict(cfg),
         "final_loss": {k: round(v, 4) for k, v in losses.items()},
         "seconds": round(time.perf_counter() - start, 1),
@@ -598,6 +617,8 @@ def format_report(result: dict[str, Any]) -> str:
         f"{result['mode']}, {result['train_episodes']} train / {result['test_episodes']} test episodes, "
         f"{result['seconds']} s"
     )
+    if "state_statistics" in result:
+        lines.append("training states: " + ", ".join(f"{k} {v}" for k, v in result["state_statistics"].items()))
     return "\n".join(lines)
 
 

@@ -277,3 +277,17 @@ def test_train_on_state_files_and_clear_errors(
         posthoc.cli(["train", "--train", train, "--test", str(out / "nope.safetensors")])
     with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
         posthoc.cli(["collect", "--checkpoint", str(out / "nothing"), "--episodes", "1", "--out", str(out / "x")])
+
+
+def test_state_statistics_flag_a_collapsed_state() -> None:
+    import torch
+
+    from agents.posthoc import state_statistics
+
+    gen = torch.Generator().manual_seed(0)
+    varied = state_statistics(torch.randn(64, 2, 8, generator=gen).tanh(), torch.randn(64, 2, 8, generator=gen))
+    same = torch.full((64, 2, 8), 0.99)
+    collapsed = state_statistics(same, same * 20)
+    assert varied["h_spread"] > 0.3 and collapsed["h_spread"] == 0.0
+    assert collapsed["h_saturated"] == 1.0 and varied["h_saturated"] < 0.5
+    assert collapsed["c_mean_abs"] == pytest.approx(19.8, abs=1e-3)
