@@ -67,6 +67,10 @@ class NetConfig:
     """Stride of each residual block, one entry per block (``"resnet"`` only)."""
     conv_channels: tuple[int, ...] = (32, 64, 64)
     """Output channels of each 3x3, stride-2 conv layer (``"conv"`` only)."""
+    embedding_norm: bool = False
+    """LayerNorm on the frame embedding (not in the paper).  At PyTorch's default initialisation the
+    embedding of a [0, 1] frame is ~0.01 per unit, beside the core's one-hot action input of 1, so the
+    frame barely reaches the LSTM; normalising gives it unit scale from the first update."""
 
     def __post_init__(self) -> None:
         if self.encoder not in ("resnet", "conv"):
@@ -256,6 +260,8 @@ class LSTMAgent(nn.Module):
         self.cfg = cfg
         self.num_actions = num_actions
         self.encoder = make_encoder(cfg, frame_height, frame_width)
+        # Created only when asked for, so checkpoints of agents without it keep their state_dict keys.
+        self.embedding_norm = nn.LayerNorm(cfg.embedding_size) if cfg.embedding_norm else None
         self.core = AgentCore(cfg.embedding_size + num_actions + 1, cfg.lstm_size, cfg.lstm_layers)
         self.heads = PolicyValueHeads(cfg.lstm_size, cfg.head_size, num_actions)
 
@@ -265,7 +271,10 @@ class LSTMAgent(nn.Module):
 
     def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
         """uint8 frames [T, B, H, W, 3] -> frame embeddings [T, B, embedding_size]."""
-        return self.encoder(frames_to_float(obs_rgb)).view(*obs_rgb.shape[:2], -1)
+        z = self.encoder(frames_to_float(obs_rgb))
+        if self.embedding_norm is not None:
+            z = self.embedding_norm(z)
+        return z.view(*obs_rgb.shape[:2], -1)
 
     def forward(
         self,

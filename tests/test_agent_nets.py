@@ -167,3 +167,18 @@ def test_impala_loss_reaches_every_agent_parameter() -> None:
     loss["total_loss"].backward()
     for name, param in agent.named_parameters():
         assert param.grad is not None and param.grad.abs().sum() > 0, name
+
+
+def test_embedding_norm_is_optional_and_gives_unit_scale() -> None:
+    from dataclasses import replace
+
+    cfg = NetConfig(encoder="conv", embedding_size=32, lstm_size=16, head_size=8, conv_channels=(4, 4, 4))
+    plain = LSTMAgent(cfg, 36, 48)
+    normed = LSTMAgent(replace(cfg, embedding_norm=True), 36, 48)
+    assert not any(k.startswith("embedding_norm") for k in plain.state_dict())
+    assert {"embedding_norm.weight", "embedding_norm.bias"} <= set(normed.state_dict())
+    frames = torch.randint(0, 256, (2, 3, 36, 48, 3), dtype=torch.uint8)
+    z = normed.encode(frames)
+    assert z.shape == (2, 3, 32)
+    assert torch.allclose(z.mean(-1), torch.zeros(2, 3), atol=1e-5)
+    assert torch.allclose(z.std(-1, unbiased=False), torch.ones(2, 3), atol=1e-2)
