@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -254,6 +256,23 @@ def train_loop(state: RunState, pool: ProcessActorPool, log: MetricsLog) -> None
             last_save = time.monotonic()
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+
+def install_stop_signals() -> None:
+    """Make SIGTERM and SIGINT end a run as Ctrl-C does (checkpoint, close the actors, exit).
+
+    A job started in the background of a non-interactive shell inherits SIGINT as ignored, and
+    schedulers stop jobs with SIGTERM: without this, both would lose the work since the last checkpoint.
+    Only possible in the main thread (elsewhere the handlers stay as they are).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
+
+
 def main(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg`` (continuing its latest checkpoint with ``resume``); returns a summary of the run."""
     torch.set_num_threads(cfg.learner_threads)
@@ -305,7 +324,13 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[TrainConfig, bool]:
 def cli(argv: Sequence[str] | None = None) -> None:
     """Parse the command line, train, print the summary as JSON."""
     cfg, resume = parse_args(argv)
-    print(json.dumps(main(cfg, resume), indent=2))
+    install_stop_signals()
+    try:
+        summary = main(cfg, resume)
+    except KeyboardInterrupt as e:
+        print(f"stopped ({e or 'interrupted'}); the last checkpoint is in {cfg.out_dir}/checkpoints", file=sys.stderr)
+        raise SystemExit(130) from None
+    print(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":

@@ -334,3 +334,34 @@ def test_plot_writes_curves_from_metrics(tmp_path):
     assert out.stat().st_size > 1000
     with pytest.raises(FileNotFoundError, match="no metrics file"):
         plot_runs([tmp_path / "missing"], out)
+
+
+def test_sigterm_checkpoints_and_exits(tmp_path: Path) -> None:
+    """A scheduler's SIGTERM (or SIGINT to a background job, which inherits it as ignored) saves the run."""
+    flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
+    flags += ["--actor.envs_per_actor", "2", "--actor.num_buffers", "8", "--checkpoint_every_seconds", "1e9"]
+    command = [sys.executable, "-m", "agents.train", "--preset", "cpu", "--out", str(tmp_path), "--frames", "10000000"]
+    run = subprocess.Popen(
+        command + flags,
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a `cmd &` job of a script
+    )
+    try:
+        deadline = time.monotonic() + 60
+        metrics = tmp_path / "metrics.jsonl"
+        while time.monotonic() < deadline and run.poll() is None:
+            if metrics.exists() and metrics.read_text().count("\n") >= 1:
+                break
+            time.sleep(0.1)
+        assert not list_checkpoints(tmp_path), "no checkpoint is due before the signal"
+        run.send_signal(signal.SIGTERM)
+        _, stderr = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 130, stderr
+    assert "stopped (signal SIGTERM)" in stderr
+    assert load_checkpoint(tmp_path).counters.updates >= 1
