@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from agents.checkpoint import CheckpointError
 from agents.config import AGENT_KINDS
 from app.agent import DEFAULT_COMPARE_KINDS, load_agents
 from app.settings import ServerSettings
 from env.config import PRESETS as ENV_PRESETS
+
+#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent (paper's default),
+#: resolved against the repository, so the command works from any folder.
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu"
+
+
+def default_checkpoint() -> str | None:
+    """The shipped checkpoint's folder if it is there, else None (an untrained agent)."""
+    return str(DEFAULT_CHECKPOINT) if (DEFAULT_CHECKPOINT / "model.safetensors").is_file() else None
 
 
 def parse_args(argv: list[str] | None = None) -> ServerSettings:
@@ -17,7 +27,14 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
     p = argparse.ArgumentParser(prog="python -m app", description=__doc__)
     p.add_argument("--host", default=d.host, help="interface to listen on (default: localhost only)")
     p.add_argument("--port", type=int, default=d.port, help="TCP port")
-    p.add_argument("--checkpoint", default=None, help="checkpoint folder, model.safetensors or run folder")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="checkpoint folder, model.safetensors or run folder (default: the shipped checkpoints/simcore_cpu)",
+    )
+    p.add_argument(
+        "--untrained", action="store_true", help="serve an untrained --agent of --preset instead of a checkpoint"
+    )
     p.add_argument("--agent", default=d.agent, choices=AGENT_KINDS, help="agent kind without a checkpoint")
     p.add_argument("--preset", default=d.preset, choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
     p.add_argument(
@@ -47,11 +64,14 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
     p.add_argument("--rerun-grpc-port", type=int, default=d.rerun_grpc_port, help="live gRPC port (0: a free one)")
     p.add_argument("--recordings-dir", default=d.recordings_dir, help="folder of the sessions' .rrd recordings")
     a = p.parse_args(argv)
+    if a.untrained and a.checkpoint:
+        p.error("--untrained and --checkpoint exclude each other")
+    checkpoint = None if a.untrained else (a.checkpoint or default_checkpoint())
     try:
         return ServerSettings(
             host=a.host,
             port=a.port,
-            checkpoint=a.checkpoint,
+            checkpoint=checkpoint,
             agent=a.agent,
             preset=a.preset,
             compare=tuple(a.compare),

@@ -216,3 +216,18 @@ def test_shutdown_joins_every_session_thread():
         new_session(c)
         c.post(f"/api/sessions/{new_session(c)['id']}/control", json={"action": "play"})
     assert not [t for t in threading.enumerate() if t.name.startswith("session-")]
+
+
+def test_command_line_serves_the_shipped_checkpoint_unless_told_otherwise(monkeypatch, tmp_path) -> None:
+    import app.__main__ as cli
+
+    shipped = tmp_path / "simcore_cpu"
+    monkeypatch.setattr(cli, "DEFAULT_CHECKPOINT", shipped)
+    assert cli.parse_args([]).checkpoint is None  # nothing shipped: an untrained agent
+    shipped.mkdir()
+    (shipped / "model.safetensors").write_bytes(b"")
+    assert cli.parse_args([]).checkpoint == str(shipped)
+    assert cli.parse_args(["--untrained"]).checkpoint is None
+    assert cli.parse_args(["--checkpoint", "elsewhere"]).checkpoint == "elsewhere"
+    with pytest.raises(SystemExit):
+        cli.parse_args(["--untrained", "--checkpoint", "elsewhere"])
