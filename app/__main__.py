@@ -62,6 +62,13 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
         help="serve rerun's web viewer under /rerun/ and live following (default: on; both start on first use)",
     )
     p.add_argument("--rerun-grpc-port", type=int, default=d.rerun_grpc_port, help="live gRPC port (0: a free one)")
+    p.add_argument(
+        "--rerun-viewer-cache",
+        metavar="DIR",
+        default=d.rerun_viewer_cache,
+        help="folder rerun's web viewer is fetched into once (default: ~/.cache/probing-emergent-semantics/"
+        "rerun-viewer-<rerun version>)",
+    )
     p.add_argument("--recordings-dir", default=d.recordings_dir, help="folder of the sessions' .rrd recordings")
     a = p.parse_args(argv)
     if a.untrained and a.checkpoint:
@@ -83,6 +90,7 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
             viser_port=a.viser_port,
             rerun_viewer=a.rerun_viewer,
             rerun_grpc_port=a.rerun_grpc_port,
+            rerun_viewer_cache=a.rerun_viewer_cache,
             recordings_dir=a.recordings_dir,
         )
     except ValueError as e:

@@ -74,7 +74,7 @@ class RecordingService:
         self.settings = settings
         self.folder = Path(settings.recordings_dir)
         self.viewer = viewer or RerunViewer(
-            settings.rerun_viewer, settings.host, settings.rerun_grpc_port, settings.rerun_web_port, settings.port
+            settings.rerun_viewer, settings.host, settings.rerun_grpc_port, settings.port, settings.rerun_viewer_cache
         )
         self._lock = threading.RLock()
         self._by_session: dict[str, SessionRecorders] = {}

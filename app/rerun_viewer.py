@@ -1,12 +1,17 @@
 """rerun's web viewer served offline from the app under ``/rerun/``, and the gRPC server live sessions stream to.
 
-The viewer (HTML, JS and a ~43 MB wasm module) is compiled into rerun-sdk's native module; the
-only way to reach it is rerun's own small HTTP server (``rr.start_web_viewer_server``), which
-binds every interface on a port of its own and cannot be stopped before the process ends.  So
-the first request under ``/rerun/`` starts that server once per process (on
-``rerun_web_port``, 0: a free one), fetches the asset over loopback and keeps it in memory;
-the page, the viewer and ``/api/recordings/<name>.rrd`` then share the app's origin, so the
-viewer opens a recording with ``/rerun/?url=<the .rrd's URL>`` and needs no CORS.
+The viewer (an ``index.html``, its JS and a ~43 MB wasm module) is compiled into rerun-sdk's
+native module, and the only way to reach it is rerun's own small HTTP server
+(``rr.start_web_viewer_server``), which binds every interface and cannot be stopped before its
+process ends.  So the app never starts it: the first ``/rerun/`` request runs
+``python -m app.rerun_viewer --fetch DIR`` once, a short-lived subprocess that starts that
+server on a free port, downloads ``index.html`` and every file it references (followed through
+the JS and CSS it loads), writes them to a temporary folder beside ``DIR``, renames it to
+``DIR`` and exits: rerun's port is open for those one or two seconds, once per cache.  The
+cache (by default ``~/.cache/probing-emergent-semantics/rerun-viewer-<rerun version>/``, or
+``--rerun-viewer-cache``) makes every later start instant; the app serves ``/rerun/<name>``
+from its files.  The page, the viewer and ``/api/recordings/<name>.rrd`` share the app's
+origin, so the viewer opens a recording with ``/rerun/?url=<the .rrd's URL>`` and needs no CORS.
 
 Live following: the first followed session starts a gRPC server (a ``rr.GrpcServerSink`` on a
 hub recording stream that logs nothing) on the app's host and ``rerun_grpc_port``; every
@@ -17,63 +22,227 @@ app's lifespan) stops that server.  Nothing starts unless it is used, so tests s
 
 from __future__ import annotations
 
+import argparse
+import datetime as dt
+import json
+import os
 import re
+import shutil
 import socket
+import subprocess
+import sys
+import tempfile
 import threading
+import time
 import urllib.error
 import urllib.request
+from collections import deque
+from pathlib import Path
 
 import rerun as rr
-import rerun_bindings
 
 SERVER_MEMORY_LIMIT = "256MiB"
 """Log data the gRPC server keeps for viewers that connect late (the oldest is dropped past it)."""
+MANIFEST = ".manifest.json"
+"""The cache's list of files, written last: a folder without it is not a (complete) viewer cache."""
+FETCH_TIMEOUT_SECONDS = 120.0
+"""Longest the fetch subprocess may take (it takes about 2 s: Python, rerun's server, 43 MB over loopback)."""
+RETRY_SECONDS = 30.0
+"""After a failed fetch, ``/rerun/`` answers with that failure for this long before fetching again."""
+MAX_FILES = 64
+"""Most files a viewer may have (rerun 0.41's has 5): a guard against a page that references without end."""
+MEDIA_TYPES = {
+    ".html": "text/html",
+    ".js": "text/javascript",
+    ".mjs": "text/javascript",
+    ".wasm": "application/wasm",  # what lets a browser compile the module while it streams in
+    ".css": "text/css",
+    ".json": "application/json",
+    ".webmanifest": "application/manifest+json",
+    ".png": "image/png",
+    ".ico": "image/x-icon",
+    ".svg": "image/svg+xml",
+}
+_TEXT = {".html", ".js", ".mjs", ".css", ".json", ".webmanifest", ".svg"}  # files searched for references
 _ASSET = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
-_web_lock = threading.Lock()
-_web_url: str | None = None  # rerun's web-viewer server, once per process
+# A quoted (or url()-wrapped) plain file name, optionally "./"-prefixed: src="re_viewer.js",
+# fetch("./re_viewer_bg.wasm").  Names with a folder, a scheme or a leading "/" are not the viewer's.
+_REFERENCE = re.compile(
+    r"""(?<=["'`(])(?:\./)?([A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}\.(?:"""
+    + "|".join(s[1:] for s in sorted(MEDIA_TYPES))
+    + r"""))(?=["'`)?#])"""
+)
 
 
 class ViewerUnavailable(RuntimeError):
     """The viewer or the gRPC server cannot be offered (turned off, or its port is taken)."""
 
 
-def _port_is_free(host: str, port: int) -> bool:
-    with socket.socket() as s:
+class ViewerFetchError(RuntimeError):
+    """The viewer's files are not in the cache and fetching them failed; the message says why."""
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME`` (else ``~/.cache``) ``/probing-emergent-semantics/rerun-viewer-<rerun version>``."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "probing-emergent-semantics" / f"rerun-viewer-{rr.__version__}"
+
+
+def media_type(name: str) -> str:
+    """The media type a viewer file is served with (by its suffix; ``application/octet-stream`` if unknown)."""
+    return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
+
+
+def references(text: str) -> set[str]:
+    """The plain, relative file names a page, script or style sheet refers to (``./x.wasm`` gives ``x.wasm``)."""
+    return {m.group(1) for m in _REFERENCE.finditer(text)}
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The cache's manifest if ``folder`` holds this rerun version's complete viewer, else None."""
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+        files = manifest["files"]
+        if manifest["rerun_version"] != rr.__version__ or "index.html" not in files:
+            return None
+        if any((folder / name).stat().st_size != size for name, size in files.items()):
+            return None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return manifest
+
+
+# ---------------------------------------------------------------------- fetching (in the subprocess)
+def _get(url: str, timeout: float) -> bytes | None:
+    """The body at ``url``; None on a 404 (the page names something the server lacks)."""
+    try:
+        with urllib.request.urlopen(url, timeout=timeout) as r:
+            return r.read()
+    except urllib.error.HTTPError as e:
+        if e.code == 404:
+            return None
+        raise ViewerFetchError(f"GET {url} answered {e.code} {e.reason}") from None
+    except (urllib.error.URLError, OSError) as e:
+        raise ViewerFetchError(f"GET {url} failed: {getattr(e, 'reason', e)}") from None
+
+
+def download_viewer(base_url: str, dest: Path, timeout: float = 30.0) -> dict:
+    """Download a web viewer from ``base_url`` into ``dest``, atomically; its manifest.
+
+    ``index.html`` and every file it references, transitively through the text files, are read
+    into memory, written to a temporary folder beside ``dest`` and that folder renamed to ``dest``,
+    so ``dest`` is either absent, an earlier complete cache, or the new one.  A referenced name the
+    server does not have (rerun's JS names a wasm import module ``./re_viewer_bg.js``) is skipped
+    and listed under ``not_found``.  A page without a ``.wasm`` is not rerun's viewer: refused.
+    """
+    base = base_url.rstrip("/")
+    files: dict[str, bytes] = {}
+    not_found: list[str] = []
+    queue = deque(["index.html"])
+    while queue:
+        name = queue.popleft()
+        if name in files or name in not_found:
+            continue
+        if len(files) >= MAX_FILES:
+            raise ViewerFetchError(f"the viewer at {base} references more than {MAX_FILES} files")
+        body = _get(f"{base}/{name}", timeout)
+        if body is None:
+            if name == "index.html":
+                raise ViewerFetchError(f"{base}/index.html: not found (is this rerun's web-viewer server?)")
+            not_found.append(name)
+            continue
+        files[name] = body
+        if Path(name).suffix.lower() in _TEXT:
+            queue.extend(sorted(references(body.decode("utf-8", errors="replace")) - set(files)))
+    if not any(name.endswith(".wasm") for name in files):
+        raise ViewerFetchError(f"the viewer at {base} references no .wasm file (found {sorted(files)})")
+    manifest = {
+        "rerun_version": rr.__version__,
+        "fetched": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "files": {name: len(body) for name, body in sorted(files.items())},
+        "not_found": sorted(not_found),
+    }
+    _install(dest, files, manifest)
+    return manifest
+
+
+def _install(dest: Path, files: dict[str, bytes], manifest: dict) -> None:
+    """Write ``files`` and the manifest (last) to a temporary folder beside ``dest``, then rename it to ``dest``."""
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    except OSError as e:
+        raise ViewerFetchError(f"cannot write the viewer cache {dest}: {e}") from None
+    old: Path | None = None
+    try:
+        for name, body in files.items():
+            (tmp / name).write_bytes(body)
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        if dest.exists():
+            if read_manifest(dest) is not None:
+                return  # another process finished first: keep its copy
+            if not (dest / MANIFEST).is_file() and any(dest.iterdir()):
+                raise ViewerFetchError(
+                    f"{dest} exists and is not a rerun viewer cache (it has no {MANIFEST}); "
+                    "remove it or start the server with --rerun-viewer-cache DIR"
+                )
+            old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".old", dir=dest.parent))
+            dest.rename(old / "stale")  # an empty folder, or a cache of another version or with files gone
         try:
-            s.bind((host, port))
+            tmp.rename(dest)
         except OSError:
-            return False
-    return True
+            if read_manifest(dest) is None:  # not a concurrent fetch that won the rename
+                raise
+    except OSError as e:
+        raise ViewerFetchError(f"cannot write the viewer cache {dest}: {e}") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already once renamed
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
-def _free_port(host: str) -> int:
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+def fetch_from_rerun(dest: Path) -> dict:
+    """Start rerun's web-viewer server in this process and download its viewer into ``dest`` (the subprocess's job)."""
+    import rerun_bindings
+
+    rr.start_web_viewer_server(0)
+    url = rerun_bindings.get_app_url()  # the server's real address, its port included
+    return download_viewer(re.sub(r"^http://[^:/]+", "http://127.0.0.1", url), dest)
 
 
-def web_viewer_url(port: int = 0) -> str:
-    """The loopback URL of rerun's web-viewer server, started on first call (once per process)."""
-    global _web_url
-    with _web_lock:
-        if _web_url is None:
-            rr.start_web_viewer_server(port)
-            url = rerun_bindings.get_app_url()  # the server's real address, its port included
-            _web_url = re.sub(r"^http://[^:/]+", "http://127.0.0.1", url).rstrip("/")
-        return _web_url
+def fetch_in_subprocess(dest: Path, timeout: float = FETCH_TIMEOUT_SECONDS) -> dict:
+    """Fill the cache ``dest`` by ``python -m app.rerun_viewer --fetch dest``; its manifest, else ViewerFetchError."""
+    command = [sys.executable, "-m", "app.rerun_viewer", "--fetch", str(dest)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise ViewerFetchError(f"fetching rerun's web viewer into {dest} took over {timeout:.0f} s") from None
+    except OSError as e:
+        raise ViewerFetchError(f"cannot run {' '.join(command)}: {e}") from None
+    manifest = read_manifest(dest)
+    if done.returncode != 0 or manifest is None:
+        lines = [line for line in done.stderr.splitlines() if "WARN" not in line]  # rerun's 404 warnings
+        why = lines[-1].removeprefix("python -m app.rerun_viewer: ") if lines else f"exit status {done.returncode}"
+        raise ViewerFetchError(f"fetching rerun's web viewer into {dest} failed: {why}")
+    return manifest
 
 
+# ---------------------------------------------------------------------- the app's side
 class RerunViewer:
-    """The web viewer's assets and the live gRPC server of one app; each started on first use."""
+    """The web viewer's cached files and the live gRPC server of one app; each made on first use."""
 
-    def __init__(self, enabled: bool, host: str, grpc_port: int, web_port: int, app_port: int) -> None:
+    def __init__(
+        self, enabled: bool, host: str, grpc_port: int, app_port: int, cache_dir: str | Path | None = None
+    ) -> None:
         self.enabled = enabled
         self.host = host
         self.grpc_port = grpc_port
-        self.web_port = web_port
         self.app_port = app_port
+        self.cache_dir = Path(cache_dir).expanduser() if cache_dir else default_cache_dir()
         self._lock = threading.Lock()
-        self._assets: dict[str, tuple[bytes, str]] = {}
+        self._fetch_lock = threading.Lock()
+        self._files: dict[str, int] | None = None
+        self._failure: tuple[float, str] | None = None  # (monotonic time, message) of the last failed fetch
         self._hub: rr.RecordingStream | None = None
         self._grpc_url: str | None = None
 
@@ -81,25 +250,36 @@ class RerunViewer:
         if not self.enabled:
             raise ViewerUnavailable("the rerun viewer is off (the server was started with --no-rerun-viewer)")
 
-    def asset(self, name: str) -> tuple[bytes, str]:
-        """``(content, media type)`` of a viewer file (``index.html`` for the viewer's page); KeyError if none."""
+    def _viewer_files(self) -> dict[str, int]:
+        """The cache's files, fetched on first call if it has none (blocking: call it from a worker thread)."""
+        with self._fetch_lock:
+            if self._files is None:
+                manifest = read_manifest(self.cache_dir)
+                if manifest is None:
+                    if self._failure is not None and time.monotonic() - self._failure[0] < RETRY_SECONDS:
+                        raise ViewerFetchError(self._failure[1])
+                    try:
+                        manifest = fetch_in_subprocess(self.cache_dir)
+                    except ViewerFetchError as e:
+                        self._failure = (time.monotonic(), f"{e} (tried again {RETRY_SECONDS:.0f} s after a failure)")
+                        raise ViewerFetchError(self._failure[1]) from None
+                self._files = manifest["files"]
+            return self._files
+
+    def asset(self, name: str) -> tuple[Path, str]:
+        """``(path, media type)`` of a viewer file (``index.html`` for its page); KeyError if there is none.
+
+        ViewerFetchError if the cache is empty and cannot be filled, or has lost the file.
+        """
         self._check()
-        if not _ASSET.fullmatch(name):
+        if not _ASSET.fullmatch(name) or name not in self._viewer_files():
             raise KeyError(name)
-        with self._lock:
-            if name in self._assets:
-                return self._assets[name]
-        base = web_viewer_url(self.web_port)
-        try:
-            with urllib.request.urlopen(f"{base}/{'' if name == 'index.html' else name}", timeout=60) as r:
-                found = (r.read(), r.headers.get_content_type())
-        except urllib.error.HTTPError as e:
-            if e.code == 404:
-                raise KeyError(name) from None
-            raise
-        with self._lock:
-            self._assets[name] = found
-        return found
+        path = self.cache_dir / name
+        if not path.is_file():
+            with self._fetch_lock:
+                self._files = None  # read again (and fetched again: the manifest's sizes no longer match)
+            raise ViewerFetchError(f"{path} is gone from the viewer cache; reload the page to fetch it again")
+        return path, media_type(name)
 
     def grpc_url(self) -> str:
         """``rerun+http://127.0.0.1:<port>/proxy``: the live server, started on first call."""
@@ -138,8 +318,44 @@ class RerunViewer:
         }
 
     def close(self) -> None:
-        """Stop the gRPC server (the web-viewer server lives as long as the process)."""
+        """Stop the gRPC server."""
         with self._lock:
             hub, self._hub, self._grpc_url = self._hub, None, None
         if hub is not None:
             hub.disconnect()
+
+
+def _port_is_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def _free_port(host: str) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m app.rerun_viewer --fetch DIR``: fill a viewer cache from rerun's bundled viewer, then exit."""
+    p = argparse.ArgumentParser(
+        prog="python -m app.rerun_viewer",
+        description="Copy rerun's bundled web viewer into a cache folder (rerun's server runs meanwhile), then exit.",
+    )
+    p.add_argument("--fetch", metavar="DIR", required=True, help=f"the cache folder (e.g. {default_cache_dir()})")
+    a = p.parse_args(argv)
+    try:
+        manifest = fetch_from_rerun(Path(a.fetch).expanduser())
+    except ViewerFetchError as e:
+        print(f"python -m app.rerun_viewer: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(manifest))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -65,8 +65,8 @@ class ServerSettings:
     """Serve rerun's bundled web viewer under /rerun/ and live following over gRPC (each started on first use)."""
     rerun_grpc_port: int = 9876
     """Port of the gRPC server that followed sessions stream to (started on first use); 0 picks a free one."""
-    rerun_web_port: int = 0
-    """Port of rerun's own web-viewer server, which the app relays under /rerun/; 0 picks a free one."""
+    rerun_viewer_cache: str | None = None
+    """Folder of rerun's web-viewer files, fetched once; None: ~/.cache/probing-emergent-semantics/rerun-viewer-<v>."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -92,9 +92,10 @@ class ServerSettings:
             raise ValueError("stream_queue_size and max_question_chars must be >= 1")
         if not 0 <= self.viser_port <= 65535:
             raise ValueError(f"viser_port must be in 0..65535 (0 picks a free port), got {self.viser_port}")
-        for name in ("rerun_grpc_port", "rerun_web_port"):
-            if not 0 <= getattr(self, name) <= 65535:
-                raise ValueError(f"{name} must be in 0..65535 (0 picks a free port), got {getattr(self, name)}")
+        if not 0 <= self.rerun_grpc_port <= 65535:
+            raise ValueError(f"rerun_grpc_port must be in 0..65535 (0 picks a free port), got {self.rerun_grpc_port}")
+        if self.rerun_viewer_cache is not None and not self.rerun_viewer_cache.strip():
+            raise ValueError("rerun_viewer_cache must name a folder (or be None for the per-user cache)")
         if self.max_recording_steps < 1:
             raise ValueError(f"max_recording_steps must be >= 1, got {self.max_recording_steps}")
         if not self.recordings_dir.strip():

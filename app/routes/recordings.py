@@ -5,8 +5,9 @@
 * ``POST /api/sessions/{id}/live`` streams the session to the viewer's gRPC server; ``DELETE`` stops.
 * ``GET /api/recordings`` lists the folder; ``GET /api/recordings/{name}.rrd`` downloads one,
   ``DELETE`` removes it.  A name that is not a plain file name of the folder answers 422.
-* ``GET /rerun/`` is rerun's web viewer (bundled in rerun-sdk, no internet needed); each
-  recording's ``viewer`` link opens it on the file, ``live.viewer`` on the live stream.
+* ``GET /rerun/`` is rerun's web viewer (bundled in rerun-sdk, no internet needed; served from a
+  cache fetched once, see :mod:`app.rerun_viewer`); each recording's ``viewer`` link opens it on
+  the file, ``live.viewer`` on the live stream.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from app.deps import LiveSession, Settings
 from app.paths import UnsafeNameError
 from app.questions import QuestionRejected, check_question
 from app.recording_service import RecordingConflict, RecordingService
-from app.rerun_viewer import ViewerUnavailable
+from app.rerun_viewer import ViewerFetchError, ViewerUnavailable
 
 router = APIRouter(tags=["recordings"])
 viewer_router = APIRouter(tags=["recordings"], include_in_schema=False)
@@ -175,12 +176,18 @@ def viewer_redirect(request: Request) -> RedirectResponse:
 
 
 @viewer_router.get("/rerun/{asset:path}")
-def viewer_asset(asset: str, service: Recordings) -> Response:
-    """A file of rerun's web viewer (``/rerun/`` is its page), relayed from rerun's bundled copy."""
+def viewer_asset(asset: str, service: Recordings) -> FileResponse:
+    """A file of rerun's web viewer (``/rerun/`` is its page), from the cache (fetched on first use: 503 if it fails).
+
+    A plain ``def``: FastAPI runs it in a worker thread, so the first request's fetch (about 2 s)
+    does not hold up the event loop.
+    """
     try:
-        content, media_type = service.viewer.asset(asset or "index.html")
+        path, media_type = service.viewer.asset(asset or "index.html")
     except ViewerUnavailable as e:
         raise HTTPException(404, str(e)) from None
+    except ViewerFetchError as e:
+        raise HTTPException(503, str(e)) from None
     except KeyError:
         raise HTTPException(404, f"the rerun viewer has no file {asset!r}") from None
-    return Response(content, media_type=media_type, headers={"Cache-Control": "public, max-age=3600"})
+    return FileResponse(path, media_type=media_type, headers={"Cache-Control": "public, max-age=3600"})

@@ -11,6 +11,7 @@ schema, so it is not fuzzed here (tests/app/test_api.py covers it).
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 
@@ -26,7 +27,12 @@ from app.main import create_app  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
 
 RECORDINGS = tempfile.mkdtemp(prefix="fuzz-recordings-")
-_SIDE_EFFECTS = {"recordings_dir": RECORDINGS, "rerun_grpc_port": 0, "rerun_web_port": 0, "viser": False}
+_SIDE_EFFECTS = {
+    "recordings_dir": RECORDINGS,
+    "rerun_grpc_port": 0,
+    "rerun_viewer_cache": os.path.join(RECORDINGS, "viewer-cache"),
+    "viser": False,
+}
 SETTINGS = ServerSettings(
     max_sessions=4,
     start_playing=False,

@@ -9,12 +9,17 @@ from __future__ import annotations
 import json
 import os
 import socket
+import subprocess
+import threading
 import time
 import warnings
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import unquote
 
 import pytest
+import rerun as rr
+import rerun_bindings
 
 with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
     warnings.simplefilter("ignore")
@@ -26,6 +31,14 @@ from app.paths import UnsafeNameError, safe_child  # noqa: E402
 from app.record import cli  # noqa: E402
 from app.recording import ENTITIES, read_recording  # noqa: E402
 from app.recording_service import RecordingService  # noqa: E402
+from app.rerun_viewer import (  # noqa: E402
+    MANIFEST,
+    ViewerFetchError,
+    default_cache_dir,
+    download_viewer,
+    read_manifest,
+    references,
+)
 from app.sessions import Session  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
 
@@ -37,8 +50,20 @@ def _settings(folder: Path, **overrides) -> ServerSettings:
     base = dict(
         max_sessions=3, start_playing=False, seed=0, display_scale=1, idle_timeout_seconds=60,
         recordings_dir=str(folder), rerun_grpc_port=0,
+        rerun_viewer_cache=str(folder.with_name(folder.name + "-viewer")),  # never the user's ~/.cache
     )  # fmt: skip
     return ServerSettings(**{**base, **overrides})
+
+
+@pytest.fixture(autouse=True)
+def _no_web_viewer_server_in_this_process(monkeypatch):
+    """rerun's web-viewer server binds every interface for good: only the fetch subprocess may start it."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("rerun's web-viewer server was started in the app's process")
+
+    monkeypatch.setattr(rr, "start_web_viewer_server", refuse)
+    monkeypatch.setattr(rerun_bindings, "start_web_viewer_server", refuse)
 
 
 @pytest.fixture(scope="module")
@@ -281,16 +306,6 @@ def test_live_following_starts_and_stops_the_grpc_server(folder):
     assert not _listening(port)
 
 
-def test_the_bundled_web_viewer_is_served_offline(c):
-    page = c.get("/rerun/")
-    assert page.status_code == 200 and "re_viewer.js" in page.text and "text/html" in page.headers["content-type"]
-    js = c.get("/rerun/re_viewer.js")
-    assert js.status_code == 200 and "javascript" in js.headers["content-type"] and len(js.content) > 10_000
-    assert c.get("/rerun/nope.js").status_code == 404
-    assert c.get("/rerun/..%2Fapi%2Fhealth").status_code == 404
-    assert c.get("/rerun?url=x", follow_redirects=False).headers["location"] == "/rerun/?url=x"
-
-
 def test_without_the_viewer_there_is_no_live_following(tmp_path):
     with TestClient(create_app(_settings(tmp_path, rerun_viewer=False))) as c:
         sid = new_session(c)
@@ -298,6 +313,161 @@ def test_without_the_viewer_there_is_no_live_following(tmp_path):
         assert r.status_code == 503 and "--no-rerun-viewer" in r.json()["detail"]
         assert c.get("/rerun/").status_code == 404
         assert c.post(f"/api/sessions/{sid}/recording", json={}).status_code == 201  # files still work
+
+
+# ---------------------------------------------------------------------- rerun's web viewer, from its cache
+FAKE_VIEWER = {  # index.html -> a.js -> b.wasm, and a style sheet -> an image; b_bg.js is a name the server lacks
+    "index.html": b'<html><head><link rel="icon" href="favicon.ico"><link rel="stylesheet" href="style.css">'
+    b'<link href="https://fonts.example/css2?family=x.css" rel="stylesheet"></head>'
+    b'<body><script src="a.js"></script></body></html>',
+    "a.js": b'fetch("./b.wasm"); const imports = {"./b_bg.js": {}}; load("../up.js", "/abs.js", "sub/c.js");',
+    "b.wasm": b"\0asm\x01\0\0\0",
+    "style.css": b'body { background: url("bg.png"); }',
+    "bg.png": b"\x89PNG not really",
+    "favicon.ico": b"not an icon either",
+}
+MEDIA = {
+    "index.html": "text/html",
+    "a.js": "text/javascript",
+    "b.wasm": "application/wasm",
+    "style.css": "text/css",
+    "bg.png": "image/png",
+    "favicon.ico": "image/x-icon",
+}
+
+
+@pytest.fixture(scope="module")
+def fake_viewer():
+    """A tiny HTTP server in place of rerun's (every file ``text/plain``: the app picks its own types)."""
+    requested: list[str] = []
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self):
+            requested.append(self.path)
+            body = FAKE_VIEWER.get("index.html" if self.path == "/" else self.path.lstrip("/"))
+            self.send_response(404 if body is None else 200)
+            self.send_header("Content-Type", "text/plain")
+            self.end_headers()
+            self.wfile.write(body or b"not found")
+
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{server.server_address[1]}", requested
+    server.shutdown()
+    server.server_close()
+
+
+def test_references_are_the_plain_relative_names_a_file_names():
+    assert references(FAKE_VIEWER["index.html"].decode()) == {"favicon.ico", "style.css", "a.js"}
+    assert references(FAKE_VIEWER["a.js"].decode()) == {"b.wasm", "b_bg.js"}  # not ../up.js, /abs.js, sub/c.js
+    assert references(FAKE_VIEWER["style.css"].decode()) == {"bg.png"}
+
+
+def test_the_viewer_is_downloaded_through_its_references_into_a_complete_cache(fake_viewer, tmp_path):
+    url, requested = fake_viewer
+    manifest = download_viewer(url, tmp_path / "cache")
+    assert manifest["files"] == {name: len(body) for name, body in FAKE_VIEWER.items()}
+    assert manifest["not_found"] == ["b_bg.js"] and manifest["rerun_version"] == rr.__version__
+    for name, body in FAKE_VIEWER.items():
+        assert (tmp_path / "cache" / name).read_bytes() == body
+    assert read_manifest(tmp_path / "cache") == manifest
+    assert os.listdir(tmp_path) == ["cache"]  # the temporary folder was renamed, nothing left beside
+    assert not {"/up.js", "/abs.js", "/sub/c.js", "/../up.js"} & set(requested)
+    # a cache of another rerun version is replaced as a whole
+    stale = json.loads((tmp_path / "cache" / MANIFEST).read_text())
+    (tmp_path / "cache" / MANIFEST).write_text(json.dumps({**stale, "rerun_version": "0.1.0"}))
+    (tmp_path / "cache" / "old.js").write_text("from the old version")
+    assert read_manifest(tmp_path / "cache") is None
+    download_viewer(url, tmp_path / "cache")
+    assert read_manifest(tmp_path / "cache") is not None and not (tmp_path / "cache" / "old.js").exists()
+    assert os.listdir(tmp_path) == ["cache"]
+
+
+def test_a_folder_that_is_not_a_viewer_cache_is_left_alone(fake_viewer, tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep me")
+    with pytest.raises(ViewerFetchError, match="is not a rerun viewer cache.*--rerun-viewer-cache"):
+        download_viewer(fake_viewer[0], tmp_path / "mine")
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me" and os.listdir(tmp_path) == ["mine"]
+    with pytest.raises(ViewerFetchError, match="not found"):  # a server without an index.html
+        download_viewer(fake_viewer[0] + "/nothing", tmp_path / "other")
+
+
+@pytest.fixture(scope="module")
+def viewer_client(fake_viewer, tmp_path_factory):
+    """An app whose viewer cache was filled from the fake server."""
+    root = tmp_path_factory.mktemp("viewer")
+    download_viewer(fake_viewer[0], root / "cache")
+    (root / "cache" / "stray.js").write_text("in the folder but not in the manifest")
+    with TestClient(create_app(_settings(root / "recordings", rerun_viewer_cache=str(root / "cache")))) as c:
+        yield c
+
+
+def test_cached_viewer_files_are_served_with_their_media_types(viewer_client, monkeypatch):
+    def no_fetch(*args, **kwargs):
+        raise AssertionError("a complete cache was fetched again")
+
+    monkeypatch.setattr(subprocess, "run", no_fetch)
+    for name, media_type in MEDIA.items():
+        r = viewer_client.get(f"/rerun/{name}")
+        assert r.status_code == 200 and r.content == FAKE_VIEWER[name], name
+        assert r.headers["content-type"].split(";")[0] == media_type, (name, r.headers["content-type"])
+    page = viewer_client.get("/rerun/?url=http%3A%2F%2Fx%2Fa.rrd")
+    assert page.status_code == 200 and page.content == FAKE_VIEWER["index.html"]
+    location = viewer_client.get("/rerun?url=x", follow_redirects=False).headers["location"]
+    assert location == "/rerun/?url=x"
+
+
+@pytest.mark.parametrize(
+    "name", ["nope.js", "b_bg.js", "stray.js", MANIFEST, "..%2Fapi%2Fhealth", "%2E%2E", "a%2Fb.js", "%2Fetc%2Fpasswd"]
+)
+def test_names_that_are_not_the_viewers_files_are_404(viewer_client, name):
+    r = viewer_client.get(f"/rerun/{name}")
+    assert r.status_code == 404 and "has no file" in r.json()["detail"], (name, r.status_code, r.text)
+
+
+def test_a_failed_fetch_answers_503_and_says_why(tmp_path, monkeypatch):
+    (tmp_path / "a_file").write_text("a cache cannot be made below a file")
+    calls = []
+    real_run = subprocess.run
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: calls.append(a) or real_run(*a, **k))
+    with TestClient(create_app(_settings(tmp_path, rerun_viewer_cache=str(tmp_path / "a_file" / "viewer")))) as c:
+        first = c.get("/rerun/")
+        assert first.status_code == 503, first.text
+        detail = first.json()["detail"]
+        assert "fetching rerun's web viewer into" in detail and "cannot write the viewer cache" in detail, detail
+        again = c.get("/rerun/re_viewer.js")
+        assert again.status_code == 503 and again.json()["detail"] == detail
+    assert len(calls) == 1 and calls[0][0][1:4] == ["-m", "app.rerun_viewer", "--fetch"]  # not retried at once
+
+
+def test_the_real_viewer_is_fetched_by_a_subprocess_and_served_from_the_cache(tmp_path):
+    """rerun's 43 MB viewer, fetched in about 1.5 s (the autouse fixture forbids the server in this process)."""
+    cache = tmp_path / "viewer"
+    with TestClient(create_app(_settings(tmp_path / "recordings", rerun_viewer_cache=str(cache)))) as c:
+        page = c.get("/rerun/")
+        assert page.status_code == 200, page.text
+        assert "re_viewer.js" in page.text and page.headers["content-type"].startswith("text/html")
+        js = c.get("/rerun/re_viewer.js")
+        assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
+        wasm = c.get("/rerun/re_viewer_bg.wasm")
+        assert wasm.status_code == 200 and wasm.headers["content-type"] == "application/wasm"
+        assert wasm.content[:4] == b"\0asm" and len(wasm.content) > 10_000_000
+    manifest = read_manifest(cache)
+    assert {"index.html", "re_viewer.js", "re_viewer_bg.wasm"} <= set(manifest["files"])
+    assert os.listdir(tmp_path) == ["viewer"]  # no temporary folder left beside it
+
+
+def test_the_default_cache_is_per_user_and_per_rerun_version(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_cache_dir() == tmp_path / "probing-emergent-semantics" / f"rerun-viewer-{rr.__version__}"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert default_cache_dir().parent == Path.home() / ".cache" / "probing-emergent-semantics"
+    with pytest.raises(ValueError, match="rerun_viewer_cache"):
+        ServerSettings(rerun_viewer_cache=" ")
 
 
 # ---------------------------------------------------------------------- the page, in a real browser
