@@ -282,7 +282,10 @@ PRESETS: dict[str, TrainConfig] = {
     # 2-core machines: one actor process beside the learner, the cheap conv encoder, the small room.
     "cpu": TrainConfig(
         env_preset="cpu",  # 48x36 frames, a 5x5 m room, 2-6 larger objects, 100-step episodes
-        net=NetConfig(encoder="conv"),  # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead
+        # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead.  Not in the paper: a LayerNorm on the
+        # frame embedding; without it the frame enters the core at ~0.01 per unit and the trained agents' final
+        # states barely differ between rooms (README, "What the probe reads").
+        net=NetConfig(encoder="conv", embedding_norm=True),
         impala=ImpalaConfig(
             unroll_length=50,
             batch_size=32,  # not in the table; one actor's 32 unrolls, ~1.2 s per update on one core

@@ -14,6 +14,7 @@ pick an agent by its registry name only, so no request can make the server read 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -220,8 +221,8 @@ def load_agents(settings: ServerSettings) -> dict[str, InspectedAgent]:
                     "nor an existing checkpoint folder or model.safetensors file"
                 )
             agent = checkpoint_agent(spec)
-            if agent.source in {a.source for a in registry.values()}:
-                continue
+            if os.path.realpath(agent.source) in {os.path.realpath(a.source) for a in registry.values()}:
+                continue  # the main agent's own checkpoint, named by another path
         name, n = agent.name, 2
         while agent.name in registry:
             agent.name, n = f"{name}-{n}", n + 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import warnings
 
 import pytest
@@ -178,6 +179,12 @@ def test_exported_agents_under_checkpoints_dir_join_the_registry(trained_run, tm
     assert exported.trained and exported.probe_trained and exported.source == str(tmp_path / "lstm_trained")
     for key, value in aux.probe.state_dict().items():
         assert torch.equal(exported.probe.state_dict()[key], value), key
+    # The main agent's own export, named by another path (absolute vs relative), is not loaded twice.
+    main = tmp_path / "lstm_trained"
+    relative = os.path.relpath(main)
+    same = load_agents(ServerSettings(checkpoint=str(main.resolve()), checkpoints_dir=str(tmp_path), seed=0))
+    assert [a.source for a in same.values()] == [str(main.resolve())]
+    assert len(load_agents(ServerSettings(checkpoint=relative, checkpoints_dir=str(tmp_path)))) == 1
     assert list(load_agents(ServerSettings(checkpoints_dir=str(tmp_path / "none"), seed=0))) == [
         "lstm",
         "cpca",
