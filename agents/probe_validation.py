@@ -1,24 +1,35 @@
 """Validating the QA probe before reading any agent through it (issue 4).
 
-Two controls bracket what the probe (:mod:`agents.probe`) can report:
+Two controls bracket what the probe (:mod:`agents.probe`, the paper's QA decoder, unchanged)
+can report:
 
-- ``oracle``: the probe reads a state made from the ground truth of the room.  The
-  room's objects are encoded as a fixed vector (:func:`encode_objects`) and a learned
-  linear *adapter* (part of the oracle, not of the probe) maps it to the probe's initial
-  decoder state ``(h, c)``, each ``[decoder_layers, B, decoder_hidden]``.  Adapter and
-  probe are trained together with Adam on the QA loss.  A working probe should answer
-  (nearly) every level (near-)perfectly given enough updates.
-- ``zero``: the state is all zeros (no adapter) and the probe alone is trained; it can
+- ``oracle``: the probe reads a state made from the ground truth of the room, standing in
+  for the memory of a perfect agent.  Each room is given as its objects' (shape, colour) ids
+  (:func:`object_ids`) and a "near" flag per ordered pair of objects, computed with the question
+  suite's own definition (:func:`near_pairs`: footprint gap at most ``QuestionConfig.near_distance``).
+  :class:`OracleEncoder` (part of the oracle, not of the probe) turns them into the probe's initial
+  decoder state ``(h, c)``: a permutation-invariant bag of bound facts, one learned vector per
+  object's (shape, colour) conjunction plus, for every near pair, the near object's conjunction
+  vector bound (elementwise product) to its neighbour's shape vector.  So every fact the 9 levels ask
+  (this shape has this colour, so many objects have this shape or colour, this object is near that
+  one) is a term of the state, which a linear map of concatenated object slots could not form.
+  Encoder and probe are trained together with Adam on the QA loss.  A working probe, given enough
+  updates, should answer (nearly) every level (near-)perfectly.
+- ``zero``: the state is all zeros (no encoder) and the probe alone is trained; it can
   use only the question, so its accuracy per level should approach the question-only
   ceiling.
 
 Data: rooms drawn by :func:`env.scene.sample_scene` (no rendering), every valid question
 of every level from :func:`env.questions.enumerate_questions`, thinned by the suite's own
 :func:`env.questions.balanced_subset` so that answers are balanced and the analytic
-question-only ceiling (:func:`env.questions.question_only_ceiling`) applies.  Train and
-test rooms are disjoint (drawn from separate seeds).  Training batches draw a level
-uniformly, then a (room, question) pair uniformly within it, so the numerous comparison
-questions do not crowd out the rest.
+question-only ceiling (:func:`env.questions.question_only_ceiling`) applies.  A level whose
+balanced pairs are too few is topped up with rooms of the suite's own answer-first episode
+sampler (:func:`env.questions.sample_episode`, one question per room, balanced by construction):
+``count_shape`` in ``cpu`` rooms needs it, since a count of 3 of one of 50 shapes among at most
+6 objects is so rare that balancing keeps almost none of its pairs (about 15 in 2000 rooms).
+Train and test rooms are disjoint (separate seeds).  Training batches draw a level uniformly,
+then a (room, question) pair uniformly within it, so the numerous comparison questions do not
+crowd out the rest.
 
 The report gives, per level and overall (the mean over levels), test top-1 accuracy beside
 two question-only ceilings: ``ceiling_analytic`` (env.questions' exact figure for balanced
@@ -31,21 +42,23 @@ The committed evidence ``docs/probe_validation_{oracle,zero}.json`` came from::
     python -m agents.probe_validation --kind oracle --json > docs/probe_validation_oracle.json
     python -m agents.probe_validation --kind zero --json > docs/probe_validation_zero.json
 
-(default budget, one CPU thread).
+(default :class:`ValidationConfig`, one CPU thread); ``--from FILE`` prints such a file as a table.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from agents.probe import ProbeConfig, QAProbe, qa_loss
@@ -60,249 +73,441 @@ from env.questions import (
     question_only_ceiling,
     vocabulary,
 )
+from env.questions.generate import footprint_gap
+from env.questions.sample import sample_episode
 from env.questions.templates import Question
-from env.scene import ObjectSpec, sample_scene
+from env.scene import ObjectSpec, PlacementError, sample_scene
 from env.shapes import SHAPES
 
 KINDS = ("oracle", "zero")
 
-#: Features of one object slot: one-hot shape, one-hot colour, (x, y) scaled to [-1, 1].
-SLOT_FEATURES = len(SHAPES) + len(COLORS) + 2
 
-
-def encoding_size(max_objects: int) -> int:
-    """Length of :func:`encode_objects`' vector: ``max_objects * (50 + 10 + 2)``."""
-    return max_objects * SLOT_FEATURES
-
-
-def encode_objects(objects: Sequence[ObjectSpec], env_cfg: EnvConfig) -> np.ndarray:
-    """The room's ground truth as a float32 vector of :func:`encoding_size` entries.
-
-    Slot ``k`` (the scene's own object order) holds object ``k``'s one-hot shape (``env.SHAPES``
-    order), one-hot colour (``env.COLORS`` order) and floor position ``(x / width, y / depth) * 2 - 1``;
-    slots past the room's objects are zero.  Size and yaw are left out (no question asks them).
-    """
-    if len(objects) > env_cfg.max_objects:
-        raise ValueError(f"{len(objects)} objects exceed max_objects={env_cfg.max_objects}")
-    out = np.zeros((env_cfg.max_objects, SLOT_FEATURES), dtype=np.float32)
-    width, depth = env_cfg.room.width, env_cfg.room.depth
+def object_ids(objects: Sequence[ObjectSpec], max_objects: int) -> np.ndarray:
+    """The room's objects as ids ``[2, max_objects]`` int64: row 0 the shape (``env.SHAPES`` index), row 1
+    the colour (``env.COLORS`` index), in the scene's object order; ``-1`` past the room's objects."""
+    if len(objects) > max_objects:
+        raise ValueError(f"{len(objects)} objects exceed max_objects={max_objects}")
+    out = np.full((2, max_objects), -1, dtype=np.int64)
     for k, obj in enumerate(objects):
-        out[k, SHAPES.index(obj.shape)] = 1.0
-        out[k, len(SHAPES) + COLORS.index(obj.color)] = 1.0
-        out[k, -2:] = (2.0 * obj.position[0] / width - 1.0, 2.0 * obj.position[1] / depth - 1.0)
-    return out.reshape(-1)
+        out[:, k] = SHAPES.index(obj.shape), COLORS.index(obj.color)
+    return out
+
+
+def near_pairs(objects: Sequence[ObjectSpec], max_objects: int, qcfg: QuestionConfig) -> np.ndarray:
+    """``[max_objects, max_objects]`` float32: 1 where objects ``i != j`` are "near" as the question suite
+    defines it (:func:`env.questions.generate.footprint_gap` at most ``qcfg.near_distance``)."""
+    out = np.zeros((max_objects, max_objects), dtype=np.float32)
+    for i, a in enumerate(objects):
+        for j, b in enumerate(objects):
+            if i != j and footprint_gap(a, b) <= qcfg.near_distance:
+                out[i, j] = 1.0
+    return out
+
+
+class OracleEncoder(nn.Module):
+    """Ground-truth objects -> the probe's initial state ``(h, c)``; part of the oracle, not of the probe.
+
+    The state is a bag of bound facts, each a learned vector ``[2 * layers * hidden]``::
+
+        s = sum_i A[shape_i, colour_i] + sum_{i != j near} B[shape_i, colour_i] * C[shape_j]
+
+    ``A`` holds each object as a (shape, colour) conjunction, so counts, existence and "the colour of
+    the shape" are sums of those vectors; ``B * C`` (elementwise) binds an object to the shape of each
+    object near it, which is what ``near_color`` ("the colour of the cup near the bed") and ``near_shape``
+    ("the red object near the bed") ask.  The sums ignore the scene's object order.  ``s`` is
+    layer-normalised per (h or c, layer); ``h = tanh(s_h)`` as an LSTM's output, ``c = cell_scale * s_c``
+    (an LSTM cell is unbounded; a large one outlasts the probe's 12 decoding steps, see ``cell_scale``
+    in :class:`ValidationConfig`).
+    """
+
+    def __init__(self, layers: int, hidden: int, cell_scale: float) -> None:
+        super().__init__()
+        self.layers, self.hidden, self.cell_scale = layers, hidden, cell_scale
+        size = 2 * layers * hidden
+        self.objects = nn.Parameter(torch.randn(len(SHAPES) * len(COLORS), size))  # A
+        self.near_objects = nn.Parameter(torch.randn(len(SHAPES) * len(COLORS), size))  # B
+        self.near_shapes = nn.Parameter(torch.randn(len(SHAPES), size))  # C
+
+    def forward(self, ids: Tensor, near: Tensor) -> tuple[Tensor, Tensor]:
+        """Ids ``[B, 2, K]`` (:func:`object_ids`), near flags ``[B, K, K]`` -> ``(h, c)``, each
+        ``[layers, B, hidden]``."""
+        batch = ids.shape[0]
+        real = (ids[:, 0] >= 0).unsqueeze(-1).to(near.dtype)  # [B, K, 1]
+        shape = ids[:, 0].clamp(min=0)  # [B, K]
+        pair = shape * len(COLORS) + ids[:, 1].clamp(min=0)  # [B, K]
+        singles = (self.objects[pair] * real).sum(1)  # [B, D]
+        bound = torch.einsum("bij,bid,bjd->bd", near, self.near_objects[pair] * real, self.near_shapes[shape])
+        out = (singles + bound).view(batch, 2, self.layers, self.hidden)
+        out = F.layer_norm(out, (self.hidden,)).permute(1, 2, 0, 3)  # [2, layers, B, hidden]
+        return torch.tanh(out[0]).contiguous(), (self.cell_scale * out[1]).contiguous()
+
+
+class QuestionTable:
+    """Distinct question strings met so far, each tokenised once; rows of pairs refer to them by id."""
+
+    def __init__(self, qcfg: QuestionConfig) -> None:
+        self.vocab = vocabulary(qcfg.count_values)
+        self.ids: dict[str, int] = {}
+        self.rows: list[np.ndarray] = []
+
+    def id(self, text: str) -> int:
+        """The id of ``text``, tokenising it on first sight."""
+        if text not in self.ids:
+            self.ids[text] = len(self.rows)
+            self.rows.append(self.vocab.encode(text))
+        return self.ids[text]
+
+    def tokens(self) -> Tensor:
+        """Token ids of every question so far ``[questions, 15]``."""
+        return torch.from_numpy(np.stack(self.rows)).long()
 
 
 @dataclass
 class QASet:
     """Balanced question-answer pairs of a set of rooms, per level."""
 
-    encodings: Tensor
-    """Room encodings ``[rooms, encoding_size]``."""
+    ids: Tensor
+    """Shape and colour ids of each room's objects ``[rooms, 2, max_objects]`` (:func:`object_ids`)."""
+    near: Tensor
+    """Near flags of ordered object pairs ``[rooms, max_objects, max_objects]`` (:func:`near_pairs`)."""
     room: dict[str, Tensor]
     """Per level, the room index of each pair ``[n]``."""
-    questions: dict[str, Tensor]
-    """Per level, tokenised questions ``[n, 15]``."""
+    question: dict[str, Tensor]
+    """Per level, the question id of each pair (a row of ``tokens``) ``[n]``."""
     answers: dict[str, Tensor]
     """Per level, answer ids ``[n]``."""
-    texts: dict[str, list[str]]
-    """Per level, the question strings (for the empirical ceiling)."""
+    tokens: Tensor
+    """Tokenised questions ``[questions, 15]``, shared by the sets built with the same table."""
+    topped_up: dict[str, int]
+    """Per level, how many of its pairs came from :func:`env.questions.sample_episode` rooms."""
+
+
+_EPISODE_ATTEMPTS = 5
+
+
+def _episode(
+    rng: np.random.Generator, level: str, env_cfg: EnvConfig, qcfg: QuestionConfig
+) -> tuple[list[ObjectSpec], list[Question]]:
+    """One :func:`env.questions.sample_episode` room and its question.
+
+    A rare plan (a count of 3 of one shape) can exhaust the room's placement tries; another plan is
+    drawn then, as :class:`env.questions.wrapper.QuestionWrapper` does (a bias against such plans of about
+    0.1 % of them).
+    """
+    for _ in range(_EPISODE_ATTEMPTS - 1):
+        try:
+            objects, question = sample_episode(rng, level, env_cfg, qcfg=qcfg)
+            return objects, [question]
+        except PlacementError:
+            continue
+    objects, question = sample_episode(rng, level, env_cfg, qcfg=qcfg)  # the last try lets its error through
+    return objects, [question]
 
 
 def build_set(
-    rng: np.random.Generator, env_cfg: EnvConfig, qcfg: QuestionConfig, rooms: int, levels: Sequence[str]
+    rng: np.random.Generator,
+    env_cfg: EnvConfig,
+    qcfg: QuestionConfig,
+    rooms: int,
+    levels: Sequence[str],
+    min_pairs: int = 0,
+    table: QuestionTable | None = None,
 ) -> QASet:
-    """Draw ``rooms`` rooms (object count uniform in the preset's range) and their balanced questions."""
-    vocab = vocabulary(qcfg.count_values)
-    token_cache: dict[str, np.ndarray] = {}
-    enc, room, qs, ans, texts = [], defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
-    for r in range(rooms):
+    """Draw ``rooms`` rooms (object count uniform in the preset's range) and their balanced questions.
+
+    A level left with fewer than ``min_pairs`` pairs gets rooms of :func:`env.questions.sample_episode`
+    (one question each) until it has ``min_pairs``.  Sets built with one ``table`` share question ids.
+    """
+    table = table or QuestionTable(qcfg)
+    vocab = table.vocab
+    ids, near = [], []
+    room, qid, ans = defaultdict(list), defaultdict(list), defaultdict(list)
+
+    def add_room(objects: Sequence[ObjectSpec], questions: Sequence[Question]) -> None:
+        r = len(ids)
+        ids.append(object_ids(objects, env_cfg.max_objects))
+        near.append(near_pairs(objects, env_cfg.max_objects, qcfg))
+        for q in questions:
+            room[q.level].append(r)
+            qid[q.level].append(table.id(q.text))
+            ans[q.level].append(vocab.answer_id(q.answer))
+
+    for _ in range(rooms):
         n = int(rng.integers(env_cfg.min_objects, env_cfg.max_objects + 1))
         objects = sample_scene(rng, env_cfg, None, n).objects
-        enc.append(encode_objects(objects, env_cfg))
-        pairs: list[Question] = balanced_subset(rng, objects, enumerate_questions(objects, qcfg, levels=levels), qcfg)
-        for q in pairs:
-            if q.text not in token_cache:
-                token_cache[q.text] = vocab.encode(q.text)
-            room[q.level].append(r)
-            qs[q.level].append(token_cache[q.text])
-            ans[q.level].append(vocab.answer_id(q.answer))
-            texts[q.level].append(q.text)
+        add_room(objects, balanced_subset(rng, objects, enumerate_questions(objects, qcfg, levels=levels), qcfg))
+    topped_up = {}
+    for lv in levels:
+        missing = max(0, min_pairs - len(room[lv]))
+        for _ in range(missing):
+            add_room(*_episode(rng, lv, env_cfg, qcfg))
+        topped_up[lv] = missing
     present = [lv for lv in levels if room[lv]]
     return QASet(
-        encodings=torch.from_numpy(np.stack(enc)),
+        ids=torch.from_numpy(np.stack(ids)),
+        near=torch.from_numpy(np.stack(near)),
         room={lv: torch.tensor(room[lv]) for lv in present},
-        questions={lv: torch.from_numpy(np.stack(qs[lv])) for lv in present},
+        question={lv: torch.tensor(qid[lv]) for lv in present},
         answers={lv: torch.tensor(ans[lv]) for lv in present},
-        texts={lv: texts[lv] for lv in present},
+        tokens=table.tokens(),
+        topped_up={lv: topped_up[lv] for lv in present},
     )
 
 
-class OracleAdapter(nn.Module):
-    """Linear map from the room encoding to the probe's initial state ``(h, c)``."""
-
-    def __init__(self, in_features: int, layers: int, hidden: int) -> None:
-        super().__init__()
-        self.layers, self.hidden = layers, hidden
-        self.linear = nn.Linear(in_features, 2 * layers * hidden)
-
-    def forward(self, encoding: Tensor) -> tuple[Tensor, Tensor]:
-        """``[B, in_features]`` -> ``(h, c)``, each ``[layers, B, hidden]``."""
-        out = self.linear(encoding).view(-1, 2, self.layers, self.hidden).permute(1, 2, 0, 3)
-        return out[0].contiguous(), out[1].contiguous()
-
-
-def _state(kind: str, adapter: OracleAdapter | None, encoding: Tensor, pcfg: ProbeConfig) -> tuple[Tensor, Tensor]:
-    if kind == "oracle":
-        assert adapter is not None
-        return adapter(encoding)
-    zeros = torch.zeros(pcfg.decoder_layers, encoding.shape[0], pcfg.decoder_hidden)
+def _state(encoder: OracleEncoder | None, data: QASet, rooms: Tensor, pcfg: ProbeConfig) -> tuple[Tensor, Tensor]:
+    if encoder is not None:
+        return encoder(data.ids[rooms], data.near[rooms])
+    zeros = torch.zeros(pcfg.decoder_layers, len(rooms), pcfg.decoder_hidden)
     return zeros, zeros
 
 
 def empirical_ceiling(train: QASet, test: QASet, level: str) -> float:
-    """Test accuracy of answering each question string with its majority answer on the training rooms."""
-    by_text: dict[str, Counter[int]] = defaultdict(Counter)
+    """Test accuracy of answering each question with its majority answer on the training rooms.
+
+    A question unseen in training gets the level's majority answer.  Both sets must share a question table.
+    """
+    by_question: dict[int, Counter[int]] = defaultdict(Counter)
     overall: Counter[int] = Counter()
-    for text, a in zip(train.texts[level], train.answers[level].tolist(), strict=True):
-        by_text[text][a] += 1
+    for q, a in zip(train.question[level].tolist(), train.answers[level].tolist(), strict=True):
+        by_question[q][a] += 1
         overall[a] += 1
     fallback = overall.most_common(1)[0][0] if overall else -1
     hits = [
-        (by_text[t].most_common(1)[0][0] if t in by_text else fallback) == a
-        for t, a in zip(test.texts[level], test.answers[level].tolist(), strict=True)
+        (by_question[q].most_common(1)[0][0] if q in by_question else fallback) == a
+        for q, a in zip(test.question[level].tolist(), test.answers[level].tolist(), strict=True)
     ]
     return float(np.mean(hits))
 
 
+def set_forget_bias(probe: QAProbe, bias: float) -> None:
+    """Start every decoder forget gate at ``sigmoid(bias)`` (``torch.nn.LSTM`` starts them at ``sigmoid(0) = 0.5``).
+
+    ``torch.nn.LSTM`` orders its gates (input, forget, cell, output); the forget rows of ``bias_ih`` get
+    ``bias`` and those of ``bias_hh`` zero.  This changes the probe's initialisation, not its architecture.
+    """
+    hidden = probe.cfg.decoder_hidden
+    with torch.no_grad():
+        for name, param in probe.decoder.named_parameters():
+            if name.startswith("bias_"):
+                param[hidden : 2 * hidden] = bias if name.startswith("bias_ih") else 0.0
+
+
+def _batch(data: QASet, used: Sequence[str], batch: int, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
+    """A training batch: a level uniformly per row, then a pair uniformly within it -> rooms, questions, answers."""
+    lv_idx = torch.randint(len(used), (batch,), generator=gen)
+    rows_r, rows_q, rows_a = [], [], []
+    for i, lv in enumerate(used):
+        count = int((lv_idx == i).sum())
+        if count:
+            pick = torch.randint(len(data.answers[lv]), (count,), generator=gen)
+            rows_r.append(data.room[lv][pick])
+            rows_q.append(data.tokens[data.question[lv][pick]])
+            rows_a.append(data.answers[lv][pick])
+    return torch.cat(rows_r), torch.cat(rows_q), torch.cat(rows_a)
+
+
+def _train(
+    probe: QAProbe, encoder: OracleEncoder | None, train: QASet, used: Sequence[str], cfg: ValidationConfig, seed: int
+) -> list[float]:
+    """Adam on the QA loss, learning rate decayed along a cosine to zero; the loss of every update."""
+    params = list(probe.parameters()) + (list(encoder.parameters()) if encoder is not None else [])
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.updates, 1))
+    gen = torch.Generator().manual_seed(seed)
+    log_every = cfg.log_every
+    losses = []
+    for _ in range(cfg.updates):
+        r, q, a = _batch(train, used, cfg.batch, gen)
+        loss = qa_loss(probe(_state(encoder, train, r, probe.cfg), q), a)
+        opt.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(params, 10.0)
+        opt.step()
+        schedule.step()
+        losses.append(float(loss.detach()))
+        if log_every and len(losses) % log_every == 0:
+            print(f"update {len(losses)}: loss {np.mean(losses[-log_every:]):.3f}", file=sys.stderr, flush=True)
+    return losses
+
+
+def _accuracy(probe: QAProbe, encoder: OracleEncoder | None, test: QASet, level: str, idx: Tensor) -> float:
+    correct = 0
+    with torch.no_grad():
+        for chunk in idx.split(512):
+            state = _state(encoder, test, test.room[level][chunk], probe.cfg)
+            logits = probe(state, test.tokens[test.question[level][chunk]])
+            correct += int((logits.argmax(-1) == test.answers[level][chunk]).sum())
+    return correct / max(len(idx), 1)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Data, budget and oracle of one validation run; the defaults made the committed ``docs/`` evidence."""
+
+    preset: str = "cpu"
+    """Environment preset whose rooms (size, object count range) and question config are used."""
+    rooms: int = 10000
+    """Training rooms (every balanced question of each)."""
+    test_rooms: int = 300
+    """Test rooms, drawn from a separate seed."""
+    min_pairs: int = 300
+    """Training pairs a level is topped up to from ``sample_episode`` rooms (a quarter of it for test)."""
+    updates: int = 3500
+    """Adam updates (about 10 minutes on one CPU thread with the default probe)."""
+    batch: int = 128
+    """Pairs per update, a level drawn uniformly for each."""
+    lr: float = 3e-3
+    """Adam's initial learning rate, decayed along a cosine to zero; gradients clipped to norm 10."""
+    seed: int = 0
+    """Seed of the rooms, the initialisation and the batches."""
+    levels: tuple[str, ...] = LEVELS
+    """Levels to train and report."""
+    eval_per_level: int = 1000
+    """Test pairs scored per level at most (a fixed random subset)."""
+    cell_scale: float = 30.0
+    """Scale of the oracle's cell state.  The probe's decoder starts with forget gates near 0.5, so after
+    its 12 steps a unit-scale cell has shrunk to 2^-12 and the probe cannot see it to start learning."""
+    forget_bias: float | None = None
+    """If set, the probe's decoder forget-gate bias at initialisation (:func:`set_forget_bias`); ``None``
+    keeps the probe exactly as :mod:`agents.probe` builds it for agents (PyTorch's init)."""
+    log_every: int = 0
+    """Print the mean training loss to stderr every so many updates (0: never)."""
+
+    def __post_init__(self) -> None:
+        for name in ("rooms", "test_rooms", "batch", "eval_per_level"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ValidationConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("updates", "min_pairs", "log_every"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ValidationConfig.{name} must be >= 0, got {getattr(self, name)}")
+        unknown = [lv for lv in self.levels if lv not in LEVELS]
+        if unknown:
+            raise ValueError(f"unknown levels {unknown}; known: {list(LEVELS)}")
+        object.__setattr__(self, "levels", tuple(self.levels))
+
+
 def validate(
-    kind: str,
-    preset: str = "cpu",
-    rooms: int = 2000,
-    test_rooms: int = 300,
-    updates: int = 1500,
-    batch: int = 128,
-    lr: float = 1e-3,
-    seed: int = 0,
-    levels: Sequence[str] = LEVELS,
-    probe_cfg: ProbeConfig | None = None,
-    eval_per_level: int = 1000,
+    kind: str, cfg: ValidationConfig | None = None, probe_cfg: ProbeConfig | None = None, **overrides: Any
 ) -> dict[str, Any]:
     """Train the probe on the ``oracle`` or ``zero`` state and report test accuracy per level vs the ceilings.
 
-    Returns ``{"kind", "config", "levels": {level: {"accuracy", "ceiling_analytic", "ceiling_empirical",
-    "train_pairs", "test_pairs"}}, "overall": {...same, means over levels...}, "final_loss", "seconds"}``.
-    Accuracy is scored on at most ``eval_per_level`` test pairs per level (a fixed random subset).
+    ``overrides`` replace fields of ``cfg``.  Returns ``{"kind", "config", "levels": {level: {"accuracy",
+    "ceiling_analytic", "ceiling_empirical", "train_pairs", "test_pairs", "episode_pairs"}}, "overall":
+    {...the first three, means over levels...}, "absent", "final_loss", "data_seconds", "seconds"}``;
+    ``absent`` names requested levels left with no train or test pair.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    cfg = replace(cfg or ValidationConfig(), **overrides)
     start = time.perf_counter()
-    torch.manual_seed(seed)
-    env_cfg = env_preset(preset)
+    torch.manual_seed(cfg.seed)
+    env_cfg = env_preset(cfg.preset)
     qcfg = QuestionConfig.for_env(env_cfg)
-    pcfg = probe_cfg or ProbeConfig()
-    # The probe detaches its input state by default (the stop-gradient on agents); the oracle's adapter
+    # The probe detaches its input state by default (the stop-gradient on agents); the oracle's encoder
     # must be trained through it, so the oracle turns that off.  The zero state has nothing to train.
-    pcfg = replace(pcfg, stop_gradient=kind == "zero")
-    train = build_set(np.random.default_rng([seed, 0]), env_cfg, qcfg, rooms, levels)
-    test = build_set(np.random.default_rng([seed, 1]), env_cfg, qcfg, test_rooms, levels)
-    used = [lv for lv in levels if lv in train.answers and lv in test.answers]
+    pcfg = replace(probe_cfg or ProbeConfig(), stop_gradient=kind == "zero")
+    table = QuestionTable(qcfg)
+    train = build_set(np.random.default_rng([cfg.seed, 0]), env_cfg, qcfg, cfg.rooms, cfg.levels, cfg.min_pairs, table)
+    test = build_set(
+        np.random.default_rng([cfg.seed, 1]), env_cfg, qcfg, cfg.test_rooms, cfg.levels, cfg.min_pairs // 4, table
+    )
+    used = [lv for lv in cfg.levels if lv in train.answers and lv in test.answers]
+    data_seconds = time.perf_counter() - start
 
     probe = QAProbe(pcfg)
-    adapter = (
-        OracleAdapter(train.encodings.shape[1], pcfg.decoder_layers, pcfg.decoder_hidden) if kind == "oracle" else None
-    )
-    params = list(probe.parameters()) + (list(adapter.parameters()) if adapter is not None else [])
-    opt = torch.optim.Adam(params, lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    losses: list[float] = []
-    for _ in range(updates):
-        lv_idx = torch.randint(len(used), (batch,), generator=gen)
-        rows_r, rows_q, rows_a = [], [], []
-        for i, lv in enumerate(used):
-            count = int((lv_idx == i).sum())
-            if count == 0:
-                continue
-            pick = torch.randint(len(train.answers[lv]), (count,), generator=gen)
-            rows_r.append(train.room[lv][pick])
-            rows_q.append(train.questions[lv][pick])
-            rows_a.append(train.answers[lv][pick])
-        r, q, a = torch.cat(rows_r), torch.cat(rows_q), torch.cat(rows_a)
-        loss = qa_loss(probe(_state(kind, adapter, train.encodings[r], pcfg), q), a)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+    if cfg.forget_bias is not None:
+        set_forget_bias(probe, cfg.forget_bias)
+    encoder = OracleEncoder(pcfg.decoder_layers, pcfg.decoder_hidden, cfg.cell_scale) if kind == "oracle" else None
+    losses = _train(probe, encoder, train, used, cfg, seed=cfg.seed)
 
-    probe.eval()
-    eval_gen = torch.Generator().manual_seed(seed + 1)
+    eval_gen = torch.Generator().manual_seed(cfg.seed + 1)
     report: dict[str, dict[str, float]] = {}
-    with torch.no_grad():
-        for lv in used:
-            n = len(test.answers[lv])
-            idx = torch.randperm(n, generator=eval_gen)[:eval_per_level]
-            correct = 0
-            for chunk in idx.split(512):
-                logits = probe(
-                    _state(kind, adapter, test.encodings[test.room[lv][chunk]], pcfg), test.questions[lv][chunk]
-                )
-                correct += int((logits.argmax(-1) == test.answers[lv][chunk]).sum())
-            report[lv] = {
-                "accuracy": round(correct / len(idx), 4),
-                "ceiling_analytic": round(question_only_ceiling(lv, "all", qcfg), 4),
-                "ceiling_empirical": round(empirical_ceiling(train, test, lv), 4),
-                "train_pairs": len(train.answers[lv]),
-                "test_pairs": n,
-            }
+    for lv in used:
+        idx = torch.randperm(len(test.answers[lv]), generator=eval_gen)[: cfg.eval_per_level]
+        report[lv] = {
+            "accuracy": round(_accuracy(probe, encoder, test, lv, idx), 4),
+            "ceiling_analytic": round(question_only_ceiling(lv, "all", qcfg), 4),
+            "ceiling_empirical": round(empirical_ceiling(train, test, lv), 4),
+            "train_pairs": len(train.answers[lv]),
+            "test_pairs": len(test.answers[lv]),
+            "episode_pairs": train.topped_up[lv] + test.topped_up[lv],
+        }
     keys = ("accuracy", "ceiling_analytic", "ceiling_empirical")
     overall = {k: round(float(np.mean([report[lv][k] for lv in used])), 4) for k in keys}
-    tail = losses[-max(1, updates // 10) :] if losses else [float("nan")]
+    tail = losses[-max(1, cfg.updates // 10) :] if losses else [float("nan")]
+    config = asdict(cfg)
+    del config["log_every"]  # progress printing only; leaves the result unchanged
+    config["levels"] = list(cfg.levels)
+    config["probe"] = {
+        "decoder_hidden": pcfg.decoder_hidden,
+        "decoding_steps": pcfg.decoding_steps,
+        "mlp_hidden": list(pcfg.mlp_hidden),
+    }
     return {
         "kind": kind,
-        "config": {
-            "preset": preset,
-            "rooms": rooms,
-            "test_rooms": test_rooms,
-            "updates": updates,
-            "batch": batch,
-            "lr": lr,
-            "seed": seed,
-            "encoding_size": int(train.encodings.shape[1]),
-            "probe": {
-                "decoder_hidden": pcfg.decoder_hidden,
-                "decoding_steps": pcfg.decoding_steps,
-                "mlp_hidden": list(pcfg.mlp_hidden),
-            },
-        },
+        "config": config,
         "levels": report,
         "overall": overall,
+        "absent": [lv for lv in cfg.levels if lv not in used],
         "final_loss": round(float(np.mean(tail)), 4),
+        "data_seconds": round(data_seconds, 1),
         "seconds": round(time.perf_counter() - start, 1),
     }
 
 
 def format_report(result: dict[str, Any]) -> str:
     """The report as an aligned text table."""
-    lines = [f"{result['kind']} state: {result['config']['updates']} updates, {result['seconds']} s"]
-    lines.append(f"{'level':<16} {'accuracy':>9} {'ceil(an)':>9} {'ceil(emp)':>9}")
+    c = result["config"]
+    lines = [
+        f"{result['kind']} state: {c['updates']} updates of {c['batch']}, lr {c['lr']}, forget bias "
+        f"{c.get('forget_bias')}, {c['rooms']} rooms, {result['seconds']} s"
+    ]
+    lines.append(f"{'level':<16} {'accuracy':>9} {'ceil(an)':>9} {'ceil(emp)':>9} {'test n':>7}")
     rows = list(result["levels"].items()) + [("overall", result["overall"])]
     for name, r in rows:
-        lines.append(f"{name:<16} {r['accuracy']:>9.3f} {r['ceiling_analytic']:>9.3f} {r['ceiling_empirical']:>9.3f}")
+        n = f"{r['test_pairs']:>7}" if "test_pairs" in r else ""
+        lines.append(
+            f"{name:<16} {r['accuracy']:>9.3f} {r['ceiling_analytic']:>9.3f} {r['ceiling_empirical']:>9.3f} {n}"
+        )
+    if result.get("absent"):
+        lines.append(f"absent (no train or test pair): {', '.join(result['absent'])}")
     return "\n".join(lines)
 
 
+def _parse_forget_bias(text: str) -> float | None:
+    return None if text.lower() == "none" else float(text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI: ``python -m agents.probe_validation --kind oracle|zero [--json] [--updates N]``."""
+    """CLI: ``python -m agents.probe_validation --kind oracle|zero [--json] [--updates N] ...`` or ``--from FILE``.
+
+    Every :class:`ValidationConfig` field is a flag (``--levels`` takes a comma-separated list,
+    ``--forget-bias`` a number or ``none``).
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--kind", choices=KINDS, required=True)
+    parser.add_argument("--kind", choices=KINDS)
+    parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--updates", type=int, default=1500)
-    parser.add_argument("--rooms", type=int, default=2000, help="training rooms")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--preset", default="cpu")
+    defaults = ValidationConfig()
+    for f in fields(ValidationConfig):
+        value = getattr(defaults, f.name)
+        if f.name == "levels":
+            kind = lambda text: tuple(text.split(","))  # noqa: E731
+        elif f.name == "forget_bias":
+            kind = _parse_forget_bias
+        else:
+            kind = type(value)
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
     args = parser.parse_args(argv)
+    if args.from_file:
+        with open(args.from_file) as fh:
+            print(format_report(json.load(fh)))
+        return 0
+    if args.kind is None:
+        parser.error("give --kind oracle|zero, or --from FILE to print a saved report")
     torch.set_num_threads(1)
-    result = validate(args.kind, preset=args.preset, rooms=args.rooms, updates=args.updates, seed=args.seed)
+    cfg = ValidationConfig(**{f.name: getattr(args, f.name) for f in fields(ValidationConfig)})
+    result = validate(args.kind, cfg)
     print(json.dumps(result, indent=2) if args.json else format_report(result))
     return 0
 

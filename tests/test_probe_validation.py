@@ -1,18 +1,35 @@
-"""Probe validation (issue 4): the oracle and zero-state controls run, report sane figures, and differ."""
+"""Probe validation (issue 4): the oracle's encoding holds the facts the questions ask, the controls run and
+report every level, and the oracle state beats the question-only ceiling on a small problem."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
 import torch
 
-from agents.probe import ProbeConfig
-from agents.probe_validation import SLOT_FEATURES, encode_objects, encoding_size, validate
+from agents.probe import ProbeConfig, QAProbe
+from agents.probe_validation import (
+    OracleEncoder,
+    ValidationConfig,
+    format_report,
+    main,
+    near_pairs,
+    object_ids,
+    set_forget_bias,
+    validate,
+)
+from env.catalog import COLORS
 from env.config import preset
-from env.questions import LEVELS
-from env.scene import sample_scene
+from env.questions import LEVELS, QuestionConfig
+from env.questions.generate import footprint_gap
+from env.scene import ObjectSpec, sample_scene
+from env.shapes import SHAPES
 
 SMALL = ProbeConfig(decoder_hidden=64, decoding_steps=3, mlp_hidden=(64,))
+CPU = preset("cpu")
+QCFG = QuestionConfig.for_env(CPU)
 
 
 @pytest.fixture(autouse=True)
@@ -24,35 +41,117 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
-def test_encoding_has_documented_size_and_layout():
-    cfg = preset("cpu")
-    assert SLOT_FEATURES == 50 + 10 + 2
-    assert encoding_size(cfg.max_objects) == cfg.max_objects * 62
-    objects = sample_scene(np.random.default_rng(0), cfg, None, 3).objects
-    enc = encode_objects(objects, cfg).reshape(cfg.max_objects, SLOT_FEATURES)
-    assert enc.shape == (cfg.max_objects, SLOT_FEATURES)
-    assert (enc[:3, :50].sum(1) == 1).all() and (enc[:3, 50:60].sum(1) == 1).all()
-    assert (np.abs(enc[:3, 60:]) <= 1).all()
-    assert (enc[3:] == 0).all()
+def _obj(shape: str, color: str, x: float, y: float = 1.0) -> ObjectSpec:
+    return ObjectSpec(shape, color, "medium", (x, y), 0.0, 0.2)
+
+
+def _encode(encoder: OracleEncoder, objects: list[ObjectSpec]) -> tuple[torch.Tensor, torch.Tensor]:
+    ids = torch.from_numpy(object_ids(objects, CPU.max_objects)).unsqueeze(0)
+    near = torch.from_numpy(near_pairs(objects, CPU.max_objects, QCFG)).unsqueeze(0)
+    return encoder(ids, near)
+
+
+def test_object_ids_layout_and_padding():
+    objects = sample_scene(np.random.default_rng(0), CPU, None, 3).objects
+    ids = object_ids(objects, CPU.max_objects)
+    assert ids.shape == (2, CPU.max_objects)
+    assert [SHAPES[i] for i in ids[0, :3]] == [o.shape for o in objects]
+    assert [COLORS[i] for i in ids[1, :3]] == [o.color for o in objects]
+    assert (ids[:, 3:] == -1).all()
+    with pytest.raises(ValueError, match="max_objects"):
+        object_ids(objects, 2)
+
+
+def test_near_pairs_follow_the_suites_footprint_gap():
+    objects = sample_scene(np.random.default_rng(3), CPU, None, CPU.max_objects).objects
+    near = near_pairs(objects, CPU.max_objects, QCFG)
+    for i, a in enumerate(objects):
+        for j, b in enumerate(objects):
+            assert near[i, j] == (i != j and footprint_gap(a, b) <= QCFG.near_distance)
+    assert (near == near.T).all() and 0 < near.sum() < len(objects) * (len(objects) - 1)
+
+
+def test_encoder_state_shapes_bounds_and_permutation_invariance():
+    torch.manual_seed(0)
+    encoder = OracleEncoder(layers=2, hidden=16, cell_scale=30.0)
+    objects = list(sample_scene(np.random.default_rng(1), CPU, None, 5).objects)
+    h, c = _encode(encoder, objects)
+    assert h.shape == c.shape == (2, 1, 16)
+    assert h.abs().max() <= 1 and c.abs().max() > 1  # h is an LSTM output, the cell is scaled up
+    h2, c2 = _encode(encoder, [objects[k] for k in (3, 0, 4, 2, 1)])
+    torch.testing.assert_close(h2, h, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(c2, c, rtol=1e-4, atol=1e-4)
+
+
+def test_encoder_binds_colour_to_shape_and_neighbours():
+    """A bag of shapes plus a bag of colours would give the same state for each pair of rooms below."""
+    torch.manual_seed(0)
+    encoder = OracleEncoder(layers=2, hidden=16, cell_scale=1.0)
+    h1, _ = _encode(encoder, [_obj("chair", "red", 1.0), _obj("bed", "blue", 3.5)])
+    h2, _ = _encode(encoder, [_obj("chair", "blue", 1.0), _obj("bed", "red", 3.5)])
+    assert (h1 - h2).abs().max() > 0.1
+    far = [_obj("chair", "red", 1.0), _obj("bed", "blue", 3.5), _obj("vase", "red", 1.0, 3.5)]
+    close = [_obj("chair", "red", 1.0), _obj("bed", "blue", 3.5), _obj("vase", "red", 3.5, 1.6)]
+    assert near_pairs(far, CPU.max_objects, QCFG)[1, 2] == 0 and near_pairs(close, CPU.max_objects, QCFG)[1, 2] == 1
+    assert (_encode(encoder, far)[0] - _encode(encoder, close)[0]).abs().max() > 0.1
+
+
+def test_set_forget_bias_sets_only_the_forget_gates():
+    probe = QAProbe(SMALL)
+    before = {n: p.detach().clone() for n, p in probe.decoder.named_parameters()}
+    set_forget_bias(probe, 2.5)
+    hidden = SMALL.decoder_hidden
+    for layer in range(SMALL.decoder_layers):
+        ih, hh = (getattr(probe.decoder, f"bias_{k}_l{layer}") for k in ("ih", "hh"))
+        torch.testing.assert_close(ih[hidden : 2 * hidden] + hh[hidden : 2 * hidden], torch.full((hidden,), 2.5))
+        for name, p in ((f"bias_ih_l{layer}", ih), (f"bias_hh_l{layer}", hh)):
+            keep = torch.cat([p[:hidden], p[2 * hidden :]])
+            torch.testing.assert_close(keep, torch.cat([before[name][:hidden], before[name][2 * hidden :]]))
+
+
+TINY = dict(rooms=40, test_rooms=15, updates=3, batch=16, eval_per_level=50, min_pairs=8)
 
 
 @pytest.mark.parametrize("kind", ["oracle", "zero"])
 def test_tiny_run_reports_every_level_in_unit_interval(kind):
-    result = validate(kind, rooms=40, test_rooms=15, updates=3, batch=16, probe_cfg=SMALL, eval_per_level=50)
+    result = validate(kind, probe_cfg=SMALL, **TINY)
     assert result["kind"] == kind
-    assert set(result["levels"]) <= set(LEVELS) and len(result["levels"]) >= 5
+    # min_pairs tops every level up (count_shape included), so none is absent.
+    assert list(result["levels"]) == list(LEVELS) and result["absent"] == []
+    assert result["levels"]["count_shape"]["episode_pairs"] > 0
     for entry in [*result["levels"].values(), result["overall"]]:
         for key in ("accuracy", "ceiling_analytic", "ceiling_empirical"):
             assert 0.0 <= entry[key] <= 1.0
+    assert "count_shape" in format_report(result)
 
 
-def test_oracle_beats_zero_state_on_color():
-    kwargs = dict(rooms=300, test_rooms=60, updates=300, batch=64, lr=3e-3, levels=("color",), probe_cfg=SMALL)
-    oracle = validate("oracle", **kwargs)["levels"]["color"]["accuracy"]
-    zero = validate("zero", **kwargs)["levels"]["color"]["accuracy"]
-    assert oracle > zero + 0.08, (oracle, zero)
+def test_oracle_state_is_learnable_on_a_small_problem():
+    """Small probe, colour questions, 1500 updates (about 15 s): the oracle clears the question-only ceilings.
+
+    Fresh test rooms, so memorising the training rooms would not do; at this budget the probe has learnt
+    which colours a room holds rather than which shape has which (the full run's report says how far it
+    gets).
+    """
+    kwargs = dict(rooms=1000, test_rooms=60, updates=1500, batch=64, levels=("color",), min_pairs=0)
+    color = validate("oracle", probe_cfg=SMALL, cell_scale=4.0, **kwargs)["levels"]["color"]
+    assert color["accuracy"] > max(color["ceiling_empirical"], color["ceiling_analytic"]) + 0.05, color
 
 
-def test_unknown_kind_is_rejected():
+def test_cli_json_round_trips_through_from(tmp_path, capsys):
+    args = ["--kind", "zero", "--json", "--rooms", "20", "--test-rooms", "8", "--updates", "2", "--batch", "8"]
+    assert main([*args, "--min-pairs", "0", "--levels", "color,shape", "--forget-bias", "1.5"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["config"]["levels"] == ["color", "shape"] and result["config"]["forget_bias"] == 1.5
+    path = tmp_path / "report.json"
+    path.write_text(json.dumps(result))
+    assert main(["--from", str(path)]) == 0
+    assert capsys.readouterr().out == format_report(result) + "\n"
+
+
+def test_bad_arguments_are_rejected():
     with pytest.raises(ValueError, match="kind"):
         validate("agent", rooms=2, updates=0)
+    with pytest.raises(ValueError, match="unknown levels"):
+        ValidationConfig(levels=("colour",))
+    with pytest.raises(ValueError, match="rooms"):
+        ValidationConfig(rooms=0)
