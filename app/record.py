@@ -90,7 +90,7 @@ def main(cfg: RecordConfig) -> dict:
     agent = load_inspected_agent(settings)
     ids = check_question(cfg.question, agent.vocab, settings.max_question_chars)
     if not agent.trained:
-        print("python -m app.record: no --checkpoint, recording an untrained agent (it acts and answers at random)")
+        print("python -m app.record: recording an untrained agent (it acts and answers at random)")
     service = RecordingService(settings)
     if out.exists():
         service.delete(out.stem)
@@ -117,7 +117,10 @@ def parse_args(argv: list[str] | None = None) -> RecordConfig:
     p.add_argument(
         "--question", required=True, help="question answered at every step, e.g. 'What is the color of the chair?'"
     )
-    p.add_argument("--checkpoint", default=None, help="checkpoint folder; without it the agent is untrained")
+    p.add_argument(
+        "--checkpoint", default=None, help="checkpoint folder (default: the shipped checkpoints/simcore_cpu)"
+    )
+    p.add_argument("--untrained", action="store_true", help="record an untrained --agent of --preset instead")
     p.add_argument("--seed", type=int, default=0, help="room seed (default 0)")
     p.add_argument("--steps", type=int, default=None, help="steps to record (default: the whole episode)")
     p.add_argument("--level", default=None, choices=LEVELS, help="level of the room's suggested question")
@@ -125,8 +128,16 @@ def parse_args(argv: list[str] | None = None) -> RecordConfig:
     p.add_argument("--preset", default="cpu", choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     a = p.parse_args(argv)
+    from app.__main__ import default_checkpoint
+
+    if a.untrained and a.checkpoint:
+        p.error("--untrained and --checkpoint exclude each other")
+    values = vars(a)
+    untrained = values.pop("untrained")
+    if not untrained and values["checkpoint"] is None:
+        values["checkpoint"] = default_checkpoint()
     try:
-        return RecordConfig(**vars(a))
+        return RecordConfig(**values)
     except (ValueError, UnsafeNameError) as e:
         p.error(str(e))
 

@@ -165,7 +165,8 @@ def test_a_recording_stops_by_itself_after_max_steps(tmp_path):
 # ---------------------------------------------------------------------- the CLI
 def test_cli_records_an_episode_without_the_server(tmp_path, capsys):
     out = tmp_path / "episode_1.rrd"
-    assert cli(["--seed", "2", "--question", QUESTION, "--out", str(out), "--steps", "4", "--level", "color"]) == 0
+    flags = ["--seed", "2", "--question", QUESTION, "--out", str(out), "--steps", "4", "--level", "color"]
+    assert cli([*flags, "--untrained"]) == 0
     assert "untrained" in capsys.readouterr().out
     contents = read_recording(out)
     assert contents.steps["ego"] == 5 and contents.steps["answers/top"] == 5
@@ -518,3 +519,18 @@ def test_the_page_records_and_lists_a_recording(tmp_path):
         server.should_exit = True
         thread.join(timeout=30)
     assert read_recording(tmp_path / "from_the_page.rrd").steps["ego"] >= 1
+
+
+def test_cli_records_the_shipped_agent_unless_told_otherwise(monkeypatch, tmp_path):
+    import app.__main__ as server_cli
+    from app.record import parse_args
+
+    shipped = tmp_path / "simcore_cpu"
+    shipped.mkdir()
+    (shipped / "model.safetensors").write_bytes(b"")
+    monkeypatch.setattr(server_cli, "DEFAULT_CHECKPOINT", shipped)
+    base = ["--question", QUESTION, "--out", str(tmp_path / "x.rrd")]
+    assert parse_args(base).checkpoint == str(shipped)
+    assert parse_args([*base, "--untrained"]).checkpoint is None
+    with pytest.raises(SystemExit):
+        parse_args([*base, "--untrained", "--checkpoint", "elsewhere"])
