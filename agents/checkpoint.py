@@ -222,19 +222,33 @@ def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
 
 
 # ----------------------------------------------------------------------------- reading
-def _read_safetensors(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
-    """Tensors and metadata of a safetensors file; CheckpointError if it is missing, truncated or malformed."""
+def read_tagged_safetensors(
+    path: Path,
+    expected_format: str,
+    error: type[ValueError] = CheckpointError,
+    missing: str = "file is missing",
+) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """Tensors and metadata of a safetensors file whose metadata ``format`` tag must be ``expected_format``.
+
+    Raises ``error`` naming the file if it is missing (with the ``missing`` message), truncated, malformed
+    or tagged otherwise.
+    """
     if not path.is_file():
-        raise CheckpointError(f"{path}: file is missing")
+        raise error(f"{path}: {missing}")
     try:
         tensors = safetensors.torch.load(path.read_bytes())
         with safetensors.safe_open(str(path), framework="pt") as f:
             metadata = f.metadata() or {}
     except (safetensors.SafetensorError, OSError, ValueError) as e:
-        raise CheckpointError(f"{path}: not a readable safetensors file, truncated or corrupted ({e})") from e
-    if metadata.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: format tag is {metadata.get('format')!r}, expected {FORMAT!r}")
+        raise error(f"{path}: not a readable safetensors file, truncated or corrupted ({e})") from e
+    if metadata.get("format") != expected_format:
+        raise error(f"{path}: format tag is {metadata.get('format')!r}, expected {expected_format!r}")
     return tensors, metadata
+
+
+def _read_safetensors(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """Tensors and metadata of a checkpoint's safetensors file; CheckpointError if missing, truncated or malformed."""
+    return read_tagged_safetensors(path, FORMAT)
 
 
 def _read_json(path: Path) -> dict[str, Any]:

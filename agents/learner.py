@@ -115,19 +115,13 @@ def make_optimizer(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss], cfg: I
     )
 
 
-def compute_losses(
-    model: LSTMAgent, aux_losses: Sequence[AuxiliaryLoss], batch: Batch, cfg: ImpalaConfig
-) -> dict[str, torch.Tensor]:
-    """Replay ``batch`` from its stored initial state and evaluate every loss (``total_loss`` included).
-
-    The auxiliary losses' metrics are in the returned dict too, detached, under their own names.
-    """
-    output = model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
+def impala_losses(output: AgentOutput, batch: Batch, cfg: ImpalaConfig) -> dict[str, torch.Tensor]:
+    """V-trace and the policy-gradient, baseline and entropy losses of a replayed unroll (``total_loss`` included)."""
     rewards = batch.prev_reward[1:]  # [T, B], r_t of action[t]
     if cfg.clip_rewards:
         rewards = rewards.clamp(-1.0, 1.0)
     discounts = batch.notdone[1:].to(rewards.dtype) * cfg.discount  # [T, B], 0 where x_{t+1} starts an episode
-    losses = impala_loss(
+    return impala_loss(
         learner_logits=output.logits[:-1],
         learner_values=output.values[:-1],
         bootstrap_value=output.values[-1],
@@ -138,6 +132,17 @@ def compute_losses(
         baseline_cost=cfg.baseline_cost,
         entropy_cost=cfg.entropy_cost,
     )
+
+
+def compute_losses(
+    model: LSTMAgent, aux_losses: Sequence[AuxiliaryLoss], batch: Batch, cfg: ImpalaConfig
+) -> dict[str, torch.Tensor]:
+    """Replay ``batch`` from its stored initial state and evaluate every loss (``total_loss`` included).
+
+    The auxiliary losses' metrics are in the returned dict too, detached, under their own names.
+    """
+    output = model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
+    losses = impala_losses(output, batch, cfg)
     metrics: dict[str, torch.Tensor] = {}
     for aux in aux_losses:
         result = aux(batch, output)

@@ -61,7 +61,7 @@ import json
 import sys
 import tempfile
 import time
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -74,12 +74,19 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safetensors
 from agents.evaluate import eval_seeds, summarise
-from agents.probe import ProbeConfig, QAProbe, qa_loss
+from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
 from agents.rollout import load_policy, rollout
 from env.config import EnvConfig
-from env.questions import LEVELS, QuestionConfig, balanced_subset, enumerate_questions, question_only_ceiling
+from env.questions import (
+    LEVELS,
+    QuestionConfig,
+    balanced_subset,
+    enumerate_questions,
+    majority_answer_hits,
+    question_only_ceiling,
+)
 from env.questions.vocab import vocabulary
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius, validate_object
@@ -174,16 +181,7 @@ def _parse_object(d: Any, env_cfg: EnvConfig) -> ObjectSpec:
 def read_states(path: str | Path) -> StateSet:
     """Read and check a state file; :class:`StatesFileError` says what does not follow the protocol."""
     path = Path(path)
-    if not path.is_file():
-        raise StatesFileError(f"{path}: no such state file")
-    try:
-        tensors = safetensors.torch.load_file(str(path))
-        with safetensors.safe_open(str(path), framework="pt") as f:
-            meta = f.metadata() or {}
-    except (safetensors.SafetensorError, OSError, ValueError) as e:
-        raise StatesFileError(f"{path}: not a readable safetensors file, truncated or corrupted ({e})") from e
-    if meta.get("format") != STATES_FORMAT:
-        raise StatesFileError(f"{path}: format tag is {meta.get('format')!r}, expected {STATES_FORMAT!r}")
+    tensors, meta = read_tagged_safetensors(path, STATES_FORMAT, StatesFileError, "no such state file")
     h, c = tensors.get("h"), tensors.get("c")
     if h is None or c is None or h.shape != c.shape or h.dim() != 3:
         shapes = {k: tuple(v.shape) for k, v in tensors.items()}
@@ -293,20 +291,13 @@ def build_questions(
 
 def empirical_ceiling_hits(train: QuestionSet, test: QuestionSet, level: str, index: Tensor) -> list[bool]:
     """Per scored test pair: does the majority answer of its string on the training rooms get it right?"""
-    by_text: dict[str, Counter[int]] = defaultdict(Counter)
-    overall: Counter[int] = Counter()
-    if level in train.texts:
-        for text, a in zip(train.texts[level], train.answers[level].tolist(), strict=True):
-            by_text[text][a] += 1
-            overall[a] += 1
-    fallback = overall.most_common(1)[0][0] if overall else -1
+    train_texts = train.texts.get(level, [])
+    train_answers = train.answers[level].tolist() if level in train.texts else []
     answers = test.answers[level].tolist()
-    hits = []
-    for i in index.tolist():
-        text = test.texts[level][i]
-        guess = by_text[text].most_common(1)[0][0] if text in by_text else fallback
-        hits.append(guess == answers[i])
-    return hits
+    rows = index.tolist()
+    return majority_answer_hits(
+        train_texts, train_answers, [test.texts[level][i] for i in rows], [answers[i] for i in rows]
+    )
 
 
 # ----------------------------------------------------------------------------- training
@@ -365,15 +356,12 @@ def train_probe(
     levels = list(qset.answers)
     losses: list[float] = []
     for _ in tqdm(range(cfg.updates), desc=desc, unit="update", file=sys.stderr, dynamic_ncols=True, leave=False):
-        pick_level = torch.randint(len(levels), (cfg.batch_size,), generator=gen)
         rows, questions, answers = [], [], []
-        for i, lv in enumerate(levels):
-            count = int((pick_level == i).sum())
-            if count:
-                pick = torch.randint(len(qset.answers[lv]), (count,), generator=gen)
-                rows.append(qset.room[lv][pick])
-                questions.append(qset.tokens[lv][pick])
-                answers.append(qset.answers[lv][pick])
+        for i, pick in level_uniform_picks([len(qset.answers[lv]) for lv in levels], cfg.batch_size, gen):
+            lv = levels[i]
+            rows.append(qset.room[lv][pick])
+            questions.append(qset.tokens[lv][pick])
+            answers.append(qset.answers[lv][pick])
         logits = probe(_states(states.h, states.c, torch.cat(rows), zero), torch.cat(questions))
         loss = qa_loss(logits, torch.cat(answers))
         opt.zero_grad()

@@ -15,8 +15,10 @@ stop-gradient); ``stop_gradient=False`` is the "No SG" oracle.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -74,6 +76,23 @@ class ProbeConfig:
         if not 0 <= self.pad_id < self.vocab_size:
             raise ValueError(f"pad_id {self.pad_id} is outside the vocabulary of {self.vocab_size}")
         object.__setattr__(self, "mlp_hidden", tuple(self.mlp_hidden))
+
+
+def level_uniform_picks(
+    pairs_per_level: Sequence[int], batch: int, generator: torch.Generator
+) -> list[tuple[int, Tensor]]:
+    """A probe training batch's rows: a level uniformly per row, then a pair uniformly within that level.
+
+    Returns ``(level index, pair indices)`` for each level that got rows, in level order, so that the
+    numerous comparison questions do not crowd out the rest.  Used by the post-hoc probe and its validation.
+    """
+    level_of_row = torch.randint(len(pairs_per_level), (batch,), generator=generator)
+    picks = []
+    for i, n in enumerate(pairs_per_level):
+        count = int((level_of_row == i).sum())
+        if count:
+            picks.append((i, torch.randint(n, (count,), generator=generator)))
+    return picks
 
 
 class QuestionEncoder(nn.Module):

@@ -51,7 +51,7 @@ import argparse
 import json
 import sys
 import time
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
@@ -61,7 +61,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from agents.probe import ProbeConfig, QAProbe, qa_loss
+from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -70,6 +70,7 @@ from env.questions import (
     QuestionConfig,
     balanced_subset,
     enumerate_questions,
+    majority_answer_hits,
     question_only_ceiling,
     vocabulary,
 )
@@ -266,16 +267,12 @@ def empirical_ceiling(train: QASet, test: QASet, level: str) -> float:
 
     A question unseen in training gets the level's majority answer.  Both sets must share a question table.
     """
-    by_question: dict[int, Counter[int]] = defaultdict(Counter)
-    overall: Counter[int] = Counter()
-    for q, a in zip(train.question[level].tolist(), train.answers[level].tolist(), strict=True):
-        by_question[q][a] += 1
-        overall[a] += 1
-    fallback = overall.most_common(1)[0][0] if overall else -1
-    hits = [
-        (by_question[q].most_common(1)[0][0] if q in by_question else fallback) == a
-        for q, a in zip(test.question[level].tolist(), test.answers[level].tolist(), strict=True)
-    ]
+    hits = majority_answer_hits(
+        train.question[level].tolist(),
+        train.answers[level].tolist(),
+        test.question[level].tolist(),
+        test.answers[level].tolist(),
+    )
     return float(np.mean(hits))
 
 
@@ -294,15 +291,12 @@ def set_forget_bias(probe: QAProbe, bias: float) -> None:
 
 def _batch(data: QASet, used: Sequence[str], batch: int, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
     """A training batch: a level uniformly per row, then a pair uniformly within it -> rooms, questions, answers."""
-    lv_idx = torch.randint(len(used), (batch,), generator=gen)
     rows_r, rows_q, rows_a = [], [], []
-    for i, lv in enumerate(used):
-        count = int((lv_idx == i).sum())
-        if count:
-            pick = torch.randint(len(data.answers[lv]), (count,), generator=gen)
-            rows_r.append(data.room[lv][pick])
-            rows_q.append(data.tokens[data.question[lv][pick]])
-            rows_a.append(data.answers[lv][pick])
+    for i, pick in level_uniform_picks([len(data.answers[lv]) for lv in used], batch, gen):
+        lv = used[i]
+        rows_r.append(data.room[lv][pick])
+        rows_q.append(data.tokens[data.question[lv][pick]])
+        rows_a.append(data.answers[lv][pick])
     return torch.cat(rows_r), torch.cat(rows_q), torch.cat(rows_a)
 
 

@@ -36,8 +36,7 @@ import torch
 from agents.actors import Batch
 from agents.config import AGENT_KINDS, TrainConfig
 from agents.config import preset as train_preset
-from agents.learner import AuxiliaryOutput, compute_losses, make_agent, make_optimizer
-from agents.losses import impala_loss
+from agents.learner import AuxiliaryOutput, compute_losses, impala_losses, make_agent, make_optimizer
 from agents.nets import CoreState
 from agents.train import make_auxiliary_losses
 from env.actions import NUM_ACTIONS
@@ -110,17 +109,7 @@ def profile_learner(
     output = forward()
 
     def impala():
-        return impala_loss(
-            learner_logits=output.logits[:-1],
-            learner_values=output.values[:-1],
-            bootstrap_value=output.values[-1],
-            behaviour_logits=batch.behaviour_logits[:-1],
-            actions=batch.action[:-1],
-            rewards=batch.prev_reward[1:],
-            discounts=batch.notdone[1:].float() * imp.discount,
-            baseline_cost=imp.baseline_cost,
-            entropy_cost=imp.entropy_cost,
-        )
+        return impala_losses(output, batch, imp)
 
     phases["impala"] = _median_seconds(impala, repeats)
     for aux in aux_losses:

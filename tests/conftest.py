@@ -22,3 +22,17 @@ def make_env():
     yield factory
     for e in made:
         e.close()
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny tensors: one torch thread avoids OpenMP spinning against whatever else shares the 2 cores.
+
+    Modules of small-tensor tests use it for every test with ``pytestmark = pytest.mark.usefixtures("one_thread")``.
+    """
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

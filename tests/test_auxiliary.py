@@ -22,13 +22,7 @@ VOCAB = 150
 STOP_GRADIENT_KINDS = ("lstm", "question_only", "cpca", "simcore")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny tensors: one thread avoids OpenMP spinning against whatever else shares the 2 cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def small_config(agent: str, out: Path | str = "unused", updates: int = UPDATES) -> TrainConfig:

@@ -25,13 +25,7 @@ from agents.probe import QAProbe
 from agents.train import build_run, save
 from tests.test_auxiliary import small_config
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

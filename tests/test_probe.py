@@ -11,14 +11,7 @@ from torch import nn
 from agents.probe import ProbeConfig, QAProbe, QuestionEncoder, qa_accuracy, qa_loss
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny tensors: one thread avoids OpenMP spinning against whatever else shares the 2 cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 LAYERS, HIDDEN = 2, 16

@@ -32,13 +32,7 @@ CPU = preset("cpu")
 QCFG = QuestionConfig.for_env(CPU)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny tensors: one thread avoids OpenMP spinning against whatever else shares the cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _obj(shape: str, color: str, x: float, y: float = 1.0) -> ObjectSpec:

@@ -1,7 +1,7 @@
 """The question suite of the paper's Table 1: templates, unambiguous generation, balancing,
 vocabulary and the compositional split (paper, Sections 3 and 5.2)."""
 
-from env.questions.balance import answer_entropy, balanced_subset, question_only_ceiling
+from env.questions.balance import answer_entropy, balanced_subset, majority_answer_hits, question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.generate import enumerate_level, enumerate_questions, footprint_gap, match_question
 from env.questions.sample import (
@@ -32,6 +32,7 @@ __all__ = [
     "enumerate_questions",
     "episode_constraint",
     "footprint_gap",
+    "majority_answer_hits",
     "match_question",
     "plan_episode",
     "question_only_ceiling",

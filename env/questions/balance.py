@@ -21,8 +21,8 @@ over the generator's distribution.
 from __future__ import annotations
 
 import math
-from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections import Counter, defaultdict
+from collections.abc import Hashable, Iterable, Sequence
 
 import numpy as np
 
@@ -64,6 +64,30 @@ def question_only_ceiling(level: str, split: str = "all", qcfg: QuestionConfig |
     for (q, _), p in balanced_answer_distribution(level, split, qcfg).items():
         best[q] = max(best.get(q, 0.0), p)
     return sum(best.values())
+
+
+def majority_answer_hits(
+    train_questions: Sequence[Hashable],
+    train_answers: Sequence[Hashable],
+    test_questions: Sequence[Hashable],
+    test_answers: Sequence[Hashable],
+) -> list[bool]:
+    """The empirical question-only baseline: is each test pair's answer its question's majority answer in training?
+
+    A question unseen in training gets the training set's majority answer (none when the training set is empty).
+    This is what a question-only model fitted to a finite training set could reach, beside the analytic
+    :func:`question_only_ceiling`.
+    """
+    by_question: dict[Hashable, Counter[Hashable]] = defaultdict(Counter)
+    overall: Counter[Hashable] = Counter()
+    for q, a in zip(train_questions, train_answers, strict=True):
+        by_question[q][a] += 1
+        overall[a] += 1
+    fallback = overall.most_common(1)[0][0] if overall else None
+    return [
+        (by_question[q].most_common(1)[0][0] if q in by_question else fallback) == a
+        for q, a in zip(test_questions, test_answers, strict=True)
+    ]
 
 
 def entropy_bits(counts: Iterable[float]) -> float:
