@@ -15,6 +15,7 @@ stop-gradient); ``stop_gradient=False`` is the "No SG" oracle.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -60,6 +61,14 @@ class ProbeConfig:
     """Hidden layer sizes of the answer MLP (ReLU), followed by a linear layer to ``vocab_size`` logits."""
     stop_gradient: bool = True
     """Detach the agent state so the QA loss cannot train the agent; ``False`` is the No-SG oracle."""
+    init_gain: float = 3.0
+    """Weights start truncated-normal with std ``init_gain / sqrt(fan_in)`` (LSTMs: fan-in of input plus hidden),
+    biases at zero; 0 keeps PyTorch's default initialisation.  At PyTorch's default a unit of the agent's cell
+    moves the logits by ~5e-4, so the question-state interaction that balanced questions require is never
+    learnt (docs/probe_validation.md); the paper does not give its initialisation."""
+    forget_bias: float = 3.0
+    """Start value of the decoder's forget-gate biases (Sonnet's and TensorFlow's LSTMs use 1, PyTorch 0).  At
+    ``sigmoid(3) = 0.95`` per step half of the agent's cell survives the 12 decoding steps; at 0, 2^-12."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -73,6 +82,10 @@ class ProbeConfig:
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"ProbeConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.init_gain >= 0 and math.isfinite(self.init_gain)):
+            raise ValueError(f"ProbeConfig.init_gain must be a finite number >= 0, got {self.init_gain}")
+        if not math.isfinite(self.forget_bias):
+            raise ValueError(f"ProbeConfig.forget_bias must be finite, got {self.forget_bias}")
         if not 0 <= self.pad_id < self.vocab_size:
             raise ValueError(f"pad_id {self.pad_id} is outside the vocabulary of {self.vocab_size}")
         object.__setattr__(self, "mlp_hidden", tuple(self.mlp_hidden))
@@ -132,6 +145,9 @@ class QAProbe(nn.Module):
             width = size
         layers.append(nn.Linear(width, c.vocab_size))
         self.answer_mlp = nn.Sequential(*layers)
+        if c.init_gain > 0:
+            init_probe_weights(self, c.init_gain)
+        set_forget_bias(self, c.forget_bias)
 
     def forward(self, state: LSTMState, questions: Tensor) -> Tensor:
         """Answer logits for each agent state.
@@ -166,6 +182,39 @@ class QAProbe(nn.Module):
         inputs = q.unsqueeze(0).expand(self.cfg.decoding_steps, -1, -1)  # [S, N, Q]
         outputs, _ = self.decoder(inputs, (h.contiguous(), c.contiguous()))  # [S, N, hidden]
         return self.answer_mlp(outputs[-1])  # [N, V]
+
+
+def init_probe_weights(probe: QAProbe, gain: float) -> None:
+    """Every linear and LSTM weight truncated-normal (at 2 std) with std ``gain / sqrt(fan_in)``, biases zero.
+
+    An LSTM's fan-in is its input plus hidden size (both feed each gate).  The word embeddings keep
+    ``nn.Embedding``'s N(0, 1).
+    """
+    with torch.no_grad():
+        for module in probe.modules():
+            if isinstance(module, nn.Linear):
+                std = gain / math.sqrt(module.in_features)
+                nn.init.trunc_normal_(module.weight, std=std, a=-2 * std, b=2 * std)
+                nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.LSTM):
+                for name, param in module.named_parameters():
+                    if name.startswith("weight_"):
+                        std = gain / math.sqrt(param.shape[1] + module.hidden_size)
+                        nn.init.trunc_normal_(param, std=std, a=-2 * std, b=2 * std)
+                    else:
+                        nn.init.zeros_(param)
+
+
+def set_forget_bias(probe: QAProbe, bias: float) -> None:
+    """Start every decoder forget gate at ``sigmoid(bias)``: forget rows of ``bias_ih`` get ``bias``, of ``bias_hh`` 0.
+
+    ``torch.nn.LSTM`` orders its gates (input, forget, cell, output).  An initialisation, not an architecture change.
+    """
+    hidden = probe.cfg.decoder_hidden
+    with torch.no_grad():
+        for name, param in probe.decoder.named_parameters():
+            if name.startswith("bias_"):
+                param[hidden : 2 * hidden] = bias if name.startswith("bias_ih") else 0.0
 
 
 def qa_loss(logits: Tensor, answer_ids: Tensor) -> Tensor:

@@ -61,7 +61,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
+from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss, set_forget_bias  # noqa: F401 (re-exported)
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -117,8 +117,7 @@ class OracleEncoder(nn.Module):
     object near it, which is what ``near_color`` ("the colour of the cup near the bed") and ``near_shape``
     ("the red object near the bed") ask.  The sums ignore the scene's object order.  ``s`` is
     layer-normalised per (h or c, layer); ``h = tanh(s_h)`` as an LSTM's output, ``c = cell_scale * s_c``
-    (an LSTM cell is unbounded; a large one outlasts the probe's 12 decoding steps, see ``cell_scale``
-    in :class:`ValidationConfig`).
+    (``cell_scale`` in :class:`ValidationConfig`).
     """
 
     def __init__(self, layers: int, hidden: int, cell_scale: float) -> None:
@@ -276,19 +275,6 @@ def empirical_ceiling(train: QASet, test: QASet, level: str) -> float:
     return float(np.mean(hits))
 
 
-def set_forget_bias(probe: QAProbe, bias: float) -> None:
-    """Start every decoder forget gate at ``sigmoid(bias)`` (``torch.nn.LSTM`` starts them at ``sigmoid(0) = 0.5``).
-
-    ``torch.nn.LSTM`` orders its gates (input, forget, cell, output); the forget rows of ``bias_ih`` get
-    ``bias`` and those of ``bias_hh`` zero.  This changes the probe's initialisation, not its architecture.
-    """
-    hidden = probe.cfg.decoder_hidden
-    with torch.no_grad():
-        for name, param in probe.decoder.named_parameters():
-            if name.startswith("bias_"):
-                param[hidden : 2 * hidden] = bias if name.startswith("bias_ih") else 0.0
-
-
 def _batch(data: QASet, used: Sequence[str], batch: int, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
     """A training batch: a level uniformly per row, then a pair uniformly within it -> rooms, questions, answers."""
     rows_r, rows_q, rows_a = [], [], []
@@ -358,12 +344,13 @@ class ValidationConfig:
     """Levels to train and report."""
     eval_per_level: int = 1000
     """Test pairs scored per level at most (a fixed random subset)."""
-    cell_scale: float = 30.0
-    """Scale of the oracle's cell state.  The probe's decoder starts with forget gates near 0.5, so after
-    its 12 steps a unit-scale cell has shrunk to 2^-12 and the probe cannot see it to start learning."""
+    cell_scale: float = 1.0
+    """Scale of the oracle's cell state (its units are layer-normalised, so 1 is an LSTM cell's usual size)."""
     forget_bias: float | None = None
-    """If set, the probe's decoder forget-gate bias at initialisation (:func:`set_forget_bias`); ``None``
-    keeps the probe exactly as :mod:`agents.probe` builds it for agents (PyTorch's init)."""
+    """If set, replaces :attr:`agents.probe.ProbeConfig.forget_bias`; ``None`` keeps the probe exactly as
+    :mod:`agents.probe` builds it for agents."""
+    init_gain: float | None = None
+    """If set, replaces :attr:`agents.probe.ProbeConfig.init_gain` (0: PyTorch's default initialisation)."""
     log_every: int = 0
     """Print the mean training loss to stderr every so many updates (0: never)."""
 
@@ -399,7 +386,8 @@ def validate(
     qcfg = QuestionConfig.for_env(env_cfg)
     # The probe detaches its input state by default (the stop-gradient on agents); the oracle's encoder
     # must be trained through it, so the oracle turns that off.  The zero state has nothing to train.
-    pcfg = replace(probe_cfg or ProbeConfig(), stop_gradient=kind == "zero")
+    init = {k: getattr(cfg, k) for k in ("forget_bias", "init_gain") if getattr(cfg, k) is not None}
+    pcfg = replace(probe_cfg or ProbeConfig(), stop_gradient=kind == "zero", **init)
     table = QuestionTable(qcfg)
     train = build_set(np.random.default_rng([cfg.seed, 0]), env_cfg, qcfg, cfg.rooms, cfg.levels, cfg.min_pairs, table)
     test = build_set(
@@ -409,8 +397,6 @@ def validate(
     data_seconds = time.perf_counter() - start
 
     probe = QAProbe(pcfg)
-    if cfg.forget_bias is not None:
-        set_forget_bias(probe, cfg.forget_bias)
     encoder = OracleEncoder(pcfg.decoder_layers, pcfg.decoder_hidden, cfg.cell_scale) if kind == "oracle" else None
     losses = _train(probe, encoder, train, used, cfg, seed=cfg.seed)
 
@@ -436,6 +422,8 @@ def validate(
         "decoder_hidden": pcfg.decoder_hidden,
         "decoding_steps": pcfg.decoding_steps,
         "mlp_hidden": list(pcfg.mlp_hidden),
+        "init_gain": pcfg.init_gain,
+        "forget_bias": pcfg.forget_bias,
     }
     return {
         "kind": kind,
@@ -452,9 +440,11 @@ def validate(
 def format_report(result: dict[str, Any]) -> str:
     """The report as an aligned text table."""
     c = result["config"]
+    probe = c.get("probe", {})
     lines = [
-        f"{result['kind']} state: {c['updates']} updates of {c['batch']}, lr {c['lr']}, forget bias "
-        f"{c.get('forget_bias')}, {c['rooms']} rooms, {result['seconds']} s"
+        f"{result['kind']} state: {c['updates']} updates of {c['batch']}, lr {c['lr']}, init gain "
+        f"{probe.get('init_gain', 0)}, forget bias {probe.get('forget_bias', c.get('forget_bias'))}, "
+        f"{c['rooms']} rooms, {result['seconds']} s"
     ]
     lines.append(f"{'level':<16} {'accuracy':>9} {'ceil(an)':>9} {'ceil(emp)':>9} {'test n':>7}")
     rows = list(result["levels"].items()) + [("overall", result["overall"])]
@@ -468,7 +458,7 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _parse_forget_bias(text: str) -> float | None:
+def _parse_optional_float(text: str) -> float | None:
     return None if text.lower() == "none" else float(text)
 
 
@@ -487,8 +477,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         value = getattr(defaults, f.name)
         if f.name == "levels":
             kind = lambda text: tuple(text.split(","))  # noqa: E731
-        elif f.name == "forget_bias":
-            kind = _parse_forget_bias
+        elif f.name in ("forget_bias", "init_gain"):
+            kind = _parse_optional_float
         else:
             kind = type(value)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")

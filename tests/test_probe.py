@@ -152,3 +152,78 @@ def test_probe_learns_to_read_facts_from_the_state():
     state, questions, answers = batch(512)
     with torch.no_grad():
         assert qa_accuracy(probe(state, questions), answers).item() > 0.95
+
+
+def _existence_batch(n: int, shapes: int, g: torch.Generator) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
+    """Rooms of 3 of ``shapes`` shapes written as a presence code in the first layer's cell; question token
+    ``5 + s`` asks "is there shape s?" and half the questions ask for a shape the room holds, so neither the
+    room alone nor the question alone tells the answer (1 = yes, 2 = no): only their interaction does."""
+    rooms = torch.rand(n, shapes, generator=g).argsort(-1)[:, :3]
+    c = torch.zeros(LAYERS, n, HIDDEN)
+    c[0].scatter_(1, rooms, 1.0)
+    present = torch.rand(n, generator=g) < 0.5
+    absent = torch.rand(n, shapes, generator=g).scatter(1, rooms, -1.0).argmax(-1)
+    asked = torch.where(present, rooms[:, 0], absent)
+    questions = torch.zeros(n, MAX_QUESTION_TOKENS, dtype=torch.long)
+    questions[:, 0] = 5 + asked
+    return (torch.zeros_like(c), c), questions, torch.where(present, 1, 2)
+
+
+def _train_existence(cfg: ProbeConfig, updates: int) -> float:
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    probe = QAProbe(cfg)
+    opt = torch.optim.Adam(probe.parameters(), lr=1e-3)
+    for _ in range(updates):
+        state, questions, answers = _existence_batch(64, 12, g)
+        loss = qa_loss(probe(state, questions), answers)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    state, questions, answers = _existence_batch(1000, 12, g)
+    with torch.no_grad():
+        return qa_accuracy(probe(state, questions), answers).item()
+
+
+def test_probe_learns_a_question_state_interaction():
+    """Balanced existence from a presence code (the paper's levels are balanced like this): the default
+    initialisation learns it in 1000 updates (0.99 here), PyTorch's stays at chance (0.53; docs/probe_validation.md)."""
+    assert _train_existence(small_config(decoding_steps=6), updates=1000) > 0.95
+    assert _train_existence(small_config(decoding_steps=6, init_gain=0.0, forget_bias=0.0), updates=1000) < 0.7
+
+
+def test_default_initialisation_lets_the_state_reach_the_logits():
+    """A unit of the agent's cell moves the logits ~100x more than at PyTorch's default initialisation,
+    where the signal is too weak for the question-state interaction to be learnt in any budget we have."""
+
+    def effect(**init) -> float:
+        torch.manual_seed(0)
+        probe = QAProbe(ProbeConfig(**init))
+        questions = torch.from_numpy(vocabulary().encode("is there a chair")).expand(8, -1)
+        h = torch.zeros(2, 8, 256)
+        c = torch.zeros(2, 8, 256)
+        c[0, torch.arange(8), torch.arange(8)] = 1.0
+        with torch.no_grad():
+            return (probe((h, c), questions) - probe((h, torch.zeros_like(c)), questions)).abs().max().item()
+
+    assert effect() > 30 * effect(init_gain=0.0, forget_bias=0.0)
+
+
+def test_init_gain_sets_weight_scale_and_zero_biases():
+    cfg = ProbeConfig(init_gain=2.0, forget_bias=1.5)
+    probe = QAProbe(cfg)
+    w = probe.decoder.weight_hh_l1
+    expected = 2.0 / math.sqrt(cfg.decoder_hidden + cfg.decoder_hidden)
+    assert 0.8 * expected < w.std().item() < expected  # truncated at 2 std: std ~0.88 of the nominal
+    assert w.abs().max().item() <= 2 * expected + 1e-6
+    hidden = cfg.decoder_hidden
+    b = probe.decoder.bias_ih_l0
+    assert torch.all(b[hidden : 2 * hidden] == 1.5) and torch.all(b[:hidden] == 0) and torch.all(b[2 * hidden :] == 0)
+    assert torch.all(probe.decoder.bias_hh_l0 == 0)
+    assert torch.all(probe.answer_mlp[0].bias == 0)
+
+
+@pytest.mark.parametrize("bad", [dict(init_gain=-1.0), dict(init_gain=float("nan")), dict(forget_bias=float("inf"))])
+def test_bad_init_is_a_clear_error(bad):
+    with pytest.raises(ValueError, match="ProbeConfig"):
+        ProbeConfig(**bad)
