@@ -313,6 +313,10 @@ class PosthocConfig:
     """Adam's learning rate."""
     decoding_steps: int = 12
     """Steps the probe's decoder is unrolled for (the paper's depth ablation varies it)."""
+    init_gain: float = ProbeConfig.init_gain
+    """The probe's weight scale at initialisation (:attr:`agents.probe.ProbeConfig.init_gain`; 0: PyTorch's)."""
+    forget_bias: float = ProbeConfig.forget_bias
+    """The decoder's forget-gate bias at initialisation (:attr:`agents.probe.ProbeConfig.forget_bias`)."""
     levels: tuple[str, ...] = LEVELS
     """Levels trained and scored."""
     eval_per_level: int = 2000
@@ -393,11 +397,16 @@ def online_probe_of(checkpoint: str | Path) -> OnlineProbe | None:
     return None if ckpt.probe_state is None else (ckpt.config.probe, ckpt.probe_state)
 
 
-def _probe_config(states: StateSet, qcfg: QuestionConfig, decoding_steps: int) -> ProbeConfig:
+def _probe_config(states: StateSet, qcfg: QuestionConfig, cfg: PosthocConfig) -> ProbeConfig:
     _, layers, hidden = states.h.shape
     vocab_size = len(vocabulary(qcfg.count_values))
     return ProbeConfig(
-        vocab_size=vocab_size, decoder_layers=layers, decoder_hidden=hidden, decoding_steps=decoding_steps
+        vocab_size=vocab_size,
+        decoder_layers=layers,
+        decoder_hidden=hidden,
+        decoding_steps=cfg.decoding_steps,
+        init_gain=cfg.init_gain,
+        forget_bias=cfg.forget_bias,
     )
 
 
@@ -530,7 +539,7 @@ def probe_states(
     levels = [lv for lv in cfg.levels if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")
-    pcfg = _probe_config(train, qcfg, cfg.decoding_steps)
+    pcfg = _probe_config(train, qcfg, cfg)
     probe, loss = train_probe(train, train_q, pcfg, cfg, zero=False, desc="probe")
     probes: dict[str, tuple[QAProbe, bool]] = {"probe": (probe, False)}
     losses = {"probe": round(loss, 4)}
@@ -619,6 +628,8 @@ def _train_arguments() -> argparse.ArgumentParser:
     g.add_argument("--batch-size", type=int, default=defaults.batch_size, help="pairs per update")
     g.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam's learning rate")
     g.add_argument("--decoding-steps", type=int, default=defaults.decoding_steps, help="decoder unroll steps")
+    g.add_argument("--init-gain", type=float, default=defaults.init_gain, help="probe weight scale (0: PyTorch init)")
+    g.add_argument("--forget-bias", type=float, default=defaults.forget_bias, help="decoder forget-gate bias at init")
     g.add_argument("--levels", default=",".join(LEVELS), help="comma-separated levels")
     g.add_argument("--eval-per-level", type=int, default=defaults.eval_per_level, help="most test pairs per level")
     g.add_argument("--questions-per-room", type=int, default=0, help="training pairs per room (0: all balanced)")
@@ -637,6 +648,8 @@ def _posthoc_config(args: argparse.Namespace) -> PosthocConfig:
         batch_size=args.batch_size,
         learning_rate=args.lr,
         decoding_steps=args.decoding_steps,
+        init_gain=args.init_gain,
+        forget_bias=args.forget_bias,
         levels=tuple(lv for lv in args.levels.split(",") if lv),
         eval_per_level=args.eval_per_level,
         questions_per_room=args.questions_per_room,

@@ -11,6 +11,9 @@ ROC AUC (0.5: no information; 1: perfect), averaged over colours:
 * ``current``: the core's state after frame t -> the same target (does the state carry what is in view);
 * ``memory``: the final state -> which colours the agent has had in view during the episode
   (the facts a QA probe asks about at the end; ``room`` adds which colours the room holds, seen or not).
+* ``lags``: the memory's horizon.  For each lag k, the state after frame t and, as the control, the
+  frame embedding z_t -> the colours in view at frame t - k.  What z_t reads is explained by the current
+  view (the agent often still faces what it saw); what the state reads beyond it is memory.
 
 Frames are subsampled every ``frame_stride`` steps.  Train and test episodes are disjoint (separate
 seeds), so a readout cannot pass by memorising rooms.  A random-weights agent of the same architecture
@@ -61,8 +64,13 @@ class ReadoutConfig:
     """L2 weight on the readout's weights (features are standardised)."""
     seed: int = 0
     """Seed of the rooms and the action sampling."""
+    lags: tuple[int, ...] = (0, 2, 5, 10, 20, 40)
+    """Steps k back for the memory-horizon readouts (state_t and z_t -> colours in view at t - k)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "lags", tuple(int(k) for k in self.lags))
+        if any(k < 0 for k in self.lags):
+            raise ValueError(f"ReadoutConfig.lags must be >= 0, got {self.lags}")
         for name in ("episodes", "batch", "frame_stride", "min_pixels"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ReadoutConfig.{name} must be >= 1, got {getattr(self, name)}")
@@ -139,7 +147,8 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
     """Play ``seeds`` with the agent's sampled policy; per-frame embeddings, states and targets, per-episode ones."""
     env_cfg = replace(env_cfg, track_visibility=True)
     gen = torch.Generator().manual_seed(cfg.seed)
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("z", "state", "in_view", "final", "seen", "room")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("z", "state", "in_view", "lagged", "final", "seen", "room")}
+    max_lag = max(cfg.lags, default=0)
     envs = [RoomEnv(env_cfg) for _ in range(min(cfg.batch, len(seeds)))]
     try:
         with tqdm(total=len(seeds), desc=desc, unit="episode", leave=False) as bar:
@@ -152,6 +161,7 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
                 prev_action, prev_reward = torch.zeros(k, dtype=torch.long), torch.zeros(k)
                 notdone = torch.zeros(k, dtype=torch.bool)
                 seen = np.zeros((k, len(COLORS)), dtype=np.float32)
+                history = np.full((max_lag + 1, k, len(COLORS)), -1.0, dtype=np.float32)  # -1: before the episode
                 done = np.zeros(k, dtype=bool)
                 for t in range(env_cfg.episode_steps):
                     rgb = torch.from_numpy(np.stack([o["rgb"] for o, _ in obs_info]))
@@ -163,10 +173,13 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
                         [_colour_rows(i["objects"], i["visible_pixels"], cfg.min_pixels) for _, i in obs_info]
                     )
                     seen = np.maximum(seen, views)
+                    history = np.roll(history, 1, axis=0)
+                    history[0] = views
                     if t % cfg.frame_stride == 0:
                         out["z"].append(z.numpy()[~done])
                         out["state"].append(flat.numpy()[~done])
                         out["in_view"].append(views[~done])
+                        out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
                     actions = select_actions(step.logits[0], False, gen)
                     rewards = []
                     for j, env in enumerate(active):
@@ -221,10 +234,19 @@ def run(checkpoint: str | None, cfg: ReadoutConfig, untrained_agent: str | None 
         "memory": readout_auc((train["final"], train["seen"]), (test["final"], test["seen"]), cfg.l2),
         "room": readout_auc((train["final"], train["room"]), (test["final"], test["room"]), cfg.l2),
     }
+    lags = {}
+    for i, lag in enumerate(cfg.lags):
+        tr_rows, te_rows = train["lagged"][:, i, 0] >= 0, test["lagged"][:, i, 0] >= 0
+        targets = train["lagged"][tr_rows, i], test["lagged"][te_rows, i]
+        lags[str(lag)] = {
+            "state": readout_auc((train["state"][tr_rows], targets[0]), (test["state"][te_rows], targets[1]), cfg.l2),
+            "embedding": readout_auc((train["z"][tr_rows], targets[0]), (test["z"][te_rows], targets[1]), cfg.l2),
+        }
     return {
         "agent": agent,
         "config": asdict(cfg),
         "readouts": report,
+        "lags": lags,
         "seen_fraction": round(float(test["seen"].sum() / max(test["room"].sum(), 1)), 4),
         "seconds": round(time.perf_counter() - start, 1),
     }
@@ -247,6 +269,12 @@ def format_report(result: dict[str, Any]) -> str:
         auc = "  n/a" if r["auc"] is None else f"{r['auc']:.3f}"
         lines.append(f"{name:<11} {what[name][0]:<24} {what[name][1]:<30} {auc:>6} {r['test_n']:>7}")
     lines.append(f"the agent had {result['seen_fraction']:.0%} of the test rooms' colours in view at some step")
+    if result.get("lags"):
+        lines.append("memory horizon, colours in view k steps ago, read from:")
+        lines.append(f"{'k':>4} {'state_t':>8} {'z_t':>8}")
+        for lag, r in result["lags"].items():
+            cells = ["  n/a" if x["auc"] is None else f"{x['auc']:.3f}" for x in (r["state"], r["embedding"])]
+            lines.append(f"{lag:>4} {cells[0]:>8} {cells[1]:>8}")
     return "\n".join(lines)
 
 
@@ -258,7 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")
     defaults = ReadoutConfig()
     for name, value in asdict(defaults).items():
-        parser.add_argument(f"--{name.replace('_', '-')}", type=type(value), default=value, help=f"default {value}")
+        kind = (lambda text: tuple(int(x) for x in text.split(","))) if name == "lags" else type(value)
+        parser.add_argument(f"--{name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
     args = parser.parse_args(argv)
     if args.from_file:
         with open(args.from_file) as fh:

@@ -34,15 +34,19 @@ def test_logistic_readout_finds_a_linear_fact_and_not_noise():
     assert w.shape == (20, 2) and np.argmax(np.abs(w[:, 0])) == 3
 
 
-@pytest.mark.parametrize("bad", [dict(episodes=3), dict(frame_stride=0), dict(l2=-1.0)])
+@pytest.mark.parametrize("bad", [dict(episodes=3), dict(frame_stride=0), dict(l2=-1.0), dict(lags=(0, -2))])
 def test_bad_config_is_a_clear_error(bad):
     with pytest.raises(ValueError, match="ReadoutConfig"):
         ReadoutConfig(**bad)
 
 
 def test_untrained_agent_run_reports_every_readout(capsys, tmp_path):
-    assert main(["--untrained", "lstm", "--episodes", "6", "--batch", "3", "--frame-stride", "10", "--json"]) == 0
+    args = ["--untrained", "lstm", "--episodes", "6", "--batch", "3", "--frame-stride", "10", "--lags", "0,40"]
+    assert main([*args, "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
+    assert list(result["lags"]) == ["0", "40"]
+    assert result["lags"]["0"]["state"]["test_n"] == 2 * 10
+    assert result["lags"]["40"]["embedding"]["test_n"] == 2 * 6  # frames 40, 50, ..., 90 have a frame 40 back
     assert set(result["readouts"]) == {"perception", "current", "memory", "room"}
     assert result["readouts"]["perception"]["test_n"] == 2 * 10  # 2 test rooms, 100 steps, every 10th frame
     assert result["readouts"]["memory"]["test_n"] == 2
