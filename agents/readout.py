@@ -11,6 +11,10 @@ ROC AUC (0.5: no information; 1: perfect), averaged over colours:
 * ``current``: the core's state after frame t -> the same target (does the state carry what is in view);
 * ``memory``: the final state -> which colours the agent has had in view during the episode
   (the facts a QA probe asks about at the end; ``room`` adds which colours the room holds, seen or not).
+* ``seen_so_far``: the state after frame t -> which colours the agent has had in view in frames 0..t,
+  scored only on the (frame, colour) entries *not in view at t*: pure memory, with as many rows as the
+  per-frame readouts (``memory`` has one row per episode, so it is limited by the episode count); the
+  frame embedding z_t is its control.
 * ``lags``: the memory's horizon.  For each lag k, the state after frame t and, as the control, the
   frame embedding z_t -> the colours in view at frame t - k.  What z_t reads is explained by the current
   view (the agent often still faces what it saw); what the state reads beyond it is memory.
@@ -119,18 +123,27 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float) -> tuple[np.ndarray, n
     return w.detach().numpy(), b.detach().numpy(), mean.numpy(), std.numpy()
 
 
-def readout_auc(train: tuple[np.ndarray, np.ndarray], test: tuple[np.ndarray, np.ndarray], l2: float) -> dict[str, Any]:
-    """Fit on ``train`` (features, 0/1 targets ``[N, K]``), score held-out AUC per target and their mean."""
+def readout_auc(
+    train: tuple[np.ndarray, np.ndarray],
+    test: tuple[np.ndarray, np.ndarray],
+    l2: float,
+    score_where: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Fit on ``train`` (features, 0/1 targets ``[N, K]``), score held-out AUC per target and their mean.
+
+    ``score_where`` (bool ``[N_test, K]``) restricts each target's AUC to the test rows where it is True.
+    """
     w, b, mean, std = fit_logistic(train[0], train[1], l2)
     scores = ((test[0] - mean) / std) @ w + b
-    per = [roc_auc(scores[:, k], test[1][:, k]) for k in range(test[1].shape[1])]
+    keep = np.ones(test[1].shape, dtype=bool) if score_where is None else score_where
+    per = [roc_auc(scores[keep[:, k], k], test[1][keep[:, k], k]) for k in range(test[1].shape[1])]
     valid = [a for a in per if a is not None]
     return {
         "auc": round(float(np.mean(valid)), 4) if valid else None,
         "per_target": [None if a is None else round(a, 4) for a in per],
         "positive_rate": round(float(test[1].mean()), 4),
         "train_n": len(train[0]),
-        "test_n": len(test[0]),
+        "test_n": int(keep.sum()) if score_where is not None else len(test[0]),
     }
 
 
@@ -147,7 +160,8 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
     """Play ``seeds`` with the agent's sampled policy; per-frame embeddings, states and targets, per-episode ones."""
     env_cfg = replace(env_cfg, track_visibility=True)
     gen = torch.Generator().manual_seed(cfg.seed)
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("z", "state", "in_view", "lagged", "final", "seen", "room")}
+    keys = ("z", "state", "in_view", "seen_t", "lagged", "final", "seen", "room")
+    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     max_lag = max(cfg.lags, default=0)
     envs = [RoomEnv(env_cfg) for _ in range(min(cfg.batch, len(seeds)))]
     try:
@@ -179,6 +193,7 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
                         out["z"].append(z.numpy()[~done])
                         out["state"].append(flat.numpy()[~done])
                         out["in_view"].append(views[~done])
+                        out["seen_t"].append(seen[~done].copy())
                         out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
                     actions = select_actions(step.logits[0], False, gen)
                     rewards = []
@@ -234,6 +249,11 @@ def run(checkpoint: str | None, cfg: ReadoutConfig, untrained_agent: str | None 
         "memory": readout_auc((train["final"], train["seen"]), (test["final"], test["seen"]), cfg.l2),
         "room": readout_auc((train["final"], train["room"]), (test["final"], test["room"]), cfg.l2),
     }
+    out_of_view = test["in_view"] == 0
+    for name, key in (("seen_so_far", "state"), ("seen_so_far_z", "z")):
+        report[name] = readout_auc(
+            (train[key], train["seen_t"]), (test[key], test["seen_t"]), cfg.l2, score_where=out_of_view
+        )
     lags = {}
     for i, lag in enumerate(cfg.lags):
         tr_rows, te_rows = train["lagged"][:, i, 0] >= 0, test["lagged"][:, i, 0] >= 0
@@ -257,17 +277,19 @@ def format_report(result: dict[str, Any]) -> str:
     lines = [
         f"{a['kind']} agent ({a['checkpoint'] or 'untrained'}, {a['frames']:,} frames); colours in view "
         f"per frame and seen per episode, held-out ROC AUC (0.5 = none)",
-        f"{'readout':<11} {'input':<24} {'target':<30} {'AUC':>6} {'test n':>7}",
+        f"{'readout':<14} {'input':<24} {'target':<31} {'AUC':>6} {'test n':>7}",
     ]
     what = {
         "perception": ("frame embedding z_t", "colours in view at t"),
         "current": ("state after frame t", "colours in view at t"),
         "memory": ("final state", "colours seen in the episode"),
         "room": ("final state", "colours in the room"),
+        "seen_so_far": ("state after frame t", "seen in 0..t, out of view now"),
+        "seen_so_far_z": ("frame embedding z_t", "seen in 0..t, out of view now"),
     }
     for name, r in result["readouts"].items():
         auc = "  n/a" if r["auc"] is None else f"{r['auc']:.3f}"
-        lines.append(f"{name:<11} {what[name][0]:<24} {what[name][1]:<30} {auc:>6} {r['test_n']:>7}")
+        lines.append(f"{name:<14} {what[name][0]:<24} {what[name][1]:<31} {auc:>6} {r['test_n']:>7}")
     lines.append(f"the agent had {result['seen_fraction']:.0%} of the test rooms' colours in view at some step")
     if result.get("lags"):
         lines.append("memory horizon, colours in view k steps ago, read from:")

@@ -34,6 +34,15 @@ def test_logistic_readout_finds_a_linear_fact_and_not_noise():
     assert w.shape == (20, 2) and np.argmax(np.abs(w[:, 0])) == 3
 
 
+def test_score_where_restricts_the_auc_to_chosen_rows():
+    x = np.array([[0.0], [1.0], [2.0], [3.0]] * 50)
+    y = np.array([[0], [1], [0], [1]] * 50, dtype=np.float32)
+    where = np.array([[True], [True], [False], [False]] * 50)
+    full = readout_auc((x, y), (x, y), 1e-3)
+    part = readout_auc((x, y), (x, y), 1e-3, score_where=where)
+    assert part["test_n"] == 100 and part["auc"] == 1.0 and full["auc"] < 1.0
+
+
 @pytest.mark.parametrize("bad", [dict(episodes=3), dict(frame_stride=0), dict(l2=-1.0), dict(lags=(0, -2))])
 def test_bad_config_is_a_clear_error(bad):
     with pytest.raises(ValueError, match="ReadoutConfig"):
@@ -47,7 +56,8 @@ def test_untrained_agent_run_reports_every_readout(capsys, tmp_path):
     assert list(result["lags"]) == ["0", "40"]
     assert result["lags"]["0"]["state"]["test_n"] == 2 * 10
     assert result["lags"]["40"]["embedding"]["test_n"] == 2 * 6  # frames 40, 50, ..., 90 have a frame 40 back
-    assert set(result["readouts"]) == {"perception", "current", "memory", "room"}
+    assert set(result["readouts"]) == {"perception", "current", "memory", "room", "seen_so_far", "seen_so_far_z"}
+    assert result["readouts"]["seen_so_far"]["test_n"] < 2 * 10 * 10  # only entries out of view at t
     assert result["readouts"]["perception"]["test_n"] == 2 * 10  # 2 test rooms, 100 steps, every 10th frame
     assert result["readouts"]["memory"]["test_n"] == 2
     for r in result["readouts"].values():
