@@ -61,7 +61,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss, set_forget_bias  # noqa: F401 (re-exported)
+from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.config import preset as env_preset

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -147,12 +148,70 @@ def readout_auc(
     }
 
 
-def _colour_rows(objects: Sequence[Any], pixels: np.ndarray, min_pixels: int) -> np.ndarray:
+def _colour_set(objects: Sequence[Any]) -> np.ndarray:
+    """``[colours]`` float32: 1 for each colour among ``objects``."""
     row = np.zeros(len(COLORS), dtype=np.float32)
-    for obj, px in zip(objects, pixels, strict=False):
-        if px >= min_pixels:
-            row[COLORS.index(obj.color)] = 1.0
+    for obj in objects:
+        row[COLORS.index(obj.color)] = 1.0
     return row
+
+
+def _in_view(info: dict[str, Any], min_pixels: int) -> np.ndarray:
+    """The colours of the objects covering at least ``min_pixels`` pixels of the frame."""
+    pixels = info["visible_pixels"]
+    return _colour_set([obj for obj, px in zip(info["objects"], pixels, strict=False) if px >= min_pixels])
+
+
+def _flat(state: Any) -> np.ndarray:
+    """A core state ``(h, c)``, each ``[layers, k, hidden]``, as a feature row per room ``[k, 2 * layers * hidden]``."""
+    return torch.cat([state.h.transpose(0, 1).flatten(1), state.c.transpose(0, 1).flatten(1)], 1).numpy()
+
+
+def _play_chunk(
+    model: Any,
+    envs: Sequence[RoomEnv],
+    seeds: Sequence[int],
+    cfg: ReadoutConfig,
+    gen: torch.Generator,
+    out: dict[str, list[np.ndarray]],
+) -> None:
+    """Play one room per env in lock-step to the end of its episode, appending its rows to ``out``."""
+    k = len(seeds)
+    obs_info = [env.reset(seed=int(s)) for env, s in zip(envs, seeds, strict=False)]
+    state = model.initial_state(k)
+    prev_action, prev_reward = torch.zeros(k, dtype=torch.long), torch.zeros(k)
+    notdone = torch.zeros(k, dtype=torch.bool)
+    seen = np.zeros((k, len(COLORS)), dtype=np.float32)
+    history = np.full((max(cfg.lags, default=0) + 1, k, len(COLORS)), -1.0, dtype=np.float32)  # -1: before the episode
+    done = np.zeros(k, dtype=bool)
+    for t in range(envs[0].cfg.episode_steps):
+        rgb = torch.from_numpy(np.stack([o["rgb"] for o, _ in obs_info]))
+        step = model(rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
+        state = step.final_state
+        views = np.stack([_in_view(info, cfg.min_pixels) for _, info in obs_info])
+        seen = np.maximum(seen, views)
+        history = np.roll(history, 1, axis=0)
+        history[0] = views
+        if t % cfg.frame_stride == 0:
+            out["z"].append(step.embeddings[0].numpy()[~done])
+            out["state"].append(_flat(state)[~done])
+            out["in_view"].append(views[~done])
+            out["seen_t"].append(seen[~done].copy())
+            out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
+        actions = select_actions(step.logits[0], False, gen)
+        rewards = []
+        for j, env in enumerate(envs):
+            o, r, term, trunc, info = env.step(int(actions[j]))
+            done[j] |= term or trunc
+            obs_info[j] = (o, info)
+            rewards.append(float(r))
+        if done.all():
+            break
+        prev_action, prev_reward = actions, torch.tensor(rewards, dtype=torch.float32)
+        notdone = torch.ones(k, dtype=torch.bool)
+    out["final"].append(_flat(state))
+    out["seen"].append(seen)
+    out["room"].append(np.stack([_colour_set(info["objects"]) for _, info in obs_info]))
 
 
 @torch.no_grad()
@@ -160,61 +219,14 @@ def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, 
     """Play ``seeds`` with the agent's sampled policy; per-frame embeddings, states and targets, per-episode ones."""
     env_cfg = replace(env_cfg, track_visibility=True)
     gen = torch.Generator().manual_seed(cfg.seed)
-    keys = ("z", "state", "in_view", "seen_t", "lagged", "final", "seen", "room")
-    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
-    max_lag = max(cfg.lags, default=0)
+    out: dict[str, list[np.ndarray]] = defaultdict(list)
     envs = [RoomEnv(env_cfg) for _ in range(min(cfg.batch, len(seeds)))]
     try:
         with tqdm(total=len(seeds), desc=desc, unit="episode", leave=False) as bar:
             for start in range(0, len(seeds), len(envs)):
                 chunk = seeds[start : start + len(envs)]
-                active = envs[: len(chunk)]
-                obs_info = [env.reset(seed=int(s)) for env, s in zip(active, chunk, strict=False)]
-                k = len(chunk)
-                state = model.initial_state(k)
-                prev_action, prev_reward = torch.zeros(k, dtype=torch.long), torch.zeros(k)
-                notdone = torch.zeros(k, dtype=torch.bool)
-                seen = np.zeros((k, len(COLORS)), dtype=np.float32)
-                history = np.full((max_lag + 1, k, len(COLORS)), -1.0, dtype=np.float32)  # -1: before the episode
-                done = np.zeros(k, dtype=bool)
-                for t in range(env_cfg.episode_steps):
-                    rgb = torch.from_numpy(np.stack([o["rgb"] for o, _ in obs_info]))
-                    step = model(rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
-                    z = step.embeddings[0]  # [k, E]
-                    state = step.final_state
-                    flat = torch.cat([state.h.transpose(0, 1).flatten(1), state.c.transpose(0, 1).flatten(1)], 1)
-                    views = np.stack(
-                        [_colour_rows(i["objects"], i["visible_pixels"], cfg.min_pixels) for _, i in obs_info]
-                    )
-                    seen = np.maximum(seen, views)
-                    history = np.roll(history, 1, axis=0)
-                    history[0] = views
-                    if t % cfg.frame_stride == 0:
-                        out["z"].append(z.numpy()[~done])
-                        out["state"].append(flat.numpy()[~done])
-                        out["in_view"].append(views[~done])
-                        out["seen_t"].append(seen[~done].copy())
-                        out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
-                    actions = select_actions(step.logits[0], False, gen)
-                    rewards = []
-                    for j, env in enumerate(active):
-                        o, r, term, trunc, info = env.step(int(actions[j]))
-                        if term or trunc:
-                            done[j] = True
-                        obs_info[j] = (o, info)
-                        rewards.append(float(r))
-                    if done.all():
-                        break
-                    prev_action, prev_reward = actions, torch.tensor(rewards, dtype=torch.float32)
-                    notdone = torch.ones(k, dtype=torch.bool)
-                out["final"].append(flat.numpy())
-                out["seen"].append(seen)
-                rooms = np.zeros((k, len(COLORS)), dtype=np.float32)
-                for j, (_, info) in enumerate(obs_info):
-                    for obj in info["objects"]:
-                        rooms[j, COLORS.index(obj.color)] = 1.0
-                out["room"].append(rooms)
-                bar.update(k)
+                _play_chunk(model, envs[: len(chunk)], chunk, cfg, gen, out)
+                bar.update(len(chunk))
     finally:
         for env in envs:
             env.close()

@@ -187,7 +187,8 @@ def _train_existence(cfg: ProbeConfig, updates: int) -> float:
 
 def test_probe_learns_a_question_state_interaction():
     """Balanced existence from a presence code (the paper's levels are balanced like this): the default
-    initialisation learns it in 1000 updates (0.99 here), PyTorch's stays at chance (0.53; docs/probe_validation.md)."""
+    initialisation learns it in 1000 updates (0.99 here), PyTorch's stays at chance (0.53; README, "Probe
+    validation")."""
     assert _train_existence(small_config(decoding_steps=6), updates=1000) > 0.95
     assert _train_existence(small_config(decoding_steps=6, init_gain=0.0, forget_bias=0.0), updates=1000) < 0.7
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.probe import ProbeConfig, QAProbe
+from agents.probe import ProbeConfig, QAProbe, set_forget_bias
 from agents.probe_validation import (
     OracleEncoder,
     ValidationConfig,
@@ -17,7 +17,6 @@ from agents.probe_validation import (
     main,
     near_pairs,
     object_ids,
-    set_forget_bias,
     validate,
 )
 from env.catalog import COLORS
