@@ -13,8 +13,11 @@ can report:
   vector bound (elementwise product) to its neighbour's shape vector.  So every fact the 9 levels ask
   (this shape has this colour, so many objects have this shape or colour, this object is near that
   one) is a term of the state, which a linear map of concatenated object slots could not form.
-  Encoder and probe are trained together with Adam on the QA loss.  A working probe, given enough
-  updates, should answer (nearly) every level (near-)perfectly.
+  The default ``hybrid`` code also gives every shape and colour a fixed count thermometer in the
+  cell (:func:`presence_code`), so existence, counts and comparisons are single units rather than sums
+  the encoder must learn to align (``--oracle-code learned`` drops them).  Encoder and probe are trained
+  together with Adam on the QA loss.  A working probe, given enough updates, should answer (nearly)
+  every level (near-)perfectly.
 - ``zero``: the state is all zeros (no encoder) and the probe alone is trained; it can
   use only the question, so its accuracy per level should approach the question-only
   ceiling.
@@ -37,10 +40,13 @@ answers) and ``ceiling_empirical`` (the majority answer of each question string 
 training rooms, the level's majority for strings unseen in training, scored on the test
 rooms: what a question-only model fitted to this finite training set could reach).
 
-The committed evidence ``docs/probe_validation_{oracle,zero}.json`` came from::
+The committed evidence came from::
 
-    python -m agents.probe_validation --kind oracle --json > docs/probe_validation_oracle.json
+    python -m agents.probe_validation --kind oracle --json > docs/probe_validation_oracle_hybrid.json
     python -m agents.probe_validation --kind zero --json > docs/probe_validation_zero.json
+
+and, for the learned code alone (made before ``oracle_code`` existed, so their configs lack it),
+``docs/probe_validation_oracle.json`` and ``docs/probe_validation_oracle_12k.json`` (``--updates 12000``)
 
 (default :class:`ValidationConfig`, one CPU thread); ``--from FILE`` prints such a file as a table.
 """
@@ -105,10 +111,28 @@ def near_pairs(objects: Sequence[ObjectSpec], max_objects: int, qcfg: QuestionCo
     return out
 
 
+ORACLE_CODES = ("hybrid", "learned")
+
+
+def presence_code(ids: Tensor, levels: int) -> Tensor:
+    """The fixed, disentangled part of the ``hybrid`` oracle: count thermometers of every shape and colour.
+
+    Ids ``[B, 2, K]`` (:func:`object_ids`) -> ``[B, (len(SHAPES) + len(COLORS)) * levels]`` float: unit
+    ``(s, k)`` is 1 where the room holds at least ``k + 1`` objects of shape ``s`` (then the same for each
+    colour), so existence is one unit, a count is a run of units and a comparison is two runs.
+    """
+    real = ids[:, 0] >= 0
+    shapes = F.one_hot(ids[:, 0].clamp(min=0), len(SHAPES)) * real.unsqueeze(-1)  # [B, K, S]
+    colors = F.one_hot(ids[:, 1].clamp(min=0), len(COLORS)) * real.unsqueeze(-1)  # [B, K, C]
+    counts = torch.cat([shapes.sum(1), colors.sum(1)], dim=-1)  # [B, S + C]
+    steps = torch.arange(1, levels + 1, device=ids.device)
+    return (counts.unsqueeze(-1) >= steps).flatten(1).float()
+
+
 class OracleEncoder(nn.Module):
     """Ground-truth objects -> the probe's initial state ``(h, c)``; part of the oracle, not of the probe.
 
-    The state is a bag of bound facts, each a learned vector ``[2 * layers * hidden]``::
+    The ``learned`` code is a bag of bound facts, each a learned vector ``[2 * layers * hidden]``::
 
         s = sum_i A[shape_i, colour_i] + sum_{i != j near} B[shape_i, colour_i] * C[shape_j]
 
@@ -118,11 +142,27 @@ class OracleEncoder(nn.Module):
     ("the red object near the bed") ask.  The sums ignore the scene's object order.  ``s`` is
     layer-normalised per (h or c, layer); ``h = tanh(s_h)`` as an LSTM's output, ``c = cell_scale * s_c``
     (``cell_scale`` in :class:`ValidationConfig`).
+
+    The ``hybrid`` code (the default) replaces the last units of the cell ``c`` with the fixed count
+    thermometers of :func:`presence_code` (``levels`` = ``max_objects`` per shape and colour, 0 or 1),
+    leaving the learned bag in the rest.  In the learned code alone, existence, counts and comparisons are
+    sums over 10 colours or 50 shapes of random conjunction vectors, which the encoder must first learn
+    to align; with PyTorch's or this probe's init that took more updates than the validation has
+    (README, "Probe validation").  The thermometers give those facts a unit each, as a memory that had
+    learnt them would; the conjunctions and near relations stay learned.
     """
 
-    def __init__(self, layers: int, hidden: int, cell_scale: float) -> None:
+    def __init__(self, layers: int, hidden: int, cell_scale: float, code: str = "learned", levels: int = 6) -> None:
         super().__init__()
-        self.layers, self.hidden, self.cell_scale = layers, hidden, cell_scale
+        if code not in ORACLE_CODES:
+            raise ValueError(f"oracle code must be one of {ORACLE_CODES}, got {code!r}")
+        self.layers, self.hidden, self.cell_scale, self.code, self.levels = layers, hidden, cell_scale, code, levels
+        self.fixed_units = (len(SHAPES) + len(COLORS)) * levels if code == "hybrid" else 0
+        if self.fixed_units > layers * hidden:
+            raise ValueError(
+                f"the hybrid oracle's {self.fixed_units} count units do not fit a cell of {layers} x {hidden}; "
+                "use a larger decoder_hidden or code='learned'"
+            )
         size = 2 * layers * hidden
         self.objects = nn.Parameter(torch.randn(len(SHAPES) * len(COLORS), size))  # A
         self.near_objects = nn.Parameter(torch.randn(len(SHAPES) * len(COLORS), size))  # B
@@ -139,7 +179,12 @@ class OracleEncoder(nn.Module):
         bound = torch.einsum("bij,bid,bjd->bd", near, self.near_objects[pair] * real, self.near_shapes[shape])
         out = (singles + bound).view(batch, 2, self.layers, self.hidden)
         out = F.layer_norm(out, (self.hidden,)).permute(1, 2, 0, 3)  # [2, layers, B, hidden]
-        return torch.tanh(out[0]).contiguous(), (self.cell_scale * out[1]).contiguous()
+        h, c = torch.tanh(out[0]), self.cell_scale * out[1]
+        if self.fixed_units:
+            flat = c.permute(1, 0, 2).reshape(batch, -1)  # [B, layers * hidden]
+            flat = torch.cat([flat[:, : -self.fixed_units], presence_code(ids, self.levels)], dim=1)
+            c = flat.view(batch, self.layers, self.hidden).permute(1, 0, 2)
+        return h.contiguous(), c.contiguous()
 
 
 class QuestionTable:
@@ -346,6 +391,9 @@ class ValidationConfig:
     """Test pairs scored per level at most (a fixed random subset)."""
     cell_scale: float = 1.0
     """Scale of the oracle's cell state (its units are layer-normalised, so 1 is an LSTM cell's usual size)."""
+    oracle_code: str = "hybrid"
+    """The oracle's code (:class:`OracleEncoder`): ``hybrid``, fixed count units beside learned conjunctions and
+    near relations, or ``learned`` alone (the code of the reports made before ``oracle_code`` existed)."""
     forget_bias: float | None = None
     """If set, replaces :attr:`agents.probe.ProbeConfig.forget_bias`; ``None`` keeps the probe exactly as
     :mod:`agents.probe` builds it for agents."""
@@ -365,6 +413,8 @@ class ValidationConfig:
         if unknown:
             raise ValueError(f"unknown levels {unknown}; known: {list(LEVELS)}")
         object.__setattr__(self, "levels", tuple(self.levels))
+        if self.oracle_code not in ORACLE_CODES:
+            raise ValueError(f"ValidationConfig.oracle_code must be one of {ORACLE_CODES}, got {self.oracle_code!r}")
 
 
 def validate(
@@ -397,7 +447,11 @@ def validate(
     data_seconds = time.perf_counter() - start
 
     probe = QAProbe(pcfg)
-    encoder = OracleEncoder(pcfg.decoder_layers, pcfg.decoder_hidden, cfg.cell_scale) if kind == "oracle" else None
+    encoder = None
+    if kind == "oracle":
+        encoder = OracleEncoder(
+            pcfg.decoder_layers, pcfg.decoder_hidden, cfg.cell_scale, cfg.oracle_code, levels=env_cfg.max_objects
+        )
     losses = _train(probe, encoder, train, used, cfg, seed=cfg.seed)
 
     eval_gen = torch.Generator().manual_seed(cfg.seed + 1)
@@ -441,8 +495,10 @@ def format_report(result: dict[str, Any]) -> str:
     """The report as an aligned text table."""
     c = result["config"]
     probe = c.get("probe", {})
+    code = f" ({c.get('oracle_code', 'learned')} code)" if result["kind"] == "oracle" else ""
     lines = [
-        f"{result['kind']} state: {c['updates']} updates of {c['batch']}, lr {c['lr']}, init gain "
+        f"{result['kind']} state{code}: "
+        f"{c['updates']} updates of {c['batch']}, lr {c['lr']}, init gain "
         f"{probe.get('init_gain', 0)}, forget bias {probe.get('forget_bias', c.get('forget_bias'))}, "
         f"{c['rooms']} rooms, {result['seconds']} s"
     ]

@@ -17,6 +17,7 @@ from agents.probe_validation import (
     main,
     near_pairs,
     object_ids,
+    presence_code,
     validate,
 )
 from env.catalog import COLORS
@@ -27,6 +28,8 @@ from env.scene import ObjectSpec, sample_scene
 from env.shapes import SHAPES
 
 SMALL = ProbeConfig(decoder_hidden=64, decoding_steps=3, mlp_hidden=(64,))
+# The hybrid oracle's (50 + 10) x 6 count units need a cell of at least 360 units: 2 layers of 192.
+WIDE = ProbeConfig(decoder_hidden=192, decoding_steps=3, mlp_hidden=(64,))
 CPU = preset("cpu")
 QCFG = QuestionConfig.for_env(CPU)
 
@@ -102,12 +105,48 @@ def test_set_forget_bias_sets_only_the_forget_gates():
             torch.testing.assert_close(keep, torch.cat([before[name][:hidden], before[name][2 * hidden :]]))
 
 
+def test_presence_code_is_a_count_thermometer_per_shape_and_colour():
+    room = [_obj("chair", "red", 1.0), _obj("chair", "blue", 2.0), _obj("bed", "red", 3.5)]
+    ids = torch.from_numpy(object_ids(room, CPU.max_objects)).unsqueeze(0)
+    code = presence_code(ids, levels=3).view(len(SHAPES) + len(COLORS), 3)
+    expected = torch.zeros_like(code)
+    expected[SHAPES.index("chair"), :2] = 1  # two chairs: "at least 1" and "at least 2"
+    expected[SHAPES.index("bed"), :1] = 1
+    expected[len(SHAPES) + COLORS.index("red"), :2] = 1
+    expected[len(SHAPES) + COLORS.index("blue"), :1] = 1
+    torch.testing.assert_close(code, expected)  # padding slots (-1) count for nothing
+
+
+def test_hybrid_encoder_puts_the_count_units_in_the_cell_and_keeps_the_learned_rest():
+    torch.manual_seed(0)
+    room = list(sample_scene(np.random.default_rng(2), CPU, None, 4).objects)
+    hybrid = OracleEncoder(layers=2, hidden=192, cell_scale=1.0, code="hybrid", levels=CPU.max_objects)
+    learned = OracleEncoder(layers=2, hidden=192, cell_scale=1.0, code="learned")
+    learned.load_state_dict(hybrid.state_dict())
+    (h, c), (h0, c0) = _encode(hybrid, room), _encode(learned, room)
+    torch.testing.assert_close(h, h0)
+    flat, flat0 = c.permute(1, 0, 2).reshape(1, -1), c0.permute(1, 0, 2).reshape(1, -1)
+    units = hybrid.fixed_units
+    assert units == (len(SHAPES) + len(COLORS)) * CPU.max_objects
+    ids = torch.from_numpy(object_ids(room, CPU.max_objects)).unsqueeze(0)
+    torch.testing.assert_close(flat[:, -units:], presence_code(ids, CPU.max_objects))
+    torch.testing.assert_close(flat[:, :-units], flat0[:, :-units])
+    with pytest.raises(ValueError, match="do not fit"):
+        OracleEncoder(layers=2, hidden=64, cell_scale=1.0, code="hybrid")
+    with pytest.raises(ValueError, match="oracle code"):
+        OracleEncoder(layers=2, hidden=64, cell_scale=1.0, code="fixed")
+    with pytest.raises(ValueError, match="oracle_code"):
+        ValidationConfig(oracle_code="fixed")
+
+
 TINY = dict(rooms=40, test_rooms=15, updates=3, batch=16, eval_per_level=50, min_pairs=8)
 
 
-@pytest.mark.parametrize("kind", ["oracle", "zero"])
-def test_tiny_run_reports_every_level_in_unit_interval(kind):
-    result = validate(kind, probe_cfg=SMALL, **TINY)
+@pytest.mark.parametrize(
+    "kind,probe_cfg,code", [("oracle", WIDE, "hybrid"), ("oracle", SMALL, "learned"), ("zero", SMALL, "hybrid")]
+)
+def test_tiny_run_reports_every_level_in_unit_interval(kind, probe_cfg, code):
+    result = validate(kind, probe_cfg=probe_cfg, oracle_code=code, **TINY)
     assert result["kind"] == kind
     # min_pairs tops every level up (count_shape included), so none is absent.
     assert list(result["levels"]) == list(LEVELS) and result["absent"] == []
@@ -126,7 +165,7 @@ def test_oracle_state_is_learnable_on_a_small_problem():
     gets).
     """
     kwargs = dict(rooms=1000, test_rooms=60, updates=1500, batch=64, levels=("color",), min_pairs=0)
-    color = validate("oracle", probe_cfg=SMALL, cell_scale=4.0, **kwargs)["levels"]["color"]
+    color = validate("oracle", probe_cfg=SMALL, cell_scale=4.0, oracle_code="learned", **kwargs)["levels"]["color"]
     assert color["accuracy"] > max(color["ceiling_empirical"], color["ceiling_analytic"]) + 0.05, color
 
 
