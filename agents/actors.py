@@ -18,7 +18,8 @@ unroll, the torchbeast convention):
 
 * ``rgb[t]`` frame x_t; ``question[t]`` / ``answer_id[t]`` the episode's question tokens and
   answer id (zeros and -1 without the QuestionWrapper) -- stored for the QA probe, never fed
-  to the policy;
+  to the policy; with the probe's many-questions mode also ``extra_question[t]`` / ``extra_answer_id[t]``,
+  the K more questions of the episode's room (``[K, 15]`` / ``[K]``, -1 ids for unfilled slots);
 * ``notdone[t]`` False where x_t is the first frame of an episode (an actor's first included);
 * ``prev_action[t]`` / ``prev_reward[t]`` the action that led to x_t and the reward it earned,
   the model's inputs at x_t; so ``prev_reward[t + 1]`` is the reward r_t of ``action[t]``;
@@ -61,6 +62,8 @@ class Batch(NamedTuple):
     action: torch.Tensor  # [T+1, B] int64
     behaviour_logits: torch.Tensor  # [T+1, B, A] float32
     initial_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
+    extra_question: torch.Tensor | None = None  # [T+1, B, K, MAX_QUESTION_TOKENS] int64, or None (K = 0)
+    extra_answer_id: torch.Tensor | None = None  # [T+1, B, K] int64, or None
 
     @property
     def frames(self) -> int:
@@ -110,11 +113,20 @@ class RolloutSpec:
     lstm_size: int
     num_actions: int = NUM_ACTIONS
     question_tokens: int = MAX_QUESTION_TOKENS
+    extra_questions: int = 0
+    """K more questions per episode for the probe (:class:`env.questions.wrapper.QuestionWrapper`); 0: none."""
 
     def shapes(self) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
         """Name -> (shape, dtype) of one env's unroll."""
         steps = self.unroll_length + 1
         state = ((self.lstm_layers, self.lstm_size), torch.float32)
+        extra = {}
+        if self.extra_questions:
+            k = self.extra_questions
+            extra = {
+                "extra_question": ((steps, k, self.question_tokens), torch.int64),
+                "extra_answer_id": ((steps, k), torch.int64),
+            }
         return {
             "rgb": ((steps, self.height, self.width, 3), torch.uint8),
             "question": ((steps, self.question_tokens), torch.int64),
@@ -126,6 +138,7 @@ class RolloutSpec:
             "behaviour_logits": ((steps, self.num_actions), torch.float32),
             "initial_h": state,
             "initial_c": state,
+            **extra,
         }
 
 
@@ -145,13 +158,13 @@ def gather_batch(buffers: Mapping[str, torch.Tensor], indices: Sequence[int]) ->
     return Batch(**parts, initial_state=state)
 
 
-def make_env(env_cfg: EnvConfig, questions: bool) -> gym.Env:
-    """A room of ``env_cfg``, wrapped in the QuestionWrapper when ``questions``."""
+def make_env(env_cfg: EnvConfig, questions: bool, extra_questions: int = 0) -> gym.Env:
+    """A room of ``env_cfg``, wrapped in the QuestionWrapper (with ``extra_questions``) when ``questions``."""
     from env.questions.wrapper import QuestionWrapper
     from env.room_env import RoomEnv
 
     room = RoomEnv(env_cfg)
-    return QuestionWrapper(room) if questions else room
+    return QuestionWrapper(room, extra_questions=extra_questions) if questions else room
 
 
 @dataclass(frozen=True)
@@ -163,6 +176,7 @@ class ActorSetup:
     num_envs: int
     unroll_length: int
     seed: tuple[int, ...]
+    extra_questions: int = 0
 
 
 class ActorLoop:
@@ -173,11 +187,14 @@ class ActorLoop:
         n = setup.num_envs
         seeds = np.random.SeedSequence([*setup.seed, actor_id]).generate_state(n + 1)
         self.generator = torch.Generator().manual_seed(int(seeds[-1]))
-        self.envs = [make_env(setup.env_cfg, setup.questions) for _ in range(n)]
+        self.envs = [make_env(setup.env_cfg, setup.questions, setup.extra_questions) for _ in range(n)]
         first = [env.reset(seed=int(seed)) for env, seed in zip(self.envs, seeds[:n], strict=True)]
         self.rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in first]))  # [N, H, W, 3]
         self.question = torch.zeros(n, MAX_QUESTION_TOKENS, dtype=torch.int64)
         self.answer_id = torch.full((n,), -1, dtype=torch.int64)
+        k = setup.extra_questions if setup.questions else 0
+        self.extra_question = torch.zeros(n, k, MAX_QUESTION_TOKENS, dtype=torch.int64) if k else None
+        self.extra_answer_id = torch.full((n, k), -1, dtype=torch.int64) if k else None
         for i, (obs, info) in enumerate(first):
             self._set_question(i, obs, info)
         self.notdone = torch.zeros(n, dtype=torch.bool)  # every first frame starts an episode
@@ -191,6 +208,9 @@ class ActorLoop:
         if "question" in obs:
             self.question[i] = torch.from_numpy(np.asarray(obs["question"]))
             self.answer_id[i] = int(info["answer_id"])
+        if self.extra_question is not None:
+            self.extra_question[i] = torch.from_numpy(np.asarray(info["extra_question_tokens"]))
+            self.extra_answer_id[i] = torch.from_numpy(np.asarray(info["extra_answer_ids"]))
 
     @torch.no_grad()
     def infer(self) -> None:
@@ -224,6 +244,9 @@ class ActorLoop:
         for name in ("rgb", "question", "answer_id", "notdone", "prev_action", "prev_reward", "action"):
             buffers[name][idx, t] = getattr(self, name)
         buffers["behaviour_logits"][idx, t] = self.logits
+        if self.extra_question is not None:
+            buffers["extra_question"][idx, t] = self.extra_question
+            buffers["extra_answer_id"][idx, t] = self.extra_answer_id
 
     def unroll(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, length: int, stop: Any) -> bool:
         """Write one unroll of ``length`` + 1 steps per env; False if ``stop`` was set part-way."""

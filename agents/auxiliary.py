@@ -108,12 +108,21 @@ class ProbeAuxLoss(nn.Module):
     trajectory, an unbiased estimate of the mean over every step (the paper's "loss over the
     episode's steps") at a fraction of the cost; the question and its answer are fixed within an
     episode, so the steps of one trajectory are largely redundant supervision.
+
+    When the batch carries the many-questions mode's ``extra_question`` / ``extra_answer_id`` (K more
+    questions of each episode's room), all K are also asked at ``extra_steps_per_trajectory`` steps of
+    each trajectory, and the cross-entropy is the mean over every question asked, the episode's own and
+    the extra ones alike.  The reported ``qa_accuracy`` stays the paper's: the episode's own question at
+    its last step.
     """
 
-    def __init__(self, cfg: ProbeConfig, steps_per_trajectory: int = 4, cost: float = 1.0) -> None:
+    def __init__(
+        self, cfg: ProbeConfig, steps_per_trajectory: int = 4, cost: float = 1.0, extra_steps_per_trajectory: int = 1
+    ) -> None:
         super().__init__()
         self.probe = QAProbe(cfg)
         self.steps_per_trajectory, self.cost = steps_per_trajectory, cost
+        self.extra_steps_per_trajectory = extra_steps_per_trajectory
         self.trains_agent = not cfg.stop_gradient
 
     def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
@@ -122,10 +131,37 @@ class ProbeAuxLoss(nn.Module):
         chosen = sample_steps(steps, width, self.steps_per_trajectory, h.device)  # [S, B] in 0..T-1
         logits = self.probe((gather_states(h, chosen), gather_states(c, chosen)), gather_time(batch.question, chosen))
         answers = gather_time(batch.answer_id, chosen)  # [S, B], -1 where the run had no question
+        logits, answers = logits.flatten(0, 1), answers.flatten()
+        metrics: dict[str, Tensor | float] = {}
+        if batch.extra_question is not None and batch.extra_answer_id is not None:
+            extra_logits, extra_answers = self.extra_logits(batch, output)
+            asked_extra = extra_answers >= 0
+            if bool(asked_extra.any()):
+                hits = extra_logits[asked_extra].argmax(-1) == extra_answers[asked_extra]
+                metrics["qa_extra_accuracy"] = hits.float().mean()
+            logits, answers = torch.cat([logits, extra_logits]), torch.cat([answers, extra_answers])
         asked = answers >= 0
         cross_entropy = qa_loss(logits[asked], answers[asked]) if bool(asked.any()) else logits.sum() * 0.0
-        metrics = {"qa_cross_entropy": cross_entropy.detach(), **self.last_step_accuracy(batch, output)}
+        metrics = {"qa_cross_entropy": cross_entropy.detach(), **metrics, **self.last_step_accuracy(batch, output)}
         return AuxiliaryOutput({"qa_loss": self.cost * batch.frames * cross_entropy}, metrics)
+
+    def extra_logits(self, batch: Batch, output: AgentOutput) -> tuple[Tensor, Tensor]:
+        """Logits ``[S * B * K, V]`` and answer ids ``[S * B * K]`` of the K extra questions at S sampled steps."""
+        h, c = output.states
+        assert batch.extra_question is not None and batch.extra_answer_id is not None
+        steps, width = batch.notdone.shape[0] - 1, batch.notdone.shape[1]
+        k = batch.extra_question.shape[2]
+        chosen = sample_steps(steps, width, self.extra_steps_per_trajectory, h.device)  # [S, B]
+        sh, sc = gather_states(h, chosen), gather_states(c, chosen)  # [S, layers, B, hidden]
+        s, layers, _, hidden = sh.shape
+        # Each state answers its K questions: [S, layers, B, hidden] -> [S * K, layers, B, hidden].
+        sh = sh.unsqueeze(1).expand(s, k, layers, width, hidden).reshape(s * k, layers, width, hidden)
+        sc = sc.unsqueeze(1).expand(s, k, layers, width, hidden).reshape(s * k, layers, width, hidden)
+        questions = gather_time(batch.extra_question, chosen)  # [S, B, K, L]
+        questions = questions.permute(0, 2, 1, 3).reshape(s * k, width, -1)  # [S * K, B, L]
+        answers = gather_time(batch.extra_answer_id, chosen).permute(0, 2, 1).reshape(s * k, width)
+        logits = self.probe((sh, sc), questions)  # [S * K, B, V]
+        return logits.flatten(0, 1), answers.flatten()
 
     @torch.no_grad()
     def last_step_accuracy(self, batch: Batch, output: AgentOutput) -> dict[str, Tensor | float]:

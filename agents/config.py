@@ -122,6 +122,12 @@ class AuxiliaryConfig:
     """Weight per frame of the QA probe's mean cross-entropy (for ``nosg`` the weight of the supervised oracle)."""
     qa_steps_per_trajectory: int = 4
     """Steps drawn per trajectory (distinct, uniform over the T new steps) for the QA loss; >= T uses every step."""
+    qa_extra_questions: int = 0
+    """The probe's many-questions-per-episode mode: K more questions of each episode's room (answer-balanced,
+    level-uniform; :class:`env.questions.wrapper.QuestionWrapper`), all asked at ``qa_extra_steps_per_trajectory``
+    steps of each trajectory beside the episode's own question.  0: the paper's one question per episode."""
+    qa_extra_steps_per_trajectory: int = 1
+    """Steps drawn per trajectory (uniform over the T new steps) at which the K extra questions are asked."""
 
     def __post_init__(self) -> None:
         for name in ("cpca_cost", "simcore_cost", "qa_cost"):
@@ -130,6 +136,11 @@ class AuxiliaryConfig:
         if self.qa_steps_per_trajectory < 1:
             steps = self.qa_steps_per_trajectory
             raise ValueError(f"AuxiliaryConfig.qa_steps_per_trajectory must be >= 1, got {steps}")
+        if self.qa_extra_questions < 0 or self.qa_extra_steps_per_trajectory < 1:
+            raise ValueError(
+                "AuxiliaryConfig.qa_extra_questions must be >= 0 and qa_extra_steps_per_trajectory >= 1, got "
+                f"{self.qa_extra_questions} and {self.qa_extra_steps_per_trajectory}"
+            )
 
 
 # Fields of the heads' configs that TrainConfig derives (from the net, the room and the agent kind): no flags.

@@ -54,7 +54,14 @@ def make_auxiliary_losses(cfg: TrainConfig, model: LSTMAgent) -> list[AuxiliaryL
     elif cfg.agent == "simcore":
         losses.append(SimCoreAuxLoss(cfg.simulation, cfg.simcore, weights.simcore_cost, weights.simcore_normalise))
     if cfg.questions:  # the probe's stop_gradient is off for nosg only (TrainConfig derives it)
-        losses.append(ProbeAuxLoss(cfg.probe, weights.qa_steps_per_trajectory, weights.qa_cost))
+        losses.append(
+            ProbeAuxLoss(
+                cfg.probe,
+                weights.qa_steps_per_trajectory,
+                weights.qa_cost,
+                extra_steps_per_trajectory=weights.qa_extra_steps_per_trajectory,
+            )
+        )
     return losses
 
 
@@ -113,8 +120,14 @@ def build_run(cfg: TrainConfig, resume: bool) -> RunState:
 def make_actor_pool(state: RunState) -> ProcessActorPool:
     """Actor processes for the run; their rooms are seeded by the run's seed and its update count."""
     cfg = state.cfg
+    extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
     spec = RolloutSpec(
-        cfg.impala.unroll_length, state.env_cfg.height, state.env_cfg.width, cfg.net.lstm_layers, cfg.net.lstm_size
+        cfg.impala.unroll_length,
+        state.env_cfg.height,
+        state.env_cfg.width,
+        cfg.net.lstm_layers,
+        cfg.net.lstm_size,
+        extra_questions=extra,
     )
     setup = ActorSetup(
         state.env_cfg,
@@ -122,6 +135,7 @@ def make_actor_pool(state: RunState) -> ProcessActorPool:
         cfg.actor.envs_per_actor,
         cfg.impala.unroll_length,
         seed=(cfg.seed, state.counters.updates),
+        extra_questions=extra,
     )
     return ProcessActorPool(
         state.model, spec, setup, cfg.actor.num_actors, cfg.actor.num_buffers, cfg.actor.batch_timeout_seconds

@@ -154,6 +154,60 @@ def test_probe_loss_at_sampled_steps_and_accuracy_at_the_last_step() -> None:
     assert "qa_accuracy" not in probe_loss(no_end, replay(model, no_end)).metrics
 
 
+def test_extra_questions_are_asked_of_each_sampled_state() -> None:
+    """The many-questions mode: every state drawn for it answers its episode's K extra questions, and the
+    cross-entropy is the mean over all questions asked (the episode's own, then the extra ones)."""
+    cfg, model, aux = build("lstm")
+    probe_loss, k = aux[-1], 3
+    gen = torch.Generator().manual_seed(5)
+    batch = question_batch()
+    extra_answers = torch.randint(0, VOCAB, (T + 1, B, k), generator=gen)
+    extra_answers[:, 1, 2] = -1  # an unfilled slot is never asked
+    batch = batch._replace(
+        extra_question=torch.randint(1, VOCAB, (T + 1, B, k, 15), generator=gen), extra_answer_id=extra_answers
+    )
+    output = replay(model, batch)
+    torch.manual_seed(1)
+    out = probe_loss(batch, output)
+    torch.manual_seed(1)  # the same two draws, recomputed by hand
+    chosen = sample_steps(T, B, cfg.auxiliary.qa_steps_per_trajectory)
+    extra_steps = sample_steps(T, B, cfg.auxiliary.qa_extra_steps_per_trajectory)
+    h, c = output.states
+
+    def ask(t: int, b: int, question: torch.Tensor) -> torch.Tensor:
+        return probe_loss.probe((h[t, :, b : b + 1], c[t, :, b : b + 1]), question[None])[0]
+
+    rows = [(ask(t, b, batch.question[t, b]), int(batch.answer_id[t, b])) for t, b in
+            ((int(chosen[s, b]), b) for s in range(chosen.shape[0]) for b in range(B))]  # fmt: skip
+    extra = [(ask(t, b, batch.extra_question[t, b, j]), int(extra_answers[t, b, j]))
+             for t, b in ((int(extra_steps[s, b]), b) for s in range(extra_steps.shape[0]) for b in range(B))
+             for j in range(k) if extra_answers[t, b, j] >= 0]  # fmt: skip
+    assert len(extra) == extra_steps.shape[0] * (B * k - 1)
+    logits = torch.stack([r[0] for r in rows + extra])
+    answers = torch.tensor([r[1] for r in rows + extra])
+    expected = torch.nn.functional.cross_entropy(logits, answers).detach()
+    torch.testing.assert_close(out.metrics["qa_cross_entropy"], expected, rtol=1e-5, atol=1e-6)
+    hits = [float(r[0].argmax() == r[1]) for r in extra]
+    assert float(out.metrics["qa_extra_accuracy"]) == pytest.approx(sum(hits) / len(hits))
+    assert out.metrics["qa_answers"] == 1.0  # the paper's accuracy still reads the episode's own question
+
+
+def test_extra_questions_train_the_agent_only_without_stop_gradient() -> None:
+    for agent in ("lstm", "nosg"):
+        _, model, aux = build(agent)
+        batch = question_batch()
+        k = 2
+        batch = batch._replace(
+            answer_id=torch.full_like(batch.answer_id, -1),  # only the extra questions are asked
+            extra_question=torch.randint(1, VOCAB, (T + 1, B, k, 15)),
+            extra_answer_id=torch.randint(0, VOCAB, (T + 1, B, k)),
+        )
+        sum(aux[-1](batch, replay(model, batch)).losses.values()).backward()
+        core = [p.grad for n, p in model.named_parameters() if n.startswith("core")]
+        reached = any(g is not None and torch.count_nonzero(g) > 0 for g in core)
+        assert reached == (agent == "nosg"), agent
+
+
 @pytest.mark.parametrize("agent", [*STOP_GRADIENT_KINDS, "nosg"])
 def test_qa_loss_alone_reaches_the_agent_only_without_stop_gradient(agent: str) -> None:
     _, model, aux = build(agent)
@@ -228,7 +282,10 @@ def smoke_runs(tmp_path_factory: pytest.TempPathFactory):
     def run(agent: str) -> tuple[Path, dict]:
         if agent not in done:
             out = tmp_path_factory.mktemp(agent)
-            done[agent] = (out, main(small_config(agent, out)))
+            cfg = small_config(agent, out)
+            if agent == "nosg":  # the oracle's run also takes the many-questions mode end to end
+                cfg = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_extra_questions=4))
+            done[agent] = (out, main(cfg))
         return done[agent]
 
     return run
@@ -237,7 +294,7 @@ def smoke_runs(tmp_path_factory: pytest.TempPathFactory):
 HEAD_METRICS = {
     "cpca": ("aux/cpca_loss", "cpca_accuracy", "cpca_bce"),
     "simcore": ("aux/simcore_loss", "simcore_err", "simcore_kl", "simcore_lambda"),
-    "nosg": (),
+    "nosg": ("qa_extra_accuracy",),
 }
 
 

@@ -420,6 +420,33 @@ def test_question_wrapper_on_a_fake_room():
     _check_wrapped(QuestionWrapper(FakeRoomEnv(), qcfg=QCFG))
 
 
+def test_extra_questions_are_valid_balanced_pairs_of_the_room():
+    """The many-questions mode: K more questions per episode, each true of the room, fixed in the episode."""
+    vocab = vocabulary(QCFG.count_values)
+    env = QuestionWrapper(FakeRoomEnv(), qcfg=QCFG, extra_questions=5)
+    levels = Counter()
+    for seed in range(40):
+        _, info = env.reset(seed=seed)
+        tokens, answers = info["extra_question_tokens"], info["extra_answer_ids"]
+        assert tokens.shape == (5, MAX_QUESTION_TOKENS) and tokens.dtype == np.int64 and answers.shape == (5,)
+        for row, answer_id in zip(tokens, answers, strict=True):
+            if answer_id < 0:  # a room without any balanced pair leaves its slots empty
+                assert not row.any()
+                continue
+            matched = match_question(vocab.decode(row), info["objects"], QCFG)
+            assert matched is not None and vocab.answer_id(matched.answer) == answer_id
+            levels[matched.level] += 1
+        step_info = env.step(0)[-1]
+        assert (step_info["extra_question_tokens"] == tokens).all() and (step_info["extra_answer_ids"] == answers).all()
+        assert env.reset(seed=seed)[1]["extra_question_tokens"].tolist() == tokens.tolist()  # seeded
+    assert len(levels) >= 6  # drawn level-uniform, not in proportion to the numerous comparison pairs
+    assert max(levels.values()) < 0.4 * sum(levels.values())
+    plain = QuestionWrapper(FakeRoomEnv(), qcfg=QCFG).reset(seed=0)[1]
+    assert "extra_question_tokens" not in plain and "extra_answer_ids" not in plain
+    with pytest.raises(ValueError, match="extra_questions"):
+        QuestionWrapper(FakeRoomEnv(), qcfg=QCFG, extra_questions=-1)
+
+
 def test_question_wrapper_on_the_room():
     room_env = pytest.importorskip("env.room_env")
     try:

@@ -194,10 +194,12 @@ def test_checkpoint_of_another_model_gives_a_clear_error(tmp_path: Path) -> None
 
 
 # ----------------------------------------------------------------------------- actors
-def make_pool(model: LSTMAgent, episode_steps: int = 7, envs: int = 2) -> ProcessActorPool:
+def make_pool(model: LSTMAgent, episode_steps: int = 7, envs: int = 2, extra: int = 0) -> ProcessActorPool:
     env_cfg = env_preset("cpu", episode_steps=episode_steps)
-    spec = RolloutSpec(T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size)
-    setup = ActorSetup(env_cfg, questions=True, num_envs=envs, unroll_length=T, seed=(0,))
+    spec = RolloutSpec(
+        T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size, extra_questions=extra
+    )
+    setup = ActorSetup(env_cfg, questions=True, num_envs=envs, unroll_length=T, seed=(0,), extra_questions=extra)
     return ProcessActorPool(model, spec, setup, num_actors=1, num_buffers=4 * envs, batch_timeout_seconds=60)
 
 
@@ -206,16 +208,24 @@ def replay(model: LSTMAgent, batch: Batch) -> AgentOutput:
         return model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
 
 
-def test_actor_unrolls_follow_the_rollout_layout() -> None:
+@pytest.mark.parametrize("extra", [0, 3])
+def test_actor_unrolls_follow_the_rollout_layout(extra: int) -> None:
     torch.manual_seed(0)
     model = LSTMAgent(TINY_NET, 36, 48)
-    with make_pool(model) as pool:
+    with make_pool(model, extra=extra) as pool:
         first, second = pool.next_batch(2), pool.next_batch(2)  # envs 0 and 1, two unrolls each
         time.sleep(0.5)
         episodes = pool.episode_stats()
     assert multiprocessing.active_children() == []
-    for name in Batch._fields[:-1]:  # slot T is repeated as the next unroll's slot 0
+    slots = [n for n in Batch._fields if n != "initial_state" and getattr(first, n) is not None]
+    assert ("extra_question" in slots) == (extra > 0)
+    for name in slots:  # slot T is repeated as the next unroll's slot 0
         assert torch.equal(getattr(first, name)[-1], getattr(second, name)[0]), name
+    if extra:  # the many-questions mode: K questions per episode, fixed within it, new at each episode
+        assert first.extra_question.shape == (T + 1, 2, extra, 15) and first.extra_answer_id.shape == (T + 1, 2, extra)
+        assert (first.extra_answer_id >= 0).all() and (first.extra_question[..., 0] > 0).all()
+        same = (first.extra_question[1:] == first.extra_question[:-1]).flatten(2).all(-1)  # [T, B]
+        assert torch.equal(same[first.notdone[1:]], torch.ones_like(same[first.notdone[1:]]))
     steps = torch.cat([torch.arange(T + 1), torch.arange(T, 2 * T + 1)])  # env step of each slot
     notdone = torch.cat([first.notdone, second.notdone])
     assert torch.equal(notdone, (steps % 7 != 0).unsqueeze(1).expand(-1, 2))  # 7-step episodes, first frame included

@@ -9,6 +9,13 @@ int64 of length :data:`~env.questions.vocab.MAX_QUESTION_TOKENS`, padded with 0.
 question text, level, answer and answer id go in ``info`` at every step; the reward is
 the room's exploration reward, untouched.
 
+With ``extra_questions=K > 0`` each episode also carries ``K`` more questions of its room for the
+probe's many-questions-per-episode mode (issue 4): ``info["extra_question_tokens"]`` ``[K, 15]`` int64
+and ``info["extra_answer_ids"]`` ``[K]`` int64, drawn at reset from the room's answer-balanced pairs
+(:func:`env.questions.enumerate_questions`, :func:`env.questions.balanced_subset`), a level uniformly
+among those the room has, then a pair uniformly within it; slots the room cannot fill (no balanced
+pair at all) hold zeros and answer id -1.  The policy never sees them.
+
 The answer is fixed at reset.  Counts, colours and existence cannot change during an
 episode, but the agent can carry objects and so change what is near what; the probe
 reads the answer of the room as it was drawn.
@@ -22,7 +29,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from env.questions.balance import balanced_subset
 from env.questions.config import QuestionConfig
+from env.questions.generate import enumerate_questions
 from env.questions.sample import episode_constraint, plan_episode, sample_question
 from env.questions.templates import LEVELS, Question
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
@@ -46,8 +55,12 @@ class QuestionWrapper(gym.Wrapper):
         levels: Sequence[str] = LEVELS,
         split: str = "all",
         qcfg: QuestionConfig | None = None,
+        extra_questions: int = 0,
     ) -> None:
         super().__init__(env)
+        if extra_questions < 0:
+            raise ValueError(f"extra_questions must be >= 0, got {extra_questions}")
+        self.extra_questions = int(extra_questions)
         unknown = [level for level in levels if level not in LEVELS]
         if unknown or not levels:
             raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
@@ -61,6 +74,8 @@ class QuestionWrapper(gym.Wrapper):
         self.observation_space = gym.spaces.Dict(spaces)
         self.question: Question | None = None
         self._tokens = np.zeros(MAX_QUESTION_TOKENS, dtype=np.int64)
+        self._extra_tokens = np.zeros((self.extra_questions, MAX_QUESTION_TOKENS), dtype=np.int64)
+        self._extra_answers = np.full(self.extra_questions, -1, dtype=np.int64)
         self._rng = np.random.default_rng()
         self.replans = 0
         """Resets that needed a second plan because the first could not be placed (rare; for diagnostics)."""
@@ -91,7 +106,28 @@ class QuestionWrapper(gym.Wrapper):
             raise ValueError(f"the given room has no valid {level!r} question")
         self.question = question
         self._tokens = self.vocab.encode(question.text)
+        if self.extra_questions:
+            self._draw_extra(objects)
         return self._observe(obs), self._info(info)
+
+    def _draw_extra(self, objects: Sequence[Any]) -> None:
+        """Fill the ``extra_questions`` slots from the room's balanced pairs, level-uniform (module docstring)."""
+        pairs = balanced_subset(
+            self._rng, objects, enumerate_questions(objects, self.qcfg, self.split, self.levels), self.qcfg
+        )
+        by_level: dict[str, list[Question]] = {}
+        for q in pairs:
+            by_level.setdefault(q.level, []).append(q)
+        self._extra_tokens[:] = 0
+        self._extra_answers[:] = -1
+        if not by_level:
+            return
+        levels = sorted(by_level)
+        for k in range(self.extra_questions):
+            choices = by_level[levels[int(self._rng.integers(len(levels)))]]
+            q = choices[int(self._rng.integers(len(choices)))]
+            self._extra_tokens[k] = self.vocab.encode(q.text)
+            self._extra_answers[k] = self.vocab.answer_id(q.answer)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -104,10 +140,14 @@ class QuestionWrapper(gym.Wrapper):
         q = self.question
         if q is None:
             raise RuntimeError("call reset() before step()")
-        return {
+        out = {
             **info,
             "level": q.level,
             "question": q.text,
             "answer": q.answer,
             "answer_id": self.vocab.answer_id(q.answer),
         }
+        if self.extra_questions:
+            out["extra_question_tokens"] = self._extra_tokens.copy()
+            out["extra_answer_ids"] = self._extra_answers.copy()
+        return out
