@@ -116,13 +116,22 @@ class ProbeAuxLoss(nn.Module):
     its last step.
     """
 
+    group_name = "qa"
+    """The Adam group of the probe's parameters when it trains the agent and has its own ``learning_rate``."""
+
     def __init__(
-        self, cfg: ProbeConfig, steps_per_trajectory: int = 4, cost: float = 1.0, extra_steps_per_trajectory: int = 1
+        self,
+        cfg: ProbeConfig,
+        steps_per_trajectory: int = 4,
+        cost: float = 1.0,
+        extra_steps_per_trajectory: int = 1,
+        learning_rate: float | None = None,
     ) -> None:
         super().__init__()
         self.probe = QAProbe(cfg)
         self.steps_per_trajectory, self.cost = steps_per_trajectory, cost
         self.extra_steps_per_trajectory = extra_steps_per_trajectory
+        self.learning_rate = learning_rate
         self.trains_agent = not cfg.stop_gradient
 
     def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:

@@ -20,6 +20,7 @@ import ast
 import dataclasses
 import inspect
 import textwrap
+import types
 import typing
 from dataclasses import asdict, dataclass, field, fields, replace
 from functools import cache
@@ -128,6 +129,9 @@ class AuxiliaryConfig:
     steps of each trajectory beside the episode's own question.  0: the paper's one question per episode."""
     qa_extra_steps_per_trajectory: int = 1
     """Steps drawn per trajectory (uniform over the T new steps) at which the K extra questions are asked."""
+    qa_learning_rate: float | None = None
+    """Adam's rate for the probe's own parameters; None: the agent's (``ImpalaConfig.learning_rate``).  For
+    ``nosg`` the QA gradient still reaches the agent's parameters at the agent's rate."""
 
     def __post_init__(self) -> None:
         for name in ("cpca_cost", "simcore_cost", "qa_cost"):
@@ -136,6 +140,8 @@ class AuxiliaryConfig:
         if self.qa_steps_per_trajectory < 1:
             steps = self.qa_steps_per_trajectory
             raise ValueError(f"AuxiliaryConfig.qa_steps_per_trajectory must be >= 1, got {steps}")
+        if self.qa_learning_rate is not None and not self.qa_learning_rate > 0:
+            raise ValueError(f"AuxiliaryConfig.qa_learning_rate must be > 0 or None, got {self.qa_learning_rate}")
         if self.qa_extra_questions < 0 or self.qa_extra_steps_per_trajectory < 1:
             raise ValueError(
                 "AuxiliaryConfig.qa_extra_questions must be >= 0 and qa_extra_steps_per_trajectory >= 1, got "
@@ -326,6 +332,12 @@ PRESETS: dict[str, TrainConfig] = {
             # paper: every step, ~1 s per B=32 update on one core; 4 steps (128 states) ~0.09 s.  Question and
             # answer are fixed within an episode, so more steps of one trajectory add little supervision.
             qa_steps_per_trajectory=4,
+            # Not in the paper: 12 more questions of the room per episode, asked at one step per trajectory
+            # (~0.2 s per update), and the probe at Adam 1e-3 instead of the agent's 1e-4.  At 1e-4 and one
+            # question per episode the online probe stayed at the question-only ceiling through every run (a
+            # few thousand updates; the oracle check needs ~3e-3 and thousands of updates, README).
+            qa_extra_questions=12,
+            qa_learning_rate=1e-3,
         ),
         total_frames=5_000_000,  # not in the paper; about 1.5 hours at ~1,000 frames/s, ~3,000 updates
     ),
@@ -394,6 +406,10 @@ def _parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
+_NONE = "none"
+"""What an optional field's flag parses ``none`` to (unset flags stay None, so None cannot mark it)."""
+
+
 def add_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
     """Add a ``--section.field`` flag per leaf field of :class:`TrainConfig` but ``skip`` and the derived ones.
 
@@ -408,6 +424,9 @@ def add_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -
             kwargs["choices"] = typing.get_args(hint)
         elif typing.get_origin(hint) is tuple:
             kwargs.update(nargs="+", type=typing.get_args(hint)[0])
+        elif typing.get_origin(hint) in (typing.Union, types.UnionType):  # an optional number: "none" unsets it
+            (inner,) = [t for t in typing.get_args(hint) if t is not type(None)]
+            kwargs["type"] = lambda text, inner=inner: _NONE if text.lower() == "none" else inner(text)
         else:
             kwargs["type"] = _parse_bool if hint is bool else hint
         group.add_argument(f"--{name}", dest=f"cfg.{name}", metavar=name.split(".")[-1].upper(), **kwargs)
@@ -422,5 +441,5 @@ def apply_arguments(cfg: TrainConfig, args: argparse.Namespace) -> TrainConfig:
             target = data
             for section in sections:
                 target = target[section]
-            target[name] = list(value) if isinstance(value, list) else value
+            target[name] = None if value is _NONE else list(value) if isinstance(value, list) else value
     return TrainConfig.from_dict(data)

@@ -11,7 +11,10 @@ Auxiliary losses (the predictive agents' CPC|A and SimCore, the QA probe; :mod:`
 plug in through the :class:`AuxiliaryLoss` protocol; any ``torch.nn.Module`` with that ``forward``
 fits.  A loss that declares ``trains_agent = False`` (the stop-gradient probe) is an observer: its
 parameters form a second Adam parameter group whose gradient norm is clipped on its own, so that
-it cannot change the agent's update even through the global clip.
+it cannot change the agent's update even through the global clip.  A loss may also declare a
+``learning_rate`` (the QA probe's ``AuxiliaryConfig.qa_learning_rate``): an observer's group then
+uses it, and a loss that trains the agent gets a group of its own (named by its ``group_name``)
+with that rate, while its gradient still reaches the agent's parameters at the agent's rate.
 """
 
 from __future__ import annotations
@@ -97,15 +100,32 @@ def trains_agent(aux: AuxiliaryLoss) -> bool:
 
 
 def parameter_groups(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[dict[str, Any]]:
-    """Adam's parameter groups: ``agent`` (the agent and the losses that train it), then ``observers`` if any."""
+    """Adam's parameter groups: ``agent`` (the agent and the losses that train it at its rate), then
+    ``observers`` if any, then one group per agent-training loss with its own ``learning_rate``."""
     agent = list(model.parameters())
     observers: list[nn.Parameter] = []
+    observer_rates: set[float] = set()
+    own: list[dict[str, Any]] = []
     for aux in aux_losses:
-        (agent if trains_agent(aux) else observers).extend(aux.parameters())
+        rate = getattr(aux, "learning_rate", None)
+        if not trains_agent(aux):
+            observers.extend(aux.parameters())
+            if rate is not None:
+                observer_rates.add(float(rate))
+        elif rate is not None:
+            own.append(
+                {"name": getattr(aux, "group_name", f"aux{len(own)}"), "params": list(aux.parameters()), "lr": rate}
+            )
+        else:
+            agent.extend(aux.parameters())
+    if len(observer_rates) > 1:
+        raise ValueError(f"observers declare different learning rates {sorted(observer_rates)}; they share one group")
     groups = [{"name": "agent", "params": agent}]
     if observers:
-        groups.append({"name": "observers", "params": observers})
-    return groups
+        groups.append(
+            {"name": "observers", "params": observers, **({"lr": observer_rates.pop()} if observer_rates else {})}
+        )
+    return groups + own
 
 
 def make_optimizer(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss], cfg: ImpalaConfig) -> torch.optim.Adam:

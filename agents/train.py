@@ -60,6 +60,7 @@ def make_auxiliary_losses(cfg: TrainConfig, model: LSTMAgent) -> list[AuxiliaryL
                 weights.qa_steps_per_trajectory,
                 weights.qa_cost,
                 extra_steps_per_trajectory=weights.qa_extra_steps_per_trajectory,
+                learning_rate=weights.qa_learning_rate,
             )
         )
     return losses

@@ -78,8 +78,11 @@ def test_every_parameter_is_in_the_optimizer_once(agent: str) -> None:
     groups = {g["name"]: [id(p) for p in g["params"]] for g in optimizer.param_groups}
     agent_side = [id(p) for p in model.parameters()] + [id(p) for a in aux[:-1] for p in a.parameters()]
     probe = [id(p) for p in aux[-1].parameters()]
-    if agent == "nosg":  # the oracle's probe trains the agent: one group, one clip
-        assert groups == {"agent": agent_side + probe}
+    if agent == "nosg":  # the oracle's probe trains the agent, its own parameters at the cpu preset's probe rate
+        assert groups == {"agent": agent_side, "qa": probe}
+        same_rate = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_learning_rate=None))
+        one = make_optimizer(model, make_auxiliary_losses(same_rate, model), cfg.impala).param_groups
+        assert [(g["name"], len(g["params"])) for g in one] == [("agent", len(agent_side) + len(probe))]
     else:
         assert groups == {"agent": agent_side, "observers": probe}
     assert not make_auxiliary_losses(replace(cfg, agent="lstm", questions=False), model)
@@ -206,6 +209,23 @@ def test_extra_questions_train_the_agent_only_without_stop_gradient() -> None:
         core = [p.grad for n, p in model.named_parameters() if n.startswith("core")]
         reached = any(g is not None and torch.count_nonzero(g) > 0 for g in core)
         assert reached == (agent == "nosg"), agent
+
+
+def test_the_probes_own_learning_rate_gets_its_own_adam_group() -> None:
+    for agent, names in (("lstm", ["agent", "observers"]), ("nosg", ["agent", "qa"])):
+        cfg, model, aux = build(agent)
+        cfg = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_learning_rate=2e-3))
+        aux = make_auxiliary_losses(cfg, model)
+        groups = make_optimizer(model, aux, cfg.impala).param_groups
+        assert [g["name"] for g in groups] == names
+        assert groups[0]["lr"] == cfg.impala.learning_rate and groups[1]["lr"] == 2e-3
+        assert {id(p) for p in groups[1]["params"]} == {id(p) for p in aux[-1].parameters()}
+        metrics = learn_step(model, aux, make_optimizer(model, aux, cfg.impala), question_batch(), cfg.impala)
+        assert f"grad_norm/{names[1]}" in metrics
+    unset = make_optimizer(model, make_auxiliary_losses(replace(cfg, agent="nosg"), model), cfg.impala)
+    assert [g["name"] for g in unset.param_groups] == ["agent", "qa"]  # cfg still sets 2e-3
+    with pytest.raises(ValueError, match="qa_learning_rate"):
+        replace(cfg.auxiliary, qa_learning_rate=0.0)
 
 
 @pytest.mark.parametrize("agent", [*STOP_GRADIENT_KINDS, "nosg"])
