@@ -163,14 +163,15 @@ def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path) -> Path:
         rows.append((f"ours: {name}", accs, errs, {}))
     x = np.arange(len(COLUMNS))
     width = 0.8 / len(rows)
-    fig, ax = plt.subplots(figsize=(12, 4.2))
+    fig, ax = plt.subplots(figsize=(15, 4.6))
     for i, (label, accs, errs, style) in enumerate(rows):
         ax.bar(x + (i - (len(rows) - 1) / 2) * width, accs, width, yerr=errs, capsize=2, label=label, **style)
     ax.set_xticks(x, COLUMNS, rotation=30, ha="right")
     ax.set_ylabel("top-1 accuracy (%)")
     ax.set_ylim(0, 100)
     ax.set_title("QA accuracy per level: the paper's Table 2 beside this repository's agents")
-    ax.legend(fontsize=8, ncol=2)
+    # Beside the axes, not over the bars: with many rows an in-axes legend hides the paper's.
+    ax.legend(fontsize=8, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
