@@ -399,6 +399,8 @@ class ValidationConfig:
     :mod:`agents.probe` builds it for agents."""
     init_gain: float | None = None
     """If set, replaces :attr:`agents.probe.ProbeConfig.init_gain` (0: PyTorch's default initialisation)."""
+    decoding_steps: int | None = None
+    """If set, replaces :attr:`agents.probe.ProbeConfig.decoding_steps` (the paper's decoder-depth ablation)."""
     log_every: int = 0
     """Print the mean training loss to stderr every so many updates (0: never)."""
 
@@ -406,6 +408,8 @@ class ValidationConfig:
         for name in ("rooms", "test_rooms", "batch", "eval_per_level"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ValidationConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.decoding_steps is not None and self.decoding_steps < 1:
+            raise ValueError(f"ValidationConfig.decoding_steps must be >= 1 or None, got {self.decoding_steps}")
         for name in ("updates", "min_pairs", "log_every"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ValidationConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -436,7 +440,7 @@ def validate(
     qcfg = QuestionConfig.for_env(env_cfg)
     # The probe detaches its input state by default (the stop-gradient on agents); the oracle's encoder
     # must be trained through it, so the oracle turns that off.  The zero state has nothing to train.
-    init = {k: getattr(cfg, k) for k in ("forget_bias", "init_gain") if getattr(cfg, k) is not None}
+    init = {k: getattr(cfg, k) for k in ("forget_bias", "init_gain", "decoding_steps") if getattr(cfg, k) is not None}
     pcfg = replace(probe_cfg or ProbeConfig(), stop_gradient=kind == "zero", **init)
     table = QuestionTable(qcfg)
     train = build_set(np.random.default_rng([cfg.seed, 0]), env_cfg, qcfg, cfg.rooms, cfg.levels, cfg.min_pairs, table)
@@ -518,6 +522,10 @@ def _parse_optional_float(text: str) -> float | None:
     return None if text.lower() == "none" else float(text)
 
 
+def _parse_optional_int(text: str) -> int | None:
+    return None if text.lower() == "none" else int(text)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``python -m agents.probe_validation --kind oracle|zero [--json] [--updates N] ...`` or ``--from FILE``.
 
@@ -535,6 +543,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             kind = lambda text: tuple(text.split(","))  # noqa: E731
         elif f.name in ("forget_bias", "init_gain"):
             kind = _parse_optional_float
+        elif f.name == "decoding_steps":
+            kind = _parse_optional_int
         else:
             kind = type(value)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")

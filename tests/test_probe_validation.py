@@ -169,6 +169,14 @@ def test_oracle_state_is_learnable_on_a_small_problem():
     assert color["accuracy"] > max(color["ceiling_empirical"], color["ceiling_analytic"]) + 0.05, color
 
 
+def test_decoding_steps_override_reaches_the_probe():
+    result = validate("zero", probe_cfg=SMALL, decoding_steps=1, **TINY)
+    assert result["config"]["probe"]["decoding_steps"] == 1 and result["config"]["decoding_steps"] == 1
+    assert validate("zero", probe_cfg=SMALL, **TINY)["config"]["probe"]["decoding_steps"] == SMALL.decoding_steps
+    with pytest.raises(ValueError, match="decoding_steps"):
+        ValidationConfig(decoding_steps=0)
+
+
 def test_cli_json_round_trips_through_from(tmp_path, capsys):
     args = ["--kind", "zero", "--json", "--rooms", "20", "--test-rooms", "8", "--updates", "2", "--batch", "8"]
     assert main([*args, "--min-pairs", "0", "--levels", "color,shape", "--forget-bias", "1.5"]) == 0
