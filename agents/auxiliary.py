@@ -161,11 +161,9 @@ class ProbeAuxLoss(nn.Module):
         steps, width = batch.notdone.shape[0] - 1, batch.notdone.shape[1]
         k = batch.extra_question.shape[2]
         chosen = sample_steps(steps, width, self.extra_steps_per_trajectory, h.device)  # [S, B]
-        sh, sc = gather_states(h, chosen), gather_states(c, chosen)  # [S, layers, B, hidden]
-        s, layers, _, hidden = sh.shape
+        s = chosen.shape[0]
         # Each state answers its K questions: [S, layers, B, hidden] -> [S * K, layers, B, hidden].
-        sh = sh.unsqueeze(1).expand(s, k, layers, width, hidden).reshape(s * k, layers, width, hidden)
-        sc = sc.unsqueeze(1).expand(s, k, layers, width, hidden).reshape(s * k, layers, width, hidden)
+        sh, sc = (gather_states(x, chosen).repeat_interleave(k, dim=0) for x in (h, c))
         questions = gather_time(batch.extra_question, chosen)  # [S, B, K, L]
         questions = questions.permute(0, 2, 1, 3).reshape(s * k, width, -1)  # [S * K, B, L]
         answers = gather_time(batch.extra_answer_id, chosen).permute(0, 2, 1).reshape(s * k, width)

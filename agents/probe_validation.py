@@ -518,12 +518,9 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _parse_optional_float(text: str) -> float | None:
-    return None if text.lower() == "none" else float(text)
-
-
-def _parse_optional_int(text: str) -> int | None:
-    return None if text.lower() == "none" else int(text)
+def _optional(kind: type) -> Any:
+    """An argparse type: ``none`` -> None, anything else parsed by ``kind``."""
+    return lambda text: None if text.lower() == "none" else kind(text)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -542,9 +539,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if f.name == "levels":
             kind = lambda text: tuple(text.split(","))  # noqa: E731
         elif f.name in ("forget_bias", "init_gain"):
-            kind = _parse_optional_float
+            kind = _optional(float)
         elif f.name == "decoding_steps":
-            kind = _parse_optional_int
+            kind = _optional(int)
         else:
             kind = type(value)
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
