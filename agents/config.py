@@ -298,7 +298,11 @@ PRESETS: dict[str, TrainConfig] = {
     ),
     # 2-core machines: one actor process beside the learner, the cheap conv encoder, the small room.
     "cpu": TrainConfig(
-        env_preset="cpu",  # 48x36 frames, a 5x5 m room, 2-6 larger objects, 100-step episodes
+        # 48x36 frames, a 5x5 m room, 2-6 larger objects, 100-step episodes, 10 of the 50 shapes.  Runs before
+        # 2026-12-14 (checkpoints/*_cpu) used env preset "cpu", all 50 shapes; their configs keep it.  On the
+        # oracle the probe learnt the 10-way colour selections in a few thousand updates but not the 50-way shape
+        # ones (README, "Validating the probe").
+        env_preset="cpu10",
         # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead.  Not in the paper: a LayerNorm on the
         # frame embedding; without it the frame enters the core at ~0.01 per unit and the trained agents' final
         # states barely differ between rooms (README, "What the probe reads").

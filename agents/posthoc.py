@@ -78,6 +78,7 @@ from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safe
 from agents.evaluate import eval_seeds, summarise
 from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
 from agents.rollout import load_policy, rollout
+from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import (
     LEVELS,
@@ -216,14 +217,20 @@ def collect(
     batch_size: int = 32,
     greedy: bool = False,
     block: int = POSTHOC_BLOCK,
+    shapes: tuple[str, ...] | None = None,
 ) -> Path:
-    """Play ``episodes`` held-out rooms with the checkpoint's agent and write their final states (a state file)."""
+    """Play ``episodes`` held-out rooms with the checkpoint's agent and write their final states (a state file).
+
+    ``shapes`` draws the rooms from those shapes instead of the checkpoint's own (``EnvConfig.shapes``); the
+    state file records them, so that the probe's questions range over them too.
+    """
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
     policy = load_policy(checkpoint)
+    env_cfg = policy.env_cfg if shapes is None else replace(policy.env_cfg, shapes=shapes)
     seeds = eval_seeds(seed, block, episodes)
     generator = None if greedy else torch.Generator().manual_seed(seeds[0])
-    rooms = [RoomEnv(policy.env_cfg) for _ in range(min(batch_size, episodes))]
+    rooms = [RoomEnv(env_cfg) for _ in range(min(batch_size, episodes))]
     try:
         with tqdm(total=episodes, desc="collect", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
             done = rollout(policy.model, rooms, seeds, greedy=greedy, generator=generator, on_episodes=bar.update)
@@ -239,7 +246,7 @@ def collect(
         "policy": "greedy" if greedy else "sampled",
         "state": "after the last consumed frame",
     }
-    return write_states(out, done.h, done.c, done.objects, policy.env_cfg, agent, done.seeds, done.returns.tolist())
+    return write_states(out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist())
 
 
 # ----------------------------------------------------------------------------- questions
@@ -659,6 +666,23 @@ def _posthoc_config(args: argparse.Namespace) -> PosthocConfig:
     )
 
 
+def parse_shapes(text: str) -> tuple[str, ...] | None:
+    """``--shapes``: "own" (the checkpoint's rooms), an env preset's name (its shapes) or comma-separated shapes."""
+    text = text.strip()
+    if text in ("", "own"):
+        return None
+    if text in ENV_PRESETS:
+        return ENV_PRESETS[text].shape_kinds
+    shapes = tuple(s.strip() for s in text.split(",") if s.strip())
+    try:
+        return EnvConfig(shapes=shapes).shapes
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{e} (or name an env preset: {sorted(ENV_PRESETS)})") from None
+
+
+_SHAPES_HELP = "rooms' shapes: own (the checkpoint's), an env preset (cpu10) or comma-separated shape names"
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The ``python -m agents.probe`` command line (subcommands collect, train, run)."""
     parser = argparse.ArgumentParser(prog="python -m agents.probe", description=__doc__.split("\n\n")[0])
@@ -670,6 +694,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     c.add_argument("--out", required=True, help="state file to write (.safetensors)")
     c.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step")
     c.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    c.add_argument("--shapes", type=parse_shapes, default=None, help=_SHAPES_HELP)
     c.add_argument("--threads", type=int, default=1, help="torch threads")
     shared = _train_arguments()
     t = sub.add_parser("train", parents=[shared], help="train and score a probe on two state files")
@@ -683,6 +708,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     r.add_argument("--seed", type=int, default=0, help="room and action seed")
     r.add_argument("--rollout-batch", type=int, default=32, help="rooms stepped in lock-step")
     r.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    r.add_argument("--shapes", type=parse_shapes, default=None, help=_SHAPES_HELP)
     r.add_argument("--keep", default=None, help="folder to keep the state files in (default: temporary)")
     return parser.parse_args(argv)
 
@@ -700,7 +726,16 @@ def _run(args: argparse.Namespace) -> None:
         folder = Path(args.keep or tmp)
         train, test = folder / "states_train.safetensors", folder / "states_test.safetensors"
         for path, episodes, block in ((train, args.train_episodes, 0), (test, args.test_episodes, 1)):
-            collect(args.checkpoint, episodes, args.seed, path, args.rollout_batch, args.greedy, POSTHOC_BLOCK + block)
+            collect(
+                args.checkpoint,
+                episodes,
+                args.seed,
+                path,
+                args.rollout_batch,
+                args.greedy,
+                POSTHOC_BLOCK + block,
+                args.shapes,
+            )
         _train_and_report(args, train, test, online_probe_of(args.checkpoint))
 
 
@@ -710,7 +745,9 @@ def cli(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     try:
         if args.command == "collect":
-            path = collect(args.checkpoint, args.episodes, args.seed, args.out, args.batch_size, args.greedy)
+            path = collect(
+                args.checkpoint, args.episodes, args.seed, args.out, args.batch_size, args.greedy, shapes=args.shapes
+            )
             print(f"wrote {args.episodes} episodes' states to {path}", file=sys.stderr)
         elif args.command == "train":
             online = online_probe_of(args.online_probe) if args.online_probe else None

@@ -547,8 +547,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
     args = parser.parse_args(argv)
     if args.from_file:
-        with open(args.from_file) as fh:
-            print(format_report(json.load(fh)))
+        try:
+            with open(args.from_file) as fh:
+                report = json.load(fh)
+            text = format_report(report)
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            parser.exit(2, f"error: {args.from_file} is not a saved --json report of this command ({e!r})\n")
+        print(text)
         return 0
     if args.kind is None:
         parser.error("give --kind oracle|zero, or --from FILE to print a saved report")

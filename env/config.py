@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from env.shapes import SHAPES
+
 
 @dataclass(frozen=True)
 class RoomConfig:
@@ -130,6 +132,8 @@ class EnvConfig:
     """Shadows, anti-aliasing and reflections off, coarse tessellation: about 3x faster frames."""
     max_placement_tries: int = 1000
     """Scenes drawn before the placement-constraint hook gives up with an error."""
+    shapes: tuple[str, ...] | None = None
+    """The shape types rooms are drawn from, in catalogue order (``None``: all 50 of the paper's catalogue)."""
 
     def __post_init__(self) -> None:
         # Nested configs given as dicts (from JSON or preset(..., room={...})) become dataclasses.
@@ -155,6 +159,20 @@ class EnvConfig:
             raise ValueError("episode_steps and action_repeat must be >= 1")
         if self.max_placement_tries < 1:
             raise ValueError("max_placement_tries must be >= 1")
+        if self.shapes is not None:
+            shapes = tuple(self.shapes)
+            unknown = [s for s in shapes if s not in SHAPES]
+            if unknown:
+                raise ValueError(f"EnvConfig.shapes names unknown shapes {unknown}; known: {SHAPES}")
+            if len(shapes) < 2 or len(set(shapes)) != len(shapes):
+                raise ValueError(f"EnvConfig.shapes must name at least 2 distinct shapes, got {list(shapes)}")
+            # Catalogue order, so that one subset is one config whatever order it was written in.
+            object.__setattr__(self, "shapes", tuple(s for s in SHAPES if s in shapes))
+
+    @property
+    def shape_kinds(self) -> tuple[str, ...]:
+        """The shapes rooms are drawn from (:attr:`shapes`, or the whole catalogue), in catalogue order."""
+        return self.shapes if self.shapes is not None else tuple(SHAPES)
 
     @property
     def hfov(self) -> float:
@@ -198,6 +216,22 @@ PRESETS: dict[str, EnvConfig] = {
         episode_steps=100,
     ),
 }
+#: Ten shapes of distinct silhouettes at 48x36 (docs/contact_sheet.png): the ``cpu10`` room's catalogue.
+CPU10_SHAPES: tuple[str, ...] = (
+    "basketball",
+    "cushion",
+    "chair",
+    "arm chair",
+    "cube block",
+    "dining table",
+    "pillar block",
+    "potted plant",
+    "bed",
+    "wardrobe",
+)
+# The cpu room drawn from 10 shapes instead of 50: a probe on 2-core budgets sees each shape word 5x as often
+# (the 50-way shape selections stayed near chance on the oracle, README "Validating the probe").
+PRESETS["cpu10"] = replace(PRESETS["cpu"], shapes=CPU10_SHAPES)
 
 
 def preset(name: str, **overrides: Any) -> EnvConfig:

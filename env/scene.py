@@ -149,7 +149,7 @@ def sample_scene(
     constraint: Constraint | None = None,
     num_objects: int | None = None,
 ) -> Scene:
-    """Draw a scene: object count, type, colour and size uniform; placements random.
+    """Draw a scene: object count, type (among ``cfg.shape_kinds``), colour and size uniform; placements random.
 
     The whole scene is drawn again until ``constraint(objects)`` holds (the paper's
     "checking the constraints and regenerating the placement"), at most
@@ -158,10 +158,11 @@ def sample_scene(
     if num_objects is not None and not 0 <= num_objects <= cfg.max_objects:
         raise ValueError(f"num_objects={num_objects} is outside 0..max_objects={cfg.max_objects}")
     unplaced = rejected = 0
+    shapes = cfg.shape_kinds
     for _ in range(cfg.max_placement_tries):
         n = num_objects if num_objects is not None else int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
         kinds = [
-            (SHAPES[rng.integers(len(SHAPES))], COLORS[rng.integers(len(COLORS))], SIZES[rng.integers(len(SIZES))])
+            (shapes[rng.integers(len(shapes))], COLORS[rng.integers(len(COLORS))], SIZES[rng.integers(len(SIZES))])
             for _ in range(n)
         ]
         # Retry the placement of the same objects before drawing new ones, so that crowded

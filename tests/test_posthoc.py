@@ -286,3 +286,17 @@ def test_state_statistics_flag_a_collapsed_state() -> None:
     assert varied["h_spread"] > 0.3 and collapsed["h_spread"] == 0.0
     assert collapsed["h_saturated"] == 1.0 and varied["h_saturated"] < 0.5
     assert collapsed["c_mean_abs"] == pytest.approx(19.8, abs=1e-3)
+
+
+def test_collect_draws_rooms_from_other_shapes_and_records_them(run_dir: Path, tmp_path: Path) -> None:
+    """``--shapes cpu10``: the checkpoint's agent plays rooms of ten shapes; the state file's rooms and
+    config say so, so the probe's questions range over them."""
+    subset = env_preset("cpu10").shapes
+    path = posthoc.collect(run_dir, 6, 0, tmp_path / "s.safetensors", batch_size=3, shapes=subset)
+    states = posthoc.read_states(path)
+    assert states.env_cfg.shapes == subset and QuestionConfig.for_env(states.env_cfg).shape_kinds == subset
+    assert {o.shape for room in states.objects for o in room} <= set(subset)
+    assert posthoc.parse_shapes("cpu10") == subset and posthoc.parse_shapes("own") is None
+    assert posthoc.parse_shapes("bed, chair") == ("chair", "bed")
+    with pytest.raises(Exception, match="unknown shapes.*sofa"):
+        posthoc.parse_shapes("chair,sofa")

@@ -186,6 +186,11 @@ def test_cli_json_round_trips_through_from(tmp_path, capsys):
     path.write_text(json.dumps(result))
     assert main(["--from", str(path)]) == 0
     assert capsys.readouterr().out == format_report(result) + "\n"
+    for bad in ("", "{}"):  # a report still being written, or another command's JSON
+        path.write_text(bad)
+        with pytest.raises(SystemExit) as exit_info:
+            main(["--from", str(path)])
+        assert exit_info.value.code == 2 and "is not a saved --json report" in capsys.readouterr().err
 
 
 def test_bad_arguments_are_rejected():

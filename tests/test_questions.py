@@ -143,11 +143,12 @@ def rooms(draw, max_objects: int = 9) -> list[ObjectSpec]:
 def fake_room(rng: np.random.Generator, env_cfg, constraint, num_objects) -> list[ObjectSpec]:
     """A stand-in for the room's sampler: uniform attributes and positions, redrawn until the constraint
     holds."""
+    kinds = env_cfg.shape_kinds
     for _ in range(5000):
         n = num_objects if num_objects is not None else int(rng.integers(env_cfg.min_objects, env_cfg.max_objects + 1))
         objects = [
             ObjectSpec(
-                SHAPES[rng.integers(50)],
+                kinds[rng.integers(len(kinds))],
                 COLORS[rng.integers(10)],
                 SIZES[rng.integers(3)],
                 (float(rng.uniform(0, 5)), float(rng.uniform(0, 5))),
@@ -483,3 +484,81 @@ def test_wrapper_replans_when_a_room_cannot_be_placed(monkeypatch):
     assert wrapped.replans == 1 and calls == [3, None]
     assert info["level"] == "count_shape" and obs["question"].any()
     room.close()
+
+
+# ----------------------------------------------------------------------------- a room drawn from fewer shapes
+def test_shape_subset_config_is_validated_and_kept_in_catalogue_order():
+    from env.config import CPU10_SHAPES, EnvConfig
+
+    cfg = preset("cpu10")
+    assert cfg.shapes == tuple(s for s in SHAPES if s in CPU10_SHAPES) and len(cfg.shape_kinds) == 10
+    assert preset("cpu").shape_kinds == tuple(SHAPES)
+    assert EnvConfig(shapes=("bed", "chair")).shapes == ("chair", "bed")  # catalogue order
+    assert EnvConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(ValueError, match="unknown shapes.*sofa"):
+        EnvConfig(shapes=("chair", "sofa"))
+    with pytest.raises(ValueError, match="at least 2 distinct"):
+        EnvConfig(shapes=("chair",))
+    with pytest.raises(ValueError, match="at least 2 distinct"):
+        EnvConfig(shapes=("chair", "chair"))
+    assert QuestionConfig.for_env(cfg).shape_kinds == cfg.shapes
+    assert QuestionConfig.for_env(preset("cpu")).shapes is None
+
+
+def test_scenes_of_a_shape_subset_use_only_its_shapes_and_the_full_list_changes_no_draw():
+    from env.config import EnvConfig
+    from env.scene import sample_scene
+
+    sub = preset("cpu10")
+    shapes = Counter(o.shape for seed in range(60) for o in sample_scene(np.random.default_rng(seed), sub).objects)
+    assert set(shapes) == set(sub.shapes)  # all ten drawn, nothing else
+    full = EnvConfig(**{**preset("cpu").to_dict(), "shapes": tuple(SHAPES)})
+    for seed in range(5):
+        a = sample_scene(np.random.default_rng(seed), preset("cpu"))
+        assert a == sample_scene(np.random.default_rng(seed), full)
+
+
+def test_questions_of_a_shape_subset_range_over_its_shapes_and_stay_balanced():
+    cfg = preset("cpu10")
+    qcfg = QuestionConfig.for_env(cfg, near_distance=0.7, far_distance=1.4)
+    kinds = set(cfg.shapes)
+    rng = np.random.default_rng(7)
+    objects = fake_room(rng, cfg, None, 6)
+    questions = enumerate_questions(objects, qcfg)
+    for q in questions:
+        assert evaluate(q.text, objects) == q.answer
+        named = [s for s in q.slots if s in SHAPES] + ([q.answer] if q.answer in SHAPES else [])
+        assert set(named) <= kinds, q
+    assert sum(q.level == "existence_shape" for q in questions) == 10
+    assert sum(q.level == "compare_n_shape" for q in questions) == len(
+        [1 for a in kinds for b in kinds if a != b and ({a, b} & {o.shape for o in objects})]
+    )
+    assert question_only_ceiling("shape", qcfg=qcfg) == pytest.approx(0.1)
+    assert question_only_ceiling("near_shape", qcfg=qcfg) == pytest.approx(1 / 9)
+    assert template_space("color", shapes=cfg.shapes) == 100
+    for level in ("existence_shape", "count_shape", "compare_n_shape"):
+        probs = enumeration_answer_probs(level, 6, qcfg)
+        assert probs == enumeration_answer_probs(level, 6, QuestionConfig(shapes=cfg.shapes))
+    assert enumeration_answer_probs("existence_shape", 6, qcfg)["yes"] == pytest.approx(1 - 0.9**6)
+    # Balanced episodes: shape answers uniform over the ten, every split's plan answerable.
+    answers = Counter()
+    for _ in range(300):
+        _, q = sample_episode(rng, "shape", cfg, qcfg=qcfg, draw_room=fake_room)
+        answers[q.answer] += 1
+    assert set(answers) == kinds and max(answers.values()) < 3 * min(answers.values()), answers
+    for split in ("train", "test"):
+        for seed in range(30):
+            _, q = sample_episode(np.random.default_rng(seed), "shape", cfg, split, qcfg, fake_room)
+            assert q.answer in kinds
+        probs = {q: sum(p for (qq, _), p in _dist("shape", split, qcfg).items() if qq == q) for q in _qs(split, qcfg)}
+        assert sum(probs.values()) == pytest.approx(1.0)
+
+
+def _dist(level, split, qcfg):
+    from env.questions.balance import balanced_answer_distribution
+
+    return balanced_answer_distribution(level, split, qcfg)
+
+
+def _qs(split, qcfg):
+    return {q for q, _ in _dist("shape", split, qcfg)}

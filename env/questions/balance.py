@@ -31,7 +31,6 @@ from env.questions.config import QuestionConfig
 from env.questions.split import compositional_split
 from env.questions.templates import LEVELS, NO, YES, Question, question_slots, reachable_answers
 from env.scene import ObjectSpec
-from env.shapes import PAPER_ORDER as SHAPES
 
 #: Levels whose answers are skewed in unconstrained rooms (the rest are uniform by symmetry).
 SKEWED_LEVELS: tuple[str, ...] = (
@@ -49,10 +48,16 @@ def balanced_answer_distribution(
     """The episode sampler's joint ``P(q, a)``: ``q`` uniform, ``a`` uniform over ``q``'s reachable ones."""
     qcfg = qcfg or QuestionConfig()
     allowed = compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split) if level == "shape" else None
-    slots = list(question_slots(level))
+    shapes = qcfg.shape_kinds
+    # A question with no reachable answer (a colour none of whose held-out pairs has a shape of the room) is
+    # never asked (:func:`env.questions.sample.plan_episode`).
+    reachable = {
+        q: reachable_answers(level, q, allowed, qcfg.count_values, shapes) for q in question_slots(level, shapes)
+    }
+    slots = [q for q, answers in reachable.items() if answers]
     joint: dict[tuple[tuple[str, ...], str], float] = {}
     for q in slots:
-        answers = reachable_answers(level, q, allowed, qcfg.count_values)
+        answers = reachable[q]
         for a in answers:
             joint[(q, a)] = 1.0 / (len(slots) * len(answers))
     return joint
@@ -118,7 +123,7 @@ def enumeration_answer_probs(level: str, n_objects: int, qcfg: QuestionConfig | 
     """``P(a | q valid)`` for any question string of a skewed level, ``n_objects`` i.i.d. uniform objects."""
     qcfg = qcfg or QuestionConfig()
     n = n_objects
-    kinds = len(SHAPES) if level.endswith("shape") else len(COLORS)
+    kinds = len(qcfg.shape_kinds) if level.endswith("shape") else len(COLORS)
     p = 1.0 / kinds
     if level in ("count_shape", "count_color"):
         raw = {str(k): math.comb(n, k) * p**k * (1 - p) ** (n - k) if k <= n else 0.0 for k in qcfg.count_values}

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from env.config import PRESETS, EnvConfig
+from env.shapes import PAPER_ORDER as SHAPES
 
 NEAR_EXTENTS = 1.5
 FAR_EXTENTS = 2.5
@@ -52,6 +53,8 @@ class QuestionConfig:
     """Seed of the compositional split of <colour, shape> pairs (paper, Section 5.2)."""
     split_holdout: int = 2
     """Colours per shape whose <colour, shape> pair is held out for the compositional test."""
+    shapes: tuple[str, ...] | None = None
+    """Shapes the questions range over: the room's ``EnvConfig.shapes`` (``None``: the whole catalogue)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.near_distance < self.far_distance:
@@ -66,12 +69,27 @@ class QuestionConfig:
                 f"split_holdout must be in 1..9 (a shape keeps a training colour), got {self.split_holdout}"
             )
 
+        if self.shapes is not None:
+            shapes = tuple(self.shapes)
+            unknown = [s for s in shapes if s not in SHAPES]
+            if unknown or len(shapes) < 2:
+                raise ValueError(f"QuestionConfig.shapes must name at least 2 known shapes, got {list(shapes)}")
+            object.__setattr__(self, "shapes", tuple(s for s in SHAPES if s in shapes))
+
+    @property
+    def shape_kinds(self) -> tuple[str, ...]:
+        """The shapes questions range over (:attr:`shapes`, or the whole catalogue), in catalogue order."""
+        return self.shapes if self.shapes is not None else tuple(SHAPES)
+
     @classmethod
     def for_env(cls, env_cfg: EnvConfig, **overrides: object) -> QuestionConfig:
-        """The defaults with "near" and "far" scaled to the room's object extent (1.5 and 2.5 extents)."""
+        """The defaults with "near" and "far" scaled to the room's object extent (1.5 and 2.5 extents) and
+        the room's shapes."""
         scale = env_cfg.room.object_scale
         near, far = round(NEAR_EXTENTS * scale, 6), round(FAR_EXTENTS * scale, 6)
-        return replace(cls(), near_distance=near, far_distance=far, **overrides)
+        kwargs: dict[str, object] = {"near_distance": near, "far_distance": far, "shapes": env_cfg.shapes}
+        kwargs.update(overrides)
+        return replace(cls(), **kwargs)
 
     def object_range(self, level: str, env_cfg: EnvConfig) -> tuple[int, int]:
         """The (fewest, most) objects of an episode of ``level`` in rooms of ``env_cfg``."""

@@ -6,6 +6,8 @@ A question is valid only where it has exactly one correct answer, CLEVR's
 
 - ``color`` / ``shape``: exactly one object of the named shape / colour.
 - ``count_*``: the count is one of ``QuestionConfig.count_values``.
+- Counting, existence and comparison of shapes range over the room's shapes,
+  ``QuestionConfig.shape_kinds`` (a room of ``cpu10`` is never asked about a sofa).
 - ``existence_shape``: always.
 - ``compare_n_*``: at least one of the two kinds is in the room (0 = 0 is vacuous).
 - ``near_*``: the anchor shape is unique; exactly one object of the asked kind
@@ -56,23 +58,23 @@ def _attribute(objects: Objects, level: str, allowed: AllowedPairs) -> Iterator[
 
 
 def _count(objects: Objects, level: str, qcfg: QuestionConfig) -> Iterator[Question]:
-    kinds = SHAPES if level == "count_shape" else COLORS
+    kinds = qcfg.shape_kinds if level == "count_shape" else COLORS
     counts = Counter(o.shape if level == "count_shape" else o.color for o in objects)
     for kind in kinds:
         if counts[kind] in qcfg.count_values:
             yield _question(level, (kind,), str(counts[kind]))
 
 
-def _existence(objects: Objects) -> Iterator[Question]:
+def _existence(objects: Objects, qcfg: QuestionConfig) -> Iterator[Question]:
     present = {o.shape for o in objects}
-    for shape in SHAPES:
+    for shape in qcfg.shape_kinds:
         yield _question("existence_shape", (shape,), YES if shape in present else NO)
 
 
-def _compare(objects: Objects, level: str) -> Iterator[Question]:
+def _compare(objects: Objects, level: str, qcfg: QuestionConfig) -> Iterator[Question]:
     by_shape = level == "compare_n_shape"
     counts = Counter(o.shape if by_shape else o.color for o in objects)
-    for a, b in permutations(SHAPES if by_shape else COLORS, 2):
+    for a, b in permutations(qcfg.shape_kinds if by_shape else COLORS, 2):
         if counts[a] or counts[b]:
             yield _question(level, (a, b), YES if counts[a] == counts[b] else NO)
 
@@ -114,9 +116,9 @@ def enumerate_level(
         "shape": lambda: _attribute(objects, "shape", allowed_pairs),
         "count_shape": lambda: _count(objects, "count_shape", qcfg),
         "count_color": lambda: _count(objects, "count_color", qcfg),
-        "existence_shape": lambda: _existence(objects),
-        "compare_n_color": lambda: _compare(objects, "compare_n_color"),
-        "compare_n_shape": lambda: _compare(objects, "compare_n_shape"),
+        "existence_shape": lambda: _existence(objects, qcfg),
+        "compare_n_color": lambda: _compare(objects, "compare_n_color", qcfg),
+        "compare_n_shape": lambda: _compare(objects, "compare_n_shape", qcfg),
         "near_color": lambda: _near(objects, "near_color", qcfg),
         "near_shape": lambda: _near(objects, "near_shape", qcfg),
     }

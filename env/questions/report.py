@@ -46,7 +46,7 @@ def question_stats(
     report: dict[str, dict[str, float]] = {}
     for level in LEVELS:
         report[level] = {
-            "template_space": template_space(level, qcfg.count_values),
+            "template_space": template_space(level, qcfg.count_values, qcfg.shapes),
             "questions_per_room": round(measured[level]["questions_per_room"], 2),
             "answer_entropy": round(answer_entropy(level, split, qcfg), 4),
             "question_only_ceiling": round(question_only_ceiling(level, split, qcfg), 4),

@@ -35,7 +35,7 @@ from env.config import EnvConfig
 from env.questions.config import QuestionConfig
 from env.questions.generate import enumerate_level
 from env.questions.split import compositional_split
-from env.questions.templates import LEVELS, Question, answer_set
+from env.questions.templates import LEVELS, Question, answer_set, reachable_answers
 from env.scene import ObjectSpec, sample_scene
 
 Constraint = Callable[[list[ObjectSpec]], bool]
@@ -84,7 +84,7 @@ def plan_episode(
     if level not in LEVELS:
         raise ValueError(f"unknown level {level!r}; known levels: {', '.join(LEVELS)}")
     qcfg = qcfg or QuestionConfig.for_env(env_cfg)
-    compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split)  # validates ``split``
+    allowed = compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split)  # validates ``split``
     lo, hi = qcfg.object_range(level, env_cfg)
     num_objects = int(rng.integers(lo, hi + 1))
     answer = subject = None
@@ -92,7 +92,10 @@ def plan_episode(
         answers = answer_set(level, qcfg.count_values)
         answer = answers[int(rng.integers(len(answers)))]
     elif level in QUESTION_FIRST:
-        subject = COLORS[int(rng.integers(len(COLORS)))]
+        # Colours whose ``shape`` question has an answer among the room's shapes under the split (all ten unless
+        # a shape subset leaves a colour no held-out pair).
+        colors = [c for c in COLORS if reachable_answers(level, (c,), allowed, qcfg.count_values, qcfg.shape_kinds)]
+        subject = colors[int(rng.integers(len(colors)))]
     return EpisodePlan(level, num_objects, answer, subject, split, qcfg)
 
 

@@ -10,7 +10,7 @@ unique): :func:`reachable_answers` says which answers a question can have.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from itertools import permutations
 
@@ -107,28 +107,35 @@ def render(level: str, slots: tuple[str, ...]) -> str:
     return text[0].upper() + text[1:] + "?"
 
 
-def question_slots(level: str) -> Iterator[tuple[str, ...]]:
-    """Every filling of the template's slots, in a fixed order (shapes and colours in catalogue order)."""
+def question_slots(level: str, shapes: Sequence[str] | None = None) -> Iterator[tuple[str, ...]]:
+    """Every filling of the template's slots, in a fixed order (shapes and colours in catalogue order).
+
+    ``shapes`` restricts the shape slots to a room's shapes (``QuestionConfig.shape_kinds``; ``None``: all).
+    """
+    kinds = list(SHAPES) if shapes is None else list(shapes)
     if level in ("color", "count_shape", "existence_shape"):
-        yield from ((s,) for s in SHAPES)
+        yield from ((s,) for s in kinds)
     elif level in ("shape", "count_color"):
         yield from ((c,) for c in COLORS)
     elif level == "compare_n_color":
         yield from permutations(COLORS, 2)
     elif level in ("compare_n_shape", "near_color"):
-        yield from permutations(SHAPES, 2)
+        yield from permutations(kinds, 2)
     elif level == "near_shape":
-        yield from ((c, s) for c in COLORS for s in SHAPES)
+        yield from ((c, s) for c in COLORS for s in kinds)
     else:
         raise ValueError(f"unknown level {level!r}; known levels: {', '.join(LEVELS)}")
 
 
-def answer_set(level: str, count_values: tuple[int, ...] = (0, 1, 2, 3)) -> tuple[str, ...]:
-    """Every answer the template can have (its share of the answer vocabulary)."""
+def answer_set(
+    level: str, count_values: tuple[int, ...] = (0, 1, 2, 3), shapes: Sequence[str] | None = None
+) -> tuple[str, ...]:
+    """Every answer the template can have (its share of the answer vocabulary; ``shapes`` as in
+    :func:`question_slots`)."""
     if level in ("color", "near_color"):
         return tuple(COLORS)
     if level in ("shape", "near_shape"):
-        return tuple(SHAPES)
+        return tuple(SHAPES) if shapes is None else tuple(shapes)
     if level in ("count_shape", "count_color"):
         return tuple(str(n) for n in count_values)
     if level in ("existence_shape", "compare_n_color", "compare_n_shape"):
@@ -136,9 +143,11 @@ def answer_set(level: str, count_values: tuple[int, ...] = (0, 1, 2, 3)) -> tupl
     raise ValueError(f"unknown level {level!r}; known levels: {', '.join(LEVELS)}")
 
 
-def template_space(level: str, count_values: tuple[int, ...] = (0, 1, 2, 3)) -> int:
-    """Question fillings x answers: the "# QA pairs" column of the paper's Table 1."""
-    return sum(1 for _ in question_slots(level)) * len(answer_set(level, count_values))
+def template_space(
+    level: str, count_values: tuple[int, ...] = (0, 1, 2, 3), shapes: Sequence[str] | None = None
+) -> int:
+    """Question fillings x answers: the "# QA pairs" column of the paper's Table 1 (with all shapes)."""
+    return sum(1 for _ in question_slots(level, shapes)) * len(answer_set(level, count_values, shapes))
 
 
 def reachable_answers(
@@ -146,14 +155,15 @@ def reachable_answers(
     slots: tuple[str, ...],
     allowed_pairs: frozenset[tuple[str, str]] | None = None,
     count_values: tuple[int, ...] = (0, 1, 2, 3),
+    shapes: Sequence[str] | None = None,
 ) -> tuple[str, ...]:
-    """The answers a question can have in some room.
+    """The answers a question can have in some room (of ``shapes``, as in :func:`question_slots`).
 
     ``near_shape``'s answer is never the anchor's shape (the anchor is unique), and a
     ``shape`` question under a compositional split only has answers whose
     <colour, shape> pair is in ``allowed_pairs``.
     """
-    answers = answer_set(level, count_values)
+    answers = answer_set(level, count_values, shapes)
     if level == "near_shape":
         return tuple(a for a in answers if a != slots[1])
     if level == "shape" and allowed_pairs is not None:
