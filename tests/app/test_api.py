@@ -15,8 +15,11 @@ with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx
 
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
+from agents.config import preset as train_preset  # noqa: E402
 from app.main import create_app  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
+from env.config import preset as env_preset  # noqa: E402
+from env.shapes import SHAPES  # noqa: E402
 
 JPEG = b"\xff\xd8"
 SETTINGS = ServerSettings(max_sessions=2, start_playing=False, seed=0, display_scale=2, idle_timeout_seconds=60)
@@ -64,6 +67,10 @@ def test_vocabulary_lists_words_and_examples(c):
     v = c.get("/api/vocabulary").json()
     assert {"what", "color", "chair", "near"} <= set(v["words"]) and "rubber duck" in v["answers"]
     assert set(v["examples"]) == set(v["levels"]) and v["max_question_chars"] == 200
+    # The untrained agent plays the cpu training preset's room, ten shapes: shapes and examples are those.
+    assert v["shapes"] == list(env_preset(train_preset("cpu").env_preset).shape_kinds) and len(v["shapes"]) == 10
+    named = {s for examples in v["examples"].values() for q in examples for s in SHAPES if f" {s}" in q.lower()}
+    assert named and named <= set(v["shapes"])
 
 
 def test_create_list_read_delete(c):
