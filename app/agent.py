@@ -14,6 +14,8 @@ pick an agent by its registry name only, so no request can make the server read 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,7 +93,15 @@ class InspectedAgent:
             "source": self.source,
             "frame": [self.env_config.width, self.env_config.height],
             "episode_steps": self.env_config.episode_steps,
+            "room": room_id(self.env_config),
+            "shapes": len(self.env_config.shape_kinds),
         }
+
+
+def room_id(env_cfg: EnvConfig) -> str:
+    """A short stable id of a room config (agents with the same id act in the same rooms)."""
+    text = json.dumps(env_cfg.to_dict(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
 
 
 def _finish(kind: str, model: LSTMAgent, probe: QAProbe, env_cfg: EnvConfig, **flags: object) -> InspectedAgent:

@@ -87,6 +87,8 @@ class AgentInfo(BaseModel):
     source: str = Field(description="the checkpoint folder, or 'untrained (<preset> preset)'")
     frame: list[int] = Field(description="egocentric frame size, [width, height]")
     episode_steps: int
+    room: str = Field(description="id of the agent's room config: compare mode takes agents of one room")
+    shapes: int = Field(description="how many shape types its rooms are drawn from")
 
 
 class AgentList(BaseModel):

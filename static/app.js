@@ -210,7 +210,9 @@ function compareColumn(agent) {
 async function startCompare(params, body, listed) {
   const byName = Object.fromEntries(listed.agents.map((a) => [a.name, a]));
   const asked = (params.get("compare") || "").split(",").map((s) => s.trim()).filter(Boolean);
-  const names = asked.length ? asked : listed.agents.slice(0, 3).map((a) => a.name);
+  // Bare ?compare: the first agents that act in the default agent's room (compare mode needs one room).
+  const home = (byName[listed.default] || listed.agents[0] || {}).room;
+  const names = asked.length ? asked : listed.agents.filter((a) => a.room === home).slice(0, 3).map((a) => a.name);
   if (names.length < 2) throw new Error("only one agent is loaded: start the server with --compare KIND_OR_CHECKPOINT ...");
   const group = await api("POST", "/api/compare", { ...body, agents: names });
   document.body.classList.add("compare-mode");

@@ -53,6 +53,15 @@ def test_agents_lists_the_main_agent_first_then_the_compare_agents(c):
     assert [a["name"] for a in body["agents"]] == ["lstm", "cpca", "simcore"] and body["default"] == "lstm"
     assert all(a["untrained"] and not a["probe_trained"] for a in body["agents"])
     assert body["compare_sizes"] == [2, 3]
+    # One room for all three (the page's bare ?compare groups agents by it), of the cpu training preset's shapes.
+    assert len({a["room"] for a in body["agents"]}) == 1 and {a["shapes"] for a in body["agents"]} == {10}
+
+
+def test_room_ids_tell_rooms_apart():
+    from app.agent import room_id
+
+    assert room_id(env_preset("cpu10")) == room_id(env_preset("cpu10")) != room_id(env_preset("cpu"))
+    assert room_id(env_preset("cpu")) != room_id(env_preset("cpu", episode_steps=50))
 
 
 def test_a_session_runs_the_agent_it_names(c):
