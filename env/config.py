@@ -3,7 +3,8 @@
 Two presets side by side, :data:`PRESETS`: ``paper`` follows the paper's Appendix
 ("Environment": 96x72 frames, 30 steps/s, 900-step episodes, 2-20 objects); ``cpu``
 is the smaller room with larger objects used on 2-core machines, where objects
-must fill more of a low-resolution view.
+must fill more of a low-resolution view; ``cpu10`` is that room drawn from ten of
+the 50 shapes (``EnvConfig.shapes``), the room of the ``cpu`` training preset.
 """
 
 from __future__ import annotations
@@ -230,7 +231,7 @@ CPU10_SHAPES: tuple[str, ...] = (
     "wardrobe",
 )
 # The cpu room drawn from 10 shapes instead of 50: a probe on 2-core budgets sees each shape word 5x as often
-# (the 50-way shape selections stayed near chance on the oracle, README "Validating the probe").
+# (the 50-way shape selections stayed near chance on the oracle; README, "Ten shapes: the probe check passes").
 PRESETS["cpu10"] = replace(PRESETS["cpu"], shapes=CPU10_SHAPES)
 
 
