@@ -1,6 +1,6 @@
 """Typed configuration of the room and the episode (cleanrl-style dataclasses, one field one line).
 
-Two presets side by side, :data:`PRESETS`: ``paper`` follows the paper's Appendix
+Presets side by side, :data:`PRESETS`: ``paper`` follows the paper's Appendix
 ("Environment": 96x72 frames, 30 steps/s, 900-step episodes, 2-20 objects); ``cpu``
 is the smaller room with larger objects used on 2-core machines, where objects
 must fill more of a low-resolution view; ``cpu10`` is that room drawn from ten of
