@@ -118,13 +118,20 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     rule = "|---|" + "---:|" * len(COLUMNS)
     lines = [header, rule]
     for name, row in PAPER_TABLE2.items():
-        lines.append(f"| paper: {name} | " + " | ".join(f"{row[c][0]} ± {row[c][1]}" for c in COLUMNS) + " |")
+        lines.append(
+            f"| paper: {_cell_text(name)} | " + " | ".join(f"{row[c][0]} ± {row[c][1]}" for c in COLUMNS) + " |"
+        )
     for name, data in results.items():
-        lines.append(f"| **ours: {name}** | " + " | ".join(cell(data.get(c)) for c in COLUMNS) + " |")
+        lines.append(f"| **ours: {_cell_text(name)}** | " + " | ".join(cell(data.get(c)) for c in COLUMNS) + " |")
     ceilings = _ceilings(results)
     if ceilings:
         lines.append("| ours: question-only ceiling | " + " | ".join(ceilings.get(c, "–") for c in COLUMNS) + " |")
     return "\n".join(lines)
+
+
+def _cell_text(name: str) -> str:
+    """A row label safe inside a markdown table cell ("CPC|A" would split the row)."""
+    return name.replace("|", "\\|")
 
 
 def _ceilings(results: Mapping[str, Mapping[str, Any]]) -> dict[str, str]:

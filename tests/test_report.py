@@ -58,3 +58,13 @@ def test_cli_writes_markdown_and_figure(tmp_path, capsys) -> None:
     assert md.read_text().startswith("| |")
     assert png.stat().st_size > 1000
     assert list(parse_named([str(path)])) == ["lstm"]
+
+
+def test_a_bar_in_a_row_name_does_not_split_the_markdown_row(tmp_path):
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps({"overall": {"accuracy": 0.3, "ci95": [0.28, 0.32]}}))
+    table = markdown_table({"CPC|A": json.loads(path.read_text())})
+    rows = [line for line in table.splitlines() if line.startswith("|") and "CPC" in line]
+    assert rows and all("CPC\\|A" in r for r in rows)
+    cells = [r.replace("\\|", "").count("|") for r in rows]
+    assert len(set(cells)) == 1  # every CPC row has as many cells as the header
