@@ -301,7 +301,7 @@ PRESETS: dict[str, TrainConfig] = {
         # 48x36 frames, a 5x5 m room, 2-6 larger objects, 100-step episodes, 10 of the 50 shapes.  Runs before
         # 2026-12-14 (checkpoints/*_cpu) used env preset "cpu", all 50 shapes; their configs keep it.  On the
         # oracle the probe learnt the 10-way colour selections in a few thousand updates but not the 50-way shape
-        # ones (README, "Validating the probe").
+        # ones (README, "Ten shapes: the probe check passes").
         env_preset="cpu10",
         # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead.  Not in the paper: a LayerNorm on the
         # frame embedding; without it the frame enters the core at ~0.01 per unit and the trained agents' final

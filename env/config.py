@@ -16,6 +16,18 @@ from typing import Any
 from env.shapes import SHAPES
 
 
+def canonical_shapes(shapes: Any, owner: str) -> tuple[str, ...]:
+    """A shape subset checked (known, at least 2, distinct) and in catalogue order, so that one subset is one
+    config whatever order it was written in; a ``ValueError`` naming ``owner`` otherwise."""
+    shapes = tuple(shapes)
+    unknown = [s for s in shapes if s not in SHAPES]
+    if unknown:
+        raise ValueError(f"{owner} names unknown shapes {unknown}; known: {SHAPES}")
+    if len(shapes) < 2 or len(set(shapes)) != len(shapes):
+        raise ValueError(f"{owner} must name at least 2 distinct shapes, got {list(shapes)}")
+    return tuple(s for s in SHAPES if s in shapes)
+
+
 @dataclass(frozen=True)
 class RoomConfig:
     """The L-shaped room and the scale of its objects."""
@@ -161,14 +173,7 @@ class EnvConfig:
         if self.max_placement_tries < 1:
             raise ValueError("max_placement_tries must be >= 1")
         if self.shapes is not None:
-            shapes = tuple(self.shapes)
-            unknown = [s for s in shapes if s not in SHAPES]
-            if unknown:
-                raise ValueError(f"EnvConfig.shapes names unknown shapes {unknown}; known: {SHAPES}")
-            if len(shapes) < 2 or len(set(shapes)) != len(shapes):
-                raise ValueError(f"EnvConfig.shapes must name at least 2 distinct shapes, got {list(shapes)}")
-            # Catalogue order, so that one subset is one config whatever order it was written in.
-            object.__setattr__(self, "shapes", tuple(s for s in SHAPES if s in shapes))
+            object.__setattr__(self, "shapes", canonical_shapes(self.shapes, "EnvConfig.shapes"))
 
     @property
     def shape_kinds(self) -> tuple[str, ...]:

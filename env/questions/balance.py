@@ -29,7 +29,7 @@ import numpy as np
 from env.catalog import COLORS
 from env.questions.config import QuestionConfig
 from env.questions.split import compositional_split
-from env.questions.templates import LEVELS, NO, YES, Question, question_slots, reachable_answers
+from env.questions.templates import LEVELS, NO, YES, Question, answerable_slots
 from env.scene import ObjectSpec
 
 #: Levels whose answers are skewed in unconstrained rooms (the rest are uniform by symmetry).
@@ -48,18 +48,11 @@ def balanced_answer_distribution(
     """The episode sampler's joint ``P(q, a)``: ``q`` uniform, ``a`` uniform over ``q``'s reachable ones."""
     qcfg = qcfg or QuestionConfig()
     allowed = compositional_split(qcfg.split_seed, qcfg.split_holdout).allowed(split) if level == "shape" else None
-    shapes = qcfg.shape_kinds
-    # A question with no reachable answer (a colour none of whose held-out pairs has a shape of the room) is
-    # never asked (:func:`env.questions.sample.plan_episode`).
-    reachable = {
-        q: reachable_answers(level, q, allowed, qcfg.count_values, shapes) for q in question_slots(level, shapes)
-    }
-    slots = [q for q, answers in reachable.items() if answers]
+    reachable = answerable_slots(level, allowed, qcfg.count_values, qcfg.shape_kinds)
     joint: dict[tuple[tuple[str, ...], str], float] = {}
-    for q in slots:
-        answers = reachable[q]
+    for q, answers in reachable.items():
         for a in answers:
-            joint[(q, a)] = 1.0 / (len(slots) * len(answers))
+            joint[(q, a)] = 1.0 / (len(reachable) * len(answers))
     return joint
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from env.config import PRESETS, EnvConfig
+from env.config import PRESETS, EnvConfig, canonical_shapes
 from env.shapes import PAPER_ORDER as SHAPES
 
 NEAR_EXTENTS = 1.5
@@ -70,11 +70,7 @@ class QuestionConfig:
             )
 
         if self.shapes is not None:
-            shapes = tuple(self.shapes)
-            unknown = [s for s in shapes if s not in SHAPES]
-            if unknown or len(shapes) < 2:
-                raise ValueError(f"QuestionConfig.shapes must name at least 2 known shapes, got {list(shapes)}")
-            object.__setattr__(self, "shapes", tuple(s for s in SHAPES if s in shapes))
+            object.__setattr__(self, "shapes", canonical_shapes(self.shapes, "QuestionConfig.shapes"))
 
     @property
     def shape_kinds(self) -> tuple[str, ...]:

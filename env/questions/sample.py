@@ -30,12 +30,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from env.catalog import COLORS
 from env.config import EnvConfig
 from env.questions.config import QuestionConfig
 from env.questions.generate import enumerate_level
 from env.questions.split import compositional_split
-from env.questions.templates import LEVELS, Question, answer_set, reachable_answers
+from env.questions.templates import LEVELS, Question, answer_set, answerable_slots
 from env.scene import ObjectSpec, sample_scene
 
 Constraint = Callable[[list[ObjectSpec]], bool]
@@ -93,8 +92,8 @@ def plan_episode(
         answer = answers[int(rng.integers(len(answers)))]
     elif level in QUESTION_FIRST:
         # Colours whose ``shape`` question has an answer among the room's shapes under the split (all ten unless
-        # a shape subset leaves a colour no held-out pair).
-        colors = [c for c in COLORS if reachable_answers(level, (c,), allowed, qcfg.count_values, qcfg.shape_kinds)]
+        # a shape subset leaves a colour no held-out pair), in catalogue order.
+        colors = [q[0] for q in answerable_slots(level, allowed, qcfg.count_values, qcfg.shape_kinds)]
         subject = colors[int(rng.integers(len(colors)))]
     return EpisodePlan(level, num_objects, answer, subject, split, qcfg)
 

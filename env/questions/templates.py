@@ -169,3 +169,20 @@ def reachable_answers(
     if level == "shape" and allowed_pairs is not None:
         return tuple(a for a in answers if (slots[0], a) in allowed_pairs)
     return answers
+
+
+def answerable_slots(
+    level: str,
+    allowed_pairs: frozenset[tuple[str, str]] | None = None,
+    count_values: tuple[int, ...] = (0, 1, 2, 3),
+    shapes: Sequence[str] | None = None,
+) -> dict[tuple[str, ...], tuple[str, ...]]:
+    """The fillings of :func:`question_slots` that have a reachable answer, each with those answers.
+
+    A question with none (a colour none of whose held-out pairs has a shape of the room) is never asked: the
+    episode sampler and the question-only ceiling both range over these.
+    """
+    reachable = {
+        q: reachable_answers(level, q, allowed_pairs, count_values, shapes) for q in question_slots(level, shapes)
+    }
+    return {q: answers for q, answers in reachable.items() if answers}
