@@ -11,9 +11,10 @@ from app.agent import DEFAULT_COMPARE_KINDS, load_agents
 from app.settings import ServerSettings
 from env.config import PRESETS as ENV_PRESETS
 
-#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent (paper's default),
-#: resolved against the repository, so the command works from any folder.
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu"
+#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent of the current ``cpu``
+#: preset (ten-shape room, where the probe passes its oracle check; its room-mates CPC|A, No-SG and question-only
+#: fill compare mode), resolved against the repository, so the command works from any folder.
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu10"
 
 
 def default_checkpoint() -> str | None:
@@ -30,7 +31,7 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
     p.add_argument(
         "--checkpoint",
         default=None,
-        help="checkpoint folder, model.safetensors or run folder (default: the shipped checkpoints/simcore_cpu)",
+        help="checkpoint folder, model.safetensors or run folder (default: the shipped checkpoints/simcore_cpu10)",
     )
     p.add_argument(
         "--untrained", action="store_true", help="serve an untrained --agent of --preset instead of a checkpoint"

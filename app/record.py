@@ -118,7 +118,7 @@ def parse_args(argv: list[str] | None = None) -> RecordConfig:
         "--question", required=True, help="question answered at every step, e.g. 'What is the color of the chair?'"
     )
     p.add_argument(
-        "--checkpoint", default=None, help="checkpoint folder (default: the shipped checkpoints/simcore_cpu)"
+        "--checkpoint", default=None, help="checkpoint folder (default: the shipped checkpoints/simcore_cpu10)"
     )
     p.add_argument("--untrained", action="store_true", help="record an untrained --agent of --preset instead")
     p.add_argument("--seed", type=int, default=0, help="room seed (default 0)")
