@@ -42,14 +42,14 @@ def plot_runs(runs: list[Path], out: Path, baselines: Path | None = None, window
         ("frames_per_second", "frames/s"),
         ("qa_accuracy", "QA accuracy"),
     ]
-    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 3.6))
+    fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.2), layout="constrained")
     for run in runs:
         rows = read_metrics(run)
         frames = np.array([r["frames"] for r in rows], dtype=float)
         for ax, (key, _) in zip(axes, keys, strict=True):
             vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
             if np.isfinite(vals).any():
-                ax.plot(frames, smooth(vals, window), label=run.name if run.is_dir() else run.stem)
+                ax.plot(frames, smooth(vals, window), label=run_label(run))
     if baselines is not None and baselines.is_file():
         for name, stats in json.loads(baselines.read_text()).items():
             axes[0].axhline(stats["mean"], ls="--", lw=1, color="grey")
@@ -60,11 +60,22 @@ def plot_runs(runs: list[Path], out: Path, baselines: Path | None = None, window
         ax.set_xlabel("frames")
         ax.set_title(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:  # below the panels: inside one, eight runs' names covered its curves
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=8)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def run_label(run: Path) -> str:
+    """A run's name in the legend: its folder (also for its ``metrics.jsonl``), or its file without
+    ``.metrics.jsonl`` / ``.jsonl`` (``docs/pilots/NAME.metrics.jsonl``)."""
+    if run.is_dir():
+        return run.name
+    if run.name == "metrics.jsonl":
+        return run.parent.name
+    return run.name.removesuffix(".jsonl").removesuffix(".metrics")
 
 
 def cli() -> None:

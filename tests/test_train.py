@@ -346,6 +346,15 @@ def test_plot_writes_curves_from_metrics(tmp_path):
         plot_runs([tmp_path / "missing"], out)
 
 
+def test_plot_labels_a_metrics_file_by_its_run_name(tmp_path):
+    from agents.plot import run_label
+
+    assert run_label(Path("docs/pilots/simcore_cpu10.metrics.jsonl")) == "simcore_cpu10"
+    assert run_label(Path("runs/x/metrics.jsonl")) == "x"
+    (tmp_path / "run_a").mkdir()
+    assert run_label(tmp_path / "run_a") == "run_a"
+
+
 def test_sigterm_checkpoints_and_exits(tmp_path: Path) -> None:
     """A scheduler's SIGTERM (or SIGINT to a background job, which inherits it as ignored) saves the run."""
     flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
