@@ -13,7 +13,7 @@ from env.config import PRESETS as ENV_PRESETS
 
 #: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent of the current ``cpu``
 #: preset (ten-shape room, where the probe passes its oracle check; its room-mates CPC|A, No-SG and question-only
-#: fill compare mode), resolved against the repository, so the command works from any folder.
+#: are offered for compare mode), resolved against the repository, so the command works from any folder.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu10"
 
 
@@ -31,7 +31,8 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
     p.add_argument(
         "--checkpoint",
         default=None,
-        help="checkpoint folder, model.safetensors or run folder (default: the shipped checkpoints/simcore_cpu10)",
+        help="checkpoint folder, model.safetensors or run folder "
+        f"(default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})",
     )
     p.add_argument(
         "--untrained", action="store_true", help="serve an untrained --agent of --preset instead of a checkpoint"

@@ -112,13 +112,17 @@ def main(cfg: RecordConfig) -> dict:
 
 def parse_args(argv: list[str] | None = None) -> RecordConfig:
     """The config from the command line (a usage error for a bad value)."""
+    from app.__main__ import DEFAULT_CHECKPOINT, default_checkpoint
+
     p = argparse.ArgumentParser(prog="python -m app.record", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="the .rrd file to write (name: letters, digits, _ or -)")
     p.add_argument(
         "--question", required=True, help="question answered at every step, e.g. 'What is the color of the chair?'"
     )
     p.add_argument(
-        "--checkpoint", default=None, help="checkpoint folder (default: the shipped checkpoints/simcore_cpu10)"
+        "--checkpoint",
+        default=None,
+        help=f"checkpoint folder (default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})",
     )
     p.add_argument("--untrained", action="store_true", help="record an untrained --agent of --preset instead")
     p.add_argument("--seed", type=int, default=0, help="room seed (default 0)")
@@ -128,8 +132,6 @@ def parse_args(argv: list[str] | None = None) -> RecordConfig:
     p.add_argument("--preset", default="cpu", choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     a = p.parse_args(argv)
-    from app.__main__ import default_checkpoint
-
     if a.untrained and a.checkpoint:
         p.error("--untrained and --checkpoint exclude each other")
     values = vars(a)
