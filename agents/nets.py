@@ -5,7 +5,9 @@
   layer to a 500-d frame embedding.  :class:`ConvEncoder` is a cheaper 3-layer conv net for the
   ``cpu`` preset (the ResNet trains at about 30 frames/s on 2 cores).
 * :class:`AgentCore`, a 2-layer LSTM of 256 units fed [frame embedding, one-hot previous action,
-  previous reward], unrolled one step at a time so that its state can be reset at episode starts.
+  previous reward], whose state is reset at episode starts.  It is unrolled layer by layer with each
+  layer's input projection batched over time (:meth:`AgentCore.forward`);
+  :meth:`AgentCore.forward_stepwise`, one ``nn.LSTM`` call per step, is the reference it is tested against.
 * :class:`PolicyValueHeads`, single-hidden-layer MLPs of 200 units for the 26 action logits and
   the value baseline.
 * :class:`LSTMAgent` composes them: the paper's "LSTM" agent and the body of the predictive ones.
@@ -208,11 +210,46 @@ class AgentCore(nn.Module):
         return CoreState(torch.zeros(shape, device=device), torch.zeros(shape, device=device))
 
     def forward(self, inputs: torch.Tensor, notdone: torch.Tensor, state: CoreState) -> CoreOutput:
-        """Unroll over inputs [T, B, input_size] with notdone [T, B] from ``state`` ([num_layers, B, hidden])."""
-        if inputs.dim() != 3 or notdone.shape != inputs.shape[:2]:
-            raise ValueError(
-                f"inputs must be [T, B, I] and notdone [T, B], got {tuple(inputs.shape)}, {tuple(notdone.shape)}"
-            )
+        """Unroll over inputs [T, B, input_size] with notdone [T, B] from ``state`` ([num_layers, B, hidden]).
+
+        The same function as :meth:`forward_stepwise` (the ``nn.LSTM``'s own weights and gate order), computed
+        layer by layer: each layer's input projection for all T steps is one matmul, and only the recurrent
+        ``h @ W_hh`` and the gates run per step, with the layer's state masked by ``notdone[t]`` before step t.
+        On CPU this is about 1.5x faster forward and backward than one ``nn.LSTM`` call per step (fused
+        ``nn.LSTM`` calls over the whole sequence cannot reset the state mid-unroll nor return each step's c).
+        A single step (the actors' case) takes the plain call.
+        """
+        self._check(inputs, notdone)
+        if inputs.shape[0] == 1:
+            return self.forward_stepwise(inputs, notdone, state)
+        masks = notdone.to(inputs.dtype).unsqueeze(-1)  # [T, B, 1]
+        layer_in, hs, cs = inputs, [], []
+        for layer in range(self.num_layers):
+            w_ih, w_hh, b_ih, b_hh = self.lstm._flat_weights[4 * layer : 4 * layer + 4]
+            projected = F.linear(layer_in, w_ih, b_ih + b_hh)  # [T, B, 4 hidden]: gates i, f, g, o
+            w_hh_t = w_hh.t()
+            h, c = state.h[layer], state.c[layer]
+            seq_h, seq_c = [], []
+            for t in range(inputs.shape[0]):
+                h, c = h * masks[t], c * masks[t]
+                i, f, g, o = torch.addmm(projected[t], h, w_hh_t).chunk(4, dim=-1)
+                c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+                h = torch.sigmoid(o) * torch.tanh(c)
+                seq_h.append(h)
+                seq_c.append(c)
+            layer_in = torch.stack(seq_h)  # [T, B, hidden]: the next layer's input
+            hs.append(layer_in)
+            cs.append(torch.stack(seq_c))
+        h_all, c_all = torch.stack(hs, 1), torch.stack(cs, 1)  # [T, num_layers, B, hidden]
+        return CoreOutput(
+            outputs=layer_in,
+            states=CoreState(h_all, c_all),
+            final_state=CoreState(h_all[-1], c_all[-1]),
+        )
+
+    def forward_stepwise(self, inputs: torch.Tensor, notdone: torch.Tensor, state: CoreState) -> CoreOutput:
+        """The reference unroll: one LSTM call per step, the state masked by ``notdone`` before each."""
+        self._check(inputs, notdone)
         h, c = state
         hs, cs, outputs = [], [], []
         for t in range(inputs.shape[0]):
@@ -226,6 +263,13 @@ class AgentCore(nn.Module):
             states=CoreState(torch.stack(hs), torch.stack(cs)),  # [T, num_layers, B, hidden]
             final_state=CoreState(h, c),
         )
+
+    @staticmethod
+    def _check(inputs: torch.Tensor, notdone: torch.Tensor) -> None:
+        if inputs.dim() != 3 or notdone.shape != inputs.shape[:2]:
+            raise ValueError(
+                f"inputs must be [T, B, I] and notdone [T, B], got {tuple(inputs.shape)}, {tuple(notdone.shape)}"
+            )
 
 
 class PolicyValueHeads(nn.Module):
@@ -298,11 +342,17 @@ class LSTMAgent(nn.Module):
         if state is None:
             state = self.initial_state(obs_rgb.shape[1])
         embeddings = self.encode(obs_rgb)  # [T, B, E]
-        mask = notdone.to(embeddings.dtype).unsqueeze(-1)  # [T, B, 1]
-        one_hot_action = F.one_hot(prev_action, self.num_actions).to(embeddings.dtype)  # [T, B, A]
-        core_inputs = torch.cat(
-            [embeddings, one_hot_action * mask, prev_reward.unsqueeze(-1).to(embeddings.dtype) * mask], dim=-1
-        )
-        core = self.core(core_inputs, notdone, state)
+        core = self.core(self.core_inputs(embeddings, prev_action, prev_reward, notdone), notdone, state)
         logits, values = self.heads(core.outputs)
         return AgentOutput(logits, values, core.outputs, core.states, core.final_state, embeddings)
+
+    def core_inputs(
+        self, embeddings: torch.Tensor, prev_action: torch.Tensor, prev_reward: torch.Tensor, notdone: torch.Tensor
+    ) -> torch.Tensor:
+        """The core's input [T, B, E + A + 1]: frame embedding, one-hot previous action, previous reward (the
+        last two zeroed where ``notdone`` is False)."""
+        mask = notdone.to(embeddings.dtype).unsqueeze(-1)  # [T, B, 1]
+        one_hot_action = F.one_hot(prev_action, self.num_actions).to(embeddings.dtype)  # [T, B, A]
+        return torch.cat(
+            [embeddings, one_hot_action * mask, prev_reward.unsqueeze(-1).to(embeddings.dtype) * mask], dim=-1
+        )

@@ -89,6 +89,38 @@ def test_core_reset_at_episode_start() -> None:
     torch.testing.assert_close(out.states.h[:, :, 1], no_reset.states.h[:, :, 1])
 
 
+@pytest.mark.parametrize("pattern", ["none", "aligned", "random", "every_step"])
+def test_layerwise_unroll_equals_the_stepwise_reference(pattern: str) -> None:
+    """AgentCore.forward (input projections batched over time) is nn.LSTM stepped one call at a time:
+    outputs, every step's h and c, the final state, and the gradients of all of them."""
+    torch.manual_seed(0)
+    core = AgentCore(input_size=6, hidden_size=5, num_layers=2)
+    T, B = 9, 4
+    notdone = torch.ones(T, B, dtype=torch.bool)
+    if pattern == "aligned":
+        notdone[0] = notdone[5] = False
+    elif pattern == "random":
+        notdone = torch.rand(T, B, generator=torch.Generator().manual_seed(1)) > 0.3
+    elif pattern == "every_step":
+        notdone[:] = False
+    inputs = torch.randn(T, B, 6, requires_grad=True)
+    start = CoreState(torch.randn(2, B, 5, requires_grad=True), torch.randn(2, B, 5, requires_grad=True))
+    results = []
+    for unroll in (core.forward, core.forward_stepwise):
+        out = unroll(inputs, notdone, start)
+        loss = (out.outputs**2).sum() + (out.states.h * 0.5).sum() + out.states.c.sum() + out.final_state.c.sum()
+        grads = torch.autograd.grad(loss, [inputs, start.h, start.c, *core.parameters()])
+        results.append((out, grads))
+    (fast, fast_grads), (ref, ref_grads) = results
+    torch.testing.assert_close(fast.outputs, ref.outputs)
+    torch.testing.assert_close(fast.states.h, ref.states.h)
+    torch.testing.assert_close(fast.states.c, ref.states.c)
+    torch.testing.assert_close(fast.final_state.h, ref.final_state.h)
+    torch.testing.assert_close(fast.final_state.c, ref.final_state.c)
+    for got, want in zip(fast_grads, ref_grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+
+
 def test_core_state_protocol_shapes() -> None:
     torch.manual_seed(0)
     core = AgentCore(input_size=5, hidden_size=6, num_layers=2)

@@ -1,0 +1,498 @@
+"""What the agent's architecture can learn to answer when the QA loss trains all of it (issue 4).
+
+Every agent read through the probe in the ``cpu`` rooms, the No-SG oracle included, answered at the
+question-only ceiling.  The probe passes its oracle check (:mod:`agents.probe_validation`), so the
+open question is upstream of it: can the agent's own network -- the frame encoder and the 2-layer
+LSTM core, fed frames, previous action and previous reward -- hold the room's facts at the end of an
+episode at all, at these frame sizes and budgets?  This tool answers it with RL taken out:
+
+1. ``collect``: a scripted explorer (:class:`env.explorer.RandomWalkExplorer`, the issue's suggested
+   way to tune losses before paying for RL) plays held-out-seeded rooms of a preset; every frame it
+   sees is kept (100 frames of 48x36 per ``cpu`` episode, about 0.5 MB).
+2. ``train``: the agent network (:func:`agents.learner.make_agent`, the ``cpu`` training preset's
+   :class:`agents.nets.NetConfig`; or a trained agent's weights with ``--init``) and a QA probe
+   *without* stop-gradient are trained together, end to end, by the QA loss alone: each update unrolls
+   the core over ``rooms_per_update`` whole episodes and asks up to ``pairs_per_level`` balanced
+   questions of each level about those rooms (:func:`agents.posthoc.build_questions`) at the final
+   state.  This is the No-SG oracle with the RL loss removed and every update spent on questions.
+3. ``score``: on held-out rooms, per level, with the post-hoc probe's report
+   (:func:`agents.posthoc._score_levels`: accuracy, Wilson interval, analytic and empirical
+   question-only ceilings).  ``--blind`` trains the same way on all-black frames: the question-only
+   agent under the same budget.  ``--memory mean`` replaces the LSTM core by the episode's frame
+   embeddings averaged and mapped to the probe's state: no recurrence, so it tells whether the frames'
+   facts can be learnt at all from whether the core fails to carry them to the episode's end.
+
+If the network learns the facts here, the RL agents' failure is one of pressure and budget (the RL
+loss does not ask for them, and 1,875 updates at the agent's Adam 1e-4 are few); if it cannot, the
+bottleneck is the architecture or the frames.
+
+    python -m agents.supervised --preset cpu10 --train-episodes 4000 --test-episodes 500 --updates 2000 \\
+        --out runs/supervised_cpu10 --json
+
+Writes ``metrics.jsonl`` (loss and held-out accuracy along training), ``curve.png``, ``result.json``,
+and the trained ``model.safetensors`` / ``probe.safetensors`` under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import safetensors.torch
+import torch
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from agents.config import PRESETS as TRAIN_PRESETS
+from agents.evaluate import eval_seeds
+from agents.learner import make_agent
+from agents.nets import LSTMAgent
+from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions
+from agents.probe import ProbeConfig, QAProbe, qa_loss
+from agents.rollout import load_policy
+from env.config import PRESETS as ENV_PRESETS
+from env.config import EnvConfig
+from env.explorer import RandomWalkExplorer
+from env.questions import LEVELS, QuestionConfig
+from env.questions.vocab import vocabulary
+from env.room_env import RoomEnv
+from env.scene import ObjectSpec
+
+MEMORIES = ("lstm", "mean")
+SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
+
+
+@dataclass(frozen=True)
+class SupervisedConfig:
+    """One end-to-end supervised QA run."""
+
+    env_preset: str = "cpu10"
+    """Room preset (:data:`env.config.PRESETS`); ignored with ``init``, whose checkpoint fixes the room."""
+    train_episodes: int = 4000
+    """Scripted-explorer episodes to train on."""
+    test_episodes: int = 500
+    """Held-out episodes (other seeds) to score on."""
+    updates: int = 2000
+    """Adam updates."""
+    rooms_per_update: int = 16
+    """Whole episodes unrolled per update."""
+    pairs_per_level: int = 32
+    """Most questions per level per update, drawn from the update's rooms."""
+    learning_rate: float = 1e-3
+    """Adam's learning rate, for the network and the probe alike."""
+    decoding_steps: int = 3
+    """The probe decoder's unroll (3: the setting that passes the oracle check)."""
+    blind: bool = False
+    """Replace every frame with black: the question-only agent trained the same way."""
+    memory: str = "lstm"
+    """What holds the episode: ``lstm``, the agent's core; ``mean``, the frame embeddings averaged over the
+    episode and mapped to the probe's initial state (no recurrence: tells perception from integration)."""
+    init: str | None = None
+    """A checkpoint whose agent network starts the run (else: random weights of the ``cpu`` training preset)."""
+    eval_every: int = 250
+    """Updates between held-out checks of the learning curve (on ``curve_rooms`` test rooms)."""
+    curve_rooms: int = 200
+    """Test rooms scored at each check of the learning curve."""
+    eval_per_level: int = 2000
+    """Most test pairs scored per level in the final report."""
+    seed: int = 0
+    """Seed of the rooms, the explorer, the batches and the initialisation."""
+
+    def __post_init__(self) -> None:
+        for name in ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SupervisedConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SupervisedConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.rooms_per_update > self.train_episodes:
+            raise ValueError(
+                f"rooms_per_update ({self.rooms_per_update}) exceeds train_episodes ({self.train_episodes})"
+            )
+        if not self.learning_rate > 0:
+            raise ValueError(f"SupervisedConfig.learning_rate must be > 0, got {self.learning_rate}")
+        if self.memory not in MEMORIES:
+            raise ValueError(f"SupervisedConfig.memory must be one of {MEMORIES}, got {self.memory!r}")
+        if self.init is None and self.env_preset not in ENV_PRESETS:
+            raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
+
+
+# ----------------------------------------------------------------------------- episodes
+@dataclass
+class Episodes:
+    """Scripted-explorer episodes, every frame kept (N episodes of T frames)."""
+
+    frames: np.ndarray
+    """``[N, T, H, W, 3]`` uint8: the frames the agent consumes (frame t is seen before action t)."""
+    prev_action: np.ndarray
+    """``[N, T]`` int64: the action taken before frame t (0 at t = 0, where it is masked)."""
+    prev_reward: np.ndarray
+    """``[N, T]`` float32: the reward received before frame t."""
+    objects: list[list[ObjectSpec]]
+    """Each room's objects at its last frame."""
+    seeds: list[int]
+    """Each room's seed."""
+    returns: np.ndarray
+    """``[N]``: the explorer's exploration return."""
+
+
+def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect") -> Episodes:
+    """Play one random-walk episode per seed and keep its frames, actions and rewards."""
+    room = RoomEnv(env_cfg)
+    n, steps = len(seeds), env_cfg.episode_steps
+    frames = np.zeros((n, steps, env_cfg.height, env_cfg.width, 3), np.uint8)
+    prev_action = np.zeros((n, steps), np.int64)
+    prev_reward = np.zeros((n, steps), np.float32)
+    returns = np.zeros(n)
+    objects: list[list[ObjectSpec]] = []
+    try:
+        for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
+            walker = RandomWalkExplorer(np.random.default_rng([explorer_seed, int(s)]))
+            obs, info = room.reset(seed=int(s))
+            for t in range(steps):
+                frames[i, t] = obs["rgb"]
+                action = walker.act(room.physics.position)
+                obs, reward, terminated, truncated, step_info = room.step(action)
+                returns[i] += reward
+                if t + 1 < steps:
+                    prev_action[i, t + 1], prev_reward[i, t + 1] = action, reward
+                info = step_info if not (terminated or truncated) else info
+                if terminated or truncated:
+                    break
+            objects.append(list(info["objects"]))
+    finally:
+        room.close()
+    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns)
+
+
+# ----------------------------------------------------------------------------- model
+class EpisodeReader(nn.Module):
+    """The agent network that reads an episode, and for ``memory="mean"`` the map from its averaged frame
+    embeddings to an LSTM-shaped state (``tanh`` of one linear layer)."""
+
+    def __init__(self, agent: LSTMAgent, memory: str = "lstm") -> None:
+        super().__init__()
+        self.agent = agent
+        self.memory = memory
+        layers, hidden = agent.core.num_layers, agent.core.hidden_size
+        self.pool = nn.Linear(agent.cfg.embedding_size, 2 * layers * hidden) if memory == "mean" else None
+
+
+def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
+    """The network to train and the room it reads: a checkpoint's agent (``init``) or a fresh ``cpu``-preset one."""
+    torch.manual_seed(cfg.seed)
+    if cfg.init is not None:
+        policy = load_policy(cfg.init)
+        agent, env_cfg = policy.model, policy.env_cfg
+    else:
+        env_cfg = ENV_PRESETS[cfg.env_preset]
+        agent = make_agent("lstm", TRAIN_PRESETS["cpu"].net, env_cfg.height, env_cfg.width)
+    return EpisodeReader(agent, cfg.memory).train(), env_cfg
+
+
+def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfig) -> QAProbe:
+    """A QA probe sized to the model's core, with gradients into the agent (no stop-gradient)."""
+    torch.manual_seed(cfg.seed + 1)
+    return QAProbe(
+        ProbeConfig(
+            vocab_size=len(vocabulary(qcfg.count_values)),
+            decoder_layers=model.agent.core.num_layers,
+            decoder_hidden=model.agent.core.hidden_size,
+            decoding_steps=cfg.decoding_steps,
+            stop_gradient=False,
+        )
+    )
+
+
+def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: bool) -> tuple[Tensor, Tensor]:
+    """The state ``(h, c)`` ``[layers, B, hidden]`` after the last frame of episodes ``rows`` (with gradients):
+    the agent core's, or for ``memory="mean"`` the map of the episode's mean frame embedding."""
+    idx = rows.numpy()
+    frames = torch.from_numpy(episodes.frames[idx]).transpose(0, 1)  # [T, B, H, W, 3]
+    if blind:
+        frames = torch.zeros_like(frames)
+    prev_action = torch.from_numpy(episodes.prev_action[idx]).transpose(0, 1)
+    prev_reward = torch.from_numpy(episodes.prev_reward[idx]).transpose(0, 1)
+    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
+    notdone[0] = False
+    agent = model.agent
+    embeddings = agent.encode(frames)  # [T, B, E]
+    if model.pool is not None:
+        layers, hidden = agent.core.num_layers, agent.core.hidden_size
+        state = torch.tanh(model.pool(embeddings.mean(0))).view(len(idx), 2, layers, hidden).permute(1, 2, 0, 3)
+        return state[0], state[1]
+    # Whole episodes from a zero state: no reset inside the unroll, so the core's LSTM runs over the sequence in
+    # one fused call (the same function as AgentCore.forward, which must be able to reset mid-unroll; ~2x faster).
+    inputs = agent.core_inputs(embeddings, prev_action, prev_reward, notdone)
+    _, (h, c) = agent.core.lstm(inputs, tuple(agent.initial_state(len(idx))))
+    return h, c
+
+
+@torch.no_grad()
+def state_set(
+    model: EpisodeReader, episodes: Episodes, env_cfg: EnvConfig, blind: bool, count: int | None = None, chunk: int = 64
+) -> StateSet:
+    """The final state of the first ``count`` episodes (all by default) under ``model``, as a post-hoc
+    :class:`~agents.posthoc.StateSet`."""
+    n = len(episodes.objects) if count is None else min(count, len(episodes.objects))
+    hs, cs = [], []
+    for rows in torch.arange(n).split(chunk):
+        h, c = final_states(model, episodes, rows, blind)
+        hs.append(h.transpose(0, 1))
+        cs.append(c.transpose(0, 1))
+    agent = {"kind": "supervised", "memory": model.memory, "blind": blind, "state": "after the last consumed frame"}
+    returns = [float(r) for r in episodes.returns[:n]]
+    return StateSet(torch.cat(hs), torch.cat(cs), episodes.objects[:n], episodes.seeds[:n], returns, env_cfg, agent)
+
+
+class PairIndex:
+    """The question pairs of each room, per level, so that an update can ask about its own rooms."""
+
+    def __init__(self, qset: QuestionSet, rooms: int) -> None:
+        self.qset = qset
+        self.levels = list(qset.answers)
+        self.by_room: dict[str, list[np.ndarray]] = {}
+        for lv in self.levels:
+            room = qset.room[lv].numpy()
+            order = np.argsort(room, kind="stable")
+            bounds = np.searchsorted(room[order], np.arange(rooms + 1))
+            self.by_room[lv] = [order[bounds[r] : bounds[r + 1]] for r in range(rooms)]
+
+    def batch(self, rooms: np.ndarray, per_level: int, rng: np.random.Generator) -> tuple[Tensor, Tensor, Tensor]:
+        """Up to ``per_level`` pairs of each level about ``rooms``: (batch position of the room, tokens, answers)."""
+        position, tokens, answers = [], [], []
+        for lv in self.levels:
+            pairs = np.concatenate([self.by_room[lv][r] for r in rooms])
+            if pairs.size == 0:
+                continue
+            pick = pairs if pairs.size <= per_level else rng.choice(pairs, per_level, replace=False)
+            pick_t = torch.from_numpy(pick)
+            room_of = self.qset.room[lv][pick_t].numpy()
+            position.append(torch.from_numpy(np.searchsorted(rooms, room_of)))
+            tokens.append(self.qset.tokens[lv][pick_t])
+            answers.append(self.qset.answers[lv][pick_t])
+        return torch.cat(position), torch.cat(tokens), torch.cat(answers)
+
+
+@torch.no_grad()
+def curve_point(
+    model: EpisodeReader,
+    probe: QAProbe,
+    test: Episodes,
+    test_q: QuestionSet,
+    env_cfg: EnvConfig,
+    rooms: int,
+    blind: bool,
+    per_level: int = 400,
+) -> dict[str, float]:
+    """Held-out accuracy on (at most ``per_level``) pairs of the first ``rooms`` test rooms: per level and
+    level-averaged."""
+    model.eval()
+    states = state_set(model, test, env_cfg, blind, count=rooms)
+    model.train()
+    out: dict[str, float] = {}
+    for lv, answers in test_q.answers.items():
+        keep = torch.nonzero(test_q.room[lv] < rooms).squeeze(1)[:per_level]
+        if keep.numel() == 0:
+            continue
+        rows = test_q.room[lv][keep]
+        h, c = states.h[rows].transpose(0, 1).contiguous(), states.c[rows].transpose(0, 1).contiguous()
+        out[lv] = float((probe((h, c), test_q.tokens[lv][keep]).argmax(-1) == answers[keep]).float().mean())
+    out["mean"] = float(np.mean(list(out.values()))) if out else float("nan")
+    return out
+
+
+# ----------------------------------------------------------------------------- the run
+def run(cfg: SupervisedConfig, out: str | Path | None = None) -> dict[str, Any]:
+    """Collect, train end to end, score; returns the report (and writes it with the curve under ``out``)."""
+    start = time.perf_counter()
+    folder = Path(out) if out is not None else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    model, env_cfg = build_model(cfg)
+    qcfg = QuestionConfig.for_env(env_cfg)
+    train = collect_episodes(
+        env_cfg, eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes), cfg.seed, "train rooms"
+    )
+    test = collect_episodes(
+        env_cfg, eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes), cfg.seed, "test rooms"
+    )
+    rng = np.random.default_rng([cfg.seed, 0])
+    train_q = build_questions(train.objects, qcfg, LEVELS, rng)
+    test_q = build_questions(test.objects, qcfg, LEVELS, np.random.default_rng([cfg.seed, 1]))
+    levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
+    if not levels:
+        raise ValueError("no level has both training and test questions: collect more episodes")
+    pairs = PairIndex(train_q, cfg.train_episodes)
+    probe = build_probe(model, qcfg, cfg)
+    params = list(model.parameters()) + list(probe.parameters())
+    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
+    metrics = (folder / "metrics.jsonl").open("w") if folder is not None else None
+    curve: list[dict[str, Any]] = []
+    losses: list[float] = []
+    model.train()
+    try:
+        bar = tqdm(range(cfg.updates), desc="train", unit="update", file=sys.stderr, dynamic_ncols=True)
+        for update in bar:
+            rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
+            position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
+            h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
+            logits = probe((h[:, position], c[:, position]), tokens)
+            loss = qa_loss(logits, answers)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 40.0)
+            opt.step()
+            losses.append(float(loss.detach()))
+            row: dict[str, Any] = {"update": update + 1, "loss": losses[-1]}
+            if (update + 1) % cfg.eval_every == 0 or update + 1 == cfg.updates:
+                point = curve_point(model, probe, test, test_q, env_cfg, cfg.curve_rooms, cfg.blind)
+                curve.append({"update": update + 1, "loss": float(np.mean(losses[-cfg.eval_every :])), **point})
+                row["heldout"] = point
+                bar.set_postfix(loss=f"{curve[-1]['loss']:.3f}", heldout=f"{point['mean']:.3f}")
+            if metrics is not None:
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
+    finally:
+        if metrics is not None:
+            metrics.close()
+    model.eval()
+    probe.eval()
+    test_states = state_set(model, test, env_cfg, cfg.blind)
+    pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
+    report = _score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
+    result: dict[str, Any] = {"overall": report.pop("overall"), **report}
+    result |= {
+        "skipped_levels": [lv for lv in LEVELS if lv not in levels],
+        "explorer_return": {"train": float(train.returns.mean()), "test": float(test.returns.mean())},
+        "curve": curve,
+        "final_loss": float(np.mean(losses[-max(1, len(losses) // 10) :])),
+        "env_config": env_cfg.to_dict(),
+        "config": asdict(cfg),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    if folder is not None:
+        safetensors.torch.save_file(
+            {k: v.contiguous() for k, v in model.state_dict().items()}, folder / "model.safetensors"
+        )
+        safetensors.torch.save_file(
+            {k: v.contiguous() for k, v in probe.state_dict().items()}, folder / "probe.safetensors"
+        )
+        (folder / "result.json").write_text(json.dumps(result, indent=1) + "\n")
+        if curve:
+            plot_curve(result, folder / "curve.png")
+    return result
+
+
+def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
+    """Training loss and held-out accuracy (level-averaged and per level) against updates, beside the ceiling."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = result["curve"]
+    x = [p["update"] for p in curve]
+    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    ax_loss.plot(x, [p["loss"] for p in curve], marker="o")
+    ax_loss.set(xlabel="update", ylabel="QA cross-entropy (train)", title="loss")
+    for lv in LEVELS:
+        if lv in curve[0]:
+            ax_acc.plot(x, [p.get(lv, np.nan) for p in curve], lw=0.8, alpha=0.6, label=lv)
+    ax_acc.plot(x, [p["mean"] for p in curve], color="k", lw=2, label="level mean")
+    ceilings = [result[lv]["ceiling"] for lv in LEVELS if lv in result]
+    ax_acc.axhline(float(np.mean(ceilings)), color="k", ls="--", lw=1, label="question-only (level mean)")
+    ax_acc.set(xlabel="update", ylabel="held-out top-1", title="held-out accuracy", ylim=(0, 1))
+    ax_acc.legend(fontsize=7, ncol=2, loc="upper left")
+    mode = ("blind" if result["config"]["blind"] else "frames") + f", memory {result['config']['memory']}"
+    fig.suptitle(f"end-to-end QA on scripted-explorer episodes ({mode})", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """A human-readable table of the final report."""
+    lines = [f"{'level':<18} {'accuracy':>8}  {'95% CI':<15} {'n':>6} {'ceiling':>8} {'ceil(emp)':>9}"]
+    for name in [lv for lv in LEVELS if lv in result] + ["overall"]:
+        r = result[name]
+        lo, hi = r["ci95"]
+        lines.append(
+            f"{name:<18} {r['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {r['n']:>6} {r['ceiling']:>8.3f} "
+            f"{r['ceiling_empirical']:>9.3f}"
+        )
+    lines.append(
+        f"{result['config']['train_episodes']} train / {result['config']['test_episodes']} test rooms, "
+        f"{result['config']['updates']} updates, explorer return {result['explorer_return']['train']:.2f}, "
+        f"{result['seconds']} s"
+    )
+    return "\n".join(lines)
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    d = SupervisedConfig()
+    p = argparse.ArgumentParser(
+        prog="python -m agents.supervised",
+        description="Train the agent network and a QA probe end to end by the QA loss alone, on scripted-explorer "
+        "episodes, and score it on held-out rooms: what the architecture can learn to answer without RL.",
+    )
+    p.add_argument("--preset", default=d.env_preset, help=f"room preset (default {d.env_preset})")
+    p.add_argument("--train-episodes", type=int, default=d.train_episodes)
+    p.add_argument("--test-episodes", type=int, default=d.test_episodes)
+    p.add_argument("--updates", type=int, default=d.updates)
+    p.add_argument("--rooms-per-update", type=int, default=d.rooms_per_update)
+    p.add_argument("--pairs-per-level", type=int, default=d.pairs_per_level)
+    p.add_argument("--lr", type=float, default=d.learning_rate, help="Adam learning rate")
+    p.add_argument("--decoding-steps", type=int, default=d.decoding_steps)
+    p.add_argument("--blind", action="store_true", help="black frames: the question-only agent, trained the same way")
+    p.add_argument(
+        "--memory",
+        choices=MEMORIES,
+        default=d.memory,
+        help="lstm: the agent's core; mean: averaged frame embeddings, no recurrence",
+    )
+    p.add_argument("--init", default=None, help="start from this checkpoint's agent network (its room, too)")
+    p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between learning-curve checks")
+    p.add_argument("--curve-rooms", type=int, default=d.curve_rooms, help="test rooms per learning-curve check")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--out", default=None, help="folder for metrics.jsonl, curve.png, result.json and the weights")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    try:
+        cfg = SupervisedConfig(
+            env_preset=args.preset,
+            train_episodes=args.train_episodes,
+            test_episodes=args.test_episodes,
+            updates=args.updates,
+            rooms_per_update=args.rooms_per_update,
+            pairs_per_level=args.pairs_per_level,
+            learning_rate=args.lr,
+            decoding_steps=args.decoding_steps,
+            blind=args.blind,
+            memory=args.memory,
+            init=args.init,
+            eval_every=args.eval_every,
+            curve_rooms=args.curve_rooms,
+            seed=args.seed,
+        )
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    torch.set_num_threads(args.threads)
+    result = run(cfg, args.out)
+    print(json.dumps(result) if args.json else format_report(result))
+
+
+if __name__ == "__main__":
+    main()

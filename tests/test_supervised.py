@@ -1,0 +1,163 @@
+"""End-to-end supervised QA on scripted-explorer episodes (agents.supervised)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents import supervised
+from agents.posthoc import build_questions
+from env.config import PRESETS as ENV_PRESETS
+from env.questions import LEVELS, QuestionConfig
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+STEPS = 8
+TINY_ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=STEPS)
+
+
+@pytest.fixture(scope="module")
+def episodes() -> supervised.Episodes:
+    return supervised.collect_episodes(TINY_ROOM, list(range(10)), explorer_seed=0)
+
+
+@pytest.fixture()
+def tiny_preset(monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setitem(supervised.ENV_PRESETS, "tiny", TINY_ROOM)
+    return "tiny"
+
+
+def test_collected_episodes_line_frames_up_with_the_actions_before_them(episodes: supervised.Episodes) -> None:
+    n = len(episodes.objects)
+    assert episodes.frames.shape == (n, STEPS, TINY_ROOM.height, TINY_ROOM.width, 3)
+    assert episodes.frames.dtype == np.uint8 and episodes.frames.any()
+    assert (episodes.prev_action[:, 0] == 0).all() and (episodes.prev_reward[:, 0] == 0).all()
+    assert episodes.prev_action[:, 1:].any()  # the explorer acted
+    assert all(len(objs) >= TINY_ROOM.min_objects for objs in episodes.objects)
+    # Replaying the same seeds gives the same episodes: the explorer is seeded per room.
+    again = supervised.collect_episodes(TINY_ROOM, episodes.seeds[:2], explorer_seed=0)
+    assert np.array_equal(again.frames, episodes.frames[:2])
+    assert np.array_equal(again.prev_action, episodes.prev_action[:2])
+
+
+def test_fast_final_state_equals_the_agents_own_unroll(episodes: supervised.Episodes) -> None:
+    cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4)
+    model, _ = supervised.build_model(cfg)
+    rows = torch.tensor([0, 3, 5])
+    h, c = supervised.final_states(model, episodes, rows, blind=False)
+    notdone = torch.ones(STEPS, 3, dtype=torch.bool)
+    notdone[0] = False
+    ref = model.agent(
+        torch.from_numpy(episodes.frames[rows.numpy()]).transpose(0, 1),
+        torch.from_numpy(episodes.prev_action[rows.numpy()]).T,
+        torch.from_numpy(episodes.prev_reward[rows.numpy()]).T,
+        notdone,
+    )
+    torch.testing.assert_close(h, ref.final_state.h, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(c, ref.final_state.c, rtol=1e-5, atol=1e-6)
+    # Blind: the frames do not matter.
+    other = supervised.Episodes(**{**vars(episodes), "frames": 255 - episodes.frames})
+    hb, _ = supervised.final_states(model, episodes, rows, blind=True)
+    hb2, _ = supervised.final_states(model, other, rows, blind=True)
+    torch.testing.assert_close(hb, hb2)
+    assert not torch.allclose(hb, h)
+
+
+def test_the_qa_loss_reaches_the_encoder(episodes: supervised.Episodes) -> None:
+    cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4)
+    model, env_cfg = supervised.build_model(cfg)
+    qcfg = QuestionConfig.for_env(env_cfg)
+    probe = supervised.build_probe(model, qcfg, cfg)
+    assert probe.cfg.stop_gradient is False
+    qset = build_questions(episodes.objects, qcfg, LEVELS, np.random.default_rng(0))
+    index = supervised.PairIndex(qset, len(episodes.objects))
+    rooms = np.array([1, 2, 7])
+    position, tokens, answers = index.batch(rooms, 4, np.random.default_rng(0))
+    h, c = supervised.final_states(model, episodes, torch.from_numpy(rooms), blind=False)
+    torch.nn.functional.cross_entropy(probe((h[:, position], c[:, position]), tokens), answers).backward()
+    grads = [p.grad for p in model.agent.encoder.parameters()]
+    assert all(g is not None for g in grads) and sum(float(g.abs().sum()) for g in grads) > 0
+
+
+def test_mean_memory_reads_the_averaged_frames(episodes: supervised.Episodes) -> None:
+    cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4, memory="mean")
+    model, _ = supervised.build_model(cfg)
+    rows = torch.tensor([0, 1])
+    h, c = supervised.final_states(model, episodes, rows, blind=False)
+    layers, hidden = model.agent.core.num_layers, model.agent.core.hidden_size
+    assert h.shape == c.shape == (layers, 2, hidden)
+    # The order of the frames does not matter (a mean), the frames do.
+    flipped = supervised.Episodes(**{**vars(episodes), "frames": episodes.frames[:, ::-1].copy()})
+    h2, c2 = supervised.final_states(model, flipped, rows, blind=False)
+    torch.testing.assert_close(h, h2, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(c, c2, rtol=1e-4, atol=1e-5)
+    hb, _ = supervised.final_states(model, episodes, rows, blind=True)
+    assert not torch.allclose(hb, h)
+    with pytest.raises(ValueError, match="memory"):
+        supervised.SupervisedConfig(train_episodes=60, memory="gru")
+
+
+def test_pair_index_asks_only_about_the_updates_rooms(episodes: supervised.Episodes) -> None:
+    qcfg = QuestionConfig.for_env(TINY_ROOM)
+    qset = build_questions(episodes.objects, qcfg, LEVELS, np.random.default_rng(0))
+    index = supervised.PairIndex(qset, len(episodes.objects))
+    rooms = np.array([2, 4, 9])
+    position, tokens, answers = index.batch(rooms, per_level=3, rng=np.random.default_rng(1))
+    assert len(position) == len(tokens) == len(answers) > 0
+    assert set(position.tolist()) <= {0, 1, 2}
+    # Each returned pair is one of its room's own pairs: find it among that room's (tokens, answer).
+    own = {
+        (int(r), tuple(t.tolist()), int(a))
+        for lv in qset.answers
+        for r, t, a in zip(qset.room[lv], qset.tokens[lv], qset.answers[lv], strict=True)
+    }
+    for p, t, a in zip(position, tokens, answers, strict=True):
+        assert (int(rooms[p]), tuple(t.tolist()), int(a)) in own
+    # At most per_level pairs of each level.
+    assert len(position) <= 3 * len(qset.answers)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("updates", 0, "updates"),
+        ("rooms_per_update", 61, "exceeds train_episodes"),
+        ("learning_rate", 0.0, "learning_rate"),
+        ("env_preset", "nope", "unknown env preset"),
+    ],
+)
+def test_bad_configs_say_what_to_fix(field: str, value: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        supervised.SupervisedConfig(train_episodes=60, **{field: value})
+
+
+def test_a_short_run_writes_its_report_curve_and_weights(tiny_preset: str, tmp_path) -> None:
+    cfg = supervised.SupervisedConfig(
+        env_preset=tiny_preset,
+        train_episodes=12,
+        test_episodes=6,
+        updates=4,
+        rooms_per_update=4,
+        pairs_per_level=4,
+        eval_every=2,
+        curve_rooms=6,
+    )
+    result = supervised.run(cfg, tmp_path)
+    assert {"overall", "curve", "explorer_return", "config", "env_config"} <= set(result)
+    assert [p["update"] for p in result["curve"]] == [2, 4]
+    assert 0.0 <= result["overall"]["accuracy"] <= 1.0 and result["overall"]["n"] > 0
+    assert result["env_config"]["episode_steps"] == STEPS
+    for name in ("metrics.jsonl", "curve.png", "result.json", "model.safetensors", "probe.safetensors"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["update"] for r in rows] == [1, 2, 3, 4] and "heldout" in rows[1]
+    assert "overall" in supervised.format_report(result)
+
+
+def test_the_cli_rejects_a_bad_preset_with_a_message() -> None:
+    with pytest.raises(SystemExit, match="unknown env preset"):
+        supervised.main(["--preset", "nope"])
