@@ -400,7 +400,7 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
 
     curve = result["curve"]
     x = [p["update"] for p in curve]
-    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(11.5, 3.8), constrained_layout=True)
     ax_loss.plot(x, [p["loss"] for p in curve], marker="o")
     ax_loss.set(xlabel="update", ylabel="QA cross-entropy (train)", title="loss")
     for lv in LEVELS:
@@ -410,7 +410,7 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
     ceilings = [result[lv]["ceiling"] for lv in LEVELS if lv in result]
     ax_acc.axhline(float(np.mean(ceilings)), color="k", ls="--", lw=1, label="question-only (level mean)")
     ax_acc.set(xlabel="update", ylabel="held-out top-1", title="held-out accuracy", ylim=(0, 1))
-    ax_acc.legend(fontsize=7, ncol=2, loc="upper left")
+    ax_acc.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))  # beside: lines stay visible
     mode = ("blind" if result["config"]["blind"] else "frames") + f", memory {result['config']['memory']}"
     fig.suptitle(f"end-to-end QA on scripted-explorer episodes ({mode})", fontsize=10)
     fig.savefig(path, dpi=110)
