@@ -106,10 +106,8 @@ class SupervisedConfig:
     """Seed of the rooms, the explorer, the batches and the initialisation."""
 
     def __post_init__(self) -> None:
-        for name in ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"SupervisedConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
+        counts = ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level")
+        for name in (*counts, "decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SupervisedConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.rooms_per_update > self.train_episodes:
