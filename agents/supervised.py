@@ -54,7 +54,7 @@ from agents.config import PRESETS as TRAIN_PRESETS
 from agents.evaluate import eval_seeds
 from agents.learner import make_agent
 from agents.nets import LSTMAgent
-from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions
+from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions, score
 from agents.probe import ProbeConfig, QAProbe, qa_loss
 from agents.rollout import load_policy
 from env.config import PRESETS as ENV_PRESETS
@@ -227,7 +227,8 @@ def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: 
         state = torch.tanh(model.pool(embeddings.mean(0))).view(len(idx), 2, layers, hidden).permute(1, 2, 0, 3)
         return state[0], state[1]
     # Whole episodes from a zero state: no reset inside the unroll, so the core's LSTM runs over the sequence in
-    # one fused call (the same function as AgentCore.forward, which must be able to reset mid-unroll; ~2x faster).
+    # one fused call (the same function as AgentCore.forward, which must be able to reset mid-unroll and return
+    # every step's state; measured here about 2x faster than that unroll was before it went layer by layer).
     inputs = agent.core_inputs(embeddings, prev_action, prev_reward, notdone)
     _, (h, c) = agent.core.lstm(inputs, tuple(agent.initial_state(len(idx))))
     return h, c
@@ -296,13 +297,11 @@ def curve_point(
     states = state_set(model, test, env_cfg, blind, count=rooms)
     model.train()
     out: dict[str, float] = {}
-    for lv, answers in test_q.answers.items():
+    for lv in test_q.answers:
         keep = torch.nonzero(test_q.room[lv] < rooms).squeeze(1)[:per_level]
         if keep.numel() == 0:
             continue
-        rows = test_q.room[lv][keep]
-        h, c = states.h[rows].transpose(0, 1).contiguous(), states.c[rows].transpose(0, 1).contiguous()
-        out[lv] = float((probe((h, c), test_q.tokens[lv][keep]).argmax(-1) == answers[keep]).float().mean())
+        out[lv] = float(np.mean(score(probe, states, test_q, lv, keep, zero=False)))
     out["mean"] = float(np.mean(list(out.values()))) if out else float("nan")
     return out
 
