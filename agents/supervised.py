@@ -30,7 +30,11 @@ bottleneck is the architecture or the frames.
         --out runs/supervised_cpu10 --json
 
 Writes ``metrics.jsonl`` (loss and held-out accuracy along training), ``curve.png``, ``result.json``,
-and the trained ``model.safetensors`` / ``probe.safetensors`` under ``--out``.
+and the trained ``model.safetensors`` / ``probe.safetensors`` under ``--out``.  A run longer than a
+session checkpoints itself to ``--out``/``resume.safetensors`` every few minutes (network, probe, Adam,
+the batch RNG, the curve so far; one atomically replaced file, no pickle) and ``--resume`` continues it
+exactly where it stopped, the episodes being re-collected from their seeds; ``--resume --updates N``
+with a larger ``N`` extends a finished run.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from agents.checkpoint import _atomic_write, _optimizer_state, _tensor_dict, read_tagged_safetensors
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.evaluate import eval_seeds
 from agents.learner import make_agent
@@ -66,6 +71,8 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
 MEMORIES = ("lstm", "mean")
+RESUME_FILE = "resume.safetensors"
+RESUME_FORMAT = "agents.supervised/resume-v1"
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
 
 
@@ -306,11 +313,120 @@ def curve_point(
     return out
 
 
+# ----------------------------------------------------------------------------- resuming
+class ResumeError(ValueError):
+    """A resume file that is missing, unreadable, or written by a run with another config."""
+
+
+@dataclass
+class Progress:
+    """Everything a run has done that its config and seed do not fix: what a resume file holds."""
+
+    update: int
+    curve: list[dict[str, Any]]
+    losses: list[float]
+    seconds: float
+    """Training seconds spent before this process (collection excluded)."""
+
+
+def save_resume(
+    path: Path,
+    cfg: SupervisedConfig,
+    model: nn.Module,
+    probe: nn.Module,
+    opt: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    progress: Progress,
+) -> None:
+    """Write the run's state to ``path`` in one atomic replace (safetensors, JSON metadata; no pickle)."""
+    tensors = {f"model/{k}": v.detach().contiguous() for k, v in model.state_dict().items()}
+    tensors |= {f"probe/{k}": v.detach().contiguous() for k, v in probe.state_dict().items()}
+    opt_state = opt.state_dict()
+    opt_tensors, opt_rest = _tensor_dict(opt_state["state"], "optimizer/")
+    tensors |= opt_tensors
+    tensors["rng/torch"] = torch.get_rng_state()
+    metadata = {
+        "format": RESUME_FORMAT,
+        "config": json.dumps(asdict(cfg)),
+        "optimizer_param_groups": json.dumps(opt_state["param_groups"]),
+        "optimizer_other_state": json.dumps(opt_rest),
+        "rng_numpy": json.dumps(rng.bit_generator.state),
+        "progress": json.dumps(asdict(progress)),
+    }
+    _atomic_write(path, safetensors.torch.save(tensors, metadata=metadata))
+
+
+def load_resume(
+    path: Path,
+    cfg: SupervisedConfig,
+    model: nn.Module,
+    probe: nn.Module,
+    opt: torch.optim.Optimizer,
+    rng: np.random.Generator,
+) -> Progress:
+    """Restore what :func:`save_resume` wrote into ``model``, ``probe``, ``opt`` and ``rng``; returns the progress.
+
+    The saved config must equal ``cfg`` but for ``updates`` (a finished run can be extended), else a
+    :class:`ResumeError` names the differing fields: a resume never silently mixes two runs.
+    """
+    tensors, metadata = read_tagged_safetensors(
+        path, RESUME_FORMAT, ResumeError, missing="no resume file here: run without --resume to start"
+    )
+    try:
+        saved = json.loads(metadata["config"])
+        progress = Progress(**json.loads(metadata["progress"]))
+        rng_state = json.loads(metadata["rng_numpy"])
+    except (KeyError, TypeError, json.JSONDecodeError) as e:
+        raise ResumeError(f"{path}: malformed metadata ({type(e).__name__}: {e})") from e
+    ours = asdict(cfg)
+    differ = sorted(k for k in set(saved) | set(ours) if k != "updates" and saved.get(k) != ours.get(k))
+    if differ:
+        detail = ", ".join(f"{k}: saved {saved.get(k)!r}, now {ours.get(k)!r}" for k in differ)
+        raise ResumeError(f"{path} was written by a run with another config ({detail}); resume with the same flags")
+    if progress.update > cfg.updates:
+        raise ResumeError(f"{path} is at update {progress.update}, past --updates {cfg.updates}: ask for more")
+    try:
+        model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model/")})
+        probe.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("probe/")})
+        opt.load_state_dict(_optimizer_state(tensors, metadata, path))
+        rng.bit_generator.state = rng_state
+        torch.set_rng_state(tensors["rng/torch"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        raise ResumeError(f"{path}: does not fit this network ({type(e).__name__}: {e})") from e
+    return progress
+
+
+def _replay_metrics(path: Path, upto: int) -> list[str]:
+    """The rows of a metrics file up to update ``upto`` (rows a killed run wrote after its last resume point
+    are dropped, so that the resumed run's rows do not repeat them)."""
+    if not path.is_file():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["update"] <= upto:
+                rows.append(line)
+        except (json.JSONDecodeError, KeyError, TypeError):
+            break  # a line cut short by the kill: nothing after it was kept either
+    return rows
+
+
 # ----------------------------------------------------------------------------- the run
-def run(cfg: SupervisedConfig, out: str | Path | None = None) -> dict[str, Any]:
-    """Collect, train end to end, score; returns the report (and writes it with the curve under ``out``)."""
+def run(
+    cfg: SupervisedConfig,
+    out: str | Path | None = None,
+    resume: bool = False,
+    checkpoint_seconds: float = 300.0,
+) -> dict[str, Any]:
+    """Collect, train end to end, score; returns the report (and writes it with the curve under ``out``).
+
+    With ``out``, the run's state is saved there every ``checkpoint_seconds`` and at the last update;
+    ``resume`` continues from it (see :func:`load_resume`).
+    """
     start = time.perf_counter()
     folder = Path(out) if out is not None else None
+    if resume and folder is None:
+        raise ValueError("resume needs the run's folder (out)")
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
     model, env_cfg = build_model(cfg)
@@ -331,12 +447,27 @@ def run(cfg: SupervisedConfig, out: str | Path | None = None) -> dict[str, Any]:
     probe = build_probe(model, qcfg, cfg)
     params = list(model.parameters()) + list(probe.parameters())
     opt = torch.optim.Adam(params, lr=cfg.learning_rate)
-    metrics = (folder / "metrics.jsonl").open("w") if folder is not None else None
-    curve: list[dict[str, Any]] = []
-    losses: list[float] = []
+    progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
+    if resume:
+        progress = load_resume(folder / RESUME_FILE, cfg, model, probe, opt, rng)  # type: ignore[operator]
+    curve, losses = progress.curve, progress.losses
+    metrics = None
+    if folder is not None:
+        kept = _replay_metrics(folder / "metrics.jsonl", progress.update) if resume else []
+        metrics = (folder / "metrics.jsonl").open("w")
+        metrics.writelines(line + "\n" for line in kept)
+    train_start, last_save = time.perf_counter(), time.perf_counter()
     model.train()
     try:
-        bar = tqdm(range(cfg.updates), desc="train", unit="update", file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(
+            range(progress.update, cfg.updates),
+            desc="train",
+            unit="update",
+            file=sys.stderr,
+            dynamic_ncols=True,
+            initial=progress.update,
+            total=cfg.updates,
+        )
         for update in bar:
             rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
             position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
@@ -357,6 +488,13 @@ def run(cfg: SupervisedConfig, out: str | Path | None = None) -> dict[str, Any]:
             if metrics is not None:
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
+            now = time.perf_counter()
+            if folder is not None and (now - last_save >= checkpoint_seconds or update + 1 == cfg.updates):
+                spent = progress.seconds + now - train_start
+                save_resume(
+                    folder / RESUME_FILE, cfg, model, probe, opt, rng, Progress(update + 1, curve, losses, spent)
+                )
+                last_save = now
     finally:
         if metrics is not None:
             metrics.close()
@@ -374,6 +512,8 @@ def run(cfg: SupervisedConfig, out: str | Path | None = None) -> dict[str, Any]:
         "env_config": env_cfg.to_dict(),
         "config": asdict(cfg),
         "seconds": round(time.perf_counter() - start, 1),
+        "train_seconds": round(progress.seconds + time.perf_counter() - train_start, 1),
+        "resumed_at_update": progress.update if resume else None,
     }
     if folder is not None:
         safetensors.torch.save_file(
@@ -460,6 +600,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--curve-rooms", type=int, default=d.curve_rooms, help="test rooms per learning-curve check")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its resume file")
+    p.add_argument(
+        "--checkpoint-minutes", type=float, default=5.0, help="minutes between resume files (default 5)"
+    )
     p.add_argument("--out", default=None, help="folder for metrics.jsonl, curve.png, result.json and the weights")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     return p.parse_args(argv)
@@ -486,8 +630,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         )
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
+    if args.resume and args.out is None:
+        raise SystemExit("error: --resume needs --out, the folder of the run to continue")
     torch.set_num_threads(args.threads)
-    result = run(cfg, args.out)
+    try:
+        result = run(cfg, args.out, resume=args.resume, checkpoint_seconds=60 * args.checkpoint_minutes)
+    except ResumeError as e:
+        raise SystemExit(f"error: {e}") from None
     print(json.dumps(result) if args.json else format_report(result))
 
 

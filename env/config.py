@@ -238,6 +238,16 @@ CPU10_SHAPES: tuple[str, ...] = (
 # The cpu room drawn from 10 shapes instead of 50: a probe on 2-core budgets sees each shape word 5x as often
 # (the 50-way shape selections stayed near chance on the oracle; README, "Ten shapes: the probe check passes").
 PRESETS["cpu10"] = replace(PRESETS["cpu"], shapes=CPU10_SHAPES)
+# A pilot room (issue 4's "fewer and larger objects, a smaller room, shorter episodes"): a 4x4 m L, 2-3 objects
+# at 1.1 m, 50-step episodes (one unroll), faster turns (a full turn in 24 steps), so that each object the agent
+# sees fills more of the 48x36 view for more frames and the memory it must keep is shorter.
+PRESETS["cpu10_small"] = replace(
+    PRESETS["cpu10"],
+    room=RoomConfig(width=4.0, depth=4.0, cut_width=1.6, cut_depth=1.6, object_scale=1.1),
+    agent=replace(PRESETS["cpu10"].agent, turn_step=15.0),
+    max_objects=3,
+    episode_steps=50,
+)
 
 
 def preset(name: str, **overrides: Any) -> EnvConfig:

@@ -6,6 +6,7 @@ import json
 from dataclasses import replace
 
 import numpy as np
+import safetensors.torch
 import pytest
 import torch
 
@@ -161,3 +162,61 @@ def test_a_short_run_writes_its_report_curve_and_weights(tiny_preset: str, tmp_p
 def test_the_cli_rejects_a_bad_preset_with_a_message() -> None:
     with pytest.raises(SystemExit, match="unknown env preset"):
         supervised.main(["--preset", "nope"])
+
+
+def _tiny_run(preset: str, updates: int) -> supervised.SupervisedConfig:
+    return supervised.SupervisedConfig(
+        env_preset=preset,
+        train_episodes=12,
+        test_episodes=6,
+        updates=updates,
+        rooms_per_update=4,
+        pairs_per_level=4,
+        eval_every=2,
+        curve_rooms=6,
+    )
+
+
+def test_a_killed_run_resumes_exactly(tiny_preset: str, tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    straight = supervised.run(_tiny_run(tiny_preset, 5), tmp_path / "straight")
+    real_loss, calls = supervised.qa_loss, {"n": 0}
+
+    def dies_at_the_fourth_update(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt  # the session ends mid-update
+        return real_loss(*args, **kwargs)
+
+    killed = tmp_path / "killed"
+    monkeypatch.setattr(supervised, "qa_loss", dies_at_the_fourth_update)
+    with pytest.raises(KeyboardInterrupt):
+        supervised.run(_tiny_run(tiny_preset, 5), killed, checkpoint_seconds=0.0)
+    monkeypatch.setattr(supervised, "qa_loss", real_loss)
+    with (killed / "metrics.jsonl").open("a") as f:
+        f.write('{"update": 4, "lo')  # a row cut short by the kill
+    resumed = supervised.run(_tiny_run(tiny_preset, 5), killed, resume=True)
+    assert resumed["resumed_at_update"] == 3
+    for name in ("model.safetensors", "probe.safetensors"):
+        a = safetensors.torch.load_file(tmp_path / "straight" / name)
+        b = safetensors.torch.load_file(killed / name)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+    assert resumed["curve"] == straight["curve"] and resumed["overall"] == straight["overall"]
+    rows = [json.loads(line) for line in (killed / "metrics.jsonl").read_text().splitlines()]
+    want = [json.loads(line) for line in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert rows == want
+
+
+def test_resume_refuses_another_runs_state(tiny_preset: str, tmp_path) -> None:
+    with pytest.raises(supervised.ResumeError, match="no resume file"):
+        supervised.run(_tiny_run(tiny_preset, 2), tmp_path, resume=True)
+    supervised.run(_tiny_run(tiny_preset, 2), tmp_path)
+    other = replace(_tiny_run(tiny_preset, 2), learning_rate=3e-3)
+    with pytest.raises(supervised.ResumeError, match="learning_rate: saved 0.001, now 0.003"):
+        supervised.run(other, tmp_path, resume=True)
+    # A finished run extends with more updates; one past them says to ask for more.
+    assert supervised.run(_tiny_run(tiny_preset, 3), tmp_path, resume=True)["resumed_at_update"] == 2
+    with pytest.raises(supervised.ResumeError, match="past --updates 2"):
+        supervised.run(_tiny_run(tiny_preset, 2), tmp_path, resume=True)
+    (tmp_path / supervised.RESUME_FILE).write_bytes(b"\x00" * 10)
+    with pytest.raises(supervised.ResumeError, match="truncated or corrupted"):
+        supervised.run(_tiny_run(tiny_preset, 4), tmp_path, resume=True)
