@@ -3,6 +3,10 @@
 Reads each run's ``metrics.jsonl`` (or a metrics file given directly) and plots episode
 return, frames per second and, where logged, QA accuracy against frames, with the
 scripted baselines of ``docs/baseline_returns_cpu.json`` as horizontal lines if present.
+``--metrics`` picks other logged keys, one panel each (``--metrics geco``: SimCore's
+reconstruction error, KL and GECO multiplier, on log axes):
+
+    python -m agents.plot docs/pilots/simcore_cpu10.metrics.jsonl --metrics geco --out geco.png
 """
 
 from __future__ import annotations
@@ -30,27 +34,60 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def plot_runs(runs: list[Path], out: Path, baselines: Path | None = None, window: int = 20) -> None:
+DEFAULT_METRICS = ("episode_return_mean", "frames_per_second", "qa_accuracy")
+TITLES = {
+    "episode_return_mean": "episode return",
+    "frames_per_second": "frames/s",
+    "qa_accuracy": "QA accuracy",
+    "simcore_err": "SimCore err (MSE per value)",
+    "simcore_kl": "SimCore KL (nats per prediction)",
+    "simcore_lambda": "GECO multiplier lambda",
+}
+#: Named groups of metrics for ``--metrics``.
+GROUPS = {"default": DEFAULT_METRICS, "geco": ("simcore_err", "simcore_kl", "simcore_lambda")}
+LOG_SCALE = {"simcore_err", "simcore_kl", "simcore_lambda"}
+
+
+def parse_metrics(text: str) -> tuple[str, ...]:
+    """A named group (:data:`GROUPS`) or comma-separated metric keys."""
+    if text in GROUPS:
+        return GROUPS[text]
+    keys = tuple(k.strip() for k in text.split(",") if k.strip())
+    if not keys:
+        raise ValueError(f"--metrics needs a group ({', '.join(GROUPS)}) or comma-separated keys, got {text!r}")
+    return keys
+
+
+def plot_runs(
+    runs: list[Path],
+    out: Path,
+    baselines: Path | None = None,
+    window: int = 20,
+    metrics: tuple[str, ...] = DEFAULT_METRICS,
+) -> None:
+    """One panel per metric, one line per run.  The default panels show what is logged; an asked-for metric
+    that no run logged is a ``ValueError`` listing the keys that were."""
     import matplotlib
     import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [
-        ("episode_return_mean", "episode return"),
-        ("frames_per_second", "frames/s"),
-        ("qa_accuracy", "QA accuracy"),
-    ]
+    table = {run: read_metrics(run) for run in runs}
+    for key in metrics if metrics != DEFAULT_METRICS else ():
+        if not any(key in r for rows in table.values() for r in rows):
+            logged = sorted({k for rows in table.values() for r in rows for k in r})
+            raise ValueError(f"no run logged {key!r}; logged keys: {', '.join(logged)}")
+    keys = [(k, TITLES.get(k, k)) for k in metrics]
     fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.2), layout="constrained")
-    for run in runs:
-        rows = read_metrics(run)
+    axes = np.atleast_1d(axes)
+    for run, rows in table.items():
         frames = np.array([r["frames"] for r in rows], dtype=float)
         for ax, (key, _) in zip(axes, keys, strict=True):
             vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
             if np.isfinite(vals).any():
                 ax.plot(frames, smooth(vals, window), label=run_label(run))
-    if baselines is not None and baselines.is_file():
+    if baselines is not None and baselines.is_file() and keys[0][0] == "episode_return_mean":
         for name, stats in json.loads(baselines.read_text()).items():
             axes[0].axhline(stats["mean"], ls="--", lw=1, color="grey")
             axes[0].annotate(name.replace("_", " "), (0, stats["mean"]), fontsize=8, color="grey", va="bottom")
@@ -60,6 +97,9 @@ def plot_runs(runs: list[Path], out: Path, baselines: Path | None = None, window
         ax.set_xlabel("frames")
         ax.set_title(label)
         ax.grid(alpha=0.3)
+    for ax, (key, _) in zip(axes, keys, strict=True):
+        if key in LOG_SCALE:
+            ax.set_yscale("log")
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:  # below the panels: inside one, eight runs' names covered its curves
         fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 4), fontsize=8)
@@ -84,8 +124,16 @@ def cli() -> None:
     parser.add_argument("--out", type=Path, default=Path("curves.png"), help="PNG to write")
     parser.add_argument("--baselines", type=Path, default=Path("docs/baseline_returns_cpu.json"))
     parser.add_argument("--window", type=int, default=20, help="moving-average window, in logged updates")
+    parser.add_argument(
+        "--metrics",
+        default="default",
+        help=f"a group ({', '.join(GROUPS)}) or comma-separated logged keys, one panel each (default: default)",
+    )
     args = parser.parse_args()
-    plot_runs(args.runs, args.out, args.baselines, args.window)
+    try:
+        plot_runs(args.runs, args.out, args.baselines, args.window, parse_metrics(args.metrics))
+    except (ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"error: {e}") from None
     print(f"wrote {args.out}")
 
 

@@ -82,7 +82,9 @@ def _reachable_cells(cfg, scene, step: float = 0.05):
     return pts[seen]
 
 
-@pytest.mark.parametrize("name,seed", [("paper", 0), ("paper", 1), ("cpu", 2), ("cpu", 3)])
+@pytest.mark.parametrize(
+    "name,seed", [("paper", 0), ("paper", 1), ("cpu", 2), ("cpu", 3), ("cpu10_small", 4), ("cpu10_small", 5)]
+)
 def test_every_object_is_reachable(name, seed):
     cfg = preset(name)
     scene = sample_scene(np.random.default_rng(seed), cfg, num_objects=cfg.max_objects)

@@ -346,6 +346,27 @@ def test_plot_writes_curves_from_metrics(tmp_path):
         plot_runs([tmp_path / "missing"], out)
 
 
+def test_plot_draws_the_geco_panels_and_names_missing_metrics(tmp_path):
+    import json
+
+    from agents.plot import parse_metrics, plot_runs
+
+    rows = [
+        {"frames": 1600 * i, "simcore_err": 0.01 / i, "simcore_kl": 1.0 * i, "simcore_lambda": 2.0**i}
+        for i in range(1, 30)
+    ]
+    metrics = tmp_path / "simcore.metrics.jsonl"
+    metrics.write_text("\n".join(json.dumps(r) for r in rows))
+    out = tmp_path / "geco.png"
+    plot_runs([metrics], out, metrics=parse_metrics("geco"))
+    assert out.stat().st_size > 1000
+    assert parse_metrics("a, b") == ("a", "b")
+    with pytest.raises(ValueError, match="no run logged 'qa_loss'; logged keys: frames, simcore_err"):
+        plot_runs([metrics], out, metrics=("qa_loss",))
+    with pytest.raises(ValueError, match="comma-separated"):
+        parse_metrics(" , ")
+
+
 def test_plot_labels_a_metrics_file_by_its_run_name(tmp_path):
     from agents.plot import run_label
 
