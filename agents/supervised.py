@@ -601,9 +601,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its resume file")
-    p.add_argument(
-        "--checkpoint-minutes", type=float, default=5.0, help="minutes between resume files (default 5)"
-    )
+    p.add_argument("--checkpoint-minutes", type=float, default=5.0, help="minutes between resume files (default 5)")
     p.add_argument("--out", default=None, help="folder for metrics.jsonl, curve.png, result.json and the weights")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     return p.parse_args(argv)

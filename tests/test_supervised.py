@@ -6,8 +6,8 @@ import json
 from dataclasses import replace
 
 import numpy as np
-import safetensors.torch
 import pytest
+import safetensors.torch
 import torch
 
 from agents import supervised

@@ -1,0 +1,68 @@
+"""agents.prediction: SimCore's predictions checked against the state they are conditioned on."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents import prediction
+from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
+from agents.config import preset
+from agents.learner import make_agent, make_optimizer
+from agents.supervised import collect_episodes
+from agents.train import make_auxiliary_losses
+from env.config import PRESETS as ENV_PRESETS
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=12)
+
+
+def _saved_run(tmp_path: Path, agent: str = "simcore") -> Path:
+    cfg = preset("cpu", agent=agent, out_dir=str(tmp_path))
+    torch.manual_seed(0)
+    model = make_agent(agent, cfg.net, ROOM.height, ROOM.width)
+    aux = make_auxiliary_losses(cfg, model)
+    optimizer = make_optimizer(model, aux, cfg.impala)
+    save_checkpoint(tmp_path, cfg, ROOM.to_dict(), model, optimizer, aux, TrainingCounters(updates=1, frames=1600))
+    return tmp_path
+
+
+def test_the_report_compares_prior_posterior_and_baselines_per_offset(tmp_path: Path) -> None:
+    run = _saved_run(tmp_path)
+    result = prediction.run(str(run), prediction.PredictionConfig(episodes=4, batch=4, samples=2))
+    overall = result["overall"]
+    assert overall["n"] == sum(r["n"] for r in result["per_offset"].values()) > 0
+    assert set(result["per_offset"]) <= {str(k) for k in range(1, 5)}  # the cpu preset's overshoot is 4
+    for name in prediction.ERRORS:
+        assert 0.0 < overall[name] < 1.0, name
+    lo, hi = overall["state_gain_ci95"]
+    assert lo <= overall["state_gain"] <= hi
+    assert result["geco"]["kappa"] == preset("cpu").simcore.kappa
+    assert "state gain" in prediction.format_report(result)
+
+
+def test_the_baselines_read_the_right_frames(tmp_path: Path) -> None:
+    """In episodes whose frames never change, copying frame t predicts frame t + k exactly."""
+    policy, head, _ = prediction.load_simcore(str(_saved_run(tmp_path)))
+    episodes = collect_episodes(ROOM, [1, 2, 3], explorer_seed=0)
+    episodes.frames[:] = episodes.frames[:, :1]  # each episode shows its first frame throughout
+    table = prediction.measure(policy.model, head, episodes, prediction.PredictionConfig(episodes=3, batch=3))
+    assert table["offset"].size > 0 and np.all(table["copy"] == 0.0)
+    assert np.all(table["mean_frame"] > 0.0)  # the rooms differ, so their average fits none exactly
+    assert set(np.unique(table["episode"])) <= {0, 1, 2}
+
+
+def test_it_refuses_what_it_cannot_check(tmp_path: Path) -> None:
+    with pytest.raises(CheckpointError, match="lstm agent has no SimCore model"):
+        prediction.load_simcore(str(_saved_run(tmp_path / "lstm", agent="lstm")))
+    with pytest.raises(CheckpointError, match="exported folder keeps no SimCore head"):
+        prediction.load_simcore("checkpoints/simcore_cpu10")
+    with pytest.raises(ValueError, match="batch must be >= 2"):
+        prediction.PredictionConfig(batch=1)
+    with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
+        prediction.main(["--checkpoint", str(tmp_path / "nothing")])
