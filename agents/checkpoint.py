@@ -54,6 +54,8 @@ MODEL_FILE, STATE_FILE, TRAINER_FILE, CONFIG_FILE = (
     "config.json",
 )
 PROBE_FILE = "probe.safetensors"  # exported folders only
+HEAD_FILE = "head.safetensors"  # exported folders only: a predictive agent's simulation network and its model
+PREDICTIVE_AGENTS = ("cpca", "simcore")  # agents whose first auxiliary loss is a predictive head
 FORMAT = "probing-emergent-semantics/checkpoint/1"
 EXPORT_TAG = "serving"  # model.safetensors metadata "export" of an exported folder
 PROBE_PREFIX = "probe."  # ProbeAuxLoss holds its QAProbe as .probe
@@ -92,6 +94,10 @@ class Checkpoint:
     counters: TrainingCounters
     probe_state: dict[str, torch.Tensor] | None = None
     """The QA probe's ``QAProbe.state_dict()`` (see the module docstring), None if the run has no probe."""
+    head_state: dict[str, torch.Tensor] | None = None
+    """A predictive agent's head (its first auxiliary loss: the simulation network and ConvDRAW or the CPC|A
+    discriminator, GECO's statistics included), as that loss's ``state_dict``; None for other agents and for
+    exports written before heads were exported."""
     exported: bool = False
     """An exported serving folder: no optimizer, auxiliary or RNG state; it cannot be resumed."""
 
@@ -347,6 +353,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     train_cfg, env_cfg, counters = _read_config(folder)
     if model_metadata.get("export") == EXPORT_TAG:
         probe_state = _read_safetensors(folder / PROBE_FILE)[0] if (folder / PROBE_FILE).exists() else None
+        head_state = _read_safetensors(folder / HEAD_FILE)[0] if (folder / HEAD_FILE).exists() else None
         return Checkpoint(
             folder=folder,
             config=train_cfg,
@@ -357,6 +364,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
             rng_state=None,
             counters=counters,
             probe_state=probe_state,
+            head_state=head_state,
             exported=True,
         )
     state_tensors, metadata = _read_safetensors(folder / STATE_FILE)
@@ -371,6 +379,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         rng_state=state_tensors.get("rng/torch"),
         counters=counters,
         probe_state=_probe_from_aux(train_cfg, aux_states),
+        head_state=aux_states[0] if train_cfg.agent in PREDICTIVE_AGENTS and aux_states else None,
     )
 
 

@@ -9,6 +9,9 @@ renamed) holds
 * ``model.safetensors``: the agent's weights, its metadata tagged ``"export": "serving"``;
 * ``probe.safetensors``: the QA probe trained online beside the agent, as
   :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions);
+* ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
+  the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
+  (:mod:`agents.prediction`) from the served folder;
 * ``config.json`` and ``trainer.json``: copied from the checkpoint (the run's config, the
   frames/updates/episodes it had reached);
 * ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
@@ -39,6 +42,7 @@ from agents.checkpoint import (
     CONFIG_FILE,
     EXPORT_TAG,
     FORMAT,
+    HEAD_FILE,
     MODEL_FILE,
     PROBE_FILE,
     TRAINER_FILE,
@@ -135,6 +139,11 @@ def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> st
         f"- Room: the `{cfg.env_preset}` preset; network: `{cfg.net.encoder}` encoder, "
         f"{cfg.net.lstm_layers} x {cfg.net.lstm_size} LSTM.",
         f"- QA probe: {probe}.",
+        *(
+            [f"- Predictive head: the simulation network and its model (`{HEAD_FILE}`), for `agents.prediction`."]
+            if ckpt.head_state is not None
+            else []
+        ),
         f"- Exported from: `{ckpt.folder}`.",
         "",
         "## Training command",
@@ -154,7 +163,8 @@ def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> st
         "",
         "## Files and loading",
         "",
-        f"`{MODEL_FILE}` (agent weights), `{PROBE_FILE}` (QA probe, if any), `{CONFIG_FILE}`, `{TRAINER_FILE}`; "
+        f"`{MODEL_FILE}` (agent weights), `{PROBE_FILE}` (QA probe, if any), `{HEAD_FILE}` (predictive head, "
+        f"if any), `{CONFIG_FILE}`, `{TRAINER_FILE}`; "
         "no optimizer state, so it cannot be resumed.",
         "",
         "```python",
@@ -193,6 +203,9 @@ def export(source: str | Path, out: str | Path, eval_json: str | Path | None = N
         if ckpt.probe_state is not None:
             probe_meta = {"format": FORMAT, "probe_config": json.dumps(asdict(ckpt.config.probe))}
             safetensors.torch.save_file(_contiguous(ckpt.probe_state), str(tmp / PROBE_FILE), metadata=probe_meta)
+        if ckpt.head_state is not None:
+            head_meta = {"format": FORMAT, "agent": ckpt.config.agent}
+            safetensors.torch.save_file(_contiguous(ckpt.head_state), str(tmp / HEAD_FILE), metadata=head_meta)
         for name in (CONFIG_FILE, TRAINER_FILE):
             shutil.copyfile(ckpt.folder / name, tmp / name)
         if evaluation is not None:

@@ -21,10 +21,11 @@ metrics show lambda and the KL; this tool measures the consequence on held-out e
 state, does the predicting.  Reported overall and per offset k.
 
 Episodes are the scripted random walk's (:func:`agents.supervised.collect_episodes`) on held-out
-room seeds, read by the agent's own network; the check needs a *training* checkpoint
-(``runs/NAME``, which keeps the simulation network and ConvDRAW), not an exported one.
+room seeds, read by the agent's own network.  It needs the simulation network and ConvDRAW: a
+training checkpoint (``runs/NAME``) or an export that keeps them (``head.safetensors``, as
+``checkpoints/simcore_cpu10`` does).
 
-    python -m agents.prediction --checkpoint runs/simcore_cpu10 --episodes 64 --json
+    python -m agents.prediction --checkpoint checkpoints/simcore_cpu10 --episodes 64 --json
 """
 
 from __future__ import annotations
@@ -82,14 +83,15 @@ def load_simcore(checkpoint: str) -> tuple[Any, SimCoreAuxLoss, Any]:
     ckpt = load_checkpoint(checkpoint)
     if ckpt.config.agent != "simcore":
         raise CheckpointError(f"{ckpt.folder}: a {ckpt.config.agent} agent has no SimCore model to check")
-    if ckpt.exported or not ckpt.aux_states:
+    if ckpt.head_state is None:
         raise CheckpointError(
-            f"{ckpt.folder}: an exported folder keeps no SimCore head; pass the training run (runs/NAME)"
+            f"{ckpt.folder}: this export keeps no SimCore head (head.safetensors); re-export it from its training "
+            "run with python -m agents.export, or pass the run (runs/NAME)"
         )
     cfg = ckpt.config
     head = SimCoreAuxLoss(cfg.simulation, cfg.simcore, cfg.auxiliary.simcore_cost, cfg.auxiliary.simcore_normalise)
     try:
-        head.load_state_dict(ckpt.aux_states[0], strict=True)
+        head.load_state_dict(ckpt.head_state, strict=True)
     except RuntimeError as e:
         raise CheckpointError(f"{ckpt.folder}: the SimCore state does not fit the run's config ({e})") from e
     policy = load_policy(checkpoint)

@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from agents import prediction
-from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
+from agents.checkpoint import HEAD_FILE, CheckpointError, TrainingCounters, load_checkpoint, save_checkpoint
 from agents.config import preset
+from agents.export import export
 from agents.learner import make_agent, make_optimizer
 from agents.supervised import collect_episodes
 from agents.train import make_auxiliary_losses
@@ -57,11 +58,26 @@ def test_the_baselines_read_the_right_frames(tmp_path: Path) -> None:
     assert set(np.unique(table["episode"])) <= {0, 1, 2}
 
 
+def test_an_export_keeps_the_head_so_the_served_agent_can_be_checked(tmp_path: Path) -> None:
+    run = _saved_run(tmp_path / "run")
+    exported = export(run, tmp_path / "export")
+    assert (exported / HEAD_FILE).is_file() and "head.safetensors" in (exported / "README.md").read_text()
+    _, from_run, _ = prediction.load_simcore(str(run))
+    _, from_export, ckpt = prediction.load_simcore(str(exported))
+    assert ckpt.exported
+    for (name, a), (_, b) in zip(from_run.state_dict().items(), from_export.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name  # GECO's statistics included
+    lstm = export(_saved_run(tmp_path / "lstm", agent="lstm"), tmp_path / "lstm_export")
+    assert not (lstm / HEAD_FILE).exists() and load_checkpoint(lstm).head_state is None
+
+
 def test_it_refuses_what_it_cannot_check(tmp_path: Path) -> None:
     with pytest.raises(CheckpointError, match="lstm agent has no SimCore model"):
         prediction.load_simcore(str(_saved_run(tmp_path / "lstm", agent="lstm")))
-    with pytest.raises(CheckpointError, match="exported folder keeps no SimCore head"):
-        prediction.load_simcore("checkpoints/simcore_cpu10")
+    exported = export(_saved_run(tmp_path / "simcore"), tmp_path / "export")
+    (exported / HEAD_FILE).unlink()  # an export written before heads were exported
+    with pytest.raises(CheckpointError, match="keeps no SimCore head"):
+        prediction.load_simcore(str(exported))
     with pytest.raises(ValueError, match="batch must be >= 2"):
         prediction.PredictionConfig(batch=1)
     with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
