@@ -49,7 +49,7 @@ from agents.nets import frames_to_float
 from agents.rollout import load_policy
 from agents.simcore import downsample_frames
 from agents.simulation import gather_time
-from agents.supervised import Episodes, collect_episodes
+from agents.supervised import Episodes, collect_episodes, time_major
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.supervised uses 300 and 301)
 ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
@@ -98,17 +98,6 @@ def load_simcore(checkpoint: str) -> tuple[Any, SimCoreAuxLoss, Any]:
     return policy, head.eval(), ckpt
 
 
-def _time_major(episodes: Episodes, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
-    frames = torch.from_numpy(episodes.frames[rows]).transpose(0, 1)  # [T, B, H, W, 3]
-    prev_action = torch.from_numpy(episodes.prev_action[rows]).transpose(0, 1)
-    prev_reward = torch.from_numpy(episodes.prev_reward[rows]).transpose(0, 1)
-    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
-    notdone[0] = False
-    actions = torch.zeros_like(prev_action)  # the action after frame t; the last one has no target
-    actions[:-1] = prev_action[1:]
-    return frames, prev_action, prev_reward, notdone, actions
-
-
 @torch.no_grad()
 def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: PredictionConfig) -> dict[str, np.ndarray]:
     """Per valid prediction: its episode, its offset k and each error of :data:`ERRORS`, plus the KL."""
@@ -121,7 +110,7 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
         rows = np.arange(first, min(n, first + cfg.batch))
         if len(rows) < 2:
             break  # a last batch of one episode has no other room
-        frames, prev_action, prev_reward, notdone, actions = _time_major(episodes, rows)
+        frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
         out = model(frames, prev_action, prev_reward, notdone)
         sim = head.simulation(out.states, actions, notdone, generator=gen)
         m, b = sim.valid.shape

@@ -22,6 +22,13 @@ episode at all, at these frame sizes and budgets?  This tool answers it with RL 
    embeddings averaged and mapped to the probe's state: no recurrence, so it tells whether the frames'
    facts can be learnt at all from whether the core fails to carry them to the episode's end.
 
+``--objective simcore`` asks the other question, the issue's "tune the auxiliary losses before paying
+for RL": the SimCore loss alone (the ``cpu`` preset's simulation network, ConvDRAW and GECO, with
+``--kappa`` / ``--overshoot`` / ``--lambda-max`` to vary them) trains the network on the same
+episodes, and the probe reads its final state *detached* (stop-gradient, as in the RL agents): what the
+predictive loss by itself makes the state hold.  The report adds :mod:`agents.prediction`'s check of
+the trained head (does its prior predict from the state?).
+
 If the network learns the facts here, the RL agents' failure is one of pressure and budget (the RL
 loss does not ask for them, and 1,875 updates at the agent's Adam 1e-4 are few); if it cannot, the
 bottleneck is the architecture or the frames.
@@ -44,7 +51,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,14 +61,16 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import _atomic_write, _optimizer_state, _tensor_dict, read_tagged_safetensors
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.evaluate import eval_seeds
 from agents.learner import make_agent
-from agents.nets import LSTMAgent
+from agents.nets import LSTMAgent, frames_to_float
 from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions, score
 from agents.probe import ProbeConfig, QAProbe, qa_loss
 from agents.rollout import load_policy
+from agents.simulation import gather_time
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.explorer import RandomWalkExplorer
@@ -71,6 +80,7 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
 MEMORIES = ("lstm", "mean")
+OBJECTIVES = ("qa", "simcore")
 RESUME_FILE = "resume.safetensors"
 RESUME_FORMAT = "agents.supervised/resume-v1"
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
@@ -103,6 +113,15 @@ class SupervisedConfig:
     episode and mapped to the probe's initial state (no recurrence: tells perception from integration)."""
     init: str | None = None
     """A checkpoint whose agent network starts the run (else: random weights of the ``cpu`` training preset)."""
+    objective: str = "qa"
+    """What trains the network: ``qa``, the probe's loss (no stop-gradient); ``simcore``, the SimCore loss
+    alone, the probe reading the detached state."""
+    kappa: float | None = None
+    """``simcore``: GECO's reconstruction target (None: the ``cpu`` preset's)."""
+    overshoot: int | None = None
+    """``simcore``: the longest simulation K (None: the ``cpu`` preset's)."""
+    lambda_max: float | None = None
+    """``simcore``: GECO's largest multiplier (None: the ``cpu`` preset's)."""
     eval_every: int = 250
     """Updates between held-out checks of the learning curve (on ``curve_rooms`` test rooms)."""
     curve_rooms: int = 200
@@ -125,6 +144,15 @@ class SupervisedConfig:
             raise ValueError(f"SupervisedConfig.learning_rate must be > 0, got {self.learning_rate}")
         if self.memory not in MEMORIES:
             raise ValueError(f"SupervisedConfig.memory must be one of {MEMORIES}, got {self.memory!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"SupervisedConfig.objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.objective == "simcore" and (self.memory != "lstm" or self.blind):
+            raise ValueError(
+                "objective simcore predicts the frames from the LSTM core's states: use memory lstm, not blind"
+            )
+        simcore_only = {"kappa": self.kappa, "overshoot": self.overshoot, "lambda_max": self.lambda_max}
+        if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
+            raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -214,6 +242,52 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
             stop_gradient=False,
         )
     )
+
+
+def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | None:
+    """``simcore``: the ``cpu`` preset's simulation network and ConvDRAW with GECO (and the config's overrides),
+    modelling ``env_cfg``'s frames."""
+    if cfg.objective != "simcore":
+        return None
+    train = TRAIN_PRESETS["cpu"]
+    overrides = {"kappa": cfg.kappa, "lambda_max": cfg.lambda_max, "frame_height": env_cfg.height}
+    overrides["frame_width"] = env_cfg.width
+    simcore = replace(train.simcore, **{k: v for k, v in overrides.items() if v is not None})
+    simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
+    torch.manual_seed(cfg.seed + 2)
+    return SimCoreAuxLoss(simulation, simcore, normalise=train.auxiliary.simcore_normalise).train()
+
+
+def time_major(episodes: Episodes, rows: np.ndarray) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """Episodes ``rows`` as the agent's unroll, time first: frames ``[T, B, H, W, 3]``, previous action and
+    reward, ``notdone`` (False at t = 0 only), and the action taken after each frame (the last one, which
+    has no next frame, is 0)."""
+    frames = torch.from_numpy(episodes.frames[rows]).transpose(0, 1)
+    prev_action = torch.from_numpy(episodes.prev_action[rows]).transpose(0, 1)
+    prev_reward = torch.from_numpy(episodes.prev_reward[rows]).transpose(0, 1)
+    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
+    notdone[0] = False
+    actions = torch.zeros_like(prev_action)
+    actions[:-1] = prev_action[1:]
+    return frames, prev_action, prev_reward, notdone, actions
+
+
+def predictive_loss(
+    model: EpisodeReader, head: SimCoreAuxLoss, episodes: Episodes, rows: np.ndarray
+) -> tuple[Tensor, Tensor, Tensor, dict[str, float]]:
+    """SimCore's loss on whole episodes ``rows`` (GECO's Lagrangian, normalised as in training), the final
+    state ``(h, c)`` and the head's metrics."""
+    frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
+    out = model.agent(frames, prev_action, prev_reward, notdone)
+    sim = head.simulation(out.states, actions, notdone)
+    result = head.simcore(sim.states, frames_to_float(gather_time(frames, sim.target_time)), sim.valid)
+    loss = result.loss / (1.0 + result.multiplier) if head.normalise else result.loss
+    metrics = {
+        "simcore_err": float(result.err),
+        "simcore_kl": float(result.kl),
+        "simcore_lambda": float(result.multiplier),
+    }
+    return loss, out.final_state.h, out.final_state.c, metrics
 
 
 def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: bool) -> tuple[Tensor, Tensor]:
@@ -332,15 +406,14 @@ class Progress:
 def save_resume(
     path: Path,
     cfg: SupervisedConfig,
-    model: nn.Module,
-    probe: nn.Module,
+    modules: dict[str, nn.Module],
     opt: torch.optim.Optimizer,
     rng: np.random.Generator,
     progress: Progress,
 ) -> None:
-    """Write the run's state to ``path`` in one atomic replace (safetensors, JSON metadata; no pickle)."""
-    tensors = {f"model/{k}": v.detach().contiguous() for k, v in model.state_dict().items()}
-    tensors |= {f"probe/{k}": v.detach().contiguous() for k, v in probe.state_dict().items()}
+    """Write the run's state (``modules`` by name, Adam, the RNGs, the progress) to ``path`` in one atomic
+    replace (safetensors, JSON metadata; no pickle)."""
+    tensors = {f"{name}/{k}": v.detach().contiguous() for name, m in modules.items() for k, v in m.state_dict().items()}
     opt_state = opt.state_dict()
     opt_tensors, opt_rest = _tensor_dict(opt_state["state"], "optimizer/")
     tensors |= opt_tensors
@@ -359,12 +432,11 @@ def save_resume(
 def load_resume(
     path: Path,
     cfg: SupervisedConfig,
-    model: nn.Module,
-    probe: nn.Module,
+    modules: dict[str, nn.Module],
     opt: torch.optim.Optimizer,
     rng: np.random.Generator,
 ) -> Progress:
-    """Restore what :func:`save_resume` wrote into ``model``, ``probe``, ``opt`` and ``rng``; returns the progress.
+    """Restore what :func:`save_resume` wrote into ``modules``, ``opt`` and ``rng``; returns the progress.
 
     The saved config must equal ``cfg`` but for ``updates`` (a finished run can be extended), else a
     :class:`ResumeError` names the differing fields: a resume never silently mixes two runs.
@@ -386,8 +458,9 @@ def load_resume(
     if progress.update > cfg.updates:
         raise ResumeError(f"{path} is at update {progress.update}, past --updates {cfg.updates}: ask for more")
     try:
-        model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model/")})
-        probe.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("probe/")})
+        for name, module in modules.items():
+            prefix = f"{name}/"
+            module.load_state_dict({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
         opt.load_state_dict(_optimizer_state(tensors, metadata, path))
         rng.bit_generator.state = rng_state
         torch.set_rng_state(tensors["rng/torch"])
@@ -445,11 +518,13 @@ def run(
         raise ValueError("no level has both training and test questions: collect more episodes")
     pairs = PairIndex(train_q, cfg.train_episodes)
     probe = build_probe(model, qcfg, cfg)
-    params = list(model.parameters()) + list(probe.parameters())
+    head = build_head(cfg, env_cfg)
+    modules: dict[str, nn.Module] = {"model": model, "probe": probe} | ({"head": head} if head is not None else {})
+    params = [p for m in modules.values() for p in m.parameters()]
     opt = torch.optim.Adam(params, lr=cfg.learning_rate)
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
     if resume:
-        progress = load_resume(folder / RESUME_FILE, cfg, model, probe, opt, rng)  # type: ignore[operator]
+        progress = load_resume(folder / RESUME_FILE, cfg, modules, opt, rng)  # type: ignore[operator]
     curve, losses = progress.curve, progress.losses
     metrics = None
     if folder is not None:
@@ -471,15 +546,21 @@ def run(
         for update in bar:
             rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
             position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
-            h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
-            logits = probe((h[:, position], c[:, position]), tokens)
-            loss = qa_loss(logits, answers)
+            extra: dict[str, float] = {}
+            if head is None:
+                h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
+                loss = qa_loss(probe((h[:, position], c[:, position]), tokens), answers)
+                objective = loss
+            else:  # the predictive loss trains the network; the probe reads its state detached
+                objective, h, c, extra = predictive_loss(model, head, train, rooms)
+                loss = qa_loss(probe((h.detach()[:, position], c.detach()[:, position]), tokens), answers)
+                objective = objective + loss
             opt.zero_grad()
-            loss.backward()
+            objective.backward()
             torch.nn.utils.clip_grad_norm_(params, 40.0)
             opt.step()
             losses.append(float(loss.detach()))
-            row: dict[str, Any] = {"update": update + 1, "loss": losses[-1]}
+            row: dict[str, Any] = {"update": update + 1, "loss": losses[-1], **extra}
             if (update + 1) % cfg.eval_every == 0 or update + 1 == cfg.updates:
                 point = curve_point(model, probe, test, test_q, env_cfg, cfg.curve_rooms, cfg.blind)
                 curve.append({"update": update + 1, "loss": float(np.mean(losses[-cfg.eval_every :])), **point})
@@ -491,9 +572,7 @@ def run(
             now = time.perf_counter()
             if folder is not None and (now - last_save >= checkpoint_seconds or update + 1 == cfg.updates):
                 spent = progress.seconds + now - train_start
-                save_resume(
-                    folder / RESUME_FILE, cfg, model, probe, opt, rng, Progress(update + 1, curve, losses, spent)
-                )
+                save_resume(folder / RESUME_FILE, cfg, modules, opt, rng, Progress(update + 1, curve, losses, spent))
                 last_save = now
     finally:
         if metrics is not None:
@@ -515,6 +594,21 @@ def run(
         "train_seconds": round(progress.seconds + time.perf_counter() - train_start, 1),
         "resumed_at_update": progress.update if resume else None,
     }
+    if head is not None:
+        from agents.prediction import PredictionConfig, measure, summarise
+
+        head.eval()
+        check = PredictionConfig(episodes=min(64, cfg.test_episodes), batch=min(16, max(2, cfg.test_episodes)))
+        subset = Episodes(
+            test.frames[: check.episodes],
+            test.prev_action[: check.episodes],
+            test.prev_reward[: check.episodes],
+            test.objects[: check.episodes],
+            test.seeds[: check.episodes],
+            test.returns[: check.episodes],
+        )
+        result["prediction"] = summarise(measure(model.agent, head, subset, check))
+        result["geco"] = {"kappa": head.simcore.cfg.kappa, "lambda": float(head.simcore.geco_log_multiplier.exp())}
     if folder is not None:
         safetensors.torch.save_file(
             {k: v.contiguous() for k, v in model.state_dict().items()}, folder / "model.safetensors"
@@ -522,6 +616,10 @@ def run(
         safetensors.torch.save_file(
             {k: v.contiguous() for k, v in probe.state_dict().items()}, folder / "probe.safetensors"
         )
+        if head is not None:
+            safetensors.torch.save_file(
+                {k: v.contiguous() for k, v in head.state_dict().items()}, folder / "head.safetensors"
+            )
         (folder / "result.json").write_text(json.dumps(result, indent=1) + "\n")
         if curve:
             plot_curve(result, folder / "curve.png")
@@ -596,6 +694,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="lstm: the agent's core; mean: averaged frame embeddings, no recurrence",
     )
     p.add_argument("--init", default=None, help="start from this checkpoint's agent network (its room, too)")
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default=d.objective,
+        help="qa: the QA loss trains the network; simcore: the SimCore loss does, the probe reads it detached",
+    )
+    p.add_argument("--kappa", type=float, default=None, help="simcore: GECO's reconstruction target")
+    p.add_argument("--overshoot", type=int, default=None, help="simcore: the longest simulation")
+    p.add_argument("--lambda-max", type=float, default=None, help="simcore: GECO's largest multiplier")
     p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between learning-curve checks")
     p.add_argument("--curve-rooms", type=int, default=d.curve_rooms, help="test rooms per learning-curve check")
     p.add_argument("--seed", type=int, default=d.seed)
@@ -622,6 +729,10 @@ def main(argv: Sequence[str] | None = None) -> None:
             blind=args.blind,
             memory=args.memory,
             init=args.init,
+            objective=args.objective,
+            kappa=args.kappa,
+            overshoot=args.overshoot,
+            lambda_max=args.lambda_max,
             eval_every=args.eval_every,
             curve_rooms=args.curve_rooms,
             seed=args.seed,

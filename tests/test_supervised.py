@@ -220,3 +220,38 @@ def test_resume_refuses_another_runs_state(tiny_preset: str, tmp_path) -> None:
     (tmp_path / supervised.RESUME_FILE).write_bytes(b"\x00" * 10)
     with pytest.raises(supervised.ResumeError, match="truncated or corrupted"):
         supervised.run(_tiny_run(tiny_preset, 4), tmp_path, resume=True)
+
+
+def test_the_simcore_objective_trains_the_network_and_probes_it_detached(tiny_preset: str, tmp_path) -> None:
+    cfg = replace(_tiny_run(tiny_preset, 3), objective="simcore", kappa=0.01, overshoot=3)
+    model, env_cfg = supervised.build_model(cfg)
+    head = supervised.build_head(cfg, env_cfg)
+    assert head is not None and head.simcore.cfg.kappa == 0.01 and head.simulation.cfg.overshoot == 3
+    assert supervised.build_head(_tiny_run(tiny_preset, 3), env_cfg) is None
+    episodes = supervised.collect_episodes(TINY_ROOM, [0, 1, 2], explorer_seed=0)
+    loss, h, c, metrics = supervised.predictive_loss(model, head, episodes, np.array([0, 2]))
+    loss.backward()
+    encoder = [p.grad for p in model.agent.encoder.parameters()]
+    assert all(g is not None and g.abs().sum() > 0 for g in encoder)  # the predictive loss reaches the encoder
+    assert h.shape == (2, 2, model.agent.core.hidden_size) and set(metrics) == {
+        "simcore_err",
+        "simcore_kl",
+        "simcore_lambda",
+    }
+    result = supervised.run(cfg, tmp_path)
+    assert result["geco"]["kappa"] == 0.01 and result["prediction"]["overall"]["n"] > 0
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert all("simcore_err" in r for r in rows) and (tmp_path / "head.safetensors").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"objective": "dreams"}, "objective must be one of"),
+        ({"objective": "simcore", "memory": "mean"}, "use memory lstm"),
+        ({"kappa": 0.01}, r"\['kappa'\] only apply to objective simcore"),
+    ],
+)
+def test_simcore_objective_configs_say_what_to_fix(overrides: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        supervised.SupervisedConfig(train_episodes=60, **overrides)
