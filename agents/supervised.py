@@ -646,8 +646,14 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
     ax_acc.axhline(float(np.mean(ceilings)), color="k", ls="--", lw=1, label="question-only (level mean)")
     ax_acc.set(xlabel="update", ylabel="held-out top-1", title="held-out accuracy", ylim=(0, 1))
     ax_acc.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))  # beside: lines stay visible
-    mode = ("blind" if result["config"]["blind"] else "frames") + f", memory {result['config']['memory']}"
-    fig.suptitle(f"end-to-end QA on scripted-explorer episodes ({mode})", fontsize=10)
+    config = result["config"]
+    mode = ("blind" if config["blind"] else "frames") + f", memory {config['memory']}"
+    if config.get("objective", "qa") == "simcore":
+        kappa = result["geco"]["kappa"]
+        title = f"probe on a network trained by SimCore alone (kappa {kappa}), scripted-explorer episodes"
+    else:
+        title = f"end-to-end QA on scripted-explorer episodes ({mode})"
+    fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -662,6 +668,14 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(
             f"{name:<18} {r['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {r['n']:>6} {r['ceiling']:>8.3f} "
             f"{r['ceiling_empirical']:>9.3f}"
+        )
+    if "prediction" in result:
+        p = result["prediction"]["overall"]
+        lo, hi = p["state_gain_ci95"]
+        lines.append(
+            f"SimCore head (kappa {result['geco']['kappa']}, lambda {result['geco']['lambda']:.3g}): per-pixel MSE "
+            f"posterior {p['posterior']:.5f}, prior {p['prior']:.5f}, other room's state {p['prior_other_room']:.5f}, "
+            f"mean frame {p['mean_frame']:.5f}; state gain {p['state_gain']:.5f} [{lo:.5f}, {hi:.5f}]"
         )
     lines.append(
         f"{result['config']['train_episodes']} train / {result['config']['test_episodes']} test rooms, "

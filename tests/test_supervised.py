@@ -242,6 +242,7 @@ def test_the_simcore_objective_trains_the_network_and_probes_it_detached(tiny_pr
     assert result["geco"]["kappa"] == 0.01 and result["prediction"]["overall"]["n"] > 0
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert all("simcore_err" in r for r in rows) and (tmp_path / "head.safetensors").stat().st_size > 0
+    assert "state gain" in supervised.format_report(result) and (tmp_path / "curve.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize(
