@@ -26,6 +26,19 @@ def episodes() -> supervised.Episodes:
     return supervised.collect_episodes(TINY_ROOM, list(range(10)), explorer_seed=0)
 
 
+def _tiny_run(preset: str, updates: int) -> supervised.SupervisedConfig:
+    return supervised.SupervisedConfig(
+        env_preset=preset,
+        train_episodes=12,
+        test_episodes=6,
+        updates=updates,
+        rooms_per_update=4,
+        pairs_per_level=4,
+        eval_every=2,
+        curve_rooms=6,
+    )
+
+
 @pytest.fixture()
 def tiny_preset(monkeypatch: pytest.MonkeyPatch) -> str:
     monkeypatch.setitem(supervised.ENV_PRESETS, "tiny", TINY_ROOM)
@@ -137,17 +150,7 @@ def test_bad_configs_say_what_to_fix(field: str, value: object, match: str) -> N
 
 
 def test_a_short_run_writes_its_report_curve_and_weights(tiny_preset: str, tmp_path) -> None:
-    cfg = supervised.SupervisedConfig(
-        env_preset=tiny_preset,
-        train_episodes=12,
-        test_episodes=6,
-        updates=4,
-        rooms_per_update=4,
-        pairs_per_level=4,
-        eval_every=2,
-        curve_rooms=6,
-    )
-    result = supervised.run(cfg, tmp_path)
+    result = supervised.run(_tiny_run(tiny_preset, 4), tmp_path)
     assert {"overall", "curve", "explorer_return", "config", "env_config"} <= set(result)
     assert [p["update"] for p in result["curve"]] == [2, 4]
     assert 0.0 <= result["overall"]["accuracy"] <= 1.0 and result["overall"]["n"] > 0
@@ -164,21 +167,12 @@ def test_the_cli_rejects_a_bad_preset_with_a_message() -> None:
         supervised.main(["--preset", "nope"])
 
 
-def _tiny_run(preset: str, updates: int) -> supervised.SupervisedConfig:
-    return supervised.SupervisedConfig(
-        env_preset=preset,
-        train_episodes=12,
-        test_episodes=6,
-        updates=updates,
-        rooms_per_update=4,
-        pairs_per_level=4,
-        eval_every=2,
-        curve_rooms=6,
-    )
-
-
-def test_a_killed_run_resumes_exactly(tiny_preset: str, tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
-    straight = supervised.run(_tiny_run(tiny_preset, 5), tmp_path / "straight")
+@pytest.mark.parametrize("objective", ["qa", "simcore"])
+def test_a_killed_run_resumes_exactly(
+    tiny_preset: str, tmp_path, monkeypatch: pytest.MonkeyPatch, objective: str
+) -> None:
+    cfg = replace(_tiny_run(tiny_preset, 5), objective=objective)
+    straight = supervised.run(cfg, tmp_path / "straight")
     real_loss, calls = supervised.qa_loss, {"n": 0}
 
     def dies_at_the_fourth_update(*args, **kwargs):
@@ -190,13 +184,14 @@ def test_a_killed_run_resumes_exactly(tiny_preset: str, tmp_path, monkeypatch: p
     killed = tmp_path / "killed"
     monkeypatch.setattr(supervised, "qa_loss", dies_at_the_fourth_update)
     with pytest.raises(KeyboardInterrupt):
-        supervised.run(_tiny_run(tiny_preset, 5), killed, checkpoint_seconds=0.0)
+        supervised.run(cfg, killed, checkpoint_seconds=0.0)
     monkeypatch.setattr(supervised, "qa_loss", real_loss)
     with (killed / "metrics.jsonl").open("a") as f:
         f.write('{"update": 4, "lo')  # a row cut short by the kill
-    resumed = supervised.run(_tiny_run(tiny_preset, 5), killed, resume=True)
+    resumed = supervised.run(cfg, killed, resume=True)
     assert resumed["resumed_at_update"] == 3
-    for name in ("model.safetensors", "probe.safetensors"):
+    weights = ("model.safetensors", "probe.safetensors") + (("head.safetensors",) if objective == "simcore" else ())
+    for name in weights:  # the head's GECO statistics included
         a = safetensors.torch.load_file(tmp_path / "straight" / name)
         b = safetensors.torch.load_file(killed / name)
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
