@@ -80,7 +80,7 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
 MEMORIES = ("lstm", "mean")
-OBJECTIVES = ("qa", "simcore")
+OBJECTIVES = ("qa", "simcore", "frozen")
 RESUME_FILE = "resume.safetensors"
 RESUME_FORMAT = "agents.supervised/resume-v1"
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
@@ -115,7 +115,8 @@ class SupervisedConfig:
     """A checkpoint whose agent network starts the run (else: random weights of the ``cpu`` training preset)."""
     objective: str = "qa"
     """What trains the network: ``qa``, the probe's loss (no stop-gradient); ``simcore``, the SimCore loss
-    alone, the probe reading the detached state."""
+    alone, the probe reading the detached state; ``frozen``, nothing (the control: the probe on the state of
+    the network at its initial weights, detached)."""
     kappa: float | None = None
     """``simcore``: GECO's reconstruction target (None: the ``cpu`` preset's)."""
     overshoot: int | None = None
@@ -547,10 +548,14 @@ def run(
             rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
             position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
             extra: dict[str, float] = {}
-            if head is None:
+            if cfg.objective == "qa":
                 h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
                 loss = qa_loss(probe((h[:, position], c[:, position]), tokens), answers)
                 objective = loss
+            elif cfg.objective == "frozen":  # the control: the network keeps its initial weights
+                with torch.no_grad():
+                    h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
+                loss = objective = qa_loss(probe((h[:, position], c[:, position]), tokens), answers)
             else:  # the predictive loss trains the network; the probe reads its state detached
                 objective, h, c, extra = predictive_loss(model, head, train, rooms)
                 loss = qa_loss(probe((h.detach()[:, position], c.detach()[:, position]), tokens), answers)

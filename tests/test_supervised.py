@@ -251,3 +251,14 @@ def test_the_simcore_objective_trains_the_network_and_probes_it_detached(tiny_pr
 def test_simcore_objective_configs_say_what_to_fix(overrides: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         supervised.SupervisedConfig(train_episodes=60, **overrides)
+
+
+def test_the_frozen_control_trains_only_the_probe(tiny_preset: str, tmp_path) -> None:
+    cfg = replace(_tiny_run(tiny_preset, 3), objective="frozen")
+    initial, _ = supervised.build_model(cfg)  # the same seed builds the same initial weights
+    supervised.run(cfg, tmp_path)
+    trained = safetensors.torch.load_file(tmp_path / "model.safetensors")
+    assert all(torch.equal(trained[k], v) for k, v in initial.state_dict().items())
+    probe = safetensors.torch.load_file(tmp_path / "probe.safetensors")
+    fresh = supervised.build_probe(initial, QuestionConfig.for_env(TINY_ROOM), cfg).state_dict()
+    assert any(not torch.equal(probe[k], v) for k, v in fresh.items())
