@@ -122,13 +122,15 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
         states = sim.states.reshape(m * b, -1)
         other = sim.states.roll(1, dims=1).reshape(m * b, -1)  # column b gets column b-1's simulation
         draw = head.simcore.draw
-        torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=gen)))  # the draws' noise, reproducible
-        post = draw(states, targets)
-
+        with torch.random.fork_rng():  # the draws' noise: reproducible, and the caller's RNG is left alone
+            torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=gen)))
+            post = draw(states, targets)
+            prior = _prior_err(draw, states, targets, cfg.samples)
+            prior_other = _prior_err(draw, other, targets, cfg.samples)
         errs = {
             "posterior": post.err,
-            "prior": _prior_err(draw, states, targets, cfg.samples),
-            "prior_other_room": _prior_err(draw, other, targets, cfg.samples),
+            "prior": prior,
+            "prior_other_room": prior_other,
             "copy": (current - targets).pow(2).mean((1, 2, 3)),
             "mean_frame": (mean_frame - targets).pow(2).mean((1, 2, 3)),
         }

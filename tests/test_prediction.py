@@ -52,7 +52,11 @@ def test_the_baselines_read_the_right_frames(tmp_path: Path) -> None:
     policy, head, _ = prediction.load_simcore(str(_saved_run(tmp_path)))
     episodes = collect_episodes(ROOM, [1, 2, 3], explorer_seed=0)
     episodes.frames[:] = episodes.frames[:, :1]  # each episode shows its first frame throughout
+    torch.manual_seed(7)
+    expected = torch.rand(3)
+    torch.manual_seed(7)
     table = prediction.measure(policy.model, head, episodes, prediction.PredictionConfig(episodes=3, batch=3))
+    assert torch.equal(torch.rand(3), expected)  # the caller's RNG is left where it was
     assert table["offset"].size > 0 and np.all(table["copy"] == 0.0)
     assert np.all(table["mean_frame"] > 0.0)  # the rooms differ, so their average fits none exactly
     assert set(np.unique(table["episode"])) <= {0, 1, 2}
