@@ -30,9 +30,9 @@ from torch import Tensor, nn
 from agents.actors import Batch
 from agents.cpca import CpcA, CpcConfig
 from agents.learner import AuxiliaryOutput
-from agents.nets import AgentOutput, frames_to_float
+from agents.nets import AgentOutput, CoreState, frames_to_float
 from agents.probe import ProbeConfig, QAProbe, qa_accuracy, qa_loss
-from agents.simcore import SimCore, SimCoreConfig
+from agents.simcore import SimCore, SimCoreConfig, SimCoreLoss
 from agents.simulation import SimulationConfig, SimulationNetwork, gather_time
 
 
@@ -71,11 +71,18 @@ class SimCoreAuxLoss(nn.Module):
         self.simcore = SimCore(simcore)
         self.cost, self.normalise = cost, normalise
 
-    def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
-        sim = self.simulation(output.states, batch.action, batch.notdone)
-        targets = frames_to_float(gather_time(batch.rgb, sim.target_time))  # [M * B, 3, H, W] in [0, 1]
+    def predict(self, states: CoreState, actions: Tensor, notdone: Tensor, rgb: Tensor) -> tuple[Tensor, SimCoreLoss]:
+        """Simulate from the agent's per-step ``states`` on ``actions`` and model the frames ``rgb`` ``[T, B, H,
+        W, 3]`` they reach: the loss this head adds per frame (GECO's Lagrangian, normalised if asked) and
+        SimCore's output."""
+        sim = self.simulation(states, actions, notdone)
+        targets = frames_to_float(gather_time(rgb, sim.target_time))  # [M * B, 3, H, W] in [0, 1]
         out = self.simcore(sim.states, targets, sim.valid)
         loss = out.loss / (1.0 + out.multiplier) if self.normalise else out.loss
+        return loss, out
+
+    def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
+        loss, out = self.predict(output.states, batch.action, batch.notdone, batch.rgb)
         return AuxiliaryOutput(
             losses={"simcore_loss": self.cost * batch.frames * loss},
             metrics={

@@ -50,6 +50,7 @@ from agents.rollout import load_policy
 from agents.simcore import downsample_frames
 from agents.simulation import gather_time
 from agents.supervised import Episodes, collect_episodes, time_major
+from agents.train import make_auxiliary_losses
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.supervised uses 300 and 301)
 ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
@@ -88,13 +89,12 @@ def load_simcore(checkpoint: str) -> tuple[Any, SimCoreAuxLoss, Any]:
             f"{ckpt.folder}: this export keeps no SimCore head (head.safetensors); re-export it from its training "
             "run with python -m agents.export, or pass the run (runs/NAME)"
         )
-    cfg = ckpt.config
-    head = SimCoreAuxLoss(cfg.simulation, cfg.simcore, cfg.auxiliary.simcore_cost, cfg.auxiliary.simcore_normalise)
+    policy = load_policy(checkpoint)
+    head = make_auxiliary_losses(ckpt.config, policy.model)[0]  # built as the run built it
     try:
         head.load_state_dict(ckpt.head_state, strict=True)
     except RuntimeError as e:
         raise CheckpointError(f"{ckpt.folder}: the SimCore state does not fit the run's config ({e})") from e
-    policy = load_policy(checkpoint)
     return policy, head.eval(), ckpt
 
 

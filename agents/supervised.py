@@ -66,11 +66,10 @@ from agents.checkpoint import _atomic_write, _optimizer_state, _tensor_dict, rea
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.evaluate import eval_seeds
 from agents.learner import make_agent
-from agents.nets import LSTMAgent, frames_to_float
+from agents.nets import LSTMAgent
 from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions, score
 from agents.probe import ProbeConfig, QAProbe, qa_loss
 from agents.rollout import load_policy
-from agents.simulation import gather_time
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.explorer import RandomWalkExplorer
@@ -176,6 +175,17 @@ class Episodes:
     returns: np.ndarray
     """``[N]``: the explorer's exploration return."""
 
+    def first(self, n: int) -> Episodes:
+        """The first ``n`` episodes (views, no copy)."""
+        return Episodes(
+            self.frames[:n],
+            self.prev_action[:n],
+            self.prev_reward[:n],
+            self.objects[:n],
+            self.seeds[:n],
+            self.returns[:n],
+        )
+
 
 def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect") -> Episodes:
     """Play one random-walk episode per seed and keep its frames, actions and rewards."""
@@ -280,9 +290,7 @@ def predictive_loss(
     state ``(h, c)`` and the head's metrics."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
-    sim = head.simulation(out.states, actions, notdone)
-    result = head.simcore(sim.states, frames_to_float(gather_time(frames, sim.target_time)), sim.valid)
-    loss = result.loss / (1.0 + result.multiplier) if head.normalise else result.loss
+    loss, result = head.predict(out.states, actions, notdone, frames)
     metrics = {
         "simcore_err": float(result.err),
         "simcore_kl": float(result.kl),
@@ -294,25 +302,20 @@ def predictive_loss(
 def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: bool) -> tuple[Tensor, Tensor]:
     """The state ``(h, c)`` ``[layers, B, hidden]`` after the last frame of episodes ``rows`` (with gradients):
     the agent core's, or for ``memory="mean"`` the map of the episode's mean frame embedding."""
-    idx = rows.numpy()
-    frames = torch.from_numpy(episodes.frames[idx]).transpose(0, 1)  # [T, B, H, W, 3]
+    frames, prev_action, prev_reward, notdone, _ = time_major(episodes, rows.numpy())
     if blind:
         frames = torch.zeros_like(frames)
-    prev_action = torch.from_numpy(episodes.prev_action[idx]).transpose(0, 1)
-    prev_reward = torch.from_numpy(episodes.prev_reward[idx]).transpose(0, 1)
-    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
-    notdone[0] = False
     agent = model.agent
     embeddings = agent.encode(frames)  # [T, B, E]
     if model.pool is not None:
         layers, hidden = agent.core.num_layers, agent.core.hidden_size
-        state = torch.tanh(model.pool(embeddings.mean(0))).view(len(idx), 2, layers, hidden).permute(1, 2, 0, 3)
+        state = torch.tanh(model.pool(embeddings.mean(0))).view(len(rows), 2, layers, hidden).permute(1, 2, 0, 3)
         return state[0], state[1]
     # Whole episodes from a zero state: no reset inside the unroll, so the core's LSTM runs over the sequence in
     # one fused call (the same function as AgentCore.forward, which must be able to reset mid-unroll and return
     # every step's state; measured here about 2x faster than that unroll was before it went layer by layer).
     inputs = agent.core_inputs(embeddings, prev_action, prev_reward, notdone)
-    _, (h, c) = agent.core.lstm(inputs, tuple(agent.initial_state(len(idx))))
+    _, (h, c) = agent.core.lstm(inputs, tuple(agent.initial_state(len(rows))))
     return h, c
 
 
@@ -604,27 +607,12 @@ def run(
 
         head.eval()
         check = PredictionConfig(episodes=min(64, cfg.test_episodes), batch=min(16, max(2, cfg.test_episodes)))
-        subset = Episodes(
-            test.frames[: check.episodes],
-            test.prev_action[: check.episodes],
-            test.prev_reward[: check.episodes],
-            test.objects[: check.episodes],
-            test.seeds[: check.episodes],
-            test.returns[: check.episodes],
-        )
-        result["prediction"] = summarise(measure(model.agent, head, subset, check))
+        result["prediction"] = summarise(measure(model.agent, head, test.first(check.episodes), check))
         result["geco"] = {"kappa": head.simcore.cfg.kappa, "lambda": float(head.simcore.geco_log_multiplier.exp())}
     if folder is not None:
-        safetensors.torch.save_file(
-            {k: v.contiguous() for k, v in model.state_dict().items()}, folder / "model.safetensors"
-        )
-        safetensors.torch.save_file(
-            {k: v.contiguous() for k, v in probe.state_dict().items()}, folder / "probe.safetensors"
-        )
-        if head is not None:
-            safetensors.torch.save_file(
-                {k: v.contiguous() for k, v in head.state_dict().items()}, folder / "head.safetensors"
-            )
+        for name, module in modules.items():  # model, probe and (simcore) head .safetensors
+            state = {k: v.contiguous() for k, v in module.state_dict().items()}
+            safetensors.torch.save_file(state, folder / f"{name}.safetensors")
         (folder / "result.json").write_text(json.dumps(result, indent=1) + "\n")
         if curve:
             plot_curve(result, folder / "curve.png")
