@@ -1,0 +1,184 @@
+"""Which loss shapes the agent's representation?  Per-loss gradient norms on a trained run (issue 4).
+
+The predictive agents' premise is that their auxiliary loss shapes the encoder and the LSTM core
+that the QA probe reads.  In the learner all losses are summed, clipped together and take one Adam
+step, so what moves the shared weights is their *sum*'s direction: a loss whose gradient on the
+encoder and core is a small fraction of the RL terms' barely moves them, whatever its weight says.
+
+This tool replays real unrolls of a training run's own policy in its own rooms (the actor's loop,
+in-process) through the learner's losses (:func:`agents.learner.compute_losses`) and, for every
+term (``pg_loss``, ``baseline_loss``, ``entropy_loss`` and each ``aux/...``), reports the L2 norm of
+its gradient on the shared weights (``encoder`` + ``embedding_norm``, and ``core``), its share of
+the summed gradient's norm (``share``: the projection of the term on the sum, over the sum's norm;
+the shares add up to 1) and its cosine with the RL terms' sum.  The QA probe of a stop-gradient
+agent never reaches these weights and reports 0.
+
+    python -m agents.gradients --checkpoint runs/NAME [--batches 2] [--batch-size 16] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.actors import ActorLoop, ActorSetup, RolloutSpec, allocate_buffers, gather_batch
+from agents.checkpoint import CheckpointError, load_checkpoint, restore
+from agents.learner import compute_losses, make_agent, make_optimizer
+from env.config import EnvConfig
+
+RL_TERMS = ("pg_loss", "baseline_loss", "entropy_loss")
+SHARED = {"encoder": ("encoder.", "embedding_norm."), "core": ("core.",)}
+
+
+class _Sink:
+    """The actor's episode-statistics queue, discarded."""
+
+    def put(self, item: Any) -> None:
+        pass
+
+
+def shared_parameters(model: torch.nn.Module) -> dict[str, list[torch.nn.Parameter]]:
+    """The encoder's and the core's parameters (what the probe reads), by part."""
+    parts: dict[str, list[torch.nn.Parameter]] = {part: [] for part in SHARED}
+    for name, param in model.named_parameters():
+        for part, prefixes in SHARED.items():
+            if name.startswith(prefixes):
+                parts[part].append(param)
+    return parts
+
+
+def term_gradients(losses: dict[str, torch.Tensor], params: list[torch.nn.Parameter]) -> dict[str, torch.Tensor]:
+    """Each differentiable term's gradient on ``params``, flattened into one vector."""
+    terms = [name for name in losses if name in RL_TERMS or name.startswith("aux/")]
+    out: dict[str, torch.Tensor] = {}
+    for name in terms:
+        value = losses[name]
+        if not value.requires_grad:
+            out[name] = torch.zeros(sum(p.numel() for p in params))
+            continue
+        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+        out[name] = torch.cat(
+            [(g if g is not None else torch.zeros_like(p)).reshape(-1) for g, p in zip(grads, params, strict=True)]
+        )
+    return out
+
+
+def summarise(grads: dict[str, torch.Tensor]) -> dict[str, dict[str, float]]:
+    """Norm, share of the summed gradient and cosine with the RL terms' sum, per term."""
+    grads = {name: g.double() for name, g in grads.items()}  # shares that add up to 1 to float64's precision
+    total = torch.stack(list(grads.values())).sum(0)
+    rl = sum((grads[name] for name in RL_TERMS if name in grads), torch.zeros_like(total))
+    total_norm, rl_norm = float(total.norm()), float(rl.norm())
+    out = {}
+    for name, g in grads.items():
+        norm = float(g.norm())
+        out[name] = {
+            "norm": norm,
+            "share": float(g @ total) / max(total_norm**2, 1e-30),
+            "cos_rl": float(g @ rl) / max(norm * rl_norm, 1e-30),
+        }
+    out["total"] = {"norm": total_norm, "share": 1.0, "cos_rl": float(total @ rl) / max(total_norm * rl_norm, 1e-30)}
+    return out
+
+
+def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_size: int, seed: int, warmup: int):
+    """``batch_size`` unrolls of the run's length from ``model``'s policy, after ``warmup`` unrolls."""
+    extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
+    spec = RolloutSpec(
+        cfg.impala.unroll_length, env_cfg.height, env_cfg.width, cfg.net.lstm_layers, cfg.net.lstm_size,
+        extra_questions=extra,
+    )
+    setup = ActorSetup(env_cfg, cfg.questions, batch_size, cfg.impala.unroll_length, seed=(seed,), extra_questions=extra)
+    buffers = allocate_buffers(spec, batch_size)
+    loop = ActorLoop(0, setup, model, _Sink())
+    idx, stop = torch.arange(batch_size), threading.Event()
+    try:
+        for _ in range(warmup + 1):
+            loop.unroll(buffers, idx, cfg.impala.unroll_length, stop)
+    finally:
+        loop.close()
+    return gather_batch(buffers, list(range(batch_size)))
+
+
+def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: int = 7, warmup: int = 1) -> dict:
+    """Per-term gradient statistics on the encoder, the core and both, medians over ``batches`` batches."""
+    ck = load_checkpoint(checkpoint_path)
+    if ck.exported:
+        raise CheckpointError(
+            f"{checkpoint_path} is an export; agents.gradients needs a training run (runs/NAME), "
+            "whose auxiliary losses and GECO state it replays"
+        )
+    cfg, env_cfg = ck.config, EnvConfig.from_dict(ck.env_config)
+    from agents.train import make_auxiliary_losses  # train imports the actor pool; keep this module light
+
+    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
+    aux_losses = make_auxiliary_losses(cfg, model)
+    restore(ck, model, make_optimizer(model, aux_losses, cfg.impala), aux_losses)
+    model.eval()
+    parts = shared_parameters(model)
+    runs: list[dict[str, dict[str, dict[str, float]]]] = []
+    for b in range(batches):
+        batch = collect_batch(model, env_cfg, cfg, batch_size, seed + b, warmup)
+        losses = compute_losses(model, aux_losses, batch, cfg.impala)
+        stats = {part: summarise(term_gradients(losses, params)) for part, params in parts.items()}
+        stats["shared"] = summarise(term_gradients(losses, parts["encoder"] + parts["core"]))
+        runs.append(stats)
+    report: dict[str, Any] = {
+        "checkpoint": str(checkpoint_path),
+        "agent": cfg.agent,
+        "frames": ck.counters.frames,
+        "batches": batches,
+        "batch_size": batch_size,
+        "unroll_length": cfg.impala.unroll_length,
+        "learning_rate": cfg.impala.learning_rate,
+        "grad_norm_clip": cfg.impala.grad_norm_clip,
+    }
+    for part in runs[0]:
+        report[part] = {
+            term: {key: float(np.median([r[part][term][key] for r in runs])) for key in runs[0][part][term]}
+            for term in runs[0][part]
+        }
+    return report
+
+
+def format_report(report: dict) -> str:
+    lines = [
+        f"{report['checkpoint']} ({report['agent']}, {report['frames']:,} frames): gradient of each loss on the "
+        f"weights the probe reads, median of {report['batches']} batches of {report['batch_size']} unrolls"
+    ]
+    for part in ("encoder", "core", "shared"):
+        lines.append(f"\n{part:<8}{'term':<22}{'norm':>12}{'share':>9}{'cos(RL)':>9}")
+        for term, s in report[part].items():
+            lines.append(f"{'':<8}{term:<22}{s['norm']:>12.4g}{s['share']:>9.3f}{s['cos_rl']:>9.3f}")
+    return "\n".join(lines)
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m agents.gradients", description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", required=True, help="a training run folder (runs/NAME) or one of its checkpoints")
+    p.add_argument("--batches", type=int, default=2, help="batches measured (median reported)")
+    p.add_argument("--batch-size", type=int, default=16, help="unrolls per batch")
+    p.add_argument("--seed", type=int, default=7, help="room seed of the first batch")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    args = p.parse_args(argv)
+    if args.batches < 1 or args.batch_size < 1:
+        p.error("--batches and --batch-size must be >= 1")
+    torch.set_num_threads(args.threads)
+    try:
+        report = measure(args.checkpoint, args.batches, args.batch_size, args.seed)
+    except (CheckpointError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from e
+    print(json.dumps(report, indent=2) if args.json else format_report(report))
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,79 @@
+"""agents.gradients: which loss moves the weights the probe reads."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from agents import gradients
+from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
+from agents.config import preset
+from agents.export import export
+from agents.learner import make_agent, make_optimizer
+from agents.train import make_auxiliary_losses
+from env.config import PRESETS as ENV_PRESETS
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=12)
+
+
+def _saved_run(tmp_path: Path, agent: str = "simcore", simcore_cost: float = 1.0) -> Path:
+    cfg = preset("cpu", agent=agent, out_dir=str(tmp_path))
+    cfg = replace(
+        cfg,
+        impala=replace(cfg.impala, unroll_length=6),
+        auxiliary=replace(cfg.auxiliary, simcore_cost=simcore_cost),
+    )
+    torch.manual_seed(0)
+    model = make_agent(agent, cfg.net, ROOM.height, ROOM.width)
+    aux = make_auxiliary_losses(cfg, model)
+    optimizer = make_optimizer(model, aux, cfg.impala)
+    save_checkpoint(tmp_path, cfg, ROOM.to_dict(), model, optimizer, aux, TrainingCounters(updates=1, frames=96))
+    return tmp_path
+
+
+def test_summarise_splits_the_summed_gradient_into_shares() -> None:
+    grads = {
+        "pg_loss": torch.tensor([3.0, 0.0]),
+        "baseline_loss": torch.tensor([0.0, 0.0]),
+        "aux/simcore_loss": torch.tensor([0.0, 4.0]),
+    }
+    out = gradients.summarise(grads)
+    assert out["total"]["norm"] == pytest.approx(5.0)
+    assert out["pg_loss"]["share"] == pytest.approx(9 / 25) and out["aux/simcore_loss"]["share"] == pytest.approx(16 / 25)
+    assert out["aux/simcore_loss"]["cos_rl"] == pytest.approx(0.0) and out["pg_loss"]["cos_rl"] == pytest.approx(1.0)
+
+
+def test_a_run_reports_every_term_and_the_stop_gradient_holds(tmp_path: Path) -> None:
+    report = gradients.measure(str(_saved_run(tmp_path / "a")), batches=1, batch_size=2)
+    for part in ("encoder", "core", "shared"):
+        terms = report[part]
+        assert set(terms) == {"pg_loss", "baseline_loss", "entropy_loss", "aux/simcore_loss", "aux/qa_loss", "total"}
+        assert sum(s["share"] for name, s in terms.items() if name != "total") == pytest.approx(1.0, abs=1e-4)
+        assert terms["aux/qa_loss"]["norm"] == 0.0  # the probe reads a detached state
+        assert terms["aux/simcore_loss"]["norm"] > 0.0
+    assert "aux/simcore_loss" in gradients.format_report(report)
+    # The cost is a plain weight: ten times the cost, ten times SimCore's gradient (same rooms, same weights).
+    tenfold = gradients.measure(str(_saved_run(tmp_path / "b", simcore_cost=10.0)), batches=1, batch_size=2)
+    assert tenfold["shared"]["aux/simcore_loss"]["norm"] == pytest.approx(
+        10 * report["shared"]["aux/simcore_loss"]["norm"], rel=1e-3
+    )
+    assert tenfold["shared"]["baseline_loss"]["norm"] == pytest.approx(report["shared"]["baseline_loss"]["norm"])
+
+
+def test_the_oracle_probe_reaches_the_agent(tmp_path: Path) -> None:
+    report = gradients.measure(str(_saved_run(tmp_path, agent="nosg")), batches=1, batch_size=2)
+    assert report["shared"]["aux/qa_loss"]["norm"] > 0.0
+
+
+def test_it_refuses_an_export_and_a_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    exported = export(_saved_run(tmp_path / "run"), tmp_path / "export")
+    with pytest.raises(CheckpointError, match="needs a training run"):
+        gradients.measure(str(exported))
+    with pytest.raises(SystemExit):
+        gradients.cli(["--checkpoint", str(tmp_path / "nowhere")])
+    assert "error:" in capsys.readouterr().err
