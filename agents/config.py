@@ -110,6 +110,10 @@ class AuxiliaryConfig:
     the encoder and core are: IMPALA 3.2, CPC|A 3.1, normalised SimCore 2.4 / 1.3 / 1.4 at lambda
     1 / 1e2 / 1e4 (unnormalised: 5 / 140 / 1.3e4, which the norm clip of 40 would turn into a
     near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
+    Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.gradients``
+    measures every term's gradient on the encoder and core of a run's own unrolls (README, "Which loss moves
+    the state?").  ``simcore_cost`` = the modelled values per frame with ``simcore_normalise=False`` puts
+    SimCore's loss in nats per frame, the units of the paper's summed losses.
     """
 
     cpca_cost: float = 1.0
