@@ -112,8 +112,10 @@ class AuxiliaryConfig:
     near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
     Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.gradients``
     measures every term's gradient on the encoder and core of a run's own unrolls (README, "Which loss moves
-    the state?").  ``simcore_cost`` = the modelled values per frame with ``simcore_normalise=False`` puts
-    SimCore's loss in nats per frame, the units of the paper's summed losses.
+    the state?").  ``simcore_cost`` = the modelled values per frame (``SimCoreConfig.target_values``, 1,296 for
+    ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's loss per frame the KL in nats plus lambda
+    times the frame's summed squared error: nats per frame when lambda = 1 / (2 sigma^2), the units in which the
+    paper sums its losses.
     """
 
     cpca_cost: float = 1.0

@@ -7,11 +7,15 @@ encoder and core is a small fraction of the RL terms' barely moves them, whateve
 
 This tool replays real unrolls of a training run's own policy in its own rooms (the actor's loop,
 in-process) through the learner's losses (:func:`agents.learner.compute_losses`) and, for every
-term (``pg_loss``, ``baseline_loss``, ``entropy_loss`` and each ``aux/...``), reports the L2 norm of
-its gradient on the shared weights (``encoder`` + ``embedding_norm``, and ``core``), its share of
-the summed gradient's norm (``share``: the projection of the term on the sum, over the sum's norm;
-the shares add up to 1) and its cosine with the RL terms' sum.  The QA probe of a stop-gradient
-agent never reaches these weights and reports 0.
+term of the learner's total, weighted as the learner weighs it (``pg_loss``, ``baseline_cost x
+baseline_loss``, ``entropy_cost x entropy_loss`` and each ``aux/...``, already weighted), reports the
+L2 norm of its gradient on the shared weights (``encoder`` + ``embedding_norm``, and ``core``), its
+share of the summed gradient (``share``: the term's projection on the sum over the sum's squared
+norm, so the shares add up to 1 and a term that pulls against the others has a negative one) and
+its cosine with the three RL terms' sum.  The gradients are summed over the batches before they are
+summarised (the gradient of one batch of ``batches x batch_size`` unrolls), and the terms' sum is
+checked against the gradient of the learner's ``total_loss``.  The QA probe of a stop-gradient agent
+never reaches these weights and reports 0.
 
     python -m agents.gradients --checkpoint runs/NAME [--batches 2] [--batch-size 16] [--json]
 """
@@ -25,11 +29,11 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import torch
 
 from agents.actors import ActorLoop, ActorSetup, RolloutSpec, allocate_buffers, gather_batch
 from agents.checkpoint import CheckpointError, load_checkpoint, restore
+from agents.config import ImpalaConfig
 from agents.learner import compute_losses, make_agent, make_optimizer
 from env.config import EnvConfig
 
@@ -54,20 +58,27 @@ def shared_parameters(model: torch.nn.Module) -> dict[str, list[torch.nn.Paramet
     return parts
 
 
-def term_gradients(losses: dict[str, torch.Tensor], params: list[torch.nn.Parameter]) -> dict[str, torch.Tensor]:
-    """Each differentiable term's gradient on ``params``, flattened into one vector."""
-    terms = [name for name in losses if name in RL_TERMS or name.startswith("aux/")]
-    out: dict[str, torch.Tensor] = {}
-    for name in terms:
-        value = losses[name]
-        if not value.requires_grad:
-            out[name] = torch.zeros(sum(p.numel() for p in params))
-            continue
-        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
-        out[name] = torch.cat(
-            [(g if g is not None else torch.zeros_like(p)).reshape(-1) for g, p in zip(grads, params, strict=True)]
-        )
-    return out
+def weighted_terms(losses: dict[str, torch.Tensor], impala: ImpalaConfig) -> dict[str, torch.Tensor]:
+    """The terms of ``losses["total_loss"]`` as the learner adds them (IMPALA's returns them unweighted)."""
+    weights = {"pg_loss": 1.0, "baseline_loss": impala.baseline_cost, "entropy_loss": impala.entropy_cost}
+    terms = {name: weight * losses[name] for name, weight in weights.items()}
+    terms.update({name: value for name, value in losses.items() if name.startswith("aux/")})
+    return terms
+
+
+def flat_gradient(value: torch.Tensor, params: list[torch.nn.Parameter]) -> torch.Tensor:
+    """``value``'s gradient on ``params`` as one float64 vector (zeros where it does not reach)."""
+    if not value.requires_grad:
+        return torch.zeros(sum(p.numel() for p in params), dtype=torch.float64)
+    grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+    return torch.cat(
+        [(g if g is not None else torch.zeros_like(p)).reshape(-1) for g, p in zip(grads, params, strict=True)]
+    ).double()
+
+
+def term_gradients(terms: dict[str, torch.Tensor], params: list[torch.nn.Parameter]) -> dict[str, torch.Tensor]:
+    """Each term's gradient on ``params``, flattened into one vector."""
+    return {name: flat_gradient(value, params) for name, value in terms.items()}
 
 
 def summarise(grads: dict[str, torch.Tensor]) -> dict[str, dict[str, float]]:
@@ -92,10 +103,16 @@ def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_si
     """``batch_size`` unrolls of the run's length from ``model``'s policy, after ``warmup`` unrolls."""
     extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
     spec = RolloutSpec(
-        cfg.impala.unroll_length, env_cfg.height, env_cfg.width, cfg.net.lstm_layers, cfg.net.lstm_size,
+        cfg.impala.unroll_length,
+        env_cfg.height,
+        env_cfg.width,
+        cfg.net.lstm_layers,
+        cfg.net.lstm_size,
         extra_questions=extra,
     )
-    setup = ActorSetup(env_cfg, cfg.questions, batch_size, cfg.impala.unroll_length, seed=(seed,), extra_questions=extra)
+    setup = ActorSetup(
+        env_cfg, cfg.questions, batch_size, cfg.impala.unroll_length, seed=(seed,), extra_questions=extra
+    )
     buffers = allocate_buffers(spec, batch_size)
     loop = ActorLoop(0, setup, model, _Sink())
     idx, stop = torch.arange(batch_size), threading.Event()
@@ -108,7 +125,9 @@ def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_si
 
 
 def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: int = 7, warmup: int = 1) -> dict:
-    """Per-term gradient statistics on the encoder, the core and both, medians over ``batches`` batches."""
+    """Per-term gradient statistics on the encoder, the core and both (``shared``), the gradients summed over
+    ``batches`` batches; ``total_check`` is the largest relative difference, over the batches, between the
+    terms' summed gradient and the gradient of the learner's ``total_loss`` on the shared weights."""
     ck = load_checkpoint(checkpoint_path)
     if ck.exported:
         raise CheckpointError(
@@ -121,15 +140,25 @@ def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: 
     model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
     aux_losses = make_auxiliary_losses(cfg, model)
     restore(ck, model, make_optimizer(model, aux_losses, cfg.impala), aux_losses)
-    model.eval()
+    for aux in aux_losses:
+        aux.eval()  # GECO's statistics stay as the checkpoint left them
+    torch.manual_seed(seed)  # the simulation's start steps and the ConvDRAW's latents
     parts = shared_parameters(model)
-    runs: list[dict[str, dict[str, dict[str, float]]]] = []
+    parts["shared"] = parts["encoder"] + parts["core"]
+    sums: dict[str, dict[str, torch.Tensor]] = {part: {} for part in parts}
+    mismatch = 0.0
     for b in range(batches):
         batch = collect_batch(model, env_cfg, cfg, batch_size, seed + b, warmup)
         losses = compute_losses(model, aux_losses, batch, cfg.impala)
-        stats = {part: summarise(term_gradients(losses, params)) for part, params in parts.items()}
-        stats["shared"] = summarise(term_gradients(losses, parts["encoder"] + parts["core"]))
-        runs.append(stats)
+        terms = weighted_terms(losses, cfg.impala)
+        for part, params in parts.items():
+            grads = term_gradients(terms, params)
+            if part == "shared":  # the terms must be the learner's whole total
+                whole = flat_gradient(losses["total_loss"], params)
+                parts_sum = torch.stack(list(grads.values())).sum(0)
+                mismatch = max(mismatch, float((parts_sum - whole).norm() / whole.norm().clamp(min=1e-30)))
+            for name, g in grads.items():
+                sums[part][name] = sums[part][name] + g if name in sums[part] else g
     report: dict[str, Any] = {
         "checkpoint": str(checkpoint_path),
         "agent": cfg.agent,
@@ -139,19 +168,18 @@ def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: 
         "unroll_length": cfg.impala.unroll_length,
         "learning_rate": cfg.impala.learning_rate,
         "grad_norm_clip": cfg.impala.grad_norm_clip,
+        "total_check": mismatch,
     }
-    for part in runs[0]:
-        report[part] = {
-            term: {key: float(np.median([r[part][term][key] for r in runs])) for key in runs[0][part][term]}
-            for term in runs[0][part]
-        }
+    for part, grads in sums.items():
+        report[part] = summarise(grads)
     return report
 
 
 def format_report(report: dict) -> str:
     lines = [
         f"{report['checkpoint']} ({report['agent']}, {report['frames']:,} frames): gradient of each loss on the "
-        f"weights the probe reads, median of {report['batches']} batches of {report['batch_size']} unrolls"
+        f"weights the probe reads, summed over {report['batches']} batches of {report['batch_size']} unrolls "
+        f"(terms' sum against the learner's total: relative error {report['total_check']:.1e})"
     ]
     for part in ("encoder", "core", "shared"):
         lines.append(f"\n{part:<8}{'term':<22}{'norm':>12}{'share':>9}{'cos(RL)':>9}")
@@ -163,7 +191,7 @@ def format_report(report: dict) -> str:
 def cli(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m agents.gradients", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="a training run folder (runs/NAME) or one of its checkpoints")
-    p.add_argument("--batches", type=int, default=2, help="batches measured (median reported)")
+    p.add_argument("--batches", type=int, default=2, help="batches measured (their gradients summed)")
     p.add_argument("--batch-size", type=int, default=16, help="unrolls per batch")
     p.add_argument("--seed", type=int, default=7, help="room seed of the first batch")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
