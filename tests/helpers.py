@@ -45,3 +45,27 @@ def face(env: RoomEnv, index: int, distance: float, from_angle: float = 180.0) -
     yaw = math.degrees(math.atan2(centre[1] - xy[1], centre[0] - xy[0]))
     pitch = math.degrees(math.atan2(centre[2] - env.cfg.agent.eye_height, distance))
     teleport(env, xy, yaw, pitch)
+
+
+def saved_run(folder, room, agent: str = "simcore", unroll_length: int | None = None, simcore_cost: float = 1.0):
+    """A training run of the ``cpu`` preset saved at its initial weights (seed 0) in ``room``: a checkpoint the
+    measuring tools (``agents.prediction``, ``agents.gradients``) can read without a training run."""
+    from dataclasses import replace
+
+    import torch
+
+    from agents.checkpoint import TrainingCounters, save_checkpoint
+    from agents.config import preset
+    from agents.learner import make_agent, make_optimizer
+    from agents.train import make_auxiliary_losses
+
+    cfg = preset("cpu", agent=agent, out_dir=str(folder))
+    impala = cfg.impala if unroll_length is None else replace(cfg.impala, unroll_length=unroll_length)
+    cfg = replace(cfg, impala=impala, auxiliary=replace(cfg.auxiliary, simcore_cost=simcore_cost))
+    torch.manual_seed(0)
+    model = make_agent(agent, cfg.net, room.height, room.width)
+    aux = make_auxiliary_losses(cfg, model)
+    optimizer = make_optimizer(model, aux, cfg.impala)
+    frames = cfg.impala.unroll_length * cfg.impala.batch_size
+    save_checkpoint(folder, cfg, room.to_dict(), model, optimizer, aux, TrainingCounters(updates=1, frames=frames))
+    return folder

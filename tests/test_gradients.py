@@ -9,12 +9,11 @@ import pytest
 import torch
 
 from agents import gradients
-from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
+from agents.checkpoint import CheckpointError
 from agents.config import preset
 from agents.export import export
-from agents.learner import make_agent, make_optimizer
-from agents.train import make_auxiliary_losses
 from env.config import PRESETS as ENV_PRESETS
+from tests.helpers import saved_run
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -22,18 +21,7 @@ ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=12)
 
 
 def _saved_run(tmp_path: Path, agent: str = "simcore", simcore_cost: float = 1.0) -> Path:
-    cfg = preset("cpu", agent=agent, out_dir=str(tmp_path))
-    cfg = replace(
-        cfg,
-        impala=replace(cfg.impala, unroll_length=6),
-        auxiliary=replace(cfg.auxiliary, simcore_cost=simcore_cost),
-    )
-    torch.manual_seed(0)
-    model = make_agent(agent, cfg.net, ROOM.height, ROOM.width)
-    aux = make_auxiliary_losses(cfg, model)
-    optimizer = make_optimizer(model, aux, cfg.impala)
-    save_checkpoint(tmp_path, cfg, ROOM.to_dict(), model, optimizer, aux, TrainingCounters(updates=1, frames=96))
-    return tmp_path
+    return saved_run(tmp_path, ROOM, agent, unroll_length=6, simcore_cost=simcore_cost)
 
 
 def test_summarise_splits_the_summed_gradient_into_shares() -> None:

@@ -10,13 +10,12 @@ import pytest
 import torch
 
 from agents import prediction
-from agents.checkpoint import HEAD_FILE, CheckpointError, TrainingCounters, load_checkpoint, save_checkpoint
+from agents.checkpoint import HEAD_FILE, CheckpointError, load_checkpoint
 from agents.config import preset
 from agents.export import export
-from agents.learner import make_agent, make_optimizer
 from agents.supervised import collect_episodes
-from agents.train import make_auxiliary_losses
 from env.config import PRESETS as ENV_PRESETS
+from tests.helpers import saved_run
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -24,13 +23,7 @@ ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=12)
 
 
 def _saved_run(tmp_path: Path, agent: str = "simcore") -> Path:
-    cfg = preset("cpu", agent=agent, out_dir=str(tmp_path))
-    torch.manual_seed(0)
-    model = make_agent(agent, cfg.net, ROOM.height, ROOM.width)
-    aux = make_auxiliary_losses(cfg, model)
-    optimizer = make_optimizer(model, aux, cfg.impala)
-    save_checkpoint(tmp_path, cfg, ROOM.to_dict(), model, optimizer, aux, TrainingCounters(updates=1, frames=1600))
-    return tmp_path
+    return saved_run(tmp_path, ROOM, agent)
 
 
 def test_the_report_compares_prior_posterior_and_baselines_per_offset(tmp_path: Path) -> None:
