@@ -7,7 +7,9 @@ losses are weighted) and :class:`TrainConfig` (a whole run, holding the
 :class:`~agents.simulation.SimulationConfig`, :class:`~agents.cpca.CpcConfig`,
 :class:`~agents.simcore.SimCoreConfig`, :class:`~agents.probe.ProbeConfig`).  The two
 presets, ``paper`` and ``cpu``, sit side by side in :data:`PRESETS`; a comment marks every
-value that is not the paper's table (or that the table does not give).  :func:`add_arguments`
+value that is not the paper's table (or that the table does not give).  ``cpu_small`` is ``cpu``
+in the small room with SimCore's loss in nats per frame, the setting whose SimCore agent's
+state holds colour (README, "SimCore's loss in nats per frame").  :func:`add_arguments`
 and :func:`apply_arguments` turn every leaf field into a ``--section.field`` command-line flag
 whose help is the field's docstring, except the :data:`DERIVED_FIELDS` that
 :class:`TrainConfig` sets from the network, the room and the agent kind.
@@ -352,6 +354,31 @@ PRESETS: dict[str, TrainConfig] = {
         total_frames=5_000_000,  # not in the paper; about 1.5 hours at ~1,000 frames/s, ~3,000 updates
     ),
 }
+
+
+def _cpu_small() -> TrainConfig:
+    """``cpu`` in the small room, with SimCore's loss in nats per frame (README, "SimCore's loss in nats per frame")."""
+    cpu = replace(
+        PRESETS["cpu"],
+        # 4x4 m L-shaped room, 2-3 objects at scale 1.1, 50-step episodes, 10 shapes (env/config.py).
+        env_preset="cpu10_small",
+        # Not in the paper: GECO's multiplier capped at 10.  Uncapped, kappa 0.0015 is out of reach, lambda grows
+        # to ~1e4 and the ConvDRAW's posterior carries the frame instead of the state (agents.prediction).
+        simcore=replace(PRESETS["cpu"].simcore, lambda_max=10.0),
+        total_frames=1_500_000,  # ~35 min at ~700 frames/s
+    )
+    # SimCore's Lagrangian summed over the frame's modelled values, not divided by 1 + lambda: the KL in nats plus
+    # lambda times the frame's summed squared error, the units in which the paper sums its losses.  At the ``cpu``
+    # weights (per value, normalised) its gradient on the state fell to 1/1,100 of the value loss's
+    # (agents.gradients).  The cost follows this room's frame (1,296 values); it is not recomputed when
+    # ``env_preset`` is overridden.
+    return replace(
+        cpu,
+        auxiliary=replace(cpu.auxiliary, simcore_cost=float(cpu.simcore.target_values), simcore_normalise=False),
+    )
+
+
+PRESETS["cpu_small"] = _cpu_small()
 
 
 def preset(name: str, **overrides: Any) -> TrainConfig:

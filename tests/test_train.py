@@ -81,11 +81,23 @@ def metrics_lines(out: Path) -> list[dict]:
 
 # ----------------------------------------------------------------------------- config
 def test_presets_round_trip_through_json() -> None:
-    for name in ("cpu", "paper"):
+    for name in ("cpu", "paper", "cpu_small"):
         cfg = preset(name)
         assert TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     with pytest.raises(ValueError, match="num_buffers"):
         replace(preset("cpu"), actor=ActorConfig(num_actors=1, envs_per_actor=16, num_buffers=20))
+
+
+def test_the_cpu_small_preset_is_what_trained_the_served_agent() -> None:
+    """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``)."""
+    from agents.checkpoint import load_checkpoint
+
+    shipped = load_checkpoint(Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu10_small_nats").config
+    assert preset("cpu_small", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir) == shipped
+    small = preset("cpu_small")
+    # SimCore's loss in nats per frame: the cost is the number of modelled values of the room's frame.
+    assert small.auxiliary.simcore_cost == small.simcore.target_values == 3 * 18 * 24
+    assert not small.auxiliary.simcore_normalise and small.simcore.lambda_max == 10.0
 
 
 # ----------------------------------------------------------------------------- learner
