@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from agents.actors import ActorLoop, ActorSetup, RolloutSpec, allocate_buffers, gather_batch
+from agents.actors import ActorLoop, allocate_buffers, gather_batch
 from agents.checkpoint import CheckpointError, load_checkpoint, restore
 from agents.config import ImpalaConfig
 from agents.learner import compute_losses, make_agent, make_optimizer
@@ -101,18 +101,9 @@ def summarise(grads: dict[str, torch.Tensor]) -> dict[str, dict[str, float]]:
 
 def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_size: int, seed: int, warmup: int):
     """``batch_size`` unrolls of the run's length from ``model``'s policy, after ``warmup`` unrolls."""
-    extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
-    spec = RolloutSpec(
-        cfg.impala.unroll_length,
-        env_cfg.height,
-        env_cfg.width,
-        cfg.net.lstm_layers,
-        cfg.net.lstm_size,
-        extra_questions=extra,
-    )
-    setup = ActorSetup(
-        env_cfg, cfg.questions, batch_size, cfg.impala.unroll_length, seed=(seed,), extra_questions=extra
-    )
+    from agents.train import rollout_setup  # train imports the actor pool; keep this module light
+
+    spec, setup = rollout_setup(cfg, env_cfg, batch_size, (seed,))
     buffers = allocate_buffers(spec, batch_size)
     loop = ActorLoop(0, setup, model, _Sink())
     idx, stop = torch.arange(batch_size), threading.Event()
@@ -144,21 +135,18 @@ def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: 
         aux.eval()  # GECO's statistics stay as the checkpoint left them
     torch.manual_seed(seed)  # the simulation's start steps and the ConvDRAW's latents
     parts = shared_parameters(model)
-    parts["shared"] = parts["encoder"] + parts["core"]
-    sums: dict[str, dict[str, torch.Tensor]] = {part: {} for part in parts}
+    params = parts["encoder"] + parts["core"]  # one backward per term on both; the parts are slices of it
+    split = sum(p.numel() for p in parts["encoder"])
+    sums: dict[str, torch.Tensor] = {}
     mismatch = 0.0
     for b in range(batches):
         batch = collect_batch(model, env_cfg, cfg, batch_size, seed + b, warmup)
         losses = compute_losses(model, aux_losses, batch, cfg.impala)
-        terms = weighted_terms(losses, cfg.impala)
-        for part, params in parts.items():
-            grads = term_gradients(terms, params)
-            if part == "shared":  # the terms must be the learner's whole total
-                whole = flat_gradient(losses["total_loss"], params)
-                parts_sum = torch.stack(list(grads.values())).sum(0)
-                mismatch = max(mismatch, float((parts_sum - whole).norm() / whole.norm().clamp(min=1e-30)))
-            for name, g in grads.items():
-                sums[part][name] = sums[part][name] + g if name in sums[part] else g
+        grads = term_gradients(weighted_terms(losses, cfg.impala), params)
+        whole = flat_gradient(losses["total_loss"], params)  # the terms must be the learner's whole total
+        parts_sum = torch.stack(list(grads.values())).sum(0)
+        mismatch = max(mismatch, float((parts_sum - whole).norm() / whole.norm().clamp(min=1e-30)))
+        sums = {name: sums[name] + g if name in sums else g for name, g in grads.items()}
     report: dict[str, Any] = {
         "checkpoint": str(checkpoint_path),
         "agent": cfg.agent,
@@ -170,8 +158,9 @@ def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: 
         "grad_norm_clip": cfg.impala.grad_norm_clip,
         "total_check": mismatch,
     }
-    for part, grads in sums.items():
-        report[part] = summarise(grads)
+    report["encoder"] = summarise({name: g[:split] for name, g in sums.items()})
+    report["core"] = summarise({name: g[split:] for name, g in sums.items()})
+    report["shared"] = summarise(sums)
     return report
 
 

@@ -118,26 +118,27 @@ def build_run(cfg: TrainConfig, resume: bool) -> RunState:
     return state
 
 
-def make_actor_pool(state: RunState) -> ProcessActorPool:
-    """Actor processes for the run; their rooms are seeded by the run's seed and its update count."""
-    cfg = state.cfg
+def rollout_setup(
+    cfg: TrainConfig, env_cfg: EnvConfig, num_envs: int, seed: tuple[int, ...]
+) -> tuple[RolloutSpec, ActorSetup]:
+    """The run's rollout-buffer slot shapes and an actor's setup for ``num_envs`` rooms seeded by ``seed``."""
     extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
     spec = RolloutSpec(
         cfg.impala.unroll_length,
-        state.env_cfg.height,
-        state.env_cfg.width,
+        env_cfg.height,
+        env_cfg.width,
         cfg.net.lstm_layers,
         cfg.net.lstm_size,
         extra_questions=extra,
     )
-    setup = ActorSetup(
-        state.env_cfg,
-        cfg.questions,
-        cfg.actor.envs_per_actor,
-        cfg.impala.unroll_length,
-        seed=(cfg.seed, state.counters.updates),
-        extra_questions=extra,
-    )
+    setup = ActorSetup(env_cfg, cfg.questions, num_envs, cfg.impala.unroll_length, seed=seed, extra_questions=extra)
+    return spec, setup
+
+
+def make_actor_pool(state: RunState) -> ProcessActorPool:
+    """Actor processes for the run; their rooms are seeded by the run's seed and its update count."""
+    cfg = state.cfg
+    spec, setup = rollout_setup(cfg, state.env_cfg, cfg.actor.envs_per_actor, (cfg.seed, state.counters.updates))
     return ProcessActorPool(
         state.model, spec, setup, cfg.actor.num_actors, cfg.actor.num_buffers, cfg.actor.batch_timeout_seconds
     )
