@@ -1,0 +1,270 @@
+"""Rebuild the docs' generated tables (and figures) from the committed result files.
+
+    python scripts/make_docs.py            # rewrite every generated table, its .md file and its figure
+    python scripts/make_docs.py --check    # exit 1 if a page or a table file is out of date (figures not compared)
+    python scripts/make_docs.py --no-figures
+
+A page asks for a table with a pair of marker comments; everything between them is replaced::
+
+    <!-- table:NAME -->
+    ...
+    <!-- /table:NAME -->
+
+The Table 2 tables come from ``python -m agents.probing.report`` (their rows, labels and files are listed in
+``REPORTS``); ``deviations`` from the training presets in ``agents/config.py`` and the room presets in
+``env/config.py``; ``probe_validation`` from the configs recorded in ``docs/results/probe_validation/*.json``.
+Nothing is trained or rendered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results"
+
+#: Table 2 tables: name -> (folder under docs/results, [(row label, result file in that folder)]).
+REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
+    "table2_cpu": (
+        "table2_cpu",
+        [
+            ("LSTM online probe", "eval_lstm_cpu.json"),
+            ("SimCore online probe", "eval_simcore_cpu.json"),
+            ("No-SG online probe (12 extra questions, rate 1e-3)", "eval_nosg_cpu.json"),
+            ("SimCore post-hoc probe", "posthoc_simcore_cpu.json"),
+            ("SimCore without embedding LayerNorm, post-hoc", "posthoc_simcore_noln_cpu.json"),
+            ("LSTM post-hoc, 2000 rooms, 6000 updates", "posthoc_lstm_cpu_2k.json"),
+            ("SimCore post-hoc, 2000 rooms, 6000 updates", "posthoc_simcore_cpu_2k.json"),
+            ("SimCore post-hoc, 6000 rooms, 12000 updates", "posthoc_simcore_cpu_6k.json"),
+            ("untrained SimCore post-hoc, 6000 rooms, 12000 updates", "posthoc_untrained_simcore_6k.json"),
+        ],
+    ),
+    "table2_cpu10": (
+        "table2_cpu10",
+        [
+            ("SimCore, ten-shape room, online probe", "eval_simcore_cpu10.json"),
+            ("CPC|A, ten-shape room, online probe", "eval_cpca_cpu10.json"),
+            ("No-SG oracle, ten-shape room, online probe", "eval_nosg_cpu10.json"),
+            ("question-only agent, ten-shape room, online probe", "eval_question_only_cpu10.json"),
+            ("SimCore, ten-shape room, post-hoc", "posthoc_simcore_cpu10.json"),
+            ("CPC|A, ten-shape room, post-hoc (2000 rooms, 4000 updates)", "posthoc_cpca_cpu10_2k.json"),
+            ("No-SG oracle, ten-shape room, post-hoc", "posthoc_nosg_cpu10.json"),
+            ("SimCore (50-shape training), post-hoc in ten-shape rooms", "posthoc_simcore_cpu_on_cpu10.json"),
+            ("LSTM (50-shape training), post-hoc in ten-shape rooms", "posthoc_lstm_cpu_on_cpu10.json"),
+            ("untrained SimCore, post-hoc in ten-shape rooms", "posthoc_untrained_simcore_on_cpu10.json"),
+        ],
+    ),
+    "table2_cpu10_small": (
+        "small_room",
+        [
+            ("SimCore, loss in nats per frame (cpu_small), post-hoc", "posthoc_simcore_cpu10_small_nats.json"),
+            ("SimCore, nats per frame, second seed, post-hoc", "posthoc_simcore_cpu10_small_nats_s1.json"),
+            ("SimCore, GECO's multiplier capped at 10, cost 1, post-hoc", "posthoc_simcore_cpu10_small_lmax10.json"),
+            ("CPC|A, post-hoc", "posthoc_cpca_cpu10_small.json"),
+            ("LSTM, post-hoc", "posthoc_lstm_cpu10_small.json"),
+            ("untrained SimCore network, post-hoc", "posthoc_untrained_simcore_cpu10_small.json"),
+        ],
+    ),
+}
+
+MARKER = re.compile(r"<!-- table:(?P<name>[A-Za-z0-9_]+) -->\n(?P<body>.*?)<!-- /table:(?P=name) -->", re.S)
+
+
+def report(name: str, figures: bool, check: bool) -> tuple[str, list[str]]:
+    """One Table 2 by ``agents.probing.report``; returns the table and the problems found when checking."""
+    folder, rows = REPORTS[name]
+    base = RESULTS / folder
+    md_file = base / f"{name}.md"
+    args = [f"{label}={base / file}" for label, file in rows]
+    problems: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / f"{name}.md" if check else md_file
+        cmd = [sys.executable, "-m", "agents.probing.report", *args, "--markdown", str(out)]
+        if figures and not check:
+            cmd += ["--figure", str(base / f"{name}.png")]
+        run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        if run.returncode:
+            raise SystemExit(f"{' '.join(cmd)}\n{run.stderr}")
+        table = out.read_text().strip("\n")
+    if check:
+        if not md_file.exists() or md_file.read_text().strip("\n") != table:
+            problems.append(f"{md_file.relative_to(ROOT)} is out of date")
+        if not (base / f"{name}.png").exists():
+            problems.append(f"{(base / f'{name}.png').relative_to(ROOT)} is missing")
+    return table, problems
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _value(key: str, v: Any) -> str:
+    if key == "env.shapes":
+        return "all 50" if v is None else f"{len(v)}: " + ", ".join(v)
+    if isinstance(v, list | tuple):
+        return " x ".join(str(x) for x in v) if key.endswith(("channels", "strides", "hidden")) else str(tuple(v))
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return str(v)
+    if isinstance(v, int):
+        return f"{v:,}"
+    if isinstance(v, float):
+        return f"{v:g}" if abs(v) < 1e5 else f"{v:.0e}"
+    return str(v)
+
+
+#: Why a setting differs, for the deviations table (the presets' own comments say more).
+WHY = {
+    "env_preset": "the room the preset trains in (its `env.*` rows follow)",
+    "env.width": "frames at half the paper's resolution: rendering and the encoder on 2 cores",
+    "env.height": "as `env.width`",
+    "env.max_objects": "fewer objects per room",
+    "env.episode_steps": "short episodes: more updates per hour, a shorter memory to keep",
+    "env.shapes": "ten shapes of distinct silhouettes: each shape word gets the data a colour word gets",
+    "env.room.width": "a smaller L-shaped room",
+    "env.room.object_scale": "larger objects fill more of the low-resolution view",
+    "env.agent.turn_step": "faster turns in a shorter episode",
+    "net.encoder": "the paper's ResNet runs ~30 frames/s on 2 cores; a 3-layer conv instead",
+    "net.embedding_norm": "not in the paper: without it the trained states barely differ between rooms",
+    "actor.num_actors": "one actor process steps all rooms with batched inference; the other core learns",
+    "simulation.overshoot": "a shorter prediction horizon",
+    "simcore.target_downsample": "SimCore models the frame at half resolution",
+    "simcore.latent_downsample": "a coarser ConvDRAW latent grid",
+    "simcore.hidden_channels": "a smaller ConvDRAW",
+    "simcore.lambda_max": "GECO's multiplier capped: uncapped, the posterior carries the frame",
+    "auxiliary.simcore_cost": "SimCore's loss summed over the frame's modelled values (nats per frame)",
+    "auxiliary.simcore_normalise": "not divided by 1 + lambda, so its gradient is not swamped by the RL terms",
+    "auxiliary.qa_steps_per_trajectory": "the probe asked at a few steps of each unroll, not every step",
+    "auxiliary.qa_extra_questions": "more questions of the room per episode for the online probe",
+    "auxiliary.qa_learning_rate": "the online probe's own Adam rate (`paper`: none, the agent's)",
+    "impala.unroll_length": "as the paper",
+    "impala.batch_size": "not in the paper's table",
+    "impala.learning_rate": "as the paper",
+    "net.lstm_size": "as the paper",
+    "probe.decoding_steps": "as the paper (the post-hoc and oracle runs often use 3)",
+    "simcore.kappa": "as the paper: GECO's target, out of reach of the smaller ConvDRAW",
+    "total_frames": "the training budget",
+}
+
+#: Settings shown even where the three presets agree.
+ALWAYS = (
+    "impala.unroll_length",
+    "impala.batch_size",
+    "impala.learning_rate",
+    "net.lstm_size",
+    "probe.decoding_steps",
+    "simcore.kappa",
+)
+
+#: Derived or bookkeeping fields the deviations table leaves out.
+SKIP = ("simcore.frame_height", "simcore.frame_width", "seed", "out_dir", "checkpoint_every_seconds")
+
+
+def deviations() -> str:
+    """Every setting that differs between the ``paper``, ``cpu`` and ``cpu_small`` training presets."""
+    sys.path.insert(0, str(ROOT))
+    from agents.config import PRESETS
+    from env.config import PRESETS as ENV_PRESETS
+
+    names = ("paper", "cpu", "cpu_small")
+    flat = {}
+    for n in names:
+        cfg = PRESETS[n]
+        d = _flatten(cfg.to_dict())
+        d.update(_flatten(asdict(ENV_PRESETS[cfg.env_preset]), "env."))
+        flat[n] = d
+    lines = ["| setting | `paper` | `cpu` | `cpu_small` | why |", "|---|---|---|---|---|"]
+    for key in flat["paper"]:
+        if key in SKIP:
+            continue
+        values = [_value(key, flat[n].get(key)) for n in names]
+        if len(set(values)) > 1 or key in ALWAYS:
+            lines.append(f"| `{key}` | " + " | ".join(values) + f" | {WHY.get(key, '')} |")
+    return "\n".join(lines)
+
+
+def probe_validation() -> str:
+    """The probe-validation runs told apart by their recorded configs."""
+    lines = [
+        "| file | state | oracle code | room preset | rooms | levels | updates | lr | decoding steps | overall | ceiling |",
+        "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|",
+    ]
+    for path in sorted((RESULTS / "probe_validation").glob("*.json")):
+        d = json.loads(path.read_text())
+        c = d["config"]
+        code = c.get("oracle_code", "learned") if d["kind"] == "oracle" else "–"
+        levels = "all nine" if len(c["levels"]) == 9 else ", ".join(c["levels"])
+        overall = d["overall"]
+        lines.append(
+            f"| [`{path.stem}`]({path.name}) | {d['kind']} | {code} | `{c['preset']}` | {c['rooms']:,} | {levels} | "
+            f"{c['updates']:,} | {c['lr']:g} | {c['probe']['decoding_steps']} | {overall['accuracy']:.3f} | "
+            f"{overall['ceiling_analytic']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def fill(text: str, tables: dict[str, str], page: Path) -> str:
+    def repl(m: re.Match[str]) -> str:
+        name = m.group("name")
+        if name not in tables:
+            raise SystemExit(f"{page.relative_to(ROOT)}: unknown table {name!r}; known: {sorted(tables)}")
+        return f"<!-- table:{name} -->\n{tables[name]}\n<!-- /table:{name} -->"
+
+    return MARKER.sub(repl, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if anything is out of date")
+    parser.add_argument("--no-figures", action="store_true", help="rewrite the tables only")
+    args = parser.parse_args(argv)
+
+    problems: list[str] = []
+    tables: dict[str, str] = {}
+    for name in REPORTS:
+        tables[name], found = report(name, figures=not args.no_figures, check=args.check)
+        problems += found
+    builders: dict[str, Callable[[], str]] = {"deviations": deviations, "probe_validation": probe_validation}
+    for name, build in builders.items():
+        tables[name] = build()
+
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    used: set[str] = set()
+    for page in pages:
+        text = page.read_text()
+        used |= {m.group("name") for m in MARKER.finditer(text)}
+        new = fill(text, tables, page)
+        if new != text:
+            if args.check:
+                problems.append(f"{page.relative_to(ROOT)} is out of date")
+            else:
+                page.write_text(new)
+                print(f"wrote {page.relative_to(ROOT)}")
+    for name in sorted(set(tables) - used):
+        problems.append(f"table {name!r} is shown on no page")
+    for p in problems:
+        print(p, file=sys.stderr)
+    if problems and args.check:
+        print("run: python scripts/make_docs.py", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
