@@ -1,6 +1,6 @@
 """The learner's auxiliary losses (paper, Section 4 "Auxiliary Predictive Losses" and "Training the QA-decoder").
 
-Each is a ``torch.nn.Module`` implementing :class:`agents.learner.AuxiliaryLoss` on the learner's
+Each is a ``torch.nn.Module`` implementing :class:`agents.training.learner.AuxiliaryLoss` on the learner's
 replay of a batch (all T + 1 slots of ``output.states`` and ``output.embeddings``):
 
 * :class:`CpcAuxLoss` (agent kind ``cpca``): the simulation network started from the agent's
@@ -12,7 +12,7 @@ replay of a batch (all T + 1 slots of ``output.states`` and ``output.embeddings`
   the last step of each episode logged as ``qa_accuracy``.  Its gradient stops at the agent's
   state (an observer, ``trains_agent = False``) except for ``nosg``, the No-SG oracle.
 
-Time conventions (:mod:`agents.actors`): simulations start at slots 0..T-1 and are fed the
+Time conventions (:mod:`agents.training.actors`): simulations start at slots 0..T-1 and are fed the
 actions sampled there (``batch.action``, the policy gradient's, not the core's ``prev_action``);
 slot T, repeated as the next unroll's slot 0, is only ever a target here, so every state starts
 simulations in exactly one batch.  The QA loss and accuracy read slots 0..T-1 for the same reason;
@@ -24,16 +24,19 @@ to the total is ``cost x T x B x mean``, the scale of the IMPALA sums.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+from typing import Any, NamedTuple, Protocol
+
 import torch
 from torch import Tensor, nn
 
-from agents.actors import Batch
-from agents.cpca import CpcA, CpcConfig
-from agents.learner import AuxiliaryOutput
-from agents.nets import AgentOutput, CoreState, frames_to_float
+from agents.config import TrainConfig
+from agents.nets import AgentOutput, CoreState, LSTMAgent, frames_to_float
+from agents.predictive.cpca import CpcA, CpcConfig
+from agents.predictive.simcore import SimCore, SimCoreConfig, SimCoreLoss
+from agents.predictive.simulation import SimulationConfig, SimulationNetwork, gather_time
 from agents.probe import ProbeConfig, QAProbe, qa_accuracy, qa_loss
-from agents.simcore import SimCore, SimCoreConfig, SimCoreLoss
-from agents.simulation import SimulationConfig, SimulationNetwork, gather_time
+from agents.rollout import Batch
 
 
 class CpcAuxLoss(nn.Module):
@@ -188,3 +191,63 @@ class ProbeAuxLoss(nn.Module):
         state = (h[t, :, b].transpose(0, 1), c[t, :, b].transpose(0, 1))  # [layers, n, hidden]
         logits = self.probe(state, batch.question[t, b])  # [n, V]
         return {"qa_accuracy": qa_accuracy(logits, batch.answer_id[t, b]), "qa_answers": float(t.numel())}
+
+
+class AuxiliaryOutput(NamedTuple):
+    """What an auxiliary loss may return instead of its losses alone: the losses and metrics to log."""
+
+    losses: Mapping[str, torch.Tensor]
+    """Named scalar losses, weighted and on the scale of the IMPALA sums; added to the total."""
+    metrics: Mapping[str, torch.Tensor | float]
+    """Named scalars logged under their own names (e.g. ``qa_accuracy``), never differentiated."""
+
+
+class AuxiliaryLoss(Protocol):
+    """A loss the learner adds to the IMPALA loss, with its own parameters and state.
+
+    ``__call__(batch, output)`` receives the batch and the learner's :class:`AgentOutput` of all
+    T + 1 steps (``output.states`` follows the agent state protocol of :mod:`agents.nets`; slot T
+    is also the next unroll's slot 0) and returns named scalar losses, each already weighted and,
+    like the IMPALA terms, summed over T x B -- either as a mapping or as an :class:`AuxiliaryOutput`
+    that adds metrics.  The losses' sum is added to the total and each one is logged as
+    ``aux/<name>``; metrics are logged under their own names.  ``parameters()`` are optimised with
+    the agent's (Adam); ``state_dict()`` / ``load_state_dict()`` (tensors only, e.g. GECO's
+    multiplier) go in checkpoints.  An optional attribute ``trains_agent`` (True when absent) set
+    to False declares an observer whose gradient never reaches the agent (see the module docstring).
+    """
+
+    def __call__(self, batch: Batch, output: AgentOutput) -> Mapping[str, torch.Tensor] | AuxiliaryOutput: ...
+
+    def parameters(self) -> Iterator[nn.Parameter]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> Any: ...
+
+
+def trains_agent(aux: AuxiliaryLoss) -> bool:
+    """Whether ``aux``'s gradient may reach the agent (False only for declared observers)."""
+    return bool(getattr(aux, "trains_agent", True))
+
+
+def make_auxiliary_losses(cfg: TrainConfig, model: LSTMAgent) -> list[AuxiliaryLoss]:
+    """The auxiliary losses of ``cfg.agent`` (its predictive head), then the QA probe when the run has questions."""
+    if model.cfg != cfg.net:
+        raise ValueError(f"the model's NetConfig {model.cfg} is not the run's {cfg.net}")
+    weights = cfg.auxiliary
+    losses: list[AuxiliaryLoss] = []
+    if cfg.agent == "cpca":
+        losses.append(CpcAuxLoss(cfg.simulation, cfg.cpca, weights.cpca_cost))
+    elif cfg.agent == "simcore":
+        losses.append(SimCoreAuxLoss(cfg.simulation, cfg.simcore, weights.simcore_cost, weights.simcore_normalise))
+    if cfg.questions:  # the probe's stop_gradient is off for nosg only (TrainConfig derives it)
+        losses.append(
+            ProbeAuxLoss(
+                cfg.probe,
+                weights.qa_steps_per_trajectory,
+                weights.qa_cost,
+                extra_steps_per_trajectory=weights.qa_extra_steps_per_trajectory,
+                learning_rate=weights.qa_learning_rate,
+            )
+        )
+    return losses

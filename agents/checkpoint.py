@@ -3,14 +3,14 @@
 A checkpoint is a folder ``<run>/checkpoints/<updates, 8 digits>/`` holding
 
 * ``model.safetensors``: the agent's weights (``state_dict`` names), the file to hand to
-  :func:`load_checkpoint` or ``agents.evaluate`` (its folder works too);
+  :func:`load_checkpoint` or ``agents.probing.evaluate`` (its folder works too);
 * ``state.safetensors``: the optimizer's tensors (``optimizer/<param index>/<name>``), each
   auxiliary loss's state (``aux/<index>/<name>``) and the learner's torch RNG state
   (``rng/torch``); its metadata holds the optimizer's non-tensor state as JSON;
 * ``trainer.json``: the counters (frames, updates, episodes, elapsed seconds);
 * ``config.json``: ``{"train": TrainConfig.to_dict(), "env": EnvConfig.to_dict()}``.
 
-An *exported* serving folder (:mod:`agents.export`) holds ``model.safetensors`` (its metadata tagged
+An *exported* serving folder (:mod:`agents.training.export`) holds ``model.safetensors`` (its metadata tagged
 ``"export": "serving"``), ``probe.safetensors`` (the online-trained QA probe, when the run had
 questions), ``config.json``, ``trainer.json``, ``README.md`` and optionally ``eval.json``, and no
 ``state.safetensors``: :func:`load_checkpoint` reads it with empty optimizer and auxiliary state
@@ -20,7 +20,7 @@ questions), ``config.json``, ``trainer.json``, ``README.md`` and optionally ``ev
 :class:`agents.probe.QAProbe`'s own ``state_dict`` (``question_encoder.*``, ``decoder.*``,
 ``answer_mlp.*``): in a training checkpoint they are the auxiliary state of the
 :class:`agents.auxiliary.ProbeAuxLoss` -- the last auxiliary loss of a run with questions
-(:func:`agents.train.make_auxiliary_losses`) -- which wraps the probe as ``.probe``, so the
+(:func:`agents.training.train.make_auxiliary_losses`) -- which wraps the probe as ``.probe``, so the
 ``probe.`` prefix of its keys is stripped.
 
 Loading can therefore never execute code.  Writes are atomic twice over: each file is written
@@ -103,7 +103,7 @@ class Checkpoint:
 
 
 # ----------------------------------------------------------------------------- writing
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -121,7 +121,7 @@ def _json_bytes(obj: Any) -> bytes:
     return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
 
 
-def _tensor_dict(state: Mapping[str, Any], prefix: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+def tensor_dict(state: Mapping[str, Any], prefix: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Split a (nested) state into tensors keyed ``prefix + path`` and a JSON-ready remainder."""
     tensors: dict[str, torch.Tensor] = {}
     rest: dict[str, Any] = {}
@@ -129,7 +129,7 @@ def _tensor_dict(state: Mapping[str, Any], prefix: str) -> tuple[dict[str, torch
         if isinstance(value, torch.Tensor):
             tensors[f"{prefix}{key}"] = value.detach().cpu().contiguous()
         elif isinstance(value, Mapping):
-            sub_tensors, sub_rest = _tensor_dict(value, f"{prefix}{key}/")
+            sub_tensors, sub_rest = tensor_dict(value, f"{prefix}{key}/")
             tensors.update(sub_tensors)
             if sub_rest:
                 rest[str(key)] = sub_rest
@@ -140,9 +140,9 @@ def _tensor_dict(state: Mapping[str, Any], prefix: str) -> tuple[dict[str, torch
 
 def _state_file_bytes(optimizer: torch.optim.Optimizer, aux_losses: Sequence[Any]) -> bytes:
     opt_state = optimizer.state_dict()
-    tensors, opt_rest = _tensor_dict(opt_state["state"], "optimizer/")
+    tensors, opt_rest = tensor_dict(opt_state["state"], "optimizer/")
     for i, aux in enumerate(aux_losses):
-        aux_tensors, aux_rest = _tensor_dict(aux.state_dict(), f"aux/{i}/")
+        aux_tensors, aux_rest = tensor_dict(aux.state_dict(), f"aux/{i}/")
         if aux_rest:
             raise TypeError(
                 f"auxiliary loss {i} has non-tensor state {sorted(aux_rest)}; checkpoints hold tensors only"
@@ -173,10 +173,10 @@ def save_checkpoint(
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=".tmp-"))
     try:
         weights = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-        _atomic_write(tmp / MODEL_FILE, safetensors.torch.save(weights, metadata={"format": FORMAT}))
-        _atomic_write(tmp / STATE_FILE, _state_file_bytes(optimizer, aux_losses))
-        _atomic_write(tmp / TRAINER_FILE, _json_bytes({"format": FORMAT, **asdict(counters)}))
-        _atomic_write(tmp / CONFIG_FILE, _json_bytes({"train": cfg.to_dict(), "env": dict(env_config)}))
+        atomic_write(tmp / MODEL_FILE, safetensors.torch.save(weights, metadata={"format": FORMAT}))
+        atomic_write(tmp / STATE_FILE, _state_file_bytes(optimizer, aux_losses))
+        atomic_write(tmp / TRAINER_FILE, _json_bytes({"format": FORMAT, **asdict(counters)}))
+        atomic_write(tmp / CONFIG_FILE, _json_bytes({"train": cfg.to_dict(), "env": dict(env_config)}))
         final = root / f"{counters.updates:08d}"
         if final.exists():  # a second save at the same update count: swap the old one out first
             stale = Path(tempfile.mkdtemp(dir=root, prefix=".old-"))
@@ -290,7 +290,9 @@ def _merge(into: dict[str, Any], extra: Mapping[str, Any]) -> None:
             into[key] = value
 
 
-def _optimizer_state(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str], path: Path) -> dict[str, Any]:
+def read_optimizer_state(
+    tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str], path: Path
+) -> dict[str, Any]:
     try:
         groups = json.loads(metadata["optimizer_param_groups"])
         state = _nest(tensors, "optimizer/")
@@ -374,7 +376,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         config=train_cfg,
         env_config=env_cfg,
         model_state=model_state,
-        optimizer_state=_optimizer_state(state_tensors, metadata, folder / STATE_FILE),
+        optimizer_state=read_optimizer_state(state_tensors, metadata, folder / STATE_FILE),
         aux_states=aux_states,
         rng_state=state_tensors.get("rng/torch"),
         counters=counters,

@@ -4,8 +4,8 @@ One frozen dataclass per component: :class:`ImpalaConfig` (the learner),
 :class:`ActorConfig` (the actor processes), :class:`AuxiliaryConfig` (how the auxiliary
 losses are weighted) and :class:`TrainConfig` (a whole run, holding the
 :class:`~agents.nets.NetConfig` of the agent and the configs of its heads:
-:class:`~agents.simulation.SimulationConfig`, :class:`~agents.cpca.CpcConfig`,
-:class:`~agents.simcore.SimCoreConfig`, :class:`~agents.probe.ProbeConfig`).  The two
+:class:`~agents.predictive.simulation.SimulationConfig`, :class:`~agents.predictive.cpca.CpcConfig`,
+:class:`~agents.predictive.simcore.SimCoreConfig`, :class:`~agents.probe.ProbeConfig`).  The two
 presets, ``paper`` and ``cpu``, sit side by side in :data:`PRESETS`; a comment marks every
 value that is not the paper's table (or that the table does not give).  ``cpu_small`` is ``cpu``
 in the small room with SimCore's loss in nats per frame, the setting whose SimCore agent's
@@ -28,11 +28,11 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from functools import cache
 from typing import Any, Literal
 
-from agents.cpca import CpcConfig
 from agents.nets import NetConfig
+from agents.predictive.cpca import CpcConfig
+from agents.predictive.simcore import SimCoreConfig
+from agents.predictive.simulation import SimulationConfig
 from agents.probe import ProbeConfig
-from agents.simcore import SimCoreConfig
-from agents.simulation import SimulationConfig
 from env.actions import NUM_ACTIONS
 from env.config import PRESETS as ENV_PRESETS
 from env.questions.config import QuestionConfig
@@ -112,7 +112,7 @@ class AuxiliaryConfig:
     the encoder and core are: IMPALA 3.2, CPC|A 3.1, normalised SimCore 2.4 / 1.3 / 1.4 at lambda
     1 / 1e2 / 1e4 (unnormalised: 5 / 140 / 1.3e4, which the norm clip of 40 would turn into a
     near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
-    Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.gradients``
+    Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.diagnostics.gradients``
     measures every term's gradient on the encoder and core of a run's own unrolls (README, "Which loss moves
     the state?").  ``simcore_cost`` = the modelled values per frame (``SimCoreConfig.target_values``, 1,296 for
     ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's loss per frame the KL in nats plus lambda
@@ -363,14 +363,14 @@ def _cpu_small() -> TrainConfig:
         # 4x4 m L-shaped room, 2-3 objects at scale 1.1, 50-step episodes, 10 shapes (env/config.py).
         env_preset="cpu10_small",
         # Not in the paper: GECO's multiplier capped at 10.  Uncapped, kappa 0.0015 is out of reach, lambda grows
-        # to ~1e4 and the ConvDRAW's posterior carries the frame instead of the state (agents.prediction).
+        # to ~1e4 and the ConvDRAW's posterior carries the frame instead of the state (agents.diagnostics.prediction).
         simcore=replace(PRESETS["cpu"].simcore, lambda_max=10.0),
         total_frames=1_500_000,  # ~35 min at ~700 frames/s
     )
     # SimCore's Lagrangian summed over the frame's modelled values, not divided by 1 + lambda: the KL in nats plus
     # lambda times the frame's summed squared error, the units in which the paper sums its losses.  At the ``cpu``
     # weights (per value, normalised) its gradient on the state fell to 1/1,100 of the value loss's
-    # (agents.gradients).  The cost follows this room's frame (1,296 values); it is not recomputed when
+    # (agents.diagnostics.gradients).  The cost follows this room's frame (1,296 values); it is not recomputed when
     # ``env_preset`` is overridden.
     return replace(
         cpu,

@@ -357,3 +357,34 @@ class LSTMAgent(nn.Module):
         return torch.cat(
             [embeddings, one_hot_action * mask, prev_reward.unsqueeze(-1).to(embeddings.dtype) * mask], dim=-1
         )
+
+
+class ZeroFramesAgent(LSTMAgent):
+    """The paper's question-only baseline: "a question-only agent that receives zero-masked observations".
+
+    The mask sits in the model's input path (:meth:`encode`), so actors and learner agree and a
+    probe reading its state learns nothing from the frames.  The previous action and reward
+    are still fed to the core: they are the agent's own history, not observations of the room.
+    """
+
+    def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
+        """Embeddings of all-black frames: uint8 [T, B, H, W, 3] -> [T, B, embedding_size]."""
+        return super().encode(torch.zeros_like(obs_rgb))
+
+
+AGENT_CLASSES: dict[str, type[LSTMAgent]] = {
+    "lstm": LSTMAgent,
+    "question_only": ZeroFramesAgent,
+    # The predictive agents and the No-SG oracle share the LSTM agent's body; their extra
+    # parts are auxiliary losses (agents.training.train.make_auxiliary_losses).
+    "cpca": LSTMAgent,
+    "simcore": LSTMAgent,
+    "nosg": LSTMAgent,
+}
+
+
+def make_agent(kind: str, net: NetConfig, frame_height: int, frame_width: int) -> LSTMAgent:
+    """The acting network of agent ``kind`` for frames of ``frame_height`` x ``frame_width``."""
+    if kind not in AGENT_CLASSES:
+        raise ValueError(f"unknown agent kind {kind!r}; choose one of {sorted(AGENT_CLASSES)}")
+    return AGENT_CLASSES[kind](net, frame_height, frame_width)

@@ -228,6 +228,8 @@ def qa_accuracy(logits: Tensor, answer_ids: Tensor) -> Tensor:
 
 
 if __name__ == "__main__":
-    from agents.posthoc import cli
+    # `python -m agents.probe` is the post-hoc probe's command; run it by name so that this core module
+    # does not import the tool built on it.
+    import runpy
 
-    cli()
+    runpy.run_module("agents.probing.posthoc", run_name="__main__", alter_sys=True)

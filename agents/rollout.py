@@ -1,7 +1,7 @@
 """Batched in-process rollouts of a trained agent: N rooms stepped in lock-step, one forward pass per step.
 
-This is what evaluation (:mod:`agents.evaluate`) and the post-hoc probe (:mod:`agents.posthoc`) use to
-run an agent: the layout of the training actors (:class:`agents.actors.ActorLoop`), without the
+This is what evaluation (:mod:`agents.probing.evaluate`) and the post-hoc probe (:mod:`agents.probing.posthoc`) use to
+run an agent: the layout of the training actors (:class:`agents.training.actors.ActorLoop`), without the
 processes and shared memory.  :func:`rollout` plays one episode per seed in ``len(envs)`` rooms at a
 time; at every step the still-running rooms' frames go through the agent as one batch, the actions
 are sampled from its softmax (or taken greedily), and each room is stepped.  A room whose episode
@@ -10,66 +10,30 @@ every room of the chunk is done.
 
 What is recorded per episode (:class:`Rollout`): the agent's state ``(h, c)`` after it consumed the
 episode's last frame -- the frame at which it took its last action; the state an answer is read from
-in training and in :func:`agents.evaluate.play_episode` -- and optionally after chosen steps; the
+in training and in :func:`agents.probing.evaluate.play_episode` -- and optionally after chosen steps; the
 room's objects as they were at that frame (``info["objects"]``: carried objects have moved); the
 return, the number of actions, the room seed, and, in a :class:`~env.questions.wrapper.QuestionWrapper`,
 the episode's question tokens, answer id and level.
 
     python -m agents.rollout [--checkpoint C] [--episodes 32] [--batch-sizes 1,16,32] [--json]
 
-benchmarks evaluation's batch-1 loop (:func:`agents.evaluate.play_episode`) against :func:`rollout`
+benchmarks evaluation's batch-1 loop (:func:`agents.probing.evaluate.play_episode`) against :func:`rollout`
 at each batch size, one torch thread, in the checkpoint's room (default: an untrained ``cpu``
 preset agent), and prints agent steps per second.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.checkpoint import Checkpoint, CheckpointError, load_checkpoint
-from agents.learner import make_agent
 from agents.nets import CoreState, LSTMAgent
-from env.config import EnvConfig
 from env.scene import ObjectSpec
-
-
-@dataclass
-class LoadedPolicy:
-    """An agent's acting network and the room config of the checkpoint it came from."""
-
-    model: LSTMAgent
-    """The agent, in eval mode."""
-    env_cfg: EnvConfig
-    """The room it was trained in."""
-    checkpoint: Checkpoint
-    """Everything read from the checkpoint folder."""
-
-
-def load_policy(checkpoint_path: str | Path) -> LoadedPolicy:
-    """The agent of a checkpoint (training or exported folder, run folder or .safetensors); CheckpointError if bad."""
-    ckpt = load_checkpoint(checkpoint_path)
-    try:
-        env_cfg = EnvConfig.from_dict(ckpt.env_config)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{ckpt.folder}: unreadable env config ({e})") from e
-    cfg = ckpt.config
-    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
-    try:
-        model.load_state_dict(ckpt.model_state, strict=True)
-    except RuntimeError as e:
-        raise CheckpointError(f"{ckpt.folder}: weights do not fit a {cfg.agent} agent of the run's config ({e})") from e
-    model.eval()
-    return LoadedPolicy(model, env_cfg, ckpt)
 
 
 @dataclass
@@ -239,62 +203,22 @@ def _merge(seeds: list[int], chunks: list[_Chunk], steps: tuple[int, ...], model
     )
 
 
-# ----------------------------------------------------------------------------- benchmark
-def benchmark(checkpoint: str | None, episodes: int, batch_sizes: Sequence[int], seed: int = 0) -> dict[str, Any]:
-    """Agent steps per second of evaluation's batch-1 loop and of :func:`rollout` at each batch size."""
-    from agents.auxiliary import ProbeAuxLoss
-    from agents.config import preset
-    from agents.evaluate import LoadedAgent, load_agent, play_episode
-    from env.config import preset as env_preset
-    from env.questions.wrapper import QuestionWrapper
-    from env.room_env import RoomEnv
+class Batch(NamedTuple):
+    """B unrolls of T + 1 steps, time-major (see the module docstring for what each slot holds)."""
 
-    if checkpoint is not None:
-        agent = load_agent(checkpoint)
-    else:
-        cfg = preset("cpu")
-        env_cfg = env_preset(cfg.env_preset)
-        torch.manual_seed(seed)
-        model = make_agent("lstm", cfg.net, env_cfg.height, env_cfg.width).eval()
-        agent = LoadedAgent(model, ProbeAuxLoss(cfg.probe).eval(), env_cfg, None)  # type: ignore[arg-type]
-    seeds = [seed * 100_000 + i for i in range(episodes)]
-    rooms = [QuestionWrapper(RoomEnv(agent.env_cfg), levels=("color",)) for _ in range(max(batch_sizes))]
-    result: dict[str, Any] = {"episodes": episodes, "episode_steps": agent.env_cfg.episode_steps}
-    try:
-        policy = torch.Generator().manual_seed(seed)
-        start = time.perf_counter()
-        for s in seeds:
-            play_episode(agent, rooms[0], s, "color", policy)
-        result["play_episode (batch 1)"] = episodes * agent.env_cfg.episode_steps / (time.perf_counter() - start)
-        for n in batch_sizes:
-            start = time.perf_counter()
-            done = rollout(agent.model, rooms[:n], seeds, options={"level": "color"}, generator=policy)
-            result[f"rollout (batch {n})"] = float(done.lengths.sum()) / (time.perf_counter() - start)
-    finally:
-        for room in rooms:
-            room.close()
-    return result
+    rgb: torch.Tensor  # [T+1, B, H, W, 3] uint8
+    question: torch.Tensor  # [T+1, B, MAX_QUESTION_TOKENS] int64
+    answer_id: torch.Tensor  # [T+1, B] int64
+    notdone: torch.Tensor  # [T+1, B] bool
+    prev_action: torch.Tensor  # [T+1, B] int64
+    prev_reward: torch.Tensor  # [T+1, B] float32
+    action: torch.Tensor  # [T+1, B] int64
+    behaviour_logits: torch.Tensor  # [T+1, B, A] float32
+    initial_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
+    extra_question: torch.Tensor | None = None  # [T+1, B, K, MAX_QUESTION_TOKENS] int64, or None (K = 0)
+    extra_answer_id: torch.Tensor | None = None  # [T+1, B, K] int64, or None
 
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """CLI of the benchmark; prints agent steps per second (see the module doc)."""
-    parser = argparse.ArgumentParser(prog="python -m agents.rollout", description="rollout speed benchmark")
-    parser.add_argument("--checkpoint", default=None, help="checkpoint with a probe (default: untrained cpu agent)")
-    parser.add_argument("--episodes", type=int, default=32, help="episodes per measurement")
-    parser.add_argument("--batch-sizes", default="1,16,32", help="comma-separated rollout batch sizes")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    sizes = [int(n) for n in args.batch_sizes.split(",") if n]
-    result = benchmark(args.checkpoint, args.episodes, sizes)
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return
-    base = result["play_episode (batch 1)"]
-    for name, value in result.items():
-        if name.endswith(")"):
-            print(f"{name:<24} {value:>8.0f} steps/s  x{value / base:.2f}")
-
-
-if __name__ == "__main__":
-    main()
+    @property
+    def frames(self) -> int:
+        """New frames in the batch, T x B (slot T is the next unroll's slot 0)."""
+        return (self.rgb.shape[0] - 1) * self.rgb.shape[1]

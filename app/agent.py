@@ -26,8 +26,7 @@ import torch
 from agents.checkpoint import MODEL_FILE, CheckpointError, load_checkpoint
 from agents.config import AGENT_KINDS
 from agents.config import preset as train_preset
-from agents.learner import make_agent
-from agents.nets import CoreState, LSTMAgent
+from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QAProbe
 from app.settings import ServerSettings
 from env.config import EnvConfig

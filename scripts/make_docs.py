@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -75,6 +76,9 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         ],
     ),
 }
+
+#: Written in a table's links where the results folder goes; :func:`fill` makes it relative to the page.
+RESULTS_LINK = "@RESULTS@"
 
 MARKER = re.compile(r"<!-- table:(?P<name>[A-Za-z0-9_]+) -->\n(?P<body>.*?)<!-- /table:(?P=name) -->", re.S)
 
@@ -212,7 +216,7 @@ def probe_validation() -> str:
         levels = "all nine" if len(c["levels"]) == 9 else ", ".join(c["levels"])
         overall = d["overall"]
         lines.append(
-            f"| [`{path.stem}`]({path.name}) | {d['kind']} | {code} | `{c['preset']}` | {c['rooms']:,} | {levels} | "
+            f"| [`{path.stem}`]({RESULTS_LINK}/probe_validation/{path.name}) | {d['kind']} | {code} | `{c['preset']}` | {c['rooms']:,} | {levels} | "
             f"{c['updates']:,} | {c['lr']:g} | {c['probe']['decoding_steps']} | {overall['accuracy']:.3f} | "
             f"{overall['ceiling_analytic']:.3f} |"
         )
@@ -224,7 +228,8 @@ def fill(text: str, tables: dict[str, str], page: Path) -> str:
         name = m.group("name")
         if name not in tables:
             raise SystemExit(f"{page.relative_to(ROOT)}: unknown table {name!r}; known: {sorted(tables)}")
-        return f"<!-- table:{name} -->\n{tables[name]}\n<!-- /table:{name} -->"
+        table = tables[name].replace(RESULTS_LINK, os.path.relpath(RESULTS, page.parent))
+        return f"<!-- table:{name} -->\n{table}\n<!-- /table:{name} -->"
 
     return MARKER.sub(repl, text)
 

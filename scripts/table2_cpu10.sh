@@ -2,8 +2,8 @@
 # Regenerates docs/results/table2_cpu10.{md,png} (README, "In ten-shape rooms") from the committed result files.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-R=docs/results
-python -m agents.report \
+R=docs/results/table2_cpu10
+python -m agents.probing.report \
   "SimCore, ten-shape room, online probe=$R/eval_simcore_cpu10.json" \
   "CPC|A, ten-shape room, online probe=$R/eval_cpca_cpu10.json" \
   "No-SG oracle, ten-shape room, online probe=$R/eval_nosg_cpu10.json" \

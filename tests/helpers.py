@@ -49,15 +49,16 @@ def face(env: RoomEnv, index: int, distance: float, from_angle: float = 180.0) -
 
 def saved_run(folder, room, agent: str = "simcore", unroll_length: int | None = None, simcore_cost: float = 1.0):
     """A training run of the ``cpu`` preset saved at its initial weights (seed 0) in ``room``: a checkpoint the
-    measuring tools (``agents.prediction``, ``agents.gradients``) can read without a training run."""
+    measuring tools (``agents.diagnostics.prediction``, ``.gradients``) can read without a training run."""
     from dataclasses import replace
 
     import torch
 
+    from agents.auxiliary import make_auxiliary_losses
     from agents.checkpoint import TrainingCounters, save_checkpoint
     from agents.config import preset
-    from agents.learner import make_agent, make_optimizer
-    from agents.train import make_auxiliary_losses
+    from agents.nets import make_agent
+    from agents.training.learner import make_optimizer
 
     cfg = preset("cpu", agent=agent, out_dir=str(folder))
     impala = cfg.impala if unroll_length is None else replace(cfg.impala, unroll_length=unroll_length)

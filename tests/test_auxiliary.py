@@ -9,12 +9,19 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents.auxiliary import CpcAuxLoss, ProbeAuxLoss, SimCoreAuxLoss, gather_states, sample_steps
+from agents.auxiliary import (
+    CpcAuxLoss,
+    ProbeAuxLoss,
+    SimCoreAuxLoss,
+    gather_states,
+    make_auxiliary_losses,
+    sample_steps,
+)
 from agents.checkpoint import TrainingCounters, load_checkpoint, restore, save_checkpoint
 from agents.config import AGENT_KINDS, DERIVED_FIELDS, TrainConfig, preset
-from agents.learner import compute_losses, learn_step, make_agent, make_optimizer
-from agents.nets import LSTMAgent
-from agents.train import build_run, main, make_auxiliary_losses, parse_args
+from agents.nets import LSTMAgent, make_agent
+from agents.training.learner import compute_losses, learn_step, make_optimizer
+from agents.training.train import build_run, main, parse_args
 from tests.test_train import TINY_NET, B, T, metrics_lines, random_batch, tiny_config
 
 UPDATES = 3

@@ -1,4 +1,4 @@
-"""agents.evaluate (held-out QA accuracy of a checkpoint's probe) and agents.bench (training frames/s)."""
+"""agents.probing.evaluate (held-out QA accuracy of a probe) and agents.benchmarks.bench (training frames/s)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents import bench, evaluate
+from agents.benchmarks import bench
 from agents.checkpoint import MODEL_FILE, CheckpointError
-from agents.train import build_run, main, save
+from agents.probing import evaluate
+from agents.training.train import build_run, main, save
 from tests.test_auxiliary import small_config
 
 LEVELS = ("color", "shape")

@@ -1,4 +1,4 @@
-"""agents.export (serving checkpoints without optimizer state) and agents.checkpoint reading them back."""
+"""agents.training.export (serving checkpoints without optimizer state) and agents.checkpoint reading them back."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents import evaluate, export
 from agents.checkpoint import (
     MODEL_FILE,
     PROBE_FILE,
@@ -20,9 +19,11 @@ from agents.checkpoint import (
     load_checkpoint,
     restore,
 )
-from agents.learner import make_optimizer
 from agents.probe import QAProbe
-from agents.train import build_run, save
+from agents.probing import evaluate
+from agents.training import export
+from agents.training.learner import make_optimizer
+from agents.training.train import build_run, save
 from tests.test_auxiliary import small_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -84,7 +85,7 @@ def test_readme_states_kind_frames_command_and_evaluation(exported: Path) -> Non
 
 
 def test_training_command_reproduces_the_config(run_dir: Path) -> None:
-    from agents.train import parse_args
+    from agents.training.train import parse_args
 
     cfg = load_checkpoint(run_dir).config
     command, preset_name, _ = export.training_command(cfg)

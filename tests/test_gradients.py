@@ -1,4 +1,4 @@
-"""agents.gradients: which loss moves the weights the probe reads."""
+"""agents.diagnostics.gradients: which loss moves the weights the probe reads."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents import gradients
 from agents.checkpoint import CheckpointError
 from agents.config import preset
-from agents.export import export
+from agents.diagnostics import gradients
+from agents.training.export import export
 from env.config import PRESETS as ENV_PRESETS
 from tests.helpers import saved_run
 

@@ -1,4 +1,4 @@
-"""The batched rollout (agents.rollout) and the post-hoc probe on recorded states (agents.posthoc)."""
+"""The batched rollout (agents.rollout) and the post-hoc probe on recorded states (agents.probing.posthoc)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import pytest
 import safetensors.torch
 import torch
 
-from agents import evaluate, posthoc
 from agents.nets import LSTMAgent
+from agents.probing import evaluate, posthoc
 from agents.rollout import rollout
-from agents.train import build_run, save
+from agents.training.train import build_run, save
 from env import COLORS, SHAPES
 from env.config import preset as env_preset
 from env.questions import QuestionConfig
@@ -277,7 +277,7 @@ def test_train_on_state_files_and_clear_errors(
 def test_state_statistics_flag_a_collapsed_state() -> None:
     import torch
 
-    from agents.posthoc import state_statistics
+    from agents.probing.posthoc import state_statistics
 
     gen = torch.Generator().manual_seed(0)
     varied = state_statistics(torch.randn(64, 2, 8, generator=gen).tanh(), torch.randn(64, 2, 8, generator=gen))

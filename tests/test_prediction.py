@@ -1,4 +1,4 @@
-"""agents.prediction: SimCore's predictions checked against the state they are conditioned on."""
+"""agents.diagnostics.prediction: SimCore's predictions checked against the state they are conditioned on."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from agents import prediction
 from agents.checkpoint import HEAD_FILE, CheckpointError, load_checkpoint
 from agents.config import preset
-from agents.export import export
-from agents.supervised import collect_episodes
+from agents.diagnostics import prediction
+from agents.diagnostics.episodes import collect_episodes
+from agents.training.export import export
 from env.config import PRESETS as ENV_PRESETS
 from tests.helpers import saved_run
 

@@ -9,8 +9,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from agents.cpca import CpcA, CpcConfig, CpcDiscriminator, cpca_loss, sample_negatives
-from agents.simcore import (
+from agents.predictive.cpca import CpcA, CpcConfig, CpcDiscriminator, cpca_loss, sample_negatives
+from agents.predictive.simcore import (
     ConvDraw,
     SimCore,
     SimCoreConfig,
@@ -19,7 +19,7 @@ from agents.simcore import (
     geco_loss,
     initial_geco_state,
 )
-from agents.simulation import (
+from agents.predictive.simulation import (
     SimulationConfig,
     SimulationNetwork,
     gather_time,

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.probe import ProbeConfig, QAProbe, set_forget_bias
-from agents.probe_validation import (
+from agents.diagnostics.probe_validation import (
     OracleEncoder,
     ValidationConfig,
     format_report,
@@ -20,6 +19,7 @@ from agents.probe_validation import (
     presence_code,
     validate,
 )
+from agents.probe import ProbeConfig, QAProbe, set_forget_bias
 from env.catalog import COLORS
 from env.config import preset
 from env.questions import LEVELS, QuestionConfig

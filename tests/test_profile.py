@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.profile import cli, profile
+from agents.benchmarks.profile import cli, profile
 
 
 @pytest.mark.parametrize("kind", ["lstm", "simcore", "cpca"])

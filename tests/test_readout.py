@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.readout import ReadoutConfig, fit_logistic, format_report, main, readout_auc, roc_auc
+from agents.diagnostics.readout import ReadoutConfig, fit_logistic, format_report, main, readout_auc, roc_auc
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

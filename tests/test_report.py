@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from agents.report import COLUMNS, PAPER_TABLE2, cell, cli, load_result, markdown_table, parse_named
+from agents.probing.report import COLUMNS, PAPER_TABLE2, cell, cli, load_result, markdown_table, parse_named
 
 
 def _result(acc: float) -> dict:

@@ -1,4 +1,4 @@
-"""End-to-end supervised QA on scripted-explorer episodes (agents.supervised)."""
+"""End-to-end supervised QA on scripted-explorer episodes (agents.diagnostics.supervised)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pytest
 import safetensors.torch
 import torch
 
-from agents import supervised
-from agents.posthoc import build_questions
+from agents.diagnostics import episodes as episodes_mod
+from agents.diagnostics import supervised
+from agents.probing.posthoc import build_questions
 from env.config import PRESETS as ENV_PRESETS
 from env.questions import LEVELS, QuestionConfig
 
@@ -22,8 +23,8 @@ TINY_ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=STEPS)
 
 
 @pytest.fixture(scope="module")
-def episodes() -> supervised.Episodes:
-    return supervised.collect_episodes(TINY_ROOM, list(range(10)), explorer_seed=0)
+def episodes() -> episodes_mod.Episodes:
+    return episodes_mod.collect_episodes(TINY_ROOM, list(range(10)), explorer_seed=0)
 
 
 def _tiny_run(preset: str, updates: int) -> supervised.SupervisedConfig:
@@ -45,7 +46,7 @@ def tiny_preset(monkeypatch: pytest.MonkeyPatch) -> str:
     return "tiny"
 
 
-def test_collected_episodes_line_frames_up_with_the_actions_before_them(episodes: supervised.Episodes) -> None:
+def test_collected_episodes_line_frames_up_with_the_actions_before_them(episodes: episodes_mod.Episodes) -> None:
     n = len(episodes.objects)
     assert episodes.frames.shape == (n, STEPS, TINY_ROOM.height, TINY_ROOM.width, 3)
     assert episodes.frames.dtype == np.uint8 and episodes.frames.any()
@@ -53,12 +54,12 @@ def test_collected_episodes_line_frames_up_with_the_actions_before_them(episodes
     assert episodes.prev_action[:, 1:].any()  # the explorer acted
     assert all(len(objs) >= TINY_ROOM.min_objects for objs in episodes.objects)
     # Replaying the same seeds gives the same episodes: the explorer is seeded per room.
-    again = supervised.collect_episodes(TINY_ROOM, episodes.seeds[:2], explorer_seed=0)
+    again = episodes_mod.collect_episodes(TINY_ROOM, episodes.seeds[:2], explorer_seed=0)
     assert np.array_equal(again.frames, episodes.frames[:2])
     assert np.array_equal(again.prev_action, episodes.prev_action[:2])
 
 
-def test_fast_final_state_equals_the_agents_own_unroll(episodes: supervised.Episodes) -> None:
+def test_fast_final_state_equals_the_agents_own_unroll(episodes: episodes_mod.Episodes) -> None:
     cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4)
     model, _ = supervised.build_model(cfg)
     rows = torch.tensor([0, 3, 5])
@@ -74,14 +75,14 @@ def test_fast_final_state_equals_the_agents_own_unroll(episodes: supervised.Epis
     torch.testing.assert_close(h, ref.final_state.h, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(c, ref.final_state.c, rtol=1e-5, atol=1e-6)
     # Blind: the frames do not matter.
-    other = supervised.Episodes(**{**vars(episodes), "frames": 255 - episodes.frames})
+    other = episodes_mod.Episodes(**{**vars(episodes), "frames": 255 - episodes.frames})
     hb, _ = supervised.final_states(model, episodes, rows, blind=True)
     hb2, _ = supervised.final_states(model, other, rows, blind=True)
     torch.testing.assert_close(hb, hb2)
     assert not torch.allclose(hb, h)
 
 
-def test_the_qa_loss_reaches_the_encoder(episodes: supervised.Episodes) -> None:
+def test_the_qa_loss_reaches_the_encoder(episodes: episodes_mod.Episodes) -> None:
     cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4)
     model, env_cfg = supervised.build_model(cfg)
     qcfg = QuestionConfig.for_env(env_cfg)
@@ -97,7 +98,7 @@ def test_the_qa_loss_reaches_the_encoder(episodes: supervised.Episodes) -> None:
     assert all(g is not None for g in grads) and sum(float(g.abs().sum()) for g in grads) > 0
 
 
-def test_mean_memory_reads_the_averaged_frames(episodes: supervised.Episodes) -> None:
+def test_mean_memory_reads_the_averaged_frames(episodes: episodes_mod.Episodes) -> None:
     cfg = supervised.SupervisedConfig(train_episodes=10, test_episodes=1, rooms_per_update=4, memory="mean")
     model, _ = supervised.build_model(cfg)
     rows = torch.tensor([0, 1])
@@ -105,7 +106,7 @@ def test_mean_memory_reads_the_averaged_frames(episodes: supervised.Episodes) ->
     layers, hidden = model.agent.core.num_layers, model.agent.core.hidden_size
     assert h.shape == c.shape == (layers, 2, hidden)
     # The order of the frames does not matter (a mean), the frames do.
-    flipped = supervised.Episodes(**{**vars(episodes), "frames": episodes.frames[:, ::-1].copy()})
+    flipped = episodes_mod.Episodes(**{**vars(episodes), "frames": episodes.frames[:, ::-1].copy()})
     h2, c2 = supervised.final_states(model, flipped, rows, blind=False)
     torch.testing.assert_close(h, h2, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(c, c2, rtol=1e-4, atol=1e-5)
@@ -115,7 +116,7 @@ def test_mean_memory_reads_the_averaged_frames(episodes: supervised.Episodes) ->
         supervised.SupervisedConfig(train_episodes=60, memory="gru")
 
 
-def test_pair_index_asks_only_about_the_updates_rooms(episodes: supervised.Episodes) -> None:
+def test_pair_index_asks_only_about_the_updates_rooms(episodes: episodes_mod.Episodes) -> None:
     qcfg = QuestionConfig.for_env(TINY_ROOM)
     qset = build_questions(episodes.objects, qcfg, LEVELS, np.random.default_rng(0))
     index = supervised.PairIndex(qset, len(episodes.objects))
@@ -223,7 +224,7 @@ def test_the_simcore_objective_trains_the_network_and_probes_it_detached(tiny_pr
     head = supervised.build_head(cfg, env_cfg)
     assert head is not None and head.simcore.cfg.kappa == 0.01 and head.simulation.cfg.overshoot == 3
     assert supervised.build_head(_tiny_run(tiny_preset, 3), env_cfg) is None
-    episodes = supervised.collect_episodes(TINY_ROOM, [0, 1, 2], explorer_seed=0)
+    episodes = episodes_mod.collect_episodes(TINY_ROOM, [0, 1, 2], explorer_seed=0)
     loss, h, c, metrics = supervised.predictive_loss(model, head, episodes, np.array([0, 2]))
     loss.backward()
     encoder = [p.grad for p in model.agent.encoder.parameters()]

@@ -17,7 +17,6 @@ import safetensors.torch
 import torch
 from torch import nn
 
-from agents.actors import ActorError, ActorSetup, Batch, ProcessActorPool, RolloutSpec
 from agents.checkpoint import (
     MODEL_FILE,
     STATE_FILE,
@@ -29,9 +28,11 @@ from agents.checkpoint import (
     save_checkpoint,
 )
 from agents.config import ActorConfig, ImpalaConfig, TrainConfig, preset
-from agents.learner import ZeroFramesAgent, learn_step, make_agent, make_optimizer
-from agents.nets import AgentOutput, CoreState, LSTMAgent, NetConfig
-from agents.train import build_run, main
+from agents.nets import AgentOutput, CoreState, LSTMAgent, NetConfig, ZeroFramesAgent, make_agent
+from agents.rollout import Batch
+from agents.training.actors import ActorError, ActorSetup, ProcessActorPool, RolloutSpec
+from agents.training.learner import learn_step, make_optimizer
+from agents.training.train import build_run, main
 from env.actions import NUM_ACTIONS
 from env.config import preset as env_preset
 
@@ -305,7 +306,17 @@ def _alive(pid: int) -> bool:
 def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict]) -> None:
     flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
     flags += ["--actor.envs_per_actor", "2", "--actor.num_buffers", "8", "--checkpoint_every_seconds", "0.3"]
-    command = [sys.executable, "-m", "agents.train", "--preset", "cpu", "--out", str(tmp_path), "--frames", "10000000"]
+    command = [
+        sys.executable,
+        "-m",
+        "agents.training.train",
+        "--preset",
+        "cpu",
+        "--out",
+        str(tmp_path),
+        "--frames",
+        "10000000",
+    ]
     run = subprocess.Popen(command + flags, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
@@ -345,7 +356,7 @@ def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict])
 def test_plot_writes_curves_from_metrics(tmp_path):
     import json
 
-    from agents.plot import plot_runs
+    from agents.probing.plot import plot_runs
 
     run = tmp_path / "run"
     run.mkdir()
@@ -361,7 +372,7 @@ def test_plot_writes_curves_from_metrics(tmp_path):
 def test_plot_draws_the_geco_panels_and_names_missing_metrics(tmp_path):
     import json
 
-    from agents.plot import parse_metrics, plot_runs
+    from agents.probing.plot import parse_metrics, plot_runs
 
     rows = [
         {"frames": 1600 * i, "simcore_err": 0.01 / i, "simcore_kl": 1.0 * i, "simcore_lambda": 2.0**i}
@@ -380,9 +391,9 @@ def test_plot_draws_the_geco_panels_and_names_missing_metrics(tmp_path):
 
 
 def test_plot_labels_a_metrics_file_by_its_run_name(tmp_path):
-    from agents.plot import run_label
+    from agents.probing.plot import run_label
 
-    assert run_label(Path("docs/pilots/simcore_cpu10.metrics.jsonl")) == "simcore_cpu10"
+    assert run_label(Path("docs/results/training_curves/simcore_cpu10.metrics.jsonl")) == "simcore_cpu10"
     assert run_label(Path("runs/x/metrics.jsonl")) == "x"
     (tmp_path / "run_a").mkdir()
     assert run_label(tmp_path / "run_a") == "run_a"
@@ -392,7 +403,17 @@ def test_sigterm_checkpoints_and_exits(tmp_path: Path) -> None:
     """A scheduler's SIGTERM (or SIGINT to a background job, which inherits it as ignored) saves the run."""
     flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
     flags += ["--actor.envs_per_actor", "2", "--actor.num_buffers", "8", "--checkpoint_every_seconds", "1e9"]
-    command = [sys.executable, "-m", "agents.train", "--preset", "cpu", "--out", str(tmp_path), "--frames", "10000000"]
+    command = [
+        sys.executable,
+        "-m",
+        "agents.training.train",
+        "--preset",
+        "cpu",
+        "--out",
+        str(tmp_path),
+        "--frames",
+        "10000000",
+    ]
     run = subprocess.Popen(
         command + flags,
         cwd=ROOT,

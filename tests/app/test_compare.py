@@ -16,7 +16,7 @@ with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx
 from agents.auxiliary import ProbeAuxLoss  # noqa: E402
 from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint  # noqa: E402
 from agents.config import preset  # noqa: E402
-from agents.learner import make_agent  # noqa: E402
+from agents.nets import make_agent  # noqa: E402
 from app.__main__ import main as serve  # noqa: E402
 from app.agent import checkpoint_agent, load_agents  # noqa: E402
 from app.main import create_app  # noqa: E402
@@ -179,7 +179,7 @@ def test_a_checkpoint_brings_its_trained_probe(trained_run):
 
 
 def test_exported_agents_under_checkpoints_dir_join_the_registry(trained_run, tmp_path):
-    export = pytest.importorskip("agents.export").export
+    export = pytest.importorskip("agents.training.export").export
     folder, _, aux = trained_run
     export(folder, tmp_path / "lstm_trained")
     registry = load_agents(ServerSettings(checkpoints_dir=str(tmp_path), seed=0))

@@ -40,13 +40,13 @@ answers) and ``ceiling_empirical`` (the majority answer of each question string 
 training rooms, the level's majority for strings unseen in training, scored on the test
 rooms: what a question-only model fitted to this finite training set could reach).
 
-The committed evidence came from::
+The committed evidence in ``docs/results/probe_validation/`` came from::
 
-    python -m agents.probe_validation --kind oracle --json > docs/probe_validation_oracle_hybrid.json
-    python -m agents.probe_validation --kind zero --json > docs/probe_validation_zero.json
+    python -m agents.diagnostics.probe_validation --kind oracle --json > probe_validation_oracle_hybrid.json
+    python -m agents.diagnostics.probe_validation --kind zero --json > probe_validation_zero.json
 
 and, for the learned code alone (made before ``oracle_code`` existed, so their configs lack it),
-``docs/probe_validation_oracle.json`` and ``docs/probe_validation_oracle_12k.json`` (``--updates 12000``)
+``probe_validation_oracle.json`` and ``probe_validation_oracle_12k.json`` (``--updates 12000``)
 
 (default :class:`ValidationConfig`, one CPU thread); ``--from FILE`` prints such a file as a table.
 """
@@ -524,7 +524,7 @@ def _optional(kind: type) -> Any:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI: ``python -m agents.probe_validation --kind oracle|zero [--json] [--updates N] ...`` or ``--from FILE``.
+    """CLI: ``python -m agents.diagnostics.probe_validation --kind oracle|zero [--json] [--updates N] ...``.
 
     Every :class:`ValidationConfig` field is a flag (``--levels`` takes a comma-separated list,
     ``--forget-bias`` a number or ``none``).

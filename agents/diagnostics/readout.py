@@ -24,7 +24,7 @@ seeds), so a readout cannot pass by memorising rooms.  A random-weights agent of
 (``--untrained``) is the usual control in probing work: random conv features of a frame already carry
 colour, so perception should read well above 0.5 even there.
 
-    python -m agents.readout --checkpoint checkpoints/simcore_cpu --episodes 600 --json
+    python -m agents.diagnostics.readout --checkpoint checkpoints/simcore_cpu --episodes 600 --json
 
 Logistic regression is written here in torch (LBFGS, ~20 lines) rather than taken from scikit-learn,
 which the project does not otherwise need.
@@ -44,8 +44,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.learner import make_agent
-from agents.rollout import load_policy, select_actions
+from agents.loading import load_policy
+from agents.nets import make_agent
+from agents.rollout import select_actions
 from env.catalog import COLORS
 from env.config import preset as env_preset
 from env.room_env import RoomEnv

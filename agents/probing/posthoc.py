@@ -10,7 +10,7 @@ train a fresh :class:`agents.probe.QAProbe` on those frozen states, and score it
 
 ``collect`` plays N episodes with the agent's policy (:func:`agents.rollout.rollout`, batched) in
 unconstrained rooms of the checkpoint's preset, seeded from ``--seed`` (held out from training
-rooms as in :mod:`agents.evaluate`; give the train and the test file different seeds).  ``train``
+rooms as in :mod:`agents.probing.evaluate`; give the train and the test file different seeds).  ``train``
 trains the probe with *many questions per episode*: every valid question of the room
 (:func:`env.questions.enumerate_questions`), thinned to balanced answers by
 :func:`env.questions.balanced_subset` (which assumes rooms drawn without a constraint, as
@@ -75,9 +75,10 @@ from torch import Tensor
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safetensors
-from agents.evaluate import eval_seeds, summarise
+from agents.loading import load_policy
 from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
-from agents.rollout import load_policy, rollout
+from agents.probing.evaluate import eval_seeds, summarise
+from agents.rollout import rollout
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import (
@@ -95,7 +96,7 @@ from env.scene import ObjectSpec, footprint_radius, validate_object
 STATES_FORMAT = "probing-emergent-semantics/states/1"
 PROBE_FORMAT = "probing-emergent-semantics/posthoc-probe/1"
 PROBE_WEIGHTS, PROBE_CONFIG = "probe.safetensors", "config.json"
-POSTHOC_BLOCK = 100  # seed block of collected rooms: apart from agents.evaluate's blocks 0..10
+POSTHOC_BLOCK = 100  # seed block of collected rooms: apart from agents.probing.evaluate's blocks 0..10
 EVAL_CHUNK = 1024
 
 
@@ -451,7 +452,7 @@ def _eval_index(qset: QuestionSet, level: str, limit: int, seed: int) -> Tensor:
     return torch.randperm(len(qset.answers[level]), generator=gen)[:limit]
 
 
-def _score_levels(
+def score_levels(
     probes: dict[str, tuple[QAProbe, bool]],
     train: QuestionSet,
     test: StateSet,
@@ -556,7 +557,7 @@ def probe_states(
     online_probe = _online(online, pcfg)
     if online_probe is not None:
         probes["online"] = (online_probe, False)
-    report = _score_levels(probes, train_q, test, test_q, levels, cfg, qcfg)
+    report = score_levels(probes, train_q, test, test_q, levels, cfg, qcfg)
     result = {"overall": report.pop("overall"), **report}
     if cfg.compositional:
         result["compositional"] = _compositional(train, test, qcfg, pcfg, cfg)
@@ -756,3 +757,7 @@ def cli(argv: Sequence[str] | None = None) -> None:
             _run(args)
     except ValueError as e:  # CheckpointError, StatesFileError and bad settings: the message says what to fix
         sys.exit(f"error: {e}")
+
+
+if __name__ == "__main__":
+    cli()

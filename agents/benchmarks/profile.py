@@ -1,8 +1,8 @@
 """Where a training update's time goes, per agent kind: the learner's phases and the actor's step.
 
-    python -m agents.profile [--kinds lstm,cpca,simcore] [--preset cpu] [--repeats 5] [--json]
+    python -m agents.benchmarks.profile [--kinds lstm,cpca,simcore] [--preset cpu] [--repeats 5] [--json]
 
-For each kind the learner's update (:func:`agents.learner.learn_step`) is split into its phases
+For each kind the learner's update (:func:`agents.training.learner.learn_step`) is split into its phases
 on a synthetic batch of the preset's shape (T x B frames; random pixels, actions and questions,
 an episode boundary inside), each timed on its own with one torch thread, median of
 ``--repeats`` runs after one warm-up:
@@ -33,12 +33,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.actors import Batch
+from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
 from agents.config import AGENT_KINDS, TrainConfig
 from agents.config import preset as train_preset
-from agents.learner import AuxiliaryOutput, compute_losses, impala_losses, make_agent, make_optimizer
-from agents.nets import CoreState
-from agents.train import make_auxiliary_losses
+from agents.nets import CoreState, make_agent
+from agents.rollout import Batch
+from agents.training.learner import compute_losses, impala_losses, make_optimizer
 from env.actions import NUM_ACTIONS
 from env.config import preset as env_preset
 from env.questions.vocab import MAX_QUESTION_TOKENS
@@ -230,8 +230,8 @@ def format_table(result: dict[str, dict[str, float]]) -> str:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    """``python -m agents.profile``."""
-    parser = argparse.ArgumentParser(prog="python -m agents.profile", description=__doc__.split("\n\n")[0])
+    """``python -m agents.benchmarks.profile``."""
+    parser = argparse.ArgumentParser(prog="python -m agents.benchmarks.profile", description=__doc__.split("\n\n")[0])
     parser.add_argument("--kinds", default="lstm,cpca,simcore", help="comma-separated agent kinds")
     parser.add_argument("--preset", default="cpu", help="training preset (cpu or paper)")
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats per phase (median reported)")

@@ -1,6 +1,6 @@
 """Our Table 2 beside the paper's: QA accuracy per level from evaluation JSON files, as markdown and a figure.
 
-    python -m agents.report NAME=EVAL.json [NAME=EVAL.json ...] [--markdown OUT.md] [--figure OUT.png]
+    python -m agents.probing.report NAME=EVAL.json [NAME=EVAL.json ...] [--markdown OUT.md] [--figure OUT.png]
 
 Each ``EVAL.json`` is one object in the format of ``python -m agents.evaluate --json`` (and of
 ``python -m agents.probe train --json``): ``overall`` and one entry per level codename, each with
@@ -98,7 +98,9 @@ def load_result(path: str | Path) -> dict[str, Any]:
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not JSON ({e}); expected the output of python -m agents.evaluate --json") from e
     if not isinstance(data, dict) or "overall" not in data:
-        raise ValueError(f"{path}: expected an object with 'overall' and per-level entries (agents.evaluate --json)")
+        raise ValueError(
+            f"{path}: expected an object with 'overall' and per-level entries (agents.probing.evaluate --json)"
+        )
     return data
 
 
@@ -201,9 +203,9 @@ def parse_named(items: Sequence[str]) -> dict[str, dict[str, Any]]:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    """``python -m agents.report``: print the markdown table, optionally write it and the figure."""
-    parser = argparse.ArgumentParser(prog="python -m agents.report", description=__doc__.split("\n\n")[0])
-    parser.add_argument("results", nargs="+", help="NAME=EVAL.json (agents.evaluate --json output)")
+    """``python -m agents.probing.report``: print the markdown table, optionally write it and the figure."""
+    parser = argparse.ArgumentParser(prog="python -m agents.probing.report", description=__doc__.split("\n\n")[0])
+    parser.add_argument("results", nargs="+", help="NAME=EVAL.json (agents.probing.evaluate --json output)")
     parser.add_argument("--markdown", help="also write the table to this file")
     parser.add_argument("--figure", help="write a bar chart PNG here")
     args = parser.parse_args(argv)

@@ -20,12 +20,12 @@ metrics show lambda and the KL; this tool measures the consequence on held-out e
 (with a 95% interval over episodes); ``posterior`` far below ``prior`` says the posterior, not the
 state, does the predicting.  Reported overall and per offset k.
 
-Episodes are the scripted random walk's (:func:`agents.supervised.collect_episodes`) on held-out
+Episodes are the scripted random walk's (:func:`agents.diagnostics.supervised.collect_episodes`) on held-out
 room seeds, read by the agent's own network.  It needs the simulation network and ConvDRAW: a
 training checkpoint (``runs/NAME``) or an export that keeps them (``head.safetensors``, as
 ``checkpoints/simcore_cpu10`` does).
 
-    python -m agents.prediction --checkpoint checkpoints/simcore_cpu10 --episodes 64 --json
+    python -m agents.diagnostics.prediction --checkpoint checkpoints/simcore_cpu10 --episodes 64 --json
 """
 
 from __future__ import annotations
@@ -42,17 +42,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.auxiliary import SimCoreAuxLoss
+from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import CheckpointError, load_checkpoint
-from agents.evaluate import eval_seeds
+from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
+from agents.loading import load_policy
 from agents.nets import frames_to_float
-from agents.rollout import load_policy
-from agents.simcore import downsample_frames
-from agents.simulation import gather_time
-from agents.supervised import Episodes, collect_episodes, time_major
-from agents.train import make_auxiliary_losses
+from agents.predictive.simcore import downsample_frames
+from agents.predictive.simulation import gather_time
+from agents.probing.evaluate import eval_seeds
 
-PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.supervised uses 300 and 301)
+PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.diagnostics.supervised uses 300 and 301)
 ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
 
 
@@ -219,7 +218,7 @@ def format_report(result: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     d = PredictionConfig()
-    p = argparse.ArgumentParser(prog="python -m agents.prediction", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m agents.diagnostics.prediction", description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", required=True, help="a SimCore training run or checkpoint folder (not an export)")
     p.add_argument("--episodes", type=int, default=d.episodes)
     p.add_argument("--batch", type=int, default=d.batch)

@@ -2,7 +2,7 @@
 
 "During one learning update the agent network is unrolled, all the losses (RL and auxiliary
 ones) are evaluated and the gradients computed": :func:`learn_step` replays a
-:class:`~agents.actors.Batch` from the core state stored at the start of each unroll (the
+:class:`~agents.training.actors.Batch` from the core state stored at the start of each unroll (the
 ``notdone`` masks resetting it at episode starts), computes the V-trace actor-critic loss of
 :func:`agents.losses.impala_loss`, adds every :class:`AuxiliaryLoss`, clips the gradient
 norm of each parameter group and takes an Adam step.
@@ -19,84 +19,17 @@ with that rate, while its gradient still reaches the agent's parameters at the a
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, NamedTuple, Protocol
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import nn
 
-from agents.actors import Batch
-from agents.config import AgentKind, ImpalaConfig
+from agents.auxiliary import AuxiliaryLoss, AuxiliaryOutput, trains_agent
+from agents.config import ImpalaConfig
 from agents.losses import impala_loss
-from agents.nets import AgentOutput, LSTMAgent, NetConfig
-
-
-class ZeroFramesAgent(LSTMAgent):
-    """The paper's question-only baseline: "a question-only agent that receives zero-masked observations".
-
-    The mask sits in the model's input path (:meth:`encode`), so actors and learner agree and a
-    probe reading its state learns nothing from the frames.  The previous action and reward
-    are still fed to the core: they are the agent's own history, not observations of the room.
-    """
-
-    def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
-        """Embeddings of all-black frames: uint8 [T, B, H, W, 3] -> [T, B, embedding_size]."""
-        return super().encode(torch.zeros_like(obs_rgb))
-
-
-AGENT_CLASSES: dict[str, type[LSTMAgent]] = {
-    "lstm": LSTMAgent,
-    "question_only": ZeroFramesAgent,
-    # The predictive agents and the No-SG oracle share the LSTM agent's body; their extra
-    # parts are auxiliary losses (agents.train.make_auxiliary_losses).
-    "cpca": LSTMAgent,
-    "simcore": LSTMAgent,
-    "nosg": LSTMAgent,
-}
-
-
-def make_agent(kind: AgentKind, net: NetConfig, frame_height: int, frame_width: int) -> LSTMAgent:
-    """The acting network of agent ``kind`` for frames of ``frame_height`` x ``frame_width``."""
-    if kind not in AGENT_CLASSES:
-        raise ValueError(f"unknown agent kind {kind!r}; choose one of {sorted(AGENT_CLASSES)}")
-    return AGENT_CLASSES[kind](net, frame_height, frame_width)
-
-
-class AuxiliaryOutput(NamedTuple):
-    """What an auxiliary loss may return instead of its losses alone: the losses and metrics to log."""
-
-    losses: Mapping[str, torch.Tensor]
-    """Named scalar losses, weighted and on the scale of the IMPALA sums; added to the total."""
-    metrics: Mapping[str, torch.Tensor | float]
-    """Named scalars logged under their own names (e.g. ``qa_accuracy``), never differentiated."""
-
-
-class AuxiliaryLoss(Protocol):
-    """A loss the learner adds to the IMPALA loss, with its own parameters and state.
-
-    ``__call__(batch, output)`` receives the batch and the learner's :class:`AgentOutput` of all
-    T + 1 steps (``output.states`` follows the agent state protocol of :mod:`agents.nets`; slot T
-    is also the next unroll's slot 0) and returns named scalar losses, each already weighted and,
-    like the IMPALA terms, summed over T x B -- either as a mapping or as an :class:`AuxiliaryOutput`
-    that adds metrics.  The losses' sum is added to the total and each one is logged as
-    ``aux/<name>``; metrics are logged under their own names.  ``parameters()`` are optimised with
-    the agent's (Adam); ``state_dict()`` / ``load_state_dict()`` (tensors only, e.g. GECO's
-    multiplier) go in checkpoints.  An optional attribute ``trains_agent`` (True when absent) set
-    to False declares an observer whose gradient never reaches the agent (see the module docstring).
-    """
-
-    def __call__(self, batch: Batch, output: AgentOutput) -> Mapping[str, torch.Tensor] | AuxiliaryOutput: ...
-
-    def parameters(self) -> Iterator[nn.Parameter]: ...
-
-    def state_dict(self) -> dict[str, Any]: ...
-
-    def load_state_dict(self, state_dict: Mapping[str, Any]) -> Any: ...
-
-
-def trains_agent(aux: AuxiliaryLoss) -> bool:
-    """Whether ``aux``'s gradient may reach the agent (False only for declared observers)."""
-    return bool(getattr(aux, "trains_agent", True))
+from agents.nets import AgentOutput, LSTMAgent
+from agents.rollout import Batch
 
 
 def parameter_groups(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[dict[str, Any]]:

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from agents.simulation import SimulationOutput, gather_time
+from agents.predictive.simulation import SimulationOutput, gather_time
 
 NegativeSource = Literal["batch", "other_trajectories", "same_trajectory"]
 

@@ -1,7 +1,7 @@
 """What the agent's architecture can learn to answer when the QA loss trains all of it (issue 4).
 
 Every agent read through the probe in the ``cpu`` rooms, the No-SG oracle included, answered at the
-question-only ceiling.  The probe passes its oracle check (:mod:`agents.probe_validation`), so the
+question-only ceiling.  The probe passes its oracle check (:mod:`agents.diagnostics.probe_validation`), so the
 open question is upstream of it: can the agent's own network -- the frame encoder and the 2-layer
 LSTM core, fed frames, previous action and previous reward -- hold the room's facts at the end of an
 episode at all, at these frame sizes and budgets?  This tool answers it with RL taken out:
@@ -9,14 +9,14 @@ episode at all, at these frame sizes and budgets?  This tool answers it with RL 
 1. ``collect``: a scripted explorer (:class:`env.explorer.RandomWalkExplorer`, the issue's suggested
    way to tune losses before paying for RL) plays held-out-seeded rooms of a preset; every frame it
    sees is kept (100 frames of 48x36 per ``cpu`` episode, about 0.5 MB).
-2. ``train``: the agent network (:func:`agents.learner.make_agent`, the ``cpu`` training preset's
+2. ``train``: the agent network (:func:`agents.training.learner.make_agent`, the ``cpu`` training preset's
    :class:`agents.nets.NetConfig`; or a trained agent's weights with ``--init``) and a QA probe
    *without* stop-gradient are trained together, end to end, by the QA loss alone: each update unrolls
    the core over ``rooms_per_update`` whole episodes and asks up to ``pairs_per_level`` balanced
-   questions of each level about those rooms (:func:`agents.posthoc.build_questions`) at the final
+   questions of each level about those rooms (:func:`agents.probing.posthoc.build_questions`) at the final
    state.  This is the No-SG oracle with the RL loss removed and every update spent on questions.
 3. ``score``: on held-out rooms, per level, with the post-hoc probe's report
-   (:func:`agents.posthoc._score_levels`: accuracy, Wilson interval, analytic and empirical
+   (:func:`agents.probing.posthoc.score_levels`: accuracy, Wilson interval, analytic and empirical
    question-only ceilings).  ``--blind`` trains the same way on all-black frames: the question-only
    agent under the same budget.  ``--memory mean`` replaces the LSTM core by the episode's frame
    embeddings averaged and mapped to the probe's state: no recurrence, so it tells whether the frames'
@@ -26,14 +26,14 @@ episode at all, at these frame sizes and budgets?  This tool answers it with RL 
 for RL": the SimCore loss alone (the ``cpu`` preset's simulation network, ConvDRAW and GECO, with
 ``--kappa`` / ``--overshoot`` / ``--lambda-max`` to vary them) trains the network on the same
 episodes, and the probe reads its final state *detached* (stop-gradient, as in the RL agents): what the
-predictive loss by itself makes the state hold.  The report adds :mod:`agents.prediction`'s check of
+predictive loss by itself makes the state hold.  The report adds :mod:`agents.diagnostics.prediction`'s check of
 the trained head (does its prior predict from the state?).
 
 If the network learns the facts here, the RL agents' failure is one of pressure and budget (the RL
 loss does not ask for them, and 1,875 updates at the agent's Adam 1e-4 are few); if it cannot, the
 bottleneck is the architecture or the frames.
 
-    python -m agents.supervised --preset cpu10 --train-episodes 4000 --test-episodes 500 --updates 2000 \\
+    python -m agents.diagnostics.supervised --preset cpu10 --train-episodes 4000 --test-episodes 500 --updates 2000 \\
         --out runs/supervised_cpu10 --json
 
 Writes ``metrics.jsonl`` (loss and held-out accuracy along training), ``curve.png``, ``result.json``,
@@ -62,26 +62,23 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss
-from agents.checkpoint import _atomic_write, _optimizer_state, _tensor_dict, read_tagged_safetensors
+from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
-from agents.evaluate import eval_seeds
-from agents.learner import make_agent
-from agents.nets import LSTMAgent
-from agents.posthoc import PosthocConfig, QuestionSet, StateSet, _score_levels, build_questions, score
+from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
+from agents.loading import load_policy
+from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QAProbe, qa_loss
-from agents.rollout import load_policy
+from agents.probing.evaluate import eval_seeds
+from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
-from env.explorer import RandomWalkExplorer
 from env.questions import LEVELS, QuestionConfig
 from env.questions.vocab import vocabulary
-from env.room_env import RoomEnv
-from env.scene import ObjectSpec
 
 MEMORIES = ("lstm", "mean")
 OBJECTIVES = ("qa", "simcore", "frozen")
 RESUME_FILE = "resume.safetensors"
-RESUME_FORMAT = "agents.supervised/resume-v1"
+RESUME_FORMAT = "agents.diagnostics.supervised/resume-v1"
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
 
 
@@ -157,65 +154,6 @@ class SupervisedConfig:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
 
-# ----------------------------------------------------------------------------- episodes
-@dataclass
-class Episodes:
-    """Scripted-explorer episodes, every frame kept (N episodes of T frames)."""
-
-    frames: np.ndarray
-    """``[N, T, H, W, 3]`` uint8: the frames the agent consumes (frame t is seen before action t)."""
-    prev_action: np.ndarray
-    """``[N, T]`` int64: the action taken before frame t (0 at t = 0, where it is masked)."""
-    prev_reward: np.ndarray
-    """``[N, T]`` float32: the reward received before frame t."""
-    objects: list[list[ObjectSpec]]
-    """Each room's objects at its last frame."""
-    seeds: list[int]
-    """Each room's seed."""
-    returns: np.ndarray
-    """``[N]``: the explorer's exploration return."""
-
-    def first(self, n: int) -> Episodes:
-        """The first ``n`` episodes (views, no copy)."""
-        return Episodes(
-            self.frames[:n],
-            self.prev_action[:n],
-            self.prev_reward[:n],
-            self.objects[:n],
-            self.seeds[:n],
-            self.returns[:n],
-        )
-
-
-def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect") -> Episodes:
-    """Play one random-walk episode per seed and keep its frames, actions and rewards."""
-    room = RoomEnv(env_cfg)
-    n, steps = len(seeds), env_cfg.episode_steps
-    frames = np.zeros((n, steps, env_cfg.height, env_cfg.width, 3), np.uint8)
-    prev_action = np.zeros((n, steps), np.int64)
-    prev_reward = np.zeros((n, steps), np.float32)
-    returns = np.zeros(n)
-    objects: list[list[ObjectSpec]] = []
-    try:
-        for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
-            walker = RandomWalkExplorer(np.random.default_rng([explorer_seed, int(s)]))
-            obs, info = room.reset(seed=int(s))
-            for t in range(steps):
-                frames[i, t] = obs["rgb"]
-                action = walker.act(room.physics.position)
-                obs, reward, terminated, truncated, step_info = room.step(action)
-                returns[i] += reward
-                if t + 1 < steps:
-                    prev_action[i, t + 1], prev_reward[i, t + 1] = action, reward
-                info = step_info if not (terminated or truncated) else info
-                if terminated or truncated:
-                    break
-            objects.append(list(info["objects"]))
-    finally:
-        room.close()
-    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns)
-
-
 # ----------------------------------------------------------------------------- model
 class EpisodeReader(nn.Module):
     """The agent network that reads an episode, and for ``memory="mean"`` the map from its averaged frame
@@ -269,20 +207,6 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | No
     return SimCoreAuxLoss(simulation, simcore, normalise=train.auxiliary.simcore_normalise).train()
 
 
-def time_major(episodes: Episodes, rows: np.ndarray) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """Episodes ``rows`` as the agent's unroll, time first: frames ``[T, B, H, W, 3]``, previous action and
-    reward, ``notdone`` (False at t = 0 only), and the action taken after each frame (the last one, which
-    has no next frame, is 0)."""
-    frames = torch.from_numpy(episodes.frames[rows]).transpose(0, 1)
-    prev_action = torch.from_numpy(episodes.prev_action[rows]).transpose(0, 1)
-    prev_reward = torch.from_numpy(episodes.prev_reward[rows]).transpose(0, 1)
-    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
-    notdone[0] = False
-    actions = torch.zeros_like(prev_action)
-    actions[:-1] = prev_action[1:]
-    return frames, prev_action, prev_reward, notdone, actions
-
-
 def predictive_loss(
     model: EpisodeReader, head: SimCoreAuxLoss, episodes: Episodes, rows: np.ndarray
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, float]]:
@@ -324,7 +248,7 @@ def state_set(
     model: EpisodeReader, episodes: Episodes, env_cfg: EnvConfig, blind: bool, count: int | None = None, chunk: int = 64
 ) -> StateSet:
     """The final state of the first ``count`` episodes (all by default) under ``model``, as a post-hoc
-    :class:`~agents.posthoc.StateSet`."""
+    :class:`~agents.probing.posthoc.StateSet`."""
     n = len(episodes.objects) if count is None else min(count, len(episodes.objects))
     hs, cs = [], []
     for rows in torch.arange(n).split(chunk):
@@ -419,7 +343,7 @@ def save_resume(
     replace (safetensors, JSON metadata; no pickle)."""
     tensors = {f"{name}/{k}": v.detach().contiguous() for name, m in modules.items() for k, v in m.state_dict().items()}
     opt_state = opt.state_dict()
-    opt_tensors, opt_rest = _tensor_dict(opt_state["state"], "optimizer/")
+    opt_tensors, opt_rest = tensor_dict(opt_state["state"], "optimizer/")
     tensors |= opt_tensors
     tensors["rng/torch"] = torch.get_rng_state()
     metadata = {
@@ -430,7 +354,7 @@ def save_resume(
         "rng_numpy": json.dumps(rng.bit_generator.state),
         "progress": json.dumps(asdict(progress)),
     }
-    _atomic_write(path, safetensors.torch.save(tensors, metadata=metadata))
+    atomic_write(path, safetensors.torch.save(tensors, metadata=metadata))
 
 
 def load_resume(
@@ -465,7 +389,7 @@ def load_resume(
         for name, module in modules.items():
             prefix = f"{name}/"
             module.load_state_dict({k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)})
-        opt.load_state_dict(_optimizer_state(tensors, metadata, path))
+        opt.load_state_dict(read_optimizer_state(tensors, metadata, path))
         rng.bit_generator.state = rng_state
         torch.set_rng_state(tensors["rng/torch"])
     except (KeyError, RuntimeError, ValueError, TypeError) as e:
@@ -589,7 +513,7 @@ def run(
     probe.eval()
     test_states = state_set(model, test, env_cfg, cfg.blind)
     pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
-    report = _score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
+    report = score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
     result: dict[str, Any] = {"overall": report.pop("overall"), **report}
     result |= {
         "skipped_levels": [lv for lv in LEVELS if lv not in levels],
@@ -603,7 +527,7 @@ def run(
         "resumed_at_update": progress.update if resume else None,
     }
     if head is not None:
-        from agents.prediction import PredictionConfig, measure, summarise
+        from agents.diagnostics.prediction import PredictionConfig, measure, summarise
 
         head.eval()
         check = PredictionConfig(episodes=min(64, cfg.test_episodes), batch=min(16, max(2, cfg.test_episodes)))
@@ -681,7 +605,7 @@ def format_report(result: dict[str, Any]) -> str:
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     d = SupervisedConfig()
     p = argparse.ArgumentParser(
-        prog="python -m agents.supervised",
+        prog="python -m agents.diagnostics.supervised",
         description="Train the agent network and a QA probe end to end by the QA loss alone, on scripted-explorer "
         "episodes, and score it on held-out rooms: what the architecture can learn to answer without RL.",
     )

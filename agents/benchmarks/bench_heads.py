@@ -1,6 +1,6 @@
 """Timings of the probe and the predictive heads on one learner batch (a benchmark: it prints, it never asserts).
 
-``python -m agents.bench_heads [--threads 1] [--repeats 5]`` times forward + backward + Adam of
+``python -m agents.benchmarks.bench_heads [--threads 1] [--repeats 5]`` times forward + backward + Adam of
 each head on random tensors shaped like a learner batch (T=50, B=16 of the agent state
 protocol), at the settings proposed for the ``cpu`` preset below, and SimCore at a few
 alternative grids.  The settings here are a proposal to copy into the central presets.
@@ -15,10 +15,10 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from agents.cpca import CpcA, CpcConfig
+from agents.predictive.cpca import CpcA, CpcConfig
+from agents.predictive.simcore import SimCore, SimCoreConfig
+from agents.predictive.simulation import SimulationConfig, SimulationNetwork, gather_time
 from agents.probe import ProbeConfig, QAProbe, qa_loss
-from agents.simcore import SimCore, SimCoreConfig
-from agents.simulation import SimulationConfig, SimulationNetwork, gather_time
 
 STEPS, BATCH, LAYERS, HIDDEN, EMBEDDING, ACTIONS = 50, 16, 2, 256, 256, 26
 FRAME_HEIGHT, FRAME_WIDTH = 36, 48

@@ -1,12 +1,12 @@
-"""Training curves of runs: ``python -m agents.plot runs/A runs/B --out curves.png``.
+"""Training curves of runs: ``python -m agents.probing.plot runs/A runs/B --out curves.png``.
 
 Reads each run's ``metrics.jsonl`` (or a metrics file given directly) and plots episode
 return, frames per second and, where logged, QA accuracy against frames, with the
-scripted baselines of ``docs/baseline_returns_cpu.json`` as horizontal lines if present.
+scripted baselines of ``docs/results/baseline_returns/baseline_returns_cpu.json`` as horizontal lines if present.
 ``--metrics`` picks other logged keys, one panel each (``--metrics geco``: SimCore's
 reconstruction error, KL and GECO multiplier, on log axes):
 
-    python -m agents.plot docs/pilots/simcore_cpu10.metrics.jsonl --metrics geco --out geco.png
+    python -m agents.probing.plot docs/results/training_curves/simcore_cpu10.metrics.jsonl --metrics geco --out geco.png
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def plot_runs(
 
 def run_label(run: Path) -> str:
     """A run's name in the legend: its folder (also for its ``metrics.jsonl``), or its file without
-    ``.metrics.jsonl`` / ``.jsonl`` (``docs/pilots/NAME.metrics.jsonl``)."""
+    ``.metrics.jsonl`` / ``.jsonl`` (``docs/results/training_curves/NAME.metrics.jsonl``)."""
     if run.is_dir():
         return run.name
     if run.name == "metrics.jsonl":
@@ -122,7 +122,8 @@ def cli() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (or metrics.jsonl files)")
     parser.add_argument("--out", type=Path, default=Path("curves.png"), help="PNG to write")
-    parser.add_argument("--baselines", type=Path, default=Path("docs/baseline_returns_cpu.json"))
+    baselines = Path("docs/results/baseline_returns/baseline_returns_cpu.json")
+    parser.add_argument("--baselines", type=Path, default=baselines)
     parser.add_argument("--window", type=int, default=20, help="moving-average window, in logged updates")
     parser.add_argument(
         "--metrics",

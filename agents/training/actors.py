@@ -42,33 +42,14 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents.config import TrainConfig
 from agents.nets import CoreState
+from agents.rollout import Batch
 from env.actions import NUM_ACTIONS
 from env.config import EnvConfig
 from env.questions.vocab import MAX_QUESTION_TOKENS
 
 _POLL_SECONDS = 0.2  # how often blocked actors and learner look for a stop, a dead peer or an error
-
-
-class Batch(NamedTuple):
-    """B unrolls of T + 1 steps, time-major (see the module docstring for what each slot holds)."""
-
-    rgb: torch.Tensor  # [T+1, B, H, W, 3] uint8
-    question: torch.Tensor  # [T+1, B, MAX_QUESTION_TOKENS] int64
-    answer_id: torch.Tensor  # [T+1, B] int64
-    notdone: torch.Tensor  # [T+1, B] bool
-    prev_action: torch.Tensor  # [T+1, B] int64
-    prev_reward: torch.Tensor  # [T+1, B] float32
-    action: torch.Tensor  # [T+1, B] int64
-    behaviour_logits: torch.Tensor  # [T+1, B, A] float32
-    initial_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
-    extra_question: torch.Tensor | None = None  # [T+1, B, K, MAX_QUESTION_TOKENS] int64, or None (K = 0)
-    extra_answer_id: torch.Tensor | None = None  # [T+1, B, K] int64, or None
-
-    @property
-    def frames(self) -> int:
-        """New frames in the batch, T x B (slot T is the next unroll's slot 0)."""
-        return (self.rgb.shape[0] - 1) * self.rgb.shape[1]
 
 
 class EpisodeStats(NamedTuple):
@@ -416,3 +397,20 @@ class ProcessActorPool:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def rollout_setup(
+    cfg: TrainConfig, env_cfg: EnvConfig, num_envs: int, seed: tuple[int, ...]
+) -> tuple[RolloutSpec, ActorSetup]:
+    """The run's rollout-buffer slot shapes and an actor's setup for ``num_envs`` rooms seeded by ``seed``."""
+    extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
+    spec = RolloutSpec(
+        cfg.impala.unroll_length,
+        env_cfg.height,
+        env_cfg.width,
+        cfg.net.lstm_layers,
+        cfg.net.lstm_size,
+        extra_questions=extra,
+    )
+    setup = ActorSetup(env_cfg, cfg.questions, num_envs, cfg.impala.unroll_length, seed=seed, extra_questions=extra)
+    return spec, setup

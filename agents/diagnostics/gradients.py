@@ -6,7 +6,7 @@ step, so what moves the shared weights is their *sum*'s direction: a loss whose 
 encoder and core is a small fraction of the RL terms' barely moves them, whatever its weight says.
 
 This tool replays real unrolls of a training run's own policy in its own rooms (the actor's loop,
-in-process) through the learner's losses (:func:`agents.learner.compute_losses`) and, for every
+in-process) through the learner's losses (:func:`agents.training.learner.compute_losses`) and, for every
 term of the learner's total, weighted as the learner weighs it (``pg_loss``, ``baseline_cost x
 baseline_loss``, ``entropy_cost x entropy_loss`` and each ``aux/...``, already weighted), reports the
 L2 norm of its gradient on the shared weights (``encoder`` + ``embedding_norm``, and ``core``), its
@@ -17,7 +17,7 @@ summarised (the gradient of one batch of ``batches x batch_size`` unrolls), and 
 checked against the gradient of the learner's ``total_loss``.  The QA probe of a stop-gradient agent
 never reaches these weights and reports 0.
 
-    python -m agents.gradients --checkpoint runs/NAME [--batches 2] [--batch-size 16] [--json]
+    python -m agents.diagnostics.gradients --checkpoint runs/NAME [--batches 2] [--batch-size 16] [--json]
 """
 
 from __future__ import annotations
@@ -31,10 +31,11 @@ from typing import Any
 
 import torch
 
-from agents.actors import ActorLoop, allocate_buffers, gather_batch
 from agents.checkpoint import CheckpointError, load_checkpoint, restore
 from agents.config import ImpalaConfig
-from agents.learner import compute_losses, make_agent, make_optimizer
+from agents.nets import make_agent
+from agents.training.actors import ActorLoop, allocate_buffers, gather_batch
+from agents.training.learner import compute_losses, make_optimizer
 from env.config import EnvConfig
 
 RL_TERMS = ("pg_loss", "baseline_loss", "entropy_loss")
@@ -101,7 +102,7 @@ def summarise(grads: dict[str, torch.Tensor]) -> dict[str, dict[str, float]]:
 
 def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_size: int, seed: int, warmup: int):
     """``batch_size`` unrolls of the run's length from ``model``'s policy, after ``warmup`` unrolls."""
-    from agents.train import rollout_setup  # train imports the actor pool; keep this module light
+    from agents.training.actors import rollout_setup  # train imports the actor pool; keep this module light
 
     spec, setup = rollout_setup(cfg, env_cfg, batch_size, (seed,))
     buffers = allocate_buffers(spec, batch_size)
@@ -122,11 +123,11 @@ def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: 
     ck = load_checkpoint(checkpoint_path)
     if ck.exported:
         raise CheckpointError(
-            f"{checkpoint_path} is an export; agents.gradients needs a training run (runs/NAME), "
+            f"{checkpoint_path} is an export; agents.diagnostics.gradients needs a training run (runs/NAME), "
             "whose auxiliary losses and GECO state it replays"
         )
     cfg, env_cfg = ck.config, EnvConfig.from_dict(ck.env_config)
-    from agents.train import make_auxiliary_losses  # train imports the actor pool; keep this module light
+    from agents.auxiliary import make_auxiliary_losses  # train imports the actor pool; keep this module light
 
     model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
     aux_losses = make_auxiliary_losses(cfg, model)
@@ -178,7 +179,7 @@ def format_report(report: dict) -> str:
 
 
 def cli(argv: Sequence[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="python -m agents.gradients", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m agents.diagnostics.gradients", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="a training run folder (runs/NAME) or one of its checkpoints")
     p.add_argument("--batches", type=int, default=2, help="batches measured (their gradients summed)")
     p.add_argument("--batch-size", type=int, default=16, help="unrolls per batch")

@@ -1,0 +1,90 @@
+"""Explorer episodes for the diagnostics: rooms walked by the scripted explorer, frames and objects kept in memory."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from env.config import EnvConfig
+from env.explorer import RandomWalkExplorer
+from env.room_env import RoomEnv
+from env.scene import ObjectSpec
+
+
+# ----------------------------------------------------------------------------- episodes
+@dataclass
+class Episodes:
+    """Scripted-explorer episodes, every frame kept (N episodes of T frames)."""
+
+    frames: np.ndarray
+    """``[N, T, H, W, 3]`` uint8: the frames the agent consumes (frame t is seen before action t)."""
+    prev_action: np.ndarray
+    """``[N, T]`` int64: the action taken before frame t (0 at t = 0, where it is masked)."""
+    prev_reward: np.ndarray
+    """``[N, T]`` float32: the reward received before frame t."""
+    objects: list[list[ObjectSpec]]
+    """Each room's objects at its last frame."""
+    seeds: list[int]
+    """Each room's seed."""
+    returns: np.ndarray
+    """``[N]``: the explorer's exploration return."""
+
+    def first(self, n: int) -> Episodes:
+        """The first ``n`` episodes (views, no copy)."""
+        return Episodes(
+            self.frames[:n],
+            self.prev_action[:n],
+            self.prev_reward[:n],
+            self.objects[:n],
+            self.seeds[:n],
+            self.returns[:n],
+        )
+
+
+def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect") -> Episodes:
+    """Play one random-walk episode per seed and keep its frames, actions and rewards."""
+    room = RoomEnv(env_cfg)
+    n, steps = len(seeds), env_cfg.episode_steps
+    frames = np.zeros((n, steps, env_cfg.height, env_cfg.width, 3), np.uint8)
+    prev_action = np.zeros((n, steps), np.int64)
+    prev_reward = np.zeros((n, steps), np.float32)
+    returns = np.zeros(n)
+    objects: list[list[ObjectSpec]] = []
+    try:
+        for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
+            walker = RandomWalkExplorer(np.random.default_rng([explorer_seed, int(s)]))
+            obs, info = room.reset(seed=int(s))
+            for t in range(steps):
+                frames[i, t] = obs["rgb"]
+                action = walker.act(room.physics.position)
+                obs, reward, terminated, truncated, step_info = room.step(action)
+                returns[i] += reward
+                if t + 1 < steps:
+                    prev_action[i, t + 1], prev_reward[i, t + 1] = action, reward
+                info = step_info if not (terminated or truncated) else info
+                if terminated or truncated:
+                    break
+            objects.append(list(info["objects"]))
+    finally:
+        room.close()
+    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns)
+
+
+def time_major(episodes: Episodes, rows: np.ndarray) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """Episodes ``rows`` as the agent's unroll, time first: frames ``[T, B, H, W, 3]``, previous action and
+    reward, ``notdone`` (False at t = 0 only), and the action taken after each frame (the last one, which
+    has no next frame, is 0)."""
+    frames = torch.from_numpy(episodes.frames[rows]).transpose(0, 1)
+    prev_action = torch.from_numpy(episodes.prev_action[rows]).transpose(0, 1)
+    prev_reward = torch.from_numpy(episodes.prev_reward[rows]).transpose(0, 1)
+    notdone = torch.ones(prev_action.shape, dtype=torch.bool)
+    notdone[0] = False
+    actions = torch.zeros_like(prev_action)
+    actions[:-1] = prev_action[1:]
+    return frames, prev_action, prev_reward, notdone, actions

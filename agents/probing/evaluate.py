@@ -1,0 +1,255 @@
+"""Evaluate a trained agent's QA probe on held-out episodes (paper, Section 5: top-1 accuracy at the episode's end).
+
+    python -m agents.evaluate --checkpoint runs/lstm-cpu-0 --episodes 1000 --seed 0 [--greedy] [--json]
+
+``--checkpoint`` is a checkpoint folder, its ``model.safetensors`` (or any ``.safetensors`` in it),
+a run folder (its latest checkpoint) or an exported serving folder (:mod:`agents.training.export`).  The
+agent and the probe trained online beside it (:class:`agents.auxiliary.ProbeAuxLoss`, saved in the
+checkpoint's auxiliary state or in an export's ``probe.safetensors``) are loaded; a checkpoint
+trained without questions has no probe and raises :class:`CheckpointError`.
+
+For every level, ``--episodes`` episodes of the checkpoint's room are played in-process by the
+agent's own policy -- by default *sampled* from its softmax, the paper's behaviour policy, with a
+generator seeded per block from ``--seed``; ``--greedy`` takes the arg-max action instead.  The
+episodes of a block run ``--batch-size`` rooms at a time in lock-step with one batched forward pass
+per step (:func:`agents.rollout.rollout`).  At the episode's last step the probe answers the
+episode's question from the agent's state after it consumed the last frame (the state the online
+probe's ``qa_accuracy`` reads in training; :func:`play_episode` is the batch-1 reference of the
+same thing).  Two more blocks of ``--episodes`` ``shape`` episodes are drawn from the
+compositional split's train and test pairs.
+
+Held-out seeds: the training actors seed their rooms with 32-bit values
+(``np.random.SeedSequence(...).generate_state``, all below 2**32); evaluation rooms get
+``EVAL_SEED_OFFSET + u`` with ``EVAL_SEED_OFFSET = 2**32`` and ``u`` a 32-bit value of
+``SeedSequence([seed, block])``, so an evaluation room can never repeat a training room.
+
+Output: one JSON object ``{"overall": {"accuracy", "ci95": [lo, hi], "n"}, "<level>": {...}, ...,
+"compositional": {"train": {...}, "test": {...}}, "checkpoint", "policy", "seed"}``; ``overall``
+pools the per-level episodes (not the compositional ones); intervals are Wilson score intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agents.auxiliary import ProbeAuxLoss, make_auxiliary_losses
+from agents.checkpoint import PROBE_FILE, STATE_FILE, Checkpoint, CheckpointError
+from agents.loading import load_policy
+from agents.nets import CoreState, LSTMAgent
+from agents.rollout import rollout
+from env.config import EnvConfig
+from env.questions import LEVELS
+from env.questions.wrapper import QuestionWrapper
+from env.room_env import RoomEnv
+
+EVAL_SEED_OFFSET = 2**32  # every training room seed is a uint32 below this
+Z_95 = 1.959963984540054  # two-sided 95% normal quantile
+COMPOSITIONAL_SPLITS = ("train", "test")
+
+
+@dataclass
+class LoadedAgent:
+    """An agent, its trained probe and the room config of the checkpoint they came from."""
+
+    model: LSTMAgent
+    probe: ProbeAuxLoss
+    env_cfg: EnvConfig
+    checkpoint: Checkpoint
+
+
+def wilson_interval(correct: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion; ``(0, 1)`` when ``n`` is 0."""
+    if n == 0:
+        return 0.0, 1.0
+    p = correct / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    lo = 0.0 if correct == 0 else max(0.0, centre - half)  # exact at the ends (rounding would leave 1 - 1e-16)
+    hi = 1.0 if correct == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def summarise(outcomes: Sequence[bool]) -> dict[str, Any]:
+    """``{"accuracy", "ci95", "n"}`` of a list of right/wrong answers (accuracy None when empty)."""
+    n, correct = len(outcomes), int(sum(outcomes))
+    lo, hi = wilson_interval(correct, n)
+    return {"accuracy": correct / n if n else None, "ci95": [lo, hi], "n": n}
+
+
+def load_agent(checkpoint_path: str | Path) -> LoadedAgent:
+    """The agent and its online-trained QA probe from a training or exported checkpoint; CheckpointError if no probe."""
+    policy = load_policy(checkpoint_path)
+    ckpt = policy.checkpoint
+    probe_file = ckpt.folder / (PROBE_FILE if ckpt.exported else STATE_FILE)
+    if not ckpt.config.questions:
+        raise CheckpointError(f"{probe_file}: the run trained without questions, so it holds no QA probe state")
+    aux_losses = make_auxiliary_losses(ckpt.config, policy.model)
+    index = next(i for i, aux in enumerate(aux_losses) if isinstance(aux, ProbeAuxLoss))
+    probe = aux_losses[index]
+    assert isinstance(probe, ProbeAuxLoss)
+    if ckpt.probe_state is None:
+        where = "" if ckpt.exported else f" (aux/{index}/probe.*)"
+        raise CheckpointError(f"{probe_file}: no QA probe state{where} in the checkpoint")
+    try:
+        probe.probe.load_state_dict(ckpt.probe_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{probe_file}: weights do not fit the run's QA probe ({e})") from e
+    probe.eval()
+    return LoadedAgent(policy.model, probe, policy.env_cfg, ckpt)
+
+
+def eval_seeds(seed: int, block: int, count: int) -> list[int]:
+    """``count`` held-out room seeds for block ``block`` (a level or a split), all >= EVAL_SEED_OFFSET."""
+    raw = np.random.SeedSequence([seed, block]).generate_state(count, dtype=np.uint32)
+    return [EVAL_SEED_OFFSET + int(u) for u in raw]
+
+
+@torch.no_grad()
+def play_episode(
+    agent: LoadedAgent, env: QuestionWrapper, room_seed: int, level: str, policy: torch.Generator | None
+) -> bool:
+    """Play one episode with the agent's policy (sampled with ``policy``, greedy if None); True if answered right."""
+    obs, info = env.reset(seed=room_seed, options={"level": level})
+    state: CoreState = agent.model.initial_state(1)
+    action, reward, notdone = torch.zeros(1, 1, dtype=torch.long), torch.zeros(1, 1), torch.zeros(1, 1, dtype=bool)
+    while True:
+        rgb = torch.from_numpy(np.asarray(obs["rgb"]))[None, None]
+        out = agent.model(rgb, action, reward, notdone, state)
+        state, logits = out.final_state, out.logits[0]  # logits [1, A]
+        if policy is None:
+            chosen = logits.argmax(-1, keepdim=True)
+        else:
+            chosen = torch.multinomial(torch.softmax(logits, -1), 1, generator=policy)
+        question = torch.from_numpy(np.asarray(obs["question"], dtype=np.int64))[None]
+        answer_id = int(info["answer_id"])
+        obs, r, terminated, truncated, info = env.step(int(chosen))
+        if terminated or truncated:  # the state that consumed the last frame answers, as in training
+            answer = agent.probe.probe(state, question).argmax(-1)
+            return int(answer) == answer_id
+        action, reward, notdone = chosen.view(1, 1), torch.tensor([[float(r)]]), torch.ones(1, 1, dtype=bool)
+
+
+def _policy_generator(seed: int, block: int, greedy: bool) -> torch.Generator | None:
+    """The sampling generator of one block (None: greedy), so a block's actions do not depend on the others."""
+    if greedy:
+        return None
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, block, 1]).generate_state(1)[0]))
+
+
+def _run_block(
+    agent: LoadedAgent,
+    envs: Sequence[QuestionWrapper],
+    level: str,
+    seeds: list[int],
+    policy: torch.Generator | None,
+    bar: tqdm,
+) -> list[bool]:
+    """Play a block's episodes in batches of ``len(envs)``; True where the probe answered right."""
+    done = rollout(
+        agent.model,
+        envs,
+        seeds,
+        options={"level": level},
+        greedy=policy is None,
+        generator=policy,
+        on_episodes=bar.update,
+    )
+    assert done.questions is not None and done.answer_ids is not None
+    with torch.no_grad():
+        answers = agent.probe.probe(done.state, done.questions).argmax(-1)
+    return (answers == done.answer_ids).tolist()
+
+
+def evaluate(
+    checkpoint_path: str | Path,
+    episodes: int,
+    seed: int,
+    levels: Sequence[str] = LEVELS,
+    greedy: bool = False,
+    batch_size: int = 32,
+) -> dict[str, Any]:
+    """Top-1 QA accuracy of a checkpoint's probe per level, overall and on the compositional split (see module doc)."""
+    if episodes < 1 or batch_size < 1:
+        raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
+    unknown = [level for level in levels if level not in LEVELS]
+    if unknown or not levels:
+        raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
+    agent = load_agent(checkpoint_path)
+    result: dict[str, Any] = {}
+    pooled: list[bool] = []
+    total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
+    rooms = [RoomEnv(agent.env_cfg) for _ in range(min(batch_size, episodes))]
+    try:
+        with tqdm(total=total, desc="evaluate", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
+            envs = [QuestionWrapper(room, levels=tuple(levels)) for room in rooms]
+            for level in levels:
+                block = LEVELS.index(level)
+                policy = _policy_generator(seed, block, greedy)
+                outcomes = _run_block(agent, envs, level, eval_seeds(seed, block, episodes), policy, bar)
+                result[level], pooled = summarise(outcomes), pooled + outcomes
+            result["compositional"] = {}
+            for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
+                envs = [QuestionWrapper(room, levels=("shape",), split=split) for room in rooms]
+                policy = _policy_generator(seed, block, greedy)
+                outcomes = _run_block(agent, envs, "shape", eval_seeds(seed, block, episodes), policy, bar)
+                result["compositional"][split] = summarise(outcomes)
+    finally:
+        for room in rooms:
+            room.close()
+    info = {"checkpoint": str(agent.checkpoint.folder), "policy": "greedy" if greedy else "sampled", "seed": seed}
+    return {"overall": summarise(pooled), **result, **info}
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The evaluation command line."""
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", required=True, help="checkpoint folder, its .safetensors file, or a run folder")
+    parser.add_argument("--episodes", type=int, default=100, help="held-out episodes per level and per split")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (rooms and sampled actions)")
+    parser.add_argument("--levels", default=",".join(LEVELS), help="comma-separated level codenames")
+    parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
+    parser.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step (one forward pass)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
+    return parser.parse_args(argv)
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A human-readable table of :func:`evaluate`'s result."""
+    rows = [(k, v) for k, v in result.items() if isinstance(v, dict) and "accuracy" in v]
+    rows += [(f"compositional/{k}", v) for k, v in result["compositional"].items()]
+    lines = [f"{'level':<22} {'accuracy':>8}  {'95% CI':<15} {'n':>6}"]
+    for name, s in rows:
+        lo, hi = s["ci95"]
+        lines.append(f"{name:<22} {s['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {s['n']:>6}")
+    return "\n".join(lines)
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    """Parse the command line, evaluate, print JSON or a table; a bad checkpoint exits with its message."""
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    levels = tuple(level for level in args.levels.split(",") if level)
+    try:
+        result = evaluate(
+            args.checkpoint, args.episodes, args.seed, levels, greedy=args.greedy, batch_size=args.batch_size
+        )
+    except CheckpointError as e:
+        sys.exit(f"error: {e}")
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,259 @@
+"""Export a trained agent as a small serving checkpoint: weights and probe, no optimizer state.
+
+    python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json] [--force]
+
+``RUN_OR_CHECKPOINT`` is a run folder (its latest checkpoint), a checkpoint folder or its
+``model.safetensors``.  The folder written (atomically: built under a temporary name, then
+renamed) holds
+
+* ``model.safetensors``: the agent's weights, its metadata tagged ``"export": "serving"``;
+* ``probe.safetensors``: the QA probe trained online beside the agent, as
+  :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions);
+* ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
+  the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
+  (:mod:`agents.diagnostics.prediction`) from the served folder;
+* ``config.json`` and ``trainer.json``: copied from the checkpoint (the run's config, the
+  frames/updates/episodes it had reached);
+* ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
+  that differ from its preset, and the evaluation when given;
+* ``eval.json``: ``--eval``'s file (e.g. ``python -m agents.evaluate ... --json > eval.json``), copied.
+
+:func:`agents.checkpoint.load_checkpoint` (so :func:`agents.probing.evaluate.load_agent` and the web app)
+reads it like a training checkpoint, without optimizer or auxiliary state; resuming from it is
+refused with a :class:`~agents.checkpoint.CheckpointError`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import safetensors.torch
+
+from agents.checkpoint import (
+    CONFIG_FILE,
+    EXPORT_TAG,
+    FORMAT,
+    HEAD_FILE,
+    MODEL_FILE,
+    PROBE_FILE,
+    TRAINER_FILE,
+    Checkpoint,
+    CheckpointError,
+    load_checkpoint,
+)
+from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
+from agents.probing.evaluate import format_table
+
+README_FILE, EVAL_FILE = "README.md", "eval.json"
+COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
+
+AGENT_DESCRIPTIONS = {
+    "lstm": "the paper's LSTM agent (IMPALA, no auxiliary loss)",
+    "cpca": "the LSTM agent with the CPC|A predictive loss",
+    "simcore": "the LSTM agent with the SimCore predictive loss",
+    "question_only": "the question-only baseline (zeroed frames)",
+    "nosg": "the No-SG oracle (the QA loss trains the agent)",
+}
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        out.update(_flatten(value, f"{prefix}{key}.") if isinstance(value, dict) else {prefix + key: value})
+    return out
+
+
+def preset_differences(cfg: TrainConfig) -> tuple[str, dict[str, tuple[Any, Any]]]:
+    """The training preset closest to ``cfg`` and ``{field: (value, preset's value)}`` where they differ.
+
+    Fields the command line sets itself (agent, seed, out_dir, total_frames) and the derived ones
+    (:data:`agents.config.DERIVED_FIELDS`) are not compared.
+    """
+    given = _flatten(cfg.to_dict())
+    best: tuple[str, dict[str, tuple[Any, Any]]] | None = None
+    for name, base in PRESETS.items():
+        ref = _flatten(base.to_dict())
+        diffs = {
+            k: (v, ref.get(k))
+            for k, v in given.items()
+            if k not in COMMAND_FIELDS and k not in DERIVED_FIELDS and v != ref.get(k)
+        }
+        if best is None or len(diffs) < len(best[1]):
+            best = (name, diffs)
+    assert best is not None
+    return best
+
+
+def _flag_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return " ".join(str(v) for v in value)
+    return str(value)
+
+
+def training_command(cfg: TrainConfig) -> tuple[str, str, dict[str, tuple[Any, Any]]]:
+    """The ``python -m agents.train`` command that reproduces ``cfg``, its preset and the fields it changes."""
+    name, diffs = preset_differences(cfg)
+    parts = ["python -m agents.train", f"--agent {cfg.agent}", f"--preset {name}", f"--seed {cfg.seed}"]
+    parts.append(f"--out {cfg.out_dir}")
+    if cfg.total_frames != PRESETS[name].total_frames:
+        parts.append(f"--frames {cfg.total_frames}")
+    parts += [f"--{k} {_flag_value(v)}" for k, (v, _) in sorted(diffs.items())]
+    return " ".join(parts), name, diffs
+
+
+def _eval_section(evaluation: dict[str, Any] | None) -> list[str]:
+    if evaluation is None:
+        return ["## Evaluation", "", "None given (`python -m agents.evaluate --checkpoint THIS_FOLDER --json`)."]
+    lines = ["## Evaluation (`eval.json`)", ""]
+    try:
+        lines += ["```", format_table(evaluation), "```"]
+        policy, seed, source = (evaluation.get(k) for k in ("policy", "seed", "checkpoint"))
+        lines.append(f"Policy: {policy}, seed {seed}, checkpoint `{source}`.")
+    except (KeyError, TypeError, ValueError, AttributeError):
+        lines.append("`eval.json` is not in `agents.probing.evaluate`'s format; see the file.")
+    return lines
+
+
+def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> str:
+    """The README of the folder ``out`` exported from ``ckpt``."""
+    cfg, counters = ckpt.config, ckpt.counters
+    command, preset_name, diffs = training_command(cfg)
+    probe = "trained online beside the agent (`probe.safetensors`)" if ckpt.probe_state is not None else "none"
+    lines = [
+        f"# Exported checkpoint: `{cfg.agent}` agent",
+        "",
+        f"- Agent kind: `{cfg.agent}`, {AGENT_DESCRIPTIONS.get(cfg.agent, 'see agents/config.py')}.",
+        f"- Frames seen: {counters.frames:,} ({counters.updates:,} learner updates, {counters.episodes:,} episodes, "
+        f"{counters.elapsed_seconds / 60:.1f} minutes of training).",
+        f"- Room: the `{cfg.env_preset}` preset; network: `{cfg.net.encoder}` encoder, "
+        f"{cfg.net.lstm_layers} x {cfg.net.lstm_size} LSTM.",
+        f"- QA probe: {probe}.",
+        *(
+            [
+                f"- Predictive head: the simulation network and its model (`{HEAD_FILE}`), "
+                "for `agents.diagnostics.prediction`."
+            ]
+            if ckpt.head_state is not None
+            else []
+        ),
+        f"- Exported from: `{ckpt.folder}`.",
+        "",
+        "## Training command",
+        "",
+        "```bash",
+        command,
+        "```",
+        "",
+    ]
+    if diffs:
+        lines += [f"Fields that differ from the `{preset_name}` preset:", ""]
+        lines += [f"- `{k}`: {v!r} (preset: {ref!r})" for k, (v, ref) in sorted(diffs.items())]
+    else:
+        lines.append(f"No field differs from the `{preset_name}` preset (besides agent, seed, output and frames).")
+    lines += [""] + _eval_section(evaluation)
+    lines += [
+        "",
+        "## Files and loading",
+        "",
+        f"`{MODEL_FILE}` (agent weights), `{PROBE_FILE}` (QA probe, if any), `{HEAD_FILE}` (predictive head, "
+        f"if any), `{CONFIG_FILE}`, `{TRAINER_FILE}`; "
+        "no optimizer state, so it cannot be resumed.",
+        "",
+        "```python",
+        "from agents.probing.evaluate import load_agent  # or agents.checkpoint.load_checkpoint",
+        f"agent = load_agent({str(out)!r})",
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _read_eval(path: str | Path) -> tuple[bytes, dict[str, Any]]:
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+        data = json.loads(raw)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{p}: not a readable JSON file ({e})") from e
+    if not isinstance(data, dict):
+        raise CheckpointError(
+            f"{p}: expected one JSON object (agents.probing.evaluate --json), got {type(data).__name__}"
+        )
+    return raw, data
+
+
+def export(source: str | Path, out: str | Path, eval_json: str | Path | None = None, force: bool = False) -> Path:
+    """Write the serving folder of ``source`` to ``out`` (see the module docstring); returns ``out``."""
+    ckpt = load_checkpoint(source)
+    out = Path(out)
+    if out.exists() and not force:
+        raise CheckpointError(f"{out}: already exists; pass --force to replace it, or choose another --out")
+    evaluation = _read_eval(eval_json) if eval_json is not None else None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        meta = {"format": FORMAT, "export": EXPORT_TAG, "source": str(ckpt.folder)}
+        safetensors.torch.save_file(_contiguous(ckpt.model_state), str(tmp / MODEL_FILE), metadata=meta)
+        if ckpt.probe_state is not None:
+            probe_meta = {"format": FORMAT, "probe_config": json.dumps(asdict(ckpt.config.probe))}
+            safetensors.torch.save_file(_contiguous(ckpt.probe_state), str(tmp / PROBE_FILE), metadata=probe_meta)
+        if ckpt.head_state is not None:
+            head_meta = {"format": FORMAT, "agent": ckpt.config.agent}
+            safetensors.torch.save_file(_contiguous(ckpt.head_state), str(tmp / HEAD_FILE), metadata=head_meta)
+        for name in (CONFIG_FILE, TRAINER_FILE):
+            shutil.copyfile(ckpt.folder / name, tmp / name)
+        if evaluation is not None:
+            (tmp / EVAL_FILE).write_bytes(evaluation[0])
+        (tmp / README_FILE).write_text(readme(ckpt, evaluation[1] if evaluation else None, out))
+        for path in (tmp, *tmp.iterdir()):  # mkdtemp and safetensors leave them private; a serving folder is shared
+            path.chmod(0o755 if path.is_dir() else 0o644)
+        _replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _contiguous(state: dict[str, Any]) -> dict[str, Any]:
+    return {k: v.detach().cpu().contiguous() for k, v in state.items()}
+
+
+def _replace(tmp: Path, out: Path) -> None:
+    """Rename ``tmp`` to ``out``, swapping an existing ``out`` away first (``--force``)."""
+    if out.exists():
+        stale = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, stale / out.name)
+        os.replace(tmp, out)
+        shutil.rmtree(stale)
+    else:
+        os.replace(tmp, out)
+
+
+def cli(argv: Sequence[str] | None = None) -> None:
+    """Parse the command line and export; a bad checkpoint or eval file exits with its message."""
+    parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
+    parser.add_argument("source", metavar="RUN_OR_CHECKPOINT", help="run folder, checkpoint folder or its .safetensors")
+    parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_s1")
+    parser.add_argument("--eval", default=None, help="agents.probing.evaluate --json output to copy as eval.json")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
+    args = parser.parse_args(argv)
+    try:
+        folder = export(args.source, args.out, args.eval, args.force)
+    except CheckpointError as e:
+        sys.exit(f"error: {e}")
+    print(f"exported {args.source} to {folder}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    cli()
