@@ -12,7 +12,9 @@ A page asks for a table with a pair of marker comments; everything between them 
 
 The Table 2 tables come from ``python -m agents.probing.report`` (their rows, labels and files are listed in
 ``REPORTS``); ``deviations`` from the training presets in ``agents/config.py`` and the room presets in
-``env/config.py``; ``probe_validation`` from the configs recorded in ``docs/results/probe_validation/*.json``.
+``env/config.py``; ``probe_validation`` from the configs recorded in ``docs/results/probe_validation/*.json``;
+``bench_env`` and ``bench_app`` by ``python -m env.bench|app.bench --from-json``; ``agents_speed`` from
+``bench_agents.json`` and ``profile_agents.json``.
 Nothing is trained or rendered.
 """
 
@@ -223,6 +225,40 @@ def probe_validation() -> str:
     return "\n".join(lines)
 
 
+def from_json(module: str, file: str) -> str:
+    """What a benchmark prints for its committed JSON (``python -m MODULE --from-json FILE``)."""
+    cmd = [sys.executable, "-m", module, "--from-json", str(RESULTS / "benchmarks" / file)]
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if run.returncode:
+        raise SystemExit(f"{' '.join(cmd)}\n{run.stderr}")
+    return run.stdout.strip("\n")
+
+
+def agents_speed() -> str:
+    """End-to-end training speed (``agents.bench``) beside the learner's phases (``agents.benchmarks.profile``)."""
+    bench = json.loads((RESULTS / "benchmarks" / "bench_agents.json").read_text())
+    prof = json.loads((RESULTS / "benchmarks" / "profile_agents.json").read_text())
+    kinds = ("lstm", "cpca", "simcore")
+
+    def ms(key: str) -> list[str]:
+        return [f"{1000 * prof[k][key]:,.0f}" for k in kinds]
+
+    rows = [
+        ("end-to-end training, frames/s (quiet machine)", [f"{bench[k]['frames_per_second']:,.0f}" for k in kinds],
+         "1,000 (lstm), 600 (simcore)"),
+        ("learner: replay forward, ms", ms("forward"), ""),
+        ("learner: backward, ms", ms("backward"), ""),
+        ("learner: whole update, ms", ms("total"), ""),
+        ("learner: auxiliary losses (forward), ms",
+         [f"{1000 * sum(v for key, v in prof[k].items() if key.startswith('aux/')):,.0f}" for k in kinds], ""),
+        ("learner bound, frames/s", [f"{prof[k]['learner_frames_per_second']:,.0f}" for k in kinds], ""),
+        ("actor bound (32 rooms, one process), frames/s", [f"{prof[k]['actor_frames_per_second']:,.0f}" for k in kinds], ""),
+    ]
+    lines = ["| | " + " | ".join(kinds) + " | target |", "|---|" + "---:|" * (len(kinds) + 1)]
+    lines += [f"| {name} | " + " | ".join(values) + f" | {target} |" for name, values, target in rows]
+    return "\n".join(lines)
+
+
 def fill(text: str, tables: dict[str, str], page: Path) -> str:
     def repl(m: re.Match[str]) -> str:
         name = m.group("name")
@@ -245,7 +281,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in REPORTS:
         tables[name], found = report(name, figures=not args.no_figures, check=args.check)
         problems += found
-    builders: dict[str, Callable[[], str]] = {"deviations": deviations, "probe_validation": probe_validation}
+    builders: dict[str, Callable[[], str]] = {
+        "deviations": deviations,
+        "probe_validation": probe_validation,
+        "bench_env": lambda: from_json("env.bench", "bench_env.json"),
+        "bench_app": lambda: from_json("app.bench", "bench_app.json"),
+        "agents_speed": agents_speed,
+    }
     for name, build in builders.items():
         tables[name] = build()
 
