@@ -208,7 +208,8 @@ def deviations() -> str:
 def probe_validation() -> str:
     """The probe-validation runs told apart by their recorded configs."""
     lines = [
-        "| file | state | oracle code | room preset | rooms | levels | updates | lr | decoding steps | overall | ceiling |",
+        "| file | state | oracle code | room preset | rooms | levels | updates | lr | decoding steps | overall"
+        " | ceiling |",
         "|---|---|---|---|---:|---|---:|---:|---:|---:|---:|",
     ]
     for path in sorted((RESULTS / "probe_validation").glob("*.json")):
@@ -218,7 +219,8 @@ def probe_validation() -> str:
         levels = "all nine" if len(c["levels"]) == 9 else ", ".join(c["levels"])
         overall = d["overall"]
         lines.append(
-            f"| [`{path.stem}`]({RESULTS_LINK}/probe_validation/{path.name}) | {d['kind']} | {code} | `{c['preset']}` | {c['rooms']:,} | {levels} | "
+            f"| [`{path.stem}`]({RESULTS_LINK}/probe_validation/{path.name}) | {d['kind']} | {code} | "
+            f"`{c['preset']}` | {c['rooms']:,} | {levels} | "
             f"{c['updates']:,} | {c['lr']:g} | {c['probe']['decoding_steps']} | {overall['accuracy']:.3f} | "
             f"{overall['ceiling_analytic']:.3f} |"
         )
@@ -244,15 +246,25 @@ def agents_speed() -> str:
         return [f"{1000 * prof[k][key]:,.0f}" for k in kinds]
 
     rows = [
-        ("end-to-end training, frames/s (quiet machine)", [f"{bench[k]['frames_per_second']:,.0f}" for k in kinds],
-         "1,000 (lstm), 600 (simcore)"),
+        (
+            "end-to-end training, frames/s (quiet machine)",
+            [f"{bench[k]['frames_per_second']:,.0f}" for k in kinds],
+            "1,000 (lstm), 600 (simcore)",
+        ),
         ("learner: replay forward, ms", ms("forward"), ""),
         ("learner: backward, ms", ms("backward"), ""),
         ("learner: whole update, ms", ms("total"), ""),
-        ("learner: auxiliary losses (forward), ms",
-         [f"{1000 * sum(v for key, v in prof[k].items() if key.startswith('aux/')):,.0f}" for k in kinds], ""),
+        (
+            "learner: auxiliary losses (forward), ms",
+            [f"{1000 * sum(v for key, v in prof[k].items() if key.startswith('aux/')):,.0f}" for k in kinds],
+            "",
+        ),
         ("learner bound, frames/s", [f"{prof[k]['learner_frames_per_second']:,.0f}" for k in kinds], ""),
-        ("actor bound (32 rooms, one process), frames/s", [f"{prof[k]['actor_frames_per_second']:,.0f}" for k in kinds], ""),
+        (
+            "actor bound (32 rooms, one process), frames/s",
+            [f"{prof[k]['actor_frames_per_second']:,.0f}" for k in kinds],
+            "",
+        ),
     ]
     lines = ["| | " + " | ".join(kinds) + " | target |", "|---|" + "---:|" * (len(kinds) + 1)]
     lines += [f"| {name} | " + " | ".join(values) + f" | {target} |" for name, values, target in rows]
