@@ -22,7 +22,7 @@ from agents.config import AGENT_KINDS, DERIVED_FIELDS, TrainConfig, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.learner import compute_losses, learn_step, make_optimizer
 from agents.training.train import build_run, main, parse_args
-from tests.test_train import TINY_NET, B, T, metrics_lines, random_batch, tiny_config
+from tests.agents.training.test_train import TINY_NET, B, T, metrics_lines, random_batch, tiny_config
 
 UPDATES = 3
 VOCAB = 150

@@ -36,7 +36,7 @@ from agents.training.train import build_run, main
 from env.actions import NUM_ACTIONS
 from env.config import preset as env_preset
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 TINY_NET = NetConfig(
     encoder="conv", embedding_size=16, lstm_size=8, lstm_layers=2, head_size=8, conv_channels=(4, 8, 8)
 )
@@ -93,7 +93,7 @@ def test_the_cpu_small_preset_is_what_trained_the_served_agent() -> None:
     """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``)."""
     from agents.checkpoint import load_checkpoint
 
-    shipped = load_checkpoint(Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu10_small_nats").config
+    shipped = load_checkpoint(Path(__file__).resolve().parents[3] / "checkpoints" / "simcore_cpu10_small_nats").config
     assert preset("cpu_small", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir) == shipped
     small = preset("cpu_small")
     # SimCore's loss in nats per frame: the cost is the number of modelled values of the room's frame.

@@ -24,8 +24,8 @@ from env.questions import QuestionConfig
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius
-from tests.test_auxiliary import small_config
-from tests.test_train import TINY_NET
+from tests.agents.test_auxiliary import small_config
+from tests.agents.training.test_train import TINY_NET
 
 EPISODE_STEPS = 6
 
