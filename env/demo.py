@@ -24,7 +24,7 @@ def main(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper",
     cfg = preset(preset_name)
     env = RoomEnv(cfg)
     obs, info = env.reset(seed=seed)
-    policy = RandomWalkExplorer(np.random.default_rng(seed))
+    policy = RandomWalkExplorer.for_room(np.random.default_rng(seed), cfg)
     frames, total = [obs["rgb"]], 0.0
     for _ in tqdm(range(steps), desc="demo episode", unit="step"):
         obs, reward, _, truncated, info = env.step(policy.act(env.physics.position))

@@ -7,36 +7,73 @@ advanced it), never privileged state beyond the agent's position.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from env.actions import ACTIONS
+from env.config import EnvConfig
 
 FORWARD, LEFT, RIGHT = ACTIONS.index("MOVE_FORWARD"), ACTIONS.index("LOOK_LEFT"), ACTIONS.index("LOOK_RIGHT")
 UP, DOWN = ACTIONS.index("LOOK_UP"), ACTIONS.index("LOOK_DOWN")
 
 
 class RandomWalkExplorer:
-    """Walk forward for a random while, then turn a random amount; turn harder when blocked."""
+    """Scan the room with a full turn, then walk forward for a random while and turn a random amount.
 
-    def __init__(self, rng: np.random.Generator, turn_prob: float = 0.08, mean_turn: int = 12) -> None:
+    Blocked means a forward step advanced the agent by less than half a ``move_step``: pushing into a
+    wall or an object slides the body a few millimetres a step, which is not progress.  When blocked it
+    turns away by a random amount before walking on.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        turn_prob: float = 0.08,
+        mean_turn: int = 12,
+        move_step: float = 0.1,
+        turn_step: float = 9.0,
+        opening_scan: bool = True,
+    ) -> None:
+        if move_step <= 0 or turn_step <= 0:
+            raise ValueError(f"move_step and turn_step must be > 0, got {move_step} and {turn_step}")
         self.rng = rng
         self.turn_prob = turn_prob
         self.mean_turn = mean_turn
+        self.move_step = move_step
+        self.opening_scan = opening_scan
+        self.scan_steps = math.ceil(360.0 / turn_step)
         self._queue: list[int] = []
         self._last: np.ndarray | None = None
         self._last_action = -1
+        self.reset()
+
+    @classmethod
+    def for_room(cls, rng: np.random.Generator, cfg: EnvConfig, **kwargs: Any) -> RandomWalkExplorer:
+        """An explorer whose blocked test and opening scan use ``cfg``'s step and turn sizes."""
+        return cls(rng, move_step=cfg.agent.move_step, turn_step=cfg.agent.turn_step, **kwargs)
 
     def reset(self) -> None:
+        """Start a new episode: the opening scan (one full turn, a random way) comes first."""
         self._queue.clear()
         self._last = None
         self._last_action = -1
+        if self.opening_scan:
+            self._queue = [int(self.rng.choice([LEFT, RIGHT]))] * self.scan_steps
+
+    def blocked(self, position: np.ndarray) -> bool:
+        """Whether the last action was a forward step that advanced less than half a step."""
+        if self._last_action != FORWARD or self._last is None:
+            return False
+        return float(np.linalg.norm(np.asarray(position, float)[:2] - self._last[:2])) < 0.5 * self.move_step
 
     def act(self, position: np.ndarray) -> int:
-        moved = self._last is None or not np.allclose(position, self._last)
-        blocked = self._last_action == FORWARD and not moved
+        """The next action, given the agent's current position (its only input)."""
+        if self.blocked(position):
+            self._queue = [int(self.rng.choice([LEFT, RIGHT]))] * int(self.rng.integers(8, 3 * self.mean_turn))
         self._last = np.array(position, dtype=float)
-        if blocked:
-            self._queue = [self.rng.choice([LEFT, RIGHT])] * int(self.rng.integers(8, 3 * self.mean_turn))
         if not self._queue:
             if self.rng.random() < self.turn_prob:
                 turn = int(self.rng.choice([LEFT, RIGHT]))
@@ -56,7 +93,7 @@ def baseline_returns(preset_name: str = "cpu", episodes: int = 150, seed: int = 
     rng = np.random.default_rng(seed)
     out = {}
     for name in ("uniform_random", "random_walk"):
-        walker, returns = RandomWalkExplorer(rng), []
+        walker, returns = RandomWalkExplorer.for_room(rng, room.cfg), []
         for ep in range(episodes):
             room.reset(seed=seed * 100_000 + ep)
             walker.reset()
@@ -71,13 +108,99 @@ def baseline_returns(preset_name: str = "cpu", episodes: int = 150, seed: int = 
     return out
 
 
-if __name__ == "__main__":
+SEEN_PIXELS = 50  # an object counts as seen once this many of its pixels were visible in one frame
+BIG_PIXELS = 20  # a frame "shows an object" when its largest object has at least this many pixels
+
+
+def explorer_stats(preset_name: str = "cpu10_small", episodes: int = 100, seed: int = 0) -> dict[str, Any]:
+    """How well the scripted explorer sees its rooms: the stuck share and per-object coverage.
+
+    ``stuck_forward_share``: forward steps that advanced less than half a step; ``stuck_episode_share``:
+    episodes in which such steps are at least 30% of all steps; ``frames_with_object``: frames whose largest
+    object has at least :data:`BIG_PIXELS` visible pixels; ``objects_seen``: objects with at least
+    :data:`SEEN_PIXELS` visible pixels in some frame, ``objects_never_visible``: objects with not one pixel;
+    ``rooms_fully_seen``: episodes in which every object was seen.
+    """
+    from dataclasses import replace
+
+    from env.config import preset
+    from env.room_env import RoomEnv
+
+    cfg = replace(preset(preset_name), track_visibility=True)
+    room = RoomEnv(cfg)
+    forward = stuck = frames = framed = objects = seen = never = full = stuck_episodes = 0
+    first_seen: list[int] = []
+    try:
+        for ep in range(episodes):
+            walker = RandomWalkExplorer.for_room(np.random.default_rng([seed, ep]), cfg)
+            _, info = room.reset(seed=seed * 100_000 + ep)
+            n = int(info["num_objects"])
+            best = np.zeros(n, np.int64)
+            first = np.full(n, -1)
+            ep_stuck, steps, done = 0, 0, False
+            while not done:
+                before = room.physics.position.copy()
+                a = walker.act(room.physics.position)
+                _, _, term, trunc, info = room.step(a)
+                done = term or trunc
+                pixels = np.asarray(info["visible_pixels"][:n])
+                if a == FORWARD:
+                    forward += 1
+                    moved = float(np.linalg.norm(room.physics.position[:2] - before[:2]))
+                    if moved < 0.5 * cfg.agent.move_step:
+                        stuck, ep_stuck = stuck + 1, ep_stuck + 1
+                newly = (pixels >= SEEN_PIXELS) & (first < 0)
+                first[newly] = steps
+                best = np.maximum(best, pixels)
+                frames += 1
+                framed += int(pixels.max(initial=0) >= BIG_PIXELS)
+                steps += 1
+            objects += n
+            seen += int((best >= SEEN_PIXELS).sum())
+            never += int((best == 0).sum())
+            full += int((best >= SEEN_PIXELS).all())
+            stuck_episodes += int(ep_stuck >= 0.3 * steps)
+            first_seen += [int(f) for f in first if f >= 0]
+    finally:
+        room.close()
+    return {
+        "preset": preset_name,
+        "episodes": episodes,
+        "seed": seed,
+        "stuck_forward_share": stuck / max(forward, 1),
+        "stuck_episode_share": stuck_episodes / episodes,
+        "frames_with_object": framed / max(frames, 1),
+        "objects_seen": seen / max(objects, 1),
+        "objects_never_visible": never / max(objects, 1),
+        "rooms_fully_seen": full / episodes,
+        "median_first_seen_step": float(np.median(first_seen)) if first_seen else None,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m env.explorer {stats,baseline}``: the explorer's coverage, or the scripted baselines' returns."""
     import argparse
     import json
 
-    parser = argparse.ArgumentParser(description="Exploration return of scripted baselines (no learning).")
-    parser.add_argument("--preset", default="cpu", help="environment preset")
-    parser.add_argument("--episodes", type=int, default=150, help="episodes per policy")
-    parser.add_argument("--seed", type=int, default=0, help="seed of rooms and policies")
-    args = parser.parse_args()
-    print(json.dumps(baseline_returns(args.preset, args.episodes, args.seed)))
+    parser = argparse.ArgumentParser(prog="python -m env.explorer", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, what in (("stats", "stuck share and per-object coverage"), ("baseline", "returns of scripted baselines")):
+        p = sub.add_parser(name, help=what, description=what)
+        p.add_argument("--preset", default="cpu10_small" if name == "stats" else "cpu", help="environment preset")
+        p.add_argument("--episodes", type=int, default=100 if name == "stats" else 150, help="episodes to run")
+        p.add_argument("--seed", type=int, default=0, help="seed of rooms and policies")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    if args.command == "stats":
+        result = explorer_stats(args.preset, args.episodes, args.seed)
+    else:
+        result = baseline_returns(args.preset, args.episodes, args.seed)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for key, value in result.items():
+            print(f"{key:<24} {value:.3f}" if isinstance(value, float) else f"{key:<24} {value}")
+
+
+if __name__ == "__main__":
+    main()

@@ -58,7 +58,7 @@ def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: in
     objects: list[list[ObjectSpec]] = []
     try:
         for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
-            walker = RandomWalkExplorer(np.random.default_rng([explorer_seed, int(s)]))
+            walker = RandomWalkExplorer.for_room(np.random.default_rng([explorer_seed, int(s)]), env_cfg)
             obs, info = room.reset(seed=int(s))
             for t in range(steps):
                 frames[i, t] = obs["rgb"]
