@@ -17,26 +17,10 @@ from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
 from agents.config import preset as train_preset  # noqa: E402
 from app.main import create_app  # noqa: E402
-from app.settings import ServerSettings  # noqa: E402
 from env.config import preset as env_preset  # noqa: E402
 from env.shapes import SHAPES  # noqa: E402
 
 JPEG = b"\xff\xd8"
-SETTINGS = ServerSettings(max_sessions=2, start_playing=False, seed=0, display_scale=2, idle_timeout_seconds=60)
-
-
-@pytest.fixture(scope="module")
-def client():
-    with TestClient(create_app(SETTINGS)) as c:
-        yield c
-
-
-@pytest.fixture
-def c(client):
-    """The shared client, with every session closed after the test."""
-    yield client
-    for s in client.get("/api/sessions").json()["sessions"]:
-        client.delete(f"/api/sessions/{s['id']}")
 
 
 def new_session(c, **body) -> dict:
@@ -210,16 +194,16 @@ def test_stream_of_an_unknown_session_is_refused(c):
     assert e.value.code == 4404
 
 
-def test_idle_sessions_are_reaped(c):
+def test_idle_sessions_are_reaped(c, settings):
     s = new_session(c)
     manager = c.app.state.manager
     assert manager.reap_idle() == []
-    assert manager.reap_idle(now=time.monotonic() + SETTINGS.idle_timeout_seconds + 1) == [s["id"]]
+    assert manager.reap_idle(now=time.monotonic() + settings.idle_timeout_seconds + 1) == [s["id"]]
     assert session_ids(c) == set()
 
 
-def test_shutdown_joins_every_session_thread():
-    with TestClient(create_app(SETTINGS)) as c:
+def test_shutdown_joins_every_session_thread(settings):
+    with TestClient(create_app(settings)) as c:
         new_session(c)
         c.post(f"/api/sessions/{new_session(c)['id']}/control", json={"action": "play"})
     assert not [t for t in threading.enumerate() if t.name.startswith("session-")]

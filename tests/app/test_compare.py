@@ -4,24 +4,18 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
 
 import pytest
 import torch
 
-with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
-    warnings.simplefilter("ignore")
-    from fastapi.testclient import TestClient
-
-from agents.auxiliary import ProbeAuxLoss  # noqa: E402
-from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint  # noqa: E402
-from agents.config import preset  # noqa: E402
-from agents.nets import make_agent  # noqa: E402
-from app.__main__ import main as serve  # noqa: E402
-from app.agent import checkpoint_agent, load_agents  # noqa: E402
-from app.main import create_app  # noqa: E402
-from app.settings import ServerSettings  # noqa: E402
-from env.config import preset as env_preset  # noqa: E402
+from agents.auxiliary import ProbeAuxLoss
+from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
+from agents.config import preset
+from agents.nets import make_agent
+from app.__main__ import main as serve
+from app.agent import checkpoint_agent, load_agents
+from app.settings import ServerSettings
+from env.config import preset as env_preset
 
 SETTINGS = ServerSettings(
     max_sessions=3, start_playing=False, seed=0, display_scale=1, compare=("cpca", "simcore"), idle_timeout_seconds=60
@@ -29,17 +23,8 @@ SETTINGS = ServerSettings(
 
 
 @pytest.fixture(scope="module")
-def client():
-    with TestClient(create_app(SETTINGS)) as c:
-        yield c
-
-
-@pytest.fixture
-def c(client):
-    """The shared client, with every session closed after the test."""
-    yield client
-    for s in client.get("/api/sessions").json()["sessions"]:
-        client.delete(f"/api/sessions/{s['id']}")
+def settings() -> ServerSettings:
+    return SETTINGS
 
 
 def compare(c, *agents: str, **body) -> dict:

@@ -72,16 +72,8 @@ def folder(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def client(folder):
-    with TestClient(create_app(_settings(folder))) as c:
-        yield c
-
-
-@pytest.fixture
-def c(client):
-    yield client
-    for s in client.get("/api/sessions").json()["sessions"]:
-        client.delete(f"/api/sessions/{s['id']}")
+def settings(folder) -> ServerSettings:
+    return _settings(folder)
 
 
 def new_session(c, **body) -> str:

@@ -42,18 +42,15 @@ def port_is_free(port: int) -> bool:
 
 
 @pytest.fixture(scope="module")
-def client():
-    with TestClient(create_app(SETTINGS)) as c:
-        yield c
+def settings() -> ServerSettings:
+    return SETTINGS
 
 
 @pytest.fixture
-def c(client):
+def c(c):
     """The shared client, following the newest session, with every session closed after the test."""
-    yield client
-    client.post("/api/viser/follow", json={"session": None})
-    for s in client.get("/api/sessions").json()["sessions"]:
-        client.delete(f"/api/sessions/{s['id']}")
+    yield c
+    c.post("/api/viser/follow", json={"session": None})
 
 
 def new_session(c, **body) -> dict:
