@@ -137,6 +137,25 @@ def test_cpca_loss_value_on_a_hand_made_case():
     assert loss.item() == 0.0 and accuracy.item() == 0.0
 
 
+def test_cpca_loss_value_and_gradient_against_binary_cross_entropy():
+    g = torch.Generator().manual_seed(0)
+    positive = torch.randn(3, 4, generator=g, dtype=torch.float64).requires_grad_()  # [M, B]
+    negative = torch.randn(5, 3, 4, generator=g, dtype=torch.float64).requires_grad_()  # [N, M, B]
+    valid = torch.rand(3, 4, generator=g) > 0.3
+    loss, _ = cpca_loss(positive, negative, valid)
+    # Per valid prediction: the positive pair labelled 1, plus the mean over its negatives labelled 0.
+    bce = F.binary_cross_entropy_with_logits
+    per_prediction = bce(positive, torch.ones_like(positive), reduction="none") + bce(
+        negative, torch.zeros_like(negative), reduction="none"
+    ).mean(0)
+    torch.testing.assert_close(loss, per_prediction[valid].mean())
+    loss.backward()
+    share = valid.double() / valid.sum()  # each valid prediction's weight in the mean
+    # d/dl softplus(-l) = -sigmoid(-l) for the positive; d/dl softplus(l) = sigmoid(l), over N, for a negative.
+    torch.testing.assert_close(positive.grad, -torch.sigmoid(-positive.detach()) * share)
+    torch.testing.assert_close(negative.grad, torch.sigmoid(negative.detach()) * share / 5)
+
+
 @pytest.mark.parametrize("source", ["batch", "other_trajectories", "same_trajectory"])
 def test_negatives_are_never_the_positive(source: str):
     cfg = CpcConfig(num_negatives=50, negatives=source)
@@ -213,6 +232,19 @@ def test_gaussian_kl_matches_torch_distributions():
     torch.testing.assert_close(gaussian_kl(mu_q, std_q, mu_p, std_p), expected)
 
 
+def test_gaussian_kl_gradient_matches_its_derivatives():
+    g = torch.Generator().manual_seed(1)
+    mu_q, mu_p = (torch.randn(10, generator=g, dtype=torch.float64).requires_grad_() for _ in range(2))
+    std_q, std_p = ((torch.rand(10, generator=g, dtype=torch.float64) + 0.1).requires_grad_() for _ in range(2))
+    gaussian_kl(mu_q, std_q, mu_p, std_p).sum().backward()
+    d, sq, sp = (mu_q - mu_p).detach(), std_q.detach(), std_p.detach()
+    # KL = log sp - log sq + (sq^2 + d^2) / (2 sp^2) - 1/2, d = mu_q - mu_p
+    torch.testing.assert_close(mu_q.grad, d / sp**2)
+    torch.testing.assert_close(mu_p.grad, -d / sp**2)
+    torch.testing.assert_close(std_q.grad, -1 / sq + sq / sp**2)
+    torch.testing.assert_close(std_p.grad, 1 / sp - (sq**2 + d**2) / sp**3)
+
+
 def test_downsample_frames_averages_blocks():
     frames = torch.arange(16.0).view(1, 1, 1, 4, 4).expand(2, 3, 3, 4, 4)
     pooled = downsample_frames(frames, 2)
@@ -229,6 +261,56 @@ def test_convdraw_shapes_and_kl():
     assert (out.kl >= 0).all() and (out.mean >= 0).all() and (out.mean <= 1).all()
     torch.testing.assert_close(out.err, (out.mean - targets).pow(2).mean((1, 2, 3)))
     assert draw.sample(states).shape == (5, 3, 6, 8)
+
+
+def record_draw_gaussians(draw: ConvDraw) -> dict[str, list[torch.Tensor]]:
+    """Forward hooks that keep what the prior, posterior and conditioning layers produce, step by step."""
+    seen: dict[str, list[torch.Tensor]] = {"prior": [], "posterior": [], "condition": []}
+    for name in seen:
+        getattr(draw, name).register_forward_hook(lambda module, args, out, name=name: seen[name].append(out))
+    return seen
+
+
+def mean_and_log_sigma(params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A layer's ``[N, 2Z, h, w]`` as a Gaussian's mean and log scale (scale ``softplus(raw) + 1e-4``)."""
+    mu, raw = params.chunk(2, dim=1)
+    return mu, torch.log(F.softplus(raw) + 1e-4)
+
+
+def test_convdraw_kl_is_the_closed_form_gaussian_kl_summed_over_draw_steps():
+    torch.manual_seed(0)
+    cfg = tiny_simcore_config(draw_steps=3)
+    draw = ConvDraw(cfg).double()
+    seen = record_draw_gaussians(draw)
+    g = torch.Generator().manual_seed(1)
+    states = torch.randn(4, HIDDEN, generator=g, dtype=torch.float64)
+    targets = torch.rand(4, 3, 6, 8, generator=g, dtype=torch.float64)
+    out = draw(states, targets)
+    assert len(seen["prior"]) == len(seen["posterior"]) == cfg.draw_steps and len(seen["condition"]) == 1
+    prior_condition = seen["condition"][0][:, 8 * cfg.hidden_channels :, None, None]  # the prior's, broadcast
+    direct = torch.zeros(4, dtype=torch.float64)
+    for prior, posterior in zip(seen["prior"], seen["posterior"], strict=True):
+        mu_p, log_sigma_p = mean_and_log_sigma(prior + prior_condition)
+        mu_q, log_sigma_q = mean_and_log_sigma(posterior)
+        # KL(N(mu_q, sigma_q^2) || N(mu_p, sigma_p^2)) per latent, summed over channels and grid positions.
+        kl = (
+            log_sigma_p
+            - log_sigma_q
+            + ((2 * log_sigma_q).exp() + (mu_q - mu_p) ** 2) / (2 * (2 * log_sigma_p).exp())
+            - 0.5
+        )
+        direct = direct + kl.sum((1, 2, 3))
+    assert (direct > 0).all()
+    torch.testing.assert_close(out.kl, direct)
+    weights = torch.rand(4, generator=g, dtype=torch.float64)  # a weighted sum, so that each prediction counts
+    parameters = list(draw.parameters())
+    model_grads = torch.autograd.grad((weights * out.kl).sum(), parameters, retain_graph=True, allow_unused=True)
+    direct_grads = torch.autograd.grad((weights * direct).sum(), parameters, allow_unused=True)
+    for (name, _), got, want in zip(draw.named_parameters(), model_grads, direct_grads, strict=True):
+        if want is None:  # the write layer makes only the canvas
+            assert got is None, name
+        else:
+            torch.testing.assert_close(got, want, msg=name)
 
 
 def test_convdraw_fits_a_fixed_batch():
@@ -305,3 +387,41 @@ def test_simcore_masks_predictions_and_updates_geco_only_in_training():
     head(states, frames, torch.zeros(3, 2, dtype=torch.bool))
     assert head.geco_updates.item() == 1
     assert set(dict(head.named_buffers())) == {"geco_constraint_ma", "geco_log_multiplier", "geco_updates"}
+
+
+def test_simcore_loss_is_geco_on_the_masked_means_value_and_gradient():
+    cfg = tiny_simcore_config(lambda_init=2.0, geco_step_size=5.0)
+    torch.manual_seed(0)
+    head = SimCore(cfg).double()
+    g = torch.Generator().manual_seed(1)
+    valid = torch.tensor([[True, False], [True, True], [False, True]])  # [M, B]
+    flat_valid = valid.reshape(-1)
+    constraint_ma, multiplier = None, cfg.lambda_init
+    for batch in range(2):
+        states = torch.randn(3, 2, HIDDEN, generator=g, dtype=torch.float64).requires_grad_()  # [M, B, H]
+        frames = torch.rand(3, 2, 3, 12, 16, generator=g, dtype=torch.float64)
+        torch.manual_seed(10 + batch)
+        out = head(states, frames, valid)
+        # Directly: the same ConvDRAW pass (same noise) on frames pooled by hand, then the masked means.
+        targets = frames.reshape(6, 3, 6, 2, 8, 2).mean((3, 5))  # 2x2 blocks
+        torch.manual_seed(10 + batch)
+        draw = head.draw(states.reshape(6, HIDDEN), targets)
+        kl, err = draw.kl[flat_valid].mean(), draw.err[flat_valid].mean()
+        constraint = err - cfg.kappa
+        if constraint_ma is None:
+            constraint_ma = constraint.detach()
+        else:
+            constraint_ma = cfg.geco_decay * constraint_ma + (1 - cfg.geco_decay) * constraint.detach()
+        # GECO's Lagrangian per modelled value: its value uses the moving average, its gradient the batch's own.
+        value = kl / cfg.target_values + multiplier * constraint_ma
+        surrogate = kl / cfg.target_values + multiplier * err
+        torch.testing.assert_close(out.loss, value)
+        torch.testing.assert_close(out.kl, kl.detach())
+        torch.testing.assert_close(out.err, err.detach())
+        torch.testing.assert_close(out.multiplier.item(), multiplier)
+        torch.testing.assert_close(out.constraint_ma, constraint_ma)
+        (got,) = torch.autograd.grad(out.loss, states)
+        (want,) = torch.autograd.grad(surrogate, states)
+        torch.testing.assert_close(got, want)
+        assert torch.count_nonzero(got[~valid]) == 0
+        multiplier = multiplier * math.exp(cfg.geco_step_size * constraint_ma.item())

@@ -91,6 +91,20 @@ def test_qa_loss_value_and_gradient():
     assert qa_loss(sharp, answers).item() < 1e-6 and qa_accuracy(sharp, answers).item() == 1.0
 
 
+def test_qa_loss_value_and_gradient_on_random_logits():
+    g = torch.Generator().manual_seed(0)
+    vocab = 7
+    logits = torch.randn(4, 3, vocab, generator=g, dtype=torch.float64).requires_grad_()  # [T, B, V]
+    answers = torch.randint(vocab, (4, 3), generator=g)
+    loss = qa_loss(logits, answers)
+    # The mean over the 12 questions of -log p(answer), p the softmax written out.
+    z = logits.detach()
+    p = z.exp() / z.exp().sum(-1, keepdim=True)
+    torch.testing.assert_close(loss, -p.gather(-1, answers[..., None]).log().mean())
+    loss.backward()
+    torch.testing.assert_close(logits.grad, (p - nn.functional.one_hot(answers, vocab)) / 12)
+
+
 def _agent_and_probe_loss(stop_gradient: bool) -> tuple[nn.LSTM, tuple[torch.Tensor, torch.Tensor]]:
     """A stand-in agent core unrolled over 4 steps, its per-step states probed with the QA loss."""
     torch.manual_seed(0)
