@@ -22,19 +22,14 @@ from agents.config import AGENT_KINDS, DERIVED_FIELDS, TrainConfig, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.learner import compute_losses, learn_step, make_optimizer
 from agents.training.train import build_run, main, parse_args
-from tests.agents.training.test_train import TINY_NET, B, T, metrics_lines, random_batch, tiny_config
+from tests.agents.helpers import SMALL_UPDATES, TINY_NET, B, T, metrics_lines, random_batch, small_config
 
-UPDATES = 3
+UPDATES = SMALL_UPDATES
 VOCAB = 150
 STOP_GRADIENT_KINDS = ("lstm", "question_only", "cpca", "simcore")
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
-
-
-def small_config(agent: str, out: Path | str = "unused", updates: int = UPDATES) -> TrainConfig:
-    """The cpu preset at test_train's tiny sizes, with the tiny network (the heads follow it)."""
-    return replace(tiny_config(Path(out), agent=agent, updates=updates), net=TINY_NET)
 
 
 def question_batch(seed: int = 0):

@@ -13,7 +13,7 @@ from agents.benchmarks import bench
 from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.probing import evaluate
 from agents.training.train import build_run, main, save
-from tests.agents.test_auxiliary import small_config
+from tests.agents.helpers import small_config
 
 LEVELS = ("color", "shape")
 EPISODES = 2

@@ -24,8 +24,7 @@ from env.questions import QuestionConfig
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius
-from tests.agents.test_auxiliary import small_config
-from tests.agents.training.test_train import TINY_NET
+from tests.agents.helpers import TINY_NET, small_config
 
 EPISODE_STEPS = 6
 

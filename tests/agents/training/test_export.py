@@ -24,7 +24,7 @@ from agents.probing import evaluate
 from agents.training import export
 from agents.training.learner import make_optimizer
 from agents.training.train import build_run, save
-from tests.agents.test_auxiliary import small_config
+from tests.agents.helpers import small_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -28,56 +28,16 @@ from agents.checkpoint import (
     save_checkpoint,
 )
 from agents.config import ActorConfig, ImpalaConfig, TrainConfig, preset
-from agents.nets import AgentOutput, CoreState, LSTMAgent, NetConfig, ZeroFramesAgent, make_agent
+from agents.nets import AgentOutput, LSTMAgent, ZeroFramesAgent, make_agent
 from agents.rollout import Batch
 from agents.training.actors import ActorError, ActorSetup, ProcessActorPool, RolloutSpec
 from agents.training.learner import learn_step, make_optimizer
 from agents.training.train import build_run, main
-from env.actions import NUM_ACTIONS
 from env.config import preset as env_preset
+from tests.agents.helpers import TINY_NET, TINY_UPDATES, B, T, metrics_lines, random_batch, tiny_config
 
 ROOT = Path(__file__).resolve().parents[3]
-TINY_NET = NetConfig(
-    encoder="conv", embedding_size=16, lstm_size=8, lstm_layers=2, head_size=8, conv_channels=(4, 8, 8)
-)
-T, B = 10, 2
-UPDATES = 4
-
-
-def tiny_config(out: Path, agent: str = "lstm", updates: int = UPDATES) -> TrainConfig:
-    """The cpu preset cut down: 1 actor with 2 envs, unrolls of 10, batches of 2."""
-    return preset(
-        "cpu",
-        agent=agent,
-        out_dir=str(out),
-        impala=replace(preset("cpu").impala, unroll_length=T, batch_size=B),
-        actor=ActorConfig(num_actors=1, envs_per_actor=2, num_buffers=8, batch_timeout_seconds=60),
-        total_frames=updates * T * B,
-    )
-
-
-def random_batch(height: int = 36, width: int = 48, seed: int = 0, net: NetConfig = TINY_NET) -> Batch:
-    gen = torch.Generator().manual_seed(seed)
-    notdone = torch.ones(T + 1, B, dtype=torch.bool)
-    notdone[4, 0] = False  # an episode boundary inside the unroll
-    return Batch(
-        rgb=torch.randint(0, 256, (T + 1, B, height, width, 3), generator=gen, dtype=torch.uint8),
-        question=torch.zeros(T + 1, B, 15, dtype=torch.int64),
-        answer_id=torch.zeros(T + 1, B, dtype=torch.int64),
-        notdone=notdone,
-        prev_action=torch.randint(0, NUM_ACTIONS, (T + 1, B), generator=gen),
-        prev_reward=(torch.rand(T + 1, B, generator=gen) < 0.3).float(),
-        action=torch.randint(0, NUM_ACTIONS, (T + 1, B), generator=gen),
-        behaviour_logits=torch.randn(T + 1, B, NUM_ACTIONS, generator=gen),
-        initial_state=CoreState(
-            torch.randn(net.lstm_layers, B, net.lstm_size, generator=gen),
-            torch.randn(net.lstm_layers, B, net.lstm_size, generator=gen),
-        ),
-    )
-
-
-def metrics_lines(out: Path) -> list[dict]:
-    return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+UPDATES = TINY_UPDATES
 
 
 # ----------------------------------------------------------------------------- config
