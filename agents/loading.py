@@ -1,18 +1,39 @@
-"""One loader of trained agents for every consumer: evaluation, the post-hoc probe, the diagnostics and the app."""
+"""One loader of trained agents for every consumer: evaluation, the post-hoc probe, the diagnostics and the app.
+
+:func:`load_agent` reads a checkpoint (a training checkpoint folder, its ``model.safetensors``, a run
+folder or an exported serving folder) through :func:`agents.checkpoint.load_checkpoint`, builds the
+agent its config names, loads its weights and, when asked, the QA probe trained online beside it.
+Anything that does not fit raises :class:`~agents.checkpoint.CheckpointError` naming the file.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
-from agents.checkpoint import Checkpoint, CheckpointError, load_checkpoint
+from agents.checkpoint import (
+    PREDICTIVE_AGENTS,
+    PROBE_FILE,
+    STATE_FILE,
+    Checkpoint,
+    CheckpointError,
+    load_checkpoint,
+)
 from agents.nets import LSTMAgent, make_agent
+from agents.probe import QAProbe
 from env.config import EnvConfig
+from env.questions.config import QuestionConfig
+from env.questions.vocab import vocabulary
+
+ProbeLoading = Literal["none", "trained", "any"]
+"""``"none"``: no probe; ``"trained"``: the checkpoint's trained probe, a :class:`CheckpointError` where it has
+none; ``"any"``: the trained probe where the checkpoint has one, else an untrained probe of the run's config."""
 
 
 @dataclass
-class LoadedPolicy:
-    """An agent's acting network and the room config of the checkpoint it came from."""
+class LoadedAgent:
+    """An agent's acting network, its QA probe when asked for, and the checkpoint they came from."""
 
     model: LSTMAgent
     """The agent, in eval mode."""
@@ -20,10 +41,14 @@ class LoadedPolicy:
     """The room it was trained in."""
     checkpoint: Checkpoint
     """Everything read from the checkpoint folder."""
+    probe: QAProbe | None = None
+    """The QA probe on the agent's state, in eval mode; None when loaded with ``probe="none"``."""
+    probe_trained: bool = False
+    """True when ``probe``'s weights came from the checkpoint."""
 
 
-def load_policy(checkpoint_path: str | Path) -> LoadedPolicy:
-    """The agent of a checkpoint (training or exported folder, run folder or .safetensors); CheckpointError if bad."""
+def load_agent(checkpoint_path: str | Path, probe: ProbeLoading = "none") -> LoadedAgent:
+    """The agent of a checkpoint and, as ``probe`` says (:data:`ProbeLoading`), its QA probe; CheckpointError if bad."""
     ckpt = load_checkpoint(checkpoint_path)
     try:
         env_cfg = EnvConfig.from_dict(ckpt.env_config)
@@ -36,4 +61,34 @@ def load_policy(checkpoint_path: str | Path) -> LoadedPolicy:
     except RuntimeError as e:
         raise CheckpointError(f"{ckpt.folder}: weights do not fit a {cfg.agent} agent of the run's config ({e})") from e
     model.eval()
-    return LoadedPolicy(model, env_cfg, ckpt)
+    loaded = LoadedAgent(model, env_cfg, ckpt)
+    if probe != "none":
+        loaded.probe, loaded.probe_trained = _load_probe(ckpt, env_cfg, required=probe == "trained")
+    return loaded
+
+
+def _load_probe(ckpt: Checkpoint, env_cfg: EnvConfig, required: bool) -> tuple[QAProbe, bool]:
+    """The checkpoint's QA probe and whether its weights were there (they must be when ``required``)."""
+    probe_file = ckpt.folder / (PROBE_FILE if ckpt.exported else STATE_FILE)
+    if required and not ckpt.config.questions:
+        raise CheckpointError(f"{probe_file}: the run trained without questions, so it holds no QA probe state")
+    probe_cfg = ckpt.config.probe
+    expected_vocab = len(vocabulary(QuestionConfig.for_env(env_cfg).count_values))
+    if probe_cfg.vocab_size != expected_vocab:
+        raise CheckpointError(
+            f"{ckpt.folder}: its probe has {probe_cfg.vocab_size} vocabulary entries, the room's questions "
+            f"need {expected_vocab}; the checkpoint does not match this code's question suite"
+        )
+    probe = QAProbe(probe_cfg)
+    if not ckpt.probe_state:
+        if required:
+            # The probe is the run's last auxiliary loss: after the predictive agents' head, else the only one.
+            index = 1 if ckpt.config.agent in PREDICTIVE_AGENTS else 0
+            where = "" if ckpt.exported else f" (aux/{index}/probe.*)"
+            raise CheckpointError(f"{probe_file}: no QA probe state{where} in the checkpoint")
+        return probe.eval(), False
+    try:
+        probe.load_state_dict(ckpt.probe_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{probe_file}: weights do not fit the run's QA probe ({e})") from e
+    return probe.eval(), True

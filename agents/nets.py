@@ -31,6 +31,12 @@ any user's agent has to provide to be probed post-hoc:
   previous action and reward inputs are zeroed there too, so the first step of an episode sees
   exactly what it would see from a fresh initial state, whatever the actor wrote in those slots.
   The first frame after ``env.reset()`` (an actor's very first frame included) has notdone False.
+
+Acting
+------
+Everything that runs the agent in a room (the training actors, :func:`agents.rollout.rollout`, evaluation,
+the diagnostics, the web app's sessions) takes one step for a batch of rooms with :meth:`LSTMAgent.act`,
+and picks the actions with one :class:`ActionSampler`: the arg-max, or a draw from the softmax.
 """
 
 from __future__ import annotations
@@ -297,6 +303,32 @@ class AgentOutput(NamedTuple):
     embeddings: torch.Tensor  # [T, B, embedding_size], frame embeddings z_t
 
 
+@dataclass(frozen=True)
+class ActionSampler:
+    """How an acting agent picks its actions from its logits: the arg-max, or a draw from the softmax."""
+
+    greedy: bool = False
+    """Take the arg-max action instead of sampling."""
+    generator: torch.Generator | None = None
+    """The random stream of the draws (torch's global one when None); unused when ``greedy``."""
+
+    def __call__(self, logits: torch.Tensor) -> torch.Tensor:
+        """Actions ``[B]`` (long) from logits ``[B, A]``."""
+        if self.greedy:
+            return logits.argmax(-1)
+        return torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator).squeeze(-1)
+
+
+class AgentStep(NamedTuple):
+    """One step of :meth:`LSTMAgent.act` for B rooms."""
+
+    action: torch.Tensor  # [B] long, chosen by the sampler from logits
+    logits: torch.Tensor  # [B, num_actions]
+    values: torch.Tensor  # [B], the value baseline
+    state: CoreState  # h, c each [lstm_layers, B, lstm_size]: the state after consuming this frame
+    embeddings: torch.Tensor  # [B, embedding_size], frame embeddings z_t
+
+
 class LSTMAgent(nn.Module):
     """Encoder + LSTM core + policy/value heads: the paper's LSTM agent."""
 
@@ -346,6 +378,33 @@ class LSTMAgent(nn.Module):
         core = self.core(self.core_inputs(embeddings, prev_action, prev_reward, notdone), notdone, state)
         logits, values = self.heads(core.outputs)
         return AgentOutput(logits, values, core.outputs, core.states, core.final_state, embeddings)
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs_rgb: torch.Tensor,
+        prev_action: torch.Tensor,
+        prev_reward: torch.Tensor,
+        first: torch.Tensor,
+        state: CoreState,
+        sampler: ActionSampler,
+    ) -> AgentStep:
+        """One step of B rooms: consume their frames and pick the next actions with ``sampler``.
+
+        Args:
+            obs_rgb: [B, H, W, 3] uint8 frames.
+            prev_action: [B] long, the action that led to the frame (ignored where ``first``).
+            prev_reward: [B] the reward it earned (ignored where ``first``).
+            first: [B] bool, True where the frame starts an episode (``notdone`` False: the state is reset).
+            state: the core state before these frames, [lstm_layers, B, lstm_size] each.
+            sampler: how the actions are picked from the logits.
+        """
+        if obs_rgb.dim() != 4:
+            raise ValueError(f"obs_rgb must be [B, H, W, 3], got {tuple(obs_rgb.shape)}")
+        notdone = torch.logical_not(first)
+        out = self(obs_rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
+        logits = out.logits[0]  # [B, A]
+        return AgentStep(sampler(logits), logits, out.values[0], out.final_state, out.embeddings[0])
 
     def core_inputs(
         self, embeddings: torch.Tensor, prev_action: torch.Tensor, prev_reward: torch.Tensor, notdone: torch.Tensor

@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.nets import CoreState, LSTMAgent
+from agents.nets import ActionSampler, CoreState, LSTMAgent
 from env.scene import ObjectSpec
 
 
@@ -71,13 +71,6 @@ class Rollout:
         return CoreState(self.h.transpose(0, 1).contiguous(), self.c.transpose(0, 1).contiguous())
 
 
-def select_actions(logits: torch.Tensor, greedy: bool, generator: torch.Generator | None) -> torch.Tensor:
-    """Actions ``[B]`` from logits ``[B, A]``: the arg-max, or sampled from the softmax with ``generator``."""
-    if greedy:
-        return logits.argmax(-1)
-    return torch.multinomial(torch.softmax(logits, -1), 1, generator=generator).squeeze(-1)
-
-
 class _Chunk:
     """Per-episode outputs of one chunk of episodes, filled as the episodes end."""
 
@@ -97,8 +90,7 @@ def _play_chunk(
     envs: Sequence[gym.Env],
     seeds: Sequence[int],
     options: Mapping[str, Any] | None,
-    greedy: bool,
-    generator: torch.Generator | None,
+    sampler: ActionSampler,
     step_index: Mapping[int, int],
 ) -> _Chunk:
     k = len(seeds)
@@ -109,13 +101,12 @@ def _play_chunk(
     state = model.initial_state(k)
     prev_action = torch.zeros(k, dtype=torch.long)
     prev_reward = torch.zeros(k)
-    notdone = torch.zeros(k, dtype=torch.bool)  # every first frame starts an episode
+    first = torch.ones(k, dtype=torch.bool)  # every first frame starts an episode
     t = 0
     while alive.size:
         rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in current]))  # [a, H, W, 3]
-        step = model(rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
-        state = step.final_state  # [layers, a, hidden]: the state that consumed these frames
-        actions = select_actions(step.logits[0], greedy, generator)  # [a]
+        step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
+        state, actions = step.state, step.action  # [layers, a, hidden]: the state that consumed these frames; [a]
         if t in step_index:
             rows = torch.from_numpy(alive)
             out.step_h[rows, step_index[t]] = state.h.transpose(0, 1)
@@ -138,7 +129,7 @@ def _play_chunk(
             alive = alive[keep]
         current, prev_action = following, actions
         prev_reward = torch.tensor(rewards, dtype=torch.float32)
-        notdone = torch.ones(len(keep), dtype=torch.bool)
+        first = torch.zeros(len(keep), dtype=torch.bool)
         t += 1
     return out
 
@@ -167,10 +158,11 @@ def rollout(
     if any(s < 0 for s in steps) or len(set(steps)) != len(steps):
         raise ValueError(f"record_steps must be distinct frame indices >= 0, got {list(record_steps)}")
     step_index = {s: i for i, s in enumerate(steps)}
+    sampler = ActionSampler(greedy, generator)
     chunks = []
     for start in range(0, len(seeds), len(envs)):
         part = seeds[start : start + len(envs)]
-        chunks.append(_play_chunk(model, envs, part, options, greedy, generator, step_index))
+        chunks.append(_play_chunk(model, envs, part, options, sampler, step_index))
         if on_episodes is not None:
             on_episodes(len(part))
     return _merge(list(seeds), chunks, steps, model)

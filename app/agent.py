@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.checkpoint import MODEL_FILE, CheckpointError, load_checkpoint
+from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.config import AGENT_KINDS
 from agents.config import preset as train_preset
+from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
-from agents.probe import ProbeConfig, QAProbe
+from agents.probe import QAProbe
 from app.settings import ServerSettings
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -145,38 +146,21 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
 
     The probe's weights are the checkpoint's ``probe_state`` (an export's ``probe.safetensors`` or a
     training checkpoint's QA loss state) when it has one; otherwise the probe is untrained and
-    ``probe_trained`` is False.  Everything is read through safetensors and JSON only.
+    ``probe_trained`` is False.  Everything is read through safetensors and JSON only
+    (:func:`agents.loading.load_agent`).
     """
-    ckpt = load_checkpoint(path)
-    kind, env_cfg = ckpt.config.agent, EnvConfig.from_dict(ckpt.env_config)
-    model = make_agent(kind, ckpt.config.net, env_cfg.height, env_cfg.width)
-    try:
-        model.load_state_dict(ckpt.model_state, strict=True)
-    except RuntimeError as e:
-        raise CheckpointError(f"{ckpt.folder / MODEL_FILE}: weights do not fit a {kind} agent ({e})") from e
-    probe_cfg: ProbeConfig = ckpt.config.probe
-    expected_vocab = len(vocabulary(QuestionConfig.for_env(env_cfg).count_values))
-    if probe_cfg.vocab_size != expected_vocab:
-        raise CheckpointError(
-            f"{ckpt.folder}: its probe has {probe_cfg.vocab_size} vocabulary entries, the room's questions "
-            f"need {expected_vocab}; the checkpoint does not match this code's question suite"
-        )
-    probe = QAProbe(probe_cfg)
-    probe_state = ckpt.probe_state
-    if probe_state:
-        try:
-            probe.load_state_dict(probe_state, strict=True)
-        except RuntimeError as e:
-            raise CheckpointError(f"{ckpt.folder}: probe weights do not fit its probe config ({e})") from e
+    loaded = load_agent(path, probe="any")
+    assert loaded.probe is not None
+    folder = loaded.checkpoint.folder
     return _finish(
-        kind,
-        model,
-        probe,
-        env_cfg,
+        loaded.checkpoint.config.agent,
+        loaded.model,
+        loaded.probe,
+        loaded.env_cfg,
         trained=True,
-        probe_trained=bool(probe_state),
-        source=str(ckpt.folder),
-        name=name or checkpoint_name(ckpt.folder),
+        probe_trained=loaded.probe_trained,
+        source=str(folder),
+        name=name or checkpoint_name(folder),
     )
 
 

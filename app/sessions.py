@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from agents.nets import CoreState
+from agents.nets import ActionSampler, CoreState
 from app.agent import InspectedAgent
 from app.live import LiveAnswers, QuestionTracker
 from app.settings import ServerSettings
@@ -356,7 +356,7 @@ class Session:
     def _begin_episode(self, seed: int, episode: int) -> None:
         options = {"level": self.level} if self.level else None
         obs, info = self._env.reset(seed=seed, options=options)
-        self._generator = torch.Generator().manual_seed(seed)
+        self._sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
         self._episode = (episode, seed, info["level"], info["question"], tuple(info["objects"]))
         self._return, self._action = 0.0, 0
         self._state = self.agent.model.initial_state(1)
@@ -375,17 +375,17 @@ class Session:
 
     def _act(self, rgb: np.ndarray, prev_action: int, prev_reward: float, first: bool) -> None:
         """Feed one frame to the agent: its new state, and the next action sampled from its policy."""
-        out = self.agent.model(
-            torch.from_numpy(np.ascontiguousarray(rgb)).view(1, 1, *rgb.shape),
-            torch.tensor([[prev_action]]),
-            torch.tensor([[prev_reward]]),
-            torch.tensor([[not first]]),
+        step = self.agent.model.act(
+            torch.from_numpy(np.ascontiguousarray(rgb)).view(1, *rgb.shape),
+            torch.tensor([prev_action]),
+            torch.tensor([prev_reward]),
+            torch.tensor([first]),
             self._state,
+            self._sampler,
         )
-        self._state = out.final_state
+        self._state = step.state
         self._rgb = rgb
-        probs = torch.softmax(out.logits[0, 0], dim=-1)
-        self._action = int(torch.multinomial(probs, 1, generator=self._generator))
+        self._action = int(step.action)
 
     def _pose(self) -> RoomPose:
         room = self._env.unwrapped

@@ -36,7 +36,7 @@ import torch
 from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
 from agents.config import AGENT_KINDS, TrainConfig
 from agents.config import preset as train_preset
-from agents.nets import CoreState, make_agent
+from agents.nets import ActionSampler, CoreState, make_agent
 from agents.rollout import Batch
 from agents.training.learner import compute_losses, impala_losses, make_optimizer
 from env.actions import NUM_ACTIONS
@@ -153,23 +153,25 @@ def profile_actor(kind: str, preset: str = "cpu", steps: int = 100, batch_size: 
     try:
         obs = [e.reset(seed=i)[0] for i, e in enumerate(envs)]
         state = model.initial_state(n)
-        action = torch.zeros(1, n, dtype=torch.long)
-        reward, notdone = torch.zeros(1, n), torch.ones(1, n, dtype=torch.bool)
+        action, reward, first = torch.zeros(n, dtype=torch.long), torch.zeros(n), torch.ones(n, dtype=torch.bool)
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(0))
         rng = np.random.default_rng(0)
         env_times, policy_times = [], []
         for _ in range(steps):
             start = time.perf_counter()
-            with torch.no_grad():
-                rgb = torch.from_numpy(np.stack([o["rgb"] for o in obs]))[None]
-                out = model(rgb, action, reward, notdone, state)
-                state = out.final_state
-                action = torch.distributions.Categorical(logits=out.logits).sample()
+            rgb = torch.from_numpy(np.stack([o["rgb"] for o in obs]))
+            step = model.act(rgb, action, reward, first, state, sampler)
+            state, action = step.state, step.action
             mid = time.perf_counter()
+            rewards, starts = [], []
             for i, e in enumerate(envs):
-                o, r, term, trunc, _ = e.step(int(action[0, i]))
+                o, r, term, trunc, _ = e.step(int(action[i]))
                 if term or trunc:
                     o, _ = e.reset(seed=int(rng.integers(1 << 30)))
                 obs[i] = o
+                rewards.append(float(r))
+                starts.append(term or trunc)
+            reward, first = torch.tensor(rewards), torch.tensor(starts)
             env_times.append(time.perf_counter() - mid)
             policy_times.append(mid - start)
     finally:

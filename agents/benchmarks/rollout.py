@@ -23,21 +23,22 @@ from agents.rollout import rollout
 # ----------------------------------------------------------------------------- benchmark
 def benchmark(checkpoint: str | None, episodes: int, batch_sizes: Sequence[int], seed: int = 0) -> dict[str, Any]:
     """Agent steps per second of evaluation's batch-1 loop and of :func:`rollout` at each batch size."""
-    from agents.auxiliary import ProbeAuxLoss
     from agents.config import preset
-    from agents.probing.evaluate import LoadedAgent, load_agent, play_episode
+    from agents.loading import LoadedAgent, load_agent
+    from agents.probe import QAProbe
+    from agents.probing.evaluate import play_episode
     from env.config import preset as env_preset
     from env.questions.wrapper import QuestionWrapper
     from env.room_env import RoomEnv
 
     if checkpoint is not None:
-        agent = load_agent(checkpoint)
+        agent = load_agent(checkpoint, probe="trained")
     else:
         cfg = preset("cpu")
         env_cfg = env_preset(cfg.env_preset)
         torch.manual_seed(seed)
         model = make_agent("lstm", cfg.net, env_cfg.height, env_cfg.width).eval()
-        agent = LoadedAgent(model, ProbeAuxLoss(cfg.probe).eval(), env_cfg, None)  # type: ignore[arg-type]
+        agent = LoadedAgent(model, env_cfg, None, QAProbe(cfg.probe).eval())  # type: ignore[arg-type]
     seeds = [seed * 100_000 + i for i in range(episodes)]
     rooms = [QuestionWrapper(RoomEnv(agent.env_cfg), levels=("color",)) for _ in range(max(batch_sizes))]
     result: dict[str, Any] = {"episodes": episodes, "episode_steps": agent.env_cfg.episode_steps}

@@ -45,7 +45,7 @@ from tqdm import tqdm
 from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import CheckpointError, load_checkpoint
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
-from agents.loading import load_policy
+from agents.loading import load_agent
 from agents.nets import frames_to_float
 from agents.predictive.simcore import downsample_frames
 from agents.predictive.simulation import gather_time
@@ -88,7 +88,7 @@ def load_simcore(checkpoint: str) -> tuple[Any, SimCoreAuxLoss, Any]:
             f"{ckpt.folder}: this export keeps no SimCore head (head.safetensors); re-export it from its training "
             "run with python -m agents.export, or pass the run (runs/NAME)"
         )
-    policy = load_policy(checkpoint)
+    policy = load_agent(checkpoint)
     head = make_auxiliary_losses(ckpt.config, policy.model)[0]  # built as the run built it
     try:
         head.load_state_dict(ckpt.head_state, strict=True)

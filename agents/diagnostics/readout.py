@@ -44,9 +44,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.loading import load_policy
-from agents.nets import make_agent
-from agents.rollout import select_actions
+from agents.loading import load_agent
+from agents.nets import ActionSampler, make_agent
 from env.catalog import COLORS
 from env.config import preset as env_preset
 from env.room_env import RoomEnv
@@ -173,7 +172,7 @@ def _play_chunk(
     envs: Sequence[RoomEnv],
     seeds: Sequence[int],
     cfg: ReadoutConfig,
-    gen: torch.Generator,
+    sampler: ActionSampler,
     out: dict[str, list[np.ndarray]],
 ) -> None:
     """Play one room per env in lock-step to the end of its episode, appending its rows to ``out``."""
@@ -181,25 +180,25 @@ def _play_chunk(
     obs_info = [env.reset(seed=int(s)) for env, s in zip(envs, seeds, strict=False)]
     state = model.initial_state(k)
     prev_action, prev_reward = torch.zeros(k, dtype=torch.long), torch.zeros(k)
-    notdone = torch.zeros(k, dtype=torch.bool)
+    first = torch.ones(k, dtype=torch.bool)
     seen = np.zeros((k, len(COLORS)), dtype=np.float32)
     history = np.full((max(cfg.lags, default=0) + 1, k, len(COLORS)), -1.0, dtype=np.float32)  # -1: before the episode
     done = np.zeros(k, dtype=bool)
     for t in range(envs[0].cfg.episode_steps):
         rgb = torch.from_numpy(np.stack([o["rgb"] for o, _ in obs_info]))
-        step = model(rgb[None], prev_action[None], prev_reward[None], notdone[None], state)
-        state = step.final_state
+        step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
+        state = step.state
         views = np.stack([_in_view(info, cfg.min_pixels) for _, info in obs_info])
         seen = np.maximum(seen, views)
         history = np.roll(history, 1, axis=0)
         history[0] = views
         if t % cfg.frame_stride == 0:
-            out["z"].append(step.embeddings[0].numpy()[~done])
+            out["z"].append(step.embeddings.numpy()[~done])
             out["state"].append(_flat(state)[~done])
             out["in_view"].append(views[~done])
             out["seen_t"].append(seen[~done].copy())
             out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
-        actions = select_actions(step.logits[0], False, gen)
+        actions = step.action
         rewards = []
         for j, env in enumerate(envs):
             o, r, term, trunc, info = env.step(int(actions[j]))
@@ -209,7 +208,7 @@ def _play_chunk(
         if done.all():
             break
         prev_action, prev_reward = actions, torch.tensor(rewards, dtype=torch.float32)
-        notdone = torch.ones(k, dtype=torch.bool)
+        first = torch.zeros(k, dtype=torch.bool)
     out["final"].append(_flat(state))
     out["seen"].append(seen)
     out["room"].append(np.stack([_colour_set(info["objects"]) for _, info in obs_info]))
@@ -219,14 +218,14 @@ def _play_chunk(
 def collect(model: Any, env_cfg: Any, seeds: Sequence[int], cfg: ReadoutConfig, desc: str) -> dict[str, np.ndarray]:
     """Play ``seeds`` with the agent's sampled policy; per-frame embeddings, states and targets, per-episode ones."""
     env_cfg = replace(env_cfg, track_visibility=True)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    sampler = ActionSampler(generator=torch.Generator().manual_seed(cfg.seed))
     out: dict[str, list[np.ndarray]] = defaultdict(list)
     envs = [RoomEnv(env_cfg) for _ in range(min(cfg.batch, len(seeds)))]
     try:
         with tqdm(total=len(seeds), desc=desc, unit="episode", leave=False) as bar:
             for start in range(0, len(seeds), len(envs)):
                 chunk = seeds[start : start + len(envs)]
-                _play_chunk(model, envs[: len(chunk)], chunk, cfg, gen, out)
+                _play_chunk(model, envs[: len(chunk)], chunk, cfg, sampler, out)
                 bar.update(len(chunk))
     finally:
         for env in envs:
@@ -247,7 +246,7 @@ def run(checkpoint: str | None, cfg: ReadoutConfig, untrained_agent: str | None 
         agent = {"kind": untrained_agent, "checkpoint": None, "frames": 0}
     else:
         checkpoint = checkpoint or "checkpoints/simcore_cpu"
-        policy = load_policy(checkpoint)
+        policy = load_agent(checkpoint)
         model, env_cfg = policy.model, policy.env_cfg
         frames = policy.checkpoint.counters.frames
         agent = {"kind": policy.checkpoint.config.agent, "checkpoint": str(checkpoint), "frames": frames}

@@ -65,7 +65,7 @@ from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
-from agents.loading import load_policy
+from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QAProbe, qa_loss
 from agents.probing.evaluate import eval_seeds
@@ -171,7 +171,7 @@ def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
     """The network to train and the room it reads: a checkpoint's agent (``init``) or a fresh ``cpu``-preset one."""
     torch.manual_seed(cfg.seed)
     if cfg.init is not None:
-        policy = load_policy(cfg.init)
+        policy = load_agent(cfg.init)
         agent, env_cfg = policy.model, policy.env_cfg
     else:
         env_cfg = ENV_PRESETS[cfg.env_preset]

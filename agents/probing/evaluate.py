@@ -35,7 +35,6 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,12 +42,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.auxiliary import ProbeAuxLoss, make_auxiliary_losses
-from agents.checkpoint import PROBE_FILE, STATE_FILE, Checkpoint, CheckpointError
-from agents.loading import load_policy
-from agents.nets import CoreState, LSTMAgent
+from agents.checkpoint import CheckpointError
+from agents.loading import LoadedAgent, load_agent
+from agents.nets import ActionSampler, CoreState
 from agents.rollout import rollout
-from env.config import EnvConfig
 from env.questions import LEVELS
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
@@ -56,16 +53,6 @@ from env.room_env import RoomEnv
 EVAL_SEED_OFFSET = 2**32  # every training room seed is a uint32 below this
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 COMPOSITIONAL_SPLITS = ("train", "test")
-
-
-@dataclass
-class LoadedAgent:
-    """An agent, its trained probe and the room config of the checkpoint they came from."""
-
-    model: LSTMAgent
-    probe: ProbeAuxLoss
-    env_cfg: EnvConfig
-    checkpoint: Checkpoint
 
 
 def wilson_interval(correct: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -88,28 +75,6 @@ def summarise(outcomes: Sequence[bool]) -> dict[str, Any]:
     return {"accuracy": correct / n if n else None, "ci95": [lo, hi], "n": n}
 
 
-def load_agent(checkpoint_path: str | Path) -> LoadedAgent:
-    """The agent and its online-trained QA probe from a training or exported checkpoint; CheckpointError if no probe."""
-    policy = load_policy(checkpoint_path)
-    ckpt = policy.checkpoint
-    probe_file = ckpt.folder / (PROBE_FILE if ckpt.exported else STATE_FILE)
-    if not ckpt.config.questions:
-        raise CheckpointError(f"{probe_file}: the run trained without questions, so it holds no QA probe state")
-    aux_losses = make_auxiliary_losses(ckpt.config, policy.model)
-    index = next(i for i, aux in enumerate(aux_losses) if isinstance(aux, ProbeAuxLoss))
-    probe = aux_losses[index]
-    assert isinstance(probe, ProbeAuxLoss)
-    if ckpt.probe_state is None:
-        where = "" if ckpt.exported else f" (aux/{index}/probe.*)"
-        raise CheckpointError(f"{probe_file}: no QA probe state{where} in the checkpoint")
-    try:
-        probe.probe.load_state_dict(ckpt.probe_state, strict=True)
-    except RuntimeError as e:
-        raise CheckpointError(f"{probe_file}: weights do not fit the run's QA probe ({e})") from e
-    probe.eval()
-    return LoadedAgent(policy.model, probe, policy.env_cfg, ckpt)
-
-
 def eval_seeds(seed: int, block: int, count: int) -> list[int]:
     """``count`` held-out room seeds for block ``block`` (a level or a split), all >= EVAL_SEED_OFFSET."""
     raw = np.random.SeedSequence([seed, block]).generate_state(count, dtype=np.uint32)
@@ -121,24 +86,22 @@ def play_episode(
     agent: LoadedAgent, env: QuestionWrapper, room_seed: int, level: str, policy: torch.Generator | None
 ) -> bool:
     """Play one episode with the agent's policy (sampled with ``policy``, greedy if None); True if answered right."""
+    assert agent.probe is not None, "load the agent with its probe"
     obs, info = env.reset(seed=room_seed, options={"level": level})
+    sampler = ActionSampler(greedy=policy is None, generator=policy)
     state: CoreState = agent.model.initial_state(1)
-    action, reward, notdone = torch.zeros(1, 1, dtype=torch.long), torch.zeros(1, 1), torch.zeros(1, 1, dtype=bool)
+    action, reward, first = torch.zeros(1, dtype=torch.long), torch.zeros(1), torch.ones(1, dtype=torch.bool)
     while True:
-        rgb = torch.from_numpy(np.asarray(obs["rgb"]))[None, None]
-        out = agent.model(rgb, action, reward, notdone, state)
-        state, logits = out.final_state, out.logits[0]  # logits [1, A]
-        if policy is None:
-            chosen = logits.argmax(-1, keepdim=True)
-        else:
-            chosen = torch.multinomial(torch.softmax(logits, -1), 1, generator=policy)
+        rgb = torch.from_numpy(np.asarray(obs["rgb"]))[None]  # [1, H, W, 3]
+        step = agent.model.act(rgb, action, reward, first, state, sampler)
+        state = step.state
         question = torch.from_numpy(np.asarray(obs["question"], dtype=np.int64))[None]
         answer_id = int(info["answer_id"])
-        obs, r, terminated, truncated, info = env.step(int(chosen))
+        obs, r, terminated, truncated, info = env.step(int(step.action))
         if terminated or truncated:  # the state that consumed the last frame answers, as in training
-            answer = agent.probe.probe(state, question).argmax(-1)
+            answer = agent.probe(state, question).argmax(-1)
             return int(answer) == answer_id
-        action, reward, notdone = chosen.view(1, 1), torch.tensor([[float(r)]]), torch.ones(1, 1, dtype=bool)
+        action, reward, first = step.action, torch.tensor([float(r)]), torch.zeros(1, dtype=torch.bool)
 
 
 def _policy_generator(seed: int, block: int, greedy: bool) -> torch.Generator | None:
@@ -157,6 +120,7 @@ def _run_block(
     bar: tqdm,
 ) -> list[bool]:
     """Play a block's episodes in batches of ``len(envs)``; True where the probe answered right."""
+    assert agent.probe is not None, "load the agent with its probe"
     done = rollout(
         agent.model,
         envs,
@@ -168,7 +132,7 @@ def _run_block(
     )
     assert done.questions is not None and done.answer_ids is not None
     with torch.no_grad():
-        answers = agent.probe.probe(done.state, done.questions).argmax(-1)
+        answers = agent.probe(done.state, done.questions).argmax(-1)
     return (answers == done.answer_ids).tolist()
 
 
@@ -186,7 +150,7 @@ def evaluate(
     unknown = [level for level in levels if level not in LEVELS]
     if unknown or not levels:
         raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
-    agent = load_agent(checkpoint_path)
+    agent = load_agent(checkpoint_path, probe="trained")
     result: dict[str, Any] = {}
     pooled: list[bool] = []
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))

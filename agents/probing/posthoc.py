@@ -75,7 +75,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safetensors
-from agents.loading import load_policy
+from agents.loading import load_agent
 from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.rollout import rollout
@@ -227,7 +227,7 @@ def collect(
     """
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
-    policy = load_policy(checkpoint)
+    policy = load_agent(checkpoint)
     env_cfg = policy.env_cfg if shapes is None else replace(policy.env_cfg, shapes=shapes)
     seeds = eval_seeds(seed, block, episodes)
     generator = None if greedy else torch.Generator().manual_seed(seeds[0])

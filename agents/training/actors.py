@@ -40,10 +40,9 @@ from typing import Any, NamedTuple, Protocol
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import nn
 
 from agents.config import TrainConfig
-from agents.nets import CoreState
+from agents.nets import ActionSampler, CoreState, LSTMAgent
 from agents.rollout import Batch
 from env.actions import NUM_ACTIONS
 from env.config import EnvConfig
@@ -163,11 +162,11 @@ class ActorSetup:
 class ActorLoop:
     """One actor's envs and the pending step: inputs at the current frames, the action sampled there."""
 
-    def __init__(self, actor_id: int, setup: ActorSetup, model: nn.Module, stats: Any) -> None:
+    def __init__(self, actor_id: int, setup: ActorSetup, model: LSTMAgent, stats: Any) -> None:
         self.actor_id, self.model, self.stats = actor_id, model, stats
         n = setup.num_envs
         seeds = np.random.SeedSequence([*setup.seed, actor_id]).generate_state(n + 1)
-        self.generator = torch.Generator().manual_seed(int(seeds[-1]))
+        self.sampler = ActionSampler(generator=torch.Generator().manual_seed(int(seeds[-1])))
         self.envs = [make_env(setup.env_cfg, setup.questions, setup.extra_questions) for _ in range(n)]
         first = [env.reset(seed=int(seed)) for env, seed in zip(self.envs, seeds[:n], strict=True)]
         self.rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in first]))  # [N, H, W, 3]
@@ -193,13 +192,11 @@ class ActorLoop:
             self.extra_question[i] = torch.from_numpy(np.asarray(info["extra_question_tokens"]))
             self.extra_answer_id[i] = torch.from_numpy(np.asarray(info["extra_answer_ids"]))
 
-    @torch.no_grad()
     def infer(self) -> None:
         """Sample the action at the current frames; the policy sees frames, previous action and reward only."""
-        out = self.model(self.rgb[None], self.prev_action[None], self.prev_reward[None], self.notdone[None], self.state)
-        self.logits = out.logits[0]  # [N, A]
-        self.action = torch.multinomial(torch.softmax(self.logits, -1), 1, generator=self.generator).squeeze(-1)
-        self.next_state = out.final_state
+        first = torch.logical_not(self.notdone)
+        step = self.model.act(self.rgb, self.prev_action, self.prev_reward, first, self.state, self.sampler)
+        self.logits, self.action, self.next_state = step.logits, step.action, step.state  # [N, A], [N]
 
     def step_envs(self) -> None:
         """Take the pending actions; envs whose episode ended start a new one (its frame has notdone False)."""
@@ -261,7 +258,7 @@ def _next_free(free_queue: Any, stop: Any) -> int | None:
 def run_actor(
     actor_id: int,
     setup: ActorSetup,
-    model: nn.Module,
+    model: LSTMAgent,
     buffers: Mapping[str, torch.Tensor],
     queues: tuple[Any, Any, Any],
     stop: Any,
@@ -294,7 +291,7 @@ class ProcessActorPool:
 
     def __init__(
         self,
-        model: nn.Module,
+        model: LSTMAgent,
         spec: RolloutSpec,
         setup: ActorSetup,
         num_actors: int,

@@ -7,6 +7,7 @@ import torch
 
 from agents import losses
 from agents.nets import (
+    ActionSampler,
     AgentCore,
     ConvEncoder,
     CoreState,
@@ -214,3 +215,81 @@ def test_embedding_norm_is_optional_and_gives_unit_scale() -> None:
     assert z.shape == (2, 3, 32)
     assert torch.allclose(z.mean(-1), torch.zeros(2, 3), atol=1e-5)
     assert torch.allclose(z.std(-1, unbiased=False), torch.ones(2, 3), atol=1e-2)
+
+
+# ----------------------------------------------------------------------------- acting
+def one_step(B: int, seed: int = 0) -> tuple[LSTMAgent, dict[str, torch.Tensor], CoreState]:
+    """A tiny agent, one step of B rooms' inputs (frames [B, H, W, 3]) and a random, non-zero state."""
+    torch.manual_seed(seed)
+    agent = LSTMAgent(TINY, 36, 48).eval()
+    step = {k: v[0] for k, v in random_inputs(1, B, seed=seed).items()}
+    gen = torch.Generator().manual_seed(seed + 1)
+    shape = (TINY.lstm_layers, B, TINY.lstm_size)
+    return agent, step, CoreState(torch.randn(shape, generator=gen), torch.randn(shape, generator=gen))
+
+
+def test_greedy_sampler_takes_the_arg_max() -> None:
+    logits = torch.randn(5, NUM_ACTIONS, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(ActionSampler(greedy=True)(logits), logits.argmax(-1))
+    agent, step, state = one_step(3)
+    acted = agent.act(
+        step["obs_rgb"], step["prev_action"], step["prev_reward"], ~step["notdone"], state, ActionSampler(True)
+    )
+    assert torch.equal(acted.action, acted.logits.argmax(-1))
+
+
+def test_act_is_one_step_of_the_unroll() -> None:
+    agent, step, state = one_step(3)
+    acted = agent.act(
+        step["obs_rgb"], step["prev_action"], step["prev_reward"], ~step["notdone"], state, ActionSampler(True)
+    )
+    with torch.no_grad():
+        out = agent(*(step[k][None] for k in ("obs_rgb", "prev_action", "prev_reward", "notdone")), state)
+    assert acted.action.shape == (3,) and acted.action.dtype == torch.long
+    torch.testing.assert_close(acted.logits, out.logits[0], atol=0, rtol=0)
+    torch.testing.assert_close(acted.values, out.values[0], atol=0, rtol=0)
+    torch.testing.assert_close(acted.embeddings, out.embeddings[0], atol=0, rtol=0)
+    for got, want in zip(acted.state, out.final_state, strict=True):
+        torch.testing.assert_close(got, want, atol=0, rtol=0)
+    with pytest.raises(ValueError, match="obs_rgb must be"):
+        agent.act(
+            step["obs_rgb"][None], step["prev_action"], step["prev_reward"], step["notdone"], state, ActionSampler()
+        )
+
+
+def test_sampling_with_a_seeded_generator_reproduces() -> None:
+    agent, step, state = one_step(4)
+    inputs = (step["obs_rgb"], step["prev_action"], step["prev_reward"], ~step["notdone"], state)
+
+    def draws(seed: int) -> torch.Tensor:
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
+        return torch.stack([agent.act(*inputs, sampler).action for _ in range(20)])  # [20, 4]
+
+    first = draws(7)
+    assert torch.equal(first, draws(7))
+    assert not torch.equal(first, draws(8))
+    logits = agent.act(*inputs, ActionSampler(True)).logits
+    gen = torch.Generator().manual_seed(7)  # the draws are torch.multinomial's on the softmax, in order
+    expected = [torch.multinomial(torch.softmax(logits, -1), 1, generator=gen).squeeze(-1) for _ in range(20)]
+    assert torch.equal(first, torch.stack(expected))
+
+
+def test_first_flag_resets_the_state_as_the_notdone_mask_does() -> None:
+    agent, step, state = one_step(3)
+    first = torch.tensor([True, False, True])
+    acted = agent.act(step["obs_rgb"], step["prev_action"], step["prev_reward"], first, state, ActionSampler(True))
+    with torch.no_grad():  # the unroll with notdone False at those rows
+        out = agent(step["obs_rgb"][None], step["prev_action"][None], step["prev_reward"][None], ~first[None], state)
+    torch.testing.assert_close(acted.logits, out.logits[0], atol=0, rtol=0)
+    fresh = agent.act(  # a new episode: zero state, zero previous action and reward
+        step["obs_rgb"],
+        torch.zeros(3, dtype=torch.long),
+        torch.zeros(3),
+        torch.ones(3, dtype=torch.bool),
+        agent.initial_state(3),
+        ActionSampler(True),
+    )
+    torch.testing.assert_close(acted.logits[first], fresh.logits[first], atol=0, rtol=0)
+    for got, want in zip(acted.state, fresh.state, strict=True):
+        torch.testing.assert_close(got[:, first], want[:, first], atol=0, rtol=0)
+        assert not torch.allclose(got[:, 1], want[:, 1])  # the continuing room kept its memory

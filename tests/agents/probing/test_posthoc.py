@@ -14,6 +14,7 @@ import pytest
 import safetensors.torch
 import torch
 
+from agents.loading import load_agent
 from agents.nets import LSTMAgent
 from agents.probing import evaluate, posthoc
 from agents.rollout import rollout
@@ -104,7 +105,7 @@ def test_rollout_keeps_the_state_that_consumed_each_episodes_last_frame(model: L
 
 
 def test_evaluation_answers_from_the_rollout_as_play_episode_does(run_dir: Path, rooms) -> None:
-    agent = evaluate.load_agent(run_dir)
+    agent = load_agent(run_dir, probe="trained")
     seeds = evaluate.eval_seeds(0, 0, 4)
     reference = QuestionWrapper(rooms(1)[0], levels=("color",))
     expected = [evaluate.play_episode(agent, reference, s, "color", None) for s in seeds]
@@ -112,7 +113,7 @@ def test_evaluation_answers_from_the_rollout_as_play_episode_does(run_dir: Path,
     done = rollout(agent.model, envs, seeds, options={"level": "color"}, greedy=True)
     assert done.levels == ["color"] * 4 and done.questions is not None and done.answer_ids is not None
     with torch.no_grad():
-        answers = agent.probe.probe(done.state, done.questions).argmax(-1)
+        answers = agent.probe(done.state, done.questions).argmax(-1)
     assert (answers == done.answer_ids).tolist() == expected
 
 

@@ -19,6 +19,7 @@ from agents.checkpoint import (
     load_checkpoint,
     restore,
 )
+from agents.loading import load_agent
 from agents.probe import QAProbe
 from agents.probing import evaluate
 from agents.training import export
@@ -128,7 +129,7 @@ def test_export_without_questions_has_no_probe(tmp_path: Path) -> None:
     assert load_checkpoint(out).probe_state is None
     assert "QA probe: none" in (out / "README.md").read_text()
     with pytest.raises(CheckpointError, match="without questions"):
-        evaluate.load_agent(out)
+        load_agent(out, probe="trained")
 
 
 def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path: Path) -> None:
