@@ -3,8 +3,9 @@
 This is what evaluation (:mod:`agents.probing.evaluate`) and the post-hoc probe (:mod:`agents.probing.posthoc`) use to
 run an agent: the layout of the training actors (:class:`agents.training.actors.ActorLoop`), without the
 processes and shared memory.  :func:`rollout` plays one episode per seed in ``len(envs)`` rooms at a
-time; at every step the still-running rooms' frames go through the agent as one batch, the actions
-are sampled from its softmax (or taken greedily), and each room is stepped.  A room whose episode
+time; at every step the still-running rooms' frames go through the agent as one batch
+(:meth:`agents.nets.LSTMAgent.act`), the actions are sampled from its softmax (or taken greedily), and
+each room is stepped.  A room whose episode
 ends (``terminated`` or ``truncated``) drops out of the batch; the next chunk of seeds starts once
 every room of the chunk is done.
 
@@ -15,11 +16,7 @@ room's objects as they were at that frame (``info["objects"]``: carried objects 
 return, the number of actions, the room seed, and, in a :class:`~env.questions.wrapper.QuestionWrapper`,
 the episode's question tokens, answer id and level.
 
-    python -m agents.rollout [--checkpoint C] [--episodes 32] [--batch-sizes 1,16,32] [--json]
-
-benchmarks evaluation's batch-1 loop (:func:`agents.probing.evaluate.play_episode`) against :func:`rollout`
-at each batch size, one torch thread, in the checkpoint's room (default: an untrained ``cpu``
-preset agent), and prints agent steps per second.
+:mod:`agents.benchmarks.rollout` measures its speed against evaluation's batch-1 loop.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ renamed) holds
   that differ from its preset, and the evaluation when given;
 * ``eval.json``: ``--eval``'s file (e.g. ``python -m agents.evaluate ... --json > eval.json``), copied.
 
-:func:`agents.checkpoint.load_checkpoint` (so :func:`agents.probing.evaluate.load_agent` and the web app)
+:func:`agents.checkpoint.load_checkpoint` (so :func:`agents.loading.load_agent`, evaluation and the web app)
 reads it like a training checkpoint, without optimizer or auxiliary state; resuming from it is
 refused with a :class:`~agents.checkpoint.CheckpointError`.
 """
@@ -162,6 +162,7 @@ def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> st
     else:
         lines.append(f"No field differs from the `{preset_name}` preset (besides agent, seed, output and frames).")
     lines += [""] + _eval_section(evaluation)
+    probe_argument = ', probe="trained"' if ckpt.probe_state is not None else ""
     lines += [
         "",
         "## Files and loading",
@@ -171,8 +172,8 @@ def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> st
         "no optimizer state, so it cannot be resumed.",
         "",
         "```python",
-        "from agents.probing.evaluate import load_agent  # or agents.checkpoint.load_checkpoint",
-        f"agent = load_agent({str(out)!r})",
+        "from agents.loading import load_agent  # or agents.checkpoint.load_checkpoint",
+        f"agent = load_agent({str(out)!r}{probe_argument})",
         "```",
         "",
     ]
