@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from functools import cache
 from typing import Any, Literal
 
-from agents.nets import NetConfig
+from agents.nets import LEGACY_NET_FIELDS, NetConfig
 from agents.predictive.cpca import CpcConfig
 from agents.predictive.simcore import SimCoreConfig
 from agents.predictive.simulation import SimulationConfig
@@ -314,7 +314,7 @@ PRESETS: dict[str, TrainConfig] = {
         # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead.  Not in the paper: a LayerNorm on the
         # frame embedding; without it the frame enters the core at ~0.01 per unit and the trained agents' final
         # states barely differ between rooms (README, "What the probe reads").
-        net=NetConfig(encoder="conv", embedding_norm=True),
+        net=NetConfig(encoder="conv", embedding_norm=True, embedding_relu=False),
         impala=ImpalaConfig(
             unroll_length=50,
             batch_size=32,  # not in the table; one actor's 32 unrolls, ~1.2 s per update on one core
@@ -380,6 +380,16 @@ def _cpu_small() -> TrainConfig:
 
 PRESETS["cpu_small"] = _cpu_small()
 
+# ``cpu_small`` in the room of ten shapes a frame tells apart, with the network checked before training: Kaiming
+# initialisation, standardised pixels, no ReLU before the embedding's LayerNorm, forget-gate bias 1 (NetConfig's
+# defaults), and a pooled conv head (global average and max), so that an object reads the same wherever it is in
+# view.  On single frames this encoder reads shape at the ceiling agents.diagnostics.perception measures.
+PRESETS["cpu_distinct"] = replace(
+    PRESETS["cpu_small"],
+    env_preset="distinct_small",
+    net=replace(PRESETS["cpu_small"].net, conv_head="pool"),
+)
+
 
 def preset(name: str, **overrides: Any) -> TrainConfig:
     """A named preset with top-level fields replaced; unknown names raise a ``ValueError``."""
@@ -396,6 +406,8 @@ def _from_dict(cls: type, d: Any) -> Any:
     unknown = sorted(set(d) - known)
     if unknown:
         raise ValueError(f"unknown {cls.__name__} fields {unknown}; known: {sorted(known)}")
+    if cls is NetConfig:  # a config saved before a field existed meant the network as it was then
+        d = {**LEGACY_NET_FIELDS, **d}
     kwargs = {}
     for name, value in d.items():
         hint = hints[name]

@@ -79,6 +79,24 @@ class NetConfig:
     """LayerNorm on the frame embedding (not in the paper).  At PyTorch's default initialisation the
     embedding of a [0, 1] frame is ~0.01 per unit, beside the core's one-hot action input of 1, so the
     frame barely reaches the LSTM; normalising gives it unit scale from the first update."""
+    embedding_relu: bool = True
+    """ReLU on the encoder's final linear layer (the paper's "linear layer ... ReLU").  Off, a LayerNorm on the
+    embedding sees the linear layer's output itself: a ReLU straight before it leaves 22-30% of units dead."""
+    pixel_mean: float = 0.38
+    """Subtracted from the [0, 1] pixels before the encoder (the mean pixel of explorer frames in the cpu rooms)."""
+    pixel_std: float = 0.11
+    """The centred pixels are divided by this (their spread in the same frames), so the encoder sees unit scale."""
+    init: Literal["kaiming", "torch"] = "kaiming"
+    """Initialisation of the encoder and heads: ``"kaiming"`` (normal, for ReLU, biases zero; the LSTM's recurrent
+    weights orthogonal) or PyTorch's defaults.  At PyTorch's default the embedding barely changes across frames
+    (its spread 0.0024 against 0.064), so after the LayerNorm the core sees nearly the same vector for every frame."""
+    conv_head: Literal["flatten", "pool"] = "flatten"
+    """How the conv encoder's last feature map becomes the embedding (``"conv"`` only): ``"flatten"`` (a linear layer
+    on every grid cell, learning each position on its own) or ``"pool"`` (global average and max pooling, then the
+    linear layer: the same object reads the same wherever it is in view)."""
+    core_forget_bias: float = 1.0
+    """Start value of the core LSTM's forget-gate biases (IMPALA's and R2D2's LSTMs use 1; PyTorch's is 0, which
+    halves the memory every step at initialisation)."""
 
     def __post_init__(self) -> None:
         if self.encoder not in ("resnet", "conv"):
@@ -86,10 +104,27 @@ class NetConfig:
         for name in ("embedding_size", "lstm_size", "lstm_layers", "head_size", "resnet_channels", "resnet_bottleneck"):
             if getattr(self, name) < 1:
                 raise ValueError(f"NetConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.init not in ("kaiming", "torch"):
+            raise ValueError(f"NetConfig.init must be 'kaiming' or 'torch', got {self.init!r}")
+        if self.conv_head not in ("flatten", "pool"):
+            raise ValueError(f"NetConfig.conv_head must be 'flatten' or 'pool', got {self.conv_head!r}")
+        if not self.pixel_std > 0:
+            raise ValueError(f"NetConfig.pixel_std must be > 0, got {self.pixel_std}")
         for name in ("resnet_strides", "conv_channels"):
             values = getattr(self, name)
             if not values or min(values) < 1:
                 raise ValueError(f"NetConfig.{name} must be a non-empty tuple of positive ints, got {values}")
+
+
+#: What a saved NetConfig that predates a field meant by it: the network as it was trained then.
+LEGACY_NET_FIELDS: dict[str, object] = {
+    "embedding_relu": True,
+    "pixel_mean": 0.0,
+    "pixel_std": 1.0,
+    "init": "torch",
+    "core_forget_bias": 0.0,
+    "conv_head": "flatten",
+}
 
 
 def frames_to_float(obs_rgb: torch.Tensor) -> torch.Tensor:
@@ -141,8 +176,10 @@ class PaperResNet(nn.Module):
         channels: int = 64,
         bottleneck: int = 32,
         strides: tuple[int, ...] = (2, 1, 2, 1, 2, 1),
+        embedding_relu: bool = True,
     ) -> None:
         super().__init__()
+        self.embedding_relu = embedding_relu
         blocks = []
         in_channels = 3
         for stride in strides:
@@ -155,14 +192,25 @@ class PaperResNet(nn.Module):
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """frames [N, 3, H, W] float in [0, 1] -> embeddings [N, embedding_size]."""
         x = F.relu(self.blocks(frames))  # final activation of the pre-activation stack
-        return F.relu(self.fc(torch.flatten(x, 1)))
+        z = self.fc(torch.flatten(x, 1))
+        return F.relu(z) if self.embedding_relu else z
 
 
 class ConvEncoder(nn.Module):
     """A cheaper frame encoder: 3x3 stride-2 conv layers with ReLU, flatten, linear + ReLU."""
 
-    def __init__(self, height: int, width: int, embedding_size: int, channels: tuple[int, ...] = (32, 64, 64)) -> None:
+    def __init__(
+        self,
+        height: int,
+        width: int,
+        embedding_size: int,
+        channels: tuple[int, ...] = (32, 64, 64),
+        embedding_relu: bool = True,
+        head: str = "flatten",
+    ) -> None:
         super().__init__()
+        self.embedding_relu = embedding_relu
+        self.head = head
         layers: list[nn.Module] = []
         in_channels = 3
         for out_channels in channels:
@@ -170,20 +218,58 @@ class ConvEncoder(nn.Module):
             in_channels = out_channels
             height, width = _conv_out(height, 2), _conv_out(width, 2)
         self.convs = nn.Sequential(*layers)
-        self.fc = nn.Linear(in_channels * height * width, embedding_size)
+        features = 2 * in_channels if head == "pool" else in_channels * height * width
+        self.fc = nn.Linear(features, embedding_size)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """frames [N, 3, H, W] float in [0, 1] -> embeddings [N, embedding_size]."""
-        return F.relu(self.fc(torch.flatten(self.convs(frames), 1)))
+        x = self.convs(frames)  # [N, C, h, w]
+        if self.head == "pool":
+            x = torch.cat([x.mean((2, 3)), x.amax((2, 3))], dim=1)  # [N, 2C]
+        z = self.fc(torch.flatten(x, 1))
+        return F.relu(z) if self.embedding_relu else z
 
 
 def make_encoder(cfg: NetConfig, height: int, width: int) -> nn.Module:
     """The frame encoder ``cfg.encoder`` names, for frames of ``height`` x ``width`` pixels."""
     if cfg.encoder == "resnet":
         return PaperResNet(
-            height, width, cfg.embedding_size, cfg.resnet_channels, cfg.resnet_bottleneck, cfg.resnet_strides
+            height,
+            width,
+            cfg.embedding_size,
+            cfg.resnet_channels,
+            cfg.resnet_bottleneck,
+            cfg.resnet_strides,
+            cfg.embedding_relu,
         )
-    return ConvEncoder(height, width, cfg.embedding_size, cfg.conv_channels)
+    return ConvEncoder(height, width, cfg.embedding_size, cfg.conv_channels, cfg.embedding_relu, cfg.conv_head)
+
+
+def kaiming_init(module: nn.Module) -> None:
+    """Every conv and linear layer of ``module`` Kaiming-normal for a ReLU (fan-in), its bias zero."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.Linear)):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+def init_lstm(lstm: nn.LSTM, forget_bias: float, orthogonal: bool) -> None:
+    """Forget-gate biases at ``forget_bias`` (on ``bias_ih``; ``bias_hh``'s at 0), optionally orthogonal recurrent
+    weights and zero biases elsewhere.  ``torch.nn.LSTM`` orders its gates (input, forget, cell, output)."""
+    hidden = lstm.hidden_size
+    for name, param in lstm.named_parameters():
+        with torch.no_grad():
+            if orthogonal and name.startswith("weight_hh"):
+                for gate in range(4):
+                    nn.init.orthogonal_(param[gate * hidden : (gate + 1) * hidden])
+            elif name.startswith("bias"):
+                if orthogonal:
+                    param.zero_()
+                if name.startswith("bias_ih"):
+                    param[hidden : 2 * hidden] = forget_bias
+                else:
+                    param[hidden : 2 * hidden] = 0.0
 
 
 class CoreState(NamedTuple):
@@ -341,6 +427,16 @@ class LSTMAgent(nn.Module):
         self.embedding_norm = nn.LayerNorm(cfg.embedding_size) if cfg.embedding_norm else None
         self.core = AgentCore(cfg.embedding_size + num_actions + 1, cfg.lstm_size, cfg.lstm_layers)
         self.heads = PolicyValueHeads(cfg.lstm_size, cfg.head_size, num_actions)
+        self.register_buffer("pixel_mean", torch.tensor(cfg.pixel_mean), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(cfg.pixel_std), persistent=False)
+        if cfg.init == "kaiming":
+            kaiming_init(self.encoder)
+            kaiming_init(self.heads)
+            # Near-uniform policy and a value near zero at the start (cleanrl's std 0.01 and 1 output layers).
+            for layer, std in ((self.heads.policy[-1], 0.01), (self.heads.value[-1], 1.0)):
+                nn.init.normal_(layer.weight, std=std / layer.in_features**0.5)
+        if cfg.init == "kaiming" or cfg.core_forget_bias != 0.0:
+            init_lstm(self.core.lstm, cfg.core_forget_bias, orthogonal=cfg.init == "kaiming")
 
     def initial_state(self, batch_size: int) -> CoreState:
         """All-zero core state for ``batch_size`` sequences, on the agent's device."""
@@ -348,7 +444,7 @@ class LSTMAgent(nn.Module):
 
     def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
         """uint8 frames [T, B, H, W, 3] -> frame embeddings [T, B, embedding_size]."""
-        z = self.encoder(frames_to_float(obs_rgb))
+        z = self.encoder((frames_to_float(obs_rgb) - self.pixel_mean) / self.pixel_std)
         if self.embedding_norm is not None:
             z = self.embedding_norm(z)
         return z.view(*obs_rgb.shape[:2], -1)

@@ -70,7 +70,14 @@ class ProbeConfig:
     """Start value of the decoder's forget-gate biases (Sonnet's and TensorFlow's LSTMs use 1, PyTorch 0).  At
     ``sigmoid(3) = 0.95`` per step half of the agent's cell survives the 12 decoding steps; at 0, 2^-12."""
 
+    answer_gain: float = 0.1
+    """The answer layer (the last linear layer) starts with std ``answer_gain / sqrt(fan_in)``, so that the first
+    logits are small and the initial loss is near ln V (a uniform answer): at ``init_gain`` 3 throughout, the
+    loss starts at 8.6-12 against ln V = 5.0.  0 leaves the answer layer as ``init_gain`` set it."""
+
     def __post_init__(self) -> None:
+        if not (self.answer_gain >= 0 and math.isfinite(self.answer_gain)):
+            raise ValueError(f"ProbeConfig.answer_gain must be a finite number >= 0, got {self.answer_gain}")
         for name in (
             "vocab_size",
             "max_question_tokens",
@@ -147,6 +154,11 @@ class QAProbe(nn.Module):
         self.answer_mlp = nn.Sequential(*layers)
         if c.init_gain > 0:
             init_probe_weights(self, c.init_gain)
+        if c.answer_gain > 0:
+            answer = self.answer_mlp[-1]
+            std = c.answer_gain / math.sqrt(answer.in_features)
+            nn.init.trunc_normal_(answer.weight, std=std, a=-2 * std, b=2 * std)
+            nn.init.zeros_(answer.bias)
         set_forget_bias(self, c.forget_bias)
 
     def forward(self, state: LSTMState, questions: Tensor) -> Tensor:

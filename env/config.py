@@ -250,6 +250,30 @@ PRESETS["cpu10_small"] = replace(
 )
 
 
+# The small room drawn from all 50 shapes: the perception diagnostic's confusions over the whole catalogue.
+PRESETS["cpu_small"] = replace(PRESETS["cpu10_small"], shapes=None)
+#: Ten shapes a frame tells apart: the ten best-read shapes of the perception diagnostic over all 50 in the small
+#: room (docs/results/perception), less those most confused with each other.  The cpu10 shapes are mostly boxes
+#: (cushion/bed, cube block/arm chair/wardrobe, pillar block/wardrobe), which the same network reads at 0.44.
+DISTINCT_SHAPES: tuple[str, ...] = canonical_shapes(
+    (
+        "pillar block",
+        "tape dispenser",
+        "keyboard",
+        "picture frame",
+        "table lamp",
+        "dining table",
+        "football",
+        "toothpaste",
+        "plate",
+        "potted plant",
+    ),
+    "DISTINCT_SHAPES",
+)
+# The small room drawn from the ten distinct shapes: the room the agents of the fixed pipe are trained in.
+PRESETS["distinct_small"] = replace(PRESETS["cpu10_small"], shapes=DISTINCT_SHAPES)
+
+
 def preset(name: str, **overrides: Any) -> EnvConfig:
     """A named preset with top-level fields replaced; unknown names raise a ``ValueError``."""
     if name not in PRESETS:

@@ -50,11 +50,16 @@ def test_presets_round_trip_through_json() -> None:
 
 
 def test_the_cpu_small_preset_is_what_trained_the_served_agent() -> None:
-    """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``)."""
+    """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``), with
+    the network as it was before its health fields (``LEGACY_NET_FIELDS``: PyTorch's initialisation, raw pixels, a
+    ReLU before the LayerNorm)."""
     from agents.checkpoint import load_checkpoint
+    from agents.nets import LEGACY_NET_FIELDS
 
     shipped = load_checkpoint(Path(__file__).resolve().parents[3] / "checkpoints" / "simcore_cpu10_small_nats").config
-    assert preset("cpu_small", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir) == shipped
+    small_then = preset("cpu_small", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir)
+    small_then = replace(small_then, net=replace(small_then.net, **LEGACY_NET_FIELDS))
+    assert small_then == shipped
     small = preset("cpu_small")
     # SimCore's loss in nats per frame: the cost is the number of modelled values of the room's frame.
     assert small.auxiliary.simcore_cost == small.simcore.target_values == 3 * 18 * 24

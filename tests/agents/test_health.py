@@ -1,0 +1,129 @@
+"""A network is checked before it is trained: the agent's frame embedding, its memory and its probe at init.
+
+Each figure here was measured with the network as it was before these checks (``LEGACY_NET_FIELDS``, PyTorch's
+default initialisation) and fails there: the embedding's spread across frames, the gradient that reaches a frame
+20 steps back, the probe's initial loss against ln V.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents.config import TrainConfig, preset
+from agents.diagnostics.episodes import collect_episodes
+from agents.nets import LEGACY_NET_FIELDS, LSTMAgent, frames_to_float, make_agent
+from agents.probe import QAProbe, qa_loss
+from env.config import preset as env_preset
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+CFG = preset("cpu_small")
+ROOM = env_preset(CFG.env_preset)
+LEGACY = replace(CFG.net, **LEGACY_NET_FIELDS)
+
+
+@pytest.fixture(scope="module")
+def frames() -> torch.Tensor:
+    """Real explorer frames of the small room, time-major: uint8 [T, N, H, W, 3]."""
+    episodes = collect_episodes(ROOM, list(range(6)), explorer_seed=0, desc="frames")
+    return torch.from_numpy(np.ascontiguousarray(episodes.frames.swapaxes(0, 1)))
+
+
+def agent(net) -> LSTMAgent:
+    torch.manual_seed(0)
+    return make_agent("lstm", net, ROOM.height, ROOM.width)
+
+
+def embedding_spread(model: LSTMAgent, frames: torch.Tensor) -> tuple[float, float]:
+    """Mean over units of the spread across frames: of the encoder's output (before any LayerNorm), and after."""
+    with torch.no_grad():
+        pre = model.encoder((frames_to_float(frames) - model.pixel_mean) / model.pixel_std)
+        post = model.encode(frames).flatten(0, 1)
+    return pre.std(0).mean().item(), post.std(0).mean().item()
+
+
+def test_the_embedding_differs_across_frames_at_init(frames) -> None:
+    pre, post = embedding_spread(agent(CFG.net), frames)
+    assert pre > 0.3 and post > 0.4  # measured 1.10 and 0.66
+    legacy_pre, legacy_post = embedding_spread(agent(LEGACY), frames)
+    assert legacy_pre < 0.01 and legacy_post < 0.2  # measured 0.0018 and 0.12: the check can fail
+
+
+def test_no_unit_of_the_embedding_is_dead_before_its_layer_norm(frames) -> None:
+    def dead_share(model: LSTMAgent) -> float:
+        with torch.no_grad():
+            pre = model.encoder((frames_to_float(frames) - model.pixel_mean) / model.pixel_std)
+        return (pre.std(0) < 1e-6).float().mean().item()  # a unit that is the same for every frame
+
+    assert CFG.net.embedding_norm and not CFG.net.embedding_relu
+    assert dead_share(agent(CFG.net)) == 0.0
+    assert dead_share(agent(LEGACY)) > 0.1  # measured 0.28: the ReLU before the LayerNorm
+
+
+def final_state_gradient(net, frames: torch.Tensor, back: int) -> float:
+    """|d final state / d embedding of the frame ``back`` steps before the last| over the last frame's."""
+    model = agent(net)
+    steps, batch = frames.shape[:2]
+    embeddings = model.encode(frames).detach().requires_grad_(True)
+    notdone = torch.ones(steps, batch, dtype=torch.bool)
+    notdone[0] = False
+    zeros = torch.zeros(steps, batch)
+    inputs = model.core_inputs(embeddings, zeros.long(), zeros, notdone)
+    final = model.core(inputs, notdone, model.initial_state(batch)).final_state
+    (final.h.sum() + final.c.sum()).backward()
+    norms = embeddings.grad.norm(dim=(1, 2))
+    return (norms[steps - 1 - back] / norms[steps - 1]).item()
+
+
+def test_a_frame_20_steps_back_still_reaches_the_final_state(frames) -> None:
+    assert final_state_gradient(CFG.net, frames, 20) > 0.05  # measured 0.13 (forget bias 1)
+    assert final_state_gradient(LEGACY, frames, 20) < 0.03  # measured 0.012: forget gate 0.5 per step
+
+
+def test_the_core_forget_gates_start_at_the_configured_bias() -> None:
+    lstm = agent(CFG.net).core.lstm
+    hidden = lstm.hidden_size
+    for layer in range(lstm.num_layers):
+        forget = (
+            getattr(lstm, f"bias_ih_l{layer}")[hidden : 2 * hidden]
+            + getattr(lstm, f"bias_hh_l{layer}")[hidden : 2 * hidden]
+        )
+        assert torch.allclose(forget, torch.full_like(forget, CFG.net.core_forget_bias))
+
+
+def test_the_probes_initial_loss_is_near_ln_v() -> None:
+    torch.manual_seed(0)
+    probe = QAProbe(CFG.probe)
+    layers, hidden, vocab = CFG.probe.decoder_layers, CFG.probe.decoder_hidden, CFG.probe.vocab_size
+    h, c = torch.randn(layers, 256, hidden).tanh(), torch.randn(layers, 256, hidden)
+    questions = torch.randint(1, vocab, (256, 8))
+    answers = torch.randint(0, vocab, (256,))
+    with torch.no_grad():
+        loss = qa_loss(probe((h, c), questions), answers).item()
+        legacy = qa_loss(QAProbe(replace(CFG.probe, answer_gain=0.0))((h, c), questions), answers).item()
+    assert abs(loss - math.log(vocab)) < 0.05 * math.log(vocab)  # measured 5.03 against 5.01
+    assert legacy > 1.5 * math.log(vocab)  # measured 12: the gain-3 answer layer alone
+
+
+def test_the_policy_starts_near_uniform(frames) -> None:
+    model = agent(CFG.net)
+    steps, batch = frames.shape[:2]
+    zeros = torch.zeros(steps, batch)
+    with torch.no_grad():
+        out = model(frames, zeros.long(), zeros, torch.ones(steps, batch, dtype=torch.bool))
+    entropy = torch.distributions.Categorical(logits=out.logits).entropy().mean().item()
+    assert entropy > 0.99 * math.log(model.num_actions)
+
+
+def test_a_config_saved_before_the_health_fields_loads_the_network_it_trained() -> None:
+    saved = CFG.to_dict()
+    for name in LEGACY_NET_FIELDS:
+        del saved["net"][name]
+    loaded = TrainConfig.from_dict(saved)
+    assert loaded.net == LEGACY
+    assert TrainConfig.from_dict(CFG.to_dict()).net == CFG.net  # a new save keeps its own values
