@@ -16,12 +16,15 @@ stop-gradient); ``stop_gradient=False`` is the "No SG" oracle.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from tqdm import tqdm
 
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
 
@@ -237,6 +240,89 @@ def qa_loss(logits: Tensor, answer_ids: Tensor) -> Tensor:
 def qa_accuracy(logits: Tensor, answer_ids: Tensor) -> Tensor:
     """Fraction of top-1 answers that are correct (a 0-d tensor)."""
     return (logits.argmax(-1) == answer_ids).float().mean()
+
+
+class QABatch(NamedTuple):
+    """One update's supervision for :func:`train_qa`."""
+
+    state: LSTMState
+    """The probe's input state ``(h, c)``, each ``[layers, N, hidden]`` (with its graph, if it is to be trained)."""
+    questions: Tensor
+    """Question token ids ``[N, L]``."""
+    answers: Tensor
+    """Answer ids ``[N]``."""
+    extra_loss: Tensor | None = None
+    """A term added to the QA loss in the objective (a predictive loss that trains the state), if any."""
+    info: dict[str, float] | None = None
+    """Figures of this update to hand to ``after_update`` (the extra loss's parts)."""
+
+
+def _postfix(recent: Sequence[float], evaluation: dict[str, Any] | None) -> dict[str, str]:
+    shown = {"loss": f"{sum(recent) / len(recent):.3f}"}
+    if evaluation and "mean" in evaluation:
+        shown["heldout"] = f"{evaluation['mean']:.3f}"
+    return shown
+
+
+def train_qa(
+    probe: QAProbe,
+    next_batch: Callable[[], QABatch],
+    optimizer: torch.optim.Optimizer,
+    updates: int,
+    *,
+    cosine: bool = False,
+    clip_norm: float | None = None,
+    start: int = 0,
+    losses: list[float] | None = None,
+    eval_every: int = 0,
+    evaluate: Callable[[int], dict[str, Any] | None] | None = None,
+    after_update: Callable[[int, QABatch, dict[str, Any] | None], None] | None = None,
+    desc: str = "train",
+    leave: bool = True,
+) -> list[float]:
+    """Optimizer steps ``start + 1 .. updates`` on the QA loss of the batches ``next_batch`` draws.
+
+    Each update draws a batch, takes the probe's cross-entropy on it (plus the batch's ``extra_loss``), clips
+    the gradient of the optimizer's parameters to ``clip_norm`` and steps; ``cosine`` decays the learning rate
+    along a cosine to zero over ``updates``.  Every ``eval_every`` updates and at the last, ``evaluate(update)``
+    runs; the progress bar then shows the mean loss since the previous evaluation and the evaluation's
+    ``"mean"`` (a held-out accuracy) if it has one.  ``after_update(update, batch, evaluation)`` follows every
+    update.  Returns ``losses`` (the QA loss of every update) with this run's appended.
+    """
+    if cosine and start:
+        raise ValueError("a cosine schedule starts at update 0")
+    losses = [] if losses is None else losses
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(updates, 1)) if cosine else None
+    bar = tqdm(
+        range(start, updates),
+        desc=desc,
+        unit="update",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        initial=start,
+        total=updates,
+        leave=leave,
+    )
+    for index in bar:
+        batch = next_batch()
+        loss = qa_loss(probe(batch.state, batch.questions), batch.answers)
+        objective = loss if batch.extra_loss is None else batch.extra_loss + loss
+        optimizer.zero_grad()
+        objective.backward()
+        if clip_norm is not None:
+            nn.utils.clip_grad_norm_(params, clip_norm)
+        optimizer.step()
+        if schedule is not None:
+            schedule.step()
+        losses.append(float(loss.detach()))
+        update, evaluation = index + 1, None
+        if evaluate is not None and eval_every and (update % eval_every == 0 or update == updates):
+            evaluation = evaluate(update)
+            bar.set_postfix(_postfix(losses[-eval_every:], evaluation))
+        if after_update is not None:
+            after_update(update, batch, evaluation)
+    return losses
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 from agents.checkpoint import CheckpointError
@@ -23,7 +24,7 @@ def default_checkpoint() -> str | None:
     return str(DEFAULT_CHECKPOINT) if (DEFAULT_CHECKPOINT / "model.safetensors").is_file() else None
 
 
-def parse_args(argv: list[str] | None = None) -> ServerSettings:
+def parse_args(argv: Sequence[str] | None = None) -> ServerSettings:
     """Settings from the command line."""
     d = ServerSettings()
     p = argparse.ArgumentParser(prog="python -m app", description=__doc__)
@@ -100,7 +101,7 @@ def parse_args(argv: list[str] | None = None) -> ServerSettings:
         p.error(str(e))
 
 
-def main(settings: ServerSettings) -> None:
+def serve(settings: ServerSettings) -> None:
     """Load the agents (exit with the reason if a checkpoint cannot be used), then serve until interrupted."""
     import uvicorn
 
@@ -113,9 +114,10 @@ def main(settings: ServerSettings) -> None:
     uvicorn.run(create_app(settings, agents), host=settings.host, port=settings.port, timeout_graceful_shutdown=5)
 
 
-def cli() -> None:
-    main(parse_args())
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m app [--port 8000] [--checkpoint DIR]``: parse the command line and serve."""
+    serve(parse_args(argv))
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -30,7 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -268,7 +268,7 @@ def measure_streaming(server: Server, http: httpx.Client, clients: int, speed: f
     }
 
 
-def main(cfg: BenchConfig) -> dict[str, Any]:
+def run(cfg: BenchConfig) -> dict[str, Any]:
     """Start a server, run every measurement, stop the server; the figures as a JSON-ready dict."""
     load_before = os.getloadavg()
     with running_server(cfg) as server, httpx.Client(base_url=server.base, timeout=30) as http:
@@ -331,7 +331,8 @@ def format_table(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line, its config in ``config``."""
     d = BenchConfig()
     p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
@@ -346,11 +347,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return a
 
 
-def cli() -> None:
-    a = parse_args()
-    result = json.loads(a.from_json.read_text()) if a.from_json else main(a.config)
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m app.bench [--seconds S] [--json]``: start a server, measure it, print the figures."""
+    a = parse_args(argv)
+    result = json.loads(a.from_json.read_text()) if a.from_json else run(a.config)
     print(json.dumps(result, indent=2) if a.json else format_table(result))
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,7 +62,7 @@ class RecordConfig:
             raise ValueError(f"unknown level {self.level!r}; choose one of {', '.join(LEVELS)}")
 
 
-def main(cfg: RecordConfig) -> dict:
+def record(cfg: RecordConfig) -> dict:
     """Record the episode; the recording's summary (name, steps, size, ...).
 
     Raises :class:`~app.questions.QuestionRejected` for a question the probe cannot take and
@@ -110,7 +111,7 @@ def main(cfg: RecordConfig) -> dict:
         service.close()
 
 
-def parse_args(argv: list[str] | None = None) -> RecordConfig:
+def parse_args(argv: Sequence[str] | None = None) -> RecordConfig:
     """The config from the command line (a usage error for a bad value)."""
     from app.__main__ import DEFAULT_CHECKPOINT, default_checkpoint
 
@@ -144,20 +145,19 @@ def parse_args(argv: list[str] | None = None) -> RecordConfig:
         p.error(str(e))
 
 
-def cli(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> None:
     """Parse, record, print where the file is; exit status 2 for a bad question or an existing file."""
     cfg = parse_args(argv)
     try:
-        done = main(cfg)
+        done = record(cfg)
     except QuestionRejected as e:
         print(f"python -m app.record: bad --question: {e.message}", file=sys.stderr)
-        return 2
+        raise SystemExit(2) from None
     except (FileExistsError, CheckpointError) as e:
         print(f"python -m app.record: {e}", file=sys.stderr)
-        return 2
+        raise SystemExit(2) from None
     print(f"wrote {cfg.out}: {done['steps']} steps, {done['size'] / 1e6:.2f} MB (open it with: rerun {cfg.out})")
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(cli())
+    main()

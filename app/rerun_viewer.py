@@ -37,6 +37,7 @@ import time
 import urllib.error
 import urllib.request
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 
 import rerun as rr
@@ -340,7 +341,7 @@ def _free_port(host: str) -> int:
         return int(s.getsockname()[1])
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> None:
     """``python -m app.rerun_viewer --fetch DIR``: fill a viewer cache from rerun's bundled viewer, then exit."""
     p = argparse.ArgumentParser(
         prog="python -m app.rerun_viewer",
@@ -352,10 +353,9 @@ def main(argv: list[str] | None = None) -> int:
         manifest = fetch_from_rerun(Path(a.fetch).expanduser())
     except ViewerFetchError as e:
         print(f"python -m app.rerun_viewer: {e}", file=sys.stderr)
-        return 1
+        raise SystemExit(1) from None
     print(json.dumps(manifest))
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

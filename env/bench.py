@@ -15,6 +15,7 @@ import multiprocessing as mp
 import os
 import statistics
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -95,7 +96,7 @@ def bench_parallel(cfg: EnvConfig, seconds: float, processes: int) -> float:
     return total
 
 
-def main(seconds: float = 40.0, processes: int | None = None) -> dict:
+def run(seconds: float = 40.0, processes: int | None = None) -> dict:
     """Run the four measurements in about ``seconds`` (plus start-up) and return the figures as one dict."""
     seconds = seconds / 4
     processes = processes or os.cpu_count() or 1
@@ -134,21 +135,22 @@ def markdown_table(result: dict) -> str:
     return "\n".join(lines) + "\n\nPer step (96x72, 20 objects): " + split
 
 
-def cli() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m env.bench [--seconds 40] [--json]``: measure and print the room's speed."""
+    parser = argparse.ArgumentParser(prog="python -m env.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from-json", type=Path, default=None, help="print the Markdown table of a saved --json run")
     parser.add_argument(
         "--seconds", type=float, default=40.0, help="time budget of the four measurements together (plus start-up)"
     )
     parser.add_argument("--processes", type=int, default=None, help="processes for the all-cores figure")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.seconds <= 0:
         parser.error("--seconds must be > 0")
     if args.from_json is not None:
         print(markdown_table(json.loads(args.from_json.read_text())))
         return
-    result = main(args.seconds, args.processes)
+    result = run(args.seconds, args.processes)
     if args.json:
         print(json.dumps(result))
         return
@@ -171,4 +173,4 @@ def cli() -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -57,14 +58,15 @@ def contact_sheet(columns: int = 5) -> Image.Image:
     return sheet
 
 
-def cli() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m env.contact_sheet [--out PNG]``: draw every shape and colour into one sheet."""
+    parser = argparse.ArgumentParser(prog="python -m env.contact_sheet", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/contact_sheet.png"), help="PNG to write")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     contact_sheet().save(args.out)
     print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from env.config import preset
 from env.explorer import RandomWalkExplorer
 
 
-def main(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper", upscale: int = 4) -> dict:
+def run(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper", upscale: int = 4) -> dict:
     """Run the explorer for ``steps`` steps; write ``ego.gif``, ``map.png`` and ``episode.json``."""
     from env.room_env import RoomEnv
 
@@ -48,16 +49,17 @@ def main(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper",
     return summary
 
 
-def cli() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m env.demo [--out DIR] [--seed S]``: play one scripted episode and write its GIF and map."""
+    parser = argparse.ArgumentParser(prog="python -m env.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for ego.gif, map.png, episode.json")
     parser.add_argument("--seed", type=int, default=0, help="room and policy seed")
     parser.add_argument("--steps", type=int, default=300, help="agent steps (at most the episode length)")
     parser.add_argument("--preset", default="paper", help="environment preset: paper or cpu")
-    args = parser.parse_args()
-    summary = main(args.out, args.seed, args.steps, args.preset)
+    args = parser.parse_args(argv)
+    summary = run(args.out, args.seed, args.steps, args.preset)
     print(f"wrote {args.out}/ego.gif, map.png, episode.json: {summary['steps']} steps, reward {summary['reward']:.0f}")
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -2,7 +2,7 @@
 
     python -m agents.bench [--json] [--seconds S] [--kinds lstm,cpca,...] [-- TRAIN FLAGS...]
 
-For each kind, ``python -m agents.train`` (that is, :func:`agents.training.train.main`) runs on the ``cpu``
+For each kind, ``python -m agents.train`` (that is, :func:`agents.training.train.run`) runs on the ``cpu``
 preset into a temporary folder that is deleted afterwards.  Start-up (spawning the actors,
 building the rooms, the first batch) is discarded: frames/s is measured from the run's
 ``metrics.jsonl`` between the first and the last logged update, over about ``S`` seconds after
@@ -24,10 +24,11 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.config import AGENT_KINDS
+from agents.config import AGENT_KINDS, config_arguments, replace_arguments
 from agents.training.train import METRICS_FILE
 
 STARTUP_TIMEOUT_SECONDS = 300.0  # the first two updates must be logged within this
@@ -122,19 +123,29 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
-    """Parse the command line, benchmark, print JSON or a table."""
+@dataclass(frozen=True)
+class BenchConfig:
+    """What :func:`bench` measures."""
+
+    seconds: float = 60.0
+    """Measured seconds per kind (after start-up)."""
+    kinds: tuple[str, ...] = AGENT_KINDS
+    """Agent kinds benchmarked."""
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Parse the command line (flags after ``--`` go to ``agents.train``), benchmark, print JSON or a table."""
     argv = list(sys.argv[1:] if argv is None else argv)
     train_args = argv[argv.index("--") + 1 :] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     parser = argparse.ArgumentParser(prog="python -m agents.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="measured seconds per kind (after start-up)")
-    parser.add_argument("--kinds", default=",".join(AGENT_KINDS), help="comma-separated agent kinds")
+    config_arguments(parser, BenchConfig)
     parser.add_argument("--json", action="store_true", help="print one JSON object keyed by kind")
     args = parser.parse_args(argv)
-    results = bench([k for k in args.kinds.split(",") if k], args.seconds, train_args)
+    cfg = replace_arguments(BenchConfig(), args)
+    results = bench(list(cfg.kinds), cfg.seconds, train_args)
     print(json.dumps(results, indent=2) if args.json else format_table(results))
 
 
 if __name__ == "__main__":
-    cli()
+    main()

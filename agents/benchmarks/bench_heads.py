@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
+from agents.config import config_arguments, replace_arguments
 from agents.predictive.cpca import CpcA, CpcConfig
 from agents.predictive.simcore import SimCore, SimCoreConfig
 from agents.predictive.simulation import SimulationConfig, SimulationNetwork, gather_time
@@ -56,7 +58,7 @@ def agent_batch(grad: bool = True) -> tuple[tuple[torch.Tensor, torch.Tensor], t
     return (h, c), torch.randint(ACTIONS, (STEPS, BATCH))
 
 
-def main(threads: int = 1, repeats: int = 5) -> dict[str, float]:
+def run(threads: int = 1, repeats: int = 5) -> dict[str, float]:
     """Print and return the seconds per learner batch of each head."""
     torch.set_num_threads(threads)
     state, actions = agent_batch()
@@ -103,9 +105,25 @@ def main(threads: int = 1, repeats: int = 5) -> dict[str, float]:
     return results
 
 
+@dataclass(frozen=True)
+class BenchHeadsConfig:
+    """How the heads are timed."""
+
+    threads: int = 1
+    """Torch threads."""
+    repeats: int = 5
+    """Timed updates per head (the median is reported)."""
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.benchmarks.bench_heads [--threads 1] [--repeats 5]``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.benchmarks.bench_heads", description=__doc__.splitlines()[0]
+    )
+    config_arguments(parser, BenchHeadsConfig)
+    cfg = replace_arguments(BenchHeadsConfig(), parser.parse_args(argv))
+    run(cfg.threads, cfg.repeats)
+
+
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    parser.add_argument("--repeats", type=int, default=5, help="timed updates per head")
-    args = parser.parse_args()
-    main(args.threads, args.repeats)
+    main()

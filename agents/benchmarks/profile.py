@@ -27,14 +27,14 @@ import json
 import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
 from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
-from agents.config import AGENT_KINDS, TrainConfig
+from agents.config import AGENT_KINDS, TrainConfig, config_arguments, replace_arguments
 from agents.config import preset as train_preset
 from agents.nets import ActionSampler, CoreState, make_agent
 from agents.rollout import Batch
@@ -231,26 +231,39 @@ def format_table(result: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
-    """``python -m agents.benchmarks.profile``."""
+@dataclass(frozen=True)
+class ProfileConfig:
+    """What :func:`profile` times."""
+
+    kinds: tuple[str, ...] = ("lstm", "cpca", "simcore")
+    """Agent kinds profiled."""
+    preset: str = "cpu"
+    """Training preset (cpu or paper)."""
+    repeats: int = 5
+    """Timed repeats per phase (median reported)."""
+    unroll_length: int | None = None
+    """Override the preset's T (quick looks only)."""
+    batch_size: int | None = None
+    """Override the preset's B (quick looks only)."""
+    actor_steps: int = 100
+    """Lock-steps of the actor's rooms timed."""
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.benchmarks.profile [--kinds lstm,cpca] [--json]``."""
     parser = argparse.ArgumentParser(prog="python -m agents.benchmarks.profile", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--kinds", default="lstm,cpca,simcore", help="comma-separated agent kinds")
-    parser.add_argument("--preset", default="cpu", help="training preset (cpu or paper)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats per phase (median reported)")
-    parser.add_argument("--unroll-length", type=int, help="override the preset's T (quick looks only)")
-    parser.add_argument("--batch-size", type=int, help="override the preset's B (quick looks only)")
-    parser.add_argument("--actor-steps", type=int, default=100, help="lock-steps of the actor's rooms timed")
+    config_arguments(parser, ProfileConfig)
     parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     args = parser.parse_args(argv)
-    kinds = [k for k in args.kinds.split(",") if k]
-    unknown = [k for k in kinds if k not in AGENT_KINDS]
-    if unknown or not kinds:
+    cfg = replace_arguments(ProfileConfig(), args)
+    unknown = [k for k in cfg.kinds if k not in AGENT_KINDS]
+    if unknown or not cfg.kinds:
         parser.error(f"unknown kinds {unknown}; choose from {', '.join(AGENT_KINDS)}")
-    if args.repeats < 1:
+    if cfg.repeats < 1:
         parser.error("--repeats must be >= 1")
-    result = profile(kinds, args.preset, args.repeats, args.unroll_length, args.batch_size, args.actor_steps)
+    result = profile(list(cfg.kinds), cfg.preset, cfg.repeats, cfg.unroll_length, cfg.batch_size, cfg.actor_steps)
     print(json.dumps(result, indent=2) if args.json else format_table(result))
 
 
 if __name__ == "__main__":
-    cli()
+    main()

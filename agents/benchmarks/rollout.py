@@ -12,10 +12,12 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 
+from agents.config import config_arguments, replace_arguments
 from agents.nets import make_agent
 from agents.rollout import rollout
 
@@ -58,17 +60,26 @@ def benchmark(checkpoint: str | None, episodes: int, batch_sizes: Sequence[int],
     return result
 
 
+@dataclass(frozen=True)
+class RolloutBenchConfig:
+    """What the rollout benchmark plays."""
+
+    episodes: int = 32
+    """Episodes per measurement."""
+    batch_sizes: tuple[int, ...] = (1, 16, 32)
+    """Rollout batch sizes measured."""
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """CLI of the benchmark; prints agent steps per second (see the module doc)."""
     parser = argparse.ArgumentParser(prog="python -m agents.benchmarks.rollout", description="rollout speed benchmark")
     parser.add_argument("--checkpoint", default=None, help="checkpoint with a probe (default: untrained cpu agent)")
-    parser.add_argument("--episodes", type=int, default=32, help="episodes per measurement")
-    parser.add_argument("--batch-sizes", default="1,16,32", help="comma-separated rollout batch sizes")
+    config_arguments(parser, RolloutBenchConfig)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    cfg = replace_arguments(RolloutBenchConfig(), args)
     torch.set_num_threads(1)
-    sizes = [int(n) for n in args.batch_sizes.split(",") if n]
-    result = benchmark(args.checkpoint, args.episodes, sizes)
+    result = benchmark(args.checkpoint, cfg.episodes, list(cfg.batch_sizes))
     if args.json:
         print(json.dumps(result, indent=2))
         return

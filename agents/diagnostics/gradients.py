@@ -27,12 +27,13 @@ import json
 import sys
 import threading
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 
 from agents.checkpoint import CheckpointError, load_checkpoint, restore
-from agents.config import ImpalaConfig
+from agents.config import ImpalaConfig, config_arguments, replace_arguments
 from agents.nets import make_agent
 from agents.training.actors import ActorLoop, allocate_buffers, gather_batch
 from agents.training.learner import compute_losses, make_optimizer
@@ -178,20 +179,37 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+@dataclass(frozen=True)
+class GradientsConfig:
+    """Which unrolls the gradients are measured on."""
+
+    batches: int = 2
+    """Batches measured (their gradients summed)."""
+    batch_size: int = 16
+    """Unrolls per batch."""
+    seed: int = 7
+    """Room seed of the first batch."""
+
+    def __post_init__(self) -> None:
+        if self.batches < 1 or self.batch_size < 1:
+            raise ValueError("--batches and --batch-size must be >= 1")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.diagnostics.gradients --checkpoint RUN [--batches N] [--json]``."""
     p = argparse.ArgumentParser(prog="python -m agents.diagnostics.gradients", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="a training run folder (runs/NAME) or one of its checkpoints")
-    p.add_argument("--batches", type=int, default=2, help="batches measured (their gradients summed)")
-    p.add_argument("--batch-size", type=int, default=16, help="unrolls per batch")
-    p.add_argument("--seed", type=int, default=7, help="room seed of the first batch")
+    config_arguments(p, GradientsConfig)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if args.batches < 1 or args.batch_size < 1:
-        p.error("--batches and --batch-size must be >= 1")
+    try:
+        cfg = replace_arguments(GradientsConfig(), args)
+    except ValueError as e:
+        p.error(str(e))
     torch.set_num_threads(args.threads)
     try:
-        report = measure(args.checkpoint, args.batches, args.batch_size, args.seed)
+        report = measure(args.checkpoint, cfg.batches, cfg.batch_size, cfg.seed)
     except (CheckpointError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from e
@@ -199,4 +217,4 @@ def cli(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

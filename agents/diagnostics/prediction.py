@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.config import config_arguments, replace_arguments
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import frames_to_float
@@ -216,20 +217,17 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    d = PredictionConfig()
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.diagnostics.prediction --checkpoint RUN [--json] [--episodes N] ...``."""
     p = argparse.ArgumentParser(prog="python -m agents.diagnostics.prediction", description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", required=True, help="a SimCore training run or checkpoint folder (not an export)")
-    p.add_argument("--episodes", type=int, default=d.episodes)
-    p.add_argument("--batch", type=int, default=d.batch)
-    p.add_argument("--samples", type=int, default=d.samples, help="prior draws per prediction")
-    p.add_argument("--seed", type=int, default=d.seed)
+    config_arguments(p, PredictionConfig)
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--out", default=None, help="also write the JSON report to this file")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     args = p.parse_args(argv)
     try:
-        cfg = PredictionConfig(episodes=args.episodes, batch=args.batch, samples=args.samples, seed=args.seed)
+        cfg = replace_arguments(PredictionConfig(), args)
         torch.set_num_threads(args.threads)
         result = run(args.checkpoint, cfg)
     except (ValueError, CheckpointError) as e:
@@ -238,8 +236,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open(args.out, "w") as f:
             f.write(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result) if args.json else format_report(result))
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -59,15 +59,17 @@ import sys
 import time
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from tqdm import tqdm
 
-from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
+from agents.config import config_arguments, replace_arguments
+from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -337,22 +339,29 @@ def _train(
     """Adam on the QA loss, learning rate decayed along a cosine to zero; the loss of every update."""
     params = list(probe.parameters()) + (list(encoder.parameters()) if encoder is not None else [])
     opt = torch.optim.Adam(params, lr=cfg.lr)
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.updates, 1))
     gen = torch.Generator().manual_seed(seed)
-    log_every = cfg.log_every
-    losses = []
-    for _ in range(cfg.updates):
+    losses: list[float] = []
+
+    def next_batch() -> QABatch:
         r, q, a = _batch(train, used, cfg.batch, gen)
-        loss = qa_loss(probe(_state(encoder, train, r, probe.cfg), q), a)
-        opt.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(params, 10.0)
-        opt.step()
-        schedule.step()
-        losses.append(float(loss.detach()))
-        if log_every and len(losses) % log_every == 0:
-            print(f"update {len(losses)}: loss {np.mean(losses[-log_every:]):.3f}", file=sys.stderr, flush=True)
-    return losses
+        return QABatch(_state(encoder, train, r, probe.cfg), q, a)
+
+    def log(update: int) -> None:
+        if update % cfg.log_every == 0:
+            tqdm.write(f"update {update}: loss {np.mean(losses[-cfg.log_every :]):.3f}", file=sys.stderr)
+
+    return train_qa(
+        probe,
+        next_batch,
+        opt,
+        cfg.updates,
+        cosine=True,
+        clip_norm=10.0,
+        losses=losses,
+        eval_every=cfg.log_every,
+        evaluate=log,
+        desc="probe",
+    )
 
 
 def _accuracy(probe: QAProbe, encoder: OracleEncoder | None, test: QASet, level: str, idx: Tensor) -> float:
@@ -518,33 +527,19 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _optional(kind: type) -> Any:
-    """An argparse type: ``none`` -> None, anything else parsed by ``kind``."""
-    return lambda text: None if text.lower() == "none" else kind(text)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI: ``python -m agents.diagnostics.probe_validation --kind oracle|zero [--json] [--updates N] ...``.
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.diagnostics.probe_validation --kind oracle|zero [--json] [--updates N] ...``.
 
     Every :class:`ValidationConfig` field is a flag (``--levels`` takes a comma-separated list,
     ``--forget-bias`` a number or ``none``).
     """
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--kind", choices=KINDS)
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.diagnostics.probe_validation", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--kind", choices=KINDS, help="the state the probe reads: the oracle's or zeros")
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    defaults = ValidationConfig()
-    for f in fields(ValidationConfig):
-        value = getattr(defaults, f.name)
-        if f.name == "levels":
-            kind = lambda text: tuple(text.split(","))  # noqa: E731
-        elif f.name in ("forget_bias", "init_gain"):
-            kind = _optional(float)
-        elif f.name == "decoding_steps":
-            kind = _optional(int)
-        else:
-            kind = type(value)
-        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
+    config_arguments(parser, ValidationConfig, options={"oracle_code": {"choices": ORACLE_CODES}})
     args = parser.parse_args(argv)
     if args.from_file:
         try:
@@ -554,15 +549,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (OSError, ValueError, KeyError, TypeError) as e:
             parser.exit(2, f"error: {args.from_file} is not a saved --json report of this command ({e!r})\n")
         print(text)
-        return 0
+        return
     if args.kind is None:
         parser.error("give --kind oracle|zero, or --from FILE to print a saved report")
     torch.set_num_threads(1)
-    cfg = ValidationConfig(**{f.name: getattr(args, f.name) for f in fields(ValidationConfig)})
+    cfg = replace_arguments(ValidationConfig(), args)
     result = validate(args.kind, cfg)
     print(json.dumps(result, indent=2) if args.json else format_report(result))
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

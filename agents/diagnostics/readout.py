@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.nets import ActionSampler, make_agent
 from env.catalog import COLORS
@@ -312,27 +313,24 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.diagnostics.readout [--checkpoint DIR | --untrained KIND] [--json] [--episodes N] ...``."""
+    parser = argparse.ArgumentParser(prog="python -m agents.diagnostics.readout", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", help="checkpoint folder (default: checkpoints/simcore_cpu)")
     parser.add_argument("--untrained", metavar="KIND", help="read a random-weights agent of this kind instead")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")
-    defaults = ReadoutConfig()
-    for name, value in asdict(defaults).items():
-        kind = (lambda text: tuple(int(x) for x in text.split(","))) if name == "lags" else type(value)
-        parser.add_argument(f"--{name.replace('_', '-')}", type=kind, default=value, help=f"default {value}")
+    config_arguments(parser, ReadoutConfig)
     args = parser.parse_args(argv)
     if args.from_file:
         with open(args.from_file) as fh:
             print(format_report(json.load(fh)))
-        return 0
+        return
     torch.set_num_threads(1)
-    cfg = ReadoutConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+    cfg = replace_arguments(ReadoutConfig(), args)
     result = run(args.checkpoint, cfg, untrained_agent=args.untrained)
     print(json.dumps(result, indent=2) if args.json else format_report(result))
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

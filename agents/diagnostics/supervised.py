@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
@@ -59,15 +58,15 @@ import numpy as np
 import safetensors.torch
 import torch
 from torch import Tensor, nn
-from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
+from agents.config import config_arguments, replace_arguments
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
-from agents.probe import ProbeConfig, QAProbe, qa_loss
+from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
 from env.config import PRESETS as ENV_PRESETS
@@ -461,51 +460,53 @@ def run(
         metrics.writelines(line + "\n" for line in kept)
     train_start, last_save = time.perf_counter(), time.perf_counter()
     model.train()
-    try:
-        bar = tqdm(
-            range(progress.update, cfg.updates),
-            desc="train",
-            unit="update",
-            file=sys.stderr,
-            dynamic_ncols=True,
-            initial=progress.update,
-            total=cfg.updates,
-        )
-        for update in bar:
-            rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
-            position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
-            extra: dict[str, float] = {}
-            if cfg.objective == "qa":
+
+    def next_batch() -> QABatch:
+        rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
+        position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
+        if cfg.objective == "qa":
+            h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
+            return QABatch((h[:, position], c[:, position]), tokens, answers)
+        if cfg.objective == "frozen":  # the control: the network keeps its initial weights
+            with torch.no_grad():
                 h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
-                loss = qa_loss(probe((h[:, position], c[:, position]), tokens), answers)
-                objective = loss
-            elif cfg.objective == "frozen":  # the control: the network keeps its initial weights
-                with torch.no_grad():
-                    h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
-                loss = objective = qa_loss(probe((h[:, position], c[:, position]), tokens), answers)
-            else:  # the predictive loss trains the network; the probe reads its state detached
-                objective, h, c, extra = predictive_loss(model, head, train, rooms)
-                loss = qa_loss(probe((h.detach()[:, position], c.detach()[:, position]), tokens), answers)
-                objective = objective + loss
-            opt.zero_grad()
-            objective.backward()
-            torch.nn.utils.clip_grad_norm_(params, 40.0)
-            opt.step()
-            losses.append(float(loss.detach()))
-            row: dict[str, Any] = {"update": update + 1, "loss": losses[-1], **extra}
-            if (update + 1) % cfg.eval_every == 0 or update + 1 == cfg.updates:
-                point = curve_point(model, probe, test, test_q, env_cfg, cfg.curve_rooms, cfg.blind)
-                curve.append({"update": update + 1, "loss": float(np.mean(losses[-cfg.eval_every :])), **point})
-                row["heldout"] = point
-                bar.set_postfix(loss=f"{curve[-1]['loss']:.3f}", heldout=f"{point['mean']:.3f}")
-            if metrics is not None:
-                metrics.write(json.dumps(row) + "\n")
-                metrics.flush()
-            now = time.perf_counter()
-            if folder is not None and (now - last_save >= checkpoint_seconds or update + 1 == cfg.updates):
-                spent = progress.seconds + now - train_start
-                save_resume(folder / RESUME_FILE, cfg, modules, opt, rng, Progress(update + 1, curve, losses, spent))
-                last_save = now
+            return QABatch((h[:, position], c[:, position]), tokens, answers)
+        # the predictive loss trains the network; the probe reads its state detached
+        objective, h, c, extra = predictive_loss(model, head, train, rooms)
+        return QABatch((h.detach()[:, position], c.detach()[:, position]), tokens, answers, objective, extra)
+
+    def evaluate(update: int) -> dict[str, float]:
+        point = curve_point(model, probe, test, test_q, env_cfg, cfg.curve_rooms, cfg.blind)
+        curve.append({"update": update, "loss": float(np.mean(losses[-cfg.eval_every :])), **point})
+        return point
+
+    def after_update(update: int, batch: QABatch, point: dict[str, Any] | None) -> None:
+        nonlocal last_save
+        row: dict[str, Any] = {"update": update, "loss": losses[-1], **(batch.info or {})}
+        if point is not None:
+            row["heldout"] = point
+        if metrics is not None:
+            metrics.write(json.dumps(row) + "\n")
+            metrics.flush()
+        now = time.perf_counter()
+        if folder is not None and (now - last_save >= checkpoint_seconds or update == cfg.updates):
+            spent = progress.seconds + now - train_start
+            save_resume(folder / RESUME_FILE, cfg, modules, opt, rng, Progress(update, curve, losses, spent))
+            last_save = now
+
+    try:
+        train_qa(
+            probe,
+            next_batch,
+            opt,
+            cfg.updates,
+            clip_norm=40.0,
+            start=progress.update,
+            losses=losses,
+            eval_every=cfg.eval_every,
+            evaluate=evaluate,
+            after_update=after_update,
+        )
     finally:
         if metrics is not None:
             metrics.close()
@@ -603,40 +604,18 @@ def format_report(result: dict[str, Any]) -> str:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    d = SupervisedConfig()
+    """The command line: a flag per :class:`SupervisedConfig` field, then the run's folder and threads."""
     p = argparse.ArgumentParser(
         prog="python -m agents.diagnostics.supervised",
         description="Train the agent network and a QA probe end to end by the QA loss alone, on scripted-explorer "
         "episodes, and score it on held-out rooms: what the architecture can learn to answer without RL.",
     )
-    p.add_argument("--preset", default=d.env_preset, help=f"room preset (default {d.env_preset})")
-    p.add_argument("--train-episodes", type=int, default=d.train_episodes)
-    p.add_argument("--test-episodes", type=int, default=d.test_episodes)
-    p.add_argument("--updates", type=int, default=d.updates)
-    p.add_argument("--rooms-per-update", type=int, default=d.rooms_per_update)
-    p.add_argument("--pairs-per-level", type=int, default=d.pairs_per_level)
-    p.add_argument("--lr", type=float, default=d.learning_rate, help="Adam learning rate")
-    p.add_argument("--decoding-steps", type=int, default=d.decoding_steps)
-    p.add_argument("--blind", action="store_true", help="black frames: the question-only agent, trained the same way")
-    p.add_argument(
-        "--memory",
-        choices=MEMORIES,
-        default=d.memory,
-        help="lstm: the agent's core; mean: averaged frame embeddings, no recurrence",
+    config_arguments(
+        p,
+        SupervisedConfig,
+        flags={"env_preset": "--preset", "learning_rate": "--lr"},
+        options={"memory": {"choices": MEMORIES}, "objective": {"choices": OBJECTIVES}},
     )
-    p.add_argument("--init", default=None, help="start from this checkpoint's agent network (its room, too)")
-    p.add_argument(
-        "--objective",
-        choices=OBJECTIVES,
-        default=d.objective,
-        help="qa: the QA loss trains the network; simcore: the SimCore loss does, the probe reads it detached",
-    )
-    p.add_argument("--kappa", type=float, default=None, help="simcore: GECO's reconstruction target")
-    p.add_argument("--overshoot", type=int, default=None, help="simcore: the longest simulation")
-    p.add_argument("--lambda-max", type=float, default=None, help="simcore: GECO's largest multiplier")
-    p.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between learning-curve checks")
-    p.add_argument("--curve-rooms", type=int, default=d.curve_rooms, help="test rooms per learning-curve check")
-    p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its resume file")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0, help="minutes between resume files (default 5)")
@@ -646,28 +625,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.diagnostics.supervised [--objective qa|simcore|frozen] [--out DIR] ...``."""
     args = parse_args(argv)
     try:
-        cfg = SupervisedConfig(
-            env_preset=args.preset,
-            train_episodes=args.train_episodes,
-            test_episodes=args.test_episodes,
-            updates=args.updates,
-            rooms_per_update=args.rooms_per_update,
-            pairs_per_level=args.pairs_per_level,
-            learning_rate=args.lr,
-            decoding_steps=args.decoding_steps,
-            blind=args.blind,
-            memory=args.memory,
-            init=args.init,
-            objective=args.objective,
-            kappa=args.kappa,
-            overshoot=args.overshoot,
-            lambda_max=args.lambda_max,
-            eval_every=args.eval_every,
-            curve_rooms=args.curve_rooms,
-            seed=args.seed,
-        )
+        cfg = replace_arguments(SupervisedConfig(), args)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     if args.resume and args.out is None:

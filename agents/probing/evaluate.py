@@ -35,6 +35,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ import torch
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError
+from agents.config import config_arguments, replace_arguments
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler, CoreState
 from agents.rollout import rollout
@@ -176,15 +178,27 @@ def evaluate(
     return {"overall": summarise(pooled), **result, **info}
 
 
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """What :func:`evaluate` plays: held-out episodes of every level and compositional split."""
+
+    episodes: int = 100
+    """Held-out episodes per level and per compositional split."""
+    seed: int = 0
+    """Evaluation seed (rooms and sampled actions)."""
+    levels: tuple[str, ...] = LEVELS
+    """Level codenames evaluated."""
+    greedy: bool = False
+    """Arg-max actions instead of the sampled policy."""
+    batch_size: int = 32
+    """Rooms stepped in lock-step (one forward pass)."""
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """The evaluation command line."""
+    """The evaluation command line: the checkpoint, a flag per :class:`EvaluateConfig` field, the output."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", required=True, help="checkpoint folder, its .safetensors file, or a run folder")
-    parser.add_argument("--episodes", type=int, default=100, help="held-out episodes per level and per split")
-    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (rooms and sampled actions)")
-    parser.add_argument("--levels", default=",".join(LEVELS), help="comma-separated level codenames")
-    parser.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
-    parser.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step (one forward pass)")
+    config_arguments(parser, EvaluateConfig)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     return parser.parse_args(argv)
@@ -201,19 +215,17 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line, evaluate, print JSON or a table; a bad checkpoint exits with its message."""
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
-    levels = tuple(level for level in args.levels.split(",") if level)
+    cfg = replace_arguments(EvaluateConfig(), args)
     try:
-        result = evaluate(
-            args.checkpoint, args.episodes, args.seed, levels, greedy=args.greedy, batch_size=args.batch_size
-        )
+        result = evaluate(args.checkpoint, cfg.episodes, cfg.seed, cfg.levels, cfg.greedy, cfg.batch_size)
     except CheckpointError as e:
         sys.exit(f"error: {e}")
     print(json.dumps(result, indent=2) if args.json else format_table(result))
 
 
 if __name__ == "__main__":
-    cli()
+    main()

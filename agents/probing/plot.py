@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -118,19 +119,20 @@ def run_label(run: Path) -> str:
     return run.name.removesuffix(".jsonl").removesuffix(".metrics")
 
 
-def cli() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m agents.probing.plot RUN [RUN ...] [--out curves.png]``."""
+    parser = argparse.ArgumentParser(prog="python -m agents.probing.plot", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (or metrics.jsonl files)")
     parser.add_argument("--out", type=Path, default=Path("curves.png"), help="PNG to write")
     baselines = Path("docs/results/baseline_returns/baseline_returns_cpu.json")
-    parser.add_argument("--baselines", type=Path, default=baselines)
+    parser.add_argument("--baselines", type=Path, default=baselines, help=f"baselines' returns (default {baselines})")
     parser.add_argument("--window", type=int, default=20, help="moving-average window, in logged updates")
     parser.add_argument(
         "--metrics",
         default="default",
         help=f"a group ({', '.join(GROUPS)}) or comma-separated logged keys, one panel each (default: default)",
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     try:
         plot_runs(args.runs, args.out, args.baselines, args.window, parse_metrics(args.metrics))
     except (ValueError, FileNotFoundError) as e:
@@ -139,4 +141,4 @@ def cli() -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

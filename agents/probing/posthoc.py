@@ -75,8 +75,9 @@ from torch import Tensor
 from tqdm import tqdm
 
 from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safetensors
+from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
-from agents.probe import ProbeConfig, QAProbe, level_uniform_picks, qa_loss
+from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.rollout import rollout
 from env.config import PRESETS as ENV_PRESETS
@@ -366,20 +367,18 @@ def train_probe(
     opt = torch.optim.Adam(probe.parameters(), lr=cfg.learning_rate)
     gen = torch.Generator().manual_seed(cfg.seed)
     levels = list(qset.answers)
-    losses: list[float] = []
-    for _ in tqdm(range(cfg.updates), desc=desc, unit="update", file=sys.stderr, dynamic_ncols=True, leave=False):
+
+    def next_batch() -> QABatch:
         rows, questions, answers = [], [], []
         for i, pick in level_uniform_picks([len(qset.answers[lv]) for lv in levels], cfg.batch_size, gen):
             lv = levels[i]
             rows.append(qset.room[lv][pick])
             questions.append(qset.tokens[lv][pick])
             answers.append(qset.answers[lv][pick])
-        logits = probe(_states(states.h, states.c, torch.cat(rows), zero), torch.cat(questions))
-        loss = qa_loss(logits, torch.cat(answers))
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+        state = _states(states.h, states.c, torch.cat(rows), zero)
+        return QABatch(state, torch.cat(questions), torch.cat(answers))
+
+    losses = train_qa(probe, next_batch, opt, cfg.updates, desc=desc, leave=False)
     probe.eval()
     return probe, float(np.mean(losses[-max(1, len(losses) // 10) :]))
 
@@ -627,44 +626,29 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _control(text: str) -> bool:
+    if text not in ("zero", "none"):
+        raise argparse.ArgumentTypeError(f"expected zero or none, got {text!r}")
+    return text == "zero"
+
+
 def _train_arguments() -> argparse.ArgumentParser:
-    """The flags shared by ``train`` and ``run``."""
-    defaults = PosthocConfig()
+    """The flags shared by ``train`` and ``run``: a flag per :class:`PosthocConfig` field, and the output's."""
     p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("probe training")
-    g.add_argument("--updates", type=int, default=defaults.updates, help="Adam updates per probe")
-    g.add_argument("--batch-size", type=int, default=defaults.batch_size, help="pairs per update")
-    g.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam's learning rate")
-    g.add_argument("--decoding-steps", type=int, default=defaults.decoding_steps, help="decoder unroll steps")
-    g.add_argument("--init-gain", type=float, default=defaults.init_gain, help="probe weight scale (0: PyTorch init)")
-    g.add_argument("--forget-bias", type=float, default=defaults.forget_bias, help="decoder forget-gate bias at init")
-    g.add_argument("--levels", default=",".join(LEVELS), help="comma-separated levels")
-    g.add_argument("--eval-per-level", type=int, default=defaults.eval_per_level, help="most test pairs per level")
-    g.add_argument("--questions-per-room", type=int, default=0, help="training pairs per room (0: all balanced)")
-    g.add_argument("--control", choices=("zero", "none"), default="zero", help="zero-state control, or none")
-    g.add_argument("--no-compositional", action="store_true", help="skip the compositional-split probe")
-    g.add_argument("--probe-seed", type=int, default=0, help="seed of the questions' thinning and the probe")
+    control = {"action": "store", "type": _control, "metavar": "{zero,none}"}
+    control["help"] = "zero: also train the zero-state control; none: do not (default: zero)"
+    config_arguments(
+        p,
+        PosthocConfig,
+        flags={"learning_rate": "--lr", "seed": "--probe-seed"},
+        options={"control": control},
+        title="probe training",
+    )
+    g = p.add_argument_group("output")
     g.add_argument("--out", default=None, help="folder to save the trained probe in")
     g.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     g.add_argument("--threads", type=int, default=1, help="torch threads")
     return p
-
-
-def _posthoc_config(args: argparse.Namespace) -> PosthocConfig:
-    return PosthocConfig(
-        updates=args.updates,
-        batch_size=args.batch_size,
-        learning_rate=args.lr,
-        decoding_steps=args.decoding_steps,
-        init_gain=args.init_gain,
-        forget_bias=args.forget_bias,
-        levels=tuple(lv for lv in args.levels.split(",") if lv),
-        eval_per_level=args.eval_per_level,
-        questions_per_room=args.questions_per_room,
-        control=args.control == "zero",
-        compositional=not args.no_compositional,
-        seed=args.probe_seed,
-    )
 
 
 def parse_shapes(text: str) -> tuple[str, ...] | None:
@@ -715,7 +699,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def _train_and_report(args: argparse.Namespace, train: Path, test: Path, online: OnlineProbe | None) -> None:
-    result, probe = probe_states(read_states(train), read_states(test), _posthoc_config(args), online)
+    cfg = replace_arguments(PosthocConfig(), args)
+    result, probe = probe_states(read_states(train), read_states(test), cfg, online)
     result |= {"train_file": str(train), "test_file": str(test)}
     if args.out:
         result["saved_to"] = str(save_probe(args.out, probe, result))
@@ -740,7 +725,7 @@ def _run(args: argparse.Namespace) -> None:
         _train_and_report(args, train, test, online_probe_of(args.checkpoint))
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line and run the subcommand; bad inputs exit with their message."""
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -760,4 +745,4 @@ def cli(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

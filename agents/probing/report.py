@@ -202,7 +202,7 @@ def parse_named(items: Sequence[str]) -> dict[str, dict[str, Any]]:
     return results
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.probing.report``: print the markdown table, optionally write it and the figure."""
     parser = argparse.ArgumentParser(prog="python -m agents.probing.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("results", nargs="+", help="NAME=EVAL.json (agents.probing.evaluate --json output)")
@@ -222,4 +222,4 @@ def cli(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

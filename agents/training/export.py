@@ -241,7 +241,7 @@ def _replace(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line and export; a bad checkpoint or eval file exits with its message."""
     parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
     parser.add_argument("source", metavar="RUN_OR_CHECKPOINT", help="run folder, checkpoint folder or its .safetensors")
@@ -257,4 +257,4 @@ def cli(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -1,4 +1,4 @@
-"""Train an agent with IMPALA (paper, Section 4 and Appendix A): ``main(cfg)`` and its command line.
+"""Train an agent with IMPALA (paper, Section 4 and Appendix A): ``run(cfg)`` and its command line, ``main(argv)``.
 
     python -m agents.train --agent lstm --preset cpu --seed 0 --out runs/lstm-cpu-0 [--frames N] [--resume]
 
@@ -249,7 +249,7 @@ def install_stop_signals() -> None:
         signal.signal(sig, _interrupt)
 
 
-def main(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
+def run(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg`` (continuing its latest checkpoint with ``resume``); returns a summary of the run."""
     torch.set_num_threads(cfg.learner_threads)
     state = build_run(cfg, resume)
@@ -297,12 +297,12 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[TrainConfig, bool]:
     return apply_arguments(cfg, args), args.resume
 
 
-def cli(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line, train, print the summary as JSON."""
     cfg, resume = parse_args(argv)
     install_stop_signals()
     try:
-        summary = main(cfg, resume)
+        summary = run(cfg, resume)
     except KeyboardInterrupt as e:
         print(f"stopped ({e or 'interrupted'}); the last checkpoint is in {cfg.out_dir}/checkpoints", file=sys.stderr)
         raise SystemExit(130) from None
@@ -310,4 +310,4 @@ def cli(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    cli()
+    main()

@@ -29,9 +29,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def main(argv: Sequence[str] | None = None, draw_room: RoomSampler = scene_sampler) -> int:
-    """Run one command, printing to stdout; returns the exit status."""
-    args = parse_args(argv)
+def run(args: argparse.Namespace, draw_room: RoomSampler = scene_sampler) -> None:
+    """Run one parsed command with rooms from ``draw_room``, printing to stdout."""
     env_cfg = preset(args.preset)
     if args.command == "stats":
         report = question_stats(env_cfg, n_rooms=args.rooms, seed=args.seed, split=args.split, draw_room=draw_room)
@@ -40,4 +39,8 @@ def main(argv: Sequence[str] | None = None, draw_room: RoomSampler = scene_sampl
         room = room_report(args.seed, env_cfg, split=args.split, draw_room=draw_room)
         text = json.dumps(room, indent=2) if args.json else format_room(room)
     sys.stdout.write(text + "\n")
-    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m env.questions stats|sample``: parse the command line and run it."""
+    run(parse_args(argv))

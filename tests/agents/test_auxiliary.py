@@ -21,7 +21,8 @@ from agents.checkpoint import TrainingCounters, load_checkpoint, restore, save_c
 from agents.config import AGENT_KINDS, DERIVED_FIELDS, TrainConfig, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.learner import compute_losses, learn_step, make_optimizer
-from agents.training.train import build_run, main, parse_args
+from agents.training.train import build_run, parse_args
+from agents.training.train import run as train
 from tests.agents.helpers import SMALL_UPDATES, TINY_NET, B, T, metrics_lines, random_batch, small_config
 
 UPDATES = SMALL_UPDATES
@@ -307,7 +308,7 @@ def smoke_runs(tmp_path_factory: pytest.TempPathFactory):
             cfg = small_config(agent, out)
             if agent == "nosg":  # the oracle's run also takes the many-questions mode end to end
                 cfg = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_extra_questions=4))
-            done[agent] = (out, main(cfg))
+            done[agent] = (out, train(cfg))
         return done[agent]
 
     return run

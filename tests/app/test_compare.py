@@ -12,7 +12,7 @@ from agents.auxiliary import ProbeAuxLoss
 from agents.checkpoint import CheckpointError, TrainingCounters, save_checkpoint
 from agents.config import preset
 from agents.nets import make_agent
-from app.__main__ import main as serve
+from app.__main__ import serve
 from app.agent import checkpoint_agent, load_agents
 from app.settings import ServerSettings
 from env.config import preset as env_preset

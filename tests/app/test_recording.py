@@ -28,7 +28,7 @@ with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx
 from app.agent import load_inspected_agent  # noqa: E402
 from app.main import create_app  # noqa: E402
 from app.paths import UnsafeNameError, safe_child  # noqa: E402
-from app.record import cli  # noqa: E402
+from app.record import main  # noqa: E402
 from app.recording import ENTITIES, read_recording  # noqa: E402
 from app.recording_service import RecordingService  # noqa: E402
 from app.rerun_viewer import (  # noqa: E402
@@ -158,18 +158,22 @@ def test_a_recording_stops_by_itself_after_max_steps(tmp_path):
 def test_cli_records_an_episode_without_the_server(tmp_path, capsys):
     out = tmp_path / "episode_1.rrd"
     flags = ["--seed", "2", "--question", QUESTION, "--out", str(out), "--steps", "4", "--level", "color"]
-    assert cli([*flags, "--untrained"]) == 0
+    main([*flags, "--untrained"])
     assert "untrained" in capsys.readouterr().out
     contents = read_recording(out)
     assert contents.steps["ego"] == 5 and contents.steps["answers/top"] == 5
     assert json.loads(out.with_suffix(".json").read_text())["question"] == QUESTION
-    assert cli(["--question", QUESTION, "--out", str(out), "--steps", "1"]) == 2  # exists, no --overwrite
+    with pytest.raises(SystemExit) as exit_:  # exists, no --overwrite
+        main(["--question", QUESTION, "--out", str(out), "--steps", "1"])
+    assert exit_.value.code == 2
     assert "--overwrite" in capsys.readouterr().err
 
 
 def test_cli_refuses_a_bad_question_with_the_apis_message(tmp_path, capsys):
     out = tmp_path / "bad.rrd"
-    assert cli(["--question", "what is the colr of the chiar", "--out", str(out)]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(["--question", "what is the colr of the chiar", "--out", str(out)])
+    assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert "colr" in err and "did you mean 'chair'" in err and not out.exists()
 
@@ -177,7 +181,7 @@ def test_cli_refuses_a_bad_question_with_the_apis_message(tmp_path, capsys):
 @pytest.mark.parametrize("out", ["x.txt", "a.b.rrd", "-x.rrd"])
 def test_cli_refuses_a_bad_out_name(tmp_path, out):
     with pytest.raises(SystemExit):
-        cli(["--question", QUESTION, "--out", str(tmp_path / out)])
+        main(["--question", QUESTION, "--out", str(tmp_path / out)])
 
 
 # ---------------------------------------------------------------------- names

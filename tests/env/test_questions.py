@@ -46,7 +46,7 @@ from env.questions.balance import (
     balanced_subset,
     enumeration_answer_probs,
 )
-from env.questions.cli import main
+from env.questions.cli import parse_args, run
 from env.questions.templates import question_slots, reachable_answers
 from env.questions.wrapper import QuestionWrapper
 from env.scene import ObjectSpec
@@ -368,18 +368,18 @@ def test_tokenizer_errors_name_the_offending_words():
 
 # ----------------------------------------------------------------------------- command line
 def test_cli_stats_and_sample(capsys):
-    assert main(["stats", "--json", "--rooms", "10"], draw_room=fake_room) == 0
+    run(parse_args(["stats", "--json", "--rooms", "10"]), draw_room=fake_room)
     stats = json.loads(capsys.readouterr().out)
     assert list(stats) == list(LEVELS)
     for level, row in stats.items():
         assert row["template_space"] == PAPER_TEMPLATE_SPACE[level]
         assert {"questions_per_room", "answer_entropy", "question_only_ceiling"} <= set(row)
-    assert main(["sample", "--seed", "4", "--json"], draw_room=fake_room) == 0
+    run(parse_args(["sample", "--seed", "4", "--json"]), draw_room=fake_room)
     room = json.loads(capsys.readouterr().out)
     assert set(room) == {"objects", "questions"}
     assert all(set(o) == {"shape", "color", "size", "position"} for o in room["objects"])
     assert all(set(q) == {"level", "question", "answer"} for q in room["questions"])
-    assert main(["sample", "--seed", "4"], draw_room=fake_room) == 0
+    run(parse_args(["sample", "--seed", "4"]), draw_room=fake_room)
     assert "questions:" in capsys.readouterr().out
 
 

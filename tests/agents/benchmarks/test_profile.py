@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.benchmarks.profile import cli, profile
+from agents.benchmarks.profile import main, profile
 
 
 @pytest.mark.parametrize("kind", ["lstm", "simcore", "cpca"])
@@ -21,5 +21,5 @@ def test_profile_phases_add_up(kind: str) -> None:
 
 def test_cli_rejects_unknown_kind(capsys) -> None:
     with pytest.raises(SystemExit):
-        cli(["--kinds", "transformer"])
+        main(["--kinds", "transformer"])
     assert "unknown kinds" in capsys.readouterr().err

@@ -81,5 +81,5 @@ def test_it_refuses_an_export_and_a_missing_folder(tmp_path: Path, capsys: pytes
     with pytest.raises(CheckpointError, match="needs a training run"):
         gradients.measure(str(exported))
     with pytest.raises(SystemExit):
-        gradients.cli(["--checkpoint", str(tmp_path / "nowhere")])
+        gradients.main(["--checkpoint", str(tmp_path / "nowhere")])
     assert "error:" in capsys.readouterr().err

@@ -179,12 +179,12 @@ def test_decoding_steps_override_reaches_the_probe():
 
 def test_cli_json_round_trips_through_from(tmp_path, capsys):
     args = ["--kind", "zero", "--json", "--rooms", "20", "--test-rooms", "8", "--updates", "2", "--batch", "8"]
-    assert main([*args, "--min-pairs", "0", "--levels", "color,shape", "--forget-bias", "1.5"]) == 0
+    main([*args, "--min-pairs", "0", "--levels", "color,shape", "--forget-bias", "1.5"])
     result = json.loads(capsys.readouterr().out)
     assert result["config"]["levels"] == ["color", "shape"] and result["config"]["forget_bias"] == 1.5
     path = tmp_path / "report.json"
     path.write_text(json.dumps(result))
-    assert main(["--from", str(path)]) == 0
+    main(["--from", str(path)])
     assert capsys.readouterr().out == format_report(result) + "\n"
     for bad in ("", "{}"):  # a report still being written, or another command's JSON
         path.write_text(bad)

@@ -10,6 +10,7 @@ import pytest
 import safetensors.torch
 import torch
 
+from agents import probe as probe_module
 from agents.diagnostics import episodes as episodes_mod
 from agents.diagnostics import supervised
 from agents.probing.posthoc import build_questions
@@ -174,7 +175,7 @@ def test_a_killed_run_resumes_exactly(
 ) -> None:
     cfg = replace(_tiny_run(tiny_preset, 5), objective=objective)
     straight = supervised.run(cfg, tmp_path / "straight")
-    real_loss, calls = supervised.qa_loss, {"n": 0}
+    real_loss, calls = probe_module.qa_loss, {"n": 0}  # the update loop is agents.probe.train_qa
 
     def dies_at_the_fourth_update(*args, **kwargs):
         calls["n"] += 1
@@ -183,10 +184,10 @@ def test_a_killed_run_resumes_exactly(
         return real_loss(*args, **kwargs)
 
     killed = tmp_path / "killed"
-    monkeypatch.setattr(supervised, "qa_loss", dies_at_the_fourth_update)
+    monkeypatch.setattr(probe_module, "qa_loss", dies_at_the_fourth_update)
     with pytest.raises(KeyboardInterrupt):
         supervised.run(cfg, killed, checkpoint_seconds=0.0)
-    monkeypatch.setattr(supervised, "qa_loss", real_loss)
+    monkeypatch.setattr(probe_module, "qa_loss", real_loss)
     with (killed / "metrics.jsonl").open("a") as f:
         f.write('{"update": 4, "lo')  # a row cut short by the kill
     resumed = supervised.run(cfg, killed, resume=True)

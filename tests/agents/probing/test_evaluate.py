@@ -12,7 +12,7 @@ import torch
 from agents.benchmarks import bench
 from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.probing import evaluate
-from agents.training.train import build_run, main, save
+from agents.training.train import build_run, run, save
 from tests.agents.helpers import small_config
 
 LEVELS = ("color", "shape")
@@ -35,7 +35,7 @@ TINY_TRAIN_FLAGS = (
 def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A run folder of a 3-update lstm run with questions (so its checkpoint holds the probe)."""
     out = tmp_path_factory.mktemp("lstm-eval")
-    main(small_config("lstm", out, updates=3))
+    run(small_config("lstm", out, updates=3))
     return out
 
 
@@ -98,13 +98,13 @@ def test_a_checkpoint_without_probe_state_is_a_clear_error(tmp_path: Path) -> No
 def test_evaluate_cli_prints_one_json_object(trained_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
     threads = torch.get_num_threads()
     try:
-        evaluate.cli(["--checkpoint", str(trained_run), "--episodes", "1", "--levels", "color", "--json"])
+        evaluate.main(["--checkpoint", str(trained_run), "--episodes", "1", "--levels", "color", "--json"])
     finally:
         torch.set_num_threads(threads)
     out = json.loads(capsys.readouterr().out)
     check_summary(out["color"], 1)
     with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
-        evaluate.cli(["--checkpoint", str(trained_run / "missing"), "--episodes", "1"])
+        evaluate.main(["--checkpoint", str(trained_run / "missing"), "--episodes", "1"])
 
 
 def test_bench_measures_positive_frames_per_second_for_lstm() -> None:

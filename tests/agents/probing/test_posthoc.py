@@ -214,7 +214,7 @@ def cli_run(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[di
     out = tmp_path_factory.mktemp("posthoc-cli")
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):
-        posthoc.cli(["run", "--checkpoint", str(run_dir), "--train-episodes", "4", "--test-episodes", "3",
+        posthoc.main(["run", "--checkpoint", str(run_dir), "--train-episodes", "4", "--test-episodes", "3",
                      "--rollout-batch", "2", "--updates", "2", "--batch-size", "8", "--decoding-steps", "2",
                      "--keep", str(out), "--out", str(out / "probe"), "--json"])  # fmt: skip
     return json.loads(stdout.getvalue()), out
@@ -262,16 +262,16 @@ def test_train_on_state_files_and_clear_errors(
 ) -> None:
     _, out = cli_run
     train, test = str(out / "states_train.safetensors"), str(out / "states_test.safetensors")
-    posthoc.cli(["train", "--train", train, "--test", test, "--updates", "1", "--decoding-steps", "1",
+    posthoc.main(["train", "--train", train, "--test", test, "--updates", "1", "--decoding-steps", "1",
                  "--levels", "color,existence_shape", "--control", "none", "--no-compositional",
                  "--online-probe", str(run_dir)])  # fmt: skip
     table = capsys.readouterr().out
     assert "existence_shape" in table and "overall" in table and "count_shape" not in table
     assert "online" in table.splitlines()[0] and "control" not in table
     with pytest.raises(SystemExit, match="error: .*no such state file"):
-        posthoc.cli(["train", "--train", train, "--test", str(out / "nope.safetensors")])
+        posthoc.main(["train", "--train", train, "--test", str(out / "nope.safetensors")])
     with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
-        posthoc.cli(["collect", "--checkpoint", str(out / "nothing"), "--episodes", "1", "--out", str(out / "x")])
+        posthoc.main(["collect", "--checkpoint", str(out / "nothing"), "--episodes", "1", "--out", str(out / "x")])
 
 
 def test_state_statistics_flag_a_collapsed_state() -> None:

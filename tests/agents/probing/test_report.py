@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from agents.probing.report import COLUMNS, PAPER_TABLE2, cell, cli, load_result, markdown_table, parse_named
+from agents.probing.report import COLUMNS, PAPER_TABLE2, cell, load_result, main, markdown_table, parse_named
 
 
 def _result(acc: float) -> dict:
@@ -53,7 +53,7 @@ def test_cli_writes_markdown_and_figure(tmp_path, capsys) -> None:
     path = tmp_path / "lstm.json"
     path.write_text(json.dumps(_result(0.3)))
     md, png = tmp_path / "t.md", tmp_path / "t.png"
-    cli([f"lstm={path}", "--markdown", str(md), "--figure", str(png)])
+    main([f"lstm={path}", "--markdown", str(md), "--figure", str(png)])
     assert "ours: lstm" in capsys.readouterr().out
     assert md.read_text().startswith("| |")
     assert png.stat().st_size > 1000

@@ -134,12 +134,12 @@ def test_export_without_questions_has_no_probe(tmp_path: Path) -> None:
 
 def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path: Path) -> None:
     target = tmp_path / "again"
-    export.cli([str(exported), "--out", str(target)])
+    export.main([str(exported), "--out", str(target)])
     assert is_export(target)
     with pytest.raises(SystemExit, match="already exists; pass --force"):
-        export.cli([str(exported), "--out", str(target)])
+        export.main([str(exported), "--out", str(target)])
     (target / "stale.txt").write_text("left over")
-    export.cli([str(exported), "--out", str(target), "--force"])
+    export.main([str(exported), "--out", str(target), "--force"])
     assert not (target / "stale.txt").exists() and is_export(target)
     with pytest.raises(SystemExit, match="error: .*not a readable JSON"):
-        export.cli([str(exported), "--out", str(tmp_path / "bad"), "--eval", str(tmp_path / "missing.json")])
+        export.main([str(exported), "--out", str(tmp_path / "bad"), "--eval", str(tmp_path / "missing.json")])

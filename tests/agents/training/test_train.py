@@ -32,7 +32,7 @@ from agents.nets import AgentOutput, LSTMAgent, ZeroFramesAgent, make_agent
 from agents.rollout import Batch
 from agents.training.actors import ActorError, ActorSetup, ProcessActorPool, RolloutSpec
 from agents.training.learner import learn_step, make_optimizer
-from agents.training.train import build_run, main
+from agents.training.train import build_run, run
 from env.config import preset as env_preset
 from tests.agents.helpers import TINY_NET, TINY_UPDATES, B, T, metrics_lines, random_batch, tiny_config
 
@@ -230,7 +230,7 @@ def test_actor_failure_is_raised_by_the_learner() -> None:
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("full")
-    return out, main(tiny_config(out))
+    return out, run(tiny_config(out))
 
 
 def test_main_smoke_run(full_run: tuple[Path, dict]) -> None:
@@ -245,7 +245,7 @@ def test_main_smoke_run(full_run: tuple[Path, dict]) -> None:
 
 
 def test_main_question_only_smoke_run(tmp_path: Path) -> None:
-    summary = main(tiny_config(tmp_path, agent="question_only", updates=2))
+    summary = run(tiny_config(tmp_path, agent="question_only", updates=2))
     assert summary["updates"] == 2 and summary["agent"] == "question_only"
 
 
@@ -282,16 +282,16 @@ def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict])
         "--frames",
         "10000000",
     ]
-    run = subprocess.Popen(command + flags, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(command + flags, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
-        while not list_checkpoints(tmp_path) and time.monotonic() < deadline and run.poll() is None:
+        while not list_checkpoints(tmp_path) and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.1)
-        actors = _children(run.pid)
+        actors = _children(proc.pid)
         assert list_checkpoints(tmp_path) and actors, "the run wrote no checkpoint"
     finally:
-        os.kill(run.pid, signal.SIGKILL)
-        run.wait()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
     deadline = time.monotonic() + 15
     while any(_alive(pid) for pid in actors) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -308,7 +308,7 @@ def test_killed_run_resumes_exactly(tmp_path: Path, full_run: tuple[Path, dict])
     assert sorted(restored) == sorted(stored)
     assert all(torch.equal(restored[i][k], stored[i][k]) for i in restored for k in restored[i])
 
-    summary = main(cfg, resume=True)
+    summary = run(cfg, resume=True)
     assert summary["updates"] == done + 2 and summary["frames"] == (done + 2) * T * B
     assert summary["resumed_from"] == str(saved.folder)
     assert [line["updates"] for line in metrics_lines(tmp_path)] == list(range(1, done + 3))
