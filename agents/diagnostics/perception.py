@@ -37,6 +37,7 @@ from torch import nn
 from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint
+from agents.config import config_arguments, replace_arguments
 from agents.config import preset as train_preset
 from agents.nets import NetConfig, frames_to_float, make_encoder
 from env.catalog import COLORS
@@ -432,10 +433,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--net", default=None, help='JSON of NetConfig fields to change, e.g. \'{"conv_head": "pool"}\''
     )
-    for f, default in asdict(PerceptionConfig()).items():
-        parser.add_argument(
-            f"--{f.replace('_', '-')}", type=type(default), default=default, help=f"(default {default})"
-        )
+    config_arguments(parser, PerceptionConfig)
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the trainer")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--png", default=None, help="write the shape confusion matrix here")
@@ -446,7 +444,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         net, env_cfg, name = resolve(args.checkpoint, args.preset, args.env_preset)
         if args.net:
             net = replace(net, **json.loads(args.net))
-        cfg = PerceptionConfig(**{f: getattr(args, f) for f in asdict(PerceptionConfig())})
+        cfg = replace_arguments(PerceptionConfig(), args)
     except (ValueError, TypeError, json.JSONDecodeError) as e:
         sys.exit(f"error: {e}")
     result = measure(net, env_cfg, cfg, name)
