@@ -61,6 +61,11 @@ class Rollout:
     """``[N]`` int64 answer ids (QuestionWrapper only)."""
     levels: list[str] | None = None
     """Question level of each episode (QuestionWrapper only)."""
+    slots: list[tuple[str, ...]] | None = None
+    """The question's slot fillers of each episode (QuestionWrapper only), for :mod:`env.questions.seen`."""
+    best_pixels: np.ndarray | None = None
+    """``[N, max_objects]`` int64: each object's most visible pixels in one consumed frame of the episode, when the
+    rooms track visibility (``EnvConfig.track_visibility``); else None."""
 
     @property
     def state(self) -> CoreState:
@@ -79,6 +84,16 @@ class _Chunk:
         self.returns = np.zeros(k)
         self.lengths = np.zeros(k, dtype=np.int64)
         self.last: list[tuple[Mapping[str, Any], Mapping[str, Any]] | None] = [None] * k  # (obs, info) consumed last
+        self.best_pixels: np.ndarray | None = None  # [k, max_objects], allocated at the first visibility seen
+
+    def see(self, i: int, info: Mapping[str, Any]) -> None:
+        """Fold the visible pixels of a consumed frame of episode ``i`` into its best counts."""
+        if "visible_pixels" not in info:
+            return
+        pixels = np.asarray(info["visible_pixels"], dtype=np.int64)
+        if self.best_pixels is None:
+            self.best_pixels = np.zeros((len(self.lengths), len(pixels)), dtype=np.int64)
+        np.maximum(self.best_pixels[i], pixels, out=self.best_pixels[i])
 
 
 @torch.no_grad()
@@ -102,6 +117,8 @@ def _play_chunk(
     t = 0
     while alive.size:
         rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in current]))  # [a, H, W, 3]
+        for j, i in enumerate(alive):
+            out.see(int(i), current[j][1])
         step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
         state, actions = step.state, step.action  # [layers, a, hidden]: the state that consumed these frames; [a]
         if t in step_index:
@@ -189,6 +206,10 @@ def _merge(seeds: list[int], chunks: list[_Chunk], steps: tuple[int, ...], model
         else None,
         answer_ids=torch.tensor([int(info["answer_id"]) for _, info in last]) if asked else None,
         levels=[str(info["level"]) for _, info in last] if asked else None,
+        slots=[tuple(info["slots"]) for _, info in last] if asked and all("slots" in i for _, i in last) else None,
+        best_pixels=np.concatenate([chunk.best_pixels for chunk in chunks])
+        if chunks and all(chunk.best_pixels is not None for chunk in chunks)
+        else None,
     )
 
 

@@ -25,7 +25,10 @@ Held-out seeds: the training actors seed their rooms with 32-bit values
 
 Output: one JSON object ``{"overall": {"accuracy", "ci95": [lo, hi], "n"}, "<level>": {...}, ...,
 "compositional": {"train": {...}, "test": {...}}, "checkpoint", "policy", "seed"}``; ``overall``
-pools the per-level episodes (not the compositional ones); intervals are Wilson score intervals.
+pools the per-level episodes (not the compositional ones); intervals are Wilson score intervals.  Every entry
+also holds ``"seen": {"accuracy", "ci95", "n"}``, the same over the episodes whose question is about objects the
+agent saw (each had at least 50 visible pixels in some frame of the episode; every object of the room for the
+room-wide levels; :mod:`env.questions.seen`): a question about an object never in view has no answer to read.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +52,7 @@ from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler, CoreState
 from agents.rollout import rollout
 from env.questions import LEVELS
+from env.questions.seen import question_seen
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
 
@@ -120,8 +124,9 @@ def _run_block(
     seeds: list[int],
     policy: torch.Generator | None,
     bar: tqdm,
-) -> list[bool]:
-    """Play a block's episodes in batches of ``len(envs)``; True where the probe answered right."""
+) -> tuple[list[bool], list[bool]]:
+    """Play a block's episodes in batches of ``len(envs)``: True where the probe answered right, and True where
+    the agent saw every object the question ranges over (:mod:`env.questions.seen`)."""
     assert agent.probe is not None, "load the agent with its probe"
     done = rollout(
         agent.model,
@@ -135,7 +140,17 @@ def _run_block(
     assert done.questions is not None and done.answer_ids is not None
     with torch.no_grad():
         answers = agent.probe(done.state, done.questions).argmax(-1)
-    return (answers == done.answer_ids).tolist()
+    assert done.levels is not None and done.slots is not None and done.best_pixels is not None
+    seen = [
+        question_seen(lv, sl, objs, px)
+        for lv, sl, objs, px in zip(done.levels, done.slots, done.objects, done.best_pixels, strict=True)
+    ]
+    return (answers == done.answer_ids).tolist(), seen
+
+
+def summarise_seen(outcomes: Sequence[bool], seen: Sequence[bool]) -> dict[str, Any]:
+    """:func:`summarise` of all answers, with ``"seen"``: the same of the answers to questions about seen objects."""
+    return {**summarise(outcomes), "seen": summarise([o for o, s in zip(outcomes, seen, strict=True) if s])}
 
 
 def evaluate(
@@ -155,27 +170,30 @@ def evaluate(
     agent = load_agent(checkpoint_path, probe="trained")
     result: dict[str, Any] = {}
     pooled: list[bool] = []
+    pooled_seen: list[bool] = []
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
-    rooms = [RoomEnv(agent.env_cfg) for _ in range(min(batch_size, episodes))]
+    # Visibility tracked (a segmentation render per step) for the seen-object protocol; the frames are the same.
+    rooms = [RoomEnv(replace(agent.env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
     try:
         with tqdm(total=total, desc="evaluate", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
             envs = [QuestionWrapper(room, levels=tuple(levels)) for room in rooms]
             for level in levels:
                 block = LEVELS.index(level)
                 policy = _policy_generator(seed, block, greedy)
-                outcomes = _run_block(agent, envs, level, eval_seeds(seed, block, episodes), policy, bar)
-                result[level], pooled = summarise(outcomes), pooled + outcomes
+                outcomes, seen = _run_block(agent, envs, level, eval_seeds(seed, block, episodes), policy, bar)
+                result[level] = summarise_seen(outcomes, seen)
+                pooled, pooled_seen = pooled + outcomes, pooled_seen + seen
             result["compositional"] = {}
             for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
                 envs = [QuestionWrapper(room, levels=("shape",), split=split) for room in rooms]
                 policy = _policy_generator(seed, block, greedy)
-                outcomes = _run_block(agent, envs, "shape", eval_seeds(seed, block, episodes), policy, bar)
-                result["compositional"][split] = summarise(outcomes)
+                outcomes, seen = _run_block(agent, envs, "shape", eval_seeds(seed, block, episodes), policy, bar)
+                result["compositional"][split] = summarise_seen(outcomes, seen)
     finally:
         for room in rooms:
             room.close()
     info = {"checkpoint": str(agent.checkpoint.folder), "policy": "greedy" if greedy else "sampled", "seed": seed}
-    return {"overall": summarise(pooled), **result, **info}
+    return {"overall": summarise_seen(pooled, pooled_seen), **result, **info}
 
 
 @dataclass(frozen=True)
@@ -208,10 +226,15 @@ def format_table(result: dict[str, Any]) -> str:
     """A human-readable table of :func:`evaluate`'s result."""
     rows = [(k, v) for k, v in result.items() if isinstance(v, dict) and "accuracy" in v]
     rows += [(f"compositional/{k}", v) for k, v in result["compositional"].items()]
-    lines = [f"{'level':<22} {'accuracy':>8}  {'95% CI':<15} {'n':>6}"]
+    lines = [f"{'level':<22} {'accuracy':>8}  {'95% CI':<15} {'n':>6}   {'seen':>6}  {'95% CI':<15} {'n':>6}"]
     for name, s in rows:
         lo, hi = s["ci95"]
-        lines.append(f"{name:<22} {s['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {s['n']:>6}")
+        line = f"{name:<22} {s['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {s['n']:>6}"
+        if "seen" in s:
+            v = s["seen"]
+            acc = "   n/a" if v["accuracy"] is None else f"{v['accuracy']:>6.3f}"
+            line += f"   {acc}  [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}] {v['n']:>6}"
+        lines.append(line)
     return "\n".join(lines)
 
 

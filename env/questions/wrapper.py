@@ -146,6 +146,7 @@ class QuestionWrapper(gym.Wrapper):
             "question": q.text,
             "answer": q.answer,
             "answer_id": self.vocab.answer_id(q.answer),
+            "slots": q.slots,
         }
         if self.extra_questions:
             out["extra_question_tokens"] = self._extra_tokens.copy()

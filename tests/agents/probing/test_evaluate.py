@@ -45,11 +45,40 @@ def result(trained_run: Path) -> dict:
 
 
 def check_summary(summary: dict, n: int) -> None:
-    assert set(summary) == {"accuracy", "ci95", "n"}
+    assert set(summary) == {"accuracy", "ci95", "n", "seen"}
     assert summary["n"] == n
     lo, hi = summary["ci95"]
     assert 0.0 <= summary["accuracy"] <= 1.0
     assert 0.0 <= lo <= summary["accuracy"] <= hi <= 1.0
+    seen = summary["seen"]  # the questions about objects the agent saw: a subset
+    assert set(seen) == {"accuracy", "ci95", "n"} and 0 <= seen["n"] <= n
+    assert seen["accuracy"] is None if seen["n"] == 0 else 0.0 <= seen["accuracy"] <= 1.0
+
+
+def test_the_seen_subset_is_the_episodes_whose_objects_were_in_view(trained_run: Path) -> None:
+    """Replaying a level's rooms by hand: an episode is seen iff every object its question ranges over had
+    SEEN_PIXELS visible pixels in some consumed frame, and the seen accuracy is over exactly those episodes."""
+    from dataclasses import replace
+
+    from agents.loading import load_agent
+    from agents.rollout import rollout
+    from env.questions.seen import question_objects
+    from env.questions.wrapper import QuestionWrapper
+    from env.room_env import RoomEnv
+
+    agent = load_agent(trained_run, probe="trained")
+    room = RoomEnv(replace(agent.env_cfg, track_visibility=True))
+    try:
+        envs = [QuestionWrapper(room, levels=("count_shape",))]
+        done = rollout(agent.model, envs, evaluate.eval_seeds(0, 2, 3), options={"level": "count_shape"})
+    finally:
+        room.close()
+    assert done.best_pixels is not None and done.slots is not None
+    for objects, best, slots in zip(done.objects, done.best_pixels, done.slots, strict=True):
+        assert question_objects("count_shape", slots, objects) == list(range(len(objects)))
+        assert best.shape == (agent.env_cfg.max_objects,) and (best[len(objects) :] == 0).all()
+    outcomes, seen = [True, False, True], [True, True, False]
+    assert evaluate.summarise_seen(outcomes, seen)["seen"] == evaluate.summarise([True, False])
 
 
 def test_evaluate_reports_every_level_overall_and_the_compositional_split(result: dict) -> None:
