@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from env.config import EnvConfig
 from env.explorer import RandomWalkExplorer
+from env.questions.seen import SEEN_PIXELS
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
@@ -34,6 +35,9 @@ class Episodes:
     """Each room's seed."""
     returns: np.ndarray
     """``[N]``: the explorer's exploration return."""
+    seen_step: np.ndarray | None = None
+    """``[N, max_objects]`` int64: the first frame t at which each object had ``SEEN_PIXELS`` visible pixels (``T``
+    if never, and for empty slots), when collected with ``visibility``; else None."""
 
     def first(self, n: int) -> Episodes:
         """The first ``n`` episodes (views, no copy)."""
@@ -44,11 +48,15 @@ class Episodes:
             self.objects[:n],
             self.seeds[:n],
             self.returns[:n],
+            None if self.seen_step is None else self.seen_step[:n],
         )
 
 
-def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect") -> Episodes:
-    """Play one random-walk episode per seed and keep its frames, actions and rewards."""
+def collect_episodes(
+    env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: int, desc: str = "collect", visibility: bool = False
+) -> Episodes:
+    """Play one random-walk episode per seed and keep its frames, actions and rewards (and, with ``visibility``,
+    the step at which each object was first seen: a segmentation render per frame)."""
     room = RoomEnv(env_cfg)
     n, steps = len(seeds), env_cfg.episode_steps
     frames = np.zeros((n, steps, env_cfg.height, env_cfg.width, 3), np.uint8)
@@ -56,12 +64,17 @@ def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: in
     prev_reward = np.zeros((n, steps), np.float32)
     returns = np.zeros(n)
     objects: list[list[ObjectSpec]] = []
+    seen_step = np.full((n, env_cfg.max_objects), steps, np.int64) if visibility else None
     try:
         for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
             walker = RandomWalkExplorer.for_room(np.random.default_rng([explorer_seed, int(s)]), env_cfg)
             obs, info = room.reset(seed=int(s))
             for t in range(steps):
                 frames[i, t] = obs["rgb"]
+                if seen_step is not None:
+                    pixels = room.physics.visible_pixels(room.segmentation())
+                    newly = (pixels >= SEEN_PIXELS) & (seen_step[i, : len(pixels)] == steps)
+                    seen_step[i, : len(pixels)][newly] = t
                 action = walker.act(room.physics.position)
                 obs, reward, terminated, truncated, step_info = room.step(action)
                 returns[i] += reward
@@ -73,7 +86,7 @@ def collect_episodes(env_cfg: EnvConfig, seeds: Sequence[int], explorer_seed: in
             objects.append(list(info["objects"]))
     finally:
         room.close()
-    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns)
+    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns, seen_step)
 
 
 def time_major(episodes: Episodes, rows: np.ndarray) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:

@@ -68,6 +68,7 @@ from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
+from agents.probing.evaluate import summarise as summarise_hits
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
@@ -126,8 +127,18 @@ class SupervisedConfig:
     """Most test pairs scored per level in the final report."""
     seed: int = 0
     """Seed of the rooms, the explorer, the batches and the initialisation."""
+    train_preset: str = "cpu"
+    """Training preset whose ``NetConfig`` builds the network (``cpu_distinct``: the checked network with the
+    pooled conv head); ignored with ``init``."""
+    dense: bool = False
+    """Ask each training question at a random step at or after the one by which every object it ranges over was
+    seen (env.questions.seen), instead of at the episode's end; questions about objects never seen are not asked."""
 
     def __post_init__(self) -> None:
+        if self.train_preset not in TRAIN_PRESETS:
+            raise ValueError(f"unknown training preset {self.train_preset!r}; choose one of {sorted(TRAIN_PRESETS)}")
+        if self.dense and (self.memory != "lstm" or self.objective != "qa"):
+            raise ValueError("dense questions read the core's state at every step: use memory lstm, objective qa")
         counts = ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level")
         for name in (*counts, "decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
             if getattr(self, name) < 1:
@@ -174,7 +185,7 @@ def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
         agent, env_cfg = policy.model, policy.env_cfg
     else:
         env_cfg = ENV_PRESETS[cfg.env_preset]
-        agent = make_agent("lstm", TRAIN_PRESETS["cpu"].net, env_cfg.height, env_cfg.width)
+        agent = make_agent("lstm", TRAIN_PRESETS[cfg.train_preset].net, env_cfg.height, env_cfg.width)
     return EpisodeReader(agent, cfg.memory).train(), env_cfg
 
 
@@ -259,6 +270,44 @@ def state_set(
     return StateSet(torch.cat(hs), torch.cat(cs), episodes.objects[:n], episodes.seeds[:n], returns, env_cfg, agent)
 
 
+def dense_batch(
+    model: EpisodeReader, episodes: Episodes, pairs: PairIndex, rooms: np.ndarray, cfg: SupervisedConfig, rng: Any
+) -> QABatch:
+    """Questions about ``rooms`` each asked at a random step at or after the one by which its objects were seen:
+    the core's state after that frame (every step's state, both layers, with gradients) answers it."""
+    position, tokens, answers, seen_by = pairs.batch(rooms, cfg.pairs_per_level, rng, with_seen=True)
+    steps = episodes.frames.shape[1]
+    keep = seen_by < steps  # questions about objects never seen are not asked
+    position, tokens, answers, seen_by = position[keep], tokens[keep], answers[keep], seen_by[keep]
+    frames, prev_action, prev_reward, notdone, _ = time_major(episodes, rooms)
+    out = model.agent(frames, prev_action, prev_reward, notdone)  # states: [T, layers, B, hidden]
+    ask = seen_by + torch.from_numpy((rng.random(len(seen_by)) * (steps - seen_by.numpy())).astype(np.int64))
+    h = out.states.h[ask, :, position].transpose(0, 1)  # [layers, n, hidden]
+    c = out.states.c[ask, :, position].transpose(0, 1)
+    return QABatch((h, c), tokens, answers, info={"asked_step": float(ask.float().mean()) if len(ask) else 0.0})
+
+
+def add_seen(
+    result: dict[str, Any],
+    probe: QAProbe,
+    states: StateSet,
+    questions: QuestionSet,
+    levels: Sequence[str],
+    cfg: SupervisedConfig,
+    steps: int,
+) -> None:
+    """Each level's and the overall ``"seen"`` accuracy: the final-state answers to questions about objects seen
+    in the episode (env.questions.seen)."""
+    assert questions.seen_by is not None
+    pooled: list[bool] = []
+    for lv in levels:
+        index = torch.nonzero(questions.seen_by[lv] < steps).squeeze(1)[: cfg.eval_per_level]
+        hits = score(probe, states, questions, lv, index, zero=False) if index.numel() else []
+        result[lv]["seen"] = summarise_hits(hits)
+        pooled += hits
+    result["overall"]["seen"] = summarise_hits(pooled)
+
+
 class PairIndex:
     """The question pairs of each room, per level, so that an update can ask about its own rooms."""
 
@@ -272,9 +321,12 @@ class PairIndex:
             bounds = np.searchsorted(room[order], np.arange(rooms + 1))
             self.by_room[lv] = [order[bounds[r] : bounds[r + 1]] for r in range(rooms)]
 
-    def batch(self, rooms: np.ndarray, per_level: int, rng: np.random.Generator) -> tuple[Tensor, Tensor, Tensor]:
-        """Up to ``per_level`` pairs of each level about ``rooms``: (batch position of the room, tokens, answers)."""
-        position, tokens, answers = [], [], []
+    def batch(
+        self, rooms: np.ndarray, per_level: int, rng: np.random.Generator, with_seen: bool = False
+    ) -> tuple[Tensor, ...]:
+        """Up to ``per_level`` pairs of each level about ``rooms``: (batch position of the room, tokens, answers),
+        and with ``with_seen`` the step by which each pair's objects were seen."""
+        position, tokens, answers, seen_by = [], [], [], []
         for lv in self.levels:
             pairs = np.concatenate([self.by_room[lv][r] for r in rooms])
             if pairs.size == 0:
@@ -285,6 +337,11 @@ class PairIndex:
             position.append(torch.from_numpy(np.searchsorted(rooms, room_of)))
             tokens.append(self.qset.tokens[lv][pick_t])
             answers.append(self.qset.answers[lv][pick_t])
+            if with_seen:
+                assert self.qset.seen_by is not None
+                seen_by.append(self.qset.seen_by[lv][pick_t])
+        if with_seen:
+            return torch.cat(position), torch.cat(tokens), torch.cat(answers), torch.cat(seen_by)
         return torch.cat(position), torch.cat(tokens), torch.cat(answers)
 
 
@@ -431,15 +488,13 @@ def run(
         folder.mkdir(parents=True, exist_ok=True)
     model, env_cfg = build_model(cfg)
     qcfg = QuestionConfig.for_env(env_cfg)
-    train = collect_episodes(
-        env_cfg, eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes), cfg.seed, "train rooms"
-    )
-    test = collect_episodes(
-        env_cfg, eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes), cfg.seed, "test rooms"
-    )
+    train_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes)
+    train = collect_episodes(env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True)
+    test_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes)
+    test = collect_episodes(env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True)
     rng = np.random.default_rng([cfg.seed, 0])
-    train_q = build_questions(train.objects, qcfg, LEVELS, rng)
-    test_q = build_questions(test.objects, qcfg, LEVELS, np.random.default_rng([cfg.seed, 1]))
+    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step)
+    test_q = build_questions(test.objects, qcfg, LEVELS, np.random.default_rng([cfg.seed, 1]), seen_step=test.seen_step)
     levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")
@@ -463,6 +518,8 @@ def run(
 
     def next_batch() -> QABatch:
         rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
+        if cfg.dense:
+            return dense_batch(model, train, pairs, rooms, cfg, rng)
         position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
         if cfg.objective == "qa":
             h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
@@ -516,6 +573,7 @@ def run(
     pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
     report = score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
     result: dict[str, Any] = {"overall": report.pop("overall"), **report}
+    add_seen(result, probe, test_states, test_q, levels, cfg, env_cfg.episode_steps)
     result |= {
         "skipped_levels": [lv for lv in LEVELS if lv not in levels],
         "explorer_return": {"train": float(train.returns.mean()), "test": float(test.returns.mean())},
@@ -579,13 +637,17 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
 
 def format_report(result: dict[str, Any]) -> str:
     """A human-readable table of the final report."""
-    lines = [f"{'level':<18} {'accuracy':>8}  {'95% CI':<15} {'n':>6} {'ceiling':>8} {'ceil(emp)':>9}"]
+    lines = [
+        f"{'level':<18} {'accuracy':>8}  {'95% CI':<15} {'n':>6} {'ceiling':>8} {'ceil(emp)':>9} {'seen':>6} {'n':>5}"
+    ]
     for name in [lv for lv in LEVELS if lv in result] + ["overall"]:
         r = result[name]
         lo, hi = r["ci95"]
+        seen = r.get("seen", {"accuracy": None, "n": 0})
+        seen_acc = "   n/a" if seen["accuracy"] is None else f"{seen['accuracy']:>6.3f}"
         lines.append(
             f"{name:<18} {r['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {r['n']:>6} {r['ceiling']:>8.3f} "
-            f"{r['ceiling_empirical']:>9.3f}"
+            f"{r['ceiling_empirical']:>9.3f} {seen_acc} {seen['n']:>5}"
         )
     if "prediction" in result:
         p = result["prediction"]["overall"]

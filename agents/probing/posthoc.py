@@ -90,6 +90,7 @@ from env.questions import (
     majority_answer_hits,
     question_only_ceiling,
 )
+from env.questions.seen import question_objects
 from env.questions.vocab import vocabulary
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius, validate_object
@@ -264,6 +265,9 @@ class QuestionSet:
     """Per level, answer ids ``[n]``."""
     texts: dict[str, list[str]]
     """Per level, the question strings (for the empirical ceiling)."""
+    seen_by: dict[str, Tensor] | None = None
+    """Per level, the first step by which every object of the pair's question was seen ``[n]`` (the episode's
+    length if never; :mod:`env.questions.seen`), when the rooms' ``seen_step`` was given; else None."""
 
 
 def build_questions(
@@ -273,11 +277,15 @@ def build_questions(
     rng: np.random.Generator,
     split: str = "all",
     per_room: int = 0,
+    seen_step: np.ndarray | None = None,
 ) -> QuestionSet:
-    """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0."""
+    """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0.
+
+    ``seen_step`` ``[rooms, max_objects]`` (each object's first seen step) adds each pair's ``seen_by``."""
     vocab = vocabulary(qcfg.count_values)
     cache: dict[str, np.ndarray] = {}
     room, tokens, answers, texts = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
+    seen_by: dict[str, list[int]] = defaultdict(list)
     for r, objects in enumerate(rooms):
         pairs = balanced_subset(rng, objects, enumerate_questions(objects, qcfg, split, levels), qcfg)
         if 0 < per_room < len(pairs):
@@ -289,12 +297,16 @@ def build_questions(
             tokens[q.level].append(cache[q.text])
             answers[q.level].append(vocab.answer_id(q.answer))
             texts[q.level].append(q.text)
+            if seen_step is not None:
+                about = question_objects(q.level, q.slots, objects)
+                seen_by[q.level].append(int(seen_step[r][about].max()) if about else 0)
     present = [lv for lv in levels if room[lv]]
     return QuestionSet(
         room={lv: torch.tensor(room[lv]) for lv in present},
         tokens={lv: torch.from_numpy(np.stack(tokens[lv])) for lv in present},
         answers={lv: torch.tensor(answers[lv]) for lv in present},
         texts={lv: texts[lv] for lv in present},
+        seen_by={lv: torch.tensor(seen_by[lv]) for lv in present} if seen_step is not None else None,
     )
 
 

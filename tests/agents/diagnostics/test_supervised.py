@@ -264,3 +264,75 @@ def test_the_frozen_control_trains_only_the_probe(tiny_preset: str, tmp_path) ->
     probe = safetensors.torch.load_file(tmp_path / "probe.safetensors")
     fresh = supervised.build_probe(initial, QuestionConfig.for_env(TINY_ROOM), cfg).state_dict()
     assert any(not torch.equal(probe[k], v) for k, v in fresh.items())
+
+
+# ----------------------------------------------------------------------------- dense questions, seen objects
+@pytest.fixture(scope="module")
+def seen_episodes() -> episodes_mod.Episodes:
+    room = replace(ENV_PRESETS["distinct_small"], episode_steps=12)
+    return episodes_mod.collect_episodes(room, list(range(8)), explorer_seed=0, visibility=True)
+
+
+def test_visibility_records_when_each_object_was_first_seen(seen_episodes: episodes_mod.Episodes) -> None:
+    steps = seen_episodes.frames.shape[1]
+    seen = seen_episodes.seen_step
+    assert seen is not None and seen.shape == (8, ENV_PRESETS["distinct_small"].max_objects)
+    assert ((seen >= 0) & (seen <= steps)).all()
+    for i, objects in enumerate(seen_episodes.objects):
+        assert (seen[i, len(objects) :] == steps).all()  # empty slots are never seen
+    assert (seen < steps).any()  # the opening scan sees something in 12 steps
+    assert seen_episodes.first(3).seen_step.shape[0] == 3
+
+
+def test_each_pair_is_seen_by_the_last_of_its_objects(seen_episodes: episodes_mod.Episodes) -> None:
+    room = ENV_PRESETS["distinct_small"]
+    qset = build_questions(
+        seen_episodes.objects,
+        QuestionConfig.for_env(room),
+        LEVELS,
+        np.random.default_rng(0),
+        seen_step=seen_episodes.seen_step,
+    )
+    assert qset.seen_by is not None
+    checked = 0
+    for lv in qset.seen_by:
+        for k in range(len(qset.seen_by[lv])):
+            r = int(qset.room[lv][k])
+            steps = seen_episodes.seen_step[r, : len(seen_episodes.objects[r])]
+            by = int(qset.seen_by[lv][k])
+            if lv in ("count_shape", "count_color", "existence_shape", "compare_n_color", "compare_n_shape"):
+                assert by == int(steps.max())  # room-wide: the last object seen
+            else:
+                assert int(steps.min()) <= by <= int(steps.max())  # one object, or the anchor and its kind
+            checked += 1
+    assert checked > 0
+
+
+def test_dense_questions_are_asked_after_their_objects_were_seen(seen_episodes: episodes_mod.Episodes) -> None:
+    room = ENV_PRESETS["distinct_small"]
+    cfg = supervised.SupervisedConfig(
+        env_preset="distinct_small", train_preset="cpu_distinct", dense=True, train_episodes=8, rooms_per_update=4
+    )
+    model, _ = supervised.build_model(cfg)
+    qset = build_questions(
+        seen_episodes.objects,
+        QuestionConfig.for_env(room),
+        LEVELS,
+        np.random.default_rng(0),
+        seen_step=seen_episodes.seen_step,
+    )
+    pairs = supervised.PairIndex(qset, 8)
+    rooms = np.array([0, 2, 5, 7])
+    rng = np.random.default_rng(3)
+    position, _, _, seen_by = pairs.batch(rooms, cfg.pairs_per_level, np.random.default_rng(3), with_seen=True)
+    batch = supervised.dense_batch(model, seen_episodes, pairs, rooms, cfg, rng)
+    steps = seen_episodes.frames.shape[1]
+    assert len(batch.answers) == int((seen_by < steps).sum())  # never-seen questions are not asked
+    h, c = batch.state
+    assert h.shape == (2, len(batch.answers), 256) and h.requires_grad  # the QA loss trains the network
+    assert batch.info["asked_step"] >= float(seen_by[seen_by < steps].float().mean()) - 1e-6
+
+
+def test_dense_needs_the_lstm_and_the_qa_objective() -> None:
+    with pytest.raises(ValueError, match="dense"):
+        supervised.SupervisedConfig(dense=True, memory="mean")
