@@ -148,6 +148,12 @@ WHY = {
     "env.agent.turn_step": "faster turns in a shorter episode",
     "net.encoder": "the paper's ResNet runs ~30 frames/s on 2 cores; a 3-layer conv instead",
     "net.embedding_norm": "not in the paper: without it the trained states barely differ between rooms",
+    "net.embedding_relu": "no ReLU straight before the LayerNorm (it left 22-30% of the units dead)",
+    "net.conv_head": "pooled: an object reads the same wherever it is in view",
+    "net.init": "Kaiming: at PyTorch's default the embedding barely differs across frames",
+    "net.core_forget_bias": "forget-gate bias 1: at 0 the core halves its memory every step at init",
+    "net.pixel_mean": "standardised pixels",
+    "net.pixel_std": "standardised pixels",
     "actor.num_actors": "one actor process steps all rooms with batched inference; the other core learns",
     "simulation.overshoot": "a shorter prediction horizon",
     "simcore.target_downsample": "SimCore models the frame at half resolution",
@@ -183,19 +189,19 @@ SKIP = ("simcore.frame_height", "simcore.frame_width", "seed", "out_dir", "check
 
 
 def deviations() -> str:
-    """Every setting that differs between the ``paper``, ``cpu`` and ``cpu_small`` training presets."""
+    """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small`` and ``cpu_distinct`` presets."""
     sys.path.insert(0, str(ROOT))
     from agents.config import PRESETS
     from env.config import PRESETS as ENV_PRESETS
 
-    names = ("paper", "cpu", "cpu_small")
+    names = ("paper", "cpu", "cpu_small", "cpu_distinct")
     flat = {}
     for n in names:
         cfg = PRESETS[n]
         d = _flatten(cfg.to_dict())
         d.update(_flatten(asdict(ENV_PRESETS[cfg.env_preset]), "env."))
         flat[n] = d
-    lines = ["| setting | `paper` | `cpu` | `cpu_small` | why |", "|---|---|---|---|---|"]
+    lines = ["| setting | " + " | ".join(f"`{n}`" for n in names) + " | why |", "|---|" + "---|" * (len(names) + 1)]
     for key in flat["paper"]:
         if key in SKIP:
             continue
@@ -223,6 +229,62 @@ def probe_validation() -> str:
             f"`{c['preset']}` | {c['rooms']:,} | {levels} | "
             f"{c['updates']:,} | {c['lr']:g} | {c['probe']['decoding_steps']} | {overall['accuracy']:.3f} | "
             f"{overall['ceiling_analytic']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def perception() -> str:
+    """The perception diagnostic's runs (``agents.diagnostics.perception``): room, head, accuracy along time."""
+    lines = [
+        "| file | room | shapes | conv head | minutes | colour | shape | shape at 1 / 2 / 4 min | held-out views"
+        " | most confused |",
+        "|---|---|---:|---|---:|---:|---:|---|---:|---|",
+    ]
+    for path in sorted((RESULTS / "perception").glob("*.json")):
+        d = json.loads(path.read_text())
+        at = {round(c["minutes"]): c["shape"] for c in d["curve"]}
+        curve = " / ".join(f"{at[m]:.3f}" if m in at else "–" for m in (1, 2, 4))
+        pair = d["confusion"]["most_confused"][0]
+        lines.append(
+            f"| [`{path.stem}`]({RESULTS_LINK}/perception/{path.name}) | {d['room']} | "
+            f"{len(d['confusion']['labels'])} | {d['net']['conv_head']} | {d['config']['minutes']:g} | "
+            f"{d['color']['accuracy']:.3f} | {d['shape']['accuracy']:.3f} | {curve} | {d['shape']['n']:,} | "
+            f"{pair['pair'][0]} / {pair['pair'][1]} ({pair['errors']}) |"
+        )
+    return "\n".join(lines)
+
+
+def frames_to_answers() -> str:
+    """The network at initialisation (``agents.diagnostics.health``) and the explorer's coverage (``env.explorer
+    stats``), before and after the fixes."""
+    folder = RESULTS / "frames_to_answers"
+    lines = [
+        "| network | preset | encoder output, mean abs | its spread across frames | dead units | spread after the"
+        " LayerNorm | gradient from 9 / 19 / 49 steps back | probe's initial loss (ln V) | policy entropy (ln A) |",
+        "|---|---|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for path in sorted(folder.glob("health_*.json")):
+        d = json.loads(path.read_text())
+        back = " / ".join(f"{d['final_state_gradient_k_steps_back'][k]:.2g}" for k in ("9", "19", "49"))
+        lines.append(
+            f"| [{d['network']}]({RESULTS_LINK}/frames_to_answers/{path.name}) | `{d['preset']}` | "
+            f"{d['embedding_mean_abs']:.3g} | {d['embedding_spread_across_frames']:.3g} | "
+            f"{d['embedding_dead_units']:.2f} | {d['embedding_spread_after_norm']:.2f} | {back} | "
+            f"{d['probe_initial_loss']:.2f} ({d['ln_V']:.2f}) | {d['policy_entropy']:.2f} ({d['ln_A']:.2f}) |"
+        )
+    lines += [
+        "",
+        "| explorer | room | forward steps stuck | episodes stuck >= 30% | frames showing an object >= 20 px"
+        " | objects seen (>= 50 px) | objects never visible | rooms fully seen |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for path in sorted(folder.glob("explorer_*.json")):
+        d = json.loads(path.read_text())
+        which = "before" if "before" in path.stem else "after"
+        lines.append(
+            f"| [{which}]({RESULTS_LINK}/frames_to_answers/{path.name}) | `{d['preset']}` | "
+            f"{d['stuck_forward_share']:.3f} | {d['stuck_episode_share']:.2f} | {d['frames_with_object']:.3f} | "
+            f"{d['objects_seen']:.3f} | {d['objects_never_visible']:.3f} | {d['rooms_fully_seen']:.2f} |"
         )
     return "\n".join(lines)
 
@@ -299,6 +361,8 @@ def main(argv: list[str] | None = None) -> int:
         "bench_env": lambda: from_json("env.bench", "bench_env.json"),
         "bench_app": lambda: from_json("app.bench", "bench_app.json"),
         "agents_speed": agents_speed,
+        "perception": perception,
+        "frames_to_answers": frames_to_answers,
     }
     for name, build in builders.items():
         tables[name] = build()
