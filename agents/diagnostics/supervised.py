@@ -68,7 +68,6 @@ from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
-from agents.probing.evaluate import summarise as summarise_hits
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
@@ -287,27 +286,6 @@ def dense_batch(
     return QABatch((h, c), tokens, answers, info={"asked_step": float(ask.float().mean()) if len(ask) else 0.0})
 
 
-def add_seen(
-    result: dict[str, Any],
-    probe: QAProbe,
-    states: StateSet,
-    questions: QuestionSet,
-    levels: Sequence[str],
-    cfg: SupervisedConfig,
-    steps: int,
-) -> None:
-    """Each level's and the overall ``"seen"`` accuracy: the final-state answers to questions about objects seen
-    in the episode (env.questions.seen)."""
-    assert questions.seen_by is not None
-    pooled: list[bool] = []
-    for lv in levels:
-        index = torch.nonzero(questions.seen_by[lv] < steps).squeeze(1)[: cfg.eval_per_level]
-        hits = score(probe, states, questions, lv, index, zero=False) if index.numel() else []
-        result[lv]["seen"] = summarise_hits(hits)
-        pooled += hits
-    result["overall"]["seen"] = summarise_hits(pooled)
-
-
 class PairIndex:
     """The question pairs of each room, per level, so that an update can ask about its own rooms."""
 
@@ -493,8 +471,10 @@ def run(
     test_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes)
     test = collect_episodes(env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True)
     rng = np.random.default_rng([cfg.seed, 0])
-    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step)
-    test_q = build_questions(test.objects, qcfg, LEVELS, np.random.default_rng([cfg.seed, 1]), seen_step=test.seen_step)
+    steps = env_cfg.episode_steps
+    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
+    test_rng = np.random.default_rng([cfg.seed, 1])
+    test_q = build_questions(test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps)
     levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")
@@ -573,7 +553,6 @@ def run(
     pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
     report = score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
     result: dict[str, Any] = {"overall": report.pop("overall"), **report}
-    add_seen(result, probe, test_states, test_q, levels, cfg, env_cfg.episode_steps)
     result |= {
         "skipped_levels": [lv for lv in LEVELS if lv not in levels],
         "explorer_return": {"train": float(train.returns.mean()), "test": float(test.returns.mean())},

@@ -90,7 +90,7 @@ from env.questions import (
     majority_answer_hits,
     question_only_ceiling,
 )
-from env.questions.seen import question_objects
+from env.questions.seen import SEEN_PIXELS, question_objects
 from env.questions.vocab import vocabulary
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius, validate_object
@@ -125,6 +125,13 @@ class StateSet:
     """The room config the episodes ran in."""
     agent: dict[str, Any]
     """Free-form description of the agent."""
+    best_pixels: np.ndarray | None = None
+    """``[N, max_objects]``: each object's most visible pixels in one frame of the episode (``best_pixels`` in the
+    file), for the seen-object protocol; None in files written without it."""
+
+    def seen_step(self) -> np.ndarray | None:
+        """For :func:`build_questions`: 0 where an object was seen (>= SEEN_PIXELS in some frame), 1 where not."""
+        return None if self.best_pixels is None else (self.best_pixels < SEEN_PIXELS).astype(np.int64)
 
 
 def _object_json(o: ObjectSpec) -> dict[str, Any]:
@@ -147,8 +154,10 @@ def write_states(
     agent: dict[str, Any],
     seeds: Sequence[int | None] | None = None,
     returns: Sequence[float | None] | None = None,
+    best_pixels: np.ndarray | None = None,
 ) -> Path:
-    """Write a state file: ``h``, ``c`` ``[N, layers, hidden]`` and each episode's objects (module docstring)."""
+    """Write a state file: ``h``, ``c`` ``[N, layers, hidden]`` and each episode's objects (module docstring), and
+    optionally ``best_pixels`` ``[N, max_objects]`` for the seen-object protocol."""
     n = len(objects)
     seeds = list(seeds) if seeds is not None else [None] * n
     returns = list(returns) if returns is not None else [None] * n
@@ -165,6 +174,8 @@ def write_states(
         "agent": json.dumps(agent),
     }
     tensors = {"h": h.detach().float().cpu().contiguous(), "c": c.detach().float().cpu().contiguous()}
+    if best_pixels is not None:
+        tensors["best_pixels"] = torch.from_numpy(np.ascontiguousarray(best_pixels, dtype=np.int64))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     safetensors.torch.save_file(tensors, str(path), metadata=metadata)
@@ -208,7 +219,13 @@ def read_states(path: str | Path) -> StateSet:
             raise StatesFileError(f"{path}: episode {i}: {e}") from e
     seeds = [e.get("seed") for e in episodes]
     returns = [e.get("return") for e in episodes]
-    return StateSet(h.float(), c.float(), objects, seeds, returns, env_cfg, agent)
+    best = tensors.get("best_pixels")
+    if best is not None and (best.dim() != 2 or best.shape[0] != h.shape[0]):
+        raise StatesFileError(
+            f"{path}: best_pixels must be [N, max_objects] for N={h.shape[0]}, is {tuple(best.shape)}"
+        )
+    best_pixels = None if best is None else best.numpy().astype(np.int64)
+    return StateSet(h.float(), c.float(), objects, seeds, returns, env_cfg, agent, best_pixels)
 
 
 # ----------------------------------------------------------------------------- collection
@@ -233,7 +250,8 @@ def collect(
     env_cfg = policy.env_cfg if shapes is None else replace(policy.env_cfg, shapes=shapes)
     seeds = eval_seeds(seed, block, episodes)
     generator = None if greedy else torch.Generator().manual_seed(seeds[0])
-    rooms = [RoomEnv(env_cfg) for _ in range(min(batch_size, episodes))]
+    # Visibility tracked for the seen-object protocol (a segmentation render per step; the frames are the same).
+    rooms = [RoomEnv(replace(env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
     try:
         with tqdm(total=episodes, desc="collect", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
             done = rollout(policy.model, rooms, seeds, greedy=greedy, generator=generator, on_episodes=bar.update)
@@ -249,7 +267,9 @@ def collect(
         "policy": "greedy" if greedy else "sampled",
         "state": "after the last consumed frame",
     }
-    return write_states(out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist())
+    return write_states(
+        out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels
+    )
 
 
 # ----------------------------------------------------------------------------- questions
@@ -268,6 +288,9 @@ class QuestionSet:
     seen_by: dict[str, Tensor] | None = None
     """Per level, the first step by which every object of the pair's question was seen ``[n]`` (the episode's
     length if never; :mod:`env.questions.seen`), when the rooms' ``seen_step`` was given; else None."""
+    never: int = 1
+    """The ``seen_by`` of a pair whose objects were not all seen (the final state is after the episode's last
+    frame, so a pair is seen at the episode's end when ``seen_by < never``)."""
 
 
 def build_questions(
@@ -278,10 +301,12 @@ def build_questions(
     split: str = "all",
     per_room: int = 0,
     seen_step: np.ndarray | None = None,
+    never: int = 1,
 ) -> QuestionSet:
     """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0.
 
-    ``seen_step`` ``[rooms, max_objects]`` (each object's first seen step) adds each pair's ``seen_by``."""
+    ``seen_step`` ``[rooms, max_objects]`` (each object's first seen step, ``never`` if not seen) adds each pair's
+    ``seen_by``."""
     vocab = vocabulary(qcfg.count_values)
     cache: dict[str, np.ndarray] = {}
     room, tokens, answers, texts = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
@@ -307,6 +332,7 @@ def build_questions(
         answers={lv: torch.tensor(answers[lv]) for lv in present},
         texts={lv: texts[lv] for lv in present},
         seen_by={lv: torch.tensor(seen_by[lv]) for lv in present} if seen_step is not None else None,
+        never=never,
     )
 
 
@@ -490,6 +516,10 @@ def score_levels(
         }
         for name, h in hits.items():
             pooled[name] += h
+        if test_q.seen_by is not None:  # the questions about objects seen by the episode's end
+            seen = [bool(test_q.seen_by[lv][i] < test_q.never) for i in idx.tolist()]
+            report[lv]["seen"] = summarise([hit for hit, s in zip(hits["probe"], seen, strict=True) if s])
+            pooled["seen"] += [hit for hit, s in zip(hits["probe"], seen, strict=True) if s]
         pooled["ceiling_empirical"] += ceiling_hits
         weighted_ceiling += analytic * len(idx)
     n = len(pooled["probe"])
@@ -499,6 +529,8 @@ def score_levels(
         "ceiling_empirical": round(float(np.mean(pooled["ceiling_empirical"])), 4),
         **{name: summarise(pooled[name]) for name in probes if name != "probe"},
     }
+    if test_q.seen_by is not None:
+        report["overall"]["seen"] = summarise(pooled["seen"])
     return report
 
 
@@ -554,7 +586,9 @@ def probe_states(
     train_q = build_questions(
         train.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 0]), "all", cfg.questions_per_room
     )
-    test_q = build_questions(test.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 1]))
+    test_q = build_questions(
+        test.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 1]), seen_step=test.seen_step()
+    )
     levels = [lv for lv in cfg.levels if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")
@@ -615,7 +649,7 @@ def load_probe(folder: str | Path) -> QAProbe:
 # ----------------------------------------------------------------------------- command line
 def format_report(result: dict[str, Any]) -> str:
     """A human-readable table of :func:`probe_states`' report."""
-    extra = [name for name in ("control", "online") if name in result["overall"]]
+    extra = [name for name in ("seen", "control", "online") if name in result["overall"]]
     head = f"{'level':<18} {'accuracy':>8}  {'95% CI':<15} {'n':>6} {'ceiling':>8} {'ceil(emp)':>9}"
     lines = [head + "".join(f" {name:>8}" for name in extra)]
     rows = [(lv, result[lv]) for lv in LEVELS if lv in result] + [("overall", result["overall"])]

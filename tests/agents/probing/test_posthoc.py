@@ -230,6 +230,7 @@ def test_run_collects_trains_and_reports_every_level_with_controls(cli_run: tupl
         r = result[lv]
         assert 0 <= r["accuracy"] <= 1 and r["n"] >= 1 and 0 < r["ceiling"] <= 1
         assert {"control", "online"} <= set(r)  # zero-state control, and the checkpoint's online probe
+        assert r["seen"]["n"] <= r["n"]  # the questions about objects seen in the episode
     assert set(result["compositional"]) >= {"train", "test", "train_pairs"}
     assert set(result["final_loss"]) == {"probe", "control"}
 
@@ -238,6 +239,9 @@ def test_run_keeps_readable_state_files(cli_run: tuple[dict, Path], run_dir: Pat
     _, out = cli_run
     train = posthoc.read_states(out / "states_train.safetensors")
     test = posthoc.read_states(out / "states_test.safetensors")
+    assert test.best_pixels is not None and test.best_pixels.shape == (3, test.env_cfg.max_objects)
+    for objects, best in zip(test.objects, test.best_pixels, strict=True):
+        assert (best[len(objects) :] == 0).all() and (best >= 0).all()
     assert train.h.shape == (4, TINY_NET.lstm_layers, TINY_NET.lstm_size) and test.h.shape[0] == 3
     assert not set(train.seeds) & set(test.seeds) and min(train.seeds) >= evaluate.EVAL_SEED_OFFSET
     assert all(2 <= len(objs) <= 6 for objs in train.objects)
@@ -300,3 +304,18 @@ def test_collect_draws_rooms_from_other_shapes_and_records_them(run_dir: Path, t
     assert posthoc.parse_shapes("bed, chair") == ("chair", "bed")
     with pytest.raises(Exception, match="unknown shapes.*sofa"):
         posthoc.parse_shapes("chair,sofa")
+
+
+def test_the_seen_subset_counts_only_questions_about_seen_objects(tmp_path: Path) -> None:
+    train, test = one_object_rooms(40, 0), one_object_rooms(20, 1)
+    best = np.zeros((20, test.env_cfg.max_objects), np.int64)
+    best[:10, 0] = 80  # the first ten rooms' basketball was in view
+    path = posthoc.write_states(
+        tmp_path / "t.safetensors", test.h, test.c, test.objects, test.env_cfg, {}, None, None, best
+    )
+    test = posthoc.read_states(path)
+    assert np.array_equal(test.best_pixels, best)
+    cfg = posthoc.PosthocConfig(levels=("color",), updates=30, control=False, compositional=False)
+    result, _ = posthoc.probe_states(train, test, cfg)
+    assert result["color"]["n"] == 20 and result["color"]["seen"]["n"] == 10
+    assert result["overall"]["seen"]["n"] == 10
