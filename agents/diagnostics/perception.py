@@ -40,6 +40,7 @@ from agents.checkpoint import load_checkpoint
 from agents.config import config_arguments, replace_arguments
 from agents.config import preset as train_preset
 from agents.nets import NetConfig, frames_to_float, make_encoder
+from agents.probing.evaluate import wilson_interval
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -237,14 +238,9 @@ def shift_frames(frames: torch.Tensor, shift: int, generator: torch.Generator) -
 
 
 # ----------------------------------------------------------------------------- measuring
-def wilson(correct: int, n: int, z: float = 1.96) -> list[float]:
-    """The Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return [0.0, 1.0]
-    p = correct / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return [max(0.0, centre - half), min(1.0, centre + half)]
+def wilson(correct: int, n: int) -> list[float]:
+    """The Wilson score interval of a binomial proportion (evaluation's, as a list)."""
+    return list(wilson_interval(correct, n))
 
 
 @torch.no_grad()

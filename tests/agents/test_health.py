@@ -65,24 +65,25 @@ def test_no_unit_of_the_embedding_is_dead_before_its_layer_norm(frames) -> None:
     assert dead_share(agent(LEGACY)) > 0.1  # measured 0.28: the ReLU before the LayerNorm
 
 
-def final_state_gradient(net, frames: torch.Tensor, back: int) -> float:
-    """|d final state / d embedding of the frame ``back`` steps before the last| over the last frame's."""
-    model = agent(net)
-    steps, batch = frames.shape[:2]
-    embeddings = model.encode(frames).detach().requires_grad_(True)
-    notdone = torch.ones(steps, batch, dtype=torch.bool)
-    notdone[0] = False
-    zeros = torch.zeros(steps, batch)
-    inputs = model.core_inputs(embeddings, zeros.long(), zeros, notdone)
-    final = model.core(inputs, notdone, model.initial_state(batch)).final_state
-    (final.h.sum() + final.c.sum()).backward()
-    norms = embeddings.grad.norm(dim=(1, 2))
-    return (norms[steps - 1 - back] / norms[steps - 1]).item()
+@pytest.fixture(scope="module")
+def health() -> dict[str, dict]:
+    """``agents.diagnostics.health`` on the ``cpu_small`` network, checked and legacy."""
+    from agents.diagnostics import health
+
+    return {"checked": health.measure("cpu_small", episodes=6), "legacy": health.measure("cpu_small", True, 6)}
 
 
-def test_a_frame_20_steps_back_still_reaches_the_final_state(frames) -> None:
-    assert final_state_gradient(CFG.net, frames, 20) > 0.05  # measured 0.13 (forget bias 1)
-    assert final_state_gradient(LEGACY, frames, 20) < 0.03  # measured 0.012: forget gate 0.5 per step
+def test_a_frame_20_steps_back_still_reaches_the_final_state(health) -> None:
+    assert health["checked"]["final_state_gradient_k_steps_back"]["19"] > 0.05  # measured 0.13 (forget bias 1)
+    assert health["legacy"]["final_state_gradient_k_steps_back"]["19"] < 0.03  # 0.012: forget gate 0.5 a step
+
+
+def test_the_health_tool_reports_the_checked_figures(health) -> None:
+    checked, legacy = health["checked"], health["legacy"]
+    assert checked["embedding_spread_across_frames"] > 0.3 > 0.01 > legacy["embedding_spread_across_frames"]
+    assert checked["embedding_dead_units"] == 0.0 < 0.1 < legacy["embedding_dead_units"]
+    assert abs(checked["probe_initial_loss"] - checked["ln_V"]) < 0.05 * checked["ln_V"]
+    assert legacy["probe_initial_loss"] > 1.5 * legacy["ln_V"]
 
 
 def test_the_core_forget_gates_start_at_the_configured_bias() -> None:
