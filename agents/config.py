@@ -9,7 +9,7 @@ losses are weighted) and :class:`TrainConfig` (a whole run, holding the
 presets, ``paper`` and ``cpu``, sit side by side in :data:`PRESETS`; a comment marks every
 value that is not the paper's table (or that the table does not give).  ``cpu_small`` is ``cpu``
 in the small room with SimCore's loss in nats per frame, the setting whose SimCore agent's
-state holds colour (README, "SimCore's loss in nats per frame").  :func:`add_arguments`
+state holds colour (docs/notes/2026-12-15-simcore-nats-per-frame.md).  :func:`add_arguments`
 and :func:`apply_arguments` turn every leaf field into a ``--section.field`` command-line flag
 whose help is the field's docstring, except the :data:`DERIVED_FIELDS` that
 :class:`TrainConfig` sets from the network, the room and the agent kind.  They are
@@ -119,9 +119,9 @@ class AuxiliaryConfig:
     1 / 1e2 / 1e4 (unnormalised: 5 / 140 / 1.3e4, which the norm clip of 40 would turn into a
     near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
     Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.diagnostics.gradients``
-    measures every term's gradient on the encoder and core of a run's own unrolls (README, "Which loss moves
-    the state?").  ``simcore_cost`` = the modelled values per frame (``SimCoreConfig.target_values``, 1,296 for
-    ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's loss per frame the KL in nats plus lambda
+    measures every term's gradient on the encoder and core of a run's own unrolls
+    (docs/notes/2026-12-15-which-loss-moves-the-state.md).  ``simcore_cost`` = the modelled values per frame
+    (``SimCoreConfig.target_values``, 1,296 for ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's loss per frame the KL in nats plus lambda
     times the frame's summed squared error: nats per frame when lambda = 1 / (2 sigma^2), the units in which the
     paper sums its losses.
     """
@@ -313,13 +313,13 @@ PRESETS: dict[str, TrainConfig] = {
     # 2-core machines: one actor process beside the learner, the cheap conv encoder, the small room.
     "cpu": TrainConfig(
         # 48x36 frames, a 5x5 m room, 2-6 larger objects, 100-step episodes, 10 of the 50 shapes.  Runs before
-        # 2026-12-14 (checkpoints/*_cpu) used env preset "cpu", all 50 shapes; their configs keep it.  On the
+        # the first (checkpoints/*_cpu) used env preset "cpu", all 50 shapes; their configs keep it.  On the
         # oracle the probe learnt the 10-way colour selections in a few thousand updates but not the 50-way shape
-        # ones (README, "Ten shapes: the probe check passes").
+        # ones (docs/notes/2026-12-14-ten-shapes-probe-check.md).
         env_preset="cpu10",
         # paper: ResNet (~30 frames/s on 2 cores); conv (32, 64, 64) instead.  Not in the paper: a LayerNorm on the
         # frame embedding; without it the frame enters the core at ~0.01 per unit and the trained agents' final
-        # states barely differ between rooms (README, "What the probe reads").
+        # states barely differ between rooms (docs/notes/2026-12-14-collapsed-state.md).
         net=NetConfig(encoder="conv", embedding_norm=True, embedding_relu=False),
         impala=ImpalaConfig(
             unroll_length=50,
@@ -363,7 +363,9 @@ PRESETS: dict[str, TrainConfig] = {
 
 
 def _cpu_small() -> TrainConfig:
-    """``cpu`` in the small room, with SimCore's loss in nats per frame (README, "SimCore's loss in nats per frame")."""
+    """``cpu`` in the small room, with SimCore's loss in nats per frame.
+
+    See docs/notes/2026-12-15-simcore-nats-per-frame.md."""
     cpu = replace(
         PRESETS["cpu"],
         # 4x4 m L-shaped room, 2-3 objects at scale 1.1, 50-step episodes, 10 shapes (env/config.py).

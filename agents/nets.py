@@ -307,7 +307,7 @@ class AgentCore(nn.Module):
         The same function as :meth:`forward_stepwise` (the ``nn.LSTM``'s own weights and gate order), computed
         layer by layer: each layer's input projection for all T steps is one matmul, and only the recurrent
         ``h @ W_hh`` and the gates run per step, with the layer's state masked by ``notdone[t]`` before step t.
-        Measured on the learner's update (README, "Speed"): SimCore's 17% shorter than with one ``nn.LSTM``
+        Measured on the learner's update (docs/benchmarks.md): SimCore's 17% shorter than with one ``nn.LSTM``
         call per step, the LSTM agent's within the noise (a fused ``nn.LSTM`` call over the whole sequence
         cannot reset the state mid-unroll nor return each step's c).
         A single step (the actors' case) takes the plain call.

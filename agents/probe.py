@@ -68,7 +68,7 @@ class ProbeConfig:
     """Weights start truncated-normal with std ``init_gain / sqrt(fan_in)`` (LSTMs: fan-in of input plus hidden),
     biases at zero; 0 keeps PyTorch's default initialisation.  At PyTorch's default a unit of the agent's cell
     moves the logits by ~5e-4, so the question-state interaction that balanced questions require is never
-    learnt (README, "Probe validation"); the paper does not give its initialisation."""
+    learnt (docs/notes/2026-12-14-probe-validation.md); the paper does not give its initialisation."""
     forget_bias: float = 3.0
     """Start value of the decoder's forget-gate biases (Sonnet's and TensorFlow's LSTMs use 1, PyTorch 0).  At
     ``sigmoid(3) = 0.95`` per step half of the agent's cell survives the 12 decoding steps; at 0, 2^-12."""

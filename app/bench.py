@@ -1,4 +1,4 @@
-"""``python -m app.bench [--json] [--seconds S]``: the web app's performance targets (issue 5, "Performance").
+"""``python -m app.bench [--json] [--seconds S]``: the web app's performance targets.
 
 Everything is measured against a real server: ``python -m app`` started in a subprocess on a
 free localhost port, with the session limit and the top speed raised for the benchmark.

@@ -1,4 +1,4 @@
-"""The question a session follows and the timeline of its top answer (issue 5, "Live question answering").
+"""The question a session follows and the timeline of its top answer.
 
 A stream client's valid question becomes its session's followed question; after every step the
 session thread asks the probe about it and appends ``(step, top answer, probability)`` to the

@@ -1,4 +1,4 @@
-"""The inspection web app's factory (issue 5): lifespan, routers and the static page, nothing else."""
+"""The inspection web app's factory: lifespan, routers and the static page, nothing else."""
 
 from __future__ import annotations
 

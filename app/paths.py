@@ -1,4 +1,4 @@
-"""Names that arrive over HTTP turned into paths that cannot leave their folder (issue 5, "Bad input and safety").
+"""Names that arrive over HTTP turned into paths that cannot leave their folder.
 
 :func:`safe_child` is the one check every route uses before it reads or writes a file whose
 name a client chose (recordings today, checkpoints if an API ever takes one): the name must

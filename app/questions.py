@@ -1,4 +1,4 @@
-"""Checking a typed question before the probe sees it (issue 5, "Bad input and safety").
+"""Checking a typed question before the probe sees it.
 
 Every refusal is a :class:`QuestionRejected` whose :meth:`~QuestionRejected.detail` is the
 JSON body of a 422: a message a person can act on, the offending words or characters and

@@ -1,4 +1,4 @@
-"""``python -m app.record``: record one episode of the agent to a rerun ``.rrd`` file, without the server (issue 5).
+"""``python -m app.record``: record one episode of the agent to a rerun ``.rrd`` file, without the server.
 
     python -m app.record --checkpoint C --seed S --question Q --out X.rrd [--steps N] [--level L]
 

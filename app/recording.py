@@ -1,4 +1,4 @@
-"""Recording an episode of the agent to rerun (issue 5, "rerun"): an ``.rrd`` file or a live gRPC stream.
+"""Recording an episode of the agent to rerun: an ``.rrd`` file or a live gRPC stream.
 
 An :class:`EpisodeRecorder` owns one ``rr.RecordingStream`` (never rerun's global one) and logs,
 per step of a session, on two sequence timelines -- ``step`` (the recording's own step count,

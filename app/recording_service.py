@@ -1,4 +1,4 @@
-"""Recording sessions from the server (issue 5, "rerun"): the recordings folder and each session's recorders.
+"""Recording sessions from the server: the recordings folder and each session's recorders.
 
 A :class:`RecordingService` (``app.state.recordings``) starts and stops, per session, one file
 recording (``<recordings_dir>/<name>.rrd``) and one live stream to the viewer's gRPC server.

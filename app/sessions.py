@@ -1,4 +1,4 @@
-"""Sessions: one episode of the agent in the room per client, run off the event loop (issue 5, "Sessions").
+"""Sessions: one episode of the agent in the room per client, run off the event loop.
 
 A :class:`Session` owns a room (and its GL context) in its own thread, which steps the room
 and the agent's policy at the session's speed and publishes a :class:`Snapshot` after every

@@ -1,4 +1,4 @@
-"""Typed settings of the inspection web server (issue 5), one field one line, validated in ``__post_init__``.
+"""Typed settings of the inspection web server, one field one line, validated in ``__post_init__``.
 
 ``python -m app`` builds a :class:`ServerSettings` from its flags; tests build small ones directly.
 """

@@ -1,4 +1,4 @@
-"""MuJoCo geoms as triangle meshes for the viser view (issue 5, "viser"): floor, walls and the objects' parts.
+"""MuJoCo geoms as triangle meshes for the viser view: floor, walls and the objects' parts.
 
 Primitives (box, sphere, capsule, cylinder, ellipsoid) are meshed with trimesh in MuJoCo's size
 conventions (half-sizes, shafts along z); mesh geoms keep the compiled model's vertices and faces.

@@ -1,4 +1,4 @@
-"""The viser 3D view of a session (issue 5, "viser"): the room, the agent and its path, and an inspector panel.
+"""The viser 3D view of a session: the room, the agent and its path, and an inspector panel.
 
 One :class:`ViserView` per app runs a ``viser.ViserServer`` on a port of its own (viser is
 not an ASGI app; the lifespan starts and closes it).  It follows one session at a time: the

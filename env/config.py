@@ -236,9 +236,9 @@ CPU10_SHAPES: tuple[str, ...] = (
     "wardrobe",
 )
 # The cpu room drawn from 10 shapes instead of 50: a probe on 2-core budgets sees each shape word 5x as often
-# (the 50-way shape selections stayed near chance on the oracle; README, "Ten shapes: the probe check passes").
+# (the 50-way shape selections stayed near chance on the oracle; docs/notes/2026-12-14-ten-shapes-probe-check.md).
 PRESETS["cpu10"] = replace(PRESETS["cpu"], shapes=CPU10_SHAPES)
-# A pilot room (issue 4's "fewer and larger objects, a smaller room, shorter episodes"): a 4x4 m L, 2-3 objects
+# A pilot room: a 4x4 m L, 2-3 objects
 # at 1.1 m, 50-step episodes (one unroll), faster turns (a full turn in 24 steps), so that each object the agent
 # sees fills more of the 48x36 view for more frames and the memory it must keep is shorter.
 PRESETS["cpu10_small"] = replace(

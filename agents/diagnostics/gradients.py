@@ -1,4 +1,4 @@
-"""Which loss shapes the agent's representation?  Per-loss gradient norms on a trained run (issue 4).
+"""Which loss shapes the agent's representation?  Per-loss gradient norms on a trained run.
 
 The predictive agents' premise is that their auxiliary loss shapes the encoder and the LSTM core
 that the QA probe reads.  In the learner all losses are summed, clipped together and take one Adam

@@ -1,4 +1,4 @@
-"""Does SimCore's prediction use the agent's state?  A check of its generative model (issue 4).
+"""Does SimCore's prediction use the agent's state?  A check of its generative model.
 
 SimCore is meant to make the agent's state predictive: the simulation network, started from the
 agent state at time t and fed the actions, conditions a ConvDRAW model of the frame at t + k.  But

@@ -1,4 +1,4 @@
-"""Validating the QA probe before reading any agent through it (issue 4).
+"""Validating the QA probe before reading any agent through it.
 
 Two controls bracket what the probe (:mod:`agents.probe`, the paper's QA decoder, unchanged)
 can report:
@@ -150,7 +150,7 @@ class OracleEncoder(nn.Module):
     leaving the learned bag in the rest.  In the learned code alone, existence, counts and comparisons are
     sums over 10 colours or 50 shapes of random conjunction vectors, which the encoder must first learn
     to align; with PyTorch's or this probe's init that took more updates than the validation has
-    (README, "Probe validation").  The thermometers give those facts a unit each, as a memory that had
+    (docs/notes/2026-12-14-probe-validation.md).  The thermometers give those facts a unit each, as a memory that had
     learnt them would; the conjunctions and near relations stay learned.
     """
 

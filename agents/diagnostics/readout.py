@@ -1,4 +1,4 @@
-"""Where does an agent lose the room's facts?  Linear readouts along its pipeline (issue 4).
+"""Where does an agent lose the room's facts?  Linear readouts along its pipeline.
 
 The QA probe reports what the agent's final state answers; when that is the question-only ceiling,
 it cannot say whether the agent never *saw* the colours, saw them but did not *keep* them, or keeps

@@ -1,4 +1,4 @@
-"""What the agent's architecture can learn to answer when the QA loss trains all of it (issue 4).
+"""What the agent's architecture can learn to answer when the QA loss trains all of it.
 
 Every agent read through the probe in the ``cpu`` rooms, the No-SG oracle included, answered at the
 question-only ceiling.  The probe passes its oracle check (:mod:`agents.diagnostics.probe_validation`), so the

@@ -1,4 +1,4 @@
-"""Post-hoc QA probing of a frozen agent on recorded episodes (paper, Sections 4-5; issue 4).
+"""Post-hoc QA probing of a frozen agent on recorded episodes (paper, Sections 4-5).
 
 The probe is model-agnostic: it reads an agent only through its recurrent state ``(h, c)``.  So an
 agent, ours or anyone's, can be probed after training: record the state it ends its episodes in,

@@ -1,4 +1,4 @@
-"""Recordings (issue 5, "rerun"): record or follow a session, list, download and delete ``.rrd`` files, the viewer.
+"""Recordings: record or follow a session, list, download and delete ``.rrd`` files, the viewer.
 
 * ``POST /api/sessions/{id}/recording`` (``{"name": ..., "question": ...}``, both optional) starts
   recording the session to ``<name>.rrd``; ``GET`` tells what it records; ``DELETE`` stops it.

@@ -1,4 +1,4 @@
-"""``WebSocket /api/sessions/{id}/stream``: frames and live answers of one session (issue 5, "Streaming").
+"""``WebSocket /api/sessions/{id}/stream``: frames and live answers of one session.
 
 Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG`
 for the upscaled egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text

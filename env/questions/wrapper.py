@@ -10,7 +10,7 @@ question text, level, answer and answer id go in ``info`` at every step; the rew
 the room's exploration reward, untouched.
 
 With ``extra_questions=K > 0`` each episode also carries ``K`` more questions of its room for the
-probe's many-questions-per-episode mode (issue 4): ``info["extra_question_tokens"]`` ``[K, 15]`` int64
+probe's many-questions-per-episode mode: ``info["extra_question_tokens"]`` ``[K, 15]`` int64
 and ``info["extra_answer_ids"]`` ``[K]`` int64, drawn at reset from the room's answer-balanced pairs
 (:func:`env.questions.enumerate_questions`, :func:`env.questions.balanced_subset`), a level uniformly
 among those the room has, then a pair uniformly within it; slots the room cannot fill (no balanced
