@@ -122,8 +122,8 @@ class AuxiliaryConfig:
     measures every term's gradient on the encoder and core of a run's own unrolls
     (docs/notes/2026-12-15-which-loss-moves-the-state.md).  ``simcore_cost`` = the modelled values per frame
     (``SimCoreConfig.target_values``, 1,296 for ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's
-    loss per frame the KL in nats plus lambda times the frame's summed squared error: nats per frame when lambda = 1 / (2 sigma^2), the units in which the
-    paper sums its losses.
+    loss per frame the KL in nats plus lambda times the frame's summed squared error: nats per frame when
+    lambda = 1 / (2 sigma^2), the units in which the paper sums its losses.
     """
 
     cpca_cost: float = 1.0
