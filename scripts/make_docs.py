@@ -289,6 +289,24 @@ def frames_to_answers() -> str:
     return "\n".join(lines)
 
 
+def supervised_dense() -> str:
+    """End-to-end QA without RL, dense questions (``agents.diagnostics.supervised --dense``): per level, all and seen."""
+    lines = [
+        "| run | level | accuracy | n | seen | seen n | question-only ceiling |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for path in sorted((RESULTS / "supervised_dense").glob("*.json")):
+        d = json.loads(path.read_text())
+        for lv in [k for k in d if isinstance(d[k], dict) and "accuracy" in d[k]]:
+            r, seen = d[lv], d[lv].get("seen", {})
+            acc = "–" if seen.get("accuracy") is None else f"{seen['accuracy']:.3f}"
+            lines.append(
+                f"| [`{path.stem}`]({RESULTS_LINK}/supervised_dense/{path.name}) | {lv} | {r['accuracy']:.3f} | "
+                f"{r['n']:,} | {acc} | {seen.get('n', 0):,} | {r['ceiling']:.3f} |"
+            )
+    return "\n".join(lines)
+
+
 def from_json(module: str, file: str) -> str:
     """What a benchmark prints for its committed JSON (``python -m MODULE --from-json FILE``)."""
     cmd = [sys.executable, "-m", module, "--from-json", str(RESULTS / "benchmarks" / file)]
@@ -363,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents_speed": agents_speed,
         "perception": perception,
         "frames_to_answers": frames_to_answers,
+        "supervised_dense": supervised_dense,
     }
     for name, build in builders.items():
         tables[name] = build()
