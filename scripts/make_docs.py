@@ -290,7 +290,7 @@ def frames_to_answers() -> str:
 
 
 def supervised_dense() -> str:
-    """End-to-end QA without RL, dense questions (``agents.diagnostics.supervised --dense``): per level, all and seen."""
+    """End-to-end QA without RL, dense questions (``agents.diagnostics.supervised --dense``): all and seen."""
     lines = [
         "| run | level | accuracy | n | seen | seen n | question-only ceiling |",
         "|---|---|---:|---:|---:|---:|---:|",
