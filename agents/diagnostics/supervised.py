@@ -98,7 +98,12 @@ class SupervisedConfig:
     pairs_per_level: int = 32
     """Most questions per level per update, drawn from the update's rooms."""
     learning_rate: float = 1e-3
-    """Adam's learning rate, for the network and the probe alike."""
+    """Adam's learning rate of the probe (and of the network, unless ``agent_learning_rate`` is set)."""
+    agent_learning_rate: float | None = None
+    """Adam's rate for the agent network alone (None: ``learning_rate``).  At 1e-3 on the agent, the core's input
+    weights (527 unit-scale inputs) push its gates the same way: within ~25 updates its cell grows from 0.8 to ~9,
+    the final state stops differing between rooms and the probe answers one constant per level; 1e-4 keeps it
+    at ~1.3 while the probe learns at ``learning_rate``."""
     decoding_steps: int = 3
     """The probe decoder's unroll (3: the setting that passes the oracle check)."""
     blind: bool = False
@@ -148,6 +153,8 @@ class SupervisedConfig:
             )
         if not self.learning_rate > 0:
             raise ValueError(f"SupervisedConfig.learning_rate must be > 0, got {self.learning_rate}")
+        if self.agent_learning_rate is not None and not self.agent_learning_rate > 0:
+            raise ValueError(f"SupervisedConfig.agent_learning_rate must be > 0, got {self.agent_learning_rate}")
         if self.memory not in MEMORIES:
             raise ValueError(f"SupervisedConfig.memory must be one of {MEMORIES}, got {self.memory!r}")
         if self.objective not in OBJECTIVES:
@@ -482,8 +489,10 @@ def run(
     probe = build_probe(model, qcfg, cfg)
     head = build_head(cfg, env_cfg)
     modules: dict[str, nn.Module] = {"model": model, "probe": probe} | ({"head": head} if head is not None else {})
-    params = [p for m in modules.values() for p in m.parameters()]
-    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
+    agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
+    groups = [{"params": list(model.parameters()), "lr": agent_lr}]
+    groups += [{"params": list(m.parameters())} for name, m in modules.items() if name != "model"]
+    opt = torch.optim.Adam(groups, lr=cfg.learning_rate)
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
     if resume:
         progress = load_resume(folder / RESUME_FILE, cfg, modules, opt, rng)  # type: ignore[operator]

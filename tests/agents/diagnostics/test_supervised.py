@@ -336,3 +336,26 @@ def test_dense_questions_are_asked_after_their_objects_were_seen(seen_episodes: 
 def test_dense_needs_the_lstm_and_the_qa_objective() -> None:
     with pytest.raises(ValueError, match="dense"):
         supervised.SupervisedConfig(dense=True, memory="mean")
+
+
+def test_the_agent_can_learn_at_its_own_rate(tiny_preset: str, tmp_path) -> None:
+    """agent_learning_rate sets the network's Adam group apart from the probe's (the core saturates at 1e-3)."""
+    import agents.diagnostics.supervised as sup
+
+    seen: list[list[float]] = []
+    real = torch.optim.Adam
+
+    def spy(groups, lr):
+        opt = real(groups, lr=lr)
+        seen.append([g["lr"] for g in opt.param_groups])
+        return opt
+
+    cfg = replace(_tiny_run(tiny_preset, 1), agent_learning_rate=1e-4)
+    try:
+        sup.torch.optim.Adam = spy
+        sup.run(cfg)
+    finally:
+        sup.torch.optim.Adam = real
+    assert seen == [[1e-4, 1e-3]]
+    with pytest.raises(ValueError, match="agent_learning_rate"):
+        replace(cfg, agent_learning_rate=0.0)
