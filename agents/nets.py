@@ -116,6 +116,11 @@ class NetConfig:
                 raise ValueError(f"NetConfig.{name} must be a non-empty tuple of positive ints, got {values}")
 
 
+def standardise_frames(obs_rgb: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """uint8 frames ``[..., H, W, 3]`` -> float ``[N, 3, H, W]``, centred by ``mean`` and scaled by ``std``."""
+    return (frames_to_float(obs_rgb) - mean) / std
+
+
 #: What a saved NetConfig that predates a field meant by it: the network as it was trained then.
 LEGACY_NET_FIELDS: dict[str, object] = {
     "embedding_relu": True,
@@ -442,9 +447,14 @@ class LSTMAgent(nn.Module):
         """All-zero core state for ``batch_size`` sequences, on the agent's device."""
         return self.core.initial_state(batch_size, device=next(self.parameters()).device)
 
+    def frame_features(self, obs_rgb: torch.Tensor) -> torch.Tensor:
+        """uint8 frames [..., H, W, 3] -> the encoder's output [N, embedding_size] (before any LayerNorm), on the
+        standardised pixels."""
+        return self.encoder(standardise_frames(obs_rgb, self.pixel_mean, self.pixel_std))
+
     def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
         """uint8 frames [T, B, H, W, 3] -> frame embeddings [T, B, embedding_size]."""
-        z = self.encoder((frames_to_float(obs_rgb) - self.pixel_mean) / self.pixel_std)
+        z = self.frame_features(obs_rgb)
         if self.embedding_norm is not None:
             z = self.embedding_norm(z)
         return z.view(*obs_rgb.shape[:2], -1)
@@ -521,6 +531,11 @@ class ZeroFramesAgent(LSTMAgent):
     probe reading its state learns nothing from the frames.  The previous action and reward
     are still fed to the core: they are the agent's own history, not observations of the room.
     """
+
+    def frame_features(self, obs_rgb: torch.Tensor) -> torch.Tensor:
+        """uint8 frames [..., H, W, 3] -> the encoder's output [N, embedding_size] (before any LayerNorm), on the
+        standardised pixels."""
+        return self.encoder(standardise_frames(obs_rgb, self.pixel_mean, self.pixel_std))
 
     def encode(self, obs_rgb: torch.Tensor) -> torch.Tensor:
         """Embeddings of all-black frames: uint8 [T, B, H, W, 3] -> [T, B, embedding_size]."""

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from agents.config import preset as train_preset
-from agents.nets import LEGACY_NET_FIELDS, frames_to_float, make_agent
+from agents.nets import LEGACY_NET_FIELDS, make_agent
 from agents.probe import QAProbe, qa_loss
 from env.config import preset as env_preset
 
@@ -43,7 +43,7 @@ def measure(preset_name: str, legacy: bool = False, episodes: int = 16, seed: in
     torch.manual_seed(seed)
     model = make_agent("lstm", net, room.height, room.width)
     with torch.no_grad():
-        pre = model.encoder((frames_to_float(frames) - model.pixel_mean) / model.pixel_std)
+        pre = model.frame_features(frames)
         post = model.encode(frames).flatten(0, 1)
     steps, batch = frames.shape[:2]
     embeddings = model.encode(frames).detach().requires_grad_(True)

@@ -39,7 +39,7 @@ from tqdm import tqdm
 from agents.checkpoint import load_checkpoint
 from agents.config import config_arguments, replace_arguments
 from agents.config import preset as train_preset
-from agents.nets import NetConfig, frames_to_float, make_encoder
+from agents.nets import NetConfig, make_encoder, standardise_frames
 from agents.probing.evaluate import wilson_interval
 from env.catalog import COLORS
 from env.config import EnvConfig
@@ -218,8 +218,7 @@ class FrameReader(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """uint8 frames [N, H, W, 3] -> (colour logits [N, C], shape logits [N, S])."""
-        x = (frames_to_float(frames) - self.pixel_mean) / self.pixel_std
-        z = self.norm(self.encoder(x))
+        z = self.norm(self.encoder(standardise_frames(frames, self.pixel_mean, self.pixel_std)))
         return self.colour(z), self.shape(z)
 
 

@@ -16,7 +16,7 @@ import torch
 
 from agents.config import TrainConfig, preset
 from agents.diagnostics.episodes import collect_episodes
-from agents.nets import LEGACY_NET_FIELDS, LSTMAgent, frames_to_float, make_agent
+from agents.nets import LEGACY_NET_FIELDS, LSTMAgent, make_agent
 from agents.probe import QAProbe, qa_loss
 from env.config import preset as env_preset
 
@@ -42,7 +42,7 @@ def agent(net) -> LSTMAgent:
 def embedding_spread(model: LSTMAgent, frames: torch.Tensor) -> tuple[float, float]:
     """Mean over units of the spread across frames: of the encoder's output (before any LayerNorm), and after."""
     with torch.no_grad():
-        pre = model.encoder((frames_to_float(frames) - model.pixel_mean) / model.pixel_std)
+        pre = model.frame_features(frames)
         post = model.encode(frames).flatten(0, 1)
     return pre.std(0).mean().item(), post.std(0).mean().item()
 
@@ -57,7 +57,7 @@ def test_the_embedding_differs_across_frames_at_init(frames) -> None:
 def test_no_unit_of_the_embedding_is_dead_before_its_layer_norm(frames) -> None:
     def dead_share(model: LSTMAgent) -> float:
         with torch.no_grad():
-            pre = model.encoder((frames_to_float(frames) - model.pixel_mean) / model.pixel_std)
+            pre = model.frame_features(frames)
         return (pre.std(0) < 1e-6).float().mean().item()  # a unit that is the same for every frame
 
     assert CFG.net.embedding_norm and not CFG.net.embedding_relu
