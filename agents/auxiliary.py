@@ -98,11 +98,20 @@ class SimCoreAuxLoss(nn.Module):
         )
 
 
-def sample_steps(steps: int, batch: int, count: int, device: torch.device | str = "cpu") -> Tensor:
-    """``min(count, steps)`` distinct steps per trajectory, uniform over ``0..steps-1``: ``[S, B]`` long."""
+def sample_steps(
+    steps: int, batch: int, count: int, device: torch.device | str = "cpu", prefer: Tensor | None = None
+) -> Tensor:
+    """``min(count, steps)`` distinct steps per trajectory, uniform over ``0..steps-1``: ``[S, B]`` long.
+
+    With ``prefer`` ``[steps, B]`` bool, each trajectory's preferred steps come first (uniform among them),
+    then the others: a trajectory with at least ``count`` preferred steps draws only from those.
+    """
     if count >= steps:
         return torch.arange(steps, device=device).unsqueeze(1).expand(steps, batch)
-    return torch.rand(steps, batch, device=device).argsort(dim=0)[:count]
+    keys = torch.rand(steps, batch, device=device)
+    if prefer is not None:
+        keys = keys + (~prefer.to(device)).float()  # preferred keys in [0, 1), the others in [1, 2)
+    return keys.argsort(dim=0)[:count]
 
 
 def gather_states(x: Tensor, time: Tensor) -> Tensor:
@@ -118,6 +127,11 @@ class ProbeAuxLoss(nn.Module):
     trajectory, an unbiased estimate of the mean over every step (the paper's "loss over the
     episode's steps") at a fraction of the cost; the question and its answer are fixed within an
     episode, so the steps of one trajectory are largely redundant supervision.
+
+    When the batch carries ``question_seen`` (``AuxiliaryConfig.qa_seen_steps``), the probe is asked only
+    where there is something to know: steps whose question's objects were seen so far are drawn first, and
+    the drawn steps where they were not are not asked (no loss); ``qa_seen_share`` logs the share of drawn
+    steps that were asked.  The extra questions are masked the same way by ``extra_question_seen``.
 
     When the batch carries the many-questions mode's ``extra_question`` / ``extra_answer_id`` (K more
     questions of each episode's room), all K are also asked at ``extra_steps_per_trajectory`` steps of
@@ -147,11 +161,16 @@ class ProbeAuxLoss(nn.Module):
     def forward(self, batch: Batch, output: AgentOutput) -> AuxiliaryOutput:
         h, c = output.states  # [T + 1, layers, B, hidden] each
         steps, width = batch.notdone.shape[0] - 1, batch.notdone.shape[1]
-        chosen = sample_steps(steps, width, self.steps_per_trajectory, h.device)  # [S, B] in 0..T-1
+        seen = None if batch.question_seen is None else batch.question_seen[:-1]  # [T, B]
+        chosen = sample_steps(steps, width, self.steps_per_trajectory, h.device, prefer=seen)  # [S, B] in 0..T-1
         logits = self.probe((gather_states(h, chosen), gather_states(c, chosen)), gather_time(batch.question, chosen))
         answers = gather_time(batch.answer_id, chosen)  # [S, B], -1 where the run had no question
-        logits, answers = logits.flatten(0, 1), answers.flatten()
         metrics: dict[str, Tensor | float] = {}
+        if seen is not None:  # ask only where there is something to know: unseen steps are not asked
+            chosen_seen = gather_time(seen, chosen)
+            metrics["qa_seen_share"] = chosen_seen[answers >= 0].float().mean() if bool((answers >= 0).any()) else 0.0
+            answers = torch.where(chosen_seen, answers, torch.full_like(answers, -1))
+        logits, answers = logits.flatten(0, 1), answers.flatten()
         if batch.extra_question is not None and batch.extra_answer_id is not None:
             extra_logits, extra_answers = self.extra_logits(batch, output)
             asked_extra = extra_answers >= 0
@@ -176,7 +195,10 @@ class ProbeAuxLoss(nn.Module):
         sh, sc = (gather_states(x, chosen).repeat_interleave(k, dim=0) for x in (h, c))
         questions = gather_time(batch.extra_question, chosen)  # [S, B, K, L]
         questions = questions.permute(0, 2, 1, 3).reshape(s * k, width, -1)  # [S * K, B, L]
-        answers = gather_time(batch.extra_answer_id, chosen).permute(0, 2, 1).reshape(s * k, width)
+        answers = gather_time(batch.extra_answer_id, chosen)  # [S, B, K]
+        if batch.extra_question_seen is not None:  # unseen questions are not asked
+            answers = torch.where(gather_time(batch.extra_question_seen, chosen), answers, torch.full_like(answers, -1))
+        answers = answers.permute(0, 2, 1).reshape(s * k, width)
         logits = self.probe((sh, sc), questions)  # [S * K, B, V]
         return logits.flatten(0, 1), answers.flatten()
 

@@ -137,6 +137,10 @@ class AuxiliaryConfig:
     """Weight per frame of the QA probe's mean cross-entropy (for ``nosg`` the weight of the supervised oracle)."""
     qa_steps_per_trajectory: int = 4
     """Steps drawn per trajectory (distinct, uniform over the T new steps) for the QA loss; >= T uses every step."""
+    qa_seen_steps: bool = True
+    """Ask the online probe only at steps where the question's objects were seen so far (each had
+    :data:`env.questions.seen.SEEN_PIXELS` visible pixels in some frame of the episode): the actors' rooms then
+    track visibility (one segmentation render more per step).  False: uniform over the T new steps."""
     qa_extra_questions: int = 0
     """The probe's many-questions-per-episode mode: K more questions of each episode's room (answer-balanced,
     level-uniform; :class:`env.questions.wrapper.QuestionWrapper`), all asked at ``qa_extra_steps_per_trajectory``

@@ -227,6 +227,8 @@ class Batch(NamedTuple):
     initial_state: CoreState  # h, c each [lstm_layers, B, lstm_size]
     extra_question: torch.Tensor | None = None  # [T+1, B, K, MAX_QUESTION_TOKENS] int64, or None (K = 0)
     extra_answer_id: torch.Tensor | None = None  # [T+1, B, K] int64, or None
+    question_seen: torch.Tensor | None = None  # [T+1, B] bool: the question's objects seen by then, or None
+    extra_question_seen: torch.Tensor | None = None  # [T+1, B, K] bool, or None
 
     @property
     def frames(self) -> int:

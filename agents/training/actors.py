@@ -20,6 +20,8 @@ unroll, the torchbeast convention):
   answer id (zeros and -1 without the QuestionWrapper) -- stored for the QA probe, never fed
   to the policy; with the probe's many-questions mode also ``extra_question[t]`` / ``extra_answer_id[t]``,
   the K more questions of the episode's room (``[K, 15]`` / ``[K]``, -1 ids for unfilled slots);
+  with ``AuxiliaryConfig.qa_seen_steps`` also ``question_seen[t]`` (``extra_question_seen[t]`` ``[K]``): whether
+  the question's objects were seen in the episode up to x_t;
 * ``notdone[t]`` False where x_t is the first frame of an episode (an actor's first included);
 * ``prev_action[t]`` / ``prev_reward[t]`` the action that led to x_t and the reward it earned,
   the model's inputs at x_t; so ``prev_reward[t + 1]`` is the reward r_t of ``action[t]``;
@@ -34,7 +36,7 @@ import multiprocessing
 import queue
 import traceback
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple, Protocol
 
 import gymnasium as gym
@@ -95,6 +97,8 @@ class RolloutSpec:
     question_tokens: int = MAX_QUESTION_TOKENS
     extra_questions: int = 0
     """K more questions per episode for the probe (:class:`env.questions.wrapper.QuestionWrapper`); 0: none."""
+    question_seen: bool = False
+    """Carry ``question_seen`` (and ``extra_question_seen``): whether each step's question was seen so far."""
 
     def shapes(self) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
         """Name -> (shape, dtype) of one env's unroll."""
@@ -107,6 +111,10 @@ class RolloutSpec:
                 "extra_question": ((steps, k, self.question_tokens), torch.int64),
                 "extra_answer_id": ((steps, k), torch.int64),
             }
+        if self.question_seen:
+            extra["question_seen"] = ((steps,), torch.bool)
+            if self.extra_questions:
+                extra["extra_question_seen"] = ((steps, self.extra_questions), torch.bool)
         return {
             "rgb": ((steps, self.height, self.width, 3), torch.uint8),
             "question": ((steps, self.question_tokens), torch.int64),
@@ -175,6 +183,9 @@ class ActorLoop:
         k = setup.extra_questions if setup.questions else 0
         self.extra_question = torch.zeros(n, k, MAX_QUESTION_TOKENS, dtype=torch.int64) if k else None
         self.extra_answer_id = torch.full((n, k), -1, dtype=torch.int64) if k else None
+        # Whether the question's objects were seen so far; True where the room does not track visibility.
+        self.question_seen = torch.ones(n, dtype=torch.bool)
+        self.extra_question_seen = torch.ones(n, k, dtype=torch.bool) if k else None
         for i, (obs, info) in enumerate(first):
             self._set_question(i, obs, info)
         self.notdone = torch.zeros(n, dtype=torch.bool)  # every first frame starts an episode
@@ -191,6 +202,9 @@ class ActorLoop:
         if self.extra_question is not None:
             self.extra_question[i] = torch.from_numpy(np.asarray(info["extra_question_tokens"]))
             self.extra_answer_id[i] = torch.from_numpy(np.asarray(info["extra_answer_ids"]))
+        self.question_seen[i] = bool(info.get("question_seen", True))
+        if self.extra_question_seen is not None and "extra_question_seen" in info:
+            self.extra_question_seen[i] = torch.from_numpy(np.asarray(info["extra_question_seen"], dtype=bool))
 
     def infer(self) -> None:
         """Sample the action at the current frames; the policy sees frames, previous action and reward only."""
@@ -225,6 +239,10 @@ class ActorLoop:
         if self.extra_question is not None:
             buffers["extra_question"][idx, t] = self.extra_question
             buffers["extra_answer_id"][idx, t] = self.extra_answer_id
+        if "question_seen" in buffers:
+            buffers["question_seen"][idx, t] = self.question_seen
+        if "extra_question_seen" in buffers and self.extra_question_seen is not None:
+            buffers["extra_question_seen"][idx, t] = self.extra_question_seen
 
     def unroll(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, length: int, stop: Any) -> bool:
         """Write one unroll of ``length`` + 1 steps per env; False if ``stop`` was set part-way."""
@@ -401,6 +419,9 @@ def rollout_setup(
 ) -> tuple[RolloutSpec, ActorSetup]:
     """The run's rollout-buffer slot shapes and an actor's setup for ``num_envs`` rooms seeded by ``seed``."""
     extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
+    seen = cfg.questions and cfg.auxiliary.qa_seen_steps
+    if seen:  # the rooms count each object's visible pixels so the probe can be asked where it has seen
+        env_cfg = replace(env_cfg, track_visibility=True)
     spec = RolloutSpec(
         cfg.impala.unroll_length,
         env_cfg.height,
@@ -408,6 +429,7 @@ def rollout_setup(
         cfg.net.lstm_layers,
         cfg.net.lstm_size,
         extra_questions=extra,
+        question_seen=seen,
     )
     setup = ActorSetup(env_cfg, cfg.questions, num_envs, cfg.impala.unroll_length, seed=seed, extra_questions=extra)
     return spec, setup

@@ -16,6 +16,12 @@ and ``info["extra_answer_ids"]`` ``[K]`` int64, drawn at reset from the room's a
 among those the room has, then a pair uniformly within it; slots the room cannot fill (no balanced
 pair at all) hold zeros and answer id -1.  The policy never sees them.
 
+When the room tracks visibility (``EnvConfig.track_visibility``: ``info["visible_pixels"]``), ``info`` also
+carries ``"question_seen"`` (bool) and, with extra questions, ``"extra_question_seen"`` ``[K]`` bool: whether
+every object the question ranges over had :data:`~env.questions.seen.SEEN_PIXELS` visible pixels in some frame
+of the episode so far (the seen-object protocol, :mod:`env.questions.seen`), so that a probe can be asked only
+where there is something to know.
+
 The answer is fixed at reset.  Counts, colours and existence cannot change during an
 episode, but the agent can carry objects and so change what is near what; the probe
 reads the answer of the room as it was drawn.
@@ -33,6 +39,7 @@ from env.questions.balance import balanced_subset
 from env.questions.config import QuestionConfig
 from env.questions.generate import enumerate_questions
 from env.questions.sample import episode_constraint, plan_episode, sample_question
+from env.questions.seen import question_seen
 from env.questions.templates import LEVELS, Question
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
 from env.scene import PlacementError
@@ -76,6 +83,9 @@ class QuestionWrapper(gym.Wrapper):
         self._tokens = np.zeros(MAX_QUESTION_TOKENS, dtype=np.int64)
         self._extra_tokens = np.zeros((self.extra_questions, MAX_QUESTION_TOKENS), dtype=np.int64)
         self._extra_answers = np.full(self.extra_questions, -1, dtype=np.int64)
+        self._extra: list[Question | None] = [None] * self.extra_questions
+        self._objects: list[Any] = []
+        self._best_pixels = np.zeros(0, dtype=np.int64)  # each object's most visible pixels in a frame so far
         self._rng = np.random.default_rng()
         self.replans = 0
         """Resets that needed a second plan because the first could not be placed (rare; for diagnostics)."""
@@ -101,6 +111,9 @@ class QuestionWrapper(gym.Wrapper):
                     raise
                 self.replans += 1
         objects = info["objects"]
+        self._objects = list(objects)
+        self._best_pixels = np.zeros(len(objects), dtype=np.int64)
+        self._track(info)
         question = sample_question(self._rng, objects, level if given_room else plan, self.split, self.qcfg)
         if question is None:
             raise ValueError(f"the given room has no valid {level!r} question")
@@ -120,6 +133,7 @@ class QuestionWrapper(gym.Wrapper):
             by_level.setdefault(q.level, []).append(q)
         self._extra_tokens[:] = 0
         self._extra_answers[:] = -1
+        self._extra = [None] * self.extra_questions
         if not by_level:
             return
         levels = sorted(by_level)
@@ -128,10 +142,21 @@ class QuestionWrapper(gym.Wrapper):
             q = choices[int(self._rng.integers(len(choices)))]
             self._extra_tokens[k] = self.vocab.encode(q.text)
             self._extra_answers[k] = self.vocab.answer_id(q.answer)
+            self._extra[k] = q
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self._track(info)
         return self._observe(obs), reward, terminated, truncated, self._info(info)
+
+    def _track(self, info: dict[str, Any]) -> None:
+        """Fold this frame's visible pixels per object into the episode's best so far (rooms that track them)."""
+        if "visible_pixels" in info:
+            pixels = np.asarray(info["visible_pixels"], dtype=np.int64)[: len(self._best_pixels)]
+            np.maximum(self._best_pixels, pixels, out=self._best_pixels)
+
+    def _seen(self, q: Question) -> bool:
+        return question_seen(q.level, q.slots, self._objects, self._best_pixels)
 
     def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {**obs, "question": self._tokens.copy()}
@@ -151,4 +176,8 @@ class QuestionWrapper(gym.Wrapper):
         if self.extra_questions:
             out["extra_question_tokens"] = self._extra_tokens.copy()
             out["extra_answer_ids"] = self._extra_answers.copy()
+        if "visible_pixels" in info:
+            out["question_seen"] = self._seen(q)
+            if self.extra_questions:
+                out["extra_question_seen"] = np.array([e is not None and self._seen(e) for e in self._extra])
         return out

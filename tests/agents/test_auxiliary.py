@@ -133,6 +133,45 @@ def test_sample_steps_are_distinct_and_in_range() -> None:
     assert torch.equal(gather_states(x, chosen)[1, :, 3], x[chosen[1, 3], :, 3])
 
 
+def test_sample_steps_draw_preferred_steps_first() -> None:
+    torch.manual_seed(0)
+    prefer = torch.zeros(10, 3, dtype=torch.bool)
+    prefer[[2, 5, 7], 0] = True  # fewer preferred steps than the draw: all of them, then others
+    prefer[1:9, 1] = True  # more: only preferred ones
+    chosen = sample_steps(10, 3, 4, prefer=prefer)
+    assert {2, 5, 7} <= set(chosen[:, 0].tolist()) and len(set(chosen[:, 0].tolist())) == 4
+    assert bool(prefer[chosen[:, 1], 1].all())
+    assert len(set(chosen[:, 2].tolist())) == 4  # none preferred: uniform as before
+
+
+def test_the_probe_is_asked_only_where_the_question_was_seen() -> None:
+    cfg, model, aux = build("lstm")
+    probe_loss = aux[-1]
+    batch = question_batch()
+    seen = torch.zeros(T + 1, B, dtype=torch.bool)
+    seen[T // 2 :, 1:] = True  # column 0 never sees its objects; the others from half-way
+    batch = batch._replace(question_seen=seen)
+    output = replay(model, batch)
+    torch.manual_seed(1)
+    out = probe_loss(batch, output)
+    torch.manual_seed(1)  # the same draw, recomputed by hand: only the seen steps are asked
+    chosen = sample_steps(T, B, cfg.auxiliary.qa_steps_per_trajectory, prefer=seen[:-1])
+    h, c = output.states
+    pairs = [(int(chosen[s, b]), b) for s in range(chosen.shape[0]) for b in range(B)]
+    asked = [(t, b) for t, b in pairs if seen[t, b]]
+    assert asked and all(b != 0 and t >= T // 2 for t, b in asked)
+    logits = torch.stack([probe_loss.probe((h[t, :, b : b + 1], c[t, :, b : b + 1]), batch.question[t, b : b + 1])[0]
+                          for t, b in asked])  # fmt: skip
+    answers = torch.tensor([int(batch.answer_id[t, b]) for t, b in asked])
+    expected = torch.nn.functional.cross_entropy(logits, answers).detach()
+    torch.testing.assert_close(out.metrics["qa_cross_entropy"], expected, rtol=1e-5, atol=1e-6)
+    assert float(out.metrics["qa_seen_share"]) == pytest.approx(len(asked) / len(pairs))
+    nothing = batch._replace(question_seen=torch.zeros_like(seen))  # nothing seen anywhere: no loss, no gradient
+    loss = probe_loss(nothing, replay(model, nothing)).losses["qa_loss"]
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and all(p.grad is None or not p.grad.any() for p in probe_loss.parameters())
+
+
 def test_probe_loss_at_sampled_steps_and_accuracy_at_the_last_step() -> None:
     cfg, model, aux = build("lstm")
     probe_loss = aux[-1]
@@ -196,6 +235,15 @@ def test_extra_questions_are_asked_of_each_sampled_state() -> None:
     hits = [float(r[0].argmax() == r[1]) for r in extra]
     assert float(out.metrics["qa_extra_accuracy"]) == pytest.approx(sum(hits) / len(hits))
     assert out.metrics["qa_answers"] == 1.0  # the paper's accuracy still reads the episode's own question
+    unseen = torch.ones(T + 1, B, k, dtype=torch.bool)
+    unseen[:, 0, :] = False  # column 0's extra questions were never seen: not asked
+    torch.manual_seed(1)
+    masked = probe_loss(batch._replace(extra_question_seen=unseen), output)
+    kept = [r for r, (t, b) in zip(extra, [(int(extra_steps[s, b]), b) for s in range(extra_steps.shape[0])
+            for b in range(B) for j in range(k) if extra_answers[int(extra_steps[s, b]), b, j] >= 0], strict=True)
+            if b != 0]  # fmt: skip
+    hits = [float(r[0].argmax() == r[1]) for r in kept]
+    assert float(masked.metrics["qa_extra_accuracy"]) == pytest.approx(sum(hits) / len(hits))
 
 
 def test_extra_questions_train_the_agent_only_without_stop_gradient() -> None:

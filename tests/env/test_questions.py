@@ -462,6 +462,38 @@ def test_question_wrapper_on_the_room():
         env.close()
 
 
+def test_question_seen_follows_the_rooms_visible_pixels():
+    """With a room that tracks visibility, ``question_seen`` is the seen-object protocol applied to the best
+    visible pixels so far (recomputed here from the room's own counts), and once True it stays True."""
+    room_env = pytest.importorskip("env.room_env")
+    from dataclasses import replace
+
+    from env.questions.seen import question_seen
+
+    try:
+        env = room_env.RoomEnv(replace(preset("distinct_small"), track_visibility=True))
+    except Exception as exc:  # no OpenGL context on this machine
+        pytest.skip(f"RoomEnv cannot render here: {exc}")
+    try:
+        wrapped = QuestionWrapper(env, extra_questions=2)
+        for seed in range(3):
+            _, info = wrapped.reset(seed=seed)
+            best = np.asarray(info["visible_pixels"][: info["num_objects"]])
+            before = info["question_seen"]
+            for _ in range(40):
+                info = wrapped.step(int(wrapped.action_space.sample()))[-1]
+                best = np.maximum(best, info["visible_pixels"][: info["num_objects"]])
+                expected = question_seen(info["level"], info["slots"], info["objects"], best)
+                assert info["question_seen"] is expected and info["extra_question_seen"].shape == (2,)
+                assert not (before and not expected)  # monotone within the episode
+                before = expected
+        plain_room = room_env.RoomEnv(preset("distinct_small"))
+        assert "question_seen" not in QuestionWrapper(plain_room).reset(seed=0)[1]  # no tracking: nothing said
+        plain_room.close()
+    finally:
+        env.close()
+
+
 def test_wrapper_replans_when_a_room_cannot_be_placed(monkeypatch):
     """A rare plan that exhausts the placement tries must not end a training run."""
     from env.config import preset

@@ -30,7 +30,7 @@ from agents.checkpoint import (
 from agents.config import ActorConfig, ImpalaConfig, TrainConfig, preset
 from agents.nets import AgentOutput, LSTMAgent, ZeroFramesAgent, make_agent
 from agents.rollout import Batch
-from agents.training.actors import ActorError, ActorSetup, ProcessActorPool, RolloutSpec
+from agents.training.actors import ActorError, ActorSetup, ProcessActorPool, RolloutSpec, rollout_setup
 from agents.training.learner import learn_step, make_optimizer
 from agents.training.train import build_run, run
 from env.config import preset as env_preset
@@ -172,10 +172,13 @@ def test_checkpoint_of_another_model_gives_a_clear_error(tmp_path: Path) -> None
 
 
 # ----------------------------------------------------------------------------- actors
-def make_pool(model: LSTMAgent, episode_steps: int = 7, envs: int = 2, extra: int = 0) -> ProcessActorPool:
-    env_cfg = env_preset("cpu", episode_steps=episode_steps)
+def make_pool(
+    model: LSTMAgent, episode_steps: int = 7, envs: int = 2, extra: int = 0, seen: bool = False
+) -> ProcessActorPool:
+    env_cfg = env_preset("cpu", episode_steps=episode_steps, track_visibility=seen)
     spec = RolloutSpec(
-        T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size, extra_questions=extra
+        T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size, extra_questions=extra,
+        question_seen=seen,
     )
     setup = ActorSetup(env_cfg, questions=True, num_envs=envs, unroll_length=T, seed=(0,), extra_questions=extra)
     return ProcessActorPool(model, spec, setup, num_actors=1, num_buffers=4 * envs, batch_timeout_seconds=60)
@@ -186,11 +189,21 @@ def replay(model: LSTMAgent, batch: Batch) -> AgentOutput:
         return model(batch.rgb, batch.prev_action, batch.prev_reward, batch.notdone, batch.initial_state)
 
 
-@pytest.mark.parametrize("extra", [0, 3])
-def test_actor_unrolls_follow_the_rollout_layout(extra: int) -> None:
+def test_rollout_setup_tracks_visibility_for_the_seen_probe() -> None:
+    cfg = preset("cpu")
+    spec, setup = rollout_setup(cfg, env_preset("cpu"), num_envs=2, seed=(0,))
+    assert cfg.auxiliary.qa_seen_steps and spec.question_seen and setup.env_cfg.track_visibility
+    assert "question_seen" in spec.shapes()
+    off = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_seen_steps=False))
+    spec, setup = rollout_setup(off, env_preset("cpu"), num_envs=2, seed=(0,))
+    assert not spec.question_seen and not setup.env_cfg.track_visibility and "question_seen" not in spec.shapes()
+
+
+@pytest.mark.parametrize(("extra", "seen"), [(0, False), (3, True)])
+def test_actor_unrolls_follow_the_rollout_layout(extra: int, seen: bool) -> None:
     torch.manual_seed(0)
     model = LSTMAgent(TINY_NET, 36, 48)
-    with make_pool(model, extra=extra) as pool:
+    with make_pool(model, extra=extra, seen=seen) as pool:
         first, second = pool.next_batch(2), pool.next_batch(2)  # envs 0 and 1, two unrolls each
         time.sleep(0.5)
         episodes = pool.episode_stats()
@@ -204,6 +217,11 @@ def test_actor_unrolls_follow_the_rollout_layout(extra: int) -> None:
         assert (first.extra_answer_id >= 0).all() and (first.extra_question[..., 0] > 0).all()
         same = (first.extra_question[1:] == first.extra_question[:-1]).flatten(2).all(-1)  # [T, B]
         assert torch.equal(same[first.notdone[1:]], torch.ones_like(same[first.notdone[1:]]))
+    assert (first.question_seen is not None) == seen and (first.extra_question_seen is not None) == (seen and extra > 0)
+    if seen:  # once seen, seen for the rest of the episode
+        for batch in (first, second):
+            drop = batch.question_seen[:-1] & ~batch.question_seen[1:] & batch.notdone[1:]
+            assert not drop.any() and batch.extra_question_seen.shape == (T + 1, 2, extra)
     steps = torch.cat([torch.arange(T + 1), torch.arange(T, 2 * T + 1)])  # env step of each slot
     notdone = torch.cat([first.notdone, second.notdone])
     assert torch.equal(notdone, (steps % 7 != 0).unsqueeze(1).expand(-1, 2))  # 7-step episodes, first frame included
