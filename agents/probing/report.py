@@ -1,6 +1,7 @@
 """Our Table 2 beside the paper's: QA accuracy per level from evaluation JSON files, as markdown and a figure.
 
-    python -m agents.probing.report NAME=EVAL.json [NAME=EVAL.json ...] [--markdown OUT.md] [--figure OUT.png]
+    python -m agents.probing.report NAME=EVAL.json [NAME=A.json,B.json ...] [--markdown OUT.md] [--figure OUT.png]
+        [--curve NAME=RUN[,RUN...] ...] [--curves OUT.png]
 
 Each ``EVAL.json`` is one object in the format of ``python -m agents.evaluate --json`` (and of
 ``python -m agents.probe train --json``): ``overall`` and one entry per level codename, each with
@@ -8,6 +9,14 @@ Each ``EVAL.json`` is one object in the format of ``python -m agents.evaluate --
 optionally with a ``ceiling`` (the question-only ceiling of that level).  ``NAME`` labels the row.
 Nothing is typed in by hand: our rows come from those files, the paper's from
 :data:`PAPER_TABLE2`, copied from the paper's Table 2 (``table:results_v1``).
+
+Several files after one name (``NAME=A.json,B.json,C.json``: one per seed) make one row: the mean accuracy
+across the seeds, ``±`` their standard deviation (the paper's ``±`` is over seeds too); the cell says how many
+seeds.  Where the files hold the seen-object protocol's ``seen`` entries (``agents.evaluate --json``), a second
+table gives the accuracy on questions about objects the agent saw.  ``--curve NAME=RUN`` (a run folder with
+``metrics.jsonl``, or the file; several seeds comma-separated) and ``--curves OUT.png`` draw the online probe's
+QA accuracy against training frames per row, the mean across seeds with their range shaded (the paper's
+Figure 3).
 """
 
 from __future__ import annotations
@@ -104,11 +113,44 @@ def load_result(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def combine_seeds(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One result from one evaluation per seed: per column (and its ``seen`` entry) the mean accuracy,
+    ``seeds`` (each seed's), ``std`` (their standard deviation) and the summed ``n``."""
+    if len(results) == 1:
+        return dict(results[0])
+
+    def merge(entries: list[Mapping[str, Any]]) -> dict[str, Any] | None:
+        accs = [float(e["accuracy"]) for e in entries if e and e.get("accuracy") is not None]
+        if not accs:
+            return None
+        mean = sum(accs) / len(accs)
+        std = (sum((a - mean) ** 2 for a in accs) / len(accs)) ** 0.5
+        out: dict[str, Any] = {
+            "accuracy": mean,
+            "std": std,
+            "seeds": accs,
+            "n": sum(int(e.get("n", 0)) for e in entries),
+        }
+        ceilings = [e.get("ceiling", e.get("ceiling_analytic")) for e in entries if e]
+        if ceilings and ceilings[0] is not None:
+            out["ceiling"] = ceilings[0]
+        seen = [e["seen"] for e in entries if e and isinstance(e.get("seen"), Mapping)]
+        if len(seen) == len(entries):
+            out["seen"] = merge(seen)
+        return out
+
+    columns = [c for c in COLUMNS if any(isinstance(r.get(c), Mapping) for r in results)]
+    return {c: merge([r.get(c) or {} for r in results]) for c in columns}
+
+
 def cell(entry: Mapping[str, Any] | None) -> str:
-    """``acc +- half-width`` in percent from an entry with ``accuracy`` and ``ci95``; an en dash when absent."""
+    """``acc +- half-width`` in percent from an entry with ``accuracy`` and ``ci95``, or ``acc +- std (k seeds)``
+    from a :func:`combine_seeds` entry; an en dash when absent."""
     if not entry or entry.get("accuracy") is None:
         return "–"
     acc = 100.0 * float(entry["accuracy"])
+    if "seeds" in entry:
+        return f"{acc:.0f} ± {100.0 * float(entry['std']):.0f} ({len(entry['seeds'])} seeds)"
     lo, hi = entry.get("ci95", (entry["accuracy"], entry["accuracy"]))
     half = 100.0 * (float(hi) - float(lo)) / 2.0
     return f"{acc:.0f} ± {half:.0f}"
@@ -128,6 +170,21 @@ def markdown_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     ceilings = _ceilings(results)
     if ceilings:
         lines.append("| ours: question-only ceiling | " + " | ".join(ceilings.get(c, "–") for c in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def seen_table(results: Mapping[str, Mapping[str, Any]]) -> str | None:
+    """Our rows on questions about seen objects (each column's ``seen`` entry, with its n); None if no result
+    has any.  The paper has no such protocol, so there are no paper rows."""
+    if not any(isinstance((data.get(c) or {}).get("seen"), Mapping) for data in results.values() for c in COLUMNS):
+        return None
+    lines = ["| seen objects only | " + " | ".join(f"`{c}`" for c in COLUMNS) + " |", "|---|" + "---:|" * len(COLUMNS)]
+    for name, data in results.items():
+        cells = []
+        for c in COLUMNS:
+            seen = (data.get(c) or {}).get("seen")
+            cells.append(f"{cell(seen)} (n={seen['n']})" if seen and seen.get("accuracy") is not None else "–")
+        lines.append(f"| **ours: {_cell_text(name)}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -167,8 +224,11 @@ def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path) -> Path:
             entry = data.get(c) or {}
             acc = entry.get("accuracy")
             accs.append(float("nan") if acc is None else 100.0 * acc)
-            lo, hi = entry.get("ci95", (acc or 0.0, acc or 0.0))
-            errs.append(100.0 * (float(hi) - float(lo)) / 2.0)
+            if "std" in entry:
+                errs.append(100.0 * float(entry["std"]))
+            else:
+                lo, hi = entry.get("ci95", (acc or 0.0, acc or 0.0))
+                errs.append(100.0 * (float(hi) - float(lo)) / 2.0)
         rows.append((f"ours: {name}", accs, errs, {}))
     x = np.arange(len(COLUMNS))
     width = 0.8 / len(rows)
@@ -189,36 +249,103 @@ def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path) -> Path:
     return out
 
 
+def _split_named(item: str) -> tuple[str, list[str]]:
+    name, sep, paths = item.partition("=")
+    if not sep:
+        name, paths = Path(item).stem, item
+    if not name:
+        raise ValueError(f"{item!r}: empty name; write NAME=PATH")
+    parts = [p for p in paths.split(",") if p]
+    if not parts:
+        raise ValueError(f"{item!r}: no file after the name; write NAME=PATH[,PATH...]")
+    return name, parts
+
+
 def parse_named(items: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """``NAME=PATH`` items (a bare path is named by its file stem) to loaded results, in order."""
+    """``NAME=PATH[,PATH...]`` items (a bare path is named by its file stem) to loaded results, in order; several
+    paths are one evaluation per seed, combined by :func:`combine_seeds`."""
     results: dict[str, dict[str, Any]] = {}
     for item in items:
-        name, sep, path = item.partition("=")
-        if not sep:
-            name, path = Path(item).stem, item
-        if not name:
-            raise ValueError(f"{item!r}: empty name; write NAME=PATH")
-        results[name] = load_result(path)
+        name, paths = _split_named(item)
+        results[name] = combine_seeds([load_result(p) for p in paths])
     return results
+
+
+def curves_figure(
+    curves: Sequence[str], out: str | Path, metric: str = "qa_accuracy", window: int = 20, points: int = 200
+) -> Path:
+    """QA accuracy against frames, one line per ``NAME=RUN[,RUN...]`` (the mean of the seeds' smoothed curves
+    on a common frame grid, their range shaded): the paper's Figure 3 from the runs' metrics files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from agents.probing.plot import read_metrics, smooth
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.4), layout="constrained")
+    for item in curves:
+        name, runs = _split_named(item)
+        series = []
+        for run in runs:
+            rows = [r for r in read_metrics(Path(run)) if r.get(metric) is not None and "frames" in r]
+            if not rows:
+                raise ValueError(f"{run}: no {metric!r} logged; is it a training run with a QA probe?")
+            frames = np.array([r["frames"] for r in rows], dtype=float)
+            series.append((frames, smooth(np.array([r[metric] for r in rows], dtype=float), window)))
+        end = min(f[-1] for f, _ in series)
+        grid = np.linspace(max(f[0] for f, _ in series), end, points)
+        ys = np.stack([np.interp(grid, f, v) for f, v in series])
+        label = f"{name} ({len(runs)} seeds)" if len(runs) > 1 else name
+        (line,) = ax.plot(grid, 100 * ys.mean(0), label=label)
+        if len(runs) > 1:
+            ax.fill_between(grid, 100 * ys.min(0), 100 * ys.max(0), color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("training frames")
+    ax.set_ylabel("QA accuracy (%)")
+    ax.set_title("Online QA probe over training (the paper's Figure 3)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.probing.report``: print the markdown table, optionally write it and the figure."""
     parser = argparse.ArgumentParser(prog="python -m agents.probing.report", description=__doc__.split("\n\n")[0])
-    parser.add_argument("results", nargs="+", help="NAME=EVAL.json (agents.probing.evaluate --json output)")
-    parser.add_argument("--markdown", help="also write the table to this file")
+    parser.add_argument(
+        "results", nargs="+", help="NAME=EVAL.json[,EVAL.json...] (agents.probing.evaluate --json; one per seed)"
+    )
+    parser.add_argument("--markdown", help="also write the table(s) to this file")
     parser.add_argument("--figure", help="write a bar chart PNG here")
+    parser.add_argument(
+        "--curve", action="append", default=[], help="NAME=RUN[,RUN...]: a training run (one per seed) for --curves"
+    )
+    parser.add_argument("--curves", help="write the QA-accuracy-over-training PNG of the --curve runs here")
     args = parser.parse_args(argv)
+    if bool(args.curve) != bool(args.curves):
+        parser.exit(2, "error: --curve NAME=RUN and --curves OUT.png go together\n")
     try:
         results = parse_named(args.results)
     except ValueError as e:
         parser.exit(2, f"error: {e}\n")
     table = markdown_table(results)
+    seen = seen_table(results)
+    if seen:
+        table += "\n\n" + seen
     print(table)
     if args.markdown:
         Path(args.markdown).write_text(table + "\n")
     if args.figure:
         print(f"figure: {figure(results, args.figure)}", file=sys.stderr)
+    if args.curves:
+        try:
+            print(f"curves: {curves_figure(args.curve, args.curves)}", file=sys.stderr)
+        except (ValueError, FileNotFoundError) as e:
+            parser.exit(2, f"error: {e}\n")
 
 
 if __name__ == "__main__":

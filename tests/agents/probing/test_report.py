@@ -6,7 +6,18 @@ import json
 
 import pytest
 
-from agents.probing.report import COLUMNS, PAPER_TABLE2, cell, load_result, main, markdown_table, parse_named
+from agents.probing.report import (
+    COLUMNS,
+    PAPER_TABLE2,
+    cell,
+    combine_seeds,
+    curves_figure,
+    load_result,
+    main,
+    markdown_table,
+    parse_named,
+    seen_table,
+)
 
 
 def _result(acc: float) -> dict:
@@ -68,3 +79,49 @@ def test_a_bar_in_a_row_name_does_not_split_the_markdown_row(tmp_path):
     assert rows and all("CPC\\|A" in r for r in rows)
     cells = [r.replace("\\|", "").count("|") for r in rows]
     assert len(set(cells)) == 1  # every CPC row has as many cells as the header
+
+
+def _seen_result(acc: float, seen: float) -> dict:
+    out = _result(acc)
+    for c in COLUMNS:
+        out[c]["seen"] = {"accuracy": seen, "ci95": [seen - 0.1, seen + 0.1], "n": 40}
+    return out
+
+
+def test_seeds_combine_into_one_row_of_mean_and_spread(tmp_path) -> None:
+    paths = []
+    for i, (acc, seen) in enumerate([(0.2, 0.4), (0.4, 0.6), (0.3, 0.5)]):
+        paths.append(tmp_path / f"s{i}.json")
+        paths[-1].write_text(json.dumps(_seen_result(acc, seen)))
+    results = parse_named([f"lstm={','.join(map(str, paths))}"])
+    color = results["lstm"]["color"]
+    assert color["accuracy"] == pytest.approx(0.3) and color["seeds"] == pytest.approx([0.2, 0.4, 0.3])
+    assert color["std"] == pytest.approx((2 * 0.1**2 / 3) ** 0.5) and color["n"] == 300
+    assert color["seen"]["accuracy"] == pytest.approx(0.5) and color["seen"]["n"] == 120
+    assert cell(color) == "30 ± 8 (3 seeds)"
+    assert combine_seeds([_result(0.3)]) == _result(0.3)  # one seed: the file as it is
+    table = seen_table(results)
+    assert table is not None and "| **ours: lstm** |" in table and "50 ± 8 (3 seeds) (n=120)" in table
+    assert seen_table({"old": _result(0.3)}) is None  # files from before the seen protocol: no second table
+
+
+def test_curves_draw_each_rows_seeds_and_refuse_runs_without_qa(tmp_path, capsys) -> None:
+    runs = []
+    for seed in range(2):
+        run = tmp_path / f"simcore_s{seed}"
+        run.mkdir()
+        rows = [{"frames": 1000 * i, "qa_accuracy": 0.1 + 0.01 * i + 0.02 * seed} for i in range(30)]
+        (run / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+        runs.append(run)
+    evaluation = tmp_path / "e.json"
+    evaluation.write_text(json.dumps(_seen_result(0.3, 0.5)))
+    png = tmp_path / "curves.png"
+    main([f"simcore={evaluation}", "--curve", f"simcore={runs[0]},{runs[1]}", "--curves", str(png)])
+    assert png.stat().st_size > 1000 and "seen objects only" in capsys.readouterr().out
+    plain = tmp_path / "no_qa"
+    plain.mkdir()
+    (plain / "metrics.jsonl").write_text(json.dumps({"frames": 10, "episode_return_mean": 1.0}))
+    with pytest.raises(ValueError, match="no 'qa_accuracy' logged"):
+        curves_figure([f"lstm={plain}"], tmp_path / "x.png")
+    with pytest.raises(SystemExit):
+        main([f"simcore={evaluation}", "--curves", str(png)])  # --curves without --curve

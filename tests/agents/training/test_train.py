@@ -177,7 +177,12 @@ def make_pool(
 ) -> ProcessActorPool:
     env_cfg = env_preset("cpu", episode_steps=episode_steps, track_visibility=seen)
     spec = RolloutSpec(
-        T, env_cfg.height, env_cfg.width, model.cfg.lstm_layers, model.cfg.lstm_size, extra_questions=extra,
+        T,
+        env_cfg.height,
+        env_cfg.width,
+        model.cfg.lstm_layers,
+        model.cfg.lstm_size,
+        extra_questions=extra,
         question_seen=seen,
     )
     setup = ActorSetup(env_cfg, questions=True, num_envs=envs, unroll_length=T, seed=(0,), extra_questions=extra)
