@@ -4,13 +4,21 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.settings import MIN_STEPS_PER_SECOND
 
 
-class CreateSession(BaseModel):
+class RequestBody(BaseModel):
+    """A request body: unknown fields, NaN and infinities are refused (422) rather than ignored."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class CreateSession(RequestBody):
     """Start an episode: a given room (seed) and question level, or random ones."""
 
-    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="room seed; random when absent")
+    seed: int | None = Field(None, strict=True, ge=0, le=2**31 - 1, description="room seed; random when absent")
     level: str | None = Field(None, description="question level (template) to suggest, e.g. 'color'; random if absent")
     agent: str | None = Field(None, max_length=200, description="agent name (GET /api/agents); the default if absent")
 
@@ -37,19 +45,31 @@ class SessionInfo(BaseModel):
     group: str | None = Field(None, description="the compare group this session belongs to, if any")
 
 
+class CreatedSession(SessionInfo):
+    """A new session: its state and the token every request about it must carry."""
+
+    token: str = Field(
+        description="send it as the X-Session-Token header (or the `token` query parameter of the stream "
+        "WebSocket and of frame URLs) with every request about this session"
+    )
+
+
 class SessionList(BaseModel):
-    sessions: list[SessionInfo]
+    sessions: list[SessionInfo] = Field(description="the sessions whose tokens the request's X-Session-Token names")
+    open: int = Field(description="how many sessions are open on the server, everyone's")
     max_sessions: int
 
 
-class Control(BaseModel):
+class Control(RequestBody):
     """A playback command; ``speed`` (agent steps per second) may come with any action."""
 
     action: Literal["play", "pause", "step", "restart", "new_room"]
-    speed: float | None = Field(None, gt=0, description="agent steps per second")
+    speed: float | None = Field(
+        None, strict=True, ge=MIN_STEPS_PER_SECOND, description="agent steps per second (at most the server's limit)"
+    )
 
 
-class AskQuestion(BaseModel):
+class AskQuestion(RequestBody):
     question: str = Field(description="an English question, e.g. 'What is the color of the chair?'")
 
 
@@ -97,11 +117,13 @@ class AgentList(BaseModel):
     compare_sizes: list[int] = Field(description="how many agents a compare group may hold")
 
 
-class CompareRequest(BaseModel):
+class CompareRequest(RequestBody):
     """Compare mode: 2 or 3 different agents in the same room, each acting with its own policy."""
 
     agents: list[str] = Field(min_length=2, max_length=3, description="agent names (GET /api/agents)")
-    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="room seed shared by all; random when absent")
+    seed: int | None = Field(
+        None, strict=True, ge=0, le=2**31 - 1, description="room seed shared by all; random when absent"
+    )
     level: str | None = Field(None, description="question level (template) to suggest; random if absent")
 
 
@@ -111,4 +133,4 @@ class CompareGroup(BaseModel):
     group: str
     seed: int
     level: str
-    sessions: list[SessionInfo]
+    sessions: list[CreatedSession] = Field(description="each with its own token")

@@ -13,6 +13,7 @@ sessions and joins every thread on shutdown.
 from __future__ import annotations
 
 import io
+import logging
 import secrets
 import threading
 import time
@@ -28,7 +29,7 @@ from PIL import Image
 from agents.nets import ActionSampler, CoreState
 from app.agent import InspectedAgent
 from app.live import LiveAnswers, QuestionTracker
-from app.settings import ServerSettings
+from app.settings import MIN_STEPS_PER_SECOND, ServerSettings
 from env.questions.generate import match_question
 from env.questions.templates import LEVELS
 from env.questions.vocab import normalise
@@ -40,6 +41,7 @@ ACTIONS = ("play", "pause", "step", "restart", "new_room")
 COMPARE_SIZES = (2, 3)
 """How many agents a compare group holds."""
 START_TIMEOUT_SECONDS = 60.0
+log = logging.getLogger(__name__)
 
 
 class SessionLimitError(RuntimeError):
@@ -112,6 +114,8 @@ class Session:
         if level is not None and level not in LEVELS:
             raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
         self.id = session_id
+        self.token = secrets.token_urlsafe(16)
+        """The capability every request about this session must present (:mod:`app.deps`)."""
         self.agent = agent
         self.settings = settings
         self.level = level
@@ -152,8 +156,10 @@ class Session:
         """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room``, and a new speed (steps/s) if given."""
         if action not in ACTIONS:
             raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
-        if speed is not None and not 0 < speed <= self.settings.max_steps_per_second:
-            raise ValueError(f"speed must be in (0, {self.settings.max_steps_per_second:g}] steps per second")
+        if speed is not None and not MIN_STEPS_PER_SECOND <= speed <= self.settings.max_steps_per_second:
+            raise ValueError(
+                f"speed must be in [{MIN_STEPS_PER_SECOND:g}, {self.settings.max_steps_per_second:g}] steps per second"
+            )
         self.touch()
         with self._cond:
             if speed is not None:
@@ -271,13 +277,22 @@ class Session:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
-    def on_close(self, hook: Callable[[], None]) -> None:
-        """Call ``hook()`` once when the session thread ends (at once if it has ended): recorders finish here."""
+    def on_close(self, hook: Callable[[], None]) -> Callable[[], None]:
+        """Call ``hook()`` once when the session thread ends (at once if it has ended): recorders finish here.
+
+        Returns a function that removes the hook again (a stream client that leaves before the session ends).
+        """
         with self._cond:
             if not self._ended:
                 self._close_hooks.append(hook)
-                return
+                return lambda: self._remove_close_hook(hook)
         hook()
+        return lambda: None
+
+    def _remove_close_hook(self, hook: Callable[[], None]) -> None:
+        with self._cond:
+            if hook in self._close_hooks:
+                self._close_hooks.remove(hook)
 
     @property
     def room(self) -> RoomEnv:
@@ -287,6 +302,16 @@ class Session:
     @property
     def alive(self) -> bool:
         return self._thread.is_alive()
+
+    @property
+    def error(self) -> BaseException | None:
+        """What stopped the session thread, if it crashed."""
+        return self._error
+
+    @property
+    def stopping(self) -> bool:
+        """Whether the session was asked to stop (deleted, reaped or shut down) or has ended."""
+        return self._stop or self._ended
 
     # ------------------------------------------------------------------ the session thread
     def _run(self) -> None:
@@ -305,7 +330,8 @@ class Session:
                 with self._cond:
                     self._working = False
                     self._cond.notify_all()
-        except BaseException as e:  # noqa: BLE001 -- a crashed session is reported by start() or reaped
+        except BaseException as e:  # noqa: BLE001 -- a crashed session is logged, reported to its clients, reaped
+            log.exception("session %s stopped after an error", self.id)
             self._error = e
         finally:
             self._ready.set()
@@ -541,9 +567,15 @@ class SessionManager:
         return True
 
     def reap_idle(self, now: float | None = None) -> list[str]:
-        """Close sessions idle past ``idle_timeout_seconds`` and those whose thread died; their ids."""
+        """Close sessions idle past ``idle_timeout_seconds``, older than ``max_session_seconds`` (even with a stream
+        client: an open socket holds a slot for that long at most) and those whose thread died; their ids."""
         now = now or time.monotonic()
-        stale = [s.id for s in self.list() if s.idle_seconds(now) > self.settings.idle_timeout_seconds or not s.alive]
+        oldest = time.time() - self.settings.max_session_seconds
+        stale = [
+            s.id
+            for s in self.list()
+            if s.idle_seconds(now) > self.settings.idle_timeout_seconds or s.created < oldest or not s.alive
+        ]
         return [sid for sid in stale if self.close(sid)]
 
     def shutdown(self) -> None:

@@ -5,10 +5,28 @@
 
 from __future__ import annotations
 
+import ipaddress
+import secrets
 from dataclasses import dataclass
 
 from agents.config import AGENT_KINDS
 from env.config import PRESETS as ENV_PRESETS
+
+MIN_STEPS_PER_SECOND = 0.1
+"""Slowest playback speed a client may ask for (a step every 10 s); slower ones would overflow a thread's wait."""
+LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "::1", "[::1]")
+"""Host names a loopback server answers to (a ``Host`` header naming anything else is refused: DNS rebinding)."""
+
+
+def is_loopback(host: str) -> bool:
+    """Whether listening on ``host`` reaches this machine only (``localhost``, 127.x.x.x, ``::1``)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
 
 
 @dataclass(frozen=True)
@@ -67,6 +85,25 @@ class ServerSettings:
     """Port of the gRPC server that followed sessions stream to (started on first use); 0 picks a free one."""
     rerun_viewer_cache: str | None = None
     """Folder of rerun's web-viewer files, fetched once; None: ~/.cache/probing-emergent-semantics/rerun-viewer-<v>."""
+    app_token: str | None = None
+    """Token every request needs (open ``/?app_token=T`` once, a cookie keeps it; scripts send ``Authorization:
+    Bearer T``); None: generated when ``host`` is beyond loopback (``python -m app`` prints the URL), else none."""
+    allowed_hosts: tuple[str, ...] = ()
+    """Host names answered besides the loopback ones and ``host`` (others get 400); ``("*",)``: any name."""
+    max_body_bytes: int = 65_536
+    """Largest request body accepted; a longer one (declared or streamed) answers 413."""
+    max_session_seconds: float = 3600.0
+    """A session closes this long after it started, even with a stream client (so open sockets cannot hold slots)."""
+    max_recordings: int = 200
+    """Most ``.rrd`` files the recordings folder may hold; starting another answers 507 until some are deleted."""
+    max_recordings_bytes: int = 2 * 1024**3
+    """Most bytes the recordings folder may hold; starting another recording beyond it answers 507."""
+    header_timeout_seconds: float = 10.0
+    """A connection that sends no complete request head this long after opening (or after a response) is closed."""
+    keep_alive_seconds: int = 5
+    """An idle keep-alive connection is closed after this long (uvicorn's ``timeout_keep_alive``)."""
+    max_connections: int = 200
+    """Most connections and requests at once; more are answered 503 (uvicorn's ``limit_concurrency``)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -102,3 +139,29 @@ class ServerSettings:
             raise ValueError("recordings_dir must name a folder")
         if not 0 < self.viser_max_hz <= 60:
             raise ValueError(f"viser_max_hz must be in (0, 60] updates per second, got {self.viser_max_hz}")
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        object.__setattr__(self, "allowed_hosts", tuple(h.strip().lower() for h in self.allowed_hosts))
+        if any(not h or "/" in h for h in self.allowed_hosts):
+            raise ValueError(f"allowed_hosts must be host names (no scheme or path), got {self.allowed_hosts!r}")
+        if self.app_token is not None and len(self.app_token) < 8:
+            raise ValueError("app_token must have at least 8 characters")
+        if self.app_token is None and not is_loopback(self.host):  # Jupyter's rule: never open beyond loopback
+            object.__setattr__(self, "app_token", secrets.token_urlsafe(24))
+        if self.steps_per_second < MIN_STEPS_PER_SECOND:
+            raise ValueError(f"steps_per_second must be >= {MIN_STEPS_PER_SECOND}, got {self.steps_per_second}")
+        if self.max_body_bytes < 1024:
+            raise ValueError(f"max_body_bytes must be >= 1024, got {self.max_body_bytes}")
+        if self.max_session_seconds <= 0 or self.header_timeout_seconds <= 0 or self.keep_alive_seconds < 1:
+            raise ValueError("max_session_seconds and header_timeout_seconds must be > 0, keep_alive_seconds >= 1")
+        if self.max_recordings < 1 or self.max_recordings_bytes < 1 or self.max_connections < 1:
+            raise ValueError("max_recordings, max_recordings_bytes and max_connections must be >= 1")
+
+    @property
+    def served_hosts(self) -> tuple[str, ...]:
+        """The ``Host`` names the server answers to: ``("*",)`` when bound to every interface with none named."""
+        if "*" in self.allowed_hosts or (self.host in ("0.0.0.0", "::", "") and not self.allowed_hosts):
+            return ("*",)
+        extra = () if self.host in ("0.0.0.0", "::") else (self.host.lower(),)
+        return tuple(dict.fromkeys(LOOPBACK_HOSTS + extra + self.allowed_hosts))

@@ -5,7 +5,7 @@
 
 const EGO_TAG = 1, MAP_TAG = 2;
 const $ = (id) => document.getElementById(id);
-const state = { session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false };
+const state = { session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false, tokens: {} };
 
 function showError(text) {
   const el = $("error-banner");
@@ -13,9 +13,26 @@ function showError(text) {
   el.hidden = !text;
 }
 
-async function api(method, path, body) {
+// Each session's token (from its creation) goes with every request about it: as the X-Session-Token header, and as
+// the `token` query parameter where a browser cannot send a header (the WebSocket, image URLs).
+function sessionToken(path) {
+  const m = path.match(/^\/api\/sessions\/([^/?#]+)/);
+  return m ? state.tokens[m[1]] : undefined;
+}
+
+function withToken(url, id) {
+  return `${url}${url.includes("?") ? "&" : "?"}token=${encodeURIComponent(state.tokens[id] || "")}`;
+}
+
+function remember(sessions) {
+  for (const s of sessions) state.tokens[s.id] = s.token;
+}
+
+async function api(method, path, body, token) {
   const opts = { method, headers: {} };
   if (body !== undefined) { opts.body = JSON.stringify(body); opts.headers["Content-Type"] = "application/json"; }
+  const t = token || sessionToken(path);
+  if (t) opts.headers["X-Session-Token"] = t;
   const r = await fetch(path, opts);
   const data = r.status === 204 ? null : await r.json();
   if (!r.ok) {
@@ -46,7 +63,7 @@ class SessionView {
   connect(id) {
     this.id = id;
     const proto = location.protocol === "https:" ? "wss" : "ws";
-    const ws = new WebSocket(`${proto}://${location.host}/api/sessions/${id}/stream`);
+    const ws = new WebSocket(withToken(`${proto}://${location.host}/api/sessions/${id}/stream`, id));
     ws.binaryType = "blob";
     ws.onmessage = (ev) => (typeof ev.data === "string" ? this.onUpdate(JSON.parse(ev.data)) : this.onBinary(ev.data));
     ws.onopen = () => { showError(""); onQuestionInput(); };
@@ -215,6 +232,7 @@ async function startCompare(params, body, listed) {
   const names = asked.length ? asked : listed.agents.filter((a) => a.room === home).slice(0, 3).map((a) => a.name);
   if (names.length < 2) throw new Error("only one agent is loaded: start the server with --compare KIND_OR_CHECKPOINT ...");
   const group = await api("POST", "/api/compare", { ...body, agents: names });
+  remember(group.sessions);
   document.body.classList.add("compare-mode");
   $("compare").hidden = false;
   $("agent-info").textContent = `compare: ${names.join(" vs ")} (room seed ${group.seed})`;
@@ -227,7 +245,8 @@ async function setupViser(sessionId) {
   let v;
   try { v = await api("GET", "/api/viser"); } catch (e) { return; }
   if (!v.enabled) return;
-  const follow = () => api("POST", "/api/viser/follow", { session: sessionId }).catch((e) => showError(e.message));
+  const follow = () => api("POST", "/api/viser/follow", { session: sessionId }, state.tokens[sessionId])
+    .catch((e) => showError(e.message));
   $("viser-link").href = v.url;
   $("viser-link").addEventListener("click", follow);
   $("viser").hidden = false;
@@ -254,6 +273,7 @@ async function start() {
     } else {
       if (params.has("agent")) body.agent = params.get("agent");
       const s = await api("POST", "/api/sessions", body);
+      remember([s]);
       const agent = listed.agents.find((a) => a.name === s.agent) || health.agent;
       $("agent-info").textContent = `${agent.name} agent (${agent.kind}), ${agent.source}` +
         `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;

@@ -30,5 +30,5 @@ def create_compare_group(body: CompareRequest, manager: Manager) -> dict[str, ob
         raise HTTPException(503, str(e), headers={"Retry-After": "10"}) from None
     except ValueError as e:
         raise HTTPException(422, str(e)) from None
-    statuses = [s.status() for s in sessions]
+    statuses = [{**s.status(), "token": s.token} for s in sessions]
     return {"group": group, "seed": statuses[0]["seed"], "level": statuses[0]["level"], "sessions": statuses}

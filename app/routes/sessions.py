@@ -2,22 +2,38 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Response
+from fastapi import APIRouter, HTTPException, Request, Response
 
-from app.deps import LiveSession, Manager, Settings
+from app.deps import AnySession, LiveSession, Manager, Settings, presented_tokens, token_matches
 from app.questions import QuestionRejected, check_question
-from app.schemas import AnswerResponse, AskQuestion, Control, CreateSession, QuestionProblem, SessionInfo, SessionList
+from app.schemas import (
+    AnswerResponse,
+    AskQuestion,
+    Control,
+    CreatedSession,
+    CreateSession,
+    QuestionProblem,
+    SessionInfo,
+    SessionList,
+)
 from app.sessions import SessionLimitError
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
 _BUSY = {503: {"description": "every session slot is in use"}}
-_NOT_FOUND = {404: {"description": "no such session"}}
+_NOT_FOUND = {
+    404: {"description": "no such session"},
+    401: {"description": "no session token (X-Session-Token header or `token` query parameter)"},
+    403: {"description": "not this session's token"},
+}
 
 
-@router.post("", status_code=201, response_model=SessionInfo, responses=_BUSY)
+@router.post("", status_code=201, response_model=CreatedSession, responses=_BUSY)
 def create_session(body: CreateSession, manager: Manager, response: Response) -> dict[str, object]:
-    """Start an episode of ``agent`` (the default one if absent) in a room (random, or ``seed``) asking ``level``."""
+    """Start an episode of ``agent`` (the default one if absent) in a room (random, or ``seed``) asking ``level``.
+
+    The reply's ``token`` is the session's capability: every request about the session must send it.
+    """
     try:
         session = manager.create(seed=body.seed, level=body.level, agent=body.agent)
     except SessionLimitError as e:
@@ -25,13 +41,16 @@ def create_session(body: CreateSession, manager: Manager, response: Response) ->
     except ValueError as e:
         raise HTTPException(422, str(e)) from None
     response.headers["Location"] = f"/api/sessions/{session.id}"
-    return session.status()
+    return {**session.status(), "token": session.token}
 
 
 @router.get("", response_model=SessionList)
-def list_sessions(manager: Manager, settings: Settings) -> dict[str, object]:
-    """The open sessions."""
-    return {"sessions": [s.status() for s in manager.list()], "max_sessions": settings.max_sessions}
+def list_sessions(manager: Manager, settings: Settings, request: Request) -> dict[str, object]:
+    """The caller's sessions (those whose tokens ``X-Session-Token`` names, comma-separated) and how many are open."""
+    tokens = presented_tokens(request)
+    sessions = manager.list()
+    mine = [s for s in sessions if any(token_matches(s, t) for t in tokens)]
+    return {"sessions": [s.status() for s in mine], "open": len(sessions), "max_sessions": settings.max_sessions}
 
 
 @router.get("/{session_id}", response_model=SessionInfo, responses=_NOT_FOUND)
@@ -41,10 +60,9 @@ def read_session(session: LiveSession) -> dict[str, object]:
 
 
 @router.delete("/{session_id}", status_code=204, responses=_NOT_FOUND)
-def delete_session(session_id: str, manager: Manager) -> Response:
-    """Stop a session and free its slot."""
-    if not manager.close(session_id):
-        raise HTTPException(404, f"no session {session_id!r}")
+def delete_session(session: AnySession, manager: Manager) -> Response:
+    """Stop a session and free its slot (its stream sockets close)."""
+    manager.close(session.id)
     return Response(status_code=204)
 
 

@@ -8,7 +8,10 @@ text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question beco
 the session follows (:mod:`app.live`), a refused one comes back as ``question_error`` in the
 next update.  Each client has a bounded queue of updates: a slow client loses the oldest ones
 instead of growing the server's memory.  When the last client of a session disconnects,
-the session is closed.
+the session is closed.  When the session ends (deleted, reaped, past its lifetime, or its thread
+crashed) the server sends ``{"type": "closed", "reason": ...}`` and closes the socket (code 4410,
+or 1011 after a crash).  The socket needs the session's token as the ``token`` query parameter
+(close codes 4401 without it, 4403 for a wrong one, 4404 for an unknown session).
 
 The timeline is sent incrementally: ``{"generation", "start", "points": [[step, answer,
 probability], ...]}`` holds the points from index ``start`` on; ``start`` 0 replaces what the
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from app.deps import Manager, Settings
+from app.deps import TOKEN_HEADER, TOKEN_QUERY, Manager, SessionRefused, Settings, session_for
 from app.live import LiveAnswers
 from app.questions import QuestionRejected, check_question
 from app.sessions import Session, SessionManager, Snapshot
@@ -54,6 +57,7 @@ class StreamClient:
         self.question_error: dict[str, Any] | None = None
         self._timeline_sent: tuple[int, int] | None = None  # (generation, points sent) of the session's timeline
         self._loop = asyncio.get_running_loop()
+        self._ended = False
 
     def _notify(self) -> None:
         """Called from the session thread after each step."""
@@ -62,9 +66,15 @@ class StreamClient:
         except RuntimeError:  # the event loop has closed
             pass
 
+    def _notify_end(self) -> None:
+        """Called when the session thread ends (deleted, reaped or crashed): the stream ends too."""
+        self._ended = True
+        self._notify()
+
     async def run(self) -> None:
-        """Stream until the client disconnects or a send fails."""
+        """Stream until the client disconnects, a send fails or the session ends."""
         self.session.subscribe(self._notify)
+        remove_hook = self.session.on_close(self._notify_end)
         self.wake.set()
         tasks = [asyncio.create_task(c) for c in (self._produce(), self._send(), self._receive())]
         try:
@@ -76,6 +86,7 @@ class StreamClient:
                         log.warning("stream of session %s ended: %r", self.session.id, exc)
         finally:
             self.session.unsubscribe(self._notify)
+            remove_hook()
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
@@ -85,6 +96,8 @@ class StreamClient:
         while True:
             await self.wake.wait()
             self.wake.clear()
+            if self._ended or self.session.stopping:
+                return
             snap = self.session.snapshot()
             fresh = snap.version != last_version
             last_version = snap.version
@@ -188,19 +201,39 @@ async def _release(manager: SessionManager, session: Session) -> None:
             await asyncio.to_thread(session.close)
 
 
+def _close_reason(text: str) -> str:
+    """A WebSocket close reason: at most 123 bytes of UTF-8."""
+    return text.encode()[:123].decode(errors="ignore")
+
+
+def _ended(session: Session) -> tuple[int, str] | None:
+    """The close code and reason of a session that has ended, None while it runs."""
+    if session.error is not None:
+        return 1011, f"session stopped after an error ({type(session.error).__name__}); start a new one"
+    if session.stopping:
+        return 4410, "session closed (deleted, idle or past its lifetime); start a new one"
+    return None
+
+
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream_session(websocket: WebSocket, session_id: str, manager: Manager, settings: Settings) -> None:
-    """Binary tagged JPEG frames and JSON updates of a session; closes with 4404 if there is none."""
+    """Binary tagged JPEG frames and JSON updates of a session; needs its ``token`` (close codes 44xx say why)."""
+    token = websocket.query_params.get(TOKEN_QUERY) or websocket.headers.get(TOKEN_HEADER)
     try:
-        session = manager.get(session_id)
-    except KeyError:
-        await websocket.close(code=4404, reason=f"no session {session_id!r}")
+        session = session_for(manager, session_id, token)
+    except SessionRefused as e:
+        await websocket.close(code=4000 + e.status, reason=_close_reason(e.message))
         return
     await websocket.accept()
     session.stream_clients += 1
     try:
         await StreamClient(websocket, session, settings).run()
     finally:
+        ended = _ended(session)  # before the release, which closes the session when this was its last client
         await _release(manager, session)
-        with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client may have gone already
-            await websocket.close()
+        with contextlib.suppress(RuntimeError, OSError, WebSocketDisconnect):  # the client may have gone already
+            if ended is not None:
+                await websocket.send_text(json.dumps({"type": "closed", "reason": ended[1]}))
+                await websocket.close(code=ended[0], reason=_close_reason(ended[1]))
+            else:
+                await websocket.close()

@@ -9,7 +9,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from fastapi import APIRouter, HTTPException, Request
-from pydantic import BaseModel, Field
+from pydantic import Field
+
+from app.deps import TOKEN_HEADER, TOKEN_QUERY, SessionRefused, session_for
+from app.schemas import RequestBody
 
 if TYPE_CHECKING:
     from app.viser_view import ViserView
@@ -18,7 +21,7 @@ router = APIRouter(prefix="/api/viser", tags=["viser"])
 OFF = "the viser view is off: start the server without --no-viser (or with ServerSettings(viser=True))"
 
 
-class FollowRequest(BaseModel):
+class FollowRequest(RequestBody):
     """Which session the viser view shows."""
 
     session: str | None = Field(None, description="a live session's id; null follows the newest session")
@@ -39,12 +42,21 @@ def get_viser(request: Request) -> dict[str, object]:
 
 @router.post("/follow")
 def follow(body: FollowRequest, request: Request) -> dict[str, object]:
-    """Show ``session`` in the 3D view until it closes (null: the newest session); 404 for an unknown session."""
+    """Show ``session`` in the 3D view until it closes (null: the newest session); 404 for an unknown session.
+
+    A named session needs its token (``X-Session-Token``), as every request about a session does.
+    """
     view = _view(request)
     if view is None:
         raise HTTPException(409, OFF)
+    if body.session is not None:
+        try:
+            token = request.headers.get(TOKEN_HEADER) or request.query_params.get(TOKEN_QUERY)
+            session_for(request.app.state.manager, body.session, token)
+        except SessionRefused as e:
+            raise HTTPException(e.status, e.message) from None
     try:
         view.follow(body.session)
     except KeyError:
-        raise HTTPException(404, f"no session {body.session!r}; create one with POST /api/sessions") from None
+        raise HTTPException(404, "that session has closed; create one with POST /api/sessions") from None
     return view.describe(request.url.hostname)

@@ -1,21 +1,18 @@
 """Fixtures the app tests share: the app's ``settings``, a ``client`` on an app built from them, and ``c``.
 
 A module that needs other settings overrides ``settings`` with its own module-scoped fixture; ``client``
-and ``c`` then serve that module's app.
+and ``c`` then serve that module's app.  ``client`` is a :class:`tests.app.client.AppClient`: it sends
+the token of every session it created, as the page does (``new_session`` creates one and returns its
+id and token headers, for tests that send them explicitly).
 """
 
 from __future__ import annotations
 
-import warnings
-
 import pytest
 
-with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
-    warnings.simplefilter("ignore")
-    from fastapi.testclient import TestClient
-
-from app.main import create_app  # noqa: E402
-from app.settings import ServerSettings  # noqa: E402
+from app.main import create_app
+from app.settings import ServerSettings
+from tests.app.client import AppClient, new_session  # noqa: F401 -- new_session: for the test modules
 
 
 @pytest.fixture(scope="module")
@@ -26,14 +23,16 @@ def settings() -> ServerSettings:
 
 @pytest.fixture(scope="module")
 def client(settings: ServerSettings):
-    """One TestClient per module on an app built from ``settings``, its lifespan started and stopped around it."""
-    with TestClient(create_app(settings)) as c:
+    """One AppClient per module on an app built from ``settings``, its lifespan started and stopped around it."""
+    with AppClient(create_app(settings)) as c:
         yield c
 
 
 @pytest.fixture
 def c(client):
-    """The module's shared client, with every session closed after the test."""
+    """The module's shared client, with every session closed after the test (its own and any other)."""
     yield client
-    for s in client.get("/api/sessions").json()["sessions"]:
-        client.delete(f"/api/sessions/{s['id']}")
+    manager = client.app.state.manager
+    for s in manager.list():
+        manager.close(s.id)
+    client.tokens.clear()

@@ -5,20 +5,15 @@ from __future__ import annotations
 import json
 import threading
 import time
-import warnings
 
 import pytest
-
-with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
-    warnings.simplefilter("ignore")
-    from fastapi.testclient import TestClient
-
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
 from agents.config import preset as train_preset  # noqa: E402
 from app.main import create_app  # noqa: E402
 from env.config import preset as env_preset  # noqa: E402
 from env.shapes import SHAPES  # noqa: E402
+from tests.app.client import AppClient as TestClient  # sends each session's token, as the page does
 
 JPEG = b"\xff\xd8"
 

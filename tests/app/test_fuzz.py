@@ -80,7 +80,8 @@ def test_the_schema_covers_the_api():
 def test_no_request_gets_a_server_error(case):
     needs_session = bool(case.path_parameters) and "session_id" in case.path_parameters
     sid = prepare(needs_session)
-    if needs_session:
+    if needs_session:  # the session's own token, so cases reach the route rather than the 401
         case.path_parameters["session_id"] = sid
+        case.headers = {**(case.headers or {}), "X-Session-Token": APP.state.manager.get(sid).token}
     response = case.call()
     assert response.status_code < 500, f"{case.method} {case.formatted_path}: {response.status_code} {response.text}"

@@ -12,7 +12,6 @@ import socket
 import subprocess
 import threading
 import time
-import warnings
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import unquote
@@ -20,10 +19,6 @@ from urllib.parse import unquote
 import pytest
 import rerun as rr
 import rerun_bindings
-
-with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
-    warnings.simplefilter("ignore")
-    from fastapi.testclient import TestClient
 
 from app.agent import load_inspected_agent  # noqa: E402
 from app.main import create_app  # noqa: E402
@@ -41,6 +36,7 @@ from app.rerun_viewer import (  # noqa: E402
 )
 from app.sessions import Session  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
+from tests.app.client import AppClient as TestClient  # sends each session's token, as the page does
 
 QUESTION = "what is the color of the chair"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
@@ -292,7 +288,8 @@ def test_live_following_starts_and_stops_the_grpc_server(folder):
         r = c.post(f"/api/sessions/{sid}/live", json={})
         assert r.status_code == 200, r.text
         port = r.json()["grpc_port"]
-        assert r.json()["live"] and unquote(r.json()["live_viewer"]).endswith(f":{port}/proxy")
+        # The viewer follows through the app's own port (app.routes.rerun_relay), not the gRPC port.
+        assert r.json()["live"] and unquote(r.json()["live_viewer"]).endswith("=rerun+http://127.0.0.1/proxy")
         assert _listening(port)
         step(c, sid, 2)
         assert c.delete(f"/api/sessions/{sid}/live").status_code == 204

@@ -9,14 +9,9 @@ from __future__ import annotations
 import dataclasses
 import socket
 import time
-import warnings
 
 import numpy as np
 import pytest
-
-with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
-    warnings.simplefilter("ignore")
-    from fastapi.testclient import TestClient
 
 from app.main import create_app  # noqa: E402
 from app.sessions import SessionManager  # noqa: E402
@@ -25,6 +20,7 @@ from app.viser_geometry import geom_mesh  # noqa: E402
 from app.viser_view import NEWEST, ViserView  # noqa: E402
 from env.room import GROUP_ROOM  # noqa: E402
 from env.shapes import shape_parts  # noqa: E402
+from tests.app.client import AppClient as TestClient  # sends each session's token, as the page does
 
 SETTINGS = ServerSettings(
     max_sessions=3, start_playing=False, seed=0, display_scale=2, idle_timeout_seconds=60, viser=True, viser_port=0
@@ -68,7 +64,7 @@ def test_lifespan_starts_viser_on_a_free_port_and_the_api_says_where(c):
     assert view.port > 0 and not port_is_free(view.port)  # 0 asked for a free port; viser holds it
     body = c.get("/api/viser").json()
     assert body["enabled"] is True and body["port"] == view.port
-    assert body["url"] == f"http://testserver:{view.port}/"  # as reached from the request's host
+    assert body["url"] == f"http://127.0.0.1:{view.port}/"  # as reached from the request's host
     assert body["following"] is None
 
 
@@ -165,7 +161,8 @@ def test_playback_buttons_and_the_session_dropdown(c):
 
 def test_the_page_can_make_viser_follow_its_session(c):
     first, _ = new_session(c), new_session(c)
-    r = c.post("/api/viser/follow", json={"session": first["id"]})
+    assert c.post("/api/viser/follow", json={"session": first["id"]}).status_code == 401  # a session needs its token
+    r = c.post("/api/viser/follow", json={"session": first["id"]}, headers={"X-Session-Token": first["token"]})
     assert r.status_code == 200 and r.json()["following"] == first["id"] and r.json()["pinned"] is True
     assert c.post("/api/viser/follow", json={"session": "nope"}).status_code == 404
     assert c.post("/api/viser/follow", json={"session": 3}).status_code == 422
