@@ -13,10 +13,12 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.agent import InspectedAgent, load_agents
+from app.errors import add_error_handlers
 from app.recording_service import RecordingService
 from app.routes import agents as agents_route
 from app.routes import compare, health, recordings, sessions, stream, vocabulary
 from app.routes import viser as viser_route
+from app.security import add_protection
 from app.sessions import SessionManager, reap_forever
 from app.settings import ServerSettings
 
@@ -60,7 +62,11 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         description="Ask an agent what it knows about the room it explores (Das, Carnevale et al., ICML 2020).",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None,  # FastAPI's /docs and /redoc pages load their scripts from CDNs; /openapi.json stays
+        redoc_url=None,
     )
+    add_protection(app, settings)
+    add_error_handlers(app)
     for module in (health, sessions, stream, vocabulary, agents_route, compare, viser_route, recordings):
         app.include_router(module.router)
     app.include_router(recordings.viewer_router)

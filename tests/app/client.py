@@ -56,6 +56,8 @@ class AppClient(TestClient):
         token = self._token_for(url) if self.send_tokens else None
         if token and "token=" not in url:
             url = f"{url}{'&' if '?' in url else '?'}token={token}"
+        if url.startswith("/"):  # starlette's TestClient would send it to ws://testserver
+            url = "ws://" + BASE_URL.split("://", 1)[1] + url
         return super().websocket_connect(url, *args, **kwargs)
 
     def _token_for(self, path: str) -> str | None:

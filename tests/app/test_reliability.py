@@ -9,6 +9,7 @@ from __future__ import annotations
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
+from app.main import create_app
 from app.settings import ServerSettings
 from tests.app.client import TOKEN_HEADER, AppClient, new_session
 
@@ -89,3 +90,109 @@ def test_compare_returns_a_token_per_session(c, raw):
 def test_a_long_session_id_is_not_echoed_back(raw):
     r = raw.get("/api/sessions/" + "a" * 20_000)
     assert r.status_code == 404 and len(r.content) < 400
+
+
+# ---------------------------------------------------------------------- bounded, checked requests
+def test_a_body_over_the_limit_is_refused_413_declared_or_streamed(c):
+    big = b'{"seed": 1, "x": "' + b"a" * 1_000_000 + b'"}'
+    r = c.post("/api/sessions", content=big, headers={"Content-Type": "application/json"})
+    assert r.status_code == 413 and "65536" in r.text
+    chunks = (big[i : i + 65_536] for i in range(0, len(big), 65_536))  # no Content-Length: chunked
+    r = c.post("/api/sessions", content=chunks, headers={"Content-Type": "application/json"})
+    assert r.status_code == 413
+    assert len(c.app.state.manager) == 0  # nothing was created
+
+
+def test_unknown_fields_are_refused_and_a_422_does_not_echo_the_input(c):
+    r = c.post("/api/sessions", json={"seed": 1, "extra": "a" * 50_000})
+    assert r.status_code == 422 and len(r.content) < 1_000
+    assert r.json()["detail"][0]["loc"] == ["body", "extra"] and "50000 characters" in r.json()["detail"][0]["input"]
+    r = c.post("/api/compare", json={"agents": [f"agent{i}" for i in range(5_000)]})
+    assert r.status_code == 422 and len(r.content) < 1_000
+
+
+@pytest.mark.parametrize(
+    ("speed", "why"),
+    [("NaN", "finite"), ("Infinity", "finite"), ("1e-12", "greater than or equal to 0.1"), ("true", "valid number")],
+)
+def test_a_speed_that_is_not_a_sane_number_is_422(c, speed, why):
+    sid, headers = new_session(c)
+    body = f'{{"action": "play", "speed": {speed}}}'
+    r = c.post(f"/api/sessions/{sid}/control", content=body, headers={**headers, "Content-Type": "application/json"})
+    assert r.status_code == 422 and why in r.text, r.text
+    assert c.get(f"/api/sessions/{sid}").json()["speed"] != 1.0  # nothing was applied; the session lives
+    r = c.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": 1000}, headers=headers)
+    assert r.status_code == 422 and "steps per second" in r.json()["detail"]  # past the server's limit
+
+
+def test_the_interactive_docs_that_load_from_cdns_are_gone_the_schema_stays(c):
+    assert c.get("/docs").status_code == 404 and c.get("/redoc").status_code == 404
+    assert c.get("/openapi.json").status_code == 200
+
+
+# ---------------------------------------------------------------------- origins, host names, headers
+def test_a_websocket_from_a_foreign_origin_is_refused(c):
+    sid, headers = new_session(c)
+    url = f"/api/sessions/{sid}/stream?token={headers[TOKEN_HEADER]}"
+    with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect(url, headers={"Origin": "http://evil.example"}):
+        pass
+    assert e.value.code == 4403
+    with c.websocket_connect(url, headers={"Origin": "http://127.0.0.1"}) as ws:  # the page's own origin
+        assert ws.receive_bytes()[:1] == b"\x01"
+
+
+def test_state_changing_requests_from_a_foreign_origin_are_refused(c):
+    sid, headers = new_session(c)
+    evil = {**headers, "Origin": "http://evil.example"}
+    r = c.post(f"/api/sessions/{sid}/control", json={"action": "step"}, headers=evil)
+    assert r.status_code == 403 and "cross-origin" in r.json()["detail"]
+    assert c.delete(f"/api/sessions/{sid}", headers=evil).status_code == 403
+    assert c.post("/api/sessions", json={}, headers={"Origin": "http://evil.example"}).status_code == 403
+    assert c.get(f"/api/sessions/{sid}", headers=evil).status_code == 200  # reading is not state-changing
+    assert c.post(f"/api/sessions/{sid}/control", json={"action": "step"}, headers=headers).status_code == 200
+
+
+def test_a_foreign_host_name_is_refused_dns_rebinding(c):
+    r = c.get("/api/health", headers={"Host": "evil.example"})
+    assert r.status_code == 400 and "evil.example" not in r.text
+    assert c.get("/api/health", headers={"Host": "localhost:8000"}).status_code == 200
+
+
+def test_responses_carry_security_headers(c):
+    for path in ("/", "/api/health", "/static/app.js", "/api/sessions/nope"):
+        h = c.get(path).headers
+        assert h["x-content-type-options"] == "nosniff" and h["referrer-policy"] == "no-referrer", path
+        assert (
+            "frame-ancestors 'self'" in h["content-security-policy"]
+            and "default-src 'self'" in h["content-security-policy"]
+        ), path
+
+
+def test_no_file_system_path_in_health_or_agents(c):
+    import os
+
+    text = c.get("/api/health").text + c.get("/api/agents").text
+    assert os.getcwd() not in text and "/home/" not in text and "/root" not in text and "/tmp/" not in text
+
+
+def test_beyond_loopback_every_request_needs_the_app_token():
+    import dataclasses
+
+    settings = dataclasses.replace(SETTINGS, host="0.0.0.0", app_token=None)
+    token = settings.app_token
+    assert token and len(token) >= 24  # generated, as Jupyter does
+    with AppClient(create_app(settings)) as c:
+        assert c.get("/api/health").status_code == 401
+        r = c.get(f"/?app_token={token}")
+        assert (
+            r.status_code == 200
+            and "HttpOnly" in r.headers["set-cookie"]
+            and "SameSite=Strict" in r.headers["set-cookie"]
+        )
+        assert c.get("/api/health").status_code == 200  # the cookie now carries it
+        c.cookies.clear()
+        assert c.get("/api/health", headers={"Authorization": f"Bearer {token}"}).status_code == 200
+        assert c.get("/api/health", headers={"Authorization": "Bearer wrong-token"}).status_code == 401
+        with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect("/api/sessions/x/stream"):
+            pass
+        assert e.value.code == 4401
