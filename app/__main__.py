@@ -1,4 +1,4 @@
-"""``python -m app`` (or ``probing-app``): serve the inspector on localhost:8000 and its viser 3D view on :8080."""
+"""``python -m app`` (or ``probing-app``): serve the inspector on localhost:8000, its viser 3D view under /viser/."""
 
 from __future__ import annotations
 
@@ -58,7 +58,9 @@ def parse_args(argv: Sequence[str] | None = None) -> ServerSettings:
     p.add_argument(
         "--viser", action=argparse.BooleanOptionalAction, default=True, help="serve the viser 3D view (default: on)"
     )
-    p.add_argument("--viser-port", type=int, default=d.viser_port, help="viser's port (0: a free one)")
+    p.add_argument(
+        "--viser-port", type=int, default=d.viser_port, help="viser's loopback port, relayed under /viser/ (0: free)"
+    )
     p.add_argument(
         "--rerun-viewer",
         action=argparse.BooleanOptionalAction,

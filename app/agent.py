@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -29,14 +31,20 @@ from agents.config import preset as train_preset
 from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
+from agents.probing.posthoc import load_probe
+from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
 from env.config import EnvConfig
 from env.config import preset as env_preset
 from env.questions.config import QuestionConfig
 from env.questions.vocab import Vocabulary, vocabulary
 
+log = logging.getLogger(__name__)
 DEFAULT_COMPARE_KINDS = ("lstm", "cpca", "simcore")
 """Untrained agents offered for compare mode while no exported agent exists."""
+ProbeKind = Literal["online", "posthoc"]
+PROBE_KINDS: tuple[ProbeKind, ...] = ("online", "posthoc")
+"""The probe trained beside the agent, and one trained after it on its frozen states (where there is one)."""
 
 
 @dataclass
@@ -60,30 +68,63 @@ class InspectedAgent:
     probe_trained: bool
     """True when the probe's weights came from a checkpoint."""
     source: str
-    """Where the weights came from, for people ("untrained (cpu preset)" or the checkpoint folder)."""
+    """Where the weights came from, for people: "untrained (cpu preset)" or "checkpoint <name>" (never a path)."""
     name: str = ""
     """Name in the server's registry (``GET /api/agents``); the kind when left empty."""
+    folder: Path | None = None
+    """The checkpoint folder (server side only: no reply carries it)."""
+    accuracy: Accuracy | None = None
+    """The online probe's measured accuracy (:mod:`app.accuracy`); read from ``folder`` when left None."""
+    posthoc_probe: QAProbe | None = None
+    """A probe trained post hoc on the frozen agent's states, where the checkpoint has one."""
+    posthoc: Accuracy | None = None
+    """Its measured accuracy."""
+    _answer_ids: torch.Tensor = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.name = self.name or self.kind
         answers = [self.vocab.entries.index(a) for a in self.vocab.answers]
         self._answer_ids = torch.tensor(answers, dtype=torch.long)
+        if self.accuracy is None:
+            self.accuracy = online_accuracy(self.folder if self.probe_trained else None, self.qcfg)
+
+    def probe_for(self, kind: ProbeKind = "online") -> QAProbe:
+        """The probe of ``kind``; ``ValueError`` for a post-hoc probe the agent does not have."""
+        if kind == "online":
+            return self.probe
+        if kind == "posthoc" and self.posthoc_probe is not None:
+            return self.posthoc_probe
+        raise ValueError(f"agent {self.name!r} has no {kind} probe; choose one of {', '.join(self.probe_kinds)}")
+
+    @property
+    def probe_kinds(self) -> tuple[ProbeKind, ...]:
+        return PROBE_KINDS if self.posthoc_probe is not None else ("online",)
 
     @torch.inference_mode()
-    def answer(self, state: CoreState, question_ids: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
+    def answer(
+        self, state: CoreState, question_ids: np.ndarray, k: int = 5, probe: ProbeKind = "online"
+    ) -> list[tuple[str, float]]:
         """Top-``k`` (answer, probability) for one question on a state ``[layers, 1, hidden]``.
 
         The probe's softmax is over the whole vocabulary; the probabilities shown are renormalised
         over the answer entries (a trained probe puts almost all its mass there anyway).
         """
-        q = torch.as_tensor(question_ids, dtype=torch.long).view(1, -1)
-        logits = self.probe((state.h, state.c), q)[0]  # [V]
-        probs = torch.softmax(logits[self._answer_ids], dim=0)
+        probs = self.answer_probabilities(state, np.asarray(question_ids).reshape(1, -1), probe)[0]
         top = torch.topk(probs, min(k, len(probs)))
         return [(self.vocab.answers[int(i)], float(p)) for p, i in zip(top.values, top.indices, strict=True)]
 
+    @torch.inference_mode()
+    def answer_probabilities(self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"):
+        """Each answer's probability ``[Q, answers]`` for ``Q`` questions ``[Q, tokens]`` on one state, in one pass."""
+        q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
+        h = state.h.expand(-1, len(q), -1).contiguous()  # [layers, Q, hidden]
+        c = state.c.expand(-1, len(q), -1).contiguous()
+        logits = self.probe_for(probe)((h, c), q)  # [Q, V]
+        return torch.softmax(logits[:, self._answer_ids], dim=-1)
+
     def describe(self) -> dict[str, object]:
-        """A JSON summary for the API and the page."""
+        """A JSON summary for the API and the page (names only: no path on the server's disk)."""
+        accuracy = self.accuracy.describe()
         return {
             "name": self.name,
             "kind": self.kind,
@@ -95,6 +136,12 @@ class InspectedAgent:
             "episode_steps": self.env_config.episode_steps,
             "room": room_id(self.env_config),
             "shapes": len(self.env_config.shape_kinds),
+            "probe_accuracy": accuracy["probe_accuracy"],
+            "question_only": accuracy["question_only"],
+            "accuracy_n": accuracy["n"],
+            "accuracy_source": accuracy["source"],
+            "probes": list(self.probe_kinds),
+            "posthoc": None if self.posthoc is None else self.posthoc.describe(),
         }
 
 
@@ -151,7 +198,11 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
     """
     loaded = load_agent(path, probe="any")
     assert loaded.probe is not None
-    folder = loaded.checkpoint.folder
+    folder = Path(loaded.checkpoint.folder)
+    posthoc, posthoc_probe = None, None
+    if (folder / POSTHOC_DIR).is_dir():  # ``agents.probe run --out <checkpoint>/posthoc`` saved one here
+        posthoc_probe = load_probe(folder / POSTHOC_DIR)
+        posthoc = posthoc_accuracy(folder / POSTHOC_DIR, QuestionConfig.for_env(loaded.env_cfg))
     return _finish(
         loaded.checkpoint.config.agent,
         loaded.model,
@@ -159,8 +210,11 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
         loaded.env_cfg,
         trained=True,
         probe_trained=loaded.probe_trained,
-        source=str(folder),
+        source=f"checkpoint {checkpoint_name(folder)}",
         name=name or checkpoint_name(folder),
+        folder=folder,
+        posthoc_probe=posthoc_probe,
+        posthoc=posthoc,
     )
 
 
@@ -193,10 +247,13 @@ def load_agents(settings: ServerSettings) -> dict[str, InspectedAgent]:
     Compare agents are ``settings.compare`` (agent kinds, untrained, or checkpoint paths), else
     every exported agent under ``settings.checkpoints_dir``, else :data:`DEFAULT_COMPARE_KINDS`
     untrained.  An agent already in the registry under the same name is not loaded twice.  Raises
-    :class:`CheckpointError` naming the path for a checkpoint that cannot be used.
+    :class:`CheckpointError` naming the path for a checkpoint that cannot be used, except for an export
+    found under ``checkpoints_dir``: a broken one is skipped with a warning (one bad folder must not stop
+    the server).
     """
     main = load_inspected_agent(settings)
     registry = {main.name: main}
+    discovered = not settings.compare
     specs: list[str | Path] = list(settings.compare) or list(exported_agents(settings.checkpoints_dir))
     if not specs:
         specs = list(DEFAULT_COMPARE_KINDS)
@@ -213,8 +270,14 @@ def load_agents(settings: ServerSettings) -> dict[str, InspectedAgent]:
                     f"compare agent {str(spec)!r} is neither an agent kind ({', '.join(AGENT_KINDS)}) "
                     "nor an existing checkpoint folder or model.safetensors file"
                 )
-            agent = checkpoint_agent(spec)
-            if os.path.realpath(agent.source) in {os.path.realpath(a.source) for a in registry.values()}:
+            try:
+                agent = checkpoint_agent(spec)
+            except CheckpointError as e:
+                if not discovered:
+                    raise
+                log.warning("skipping the export %s for compare mode: %s", spec, e)
+                continue
+            if os.path.realpath(agent.folder) in {os.path.realpath(a.folder) for a in registry.values() if a.folder}:
                 continue  # the main agent's own checkpoint, named by another path
         name, n = agent.name, 2
         while agent.name in registry:

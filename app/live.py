@@ -19,7 +19,9 @@ from agents.nets import CoreState
 
 
 class Answerer(Protocol):
-    def answer(self, state: CoreState, question_ids: np.ndarray, k: int = 5) -> list[tuple[str, float]]: ...
+    def answer(
+        self, state: CoreState, question_ids: np.ndarray, k: int = 5, probe: str = "online"
+    ) -> list[tuple[str, float]]: ...
 
 
 class TimelinePoint(NamedTuple):
@@ -86,8 +88,8 @@ class QuestionTracker:
         self._points = []
         self._generation += 1
 
-    def record(self, agent: Answerer, state: CoreState, step: int) -> LiveAnswers | None:
-        """Answer the followed question on ``state`` and add the step's point; None if no question is followed.
+    def record(self, agent: Answerer, state: CoreState, step: int, probe: str = "online") -> LiveAnswers | None:
+        """Answer the followed question on ``state`` with ``probe``, add the step's point; None if none is followed.
 
         Also None when the question changed while the probe ran: the session answers the new one next.
         """
@@ -95,7 +97,7 @@ class QuestionTracker:
             question, generation = self._question, self._generation
         if question is None:
             return None
-        answers = agent.answer(state, question[1])
+        answers = agent.answer(state, question[1], probe=probe)
         with self._lock:
             if generation != self._generation:
                 return None

@@ -40,10 +40,33 @@ def _describe(ch: str) -> str:
     return f"'{ch}' ({unicodedata.name(ch, f'U+{ord(ch):04X}').lower()})"
 
 
-def suggestions_for(words: tuple[str, ...], vocab: Vocabulary, n: int = 3) -> dict[str, list[str]]:
-    """Up to ``n`` close vocabulary words for each unknown word."""
+def _singular_words(vocab: Vocabulary) -> list[str]:
+    """The single question words, without plurals whose singular is a word too ("footballs" beside "football")."""
     known = [e for e in vocab.entries[1:] if " " not in e]
-    return {w: difflib.get_close_matches(w, known, n=n) for w in words}
+    words = set(known)
+    return [w for w in known if not (w.endswith("s") and (w[:-1] in words or w[:-2] in words))]
+
+
+def suggestions_for(words: tuple[str, ...], vocab: Vocabulary, n: int = 3) -> dict[str, list[str]]:
+    """Close vocabulary words for each unknown word: every word that contains it ("ball": basketball,
+    football, tennisball), then spelling neighbours (difflib), at most ``max(n, containing)`` of them."""
+    known = _singular_words(vocab)
+    out = {}
+    for w in words:
+        containing = sorted(k for k in known if len(w) >= 3 and w in k and k != w)
+        close = [k for k in difflib.get_close_matches(w, known, n=n) if k not in containing]
+        out[w] = (containing + close)[: max(n, len(containing))]
+    return out
+
+
+def _unknown_message(suggestions: dict[str, list[str]]) -> str:
+    """ "unknown words: 'ball' (did you mean 'basketball', 'football' or 'tennisball'?)"."""
+    hints = []
+    for word, close in suggestions.items():
+        quoted = [f"'{c}'" for c in close]
+        options = " or ".join([", ".join(quoted[:-1]), quoted[-1]] if len(quoted) > 1 else quoted)
+        hints.append(f"'{word}' (did you mean {options}?)" if close else f"'{word}'")
+    return f"unknown words: {', '.join(hints)}"
 
 
 def check_question(text: str, vocab: Vocabulary, max_chars: int = 200) -> np.ndarray:
@@ -59,5 +82,7 @@ def check_question(text: str, vocab: Vocabulary, max_chars: int = 200) -> np.nda
     try:
         return vocab.encode(text)
     except QuestionTextError as e:
-        unknown = tuple(e.words) if str(e).startswith("unknown words") else ()
-        raise QuestionRejected(str(e), unknown, suggestions_for(unknown, vocab)) from e
+        if not str(e).startswith("unknown words"):
+            raise QuestionRejected(str(e)) from e
+        suggestions = suggestions_for(tuple(e.words), vocab)
+        raise QuestionRejected(_unknown_message(suggestions), tuple(e.words), suggestions) from e

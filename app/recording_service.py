@@ -74,7 +74,12 @@ class RecordingService:
         self.settings = settings
         self.folder = Path(settings.recordings_dir)
         self.viewer = viewer or RerunViewer(
-            settings.rerun_viewer, settings.host, settings.rerun_grpc_port, settings.port, settings.rerun_viewer_cache
+            # The gRPC server listens on loopback only: browsers follow through the app's port (app.routes.rerun_relay).
+            settings.rerun_viewer,
+            "127.0.0.1",
+            settings.rerun_grpc_port,
+            settings.port,
+            settings.rerun_viewer_cache,
         )
         self._lock = threading.RLock()
         self._by_session: dict[str, SessionRecorders] = {}

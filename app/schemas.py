@@ -43,6 +43,9 @@ class SessionInfo(BaseModel):
     untrained: bool
     agent: str = Field(description="the name of the agent acting in this session (GET /api/agents)")
     group: str | None = Field(None, description="the compare group this session belongs to, if any")
+    auto_next: bool = Field(True, description="a finished episode rolls on to a new room by itself while playing")
+    next_episode_in: float | None = Field(None, description="seconds until the next room starts; null: not rolling")
+    probe: str = Field("online", description="the probe answering: 'online' or 'posthoc'")
 
 
 class CreatedSession(SessionInfo):
@@ -63,9 +66,18 @@ class SessionList(BaseModel):
 class Control(RequestBody):
     """A playback command; ``speed`` (agent steps per second) may come with any action."""
 
-    action: Literal["play", "pause", "step", "restart", "new_room"]
+    action: Literal["play", "pause", "step", "restart", "new_room"] | None = Field(
+        None, description="what to do; absent: only the settings given (speed, auto_next, probe) change"
+    )
     speed: float | None = Field(
         None, strict=True, ge=MIN_STEPS_PER_SECOND, description="agent steps per second (at most the server's limit)"
+    )
+
+    auto_next: bool | None = Field(
+        None, strict=True, description="start a new room by itself a few seconds after an episode ends"
+    )
+    probe: Literal["online", "posthoc"] | None = Field(
+        None, description="the probe that answers: 'online' (trained beside the agent) or 'posthoc' where it has one"
     )
 
 
@@ -86,6 +98,39 @@ class AnswerResponse(BaseModel):
     answers: list[Answer]
     ground_truth: str | None = Field(description="the correct answer; null if no template question in this room")
     untrained: bool
+    level: str | None = Field(None, description="the question's template (its accuracy is in GET /api/agents)")
+    no_answer: str | None = Field(None, description="why the question has no correct answer in this room, if so")
+    probe: str = Field("online", description="the probe that answered")
+
+
+class Suggestions(BaseModel):
+    """Valid questions of the session's current room, each with exactly one correct answer there."""
+
+    episode: int
+    questions: list[str]
+    levels: list[str] = Field(description="each question's template, in the same order")
+
+
+class ObjectKnowledge(BaseModel):
+    """What the probe reads about one object from the agent's state."""
+
+    index: int
+    shape: str
+    color: str
+    seen: bool = Field(description="at least seen_pixels of it were in view in one frame this episode")
+    pixels: int = Field(description="the most of its pixels in view in one frame so far")
+    p_color: float | None = Field(description="P(right answer) to 'What is the color of the <shape>?'; null: invalid")
+    p_shape: float | None = Field(description="P(right answer) to 'What shape is the <color> object?'; null: invalid")
+    map: list[float] = Field(description="its place on the top-down map: (column, row) as fractions of the map")
+    position: list[float] = Field(description="its (x, y) on the floor, metres (it moves when the agent carries it)")
+
+
+class Knowledge(BaseModel):
+    episode: int
+    step: int
+    probe: str
+    seen_pixels: int
+    objects: list[ObjectKnowledge]
 
 
 class QuestionProblem(BaseModel):
@@ -96,6 +141,15 @@ class QuestionProblem(BaseModel):
     suggestions: dict[str, list[str]]
 
 
+class PosthocAccuracy(BaseModel):
+    """A post-hoc probe's measured accuracy, from its saved report."""
+
+    probe_accuracy: dict[str, float] | None
+    question_only: dict[str, float]
+    n: dict[str, int]
+    source: str | None
+
+
 class AgentInfo(BaseModel):
     """An agent a session can run."""
 
@@ -104,11 +158,24 @@ class AgentInfo(BaseModel):
     trained: bool
     probe_trained: bool
     untrained: bool
-    source: str = Field(description="the checkpoint folder, or 'untrained (<preset> preset)'")
+    source: str = Field(description="'checkpoint <name>' or 'untrained (<preset> preset)': a name, never a path")
     frame: list[int] = Field(description="egocentric frame size, [width, height]")
     episode_steps: int
     room: str = Field(description="id of the agent's room config: compare mode takes agents of one room")
     shapes: int = Field(description="how many shape types its rooms are drawn from")
+    probe_accuracy: dict[str, float] | None = Field(
+        description="level (and 'overall') -> the online probe's top-1 accuracy on held-out rooms, read from the "
+        "checkpoint's eval.json (agents.evaluate); null: not measured"
+    )
+    question_only: dict[str, float] = Field(
+        description="level (and 'overall') -> the accuracy of the best guess from the question alone"
+    )
+    accuracy_n: dict[str, int] = Field(description="level -> held-out questions behind probe_accuracy")
+    accuracy_source: str | None = Field(description="what measured probe_accuracy (a file name and protocol)")
+    probes: list[str] = Field(description="probes a session can answer with: 'online', and 'posthoc' where saved")
+    posthoc: PosthocAccuracy | None = Field(
+        None, description="the post-hoc probe's figures (agents.probe run --out <checkpoint>/posthoc), if any"
+    )
 
 
 class AgentList(BaseModel):

@@ -27,9 +27,11 @@ import torch
 from PIL import Image
 
 from agents.nets import ActionSampler, CoreState
-from app.agent import InspectedAgent
+from app.agent import InspectedAgent, ProbeKind
+from app.knowledge import ObjectQuestions, knowledge, object_questions
 from app.live import LiveAnswers, QuestionTracker
 from app.settings import MIN_STEPS_PER_SECOND, ServerSettings
+from app.suggestions import no_answer_reason
 from env.questions.generate import match_question
 from env.questions.templates import LEVELS
 from env.questions.vocab import normalise
@@ -41,6 +43,10 @@ ACTIONS = ("play", "pause", "step", "restart", "new_room")
 COMPARE_SIZES = (2, 3)
 """How many agents a compare group holds."""
 START_TIMEOUT_SECONDS = 60.0
+FEATURES = ("hd", "knowledge")
+"""Per-step work a session does only while someone wants it: the HD camera and the knowledge of every object."""
+WANTED_SECONDS = 10.0
+"""A REST request for a feature keeps it computed after every step this long (a stream client: while it is on)."""
 log = logging.getLogger(__name__)
 
 
@@ -88,6 +94,12 @@ class Snapshot:
     live: LiveAnswers | None = None
     rgb: np.ndarray | None = None
     """The egocentric frame as the agent saw it (H, W, 3) uint8, not upscaled (for recordings)."""
+    ego_hd_jpeg: bytes | None = None
+    """The agent's camera rendered at display resolution (``hd_width`` wide), while someone wants it."""
+    best_pixels: np.ndarray | None = None
+    """(n,) each object's most visible pixels in one frame so far this episode (the seen-object protocol)."""
+    knowledge: dict | None = None
+    """What the probe knows of each object (:func:`app.knowledge.knowledge`), while someone wants it."""
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int, scale: int = 1) -> bytes:
@@ -139,6 +151,14 @@ class Session:
         self._error: BaseException | None = None
         self._rng = np.random.default_rng(seed)
         self._truth_cache: dict[tuple[int, str], str | None] = {}
+        self._reason_cache: dict[tuple[int, str], str | None] = {}
+        self._auto_next = settings.auto_next
+        self._done_at: float | None = None
+        self._probe: ProbeKind = "online"
+        self._wanted = dict.fromkeys(FEATURES, 0)  # stream clients that want each feature
+        self._wanted_until = dict.fromkeys(FEATURES, 0.0)  # and until when a REST request wants it
+        self._best = np.zeros(0, np.int64)
+        self._object_questions: ObjectQuestions | None = None
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
 
     # ------------------------------------------------------------------ control (any thread)
@@ -152,20 +172,35 @@ class Session:
             self._thread.join()
             raise self._error
 
-    def control(self, action: str, speed: float | None = None) -> None:
-        """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room``, and a new speed (steps/s) if given."""
-        if action not in ACTIONS:
+    def control(
+        self, action: str | None, speed: float | None = None, auto_next: bool | None = None, probe: str | None = None
+    ) -> None:
+        """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room`` (None: none), and a new speed
+        (steps/s), rolling on to a new room after an episode (``auto_next``) and the probe, each if given."""
+        if action is not None and action not in ACTIONS:
             raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
         if speed is not None and not MIN_STEPS_PER_SECOND <= speed <= self.settings.max_steps_per_second:
             raise ValueError(
                 f"speed must be in [{MIN_STEPS_PER_SECOND:g}, {self.settings.max_steps_per_second:g}] steps per second"
             )
+        if probe is not None and probe not in self.agent.probe_kinds:
+            kinds = ", ".join(self.agent.probe_kinds)
+            raise ValueError(f"agent {self.agent.name!r} has no {probe!r} probe; choose {kinds}")
+        if probe is not None and probe != self._probe:
+            self._probe = probe  # type: ignore[assignment]
+            self.question.new_episode()  # the timeline restarts: its points were the other probe's
+            self._queue("question")
+        if auto_next is not None:
+            with self._cond:
+                self._auto_next = bool(auto_next)
         self.touch()
         with self._cond:
             if speed is not None:
                 self._speed = float(speed)
             done = self._snapshot is not None and self._snapshot.done
-            if action == "play":
+            if action is None:  # settings only
+                self._cond.notify_all()
+            elif action == "play":
                 self._playing = True
                 if done:  # playing a finished episode starts the next room
                     self._commands.append("new_room")
@@ -213,12 +248,56 @@ class Session:
             "untrained": not self.agent.trained,
             "agent": self.agent.name,
             "group": self.group,
+            "auto_next": self._auto_next,
+            "next_episode_in": self._next_episode_in(snap),
+            "probe": self._probe,
         }
+
+    def _next_episode_in(self, snap: Snapshot) -> float | None:
+        """Seconds until a finished, playing episode rolls on to a new room; None when it will not by itself."""
+        with self._cond:
+            if not (snap.done and self._playing and self._auto_next and self._done_at is not None):
+                return None
+            return round(max(0.0, self._done_at + self.settings.auto_next_pause_seconds - time.monotonic()), 2)
+
+    @property
+    def probe(self) -> ProbeKind:
+        """The probe answering this session's questions (``online`` unless switched to ``posthoc``)."""
+        return self._probe
+
+    def want(self, feature: str, on: bool = True) -> None:
+        """A stream client starts (``on``) or stops wanting ``feature`` (:data:`FEATURES`) after every step."""
+        with self._cond:
+            self._wanted[feature] = max(0, self._wanted[feature] + (1 if on else -1))
+        if on:
+            self._queue(f"want_{feature}")  # the current snapshot gets it at once
+
+    def keep(self, feature: str) -> bool:
+        """Compute ``feature`` after every step for :data:`WANTED_SECONDS` from now, and for the latest snapshot
+        soon if it lacks it (without waiting); True if it had it."""
+        with self._cond:
+            self._wanted_until[feature] = time.monotonic() + WANTED_SECONDS
+        snap = self.snapshot()
+        has = getattr(snap, "ego_hd_jpeg" if feature == "hd" else "knowledge") is not None
+        if not has:
+            self._queue(f"want_{feature}")
+        return has
+
+    def request(self, feature: str, timeout: float = 10.0) -> Snapshot:
+        """The latest snapshot with ``feature`` computed (now, if it lacks it), and it kept for a while."""
+        if not self.keep(feature):
+            self.wait_idle(timeout)
+        return self.snapshot()
+
+    def wants(self, feature: str) -> bool:
+        """Whether ``feature`` is computed after every step now."""
+        with self._cond:
+            return self._wanted[feature] > 0 or time.monotonic() < self._wanted_until[feature]
 
     def answer(self, question_ids: np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
         """The probe's top 5 on the agent's current state (or on ``snap``'s)."""
         self.touch()
-        return self.agent.answer((snap or self.snapshot()).state, question_ids)
+        return self.agent.answer((snap or self.snapshot()).state, question_ids, probe=self._probe)
 
     def ground_truth(self, text: str, snap: Snapshot | None = None) -> str | None:
         """The correct answer of a template question in this room, None if it is none or ambiguous here."""
@@ -230,6 +309,18 @@ class Session:
             q = match_question(text, snap.objects, self.agent.qcfg)
             self._truth_cache[key] = None if q is None else q.answer
         return self._truth_cache[key]
+
+    def no_answer(self, text: str, snap: Snapshot | None = None) -> str | None:
+        """Why ``text`` has no correct answer in this room ("there is no rubber duck in this room"), None if it has."""
+        snap = snap or self.snapshot()
+        if self.ground_truth(text, snap) is not None:
+            return None
+        key = (snap.episode, "why " + normalise(text))
+        if key not in self._reason_cache:
+            if len(self._reason_cache) > 256:
+                self._reason_cache.clear()
+            self._reason_cache[key] = no_answer_reason(text, snap.objects, self.agent.qcfg)
+        return self._reason_cache[key]
 
     def follow_question(self, text: str, ids: np.ndarray) -> None:
         """Answer ``text`` (checked; ``ids`` its tokens) after every step and keep its timeline."""
@@ -317,7 +408,8 @@ class Session:
     def _run(self) -> None:
         torch.set_num_threads(1)
         try:
-            self._env = QuestionWrapper(RoomEnv(self.agent.env_config), qcfg=self.agent.qcfg)
+            room = RoomEnv(replace(self.agent.env_config, track_visibility=True))  # per-object pixels: "seen"
+            self._env = QuestionWrapper(room, qcfg=self.agent.qcfg)
         except BaseException as e:  # noqa: BLE001 -- handed to start()
             self._error = e
             self._ready.set()
@@ -358,6 +450,12 @@ class Session:
                         self._next_tick = max(self._next_tick + 1.0 / self._speed, time.monotonic())
                         return "tick"
                     self._cond.wait(wait)
+                elif self._playing and self._auto_next and self._done_at is not None:
+                    # The finished episode stays on screen for a pause, then a new room starts by itself.
+                    wait = self._done_at + self.settings.auto_next_pause_seconds - time.monotonic()
+                    if wait <= 0:
+                        return "new_room"
+                    self._cond.wait(wait)
                 else:
                     self._cond.wait()
 
@@ -371,12 +469,43 @@ class Session:
         elif command == "new_room":
             self._begin_episode(int(self._rng.integers(2**31 - 1)), snap.episode + 1)
         elif command == "question":  # the followed question changed: answer it now, frames unchanged
-            live = self.question.record(self.agent, snap.state, snap.step)
-            with self._cond:
-                self._snapshot = replace(snap, live=live)
-                listeners = list(self._listeners)
-            for listener in listeners:
-                listener()
+            self._republish(replace(snap, live=self.question.record(self.agent, snap.state, snap.step, self._probe)))
+        elif command == "want_hd" and snap.ego_hd_jpeg is None:  # the same step, rendered at display resolution
+            self._republish(replace(snap, ego_hd_jpeg=self._render_hd()))
+        elif command == "want_knowledge" and snap.knowledge is None:
+            self._republish(replace(snap, knowledge=self._knowledge(snap.step)))
+
+    def _republish(self, snap: Snapshot) -> None:
+        """Replace the latest snapshot by ``snap`` (the same step with more in it) and tell the listeners."""
+        with self._cond:
+            self._snapshot = snap
+            listeners = list(self._listeners)
+        for listener in listeners:
+            listener()
+
+    def _render_hd(self) -> bytes:
+        """The agent's camera now, ``hd_width`` wide at the frame's aspect, as JPEG (the session thread's GL)."""
+        room, cfg = self._env.unwrapped, self.agent.env_config
+        width = self.settings.hd_width
+        height = max(1, round(width * cfg.height / cfg.width))
+        rgb = room.renderer.rgb(room.physics.data, room.physics.ego_camera, width, height)
+        return encode_jpeg(rgb, self.settings.jpeg_quality)
+
+    def _knowledge(self, step: int) -> dict:
+        """What the probe knows of each object on the current state (:mod:`app.knowledge`)."""
+        objects = self._episode[4]
+        if self._object_questions is None:
+            self._object_questions = object_questions(objects, self.agent.qcfg, self.agent.vocab)
+        poses = self._env.unwrapped.physics.object_poses()[: len(objects)]
+        return knowledge(
+            self.agent, self._state, self._object_questions, objects, self._best, step,
+            self.agent.env_config, poses[:, :2], self._probe,
+        )  # fmt: skip
+
+    def _see(self, info: dict) -> None:
+        """Fold this frame's visible pixels per object into the episode's best so far."""
+        pixels = np.asarray(info["visible_pixels"])[: len(self._best)]
+        np.maximum(self._best, pixels, out=self._best)
 
     @torch.inference_mode()
     def _begin_episode(self, seed: int, episode: int) -> None:
@@ -385,6 +514,9 @@ class Session:
         self._sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
         self._episode = (episode, seed, info["level"], info["question"], tuple(info["objects"]))
         self._return, self._action = 0.0, 0
+        self._best = np.zeros(len(info["objects"]), np.int64)
+        self._see(info)
+        self._object_questions, self._done_at = None, None
         self._state = self.agent.model.initial_state(1)
         self.question.new_episode()
         self._act(obs["rgb"], prev_action=0, prev_reward=0.0, first=True)
@@ -395,8 +527,12 @@ class Session:
     def _step(self) -> None:
         obs, reward, terminated, truncated, info = self._env.step(self._action)
         self._return += float(reward)
+        self._see(info)
         self._act(obs["rgb"], prev_action=self._action, prev_reward=float(reward), first=False)
         step = self._snapshot.step + 1
+        if terminated or truncated:
+            with self._cond:
+                self._done_at = time.monotonic()
         self._publish(step=step, reward=float(reward), visits=int(info["visits"]), done=terminated or truncated)
 
     def _act(self, rgb: np.ndarray, prev_action: int, prev_reward: float, first: bool) -> None:
@@ -444,14 +580,13 @@ class Session:
             state=self._state,
             objects=objects,
             pose=self._pose(),
-            live=self.question.record(self.agent, self._state, step),
+            live=self.question.record(self.agent, self._state, step, self._probe),
             rgb=self._rgb,
+            ego_hd_jpeg=self._render_hd() if self.wants("hd") else None,
+            best_pixels=self._best.copy(),
+            knowledge=self._knowledge(step) if self.wants("knowledge") else None,
         )
-        with self._cond:
-            self._snapshot = snap
-            listeners = list(self._listeners)
-        for listener in listeners:
-            listener()
+        self._republish(snap)
 
 
 class SessionManager:

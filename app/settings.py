@@ -53,8 +53,14 @@ class ServerSettings:
     """A session with no stream client and no request for this long is closed."""
     reap_interval_seconds: float = 5.0
     """How often idle sessions are looked for."""
-    steps_per_second: float = 30.0
-    """Default playback speed of a session (agent steps per second)."""
+    steps_per_second: float = 10.0
+    """Default playback speed of a session (agent steps per second): slow enough to watch the agent explore."""
+    auto_next: bool = True
+    """After an episode ends a playing session pauses, then starts a new room by itself (a control turns it off)."""
+    auto_next_pause_seconds: float = 3.0
+    """How long a finished episode stays on screen before the next room starts."""
+    hd_width: int = 384
+    """Width of the agent's camera rendered at display resolution (``frames/ego_hd.jpg``); height keeps the aspect."""
     max_steps_per_second: float = 120.0
     """Fastest speed a client may ask for."""
     jpeg_quality: int = 80
@@ -123,6 +129,10 @@ class ServerSettings:
             raise ValueError("need 0 < steps_per_second <= max_steps_per_second")
         if not 1 <= self.jpeg_quality <= 95:
             raise ValueError(f"jpeg_quality must be in 1..95, got {self.jpeg_quality}")
+        if self.auto_next_pause_seconds < 0:
+            raise ValueError(f"auto_next_pause_seconds must be >= 0, got {self.auto_next_pause_seconds}")
+        if not 64 <= self.hd_width <= 1920:
+            raise ValueError(f"hd_width must be in 64..1920 pixels, got {self.hd_width}")
         if not 1 <= self.display_scale <= 16:
             raise ValueError(f"display_scale must be in 1..16, got {self.display_scale}")
         if self.stream_queue_size < 1 or self.max_question_chars < 1:

@@ -47,17 +47,51 @@ NEWEST = "newest session"
 PLAYBACK = ("Play", "Pause", "Step", "Restart", "New room")
 POLL_SECONDS = 0.5  # how often the list of live sessions is read
 PATH_HEIGHT = 0.02  # the path is drawn just above the floor, metres
+RELAYED_HOST = "127.0.0.1"
+"""viser listens here only; the app relays its page and WebSocket under ``/viser/`` on the app's own port."""
+RELAY_URL = "/viser/"
 
 
 def decode_jpeg(data: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
 
 
-def _ego_frame(snap: Snapshot, scale: int) -> np.ndarray:
-    """The egocentric frame upscaled for display, as the page shows it."""
+def _ego_frame(snap: Snapshot, scale: int, hd: bool = False) -> np.ndarray:
+    """The egocentric frame for display: the camera at display resolution (``hd``, once the session has rendered
+    it), else the agent's own input upscaled, as the page shows it."""
+    if hd and snap.ego_hd_jpeg is not None:
+        return decode_jpeg(snap.ego_hd_jpeg)
     if snap.rgb is None:
         return decode_jpeg(snap.ego_jpeg)
     return np.repeat(np.repeat(snap.rgb, scale, axis=0), scale, axis=1)
+
+
+RING_COLOURS = {"p_color": (232, 89, 12), "p_shape": (28, 126, 214)}  # as the page's rings: colour, shape
+RING_TRACK, RING_INVALID = (210, 210, 210), (120, 120, 120)
+RING_SEGMENTS = 48
+
+
+def knowledge_rings(knowledge: dict, radii: np.ndarray, height: float = PATH_HEIGHT + 0.01) -> tuple:
+    """Line segments ``(M, 2, 3)`` and colours ``(M, 2, 3)`` of two floor rings per object: the outer filled (from
+    the front, counter-clockwise) by the probe's probability of its right colour, the inner of its right shape;
+    grey where the question is not valid; every other segment left out (dashed) until the agent has seen it."""
+    segments, colours = [], []
+    angles = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS + 1)
+    for obj, radius in zip(knowledge["objects"], radii, strict=True):
+        x, y = obj["position"]
+        for key, r in (("p_color", radius + 0.16), ("p_shape", radius + 0.08)):
+            p = obj[key]
+            points = np.column_stack([x + r * np.cos(angles), y + r * np.sin(angles), np.full(len(angles), height)])
+            for i in range(RING_SEGMENTS):
+                if not obj["seen"] and i % 2:
+                    continue
+                filled = p is not None and (i + 0.5) / RING_SEGMENTS <= p
+                colour = RING_INVALID if p is None else RING_COLOURS[key] if filled else RING_TRACK
+                segments.append(points[i : i + 2])
+                colours.append((colour, colour))
+    if not segments:
+        return np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
+    return np.asarray(segments, np.float32), np.asarray(colours, np.uint8)
 
 
 def answers_html(answers: list[tuple[str, float]], truth: str | None, show_truth: bool, error: str | None) -> str:
@@ -106,6 +140,7 @@ class ViserView:
         self._labels: list[viser.LabelHandle] = []
         self._object_poses = np.zeros((0, 7))
         self._path: viser.LineSegmentsHandle | None = None
+        self._rings: viser.LineSegmentsHandle | None = None
         self._question = ""
         self._cfg: EnvConfig | None = None
         self._physics: dict[EnvConfig, RoomPhysics] = {}  # geometry only: never stepped, never rendered
@@ -126,11 +161,9 @@ class ViserView:
         """The port viser is bound to (the one asked for, a free one for 0, or the next free one up)."""
         return self.server.get_port()
 
-    def url(self, hostname: str | None = None) -> str:
-        """viser's page as reached at ``hostname`` (default: the interface it listens on)."""
-        host = hostname or self.settings.host
-        host = "localhost" if host == "0.0.0.0" else f"[{host}]" if ":" in host else host
-        return f"http://{host}:{self.port}/"
+    def url(self) -> str:
+        """viser's own server, reachable from this machine only (browsers use :data:`RELAY_URL` on the app's port)."""
+        return f"http://{RELAYED_HOST}:{self.port}/"
 
     @property
     def following(self) -> Session | None:
@@ -138,12 +171,14 @@ class ViserView:
         return self._session
 
     def describe(self, hostname: str | None = None) -> dict[str, object]:
-        """A JSON summary for the API: where viser is and which session it shows."""
+        """A JSON summary for the API: where viser is (relayed through the app's port) and which session it shows."""
         session = self._session
         return {
             "enabled": True,
             "port": self.port,
-            "url": self.url(hostname),
+            "url": RELAY_URL,
+            "direct_url": self.url(),
+            "clients": len(self.server.get_clients()),
             "following": None if session is None else session.id,
             "pinned": self._pinned,
         }
@@ -179,13 +214,19 @@ class ViserView:
             snap = session.snapshot()
             if self._drawn == (session.id, snap.version):
                 return False
-            ego = _ego_frame(snap, self.settings.display_scale)
+            hd, rings = self.show_hd.value, self.show_knowledge.value
+            if hd:
+                session.keep("hd")  # the session renders its camera at display resolution while this shows it
+            if rings:
+                session.keep("knowledge")
+            ego = _ego_frame(snap, self.settings.display_scale, hd)
             with self.server.atomic():
                 if session.agent.env_config != self._cfg:
                     self._build_room(session.agent.env_config)
                 if self._episode != (session.id, snap.episode):
                     self._draw_objects(session.id, snap)
                 self._draw_pose(snap, ego)
+                self._draw_knowledge(snap if rings else None)
             self._draw_panel(session, snap, ego)
             self._drawn = (session.id, snap.version)
             return True
@@ -254,6 +295,9 @@ class ViserView:
         self.answers_box = gui.add_html(answers_html([], None, False, None))
         s = self.settings.display_scale
         with gui.add_folder("Views"):
+            self.show_hd = gui.add_checkbox(
+                "Camera at display resolution", True, hint="off: the agent's own low-resolution input, upscaled"
+            )
             self.ego_image = gui.add_image(
                 np.zeros((cfg.height * s, cfg.width * s, 3), np.uint8), label="Egocentric view"
             )
@@ -261,6 +305,9 @@ class ViserView:
         with gui.add_folder("Display", expand_by_default=False):
             self.show_walls = gui.add_checkbox("Walls", True)
             self.show_labels = gui.add_checkbox("Object labels", True)
+            self.show_knowledge = gui.add_checkbox(
+                "Knowledge rings", True, hint="per object: the probe's P(right colour) outer, P(right shape) inner"
+            )
         self.session_dropdown.on_update(lambda e: self._on_pick(e.target.value))
         self.new_session.on_click(lambda _: self._on_new_session())
         self.playback.on_click(lambda e: self._on_playback(e.target.value))
@@ -268,6 +315,8 @@ class ViserView:
         self.show_truth.on_update(lambda _: self._unless_quiet(self._render_answers))
         self.show_walls.on_update(lambda e: self._set_visible(self.room, "wall", e.target.value))
         self.show_labels.on_update(lambda e: self._unless_quiet(self._show_labels, e.target.value))
+        for toggle in (self.show_hd, self.show_knowledge):
+            toggle.on_update(lambda _: self._redraw())
         self.server.on_client_connect(lambda _: self._wake.set())
 
     # ------------------------------------------------------------------ GUI callbacks (viser's thread pool)
@@ -314,6 +363,12 @@ class ViserView:
             if name.startswith(prefix):
                 handle.visible = visible
 
+    def _redraw(self) -> None:
+        """Draw the shown snapshot again (a display toggle changed)."""
+        with self._lock:
+            self._drawn = None
+        self._wake.set()
+
     def _show_labels(self, visible: bool) -> None:
         for label in self._labels:
             label.visible = visible
@@ -353,6 +408,7 @@ class ViserView:
         if self._path is not None:
             self._path.remove()
             self._path = None
+        self._draw_knowledge(None)
         self.agent_frame.visible = self.agent_body.visible = False
         self.status.content = "No session yet: open the inspector page, or press **New session**."
         self.answers = []
@@ -415,6 +471,18 @@ class ViserView:
         self._path = self.server.scene.add_line_segments(
             "/path", segments, np.repeat(colours[:, None], 2, axis=1), thickness=0.03
         )
+
+    def _draw_knowledge(self, snap: Snapshot | None) -> None:
+        """Rings on the floor around each object, filled by what the probe knows of it (None: no rings)."""
+        if self._rings is not None:
+            self._rings.remove()
+            self._rings = None
+        if snap is None or snap.knowledge is None or not snap.knowledge["objects"]:
+            return
+        radii = np.array([o.radius for o in snap.objects])
+        segments, colours = knowledge_rings(snap.knowledge, radii)
+        if len(segments):
+            self._rings = self.server.scene.add_line_segments("/knowledge", segments, colours, thickness=0.04)
 
     def _draw_panel(self, session: Session, snap: Snapshot, ego: np.ndarray) -> None:
         status = session.status()

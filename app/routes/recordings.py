@@ -76,7 +76,9 @@ def _status(status: dict, request: Request, service: RecordingService) -> dict:
             "viewer": _viewer_link(str(request.base_url).rstrip("/") + out["recording"]["url"]),
         }
     if out["live"]:
-        out["live_viewer"] = _viewer_link(f"rerun+http://{request.url.hostname}:{service.viewer.grpc_port}/proxy")
+        # Through the app's own port: app.routes.rerun_relay pipes the viewer's stream to the loopback gRPC server.
+        scheme = "rerun+https" if request.url.scheme == "https" else "rerun+http"
+        out["live_viewer"] = _viewer_link(f"{scheme}://{request.url.netloc}/proxy")
     return out
 
 

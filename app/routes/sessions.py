@@ -17,6 +17,7 @@ from app.schemas import (
     SessionList,
 )
 from app.sessions import SessionLimitError
+from app.suggestions import question_level
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -68,9 +69,10 @@ def delete_session(session: AnySession, manager: Manager) -> Response:
 
 @router.post("/{session_id}/control", response_model=SessionInfo, responses=_NOT_FOUND)
 def control_session(body: Control, session: LiveSession, settings: Settings) -> dict[str, object]:
-    """Play, pause, single-step, restart the room or draw a new one; ``speed`` sets steps per second."""
+    """Play, pause, single-step, restart the room or draw a new one; ``speed`` sets steps per second, ``auto_next``
+    whether a finished episode rolls on to a new room, ``probe`` which probe answers (online or post hoc)."""
     try:
-        session.control(body.action, body.speed)
+        session.control(body.action, body.speed, auto_next=body.auto_next, probe=body.probe)
     except ValueError as e:
         raise HTTPException(422, str(e)) from None
     if body.action in ("step", "restart", "new_room"):
@@ -80,11 +82,14 @@ def control_session(body: Control, session: LiveSession, settings: Settings) -> 
 
 @router.get("/{session_id}/frames/{view}.jpg", responses={**_NOT_FOUND, 200: {"content": {"image/jpeg": {}}}})
 def read_frame(view: str, session: LiveSession) -> Response:
-    """The latest egocentric view (``ego``, upscaled) or top-down map (``map``) as JPEG."""
-    snap = session.snapshot()
-    frames = {"ego": snap.ego_jpeg, "map": snap.map_jpeg}
-    if view not in frames:
-        raise HTTPException(404, f"no view {view!r}; choose ego or map")
+    """The latest egocentric view (``ego``: the agent's input, upscaled; ``ego_hd``: its camera rendered at display
+    resolution, ``hd_width`` wide) or top-down map (``map``) as JPEG."""
+    if view not in ("ego", "ego_hd", "map"):
+        raise HTTPException(404, f"no view {view!r}; choose ego, ego_hd or map")
+    snap = session.request("hd") if view == "ego_hd" else session.snapshot()
+    frames = {"ego": snap.ego_jpeg, "ego_hd": snap.ego_hd_jpeg, "map": snap.map_jpeg}
+    if frames[view] is None:  # the session stopped before it could render it
+        raise HTTPException(503, "the session could not render that view now; try again", headers={"Retry-After": "1"})
     return Response(frames[view], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
 
@@ -108,4 +113,7 @@ def answer_question(body: AskQuestion, session: LiveSession, settings: Settings)
         "answers": [{"answer": a, "probability": p} for a, p in answers],
         "ground_truth": session.ground_truth(body.question, snap),
         "untrained": not agent.trained,
+        "level": question_level(body.question),
+        "no_answer": session.no_answer(body.question, snap),
+        "probe": session.probe,
     }

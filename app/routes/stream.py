@@ -6,8 +6,11 @@ update (step, reward, visits, playback state, and the probe's top 5 for the clie
 question with the ground truth and the top answer's ``timeline``).  Client to server: JSON
 text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question becomes the one
 the session follows (:mod:`app.live`), a refused one comes back as ``question_error`` in the
-next update.  Each client has a bounded queue of updates: a slow client loses the oldest ones
-instead of growing the server's memory.  When the last client of a session disconnects,
+next update.  ``{"hd": true}`` adds the agent's camera rendered at display resolution
+(:data:`EGO_HD_TAG`) beside the agent's own input after every step, ``{"knowledge": true}`` the
+update's ``knowledge`` (:mod:`app.knowledge`: what the probe reads about each object); both stay on
+until the client sends ``false`` or leaves.  Each client has a bounded queue of updates: a slow client
+loses the oldest ones instead of growing the server's memory.  When the last client of a session disconnects,
 the session is closed.  When the session ends (deleted, reaped, past its lifetime, or its thread
 crashed) the server sends ``{"type": "closed", "reason": ...}`` and closes the socket (code 4410,
 or 1011 after a crash).  The socket needs the session's token as the ``token`` query parameter
@@ -34,13 +37,18 @@ from app.live import LiveAnswers
 from app.questions import QuestionRejected, check_question
 from app.sessions import Session, SessionManager, Snapshot
 from app.settings import ServerSettings
+from app.suggestions import question_level
 
 EGO_TAG = b"\x01"
 MAP_TAG = b"\x02"
+EGO_HD_TAG = b"\x03"
+"""The agent's camera at display resolution (``hd_width`` wide), sent beside the agent's input to clients that ask."""
+WANTS = {"hd": "hd", "knowledge": "knowledge"}
+"""Client message keys that turn per-step extras on or off (``{"hd": true}``) -> the session's feature."""
 log = logging.getLogger(__name__)
 router = APIRouter(tags=["stream"])
 
-Update = tuple[bytes | None, bytes | None, str]
+Update = tuple[list[bytes], str]  # tagged frames, then the JSON text
 
 
 class StreamClient:
@@ -58,6 +66,8 @@ class StreamClient:
         self._timeline_sent: tuple[int, int] | None = None  # (generation, points sent) of the session's timeline
         self._loop = asyncio.get_running_loop()
         self._ended = False
+        self.wanted: set[str] = set()
+        """The session features this client asked for (:data:`WANTS`)."""
 
     def _notify(self) -> None:
         """Called from the session thread after each step."""
@@ -87,6 +97,8 @@ class StreamClient:
         finally:
             self.session.unsubscribe(self._notify)
             remove_hook()
+            for feature in self.wanted:
+                self.session.want(feature, False)
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
@@ -106,19 +118,23 @@ class StreamClient:
                 self.dropped += 1
                 self._timeline_sent = None  # its timeline points are lost: the next update resends them all
             text = await asyncio.to_thread(self._update_json, snap)
-            self.queue.put_nowait((snap.ego_jpeg if fresh else None, snap.map_jpeg if fresh else None, text))
+            frames = [EGO_TAG + snap.ego_jpeg, MAP_TAG + snap.map_jpeg] if fresh else []
+            if fresh and "hd" in self.wanted and snap.ego_hd_jpeg is not None:
+                frames.append(EGO_HD_TAG + snap.ego_hd_jpeg)
+            self.queue.put_nowait((frames, text))
 
     def _update_json(self, snap: Snapshot) -> str:
         """The JSON update of ``snap`` with this client's answers (runs in a worker thread)."""
         status = self.session.status()
         asked = self.asked  # one read: the receiver may replace it meanwhile
         question, ids = asked if asked is not None else (None, None)
-        answers, truth, timeline = None, None, None
+        answers, truth, timeline, no_answer = None, None, None, None
         if asked is not None:
             live = snap.live if snap.live is not None and snap.live.question == question else None
             top = live.answers if live is not None else self.session.answer(ids, snap)
             answers = [{"answer": a, "probability": p} for a, p in top]
             truth = self.session.ground_truth(question, snap)
+            no_answer = self.session.no_answer(question, snap)
             timeline = self._timeline_update(live)
         update = {
             "type": "update",
@@ -136,6 +152,10 @@ class StreamClient:
             "timeline": timeline,
             "untrained": status["untrained"],
             "dropped": self.dropped,
+            "question_level": None if question is None else question_level(question),
+            "no_answer": no_answer,
+            **{k: status[k] for k in ("auto_next", "next_episode_in", "probe")},
+            "knowledge": snap.knowledge if "knowledge" in self.wanted else None,
         }
         return json.dumps(update)
 
@@ -152,11 +172,9 @@ class StreamClient:
 
     async def _send(self) -> None:
         while True:
-            ego, top_down, text = await self.queue.get()
-            if ego is not None:
-                await self.ws.send_bytes(EGO_TAG + ego)
-            if top_down is not None:
-                await self.ws.send_bytes(MAP_TAG + top_down)
+            frames, text = await self.queue.get()
+            for frame in frames:
+                await self.ws.send_bytes(frame)
             await self.ws.send_text(text)
 
     async def _receive(self) -> None:
@@ -166,14 +184,24 @@ class StreamClient:
                 return
             self.session.touch()
             if message.get("text") is not None:
-                self._set_question(message["text"])
+                self._on_message(message["text"])
                 self.wake.set()
 
-    def _set_question(self, text: str) -> None:
+    def _on_message(self, text: str) -> None:
+        """``{"question": ...}`` and/or ``{"hd": bool, "knowledge": bool}``: what this client asks for."""
         try:
             body = json.loads(text)
         except json.JSONDecodeError:
             body = None
+        wants = {k: v for k, v in body.items() if k in WANTS} if isinstance(body, dict) else {}
+        for key, on in wants.items():
+            if isinstance(on, bool) and on != (WANTS[key] in self.wanted):
+                (self.wanted.add if on else self.wanted.discard)(WANTS[key])
+                self.session.want(WANTS[key], on)
+        if not wants or "question" in body:
+            self._set_question(body)
+
+    def _set_question(self, body: object) -> None:
         if not isinstance(body, dict) or not isinstance(body.get("question", ""), str | None):
             self.question_error = {"message": 'send JSON like {"question": "What is the color of the chair?"}'}
             return

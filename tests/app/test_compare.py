@@ -170,14 +170,15 @@ def test_exported_agents_under_checkpoints_dir_join_the_registry(trained_run, tm
     registry = load_agents(ServerSettings(checkpoints_dir=str(tmp_path), seed=0))
     assert list(registry) == ["lstm", "lstm_trained"]
     exported = registry["lstm_trained"]
-    assert exported.trained and exported.probe_trained and exported.source == str(tmp_path / "lstm_trained")
+    assert exported.trained and exported.probe_trained and exported.folder == tmp_path / "lstm_trained"
+    assert exported.source == "checkpoint lstm_trained"  # a name for people: no reply shows the server's paths
     for key, value in aux.probe.state_dict().items():
         assert torch.equal(exported.probe.state_dict()[key], value), key
     # The main agent's own export, named by another path (absolute vs relative), is not loaded twice.
     main = tmp_path / "lstm_trained"
     relative = os.path.relpath(main)
     same = load_agents(ServerSettings(checkpoint=str(main.resolve()), checkpoints_dir=str(tmp_path), seed=0))
-    assert [a.source for a in same.values()] == [str(main.resolve())]
+    assert [a.folder for a in same.values()] == [main.resolve()]
     assert len(load_agents(ServerSettings(checkpoint=relative, checkpoints_dir=str(tmp_path)))) == 1
     assert list(load_agents(ServerSettings(checkpoints_dir=str(tmp_path / "none"), seed=0))) == [
         "lstm",
@@ -193,5 +194,5 @@ def test_a_bad_checkpoint_stops_the_server_with_a_plain_message(tmp_path):
     with pytest.raises(CheckpointError, match="'lsmt' is neither an agent kind"):
         load_agents(ServerSettings(compare=("lsmt",)))
     with pytest.raises(SystemExit) as e:
-        serve(ServerSettings(checkpoint=str(tmp_path / "missing")))
+        serve(ServerSettings(port=0, checkpoint=str(tmp_path / "missing")))  # port 0: whatever is on 8000
     assert "cannot use a checkpoint" in str(e.value) and "missing" in str(e.value)

@@ -64,7 +64,8 @@ def test_lifespan_starts_viser_on_a_free_port_and_the_api_says_where(c):
     assert view.port > 0 and not port_is_free(view.port)  # 0 asked for a free port; viser holds it
     body = c.get("/api/viser").json()
     assert body["enabled"] is True and body["port"] == view.port
-    assert body["url"] == f"http://127.0.0.1:{view.port}/"  # as reached from the request's host
+    assert body["url"] == "/viser/"  # relayed through the app's own port (app.routes.viser_relay)
+    assert body["direct_url"] == f"http://127.0.0.1:{view.port}/"  # viser itself listens on loopback only
     assert body["following"] is None
 
 
@@ -109,8 +110,12 @@ def test_the_view_follows_the_session_as_it_steps(c):
     np.testing.assert_allclose(view.agent_frame.position, (*snap.pose.agent_position, eye), atol=1e-6)
     assert view._path is not None and len(view._path.points) == len(snap.pose.trajectory) - 1 == 3
     h, w = session.agent.env_config.height, session.agent.env_config.width
-    assert view.frustum.image.shape == (h, w, 3) and view.ego_image.image.shape == (2 * h, 2 * w, 3)
+    hd = SETTINGS.hd_width  # the panel shows the camera at display resolution by default
+    assert view.frustum.image.shape == (h, w, 3) and view.ego_image.image.shape == (hd * h // w, hd, 3)
+    assert snap.knowledge is not None and view._rings is not None  # the floor rings of what the probe knows
     assert not view.refresh()  # nothing new: nothing sent
+    view.show_hd.value = False  # the agent's own input, upscaled as the page shows it
+    assert view.refresh() and view.ego_image.image.shape == (2 * h, 2 * w, 3)
 
 
 def test_an_object_that_moves_moves_in_the_scene(c):

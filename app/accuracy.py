@@ -1,0 +1,109 @@
+"""How good a served probe is, read from the files its evaluation wrote (never typed in).
+
+The page shows these figures beside the answer bars, so that 13% for "white" is read against what the probe
+achieves on held-out rooms and what a guess from the question alone achieves:
+
+* the online probe (trained beside the agent): ``<checkpoint>/eval.json``, the JSON that
+  ``python -m agents.evaluate --checkpoint C --json`` prints (``agents.export --eval`` copies it there);
+  per level and ``overall``, the top-1 accuracy at the episode's end on held-out rooms;
+* a post-hoc probe (``python -m agents.probe run --checkpoint C --out C/posthoc``): its report in
+  ``<checkpoint>/posthoc/config.json`` (``result``).
+
+"Guessing from the question alone" is :func:`env.questions.question_only_ceiling` for the agent's rooms (the
+best any answer chosen from the question's words can do under the episode sampler's balanced answers); a
+post-hoc report records the same ceiling per level, and that figure is used where it is there.  Where a file
+is absent the accuracy is None and the page says "not measured".
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from env.questions.balance import question_only_ceiling
+from env.questions.config import QuestionConfig
+from env.questions.templates import LEVELS
+
+EVAL_FILE = "eval.json"
+"""The online probe's evaluation beside a checkpoint (:mod:`agents.probing.evaluate`'s ``--json`` output)."""
+POSTHOC_DIR = "posthoc"
+"""A post-hoc probe saved beside a checkpoint by ``agents.probe run --out <checkpoint>/posthoc``."""
+POSTHOC_CONFIG = "config.json"
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """A probe's measured top-1 accuracy per level and ``overall``, and the question-only guess beside it."""
+
+    probe: dict[str, float] | None
+    """Level (and ``overall``) -> accuracy on held-out rooms; None when no evaluation file is there."""
+    question_only: dict[str, float]
+    """Level (and ``overall``) -> the accuracy of the best guess from the question alone."""
+    n: dict[str, int]
+    """Level -> held-out questions the accuracy was measured on (empty when not measured)."""
+    source: str | None
+    """What measured it, for people: the file's name and the protocol (never a path on the server's disk)."""
+
+    def describe(self) -> dict[str, Any]:
+        return {"probe_accuracy": self.probe, "question_only": self.question_only, "n": self.n, "source": self.source}
+
+
+def question_only(qcfg: QuestionConfig, weights: dict[str, int] | None = None) -> dict[str, float]:
+    """The question-only ceiling of every level in rooms of ``qcfg``, and ``overall`` weighted by ``weights``."""
+    out = {level: round(question_only_ceiling(level, "all", qcfg), 4) for level in LEVELS}
+    w = {lv: n for lv, n in (weights or {}).items() if lv in out and n} or dict.fromkeys(LEVELS, 1)
+    out["overall"] = round(sum(out[lv] * n for lv, n in w.items()) / sum(w.values()), 4)
+    return out
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _levels(report: dict[str, Any], field: str = "accuracy") -> dict[str, float]:
+    """``{level: report[level][field]}`` for every level (and overall) the report measured."""
+    out = {}
+    for key in (*LEVELS, "overall"):
+        entry = report.get(key)
+        if isinstance(entry, dict) and isinstance(entry.get(field), int | float):
+            out[key] = float(entry[field])
+    return out
+
+
+def _counts(report: dict[str, Any]) -> dict[str, int]:
+    return {k: int(v["n"]) for k, v in report.items() if k in (*LEVELS, "overall") and isinstance(v, dict) and "n" in v}
+
+
+def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy:
+    """The online probe's figures from ``folder/eval.json``; ``probe`` None when the folder has none."""
+    report = None if folder is None else _read_json(Path(folder) / EVAL_FILE)
+    measured = _levels(report) if report else {}
+    if not measured:
+        return Accuracy(None, question_only(qcfg), {}, None)
+    n = _counts(report)
+    episodes = max((v for k, v in n.items() if k != "overall"), default=0)
+    source = (
+        f"{EVAL_FILE} (agents.evaluate: {episodes} held-out rooms per level, answered at the episode's end, "
+        f"{report.get('policy', 'sampled')} policy, seed {report.get('seed', '?')})"
+    )
+    return Accuracy(measured, question_only(qcfg, n), n, source)
+
+
+def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
+    """A saved post-hoc probe's figures from its ``config.json`` report (its own ceilings where recorded)."""
+    config = _read_json(Path(folder) / POSTHOC_CONFIG) or {}
+    report = config.get("result") if isinstance(config.get("result"), dict) else {}
+    measured = _levels(report)
+    n = _counts(report)
+    ceilings = {**question_only(qcfg, n), **_levels(report, "ceiling")}
+    if not measured:
+        return Accuracy(None, ceilings, {}, None)
+    test_rooms = report.get("test_episodes", "?")
+    source = f"{POSTHOC_DIR}/{POSTHOC_CONFIG} (agents.probe: trained post hoc, scored on {test_rooms} test rooms)"
+    return Accuracy(measured, ceilings, n, source)

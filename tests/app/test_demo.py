@@ -1,0 +1,221 @@
+"""The inspector as a demo (issue 18) through TestClient, on the default server's agent (the shipped checkpoint).
+
+Rolling episodes, the camera at display resolution, room-aware questions, the accuracy read from the
+checkpoint's evaluation, what the probe knows of each object, names instead of paths, and the viser view
+relayed through the app's port.  The main agent is the one ``python -m app`` serves; compare mode gets one
+untrained agent only, so the module starts quickly.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.__main__ import default_checkpoint
+from app.accuracy import EVAL_FILE
+from app.main import create_app
+from app.settings import ServerSettings
+from app.suggestions import no_answer_reason, parse_question, room_suggestions
+from env.questions.config import QuestionConfig
+from env.questions.templates import LEVELS
+from env.scene import ObjectSpec
+from tests.app.client import AppClient, new_session
+
+CHECKPOINT = default_checkpoint()
+pytestmark = pytest.mark.skipif(CHECKPOINT is None, reason="the shipped checkpoint is not in this checkout")
+
+
+@pytest.fixture(scope="module")
+def settings() -> ServerSettings:
+    return ServerSettings(
+        checkpoint=CHECKPOINT,
+        compare=("lstm",),
+        max_sessions=3,
+        start_playing=False,
+        seed=0,
+        idle_timeout_seconds=60,
+        max_steps_per_second=1000,
+        auto_next_pause_seconds=0.2,
+    )
+
+
+def _session(c, **body) -> str:
+    return new_session(c, **body)[0]
+
+
+def _wait(predicate, what: str, deadline_seconds: float = 60.0):
+    """Poll ``predicate`` until it returns something truthy (a bounded wait for the session thread, not a timing)."""
+    deadline = time.monotonic() + deadline_seconds
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"gave up waiting for {what}")
+
+
+# ---------------------------------------------------------------------- honest accuracy, names
+def test_agents_carry_the_accuracy_their_evaluation_measured(c):
+    agents = {a["name"]: a for a in c.get("/api/agents").json()["agents"]}
+    main = agents[Path(CHECKPOINT).name]
+    report = json.loads((Path(CHECKPOINT) / EVAL_FILE).read_text())
+    assert main["probe_accuracy"] == {k: report[k]["accuracy"] for k in (*LEVELS, "overall")}
+    assert set(main["question_only"]) == {*LEVELS, "overall"}
+    assert main["question_only"]["color"] == pytest.approx(0.1) and main["question_only"]["existence_shape"] == 0.5
+    assert main["accuracy_source"].startswith(EVAL_FILE) and main["accuracy_n"]["color"] == report["color"]["n"]
+    untrained = agents["lstm"]
+    assert untrained["probe_accuracy"] is None and untrained["accuracy_source"] is None  # the page: "not measured"
+    assert set(untrained["question_only"]) == {*LEVELS, "overall"}
+
+
+def test_replies_name_agents_and_never_show_a_path(c):
+    body = c.get("/api/health").text + c.get("/api/agents").text
+    assert str(Path(CHECKPOINT).parent) not in body and "checkpoints/" not in body
+    assert c.get("/api/health").json()["agent"]["source"] == f"checkpoint {Path(CHECKPOINT).name}"
+
+
+# ---------------------------------------------------------------------- rolling episodes
+def test_an_episode_rolls_on_to_a_new_room_by_itself(c):
+    sid = _session(c, seed=3)
+    c.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": 1000})
+    done = _wait(lambda: (s := c.get(f"/api/sessions/{sid}").json())["done"] and s, "the episode's end")
+    assert done["auto_next"] is True and done["episode"] == 0
+    rolled = _wait(lambda: (s := c.get(f"/api/sessions/{sid}").json())["episode"] >= 1 and s, "the next room")
+    assert rolled["seed"] != 3  # a new room, not a restart of the same one
+
+
+def test_auto_next_is_a_setting_of_the_sessions_controls(c):
+    sid = _session(c, seed=4)
+    off = c.post(f"/api/sessions/{sid}/control", json={"auto_next": False})
+    assert off.status_code == 200 and off.json()["auto_next"] is False and off.json()["playing"] is False
+    c.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": 1000})
+    done = _wait(lambda: (s := c.get(f"/api/sessions/{sid}").json())["done"] and s, "the episode's end")
+    assert done["next_episode_in"] is None and done["episode"] == 0  # it waits for Restart or New room
+    assert c.post(f"/api/sessions/{sid}/control", json={"auto_next": "yes"}).status_code == 422
+
+
+# ---------------------------------------------------------------------- a view people can see
+def test_ego_hd_is_the_camera_at_display_resolution(c, settings):
+    sid = _session(c, seed=5)
+    r = c.get(f"/api/sessions/{sid}/frames/ego_hd.jpg")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+    width, height = Image.open(io.BytesIO(r.content)).size
+    assert width == settings.hd_width >= 320 and height == width * 36 // 48
+    assert c.get(f"/api/sessions/{sid}/frames/ego_hd.jpg", headers={"X-Session-Token": "nope"}).status_code == 403
+
+
+def test_the_stream_carries_the_hd_camera_and_knowledge_to_clients_that_ask(c):
+    sid = _session(c, seed=6)
+    with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        ws.send_text(json.dumps({"hd": True, "knowledge": True}))
+        c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
+        tags, update = set(), None
+        while update is None or 3 not in tags or update.get("knowledge") is None:
+            message = ws.receive()
+            if message.get("bytes"):
+                tags.add(message["bytes"][0])
+            elif message.get("text"):
+                update = json.loads(message["text"])
+        assert {1, 2, 3} <= tags  # the agent's input, the map and the camera at display resolution
+        assert len(update["knowledge"]["objects"]) == len(c.app.state.manager.get(sid).snapshot().objects)
+
+
+# ---------------------------------------------------------------------- questions from the room at hand
+def test_suggestions_are_questions_this_room_answers(c):
+    sid = _session(c, seed=7)
+    s = c.get(f"/api/sessions/{sid}/suggestions").json()
+    assert len(s["questions"]) >= 5 and len(set(s["levels"])) >= 4
+    for question, level in zip(s["questions"], s["levels"], strict=True):
+        r = c.post(f"/api/sessions/{sid}/answer", json={"question": question}).json()
+        assert r["ground_truth"] is not None and r["no_answer"] is None and r["level"] == level, question
+
+
+def test_ball_is_refused_with_close_vocabulary(c):
+    sid = _session(c)
+    r = c.post(f"/api/sessions/{sid}/answer", json={"question": "What color is the ball?"})
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert detail["unknown_words"] == ["ball"]
+    assert {"basketball", "football", "tennisball"} <= set(detail["suggestions"]["ball"])
+
+
+def test_a_question_about_an_absent_object_says_so(c):
+    sid = _session(c, seed=8)
+    present = {o.shape for o in c.app.state.manager.get(sid).snapshot().objects}
+    absent = next(s for s in ("rubber duck", "chair", "bed", "wardrobe") if s not in present)
+    r = c.post(f"/api/sessions/{sid}/answer", json={"question": f"What is the color of the {absent}?"}).json()
+    assert r["ground_truth"] is None and f"there is no {absent} in this room" in r["no_answer"]
+    assert len(r["answers"]) == 5 and r["level"] == "color"  # the probe still answers; the page says why not
+
+
+def _room(*specs: tuple[str, str, float, float]) -> list[ObjectSpec]:
+    return [ObjectSpec(shape=s, color=c, size="small", position=(x, y), yaw=0.0, radius=0.3) for s, c, x, y in specs]
+
+
+def test_no_answer_reasons_say_what_the_room_lacks():
+    qcfg = QuestionConfig()
+    room = _room(("chair", "red", 1.0, 1.0), ("chair", "blue", 3.0, 3.0), ("bed", "red", 1.0, 3.0))
+    assert no_answer_reason("What is the color of the bed?", room, qcfg) is None
+    assert "there are 2 chairs" in no_answer_reason("What is the color of the chair?", room, qcfg)
+    assert "there is no green object" in no_answer_reason("What shape is the green object?", room, qcfg)
+    assert "not one of the nine question templates" in no_answer_reason("Where is the bed?", room, qcfg)
+    assert parse_question("what is the COLOR of the rubber duck") == ("color", ("rubber duck",))
+    levels = {q.level for q in room_suggestions(room, qcfg, seed=1)}
+    assert {"color", "existence_shape", "count_color"} <= levels
+
+
+# ---------------------------------------------------------------------- what the agent knows, on the map
+def test_knowledge_lists_every_object_with_the_probes_probabilities(c):
+    sid = _session(c, seed=9)
+    for _ in range(5):
+        c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
+    k = c.get(f"/api/sessions/{sid}/knowledge").json()
+    session = c.app.state.manager.get(sid)
+    snap = session.snapshot()
+    assert k["step"] == snap.step == 5 and len(k["objects"]) == len(snap.objects)
+    agent = session.agent
+    for o in k["objects"]:
+        assert isinstance(o["seen"], bool) and o["seen"] == (o["pixels"] >= k["seen_pixels"])
+        assert 0 <= o["map"][0] <= 1 and 0 <= o["map"][1] <= 1
+        unique_shape = sum(x.shape == o["shape"] for x in snap.objects) == 1
+        assert (o["p_color"] is not None) == unique_shape
+        if unique_shape:  # the probability of the right colour, as the probe's own distribution gives it
+            ids = agent.vocab.encode(f"What is the color of the {o['shape']}?")
+            probs = agent.answer_probabilities(snap.state, ids[None])[0]
+            assert o["p_color"] == pytest.approx(float(probs[agent.vocab.answers.index(o["color"])]), abs=1e-4)
+        for p in (o["p_color"], o["p_shape"]):
+            assert p is None or 0.0 <= p <= 1.0
+
+
+def test_seen_pixels_only_grow_over_an_episode(c):
+    sid = _session(c, seed=10)
+    session = c.app.state.manager.get(sid)
+    best = []
+    for _ in range(8):
+        c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
+        best.append(session.snapshot().best_pixels.copy())
+    assert all(np.all(later >= earlier) for earlier, later in zip(best, best[1:], strict=False))
+
+
+# ---------------------------------------------------------------------- one port: the viser view relayed
+def test_the_viser_view_is_relayed_through_the_apps_port(settings):
+    from dataclasses import replace
+
+    with AppClient(create_app(replace(settings, viser=True, viser_port=0))) as c:
+        v = c.get("/api/viser").json()
+        assert v["url"] == "/viser/" and v["direct_url"].startswith("http://127.0.0.1:")
+        page = c.get("/viser/")
+        assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+        assert b"<html" in page.content[:2000].lower()
+        import viser
+
+        subprotocol = f"viser-v{viser.__version__}"
+        with c.websocket_connect("/viser", subprotocols=[subprotocol]) as ws:
+            assert ws.accepted_subprotocol == subprotocol
+            assert isinstance(ws.receive_bytes(), bytes)  # viser's first messages: the scene and the panel
