@@ -145,7 +145,8 @@ class ViserView:
         self._cfg: EnvConfig | None = None
         self._physics: dict[EnvConfig, RoomPhysics] = {}  # geometry only: never stepped, never rendered
         self.room: dict[str, viser.MeshHandle] = {}
-        self.server = viser.ViserServer(host=settings.host, port=settings.viser_port, label="Agent inspector")
+        # Loopback only: browsers reach it through the app's port (app.routes.viser_relay), so one port is open.
+        self.server = viser.ViserServer(host=RELAYED_HOST, port=settings.viser_port, label="Agent inspector")
         try:
             self._build_panel(manager.agent.env_config)
             self._build_room(manager.agent.env_config)
