@@ -76,6 +76,19 @@ def parse_args(argv: Sequence[str] | None = None) -> ServerSettings:
         "rerun-viewer-<rerun version>)",
     )
     p.add_argument("--recordings-dir", default=d.recordings_dir, help="folder of the sessions' .rrd recordings")
+    p.add_argument(
+        "--app-token",
+        default=None,
+        metavar="TOKEN",
+        help="token every request needs (default: none on loopback; beyond it one is generated and printed in the URL)",
+    )
+    p.add_argument(
+        "--allowed-hosts",
+        nargs="+",
+        default=list(d.allowed_hosts),
+        metavar="NAME",
+        help="host names the server answers to besides localhost and --host (e.g. its DNS name; '*': any)",
+    )
     a = p.parse_args(argv)
     if a.untrained and a.checkpoint:
         p.error("--untrained and --checkpoint exclude each other")
@@ -98,22 +111,37 @@ def parse_args(argv: Sequence[str] | None = None) -> ServerSettings:
             rerun_grpc_port=a.rerun_grpc_port,
             rerun_viewer_cache=a.rerun_viewer_cache,
             recordings_dir=a.recordings_dir,
+            app_token=a.app_token,
+            allowed_hosts=tuple(a.allowed_hosts),
         )
     except ValueError as e:
         p.error(str(e))
 
 
+def served_url(settings: ServerSettings, port: int) -> str:
+    """The page's URL to print, with the app-wide token when there is one (as Jupyter prints its URL)."""
+    host = "localhost" if settings.host in ("0.0.0.0", "::", "127.0.0.1") else settings.host
+    host = f"[{host}]" if ":" in host else host
+    return f"http://{host}:{port}/" + (f"?app_token={settings.app_token}" if settings.app_token else "")
+
+
 def serve(settings: ServerSettings) -> None:
-    """Load the agents (exit with the reason if a checkpoint cannot be used), then serve until interrupted."""
+    """Take the port (exit at once if it is busy), load the agents (exit with the reason if a checkpoint cannot be
+    used), then serve until interrupted, within uvicorn's limits (:mod:`app.serving`)."""
     import uvicorn
 
     from app.main import create_app
+    from app.serving import bind_socket, uvicorn_config
 
+    sock = bind_socket(settings.host, settings.port)  # before anything else starts: a busy port fails fast
     try:
         agents = load_agents(settings)
     except CheckpointError as e:
+        sock.close()
         raise SystemExit(f"python -m app: cannot use a checkpoint: {e}") from None
-    uvicorn.run(create_app(settings, agents), host=settings.host, port=settings.port, timeout_graceful_shutdown=5)
+    port = sock.getsockname()[1]
+    print(f"python -m app: serving the inspector at {served_url(settings, port)}", flush=True)
+    uvicorn.Server(uvicorn_config(create_app(settings, agents), settings, port=port)).run(sockets=[sock])
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 from rerun.chunk import RrdReader
 
 from app.agent import InspectedAgent
@@ -47,6 +48,7 @@ if TYPE_CHECKING:
     from app.sessions import Snapshot
 
 log = logging.getLogger(__name__)
+_release_lock = threading.Lock()
 FLUSH_TIMEOUT_SECONDS = 10.0
 APP_ID = "probing-emergent-semantics"
 """rerun application id of every recording (one blueprint for all of them)."""
@@ -142,10 +144,7 @@ class EpisodeRecorder:
         self._last: Snapshot | None = None
         self._truth: dict[tuple[int, str], str | None] = {}
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-        if self.path is not None:
-            self.rec.save(self.path, default_blueprint=default_blueprint())
-        else:
-            self.rec.connect_grpc(grpc_url, default_blueprint=default_blueprint())
+        _open_sink(self.rec, self.path, grpc_url)
         self.rec.send_recording_name(name)
         labels = "\n".join(f"{i:2d}  {a}" for i, a in enumerate(agent.vocab.answers))
         self.rec.log("answers/labels", rr.TextDocument(f"Bar i of the answer distribution:\n\n{labels}"), static=True)
@@ -209,6 +208,8 @@ class EpisodeRecorder:
             except Exception as e:  # noqa: BLE001 -- the data is lost either way; finish the stream
                 log.warning("recording %s: flush failed (%s)", self.name, e)
             self.rec.disconnect()
+            self.rec = None  # the last reference: the stream is now an orphan rerun can free
+        release_streams()
 
     # ------------------------------------------------------------------ parts
     def _set_time(self, snap: Snapshot, step: int) -> None:
@@ -287,6 +288,46 @@ class EpisodeRecorder:
             match = match_question(text, snap.objects, self.agent.qcfg)
             self._truth[key] = None if match is None else match.answer
         return self._truth[key]
+
+
+def _open_sink(rec: rr.RecordingStream, path: Path | None, grpc_url: str | None) -> None:
+    """Send ``rec`` to the file ``path`` or the gRPC server ``grpc_url``, with :func:`default_blueprint`.
+
+    What ``rec.save(path, default_blueprint=...)`` does, except that the stream that carries the
+    blueprint is disconnected once the sink holds it: rerun-sdk 0.41 makes a stream per blueprint
+    and never frees it (2 threads and its buffers left behind by every recording).
+    """
+    carrier = rr.RecordingStream._from_native(
+        rerun_bindings.new_blueprint(
+            application_id=APP_ID, make_default=False, make_thread_default=False, default_enabled=True
+        )
+    )
+    try:
+        carrier.set_time("blueprint", sequence=0)
+        default_blueprint()._log_to_stream(carrier)
+        storage = carrier.memory_recording().storage
+        if path is not None:
+            rerun_bindings.save(path=str(path), default_blueprint=storage, recording=rec.to_native(), write_footer=True)
+        else:
+            rerun_bindings.connect_grpc(url=grpc_url, default_blueprint=storage, recording=rec.to_native())
+    finally:
+        carrier.disconnect()
+
+
+def release_streams() -> None:
+    """Free the threads and buffers of recording streams nobody holds any more.
+
+    rerun-sdk 0.41 keeps two threads (``RecordingStream``, ``ChunkBatcher``) and the buffers of
+    every stream that was disconnected and dropped, until its ``flush_and_cleanup_orphaned_recordings``
+    runs (with :func:`_open_sink`'s blueprint stream, each recording left 2 x 2 threads and ~6 MB).
+    It flushes the streams still open too (file sinks and the app's own loopback gRPC server: quick);
+    a failure is logged.
+    """
+    with _release_lock:
+        try:
+            rerun_bindings.flush_and_cleanup_orphaned_recordings()
+        except Exception as e:  # noqa: BLE001 -- e.g. a gRPC sink that cannot connect: the streams stay
+            log.warning("freeing finished rerun streams failed (%s)", e)
 
 
 def _rgb255(color: str) -> tuple[int, int, int]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import logging
+import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +40,10 @@ SUFFIX = ".rrd"
 
 class RecordingConflict(RuntimeError):
     """The request clashes with the current state (already recording, name taken, still being written)."""
+
+
+class RecordingQuotaError(RuntimeError):
+    """The recordings folder holds ``max_recordings`` files or ``max_recordings_bytes`` already."""
 
 
 def _now() -> str:
@@ -88,9 +93,10 @@ class RecordingService:
 
     # ------------------------------------------------------------------ per session
     def start(self, session: Session, name: str | None = None, question: tuple[str, np.ndarray] | None = None) -> dict:
-        """Record ``session`` to ``<name>.rrd`` (a name from the session id and the time if none)."""
+        """Record ``session`` to ``<name>.rrd`` (a name from the time and a random suffix if none)."""
         stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        name = check_name(name or f"session-{session.id}-{stamp}", "recording name")
+        # The folder's list is everyone's: a default name carries no session id.
+        name = check_name(name or f"recording-{stamp}-{secrets.token_hex(3)}", "recording name")
         path = safe_child(self.folder, name, SUFFIX, "recording name")
         with self._lock:
             current = self._by_session.get(session.id)
@@ -100,10 +106,9 @@ class RecordingService:
                 )
             if path.exists() or self.in_progress(name) is not None:
                 raise RecordingConflict(f"a recording named {name!r} exists; choose another name or delete it")
+            self._check_quota()
             self.folder.mkdir(parents=True, exist_ok=True)
-            recorder = EpisodeRecorder(
-                session.agent, f"{session.id}-{stamp}", name, path=path, jpeg_quality=self.settings.jpeg_quality
-            )
+            recorder = EpisodeRecorder(session.agent, name, name, path=path, jpeg_quality=self.settings.jpeg_quality)
             entry = self._entry(session)
             if question is not None:
                 entry.question = question
@@ -241,6 +246,19 @@ class RecordingService:
                 self._hooked.discard(session_id)
 
     # ------------------------------------------------------------------ the folder
+    def _check_quota(self) -> None:
+        """RecordingQuotaError if the folder (with the recordings being written) is full by count or bytes."""
+        files = list(self.folder.glob(f"*{SUFFIX}")) if self.folder.is_dir() else []
+        writing = sum(1 for e in self._by_session.values() if e.file is not None) + len(self._finishing)
+        count, size = len(files) + writing, sum(f.stat().st_size for f in files if f.is_file())
+        s = self.settings
+        if count >= s.max_recordings or size >= s.max_recordings_bytes:
+            raise RecordingQuotaError(
+                f"the recordings folder is full ({count} of {s.max_recordings} recordings, "
+                f"{size / 1e6:.0f} of {s.max_recordings_bytes / 1e6:.0f} MB): delete some with "
+                "DELETE /api/recordings/<name>.rrd"
+            )
+
     def path_of(self, name: str) -> Path:
         """The file of a recording name (``x`` or ``x.rrd``); UnsafeNameError, or FileNotFoundError if none."""
         stem = name[: -len(SUFFIX)] if name.endswith(SUFFIX) else name

@@ -1,13 +1,15 @@
 """rerun's web viewer served offline from the app under ``/rerun/``, and the gRPC server live sessions stream to.
 
-The viewer (an ``index.html``, its JS and a ~43 MB wasm module) is compiled into rerun-sdk's
-native module, and the only way to reach it is rerun's own small HTTP server
-(``rr.start_web_viewer_server``), which binds every interface and cannot be stopped before its
-process ends.  So the app never starts it: the first ``/rerun/`` request runs
-``python -m app.rerun_viewer --fetch DIR`` once, a short-lived subprocess that starts that
-server on a free port, downloads ``index.html`` and every file it references (followed through
-the JS and CSS it loads), writes them to a temporary folder beside ``DIR``, renames it to
-``DIR`` and exits: rerun's port is open for those one or two seconds, once per cache.  The
+The viewer (an ``index.html``, its JS and a ~43 MB wasm module) is compiled into rerun's native
+code, and the only way to reach it is rerun's own small HTTP server, which cannot be stopped
+before its process ends (and which the SDK's ``rr.start_web_viewer_server`` binds to every
+interface).  So the app never starts it: the first ``/rerun/`` request runs
+``python -m app.rerun_viewer --fetch DIR`` once, a short-lived subprocess that starts the
+``rerun`` command-line program of the rerun-sdk wheel bound to 127.0.0.1 on free ports
+(:func:`viewer_server_command`), downloads ``index.html`` and every file it references (followed
+through the JS and CSS it loads), writes them to a temporary folder beside ``DIR``, renames it to
+``DIR``, stops the server and exits: rerun's loopback port is open for those one or two seconds,
+once per cache.  The
 cache (by default ``~/.cache/probing-emergent-semantics/rerun-viewer-<rerun version>/``, or
 ``--rerun-viewer-cache``) makes every later start instant; the app serves ``/rerun/<name>``
 from its files.  The page, the viewer and ``/api/recordings/<name>.rrd`` share the app's
@@ -26,6 +28,7 @@ import argparse
 import datetime as dt
 import json
 import os
+import queue
 import re
 import shutil
 import socket
@@ -202,13 +205,46 @@ def _install(dest: Path, files: dict[str, bytes], manifest: dict) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def fetch_from_rerun(dest: Path) -> dict:
-    """Start rerun's web-viewer server in this process and download its viewer into ``dest`` (the subprocess's job)."""
-    import rerun_bindings
+def viewer_server_command() -> list[str]:
+    """The ``rerun`` program of the rerun-sdk wheel serving its web viewer (and an idle gRPC server) on loopback."""
+    import rerun_cli
 
-    rr.start_web_viewer_server(0)
-    url = rerun_bindings.get_app_url()  # the server's real address, its port included
-    return download_viewer(re.sub(r"^http://[^:/]+", "http://127.0.0.1", url), dest)
+    program = Path(rerun_cli.__file__).with_name("rerun")
+    return [str(program), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", "0", "--port", "0"]
+
+
+_HOSTING = re.compile(r"web-viewer at (http://127\.0\.0\.1:\d+)")
+
+
+def fetch_from_rerun(dest: Path, timeout: float = 30.0) -> dict:
+    """Run rerun's viewer server on loopback, download its viewer into ``dest``, stop it (the subprocess's job)."""
+    server = subprocess.Popen(
+        viewer_server_command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True
+    )
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in server.stdout], daemon=True).start()
+    try:
+        deadline, url, seen = time.monotonic() + timeout, None, deque(maxlen=5)
+        while url is None:
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise ViewerFetchError(
+                    f"rerun's viewer server said nothing of its address in {timeout:.0f} s"
+                ) from None
+            seen.append(line.strip())
+            match = _HOSTING.search(line)
+            url = match.group(1) if match else None
+            if url is None and server.poll() is not None:
+                raise ViewerFetchError(f"rerun's viewer server stopped: {' | '.join(seen)}")
+        return download_viewer(url, dest)
+    finally:
+        server.terminate()
+        try:
+            server.wait(5)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
 
 
 def fetch_in_subprocess(dest: Path, timeout: float = FETCH_TIMEOUT_SECONDS) -> dict:
@@ -293,7 +329,7 @@ class RerunViewer:
                         f"the rerun gRPC port {port} is in use; start the server with --rerun-grpc-port 0 "
                         "(a free port) or another port"
                     )
-                origins = [f"http://*:{self.app_port}", f"https://*:{self.app_port}"]
+                origins = cors_origins(self.app_port)
                 hub = rr.RecordingStream("probing-emergent-semantics-hub", recording_id="hub")
                 hub.set_sinks(
                     rr.GrpcServerSink(
@@ -324,6 +360,11 @@ class RerunViewer:
             hub, self._hub, self._grpc_url = self._hub, None, None
         if hub is not None:
             hub.disconnect()
+
+
+def cors_origins(app_port: int) -> list[str]:
+    """Origins the gRPC server lets read it besides rerun's own defaults (localhost, rerun.io): the app's pages."""
+    return [f"http://127.0.0.1:{app_port}", f"http://localhost:{app_port}"]  # not "any host on that port"
 
 
 def _port_is_free(host: str, port: int) -> bool:

@@ -43,10 +43,11 @@ PAGE_POLICY = (
 """The page's content security policy: its own scripts, styles and sockets; frames (viser's may be on its port)."""
 VIEWER_POLICY = (
     "default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'; "
-    "img-src 'self' data: blob:; worker-src 'self' blob:; connect-src 'self' http: https: ws: wss:; "
+    "img-src 'self' data: blob:; worker-src 'self' blob:; connect-src 'self' data: blob:; font-src 'self' data:; "
     "object-src 'none'; base-uri 'self'; frame-ancestors 'self'"
 )
-"""rerun's bundled web viewer (``/rerun/``): wasm, its inline start-up script, and gRPC to the live server's port."""
+"""rerun's bundled web viewer (``/rerun/``): wasm and its inline start-up script; its page's Google fonts and
+analytics script are blocked, and it reaches recordings and the live stream through the app's own origin."""
 FRAMED_APP_POLICY = "frame-ancestors 'self'; object-src 'none'"
 """Pages of bundled apps relayed through the app (viser under ``/viser/``): framed by the app's page only."""
 

@@ -28,7 +28,6 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-
 @dataclass(frozen=True)
 class ServerSettings:
     """Everything the server needs to start."""
@@ -101,9 +100,9 @@ class ServerSettings:
     max_session_seconds: float = 3600.0
     """A session closes this long after it started, even with a stream client (so open sockets cannot hold slots)."""
     max_recordings: int = 200
-    """Most ``.rrd`` files the recordings folder may hold; starting another answers 507 until some are deleted."""
+    """Most ``.rrd`` files the recordings folder may hold; starting another answers 409 until some are deleted."""
     max_recordings_bytes: int = 2 * 1024**3
-    """Most bytes the recordings folder may hold; starting another recording beyond it answers 507."""
+    """Most bytes the recordings folder may hold; starting another recording beyond it answers 409."""
     header_timeout_seconds: float = 10.0
     """A connection that sends no complete request head this long after opening (or after a response) is closed."""
     keep_alive_seconds: int = 5

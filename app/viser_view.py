@@ -37,6 +37,7 @@ from app.questions import QuestionRejected, check_question
 from app.sessions import Session, SessionLimitError, SessionManager, Snapshot
 from app.settings import ServerSettings
 from app.viser_geometry import BODY_TO_OPENCV, MeshPart, object_parts, room_parts
+from app.viser_guard import guard_viser
 from env.config import EnvConfig
 from env.physics import RoomPhysics, mat_to_quat, rot_y, rot_z
 from env.scene import Scene
@@ -146,6 +147,7 @@ class ViserView:
         self._physics: dict[EnvConfig, RoomPhysics] = {}  # geometry only: never stepped, never rendered
         self.room: dict[str, viser.MeshHandle] = {}
         # Loopback only: browsers reach it through the app's port (app.routes.viser_relay), so one port is open.
+        guard_viser()  # Host and Origin checks on viser's page and WebSocket (app.viser_guard)
         self.server = viser.ViserServer(host=RELAYED_HOST, port=settings.viser_port, label="Agent inspector")
         try:
             self._build_panel(manager.agent.env_config)

@@ -17,14 +17,15 @@ from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, HTTPException, Request, Response
 from fastapi.responses import FileResponse, RedirectResponse
-from pydantic import BaseModel, Field
+from pydantic import Field
 from starlette.requests import HTTPConnection
 
 from app.deps import LiveSession, Settings
 from app.paths import UnsafeNameError
 from app.questions import QuestionRejected, check_question
-from app.recording_service import RecordingConflict, RecordingService
+from app.recording_service import RecordingConflict, RecordingQuotaError, RecordingService
 from app.rerun_viewer import ViewerFetchError, ViewerUnavailable
+from app.schemas import RequestBody
 
 router = APIRouter(tags=["recordings"])
 viewer_router = APIRouter(tags=["recordings"], include_in_schema=False)
@@ -37,7 +38,7 @@ def get_recordings(conn: HTTPConnection) -> RecordingService:
 Recordings = Annotated[RecordingService, Depends(get_recordings)]
 
 
-class StartRecording(BaseModel):
+class StartRecording(RequestBody):
     """Start recording a session; every field is optional."""
 
     name: str | None = Field(None, description="file name without .rrd: 1-64 letters, digits, '_' or '-'")
@@ -46,7 +47,7 @@ class StartRecording(BaseModel):
     )
 
 
-class FollowLive(BaseModel):
+class FollowLive(RequestBody):
     question: str | None = Field(None, description="question answered while the session follows none")
 
 
@@ -93,6 +94,8 @@ def start_recording(
     except UnsafeNameError as e:
         raise HTTPException(422, str(e)) from None
     except RecordingConflict as e:
+        raise HTTPException(409, str(e)) from None
+    except RecordingQuotaError as e:
         raise HTTPException(409, str(e)) from None
     return _status(status, request, service)
 

@@ -91,7 +91,8 @@ def browser():
 @pytest.fixture(scope="module")
 def page(browser, server_url):
     """The single-agent page, shared by the tests that follow its one session."""
-    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    # bypass_csp: Playwright's wait_for_function evaluates strings (the page's own CSP: test_reliability.py)
+    page = browser.new_page(viewport={"width": 1280, "height": 800}, bypass_csp=True)
     page.goto(server_url)
     yield page
     page.close()
@@ -100,7 +101,8 @@ def page(browser, server_url):
 @pytest.fixture
 def fresh_page(browser, server_url):
     """A page of its own (compare mode): closing it closes its sessions."""
-    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    # bypass_csp: Playwright's wait_for_function evaluates strings (the page's own CSP: test_reliability.py)
+    page = browser.new_page(viewport={"width": 1400, "height": 900}, bypass_csp=True)
     yield page
     page.close()
 

@@ -497,7 +497,7 @@ def test_the_page_records_and_lists_a_recording(tmp_path):
                     "--no-first-run",
                 ],
             )
-            page = browser.new_page()
+            page = browser.new_page(bypass_csp=True)  # Playwright's wait_for_function evaluates strings
             page.goto(f"http://127.0.0.1:{port}/")
             page.wait_for_selector("#recordings:not([hidden])", timeout=30_000)
             page.fill("#recording-name", "from_the_page")

@@ -6,6 +6,14 @@ the app does now are in docs/notes/2026-12-16-app-hardening.md.
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import socket
+import tempfile
+import threading
+import time
+
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
@@ -13,14 +21,35 @@ from app.main import create_app
 from app.settings import ServerSettings
 from tests.app.client import TOKEN_HEADER, AppClient, new_session
 
+RECORDINGS = tempfile.mkdtemp(prefix="reliability-recordings-")
 SETTINGS = ServerSettings(
-    max_sessions=3, start_playing=False, seed=0, display_scale=1, idle_timeout_seconds=60, compare=("cpca",)
+    max_sessions=3,
+    start_playing=False,
+    seed=0,
+    display_scale=1,
+    idle_timeout_seconds=60,
+    compare=("cpca",),
+    recordings_dir=RECORDINGS,
+    rerun_grpc_port=0,
+    rerun_viewer_cache=os.path.join(RECORDINGS, "viewer-cache"),
 )
 
 
 @pytest.fixture(scope="module")
 def settings() -> ServerSettings:
-    return SETTINGS
+    yield SETTINGS
+    shutil.rmtree(RECORDINGS, ignore_errors=True)
+
+
+def until_closed(ws) -> tuple[int, dict | None]:
+    """Read a stream until the server closes it: the close code and its last ``closed`` message, if any."""
+    closed = None
+    while True:
+        message = ws.receive()
+        if message["type"] == "websocket.close":
+            return message.get("code", 1000), closed
+        if message.get("text") and json.loads(message["text"]).get("type") == "closed":
+            closed = json.loads(message["text"])
 
 
 @pytest.fixture
@@ -196,3 +225,239 @@ def test_beyond_loopback_every_request_needs_the_app_token():
         with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect("/api/sessions/x/stream"):
             pass
         assert e.value.code == 4401
+
+
+# ---------------------------------------------------------------------- recordings: no leaks, quotas
+def _threads() -> int:
+    return len(os.listdir("/proc/self/task"))  # native threads too (rerun's are not Python threads)
+
+
+def test_six_recordings_started_and_stopped_leave_at_most_three_threads(c):
+    sid, headers = new_session(c)
+    before = _threads()
+    for _ in range(6):
+        assert c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers).status_code == 201
+        assert c.post(f"/api/sessions/{sid}/control", json={"action": "step"}, headers=headers).status_code == 200
+        assert c.delete(f"/api/sessions/{sid}/recording", headers=headers).status_code == 200
+    assert _threads() - before <= 3, f"{_threads() - before} more threads after six recordings"
+
+
+def test_live_following_started_and_stopped_leaves_no_threads_behind(c):
+    sid, headers = new_session(c)
+    assert c.post(f"/api/sessions/{sid}/live", json={}, headers=headers).status_code == 200  # starts the gRPC hub
+    assert c.delete(f"/api/sessions/{sid}/live", headers=headers).status_code == 204
+    before = _threads()
+    for _ in range(4):
+        assert c.post(f"/api/sessions/{sid}/live", json={}, headers=headers).status_code == 200
+        assert c.delete(f"/api/sessions/{sid}/live", headers=headers).status_code == 204
+    assert _threads() - before <= 2
+
+
+def test_recordings_have_a_quota(c):
+    import dataclasses
+
+    sid, headers = new_session(c)
+    service = c.app.state.recordings
+    service.settings = dataclasses.replace(service.settings, max_recordings=len(service.list()) + 1)
+    try:
+        assert c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers).status_code == 201
+        assert c.delete(f"/api/sessions/{sid}/recording", headers=headers).status_code == 200
+        r = c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers)
+        assert r.status_code == 409 and "full" in r.json()["detail"] and "DELETE" in r.json()["detail"]
+    finally:
+        service.settings = c.app.state.settings
+    r = c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers)
+    assert r.status_code == 201 and sid not in r.json()["recording"]["name"]  # no session id in the shared list
+    assert c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers).status_code == 409  # one at a time
+    assert c.post(f"/api/sessions/{sid}/recording", json={"name": "x", "size": 1}, headers=headers).status_code == 422
+
+
+# ---------------------------------------------------------------------- lifecycle
+def test_deleting_a_session_closes_its_open_stream(c):
+    sid, headers = new_session(c)
+    with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        assert ws.receive_bytes()[:1] == b"\x01"
+        assert AppClient(c.app, tokens=False).delete(f"/api/sessions/{sid}", headers=headers).status_code == 204
+        code, closed = until_closed(ws)
+    assert code == 4410 and "closed" in closed["reason"]
+
+
+def test_a_session_past_its_lifetime_is_reaped_even_with_an_open_stream(c):
+    sid, _ = new_session(c)
+    manager = c.app.state.manager
+    with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        assert ws.receive_bytes()[:1] == b"\x01"
+        assert manager.reap_idle() == []  # in use and young: kept
+        manager.get(sid).created -= SETTINGS.max_session_seconds + 1  # as if it had run an hour
+        assert manager.reap_idle() == [sid]
+        assert until_closed(ws)[0] == 4410
+
+
+def test_a_crashed_session_thread_is_logged_and_reported(c, caplog):
+    sid, headers = new_session(c)
+    session = c.app.state.manager.get(sid)
+
+    def crash(command: str) -> None:
+        raise OverflowError("timeout value is too large")
+
+    session._apply = crash  # what a 1e-12 speed did in Condition.wait
+    with caplog.at_level("ERROR", logger="app.sessions"), c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        assert ws.receive_bytes()[:1] == b"\x01"
+        session.control("step")
+        code, closed = until_closed(ws)
+    assert code == 1011 and "error" in closed["reason"]
+    assert any("stopped after an error" in r.message for r in caplog.records)
+    r = c.get(f"/api/sessions/{sid}", headers=headers)
+    assert (r.status_code == 410 and "OverflowError" in r.json()["detail"]) or r.status_code == 404  # or reaped
+
+
+# ---------------------------------------------------------------------- a real server: connection limits
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(settings):
+    """The app under uvicorn with :func:`app.serving.uvicorn_config`'s limits, a head timeout of 0.5 s."""
+    import dataclasses
+
+    import uvicorn
+
+    from app.serving import bind_socket, uvicorn_config
+
+    served = dataclasses.replace(settings, port=_free_port(), header_timeout_seconds=0.5)
+    sock = bind_socket("127.0.0.1", served.port)
+    server = uvicorn.Server(uvicorn_config(create_app(served), served, log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    for _ in range(600):
+        if server.started or not thread.is_alive():
+            break
+        time.sleep(0.1)
+    assert server.started, "the app server did not start"
+    yield served.port
+    server.should_exit = True
+    thread.join(timeout=30)
+
+
+def _send(port: int, data: bytes) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", port), timeout=30)
+    sock.sendall(data)
+    return sock
+
+
+def test_a_connection_that_sends_half_a_request_head_is_closed(server):
+    socks = [_send(server, b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ") for _ in range(5)]
+    for sock in socks:
+        with sock:
+            assert sock.recv(1024) == b""  # closed by the server (30 s would fail the recv instead)
+    with _send(server, b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n") as sock:
+        assert sock.recv(1024).startswith(b"HTTP/1.1 200")
+
+
+def test_an_idle_keep_alive_connection_is_closed_too(server):
+    with _send(server, b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n") as sock:
+        assert sock.recv(65536).startswith(b"HTTP/1.1 200")
+        sock.sendall(b"GET /api/health HTTP/1.1\r\n")  # a second request, never finished
+        assert sock.recv(1024) == b""
+
+
+def test_a_streamed_body_over_the_limit_is_refused_by_the_server(server):
+    head = b"POST /api/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+    chunk = b"a" * 16_384
+    body = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(8)) + b"0\r\n\r\n"
+    with _send(server, head + b"Transfer-Encoding: chunked\r\n\r\n" + body) as sock:
+        assert sock.recv(1024).startswith(b"HTTP/1.1 413")
+
+
+def test_a_second_server_on_a_busy_port_fails_before_loading_any_agent(monkeypatch):
+    import app.__main__ as entry
+
+    def no_loading(settings):
+        raise AssertionError("agents were loaded before the port was taken")
+
+    monkeypatch.setattr(entry, "load_agents", no_loading)
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        with pytest.raises(SystemExit, match="cannot listen on 127.0.0.1"):
+            entry.serve(ServerSettings(port=busy.getsockname()[1]))
+
+
+def test_the_printed_url_carries_the_app_token_beyond_loopback():
+    from app.__main__ import parse_args, served_url
+
+    s = parse_args(["--host", "0.0.0.0", "--untrained"])
+    assert served_url(s, 8000) == f"http://localhost:8000/?app_token={s.app_token}"
+    assert served_url(parse_args(["--untrained"]), 8000) == "http://localhost:8000/"
+    assert parse_args(["--untrained", "--app-token", "a-token-of-mine"]).app_token == "a-token-of-mine"
+
+
+# ---------------------------------------------------------------------- viser, rerun and start-up
+def test_viser_refuses_foreign_origins_and_host_names():
+    import http.client
+
+    import viser
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    from app.viser_guard import guard_viser
+
+    guard_viser()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        port = server.get_port()
+        with pytest.raises(InvalidStatus) as e:
+            connect(f"ws://127.0.0.1:{port}/", origin="http://evil.example", open_timeout=30)
+        assert e.value.response.status_code == 403
+        connect(f"ws://127.0.0.1:{port}/", origin=f"http://127.0.0.1:{port}", open_timeout=30).close()
+        connect(f"ws://127.0.0.1:{port}/", open_timeout=30).close()  # no Origin: the app's relay, a script
+        for host, status in [("evil.example", 403), (f"127.0.0.1:{port}", 200), (f"localhost:{port}", 200)]:
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+            conn.request("GET", "/", headers={"Host": host})
+            assert conn.getresponse().status == status, host
+            conn.close()
+    finally:
+        server.stop()
+
+
+def test_the_viewer_fetch_and_the_grpc_server_stay_on_loopback_and_the_apps_origins():
+    from app.rerun_viewer import cors_origins, viewer_server_command
+
+    command = viewer_server_command()
+    assert command[command.index("--bind") + 1] == "127.0.0.1"
+    assert cors_origins(8000) == ["http://127.0.0.1:8000", "http://localhost:8000"]
+    assert not any("*" in origin for origin in cors_origins(8000))
+
+
+def test_a_broken_export_under_checkpoints_dir_is_skipped_with_a_warning(tmp_path, caplog):
+    from app.agent import load_agents
+
+    broken = tmp_path / "broken_export"
+    broken.mkdir()
+    (broken / "model.safetensors").write_bytes(b"not safetensors")
+    with caplog.at_level("WARNING", logger="app.agent"):
+        registry = load_agents(ServerSettings(checkpoints_dir=str(tmp_path), seed=0))
+    assert list(registry) == ["lstm"] and any("broken_export" in r.message for r in caplog.records)
+
+
+def test_the_page_works_under_its_content_security_policy(server):
+    """The real page in Chromium, with its CSP enforced: it streams frames and no policy violation is reported."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed (scripts/install.sh --dev)")
+    args = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=args)
+        try:
+            page = browser.new_page()
+            violations = []
+            page.on("console", lambda m: violations.append(m.text) if "Content Security Policy" in m.text else None)
+            page.goto(f"http://127.0.0.1:{server}/")
+            page.wait_for_selector("#map[src^='blob:']", state="attached", timeout=60_000)  # over the token's socket
+            assert violations == []
+        finally:
+            browser.close()
