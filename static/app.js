@@ -1,11 +1,17 @@
 // The inspector page: frames and answers over a WebSocket per session, controls over REST.
 // One session per page, or with ?compare=a,b[,c] (agent names; bare ?compare takes the first ones) a compare
 // group: 2 or 3 agents in the same room, side by side, answering the one question typed in the shared box.
+// Each view shows the agent's camera at display resolution (or its own 48x36 input), the map with what the probe
+// knows of each object (knowledge.js), the answers beside the probe's measured accuracy, and the top answer's
+// timeline; episodes roll on to a new room by themselves, and chips offer questions the room at hand answers.
 "use strict";
 
-const EGO_TAG = 1, MAP_TAG = 2;
+const EGO_TAG = 1, MAP_TAG = 2, EGO_HD_TAG = 3;
 const $ = (id) => document.getElementById(id);
-const state = { session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false, tokens: {} };
+const state = {
+  session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false, tokens: {},
+  hd: true, agents: {}, suggestionsEpisode: null,
+};
 
 function showError(text) {
   const el = $("error-banner");
@@ -42,15 +48,48 @@ async function api(method, path, body, token) {
   return data;
 }
 
+// What each level's questions are called in the accuracy line beside the bars.
+const LEVEL_WORDS = {
+  color: "colour questions", shape: "shape questions", count_shape: "questions counting a shape",
+  count_color: "questions counting a colour", existence_shape: "\"is there a ...?\" questions",
+  compare_n_color: "questions comparing two colours' counts", compare_n_shape: "questions comparing two shapes' counts",
+  near_color: "colour-near-object questions", near_shape: "shape-near-object questions",
+};
+
 function formatCounters(u) {
+  const status = u.done ? (u.next_episode_in !== null && u.next_episode_in !== undefined
+    ? `done: next room in ${Math.ceil(u.next_episode_in)} s` : "done") : u.playing ? "playing" : "paused";
   return `episode ${u.episode} (seed ${u.seed}) | step ${u.step}/${u.episode_steps} | return ${u.episode_return.toFixed(2)}` +
-    ` | visits ${u.visits} | ${u.done ? "done" : u.playing ? "playing" : "paused"}` + (u.dropped ? ` | dropped ${u.dropped}` : "");
+    ` | visits ${u.visits} | ${status}` + (u.dropped ? ` | dropped ${u.dropped}` : "");
 }
 
-// One streamed session and the elements that show it: {ego, map, counters, answers, truth, timeline, caption}.
+function percent(p) { return `${Math.round(p * 100)}%`; }
+
+// "This probe answers colour questions right 26% of the time ...; guessing from the question alone, 10%."
+function accuracyText(agent, level, probe) {
+  if (!agent || !level) return "";
+  const figures = probe === "posthoc" && agent.posthoc ? agent.posthoc : {
+    probe_accuracy: agent.probe_accuracy, question_only: agent.question_only, n: agent.accuracy_n,
+    source: agent.accuracy_source,
+  };
+  const words = LEVEL_WORDS[level] || `${level} questions`;
+  const guess = figures.question_only && figures.question_only[level];
+  const guessText = guess === undefined ? "" : `; guessing from the question alone, ${percent(guess)}`;
+  const measured = figures.probe_accuracy && figures.probe_accuracy[level];
+  if (measured === undefined || measured === null) {
+    return `This ${probe === "posthoc" ? "post-hoc " : ""}probe's accuracy on ${words}: not measured${guessText}.`;
+  }
+  const n = figures.n && figures.n[level] ? ` (${figures.n[level]} held-out rooms)` : "";
+  return `This ${probe === "posthoc" ? "post-hoc " : ""}probe answers ${words} right ${percent(measured)} of the time` +
+    `${n}${guessText}.`;
+}
+
+// One streamed session and the elements that show it:
+// {ego, map, rings, objects, counters, answers, truth, timeline, caption, accuracy, noAnswer}.
 class SessionView {
-  constructor(els) {
+  constructor(els, agent) {
     this.els = els;
+    this.agent = agent;
     this.id = null;
     this.ws = null;
     this.urls = {};
@@ -58,6 +97,9 @@ class SessionView {
     this.last = null;
     this.timeline = [];
     this.generation = null;
+    this.knowledgeHistory = [];
+    this.knowledgeEpisode = null;
+    this.followed = null;  // index of the object the timeline follows, or null: the question's top answer
   }
 
   connect(id) {
@@ -66,27 +108,45 @@ class SessionView {
     const ws = new WebSocket(withToken(`${proto}://${location.host}/api/sessions/${id}/stream`, id));
     ws.binaryType = "blob";
     ws.onmessage = (ev) => (typeof ev.data === "string" ? this.onUpdate(JSON.parse(ev.data)) : this.onBinary(ev.data));
-    ws.onopen = () => { showError(""); onQuestionInput(); };
+    ws.onopen = () => {
+      showError("");
+      ws.send(JSON.stringify({ hd: state.hd, knowledge: true }));
+      onQuestionInput();
+    };
     ws.onclose = () => showError("The stream closed: reload the page to start a new session.");
     this.ws = ws;
   }
 
   async onBinary(blob) {
     const tag = new Uint8Array(await blob.slice(0, 1).arrayBuffer())[0];
-    const key = tag === EGO_TAG ? "ego" : "map";
-    if (this.urls[key]) URL.revokeObjectURL(this.urls[key]);  // one live object URL per view
+    const key = tag === EGO_TAG ? "ego" : tag === EGO_HD_TAG ? "ego_hd" : "map";
+    if (this.urls[key]) URL.revokeObjectURL(this.urls[key]);  // one live object URL per kind of frame
     this.urls[key] = URL.createObjectURL(blob.slice(1, blob.size, "image/jpeg"));
-    this.els[key].src = this.urls[key];
+    if (key === "map") this.els.map.src = this.urls.map;
+    else if ((key === "ego_hd") === state.hd) this.els.ego.src = this.urls[key];
+  }
+
+  showEgo() {
+    this.els.ego.classList.toggle("agent-input", !state.hd);
+    const url = state.hd ? this.urls.ego_hd : this.urls.ego;
+    if (url) this.els.ego.src = url;
   }
 
   onUpdate(u) {
+    if (u.type && u.type !== "update") return;
     this.last = u;
     if (this.els.counters) this.els.counters.textContent = formatCounters(u);
     this.lastTruth = u.question ? u.ground_truth : undefined;
     if (!u.question) mergeTimeline(this, null);
     else if (u.timeline) mergeTimeline(this, u.timeline);  // none yet for a new question: keep what is drawn
+    recordKnowledge(this, u);
     this.render();
     sharedUpdate(this, u);
+  }
+
+  follow(index) {
+    this.followed = index;
+    this.render();
   }
 
   render() {
@@ -106,20 +166,37 @@ class SessionView {
       li.append(label, track, pct);
       list.appendChild(li);
     }
+    this.els.accuracy.textContent = u.question ? accuracyText(this.agent, u.question_level, u.probe) : "";
+    this.els.noAnswer.hidden = !(u.question && u.no_answer);
+    this.els.noAnswer.textContent = u.no_answer ? `No answer in this room: ${u.no_answer}.` : "";
     const truth = this.els.truth;
     truth.hidden = !showTruth || this.lastTruth === undefined;
-    truth.textContent = this.lastTruth === null ? "Ground truth: none (not a valid question in this room)"
+    truth.textContent = this.lastTruth === null ? "Ground truth: none here (the question has no answer in this room)"
       : `Ground truth: ${this.lastTruth}`;
+    const knowledge = this.knowledgeHistory[this.knowledgeHistory.length - 1] || null;
+    drawKnowledgeRings(this.els.rings, this.els.map, knowledge, this.followed);
+    if (this.els.objects) renderObjectList(this.els.objects, knowledge, this.followed, (i) => this.follow(i));
     this.renderTimeline();
   }
 
   renderTimeline() {
     const u = this.last;
+    const canvas = this.els.timeline;
+    const knowledge = this.knowledgeHistory[this.knowledgeHistory.length - 1];
+    if (this.followed !== null && knowledge && knowledge.objects[this.followed]) {
+      const o = knowledge.objects[this.followed];
+      canvas.hidden = false;
+      drawObjectTimeline(canvas, this.knowledgeHistory, this.followed, u.episode_steps);
+      const fmt = (p) => (p === null ? "n/a" : percent(p));
+      this.els.caption.textContent = `Following the ${o.color} ${o.shape} (${o.seen ? "seen" : "not seen yet"}): ` +
+        `right colour ${fmt(o.p_color)}, right shape ${fmt(o.p_shape)} at step ${knowledge.step}; ticks: in view`;
+      return;
+    }
     const asked = u && u.question;
-    this.els.timeline.hidden = !asked;
+    canvas.hidden = !asked;
     if (!asked) { this.els.caption.textContent = ""; return; }
     const truth = $("show-truth").checked ? this.lastTruth : undefined;
-    drawTimeline(this.els.timeline, this.timeline, u.episode_steps, truth);
+    drawTimeline(canvas, this.timeline, u.episode_steps, truth);
     const lastPoint = this.timeline[this.timeline.length - 1];
     this.els.caption.textContent = lastPoint
       ? `Top answer over the episode: now "${lastPoint[1]}" at ${(lastPoint[2] * 100).toFixed(0)}% (step ${lastPoint[0]})`
@@ -127,24 +204,47 @@ class SessionView {
   }
 
   clearAnswers() {
-    if (this.last) this.last = { ...this.last, answers: [], question: null, timeline: null };
+    if (this.last) this.last = { ...this.last, answers: [], question: null, timeline: null, no_answer: null };
     this.lastTruth = undefined;
     mergeTimeline(this, null);
     this.render();
   }
 }
 
-// What every update changes outside its own view: the untrained banner, the suggested question, question errors.
+// What every update changes outside its own view: the counters, banners, the suggested question and chips.
 function sharedUpdate(view, u) {
   if (view !== state.views[0]) return;
   if (!state.compare) $("counters").textContent = formatCounters(u);
-  else $("counters").textContent = `compare: ${state.views.length} agents in room seed ${u.seed} | step ${u.step}/${u.episode_steps}`;
+  else {
+    const roll = u.done && u.next_episode_in !== null && u.next_episode_in !== undefined
+      ? ` | next room in ${Math.ceil(u.next_episode_in)} s` : "";
+    $("counters").textContent = `compare: ${state.views.length} agents in room seed ${u.seed} | ` +
+      `step ${u.step}/${u.episode_steps}${roll}`;
+  }
   $("untrained-banner").hidden = !state.views.some((v) => v.last && v.last.untrained);
   if ($("question").dataset.suggested !== u.suggested_question) {
     $("question").placeholder = u.suggested_question;
     $("question").dataset.suggested = u.suggested_question;
   }
   if (u.question_error) $("question-hint").textContent = u.question_error.message;
+  if (!state.speedSet) { $("speed").value = u.speed; $("speed-value").textContent = u.speed; state.speedSet = true; }
+  if (state.suggestionsEpisode !== u.episode) loadSuggestions(view, u.episode);
+}
+
+// Chips of questions this room answers, fetched afresh for every episode (a new room has other objects).
+async function loadSuggestions(view, episode) {
+  state.suggestionsEpisode = episode;
+  let s;
+  try { s = await api("GET", `/api/sessions/${view.id}/suggestions`); } catch (e) { return; }
+  const box = $("suggestions");
+  box.replaceChildren();
+  s.questions.forEach((q, i) => {
+    const chip = document.createElement("button");
+    chip.type = "button"; chip.className = "chip"; chip.textContent = q; chip.dataset.level = s.levels[i];
+    chip.addEventListener("click", () => { $("question").value = q; onQuestionInput(); });
+    box.appendChild(chip);
+  });
+  $("suggestions-box").hidden = !s.questions.length;
 }
 
 function markWords(text) {
@@ -188,11 +288,21 @@ function onQuestionInput() {
   }, 80);
 }
 
-async function control(action) {
+async function control(action, extra) {
   try {
-    const speed = Number($("speed").value);
-    await Promise.all(state.views.map((v) => api("POST", `/api/sessions/${v.id}/control`, { action, speed })));
+    const body = action ? { action, speed: Number($("speed").value) } : {};
+    await Promise.all(state.views.map((v) => api("POST", `/api/sessions/${v.id}/control`, { ...body, ...extra })));
   } catch (e) { showError(e.message); }
+}
+
+function setHd(on) {
+  state.hd = on;
+  for (const view of state.views) {
+    if (view.ws && view.ws.readyState === WebSocket.OPEN) view.ws.send(JSON.stringify({ hd: on }));
+    view.showEgo();
+  }
+  $("ego-caption").textContent = on ? "The agent's camera at display resolution"
+    : "The agent's own input (what the network sees), upscaled";
 }
 
 async function loadVocabulary() {
@@ -204,11 +314,12 @@ async function loadVocabulary() {
   }
 }
 
-function singleView() {
+function singleView(agent) {
   return new SessionView({
-    ego: $("ego"), map: $("map"), counters: null, answers: $("answers"), truth: $("truth"),
-    timeline: $("timeline"), caption: $("timeline-caption"),
-  });
+    ego: $("ego"), map: $("map"), rings: $("map-rings"), objects: $("objects"), counters: null,
+    answers: $("answers"), truth: $("truth"), timeline: $("timeline"), caption: $("timeline-caption"),
+    accuracy: $("accuracy"), noAnswer: $("no-answer"),
+  }, agent);
 }
 
 function compareColumn(agent) {
@@ -219,9 +330,10 @@ function compareColumn(agent) {
     `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;
   $("compare").appendChild(node);
   return new SessionView({
-    ego: q(".ego"), map: q(".map"), counters: q(".counters"), answers: q(".answers"), truth: q(".truth"),
-    timeline: q(".timeline"), caption: q(".timeline-caption"),
-  });
+    ego: q(".ego"), map: q(".map"), rings: q(".rings"), objects: null, counters: q(".counters"),
+    answers: q(".answers"), truth: q(".truth"), timeline: q(".timeline"), caption: q(".timeline-caption"),
+    accuracy: q(".accuracy"), noAnswer: q(".no-answer"),
+  }, agent);
 }
 
 async function startCompare(params, body, listed) {
@@ -238,9 +350,16 @@ async function startCompare(params, body, listed) {
   $("agent-info").textContent = `compare: ${names.join(" vs ")} (room seed ${group.seed})`;
   state.views = group.sessions.map((s) => compareColumn(byName[s.agent] || { name: s.agent, kind: "?" }));
   group.sessions.forEach((s, i) => state.views[i].connect(s.id));
+  setupProbeChoice(state.views.map((v) => v.agent));
 }
 
-// The viser 3D view runs on a port of its own: link to it and embed it, following this page's session.
+// The probe that answers: online (trained beside the agent) or post hoc, where every agent shown has one.
+function setupProbeChoice(agents) {
+  const posthoc = agents.length && agents.every((a) => a && (a.probes || []).includes("posthoc"));
+  $("probe-choice").hidden = !posthoc;
+}
+
+// The viser 3D view, relayed through this page's own port under /viser/: link to it and embed it.
 async function setupViser(sessionId) {
   let v;
   try { v = await api("GET", "/api/viser"); } catch (e) { return; }
@@ -263,11 +382,13 @@ async function start() {
   if (params.has("seed")) body.seed = Number(params.get("seed"));
   if (params.has("level")) body.level = params.get("level");
   state.compare = params.has("compare");
+  if (params.has("hd")) { $("hd").checked = params.get("hd") !== "0"; state.hd = $("hd").checked; }
   try {
     const health = await api("GET", "/api/health");
     $("untrained-banner").hidden = !health.agent.untrained;
     await loadVocabulary();
     const listed = await api("GET", "/api/agents");
+    state.agents = Object.fromEntries(listed.agents.map((a) => [a.name, a]));
     if (state.compare) {
       await startCompare(params, body, listed);
     } else {
@@ -277,13 +398,15 @@ async function start() {
       const agent = listed.agents.find((a) => a.name === s.agent) || health.agent;
       $("agent-info").textContent = `${agent.name} agent (${agent.kind}), ${agent.source}` +
         `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;
-      state.views = [singleView()];
+      state.views = [singleView(agent)];
       state.views[0].connect(s.id);
+      setupProbeChoice([agent]);
       setupViser(s.id);
       setupRecordings(s.id);
     }
     state.session = state.views[0].id;
     state.ws = state.views[0].ws;
+    setHd(state.hd);
   } catch (e) { showError(`Could not start ${state.compare ? "compare mode" : "a session"}: ${e.message}`); }
 }
 
@@ -292,7 +415,11 @@ for (const [id, action] of [["play", "play"], ["pause", "pause"], ["step", "step
 }
 $("speed").addEventListener("input", () => { $("speed-value").textContent = $("speed").value; });
 $("speed").addEventListener("change", () => control("play"));
+$("auto-next").addEventListener("change", () => control(null, { auto_next: $("auto-next").checked }));
+$("probe").addEventListener("change", () => control(null, { probe: $("probe").value }));
+$("hd").addEventListener("change", () => setHd($("hd").checked));
 $("question").addEventListener("input", onQuestionInput);
 $("show-truth").addEventListener("change", () => state.views.forEach((v) => v.render()));
+window.addEventListener("resize", () => state.views.forEach((v) => v.render()));
 window.addEventListener("beforeunload", () => state.views.forEach((v) => v.ws && v.ws.close()));
 start();

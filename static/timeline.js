@@ -50,3 +50,40 @@ function mergeTimeline(view, update) {
   view.generation = update.generation;
   return view.timeline;
 }
+
+// Several probability series on one canvas (the followed object's colour and shape): [{color, points, seen}],
+// points [step, p]; the steps at which the object was in view are ticked along the bottom.
+function drawSeries(canvas, series, episodeSteps) {
+  const dpr = window.devicePixelRatio || 1;
+  const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
+  if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
+    canvas.width = Math.round(width * dpr);
+    canvas.height = Math.round(height * dpr);
+  }
+  const ctx = canvas.getContext("2d");
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  ctx.clearRect(0, 0, width, height);
+  const pad = { left: 28, right: 6, top: 6, bottom: 14 };
+  const w = width - pad.left - pad.right, h = height - pad.top - pad.bottom;
+  const x = (step) => pad.left + (w * step) / Math.max(1, episodeSteps);
+  const y = (p) => pad.top + h * (1 - p);
+  ctx.strokeStyle = TIMELINE_COLORS.grid;
+  ctx.fillStyle = TIMELINE_COLORS.text;
+  ctx.font = "10px system-ui, sans-serif";
+  ctx.lineWidth = 1;
+  for (const p of [0, 0.5, 1]) {
+    ctx.beginPath(); ctx.moveTo(pad.left, y(p)); ctx.lineTo(pad.left + w, y(p)); ctx.stroke();
+    ctx.fillText(`${p * 100}%`, 0, y(p) + 3);
+  }
+  ctx.fillText(`step ${episodeSteps}`, pad.left + w - 44, height - 2);
+  for (const s of series) {
+    ctx.fillStyle = s.color;
+    for (const step of s.seen) ctx.fillRect(x(step) - 1, pad.top + h + 2, 2, 3);
+    if (s.points.length < 1) continue;
+    ctx.strokeStyle = s.color;
+    ctx.lineWidth = 1.5;
+    ctx.beginPath();
+    s.points.forEach(([step, p], i) => (i ? ctx.lineTo(x(step), y(p)) : ctx.moveTo(x(step), y(p))));
+    ctx.stroke();
+  }
+}

@@ -1,0 +1,234 @@
+"""The inspector as a demo in a real headless browser (Debian's chromium driven by Playwright), on the shipped agent.
+
+One server (uvicorn in a thread on a free localhost port) serves the shipped checkpoint with two room-mates of
+its small room for compare mode, the viser view and live rerun following, all through the app's one port.
+The page must roll on to a new room after an episode, switch between the camera at display resolution and the
+agent's own input, ask a suggested question and answer it, show the probe's measured accuracy beside the bars,
+draw the knowledge rings on the map and follow an object in the timeline; viser's page and socket must work
+through the app's port; compare mode must fit 1400x900 with every panel's answers in view.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from app.__main__ import default_checkpoint
+
+playwright = pytest.importorskip("playwright.sync_api")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHECKPOINT = default_checkpoint()
+ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("cpca_cpu10_small", "lstm_cpu10_small")]
+pytestmark = [
+    pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"),
+    pytest.mark.skipif(
+        CHECKPOINT is None or not all(p.is_dir() for p in ROOM_MATES), reason="the shipped checkpoints are not here"
+    ),
+]
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+HD_WIDTH, DISPLAY_SCALE = 384, 2  # the camera 384 px wide; the agent's own 48x36 input upscaled twice
+RING_PIXELS = """(canvas) => {
+  const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+  let lit = 0;
+  for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 100) lit++;
+  return lit;
+}"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server_url(tmp_path_factory):
+    import uvicorn
+
+    from app.main import create_app
+    from app.settings import ServerSettings
+
+    port = _free_port()
+    settings = ServerSettings(
+        port=port,
+        checkpoint=CHECKPOINT,
+        compare=tuple(str(p) for p in ROOM_MATES),
+        max_sessions=6,
+        seed=0,
+        idle_timeout_seconds=60,
+        steps_per_second=40,  # episodes of 50 steps end within seconds
+        auto_next_pause_seconds=1.0,
+        display_scale=DISPLAY_SCALE,
+        hd_width=HD_WIDTH,
+        viser=True,
+        viser_port=0,
+        rerun_grpc_port=0,
+        recordings_dir=str(tmp_path_factory.mktemp("recordings")),
+    )
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 120
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the app server did not start")
+        time.sleep(0.1)
+    yield f"http://127.0.0.1:{port}/"
+    server.should_exit = True
+    thread.join(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def page(browser, server_url):
+    """The single-agent page of the room of seed 11, shared by the tests that follow its one session."""
+    # bypass_csp: Playwright's wait_for_function evaluates strings, which the page's own CSP refuses.
+    page = browser.new_page(viewport={"width": 1400, "height": 900}, bypass_csp=True)
+    page.goto(server_url + "?seed=11")
+    page.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=60_000)
+    yield page
+    page.close()
+
+
+def _episode(page) -> int:
+    return int(page.evaluate("state.views[0].last ? state.views[0].last.episode : -1"))
+
+
+# ---------------------------------------------------------------------- the single-agent page
+def test_episodes_roll_on_to_a_new_room(page):
+    page.wait_for_function("state.views[0].last && state.views[0].last.done", timeout=60_000)
+    assert "next room in" in page.locator("#counters").inner_text() or _episode(page) >= 1
+    page.wait_for_function("state.views[0].last.episode >= 1 && !state.views[0].last.done", timeout=60_000)
+    assert "(seed 11)" not in page.locator("#counters").inner_text()  # a new room, drawn by the session itself
+
+
+def test_the_hd_toggle_switches_between_the_camera_and_the_agents_input(page):
+    page.wait_for_function(f"document.getElementById('ego').naturalWidth === {HD_WIDTH}", timeout=30_000)
+    page.uncheck("#hd")
+    page.wait_for_function(f"document.getElementById('ego').naturalWidth === {48 * DISPLAY_SCALE}", timeout=30_000)
+    assert "agent-input" in page.locator("#ego").get_attribute("class")  # drawn with sharp pixels
+    assert "own input" in page.locator("#ego-caption").inner_text()
+    page.check("#hd")
+    page.wait_for_function(f"document.getElementById('ego').naturalWidth === {HD_WIDTH}", timeout=30_000)
+
+
+def test_a_suggestion_chip_is_asked_and_answered(page):
+    chips = page.locator("#suggestions .chip")
+    page.wait_for_function("document.querySelectorAll('#suggestions .chip').length >= 5", timeout=30_000)
+    question = chips.first.inner_text()
+    chips.first.click()
+    assert page.locator("#question").input_value() == question
+    page.wait_for_function("document.querySelectorAll('#answers li').length === 5", timeout=30_000)
+    page.wait_for_function(f"state.views[0].last.question === {json.dumps(question)}", timeout=30_000)
+    page.check("#show-truth")
+    truth = page.locator("#truth")
+    truth.wait_for(state="visible", timeout=10_000)
+    assert truth.inner_text().startswith("Ground truth: ") and "none" not in truth.inner_text()
+    assert page.locator("#no-answer").is_hidden()
+    page.uncheck("#show-truth")
+
+
+def test_the_measured_accuracy_is_shown_beside_the_bars(page, server_url):
+    page.fill("#question", "What is the color of the bed?")
+    page.wait_for_function("document.querySelectorAll('#answers li').length === 5", timeout=30_000)
+    report = json.loads((Path(CHECKPOINT) / "eval.json").read_text())
+    expected = f"right {round(report['color']['accuracy'] * 100)}% of the time"
+    accuracy = page.locator("#accuracy")
+    page.wait_for_function(f"document.getElementById('accuracy').innerText.includes({json.dumps(expected)})")
+    assert "colour questions" in accuracy.inner_text() and "guessing from the question alone, 10%" in (
+        accuracy.inner_text()
+    )
+    box, bars = accuracy.bounding_box(), page.locator("#answers").bounding_box()
+    assert 0 <= box["y"] - (bars["y"] + bars["height"]) < 40  # right under the bars
+
+
+def test_knowledge_rings_are_drawn_and_an_object_can_be_followed(page):
+    page.wait_for_function("document.querySelectorAll('#objects li').length >= 1", timeout=30_000)
+    page.wait_for_function(f"({RING_PIXELS})(document.getElementById('map-rings')) > 200", timeout=30_000)
+    n = page.locator("#objects li").count()
+    assert n == len(page.evaluate("state.views[0].knowledgeHistory.at(-1).objects"))
+    page.locator("#objects li").first.click()
+    caption = page.locator("#timeline-caption")
+    page.wait_for_function("document.getElementById('timeline-caption').innerText.startsWith('Following the')")
+    assert "right colour" in caption.inner_text() and page.locator("#timeline").is_visible()
+    page.locator("#objects li").first.click()  # again: the timeline goes back to the question's top answer
+    page.wait_for_function("!document.getElementById('timeline-caption').innerText.startsWith('Following the')")
+
+
+def test_a_question_about_an_absent_object_says_so(page):
+    present = set(page.evaluate("state.views[0].knowledgeHistory.at(-1).objects.map((o) => o.shape)"))
+    absent = next(s for s in ("rubber duck", "chair", "bed", "wardrobe") if s not in present)
+    page.fill("#question", f"What is the color of the {absent}?")
+    expected = f"there is no {absent} in this room"
+    page.wait_for_function(f"document.getElementById('no-answer').innerText.includes({json.dumps(expected)})")
+    assert page.locator("#no-answer").is_visible() and page.locator("#answers li").count() == 5
+
+
+# ---------------------------------------------------------------------- one port
+def test_viser_works_through_the_apps_port(browser, server_url):
+    viser_page = browser.new_page(viewport={"width": 1000, "height": 700})
+    try:
+        viser_page.goto(server_url + "viser/")
+        deadline = time.monotonic() + 60
+        while httpx.get(server_url + "api/viser").json()["clients"] < 1:  # viser counts a browser once it talks
+            assert time.monotonic() < deadline, "viser's page never connected through the relay"
+            time.sleep(0.2)
+        sockets = httpx.get(server_url + "api/viser").json()
+        assert sockets["url"] == "/viser/"
+    finally:
+        viser_page.close()
+
+
+def test_live_rerun_following_goes_through_the_apps_port(page, server_url):
+    sid, token = page.evaluate("[state.views[0].id, state.tokens[state.views[0].id]]")
+    headers = {"X-Session-Token": token, "Origin": server_url.rstrip("/")}
+    r = httpx.post(f"{server_url}api/sessions/{sid}/live", json={}, headers=headers)
+    assert r.status_code == 200, r.text
+    assert (
+        f"rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{server_url.rsplit(':', 1)[1].strip('/')}%2Fproxy" in r.json()["live_viewer"]
+    )
+    url = server_url + "rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
+    grpc = {"content-type": "application/grpc-web+proto", "x-grpc-web": "1", "Origin": server_url.rstrip("/")}
+    with httpx.stream("POST", url, content=b"\x00\x00\x00\x00\x00", headers=grpc, timeout=30) as stream:
+        assert stream.status_code == 200 and stream.headers["content-type"].startswith("application/grpc-web")
+        assert next(stream.iter_raw())  # the followed session's log messages, relayed from the gRPC server
+    httpx.delete(f"{server_url}api/sessions/{sid}/live", headers=headers)
+
+
+# ---------------------------------------------------------------------- compare mode
+def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url):
+    page = browser.new_page(viewport={"width": 1400, "height": 900}, bypass_csp=True)
+    try:
+        page.goto(server_url + "?compare&seed=11")
+        page.wait_for_function("document.querySelectorAll('#compare .column').length === 3", timeout=60_000)
+        page.fill("#question", "What is the color of the bed?")
+        page.wait_for_function(
+            "[...document.querySelectorAll('#compare .column')].every((c) => c.querySelectorAll('.answers li')"
+            ".length === 5)",
+            timeout=60_000,
+        )
+        # In one evaluation: the bars are redrawn after every step, so element handles go stale.
+        bottoms = page.evaluate(
+            "[...document.querySelectorAll('#compare .answers li')].map((li) => li.getBoundingClientRect())"
+            ".map((r) => [r.top, r.bottom])"
+        )
+        assert len(bottoms) == 15 and all(0 <= top and bottom <= 900 for top, bottom in bottoms)  # none below the fold
+        for accuracy in page.locator("#compare .accuracy").all():
+            assert "guessing from the question alone" in accuracy.inner_text()
+        assert page.evaluate("document.documentElement.scrollWidth") <= 1400  # no sideways scrolling either
+    finally:
+        page.close()
