@@ -40,5 +40,5 @@ def safe_child(root: str | Path, name: str, suffix: str = "", what: str = "name"
     base = Path(root).resolve()
     path = (base / f"{name}{suffix}").resolve()
     if path.parent != base:
-        raise UnsafeNameError(f"invalid {what} {name!r}: it resolves outside {base}")
+        raise UnsafeNameError(f"invalid {what} {name!r}: it resolves outside its folder")  # no path in replies
     return path

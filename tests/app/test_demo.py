@@ -219,3 +219,43 @@ def test_the_viser_view_is_relayed_through_the_apps_port(settings):
         with c.websocket_connect("/viser", subprotocols=[subprotocol]) as ws:
             assert ws.accepted_subprotocol == subprotocol
             assert isinstance(ws.receive_bytes(), bytes)  # viser's first messages: the scene and the panel
+
+
+# ---------------------------------------------------------------------- a post-hoc probe beside the checkpoint
+def test_a_post_hoc_probe_saved_beside_a_checkpoint_is_served_with_its_own_figures(tmp_path):
+    import shutil
+
+    import torch
+
+    from agents.probe import QAProbe
+    from agents.probing.posthoc import save_probe
+    from app.agent import checkpoint_agent
+    from app.sessions import SessionManager
+
+    folder = tmp_path / "lstm_small"
+    shutil.copytree(Path(CHECKPOINT).parent / "lstm_cpu10_small", folder)
+    online = checkpoint_agent(folder)
+    assert online.probe_kinds == ("online",)
+    torch.manual_seed(1)
+    report = {"color": {"accuracy": 0.25, "n": 40, "ceiling": 0.1}, "overall": {"accuracy": 0.3, "n": 40}}
+    save_probe(folder / "posthoc", QAProbe(online.probe.cfg), {**report, "test_episodes": 30})
+    agent = checkpoint_agent(folder)
+    info = agent.describe()
+    assert info["probes"] == ["online", "posthoc"]
+    assert info["posthoc"]["probe_accuracy"] == {"color": 0.25, "overall": 0.3}
+    assert info["posthoc"]["question_only"]["color"] == 0.1 and "30 test rooms" in info["posthoc"]["source"]
+    manager = SessionManager(agent, ServerSettings(start_playing=False, seed=0))
+    try:
+        session = manager.create(seed=2)
+        ids = agent.vocab.encode("What is the color of the chair?")
+        by_online = session.answer(ids)
+        session.control(None, probe="posthoc")
+        assert session.status()["probe"] == "posthoc" and session.answer(ids) != by_online  # other weights answer
+    finally:
+        manager.shutdown()
+    manager = SessionManager(online, ServerSettings(start_playing=False, seed=0))
+    try:
+        with pytest.raises(ValueError, match="no 'posthoc' probe"):
+            manager.create(seed=2).control(None, probe="posthoc")
+    finally:
+        manager.shutdown()
