@@ -40,6 +40,7 @@ SETTINGS = ServerSettings(
     display_scale=1,
     compare=("cpca",),
     idle_timeout_seconds=600,
+    allowed_hosts=("testserver",),  # the Host schemathesis sends in-process (the app refuses unknown names)
     **{k: v for k, v in _SIDE_EFFECTS.items() if k in ServerSettings.__dataclass_fields__},
 )
 APP = create_app(SETTINGS, load_agents(SETTINGS))  # agents loaded once, not at every test's lifespan
