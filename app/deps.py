@@ -82,9 +82,7 @@ def session_for(manager: SessionManager, session_id: str, token: str | None, cra
     try:
         session = manager.get(session_id)
     except KeyError:
-        raise SessionRefused(
-            404, f"no session {shown_id(session_id)}; create one with POST /api/sessions"
-        ) from None
+        raise SessionRefused(404, f"no session {shown_id(session_id)}; create one with POST /api/sessions") from None
     if not token:
         raise SessionRefused(
             401, f"send the session's token (from POST /api/sessions) as the {TOKEN_HEADER} header "

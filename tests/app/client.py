@@ -43,9 +43,14 @@ class AppClient(TestClient):
             if token:
                 headers[TOKEN_HEADER] = token
         response = super().request(method, url, headers=headers, **kwargs)
-        if method.upper() == "POST" and response.status_code == 201 and path.rstrip("/") in (
-            "/api/sessions",
-            "/api/compare",
+        if (
+            method.upper() == "POST"
+            and response.status_code == 201
+            and path.rstrip("/")
+            in (
+                "/api/sessions",
+                "/api/compare",
+            )
         ):
             body = response.json()
             for s in body.get("sessions", [body]):
