@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -100,8 +99,6 @@ def no_answer_reason(text: str, objects: Sequence[ObjectSpec], qcfg: QuestionCon
     if parsed is None:
         return "it is not one of the nine question templates, so this room gives it no answer"
     level, slots = parsed
-    shapes = Counter(o.shape for o in objects)
-    colours = Counter(o.color for o in objects)
     if level == "color":
         problem = _unique_problem(objects, "shape", slots[0], f"the {slots[0]}")
         outside = _outside_room(slots[0], qcfg)
@@ -127,14 +124,11 @@ def no_answer_reason(text: str, objects: Sequence[ObjectSpec], qcfg: QuestionCon
         return problem
     by_shape = level == "near_color"
     named = kind if by_shape else f"{kind} object"
-    if (shapes if by_shape else colours)[kind] - (by_shape and kind == anchor) == 0:
-        return f"there is no {named} besides the {anchor} in this room"
     anchor_obj = next(o for o in objects if o.shape == anchor)
-    gaps = sorted(
-        footprint_gap(anchor_obj, o)
-        for o in objects
-        if o is not anchor_obj and (o.shape if by_shape else o.color) == kind
-    )
+    others = [o for o in objects if o is not anchor_obj and (o.shape if by_shape else o.color) == kind]
+    if not others:
+        return f"there is no {named} besides the {anchor} in this room"
+    gaps = sorted(footprint_gap(anchor_obj, o) for o in others)
     if gaps[0] > qcfg.near_distance:
         return f"no {named} is near the {anchor} (within {qcfg.near_distance:.2f} m)"
     return (

@@ -9,6 +9,7 @@ untrained agent only, so the module starts quickly.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import time
 from pathlib import Path
@@ -168,6 +169,24 @@ def test_no_answer_reasons_say_what_the_room_lacks():
     assert parse_question("what is the COLOR of the rubber duck") == ("color", ("rubber duck",))
     levels = {q.level for q in room_suggestions(room, qcfg, seed=1)}
     assert {"color", "existence_shape", "count_color"} <= levels
+
+
+def test_every_template_question_gets_a_reason_exactly_when_the_room_has_no_answer():
+    from env.config import preset
+    from env.questions.generate import match_question
+    from env.questions.templates import question_slots, render
+    from env.scene import sample_scene
+
+    env_cfg = preset("cpu10_small")
+    qcfg = QuestionConfig.for_env(env_cfg)
+    rng = np.random.default_rng(0)
+    texts = [render(lv, slots) for lv in LEVELS for slots in itertools.islice(question_slots(lv, qcfg.shape_kinds), 12)]
+    for _ in range(4):
+        objects = sample_scene(rng, env_cfg).objects
+        for text in texts:
+            reason = no_answer_reason(text, objects, qcfg)
+            assert (reason is None) == (match_question(text, objects, qcfg) is not None), text
+            assert reason is None or reason[0].islower()  # a clause the page puts after "No answer in this room:"
 
 
 # ---------------------------------------------------------------------- what the agent knows, on the map
