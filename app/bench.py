@@ -162,11 +162,24 @@ def _questions(http: httpx.Client) -> list[str]:
     return [q for level in examples.values() for q in level]
 
 
+_TOKENS: dict[str, str] = {}  # session id -> the token every request about it carries (app.deps)
+
+
+def _auth(sid: str) -> dict[str, str]:
+    return {"X-Session-Token": _TOKENS[sid]}
+
+
+def _stream_url(base: str, sid: str) -> str:
+    return base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream?token={_TOKENS[sid]}"
+
+
 def _new_session(http: httpx.Client, speed: float, seed: int = 0) -> str:
     r = http.post("/api/sessions", json={"seed": seed})
     r.raise_for_status()
     sid = r.json()["id"]
-    http.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": speed}).raise_for_status()
+    _TOKENS[sid] = r.json()["token"]
+    control = {"action": "play", "speed": speed}
+    http.post(f"/api/sessions/{sid}/control", json=control, headers=_auth(sid)).raise_for_status()
     return sid
 
 
@@ -177,7 +190,7 @@ def measure_http_latency(http: httpx.Client, sid: str, questions: list[str], cfg
     while time.monotonic() < deadline and len(samples) < cfg.max_answer_requests:
         question = questions[len(samples) % len(questions)]
         t0 = time.perf_counter()
-        r = http.post(f"/api/sessions/{sid}/answer", json={"question": question})
+        r = http.post(f"/api/sessions/{sid}/answer", json={"question": question}, headers=_auth(sid))
         samples.append(time.perf_counter() - t0)
         if r.status_code != 200 or len(r.json()["answers"]) != 5:
             raise RuntimeError(f"answer request failed: {r.status_code} {r.text[:200]}")
@@ -217,8 +230,7 @@ async def _count_frames(
     from websockets.asyncio.client import connect
 
     frames, restarted, last_done_episode = 0, 0, -1
-    ws_url = base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream"
-    async with connect(ws_url, max_size=2**22) as ws:
+    async with connect(_stream_url(base, sid), max_size=2**22) as ws:
         while (now := time.monotonic()) < stop_at:
             try:
                 message = await asyncio.wait_for(ws.recv(), timeout=max(0.01, stop_at - now))
@@ -231,7 +243,7 @@ async def _count_frames(
             if update["done"] and update["episode"] != last_done_episode:
                 last_done_episode = update["episode"]
                 restarted += 1
-                await http.post(f"/api/sessions/{sid}/control", json={"action": "restart"})
+                await http.post(f"/api/sessions/{sid}/control", json={"action": "restart"}, headers=_auth(sid))
     return frames, restarted
 
 
@@ -254,7 +266,7 @@ def measure_streaming(server: Server, http: httpx.Client, clients: int, speed: f
     results, cpu, elapsed = asyncio.run(run())
     fps = [frames / cfg.seconds for frames, _ in results]
     for sid in sids:  # the sessions closed when their clients left; make sure
-        http.delete(f"/api/sessions/{sid}")
+        http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
     return {
         "clients": clients,
         "speed": speed,
@@ -275,9 +287,8 @@ def run(cfg: BenchConfig) -> dict[str, Any]:
         questions = _questions(http)
         sid = _new_session(http, cfg.realtime_speed)
         http_latency = measure_http_latency(http, sid, questions, cfg)
-        ws_url = server.base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream"
-        ws_latency = asyncio.run(_ws_latency(ws_url, questions, cfg))
-        http.delete(f"/api/sessions/{sid}")
+        ws_latency = asyncio.run(_ws_latency(_stream_url(server.base, sid), questions, cfg))
+        http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
         one = measure_streaming(server, http, 1, cfg.top_speed, cfg)
         many_realtime = measure_streaming(server, http, cfg.clients, cfg.realtime_speed, cfg)
         many_top = measure_streaming(server, http, cfg.clients, cfg.top_speed, cfg)

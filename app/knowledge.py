@@ -77,12 +77,14 @@ def knowledge(
     env_cfg: EnvConfig,
     positions: np.ndarray | None = None,
     probe: str = "online",
+    seen_from: int | None = 0,
 ) -> dict[str, Any]:
     """``{"step", "seen_pixels", "objects": [{"index", "shape", "color", "seen", "pixels", "p_color", "p_shape",
     "map", "position"}]}``.
 
     ``map`` is the object's place on the top-down map as fractions (column, row) of its width and height
     (``positions``: the objects' current (x, y), since the agent can carry them; else where they were placed).
+    ``seen_from`` is the step from which ``best_pixels`` were tracked (0: the whole episode).
     """
     p: dict[tuple[int, str], float] = {}
     if len(questions.ids):
@@ -107,4 +109,4 @@ def knowledge(
                 "position": [round(float(xy[i, 0]), 4), round(float(xy[i, 1]), 4)],
             }
         )
-    return {"step": step, "seen_pixels": SEEN_PIXELS, "objects": out}
+    return {"step": step, "seen_pixels": SEEN_PIXELS, "seen_from": seen_from, "objects": out}

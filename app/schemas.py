@@ -130,6 +130,10 @@ class Knowledge(BaseModel):
     step: int
     probe: str
     seen_pixels: int
+    seen_from: int | None = Field(
+        description="the step from which what was in view is tracked this episode (0: all of it; it starts when "
+        "knowledge is first asked for, the page asks from its first frame)"
+    )
     objects: list[ObjectKnowledge]
 
 

@@ -158,6 +158,7 @@ class Session:
         self._wanted = dict.fromkeys(FEATURES, 0)  # stream clients that want each feature
         self._wanted_until = dict.fromkeys(FEATURES, 0.0)  # and until when a REST request wants it
         self._best = np.zeros(0, np.int64)
+        self._seen_from: int | None = None
         self._object_questions: ObjectQuestions | None = None
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
 
@@ -408,8 +409,7 @@ class Session:
     def _run(self) -> None:
         torch.set_num_threads(1)
         try:
-            room = RoomEnv(replace(self.agent.env_config, track_visibility=True))  # per-object pixels: "seen"
-            self._env = QuestionWrapper(room, qcfg=self.agent.qcfg)
+            self._env = QuestionWrapper(RoomEnv(self.agent.env_config), qcfg=self.agent.qcfg)
         except BaseException as e:  # noqa: BLE001 -- handed to start()
             self._error = e
             self._ready.set()
@@ -473,7 +473,8 @@ class Session:
         elif command == "want_hd" and snap.ego_hd_jpeg is None:  # the same step, rendered at display resolution
             self._republish(replace(snap, ego_hd_jpeg=self._render_hd()))
         elif command == "want_knowledge" and snap.knowledge is None:
-            self._republish(replace(snap, knowledge=self._knowledge(snap.step)))
+            self._see(snap.step)
+            self._republish(replace(snap, best_pixels=self._best.copy(), knowledge=self._knowledge(snap.step)))
 
     def _republish(self, snap: Snapshot) -> None:
         """Replace the latest snapshot by ``snap`` (the same step with more in it) and tell the listeners."""
@@ -499,13 +500,23 @@ class Session:
         poses = self._env.unwrapped.physics.object_poses()[: len(objects)]
         return knowledge(
             self.agent, self._state, self._object_questions, objects, self._best, step,
-            self.agent.env_config, poses[:, :2], self._probe,
+            self.agent.env_config, poses[:, :2], self._probe, self._seen_from,
         )  # fmt: skip
 
-    def _see(self, info: dict) -> None:
-        """Fold this frame's visible pixels per object into the episode's best so far."""
-        pixels = np.asarray(info["visible_pixels"])[: len(self._best)]
+    def _see(self, step: int) -> None:
+        """Fold this frame's visible pixels per object into the episode's best so far, while knowledge is wanted.
+
+        A segmentation render per step (about a millisecond here): done only while someone watches what the
+        agent knows, so sessions nobody asks about (a benchmark's) do not pay for it; ``_seen_from`` is the
+        step it began at this episode (0 for the page, which asks from its first frame).
+        """
+        if not self.wants("knowledge"):
+            return
+        room = self._env.unwrapped
+        pixels = room.physics.visible_pixels(room.segmentation())[: len(self._best)]
         np.maximum(self._best, pixels, out=self._best)
+        if self._seen_from is None:
+            self._seen_from = step
 
     @torch.inference_mode()
     def _begin_episode(self, seed: int, episode: int) -> None:
@@ -515,8 +526,8 @@ class Session:
         self._episode = (episode, seed, info["level"], info["question"], tuple(info["objects"]))
         self._return, self._action = 0.0, 0
         self._best = np.zeros(len(info["objects"]), np.int64)
-        self._see(info)
-        self._object_questions, self._done_at = None, None
+        self._object_questions, self._done_at, self._seen_from = None, None, None
+        self._see(0)
         self._state = self.agent.model.initial_state(1)
         self.question.new_episode()
         self._act(obs["rgb"], prev_action=0, prev_reward=0.0, first=True)
@@ -527,9 +538,9 @@ class Session:
     def _step(self) -> None:
         obs, reward, terminated, truncated, info = self._env.step(self._action)
         self._return += float(reward)
-        self._see(info)
-        self._act(obs["rgb"], prev_action=self._action, prev_reward=float(reward), first=False)
         step = self._snapshot.step + 1
+        self._see(step)
+        self._act(obs["rgb"], prev_action=self._action, prev_reward=float(reward), first=False)
         if terminated or truncated:
             with self._cond:
                 self._done_at = time.monotonic()

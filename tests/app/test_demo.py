@@ -212,14 +212,19 @@ def test_knowledge_lists_every_object_with_the_probes_probabilities(c):
             assert p is None or 0.0 <= p <= 1.0
 
 
-def test_seen_pixels_only_grow_over_an_episode(c):
+def test_seen_pixels_only_grow_and_are_tracked_once_knowledge_is_asked_for(c):
     sid = _session(c, seed=10)
     session = c.app.state.manager.get(sid)
+    c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
+    assert not session.snapshot().best_pixels.any()  # nobody asked: no segmentation render per step
+    assert c.get(f"/api/sessions/{sid}/knowledge").json()["seen_from"] == 1  # tracked from the step it was asked at
+    c.post(f"/api/sessions/{sid}/control", json={"action": "restart"})
     best = []
-    for _ in range(8):
+    for _ in range(25):
         c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
         best.append(session.snapshot().best_pixels.copy())
-    assert all(np.all(later >= earlier) for earlier, later in zip(best, best[1:], strict=False))
+    assert all(np.all(later >= earlier) for earlier, later in zip(best, best[1:], strict=False)) and best[-1].any()
+    assert c.get(f"/api/sessions/{sid}/knowledge").json()["seen_from"] == 0  # the whole of the new episode
 
 
 # ---------------------------------------------------------------------- one port: the viser view relayed
