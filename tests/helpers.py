@@ -47,7 +47,14 @@ def face(env: RoomEnv, index: int, distance: float, from_angle: float = 180.0) -
     teleport(env, xy, yaw, pitch)
 
 
-def saved_run(folder, room, agent: str = "simcore", unroll_length: int | None = None, simcore_cost: float = 1.0):
+def saved_run(
+    folder,
+    room,
+    agent: str = "simcore",
+    unroll_length: int | None = None,
+    simcore_cost: float = 1.0,
+    seen_steps: bool = True,
+):
     """A training run of the ``cpu`` preset saved at its initial weights (seed 0) in ``room``: a checkpoint the
     measuring tools (``agents.diagnostics.prediction``, ``.gradients``) can read without a training run."""
     from dataclasses import replace
@@ -62,7 +69,8 @@ def saved_run(folder, room, agent: str = "simcore", unroll_length: int | None = 
 
     cfg = preset("cpu", agent=agent, out_dir=str(folder))
     impala = cfg.impala if unroll_length is None else replace(cfg.impala, unroll_length=unroll_length)
-    cfg = replace(cfg, impala=impala, auxiliary=replace(cfg.auxiliary, simcore_cost=simcore_cost))
+    auxiliary = replace(cfg.auxiliary, simcore_cost=simcore_cost, qa_seen_steps=seen_steps)
+    cfg = replace(cfg, impala=impala, auxiliary=auxiliary)
     torch.manual_seed(0)
     model = make_agent(agent, cfg.net, room.height, room.width)
     aux = make_auxiliary_losses(cfg, model)

@@ -20,8 +20,8 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 ROOM = replace(ENV_PRESETS["cpu10"], episode_steps=12)
 
 
-def _saved_run(tmp_path: Path, agent: str = "simcore", simcore_cost: float = 1.0) -> Path:
-    return saved_run(tmp_path, ROOM, agent, unroll_length=6, simcore_cost=simcore_cost)
+def _saved_run(tmp_path: Path, agent: str = "simcore", simcore_cost: float = 1.0, seen_steps: bool = True) -> Path:
+    return saved_run(tmp_path, ROOM, agent, unroll_length=6, simcore_cost=simcore_cost, seen_steps=seen_steps)
 
 
 def test_summarise_splits_the_summed_gradient_into_shares() -> None:
@@ -72,7 +72,9 @@ def test_a_run_reports_every_term_and_the_stop_gradient_holds(tmp_path: Path) ->
 
 
 def test_the_oracle_probe_reaches_the_agent(tmp_path: Path) -> None:
-    report = gradients.measure(str(_saved_run(tmp_path, agent="nosg")), batches=1, batch_size=2)
+    # Two 6-step unrolls of fresh rooms may not see the question's objects, and the probe is asked only where they
+    # were seen (AuxiliaryConfig.qa_seen_steps): asked at every step here, so that the loss is not zero by chance.
+    report = gradients.measure(str(_saved_run(tmp_path, agent="nosg", seen_steps=False)), batches=1, batch_size=2)
     assert report["shared"]["aux/qa_loss"]["norm"] > 0.0
 
 
