@@ -38,6 +38,9 @@ class Episodes:
     seen_step: np.ndarray | None = None
     """``[N, max_objects]`` int64: the first frame t at which each object had ``SEEN_PIXELS`` visible pixels (``T``
     if never, and for empty slots), when collected with ``visibility``; else None."""
+    pixels: np.ndarray | None = None
+    """``[N, T, max_objects]`` int32: each object's visible pixels in frame t (0 for empty slots), when collected
+    with ``visibility``; else None."""
 
     def first(self, n: int) -> Episodes:
         """The first ``n`` episodes (views, no copy)."""
@@ -49,6 +52,7 @@ class Episodes:
             self.seeds[:n],
             self.returns[:n],
             None if self.seen_step is None else self.seen_step[:n],
+            None if self.pixels is None else self.pixels[:n],
         )
 
 
@@ -65,14 +69,16 @@ def collect_episodes(
     returns = np.zeros(n)
     objects: list[list[ObjectSpec]] = []
     seen_step = np.full((n, env_cfg.max_objects), steps, np.int64) if visibility else None
+    visible = np.zeros((n, steps, env_cfg.max_objects), np.int32) if visibility else None
     try:
         for i, s in enumerate(tqdm(seeds, desc=desc, unit="episode", file=sys.stderr, dynamic_ncols=True)):
             walker = RandomWalkExplorer.for_room(np.random.default_rng([explorer_seed, int(s)]), env_cfg)
             obs, info = room.reset(seed=int(s))
             for t in range(steps):
                 frames[i, t] = obs["rgb"]
-                if seen_step is not None:
+                if seen_step is not None and visible is not None:
                     pixels = room.physics.visible_pixels(room.segmentation())
+                    visible[i, t, : len(pixels)] = pixels
                     newly = (pixels >= SEEN_PIXELS) & (seen_step[i, : len(pixels)] == steps)
                     seen_step[i, : len(pixels)][newly] = t
                 action = walker.act(room.physics.position)
@@ -86,7 +92,7 @@ def collect_episodes(
             objects.append(list(info["objects"]))
     finally:
         room.close()
-    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns, seen_step)
+    return Episodes(frames, prev_action, prev_reward, objects, [int(s) for s in seeds], returns, seen_step, visible)
 
 
 def time_major(episodes: Episodes, rows: np.ndarray) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:

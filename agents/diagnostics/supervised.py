@@ -22,6 +22,10 @@ episode at all, at these frame sizes and budgets?  This tool answers it with RL 
    embeddings averaged and mapped to the probe's state: no recurrence, so it tells whether the frames'
    facts can be learnt at all from whether the core fails to carry them to the episode's end.
 
+``--dense`` asks each question at a step after its objects were seen (``--asks-per-question`` steps of one
+unroll); ``--encoder-pretrain-updates`` first teaches the encoder the most visible object's colour and shape
+(:mod:`agents.diagnostics.encoder_pretrain`, privileged labels), and ``--freeze-encoder`` keeps it fixed after.
+
 ``--objective simcore`` asks the other question, the issue's "tune the auxiliary losses before paying
 for RL": the SimCore loss alone (the ``cpu`` preset's simulation network, ConvDRAW and GECO, with
 ``--kappa`` / ``--overshoot`` / ``--lambda-max`` to vary them) trains the network on the same
@@ -63,6 +67,7 @@ from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.config import config_arguments, replace_arguments
+from agents.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
@@ -137,12 +142,30 @@ class SupervisedConfig:
     dense: bool = False
     """Ask each training question at a random step at or after the one by which every object it ranges over was
     seen (env.questions.seen), instead of at the episode's end; questions about objects never seen are not asked."""
+    asks_per_question: int = 1
+    """``dense``: each question is asked at this many steps, each drawn on its own at or after its seen step.  The
+    unroll is paid once, so 8 asks cost ~10% more per update than 1, and the answers reach more of the frames
+    that showed the object."""
+    encoder_pretrain_updates: int = 0
+    """Before the QA training, Adam updates (batch 128, lr 1e-3) that train the encoder alone to name the colour and
+    shape of the most visible object in the training episodes' frames (:mod:`agents.diagnostics.encoder_pretrain`;
+    labels from the segmentation render, privileged); 0: none, the pure end-to-end run.  The QA loss alone does
+    not teach the encoder shape in a CPU-hour (about 27 shape answers an update against 800 unrolled frames)."""
+    freeze_encoder: bool = False
+    """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
+    ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
 
     def __post_init__(self) -> None:
         if self.train_preset not in TRAIN_PRESETS:
             raise ValueError(f"unknown training preset {self.train_preset!r}; choose one of {sorted(TRAIN_PRESETS)}")
         if self.dense and (self.memory != "lstm" or self.objective != "qa"):
             raise ValueError("dense questions read the core's state at every step: use memory lstm, objective qa")
+        if self.asks_per_question < 1 or (self.asks_per_question > 1 and not self.dense):
+            raise ValueError(f"asks_per_question must be >= 1, and > 1 only with dense, got {self.asks_per_question}")
+        if self.encoder_pretrain_updates < 0:
+            raise ValueError(f"encoder_pretrain_updates must be >= 0, got {self.encoder_pretrain_updates}")
+        if self.freeze_encoder and self.objective != "qa":
+            raise ValueError("freeze_encoder applies to objective qa (frozen and simcore decide what trains)")
         counts = ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level")
         for name in (*counts, "decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
             if getattr(self, name) < 1:
@@ -276,18 +299,26 @@ def state_set(
     return StateSet(torch.cat(hs), torch.cat(cs), episodes.objects[:n], episodes.seeds[:n], returns, env_cfg, agent)
 
 
+def ask_steps(seen_by: Tensor, steps: int, rng: np.random.Generator) -> Tensor:
+    """A step drawn uniformly from ``seen_by .. steps - 1`` for each question (``seen_by`` ``[n]`` < ``steps``)."""
+    return seen_by + torch.from_numpy((rng.random(len(seen_by)) * (steps - seen_by.numpy())).astype(np.int64))
+
+
 def dense_batch(
     model: EpisodeReader, episodes: Episodes, pairs: PairIndex, rooms: np.ndarray, cfg: SupervisedConfig, rng: Any
 ) -> QABatch:
-    """Questions about ``rooms`` each asked at a random step at or after the one by which its objects were seen:
-    the core's state after that frame (every step's state, both layers, with gradients) answers it."""
+    """Questions about ``rooms`` each asked at ``cfg.asks_per_question`` random steps at or after the one by which
+    its objects were seen: the core's state after that frame (every step's state, both layers, with gradients)
+    answers it."""
     position, tokens, answers, seen_by = pairs.batch(rooms, cfg.pairs_per_level, rng, with_seen=True)
     steps = episodes.frames.shape[1]
-    keep = seen_by < steps  # questions about objects never seen are not asked
-    position, tokens, answers, seen_by = position[keep], tokens[keep], answers[keep], seen_by[keep]
+    keep = (seen_by < steps).repeat(cfg.asks_per_question)  # questions about objects never seen are not asked
+    position, tokens, answers, seen_by = (
+        x.repeat(cfg.asks_per_question, *([1] * (x.dim() - 1)))[keep] for x in (position, tokens, answers, seen_by)
+    )
     frames, prev_action, prev_reward, notdone, _ = time_major(episodes, rooms)
     out = model.agent(frames, prev_action, prev_reward, notdone)  # states: [T, layers, B, hidden]
-    ask = seen_by + torch.from_numpy((rng.random(len(seen_by)) * (steps - seen_by.numpy())).astype(np.int64))
+    ask = ask_steps(seen_by, steps, rng)
     h = out.states.h[ask, :, position].transpose(0, 1)  # [layers, n, hidden]
     c = out.states.c[ask, :, position].transpose(0, 1)
     return QABatch((h, c), tokens, answers, info={"asked_step": float(ask.float().mean()) if len(ask) else 0.0})
@@ -489,8 +520,14 @@ def run(
     probe = build_probe(model, qcfg, cfg)
     head = build_head(cfg, env_cfg)
     modules: dict[str, nn.Module] = {"model": model, "probe": probe} | ({"head": head} if head is not None else {})
+    pretrained = None
+    if cfg.encoder_pretrain_updates and not resume:  # a resumed run loads the pretrained weights from its file
+        pretrained = pretrain_encoder(model.agent, env_cfg, train, test, cfg.encoder_pretrain_updates, seed=cfg.seed)
+    if cfg.freeze_encoder:
+        for p in encoder_parameters(model.agent):
+            p.requires_grad_(False)
     agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
-    groups = [{"params": list(model.parameters()), "lr": agent_lr}]
+    groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": agent_lr}]
     groups += [{"params": list(m.parameters())} for name, m in modules.items() if name != "model"]
     opt = torch.optim.Adam(groups, lr=cfg.learning_rate)
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
@@ -572,6 +609,7 @@ def run(
         "seconds": round(time.perf_counter() - start, 1),
         "train_seconds": round(progress.seconds + time.perf_counter() - train_start, 1),
         "resumed_at_update": progress.update if resume else None,
+        "encoder_pretrain": pretrained,
     }
     if head is not None:
         from agents.diagnostics.prediction import PredictionConfig, measure, summarise
@@ -644,6 +682,12 @@ def format_report(result: dict[str, Any]) -> str:
             f"SimCore head (kappa {result['geco']['kappa']}, lambda {result['geco']['lambda']:.3g}): per-pixel MSE "
             f"posterior {p['posterior']:.5f}, prior {p['prior']:.5f}, other room's state {p['prior_other_room']:.5f}, "
             f"mean frame {p['mean_frame']:.5f}; state gain {p['state_gain']:.5f} [{lo:.5f}, {hi:.5f}]"
+        )
+    if result.get("encoder_pretrain"):
+        pre = result["encoder_pretrain"]
+        lines.append(
+            f"encoder pretrained {pre['updates']} updates on {pre['train_frames']} frames: held-out most visible "
+            f"object colour {pre['held_out']['color']:.3f}, shape {pre['held_out']['shape']:.3f}"
         )
     lines.append(
         f"{result['config']['train_episodes']} train / {result['config']['test_episodes']} test rooms, "

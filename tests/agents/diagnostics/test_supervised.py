@@ -359,3 +359,61 @@ def test_the_agent_can_learn_at_its_own_rate(tiny_preset: str, tmp_path) -> None
     assert seen == [[1e-4, 1e-3]]
     with pytest.raises(ValueError, match="agent_learning_rate"):
         replace(cfg, agent_learning_rate=0.0)
+
+
+def test_each_question_is_asked_at_several_steps_after_its_objects_were_seen(
+    seen_episodes: episodes_mod.Episodes,
+) -> None:
+    """asks_per_question copies every kept question, each copy at its own step at or after its seen step."""
+    room = ENV_PRESETS["distinct_small"]
+    qset = build_questions(
+        seen_episodes.objects,
+        QuestionConfig.for_env(room),
+        LEVELS,
+        np.random.default_rng(0),
+        seen_step=seen_episodes.seen_step,
+    )
+    pairs = supervised.PairIndex(qset, 8)
+    rooms = np.array([0, 2, 5, 7])
+    one = supervised.SupervisedConfig(
+        env_preset="distinct_small", train_preset="cpu_distinct", dense=True, train_episodes=8, rooms_per_update=4
+    )
+    three = replace(one, asks_per_question=3)
+    model, _ = supervised.build_model(one)
+    single = supervised.dense_batch(model, seen_episodes, pairs, rooms, one, np.random.default_rng(3))
+    triple = supervised.dense_batch(model, seen_episodes, pairs, rooms, three, np.random.default_rng(3))
+    n = len(single.answers)
+    assert n > 0 and len(triple.answers) == 3 * n
+    assert torch.equal(triple.answers, single.answers.repeat(3))  # the same questions, three times
+    assert torch.equal(triple.questions, single.questions.repeat(3, 1))
+    # The copies read different steps: their states differ somewhere.
+    h = triple.state[0]
+    assert not torch.allclose(h[:, :n], h[:, n : 2 * n])
+    steps = seen_episodes.frames.shape[1]
+    seen_by = torch.tensor([0, 3, steps - 1] * 200)
+    ask = supervised.ask_steps(seen_by, steps, np.random.default_rng(0))
+    assert ((ask >= seen_by) & (ask < steps)).all()
+    assert (ask[seen_by == 0] == 0).any() and (ask[seen_by == 0] == steps - 1).any()  # the whole range is drawn
+    with pytest.raises(ValueError, match="asks_per_question"):
+        replace(one, dense=False, asks_per_question=2)
+
+
+def test_a_frozen_encoder_keeps_its_weights_and_a_pretrained_one_moves(tiny_preset: str, tmp_path) -> None:
+    """freeze_encoder leaves the encoder as built while the core learns; encoder_pretrain_updates changes it first."""
+    cfg = replace(_tiny_run(tiny_preset, 2), freeze_encoder=True)
+    initial, _ = supervised.build_model(cfg)
+    supervised.run(cfg, tmp_path / "frozen")
+    trained = safetensors.torch.load_file(tmp_path / "frozen" / "model.safetensors")
+    start = initial.state_dict()
+    for k, v in trained.items():
+        same = torch.equal(v, start[k])
+        assert same if k.startswith(("agent.encoder.", "agent.embedding_norm.")) else True
+    assert not torch.equal(trained["agent.core.lstm.weight_ih_l0"], start["agent.core.lstm.weight_ih_l0"])
+    result = supervised.run(replace(cfg, encoder_pretrain_updates=3), tmp_path / "pretrained")
+    pre = result["encoder_pretrain"]
+    assert pre["updates"] == 3 and pre["train_frames"] > 0 and 0 <= pre["held_out"]["shape"] <= 1
+    moved = safetensors.torch.load_file(tmp_path / "pretrained" / "model.safetensors")
+    assert not torch.equal(moved["agent.encoder.fc.weight"], start["agent.encoder.fc.weight"])
+    assert "encoder pretrained" in supervised.format_report(result)
+    with pytest.raises(ValueError, match="freeze_encoder"):
+        replace(cfg, objective="simcore")
