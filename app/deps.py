@@ -111,10 +111,7 @@ def get_session(
     query: Annotated[str | None, Depends(_token_query)],
 ) -> Session:
     """The session of the path if the request carries its token; else 404, 401, 403 or 410 saying why."""
-    try:
-        session = session_for(manager, session_id, header or query)
-    except SessionRefused as e:
-        raise HTTPException(e.status, e.message) from None
+    session = _session_or_http_error(manager, session_id, header or query, crashed_ok=False)
     session.touch()
     return session
 
@@ -126,8 +123,12 @@ def get_any_session(
     query: Annotated[str | None, Depends(_token_query)],
 ) -> Session:
     """As :func:`get_session`, a crashed session included."""
+    return _session_or_http_error(manager, session_id, header or query, crashed_ok=True)
+
+
+def _session_or_http_error(manager: SessionManager, session_id: str, token: str | None, crashed_ok: bool) -> Session:
     try:
-        return session_for(manager, session_id, header or query, crashed_ok=True)
+        return session_for(manager, session_id, token, crashed_ok=crashed_ok)
     except SessionRefused as e:
         raise HTTPException(e.status, e.message) from None
 

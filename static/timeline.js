@@ -4,7 +4,9 @@
 
 const TIMELINE_COLORS = { line: "#4c7ea8", right: "#1d7a31", wrong: "#b0b0b0", grid: "#ddd", text: "#555" };
 
-function drawTimeline(canvas, points, episodeSteps, truth) {
+// A cleared, device-pixel-sized canvas with the probability axes drawn (0, 50 and 100% and the last step):
+// its context and the step -> x and probability -> y maps.
+function probabilityAxes(canvas, episodeSteps) {
   const dpr = window.devicePixelRatio || 1;
   const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
   if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
@@ -27,6 +29,11 @@ function drawTimeline(canvas, points, episodeSteps, truth) {
     ctx.fillText(`${p * 100}%`, 0, y(p) + 3);
   }
   ctx.fillText(`step ${episodeSteps}`, pad.left + w - 44, height - 2);
+  return { ctx, x, y, h, height, pad };
+}
+
+function drawTimeline(canvas, points, episodeSteps, truth) {
+  const { ctx, x, y, height, pad } = probabilityAxes(canvas, episodeSteps);
   ctx.fillText("0", pad.left, height - 2);
   if (!points.length) return;
   ctx.strokeStyle = TIMELINE_COLORS.line;
@@ -54,28 +61,7 @@ function mergeTimeline(view, update) {
 // Several probability series on one canvas (the followed object's colour and shape): [{color, points, seen}],
 // points [step, p]; the steps at which the object was in view are ticked along the bottom.
 function drawSeries(canvas, series, episodeSteps) {
-  const dpr = window.devicePixelRatio || 1;
-  const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
-  if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
-    canvas.width = Math.round(width * dpr);
-    canvas.height = Math.round(height * dpr);
-  }
-  const ctx = canvas.getContext("2d");
-  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-  ctx.clearRect(0, 0, width, height);
-  const pad = { left: 28, right: 6, top: 6, bottom: 14 };
-  const w = width - pad.left - pad.right, h = height - pad.top - pad.bottom;
-  const x = (step) => pad.left + (w * step) / Math.max(1, episodeSteps);
-  const y = (p) => pad.top + h * (1 - p);
-  ctx.strokeStyle = TIMELINE_COLORS.grid;
-  ctx.fillStyle = TIMELINE_COLORS.text;
-  ctx.font = "10px system-ui, sans-serif";
-  ctx.lineWidth = 1;
-  for (const p of [0, 0.5, 1]) {
-    ctx.beginPath(); ctx.moveTo(pad.left, y(p)); ctx.lineTo(pad.left + w, y(p)); ctx.stroke();
-    ctx.fillText(`${p * 100}%`, 0, y(p) + 3);
-  }
-  ctx.fillText(`step ${episodeSteps}`, pad.left + w - 44, height - 2);
+  const { ctx, x, y, h, pad } = probabilityAxes(canvas, episodeSteps);
   for (const s of series) {
     ctx.fillStyle = s.color;
     for (const step of s.seen) ctx.fillRect(x(step) - 1, pad.top + h + 2, 2, 3);

@@ -13,7 +13,12 @@ session's headers from :func:`new_session` explicitly, or none to see the 401.
 from __future__ import annotations
 
 import re
+import socket
+import threading
+import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 with warnings.catch_warnings():  # starlette's TestClient asks for httpx2; httpx still works
@@ -78,3 +83,27 @@ def new_session(client: TestClient, **body: Any) -> tuple[str, dict[str, str]]:
     assert r.status_code == 201, r.text
     s = r.json()
     return s["id"], {TOKEN_HEADER: s["token"]}
+
+
+def free_port() -> int:
+    """A loopback port no one listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def serving(server: Any, timeout: float = 60.0, **run_kwargs: Any) -> Iterator[None]:
+    """Run a ``uvicorn.Server`` in a daemon thread until the block ends; a clear error if it does not start."""
+    thread = threading.Thread(target=server.run, kwargs=run_kwargs, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + timeout
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the app server did not start")
+        time.sleep(0.1)
+    try:
+        yield
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)

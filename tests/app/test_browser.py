@@ -13,11 +13,10 @@ to move press Restart first instead of relying on the episode still running.
 from __future__ import annotations
 
 import shutil
-import socket
-import threading
-import time
 
 import pytest
+
+from tests.app.client import free_port, serving
 
 playwright = pytest.importorskip("playwright.sync_api")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -39,12 +38,6 @@ TIMELINE_DRAWN = """(canvas) => {
 }"""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def recordings_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("recordings")
@@ -57,7 +50,7 @@ def server_url(recordings_dir):
     from app.main import create_app
     from app.settings import ServerSettings
 
-    port = _free_port()
+    port = free_port()
     settings = ServerSettings(
         port=port,
         max_sessions=6,  # the single page (1) and a compare page (3), with room for a closing one
@@ -68,16 +61,8 @@ def server_url(recordings_dir):
         rerun_viewer=False,  # recording to files needs no viewer; its 43 MB wasm would slow the tests down
     )
     server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 60
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("the app server did not start")
-        time.sleep(0.1)
-    yield f"http://127.0.0.1:{port}/"
-    server.should_exit = True
-    thread.join(timeout=30)
+    with serving(server, timeout=60):
+        yield f"http://127.0.0.1:{port}/"
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import httpx
 import pytest
 
 from app.__main__ import default_checkpoint
+from tests.app.client import free_port, serving
 
 playwright = pytest.importorskip("playwright.sync_api")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -42,12 +41,6 @@ RING_PIXELS = """(canvas) => {
 }"""
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server_url(tmp_path_factory):
     import uvicorn
@@ -55,7 +48,7 @@ def server_url(tmp_path_factory):
     from app.main import create_app
     from app.settings import ServerSettings
 
-    port = _free_port()
+    port = free_port()
     settings = ServerSettings(
         port=port,
         checkpoint=CHECKPOINT,
@@ -73,16 +66,8 @@ def server_url(tmp_path_factory):
         recordings_dir=str(tmp_path_factory.mktemp("recordings")),
     )
     server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 120
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("the app server did not start")
-        time.sleep(0.1)
-    yield f"http://127.0.0.1:{port}/"
-    server.should_exit = True
-    thread.join(timeout=30)
+    with serving(server, timeout=120):
+        yield f"http://127.0.0.1:{port}/"
 
 
 @pytest.fixture(scope="module")

@@ -11,15 +11,13 @@ import os
 import shutil
 import socket
 import tempfile
-import threading
-import time
 
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from app.main import create_app
 from app.settings import ServerSettings
-from tests.app.client import TOKEN_HEADER, AppClient, new_session
+from tests.app.client import TOKEN_HEADER, AppClient, free_port, new_session, serving
 
 RECORDINGS = tempfile.mkdtemp(prefix="reliability-recordings-")
 SETTINGS = ServerSettings(
@@ -312,12 +310,6 @@ def test_a_crashed_session_thread_is_logged_and_reported(c, caplog):
 
 
 # ---------------------------------------------------------------------- a real server: connection limits
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server(settings):
     """The app under uvicorn with :func:`app.serving.uvicorn_config`'s limits, a head timeout of 0.5 s."""
@@ -327,19 +319,11 @@ def server(settings):
 
     from app.serving import bind_socket, uvicorn_config
 
-    served = dataclasses.replace(settings, port=_free_port(), header_timeout_seconds=0.5)
+    served = dataclasses.replace(settings, port=free_port(), header_timeout_seconds=0.5)
     sock = bind_socket("127.0.0.1", served.port)
     server = uvicorn.Server(uvicorn_config(create_app(served), served, log_level="warning"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    for _ in range(600):
-        if server.started or not thread.is_alive():
-            break
-        time.sleep(0.1)
-    assert server.started, "the app server did not start"
-    yield served.port
-    server.should_exit = True
-    thread.join(timeout=30)
+    with serving(server, timeout=60, sockets=[sock]):
+        yield served.port
 
 
 def _send(port: int, data: bytes) -> socket.socket:
