@@ -87,7 +87,8 @@ class ImpalaConfig:
 
 @dataclass(frozen=True)
 class ActorConfig:
-    """The actor processes (monobeast / Sample Factory style) and their shared-memory rollout buffers."""
+    """The actors: processes of this machine (monobeast / Sample Factory style) with shared-memory rollout buffers,
+    or Ray actors (:mod:`agents.training.ray_actors`)."""
 
     num_actors: int = 2
     """Actor processes, each stepping its own envs with batched inference over them."""
@@ -97,8 +98,15 @@ class ActorConfig:
     """Shared-memory rollout slots of one env's unroll each; at least batch_size + num_actors * envs_per_actor."""
     batch_timeout_seconds: float = 300.0
     """Longest wait for a batch before the learner gives up on its actors (a clear error, not a hang)."""
+    backend: Literal["process", "ray"] = "process"
+    """Where the actors run: ``process``, processes of this machine sharing memory with the learner; ``ray``, Ray
+    actors of a local or joined cluster sending unrolls as numpy (``pip install -e .[cluster]``)."""
+    ray_address: str | None = None
+    """The Ray cluster to join (``auto``, or the head's ``host:port``); None: a local one sized to this machine."""
 
     def __post_init__(self) -> None:
+        if self.backend not in ("process", "ray"):
+            raise ValueError(f"ActorConfig.backend must be 'process' or 'ray', got {self.backend!r}")
         for name in ("num_actors", "envs_per_actor", "num_buffers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ActorConfig.{name} must be >= 1, got {getattr(self, name)}")

@@ -2,7 +2,7 @@
 # Installs everything a fresh Debian machine lacks: the GL libraries for headless MuJoCo
 # rendering (EGL, with OSMesa as the fallback), the CPU build of PyTorch and this project.
 #   bash scripts/install.sh          # runtime, the web app included (fastapi, uvicorn)
-#   bash scripts/install.sh --dev    # plus the test tools and Debian's chromium for the browser tests
+#   bash scripts/install.sh --dev    # plus the test tools, Ray (the [cluster] extra) and Debian's chromium
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,5 +21,5 @@ fi
 # The CPU wheel first: an unpinned torch would pull a multi-GB CUDA build.
 python -m pip install -q --disable-pip-version-check "torch==2.13.0"
 extra="[app]"
-[ "${1:-}" = "--dev" ] && extra="[dev,app]"
+[ "${1:-}" = "--dev" ] && extra="[dev,app,cluster]"
 python -m pip install -q --disable-pip-version-check -e ".${extra}"

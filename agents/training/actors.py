@@ -130,20 +130,24 @@ class RolloutSpec:
         }
 
 
-def allocate_buffers(spec: RolloutSpec, num_buffers: int) -> dict[str, torch.Tensor]:
-    """Zeroed shared-memory tensors ``[num_buffers, *shape]`` for every entry of ``spec.shapes()``."""
-    return {
-        name: torch.zeros((num_buffers, *shape), dtype=dtype).share_memory_()
-        for name, (shape, dtype) in spec.shapes().items()
-    }
+def allocate_buffers(spec: RolloutSpec, num_buffers: int, shared: bool = True) -> dict[str, torch.Tensor]:
+    """Zeroed tensors ``[num_buffers, *shape]`` for every entry of ``spec.shapes()``, in shared memory if ``shared``."""
+    buffers = {name: torch.zeros((num_buffers, *shape), dtype=dtype) for name, (shape, dtype) in spec.shapes().items()}
+    return {name: buf.share_memory_() for name, buf in buffers.items()} if shared else buffers
+
+
+def batch_from_slots(slots: Mapping[str, torch.Tensor]) -> Batch:
+    """B unrolls in the slot layout (``[B, *shape]`` per name of ``RolloutSpec.shapes()``) as a time-major
+    :class:`Batch` (a copy: the slots can then be reused)."""
+    parts = {name: slot.transpose(0, 1).contiguous() for name, slot in slots.items()}  # [T+1, B, ...]
+    state = CoreState(parts.pop("initial_h"), parts.pop("initial_c"))  # [layers, B, hidden]
+    return Batch(**parts, initial_state=state)
 
 
 def gather_batch(buffers: Mapping[str, torch.Tensor], indices: Sequence[int]) -> Batch:
     """Copy the unrolls in slots ``indices`` into a time-major :class:`Batch` (the slots can then be reused)."""
     idx = torch.as_tensor(indices, dtype=torch.long)
-    parts = {name: buf[idx].transpose(0, 1).contiguous() for name, buf in buffers.items()}  # [T+1, B, ...]
-    state = CoreState(parts.pop("initial_h"), parts.pop("initial_c"))  # [layers, B, hidden]
-    return Batch(**parts, initial_state=state)
+    return batch_from_slots({name: buf[idx] for name, buf in buffers.items()})
 
 
 def make_env(env_cfg: EnvConfig, questions: bool, extra_questions: int = 0) -> gym.Env:

@@ -32,7 +32,7 @@ from agents.auxiliary import AuxiliaryLoss, make_auxiliary_losses
 from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoint, restore, save_checkpoint
 from agents.config import AGENT_KINDS, PRESETS, TrainConfig, add_arguments, apply_arguments, preset
 from agents.nets import LSTMAgent, make_agent
-from agents.training.actors import EpisodeStats, ProcessActorPool, rollout_setup
+from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
 from agents.training.learner import learn_step, make_optimizer
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -95,13 +95,16 @@ def build_run(cfg: TrainConfig, resume: bool) -> RunState:
     return state
 
 
-def make_actor_pool(state: RunState) -> ProcessActorPool:
-    """Actor processes for the run; their rooms are seeded by the run's seed and its update count."""
-    cfg = state.cfg
-    spec, setup = rollout_setup(cfg, state.env_cfg, cfg.actor.envs_per_actor, (cfg.seed, state.counters.updates))
-    return ProcessActorPool(
-        state.model, spec, setup, cfg.actor.num_actors, cfg.actor.num_buffers, cfg.actor.batch_timeout_seconds
-    )
+def make_actor_pool(state: RunState) -> ActorPool:
+    """The run's actors (``cfg.actor.backend``); their rooms are seeded by the run's seed and its update count,
+    the same on either backend."""
+    cfg, actor = state.cfg, state.cfg.actor
+    spec, setup = rollout_setup(cfg, state.env_cfg, actor.envs_per_actor, (cfg.seed, state.counters.updates))
+    if actor.backend == "ray":
+        from agents.training.ray_actors import RayActorPool
+
+        return RayActorPool(state.model, spec, setup, actor.num_actors, actor.ray_address, actor.batch_timeout_seconds)
+    return ProcessActorPool(state.model, spec, setup, actor.num_actors, actor.num_buffers, actor.batch_timeout_seconds)
 
 
 class MetricsLog:
@@ -209,7 +212,7 @@ def save(state: RunState) -> Path:
     )
 
 
-def train_loop(state: RunState, pool: ProcessActorPool, log: MetricsLog) -> None:
+def train_loop(state: RunState, pool: ActorPool, log: MetricsLog) -> None:
     """Learner updates until ``total_frames``, checkpointing every ``checkpoint_every_seconds``."""
     cfg, counters = state.cfg, state.counters
     session_start, elapsed_before = time.monotonic(), counters.elapsed_seconds
