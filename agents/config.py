@@ -230,6 +230,9 @@ class TrainConfig:
     """Run folder: metrics.jsonl, TensorBoard events, checkpoints/."""
     learner_threads: int = 1
     """torch threads of the learner process (the actors use one each)."""
+    device: str = "cpu"
+    """The learner's torch device: ``cpu``, ``cuda`` (``cuda:N``), or ``auto`` (CUDA when available, else CPU);
+    the actors act on CPU either way."""
 
     def __post_init__(self) -> None:
         if self.agent not in AGENT_KINDS:
@@ -244,6 +247,8 @@ class TrainConfig:
             )
         if self.total_frames < 0 or self.checkpoint_every_seconds <= 0 or self.learner_threads < 1:
             raise ValueError("total_frames must be >= 0, checkpoint_every_seconds > 0, learner_threads >= 1")
+        if self.device not in ("cpu", "cuda", "auto") and not re.fullmatch(r"cuda:\d+", self.device):
+            raise ValueError(f"TrainConfig.device must be cpu, cuda, cuda:N or auto, got {self.device!r}")
         if self.agent == "nosg" and not self.questions:
             raise ValueError("the nosg agent is trained by the QA loss: it needs questions=True")
         self._derive_head_configs()
@@ -321,6 +326,7 @@ PRESETS: dict[str, TrainConfig] = {
             qa_steps_per_trajectory=50,  # "loss over the episode's steps": every step of the unroll
         ),
         total_frames=1_000_000_000,  # not in the paper
+        device="auto",  # the learner on a GPU where there is one
     ),
     # 2-core machines: one actor process beside the learner, the cheap conv encoder, the small room.
     "cpu": TrainConfig(

@@ -1,16 +1,23 @@
 """End-to-end training throughput (actors + learner) per agent kind on this machine.
 
-    python -m agents.bench [--json] [--seconds S] [--kinds lstm,cpca,...] [-- TRAIN FLAGS...]
+    python -m agents.bench [--json] [--seconds S] [--kinds lstm,cpca,...] [--preset cpu] [--backend process,ray]
+                           [--rounds R] [-- TRAIN FLAGS...]
 
-For each kind, ``python -m agents.train`` (that is, :func:`agents.training.train.run`) runs on the ``cpu``
-preset into a temporary folder that is deleted afterwards.  Start-up (spawning the actors,
+For each kind, ``python -m agents.train`` (that is, :func:`agents.training.train.run`) runs on the preset
+(default ``cpu``) into a temporary folder that is deleted afterwards.  Start-up (spawning the actors,
 building the rooms, the first batch) is discarded: frames/s is measured from the run's
 ``metrics.jsonl`` between the first and the last logged update, over about ``S`` seconds after
 the first update; the run is then interrupted (SIGINT: it checkpoints and exits, as on Ctrl-C).
 Flags after ``--`` go to ``agents.training.train`` unchanged (``--impala.batch_size 8``, ...).
 
-Output: one JSON object keyed by kind, each ``{"frames_per_second", "seconds", "updates", "frames"}``
-(``--json``), or a table.
+``--backend`` names the actors' backends (``process``, ``ray``, or both): with several, each kind runs on
+each backend in turn, ``R`` rounds alternating them (a shared machine's load then falls on both alike), and
+the result adds each backend's median over the rounds and its ratio to the first backend's.
+
+Output: one JSON object keyed by kind (``kind@backend`` unless the only backend is ``process``), each
+``{"frames_per_second", "seconds", "updates", "frames"}`` (with several rounds: the median of the rounds'
+frames/s, the other figures of the lower-middle round, and ``"rounds"``: every round's frames/s), and
+``"ratio"`` entries keyed ``kind:backend/first`` (``--json``), or a table.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import argparse
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,7 +39,8 @@ from typing import Any
 from agents.config import AGENT_KINDS, config_arguments, replace_arguments
 from agents.training.train import METRICS_FILE
 
-STARTUP_TIMEOUT_SECONDS = 300.0  # the first two updates must be logged within this
+BACKENDS = ("process", "ray")
+STARTUP_TIMEOUT_SECONDS = 600.0  # the first two updates must be logged within this
 _POLL_SECONDS = 0.2
 
 
@@ -78,12 +87,26 @@ def _wait(proc: subprocess.Popen, metrics: Path, seconds: float) -> list[dict[st
     return read_updates(metrics)
 
 
-def bench_kind(kind: str, seconds: float, train_args: Sequence[str] = ()) -> dict[str, Any]:
-    """Train ``kind`` on the cpu preset for about ``seconds`` after its first update; its throughput."""
+def bench_kind(
+    kind: str, seconds: float, train_args: Sequence[str] = (), preset: str = "cpu", backend: str = "process"
+) -> dict[str, Any]:
+    """Train ``kind`` on ``preset`` with the actors on ``backend`` for about ``seconds`` after its first update; its
+    throughput."""
     with tempfile.TemporaryDirectory(prefix=f"bench-{kind}-") as tmp:
         out = Path(tmp) / "run"
-        command = [sys.executable, "-m", "agents.training.train", "--agent", kind, "--preset", "cpu", "--out", str(out)]
-        command += ["--frames", str(10**12), "--checkpoint_every_seconds", "1e9", *train_args]
+        command = [
+            sys.executable,
+            "-m",
+            "agents.training.train",
+            "--agent",
+            kind,
+            "--preset",
+            preset,
+            "--out",
+            str(out),
+        ]
+        command += ["--frames", str(10**12), "--checkpoint_every_seconds", "1e9", "--actor.backend", backend]
+        command += train_args
         proc = subprocess.Popen(
             command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
         )
@@ -103,23 +126,56 @@ def bench_kind(kind: str, seconds: float, train_args: Sequence[str] = ()) -> dic
         return throughput(lines)
 
 
-def bench(kinds: Sequence[str], seconds: float, train_args: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
-    """:func:`bench_kind` for each kind, one after the other (never concurrently: they would share the cores)."""
+def bench(
+    kinds: Sequence[str],
+    seconds: float,
+    train_args: Sequence[str] = (),
+    preset: str = "cpu",
+    backends: Sequence[str] = ("process",),
+    rounds: int = 1,
+) -> dict[str, dict[str, Any]]:
+    """:func:`bench_kind` for each kind and backend, one after the other (never concurrently: they would share the
+    cores), ``rounds`` times alternating the backends; see the module docstring for the result."""
     unknown = [k for k in kinds if k not in AGENT_KINDS]
     if unknown or not kinds:
         raise ValueError(f"unknown or no agent kinds {unknown}; choose from {', '.join(AGENT_KINDS)}")
-    results = {}
+    if not backends or any(b not in BACKENDS for b in backends) or rounds < 1:
+        raise ValueError(f"backends must be some of {BACKENDS} and rounds >= 1, got {list(backends)}, {rounds}")
+    runs: dict[str, list[dict[str, Any]]] = {}
     for kind in kinds:
-        print(f"bench: {kind} for ~{seconds:g} s after start-up", file=sys.stderr)
-        results[kind] = bench_kind(kind, seconds, train_args)
+        for r in range(rounds):
+            for backend in backends if r % 2 == 0 else backends[::-1]:
+                print(f"bench: {kind} on {backend} ({preset}), round {r + 1}/{rounds}, ~{seconds:g} s", file=sys.stderr)
+                runs.setdefault(_label(kind, backend, backends), []).append(
+                    bench_kind(kind, seconds, train_args, preset, backend)
+                )
+    results: dict[str, dict[str, Any]] = {}
+    for name, measured in runs.items():
+        median = sorted(measured, key=lambda m: m["frames_per_second"])[(len(measured) - 1) // 2]
+        fps = [m["frames_per_second"] for m in measured]
+        results[name] = {**median, "frames_per_second": statistics.median(fps), "rounds": fps} if rounds > 1 else median
+    for kind in kinds:
+        first = results[_label(kind, backends[0], backends)]["frames_per_second"]
+        for backend in backends[1:]:
+            fps = results[_label(kind, backend, backends)]["frames_per_second"]
+            results.setdefault("ratio", {})[f"{kind}:{backend}/{backends[0]}"] = fps / first if first else 0.0
     return results
+
+
+def _label(kind: str, backend: str, backends: Sequence[str]) -> str:
+    """A result's key: the kind alone when only the process backend runs (the output as before backends)."""
+    return kind if tuple(backends) == ("process",) else f"{kind}@{backend}"
 
 
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     """A human-readable table of :func:`bench`'s results."""
-    lines = [f"{'agent':<14} {'frames/s':>10} {'seconds':>8} {'updates':>8}"]
+    lines = [f"{'agent':<22} {'frames/s':>10} {'seconds':>8} {'updates':>8}  rounds"]
     for kind, r in results.items():
-        lines.append(f"{kind:<14} {r['frames_per_second']:>10.1f} {r['seconds']:>8.1f} {r['updates']:>8d}")
+        if kind == "ratio":
+            continue
+        rounds = " ".join(f"{x:.0f}" for x in r.get("rounds", []))
+        lines.append(f"{kind:<22} {r['frames_per_second']:>10.1f} {r['seconds']:>8.1f} {r['updates']:>8d}  {rounds}")
+    lines += [f"{name:<22} {ratio:>10.3f}" for name, ratio in results.get("ratio", {}).items()]
     return "\n".join(lines)
 
 
@@ -131,6 +187,12 @@ class BenchConfig:
     """Measured seconds per kind (after start-up)."""
     kinds: tuple[str, ...] = AGENT_KINDS
     """Agent kinds benchmarked."""
+    preset: str = "cpu"
+    """Training preset (``cpu``, ``paper``, ...; agents.config)."""
+    backend: tuple[str, ...] = ("process",)
+    """Actor backends (``process``, ``ray``), each run in turn."""
+    rounds: int = 1
+    """Runs per kind and backend, alternating the backends; the median is reported."""
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -143,7 +205,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object keyed by kind")
     args = parser.parse_args(argv)
     cfg = replace_arguments(BenchConfig(), args)
-    results = bench(list(cfg.kinds), cfg.seconds, train_args)
+    results = bench(list(cfg.kinds), cfg.seconds, train_args, cfg.preset, cfg.backend, cfg.rounds)
     print(json.dumps(results, indent=2) if args.json else format_table(results))
 
 

@@ -325,7 +325,7 @@ class ProcessActorPool:
         self.setup, self.num_actors, self.num_buffers = setup, num_actors, num_buffers
         self.batch_timeout_seconds = batch_timeout_seconds
         self._ctx = torch.multiprocessing.get_context("spawn")
-        self.model = copy.deepcopy(model).share_memory()
+        self.model = copy.deepcopy(model).cpu().share_memory()  # the actors act on CPU, wherever the learner is
         self.buffers = allocate_buffers(spec, num_buffers)
         self._free, self._full, self._stats = self._ctx.Queue(), self._ctx.Queue(), self._ctx.Queue()
         self._stop = self._ctx.Event()

@@ -68,6 +68,19 @@ def make_optimizer(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss], cfg: I
     )
 
 
+def batch_to(batch: Batch, device: torch.device) -> Batch:
+    """``batch`` on ``device`` (itself where it is there already)."""
+    if batch.rgb.device == device:
+        return batch
+    moved = {
+        name: None if value is None else value.to(device, non_blocking=True)
+        for name, value in batch._asdict().items()
+        if name != "initial_state"
+    }
+    state = type(batch.initial_state)(*(part.to(device) for part in batch.initial_state))
+    return Batch(**moved, initial_state=state)
+
+
 def impala_losses(output: AgentOutput, batch: Batch, cfg: ImpalaConfig) -> dict[str, torch.Tensor]:
     """V-trace and the policy-gradient, baseline and entropy losses of a replayed unroll (``total_loss`` included)."""
     rewards = batch.prev_reward[1:]  # [T, B], r_t of action[t]

@@ -33,14 +33,14 @@ from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoi
 from agents.config import AGENT_KINDS, PRESETS, TrainConfig, add_arguments, apply_arguments, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
-from agents.training.learner import learn_step, make_optimizer
+from agents.training.learner import batch_to, learn_step, make_optimizer
 from env.config import EnvConfig
 from env.config import preset as env_preset
 
 METRICS_FILE = "metrics.jsonl"
 RETURN_WINDOW = 100  # episodes averaged for the progress bar, the metrics and the summary
 QA_WINDOW = 100  # last-step answers averaged for the progress bar and the summary
-_RESUMABLE = ("total_frames", "checkpoint_every_seconds", "actor", "learner_threads")  # may change on --resume
+_RESUMABLE = ("total_frames", "checkpoint_every_seconds", "actor", "learner_threads", "device")  # may change on resume
 
 
 @dataclass
@@ -72,12 +72,20 @@ def _check_resumable(saved: TrainConfig, given: TrainConfig) -> None:
         raise ValueError(f"--resume with a different config: {diffs}; only {', '.join(_RESUMABLE)} may change")
 
 
+def learner_device(name: str) -> torch.device:
+    """The torch device of ``TrainConfig.device`` (``auto``: CUDA when available, else CPU)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
 def build_run(cfg: TrainConfig, resume: bool) -> RunState:
     """A fresh run of ``cfg``, or with ``resume`` the state of its latest checkpoint (fresh if it has none)."""
     env_cfg = env_preset(cfg.env_preset)
     torch.manual_seed(cfg.seed)
-    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
-    aux_losses = make_auxiliary_losses(cfg, model)
+    device = learner_device(cfg.device)
+    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width).to(device)  # initialised on CPU
+    aux_losses = [aux.to(device) for aux in make_auxiliary_losses(cfg, model)]
     optimizer = make_optimizer(model, aux_losses, cfg.impala)
     state = RunState(cfg, env_cfg, model, aux_losses, optimizer, TrainingCounters())
     folder = latest_checkpoint(cfg.out_dir)
@@ -215,11 +223,12 @@ def save(state: RunState) -> Path:
 def train_loop(state: RunState, pool: ActorPool, log: MetricsLog) -> None:
     """Learner updates until ``total_frames``, checkpointing every ``checkpoint_every_seconds``."""
     cfg, counters = state.cfg, state.counters
+    device = next(state.model.parameters()).device
     session_start, elapsed_before = time.monotonic(), counters.elapsed_seconds
     last_save = session_start
     while counters.frames < cfg.total_frames:
         started = time.monotonic()
-        batch = pool.next_batch(cfg.impala.batch_size)
+        batch = batch_to(pool.next_batch(cfg.impala.batch_size), device)
         waited = time.monotonic()
         metrics = learn_step(state.model, state.aux_losses, state.optimizer, batch, cfg.impala)
         pool.update_weights(state.model.state_dict())

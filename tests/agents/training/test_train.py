@@ -49,6 +49,18 @@ def test_presets_round_trip_through_json() -> None:
         replace(preset("cpu"), actor=ActorConfig(num_actors=1, envs_per_actor=16, num_buffers=20))
 
 
+def test_the_paper_preset_learns_on_cuda_where_there_is_one(monkeypatch) -> None:
+    from agents.training.train import learner_device
+
+    assert preset("paper").device == "auto" and preset("cpu").device == "cpu"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert learner_device("auto") == torch.device("cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert learner_device("auto") == torch.device("cuda") and learner_device("cpu") == torch.device("cpu")
+    with pytest.raises(ValueError, match="device"):
+        replace(preset("cpu"), device="gpu")
+
+
 def test_the_cpu_small_preset_is_what_trained_the_served_agent() -> None:
     """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``), with
     the network as it was before its health fields (``LEGACY_NET_FIELDS``: PyTorch's initialisation, raw pixels, a
