@@ -38,7 +38,7 @@ from agents.config import AGENT_KINDS, TrainConfig, config_arguments, replace_ar
 from agents.config import preset as train_preset
 from agents.nets import ActionSampler, CoreState, make_agent
 from agents.rollout import Batch
-from agents.training.learner import compute_losses, impala_losses, make_optimizer
+from agents.training.learner import compute_losses, impala_losses, keep_freed_memory, make_optimizer
 from env.actions import NUM_ACTIONS
 from env.config import preset as env_preset
 from env.questions.vocab import MAX_QUESTION_TOKENS
@@ -199,6 +199,7 @@ def profile(
     ``unroll_length`` and ``batch_size`` override the preset's (a quick look; the figures then are not the preset's).
     """
     torch.set_num_threads(1)
+    keep_freed_memory()  # as agents.train's learner does
     out: dict[str, dict[str, float]] = {}
     actor: dict[str, float] | None = None
     for kind in kinds:

@@ -19,6 +19,7 @@ with that rate, while its gradient still reaches the agent's parameters at the a
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 from typing import Any
 
@@ -30,6 +31,21 @@ from agents.config import ImpalaConfig
 from agents.losses import impala_loss
 from agents.nets import AgentOutput, LSTMAgent
 from agents.rollout import Batch
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc keep freed memory for reuse instead of handing large blocks back to the OS at once.
+
+    An update allocates and frees its activations (hundreds of MB) every time.  By default each block above
+    glibc's mmap threshold is a fresh mapping whose pages fault in on first touch: on the ``cpu`` preset that was
+    about a third of the learner's update here.  The arithmetic is unchanged.  False where libc is not glibc.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    # mallopt(M_MMAP_THRESHOLD, 1 GiB) and mallopt(M_TRIM_THRESHOLD, 2 GiB - 1): large blocks from the heap, kept.
+    return bool(libc.mallopt(-3, 1 << 30)) and bool(libc.mallopt(-1, (1 << 31) - 1))
 
 
 def parameter_groups(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[dict[str, Any]]:

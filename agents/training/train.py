@@ -33,7 +33,7 @@ from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoi
 from agents.config import AGENT_KINDS, PRESETS, TrainConfig, add_arguments, apply_arguments, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
-from agents.training.learner import batch_to, learn_step, make_optimizer
+from agents.training.learner import batch_to, keep_freed_memory, learn_step, make_optimizer
 from env.config import EnvConfig
 from env.config import preset as env_preset
 
@@ -264,6 +264,7 @@ def install_stop_signals() -> None:
 def run(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg`` (continuing its latest checkpoint with ``resume``); returns a summary of the run."""
     torch.set_num_threads(cfg.learner_threads)
+    keep_freed_memory()
     state = build_run(cfg, resume)
     log = MetricsLog(state)
     pool = make_actor_pool(state)
