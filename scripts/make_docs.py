@@ -172,6 +172,7 @@ WHY = {
     "probe.decoding_steps": "as the paper (the post-hoc and oracle runs often use 3)",
     "simcore.kappa": "as the paper: GECO's target, out of reach of the smaller ConvDRAW",
     "total_frames": "the training budget",
+    "device": "the learner on a GPU where there is one (`auto`); the actors act on CPU either way",
 }
 
 #: Settings shown even where the three presets agree.
