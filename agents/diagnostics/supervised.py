@@ -70,7 +70,7 @@ from agents.config import config_arguments, replace_arguments
 from agents.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
-from agents.nets import LSTMAgent, make_agent
+from agents.nets import CoreOutput, LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
@@ -154,6 +154,9 @@ class SupervisedConfig:
     freeze_encoder: bool = False
     """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
     ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
+    core_forget_bias: float | None = None
+    """The core LSTM's forget-gate bias at initialisation (None: the training preset's ``NetConfig``, 1.0).  At 1
+    the cell keeps sigmoid(1) = 0.73 of itself a step, 0.002 after 20 steps; ignored with ``init``."""
 
     def __post_init__(self) -> None:
         if self.train_preset not in TRAIN_PRESETS:
@@ -204,6 +207,36 @@ class EpisodeReader(nn.Module):
         self.memory = memory
         layers, hidden = agent.core.num_layers, agent.core.hidden_size
         self.pool = nn.Linear(agent.cfg.embedding_size, 2 * layers * hidden) if memory == "mean" else None
+        self.embedded = False
+        """Whether the episodes it reads hold frame embeddings (:func:`embed_episodes`) instead of frames."""
+
+    def encode(self, frames: Tensor) -> Tensor:
+        """Frames ``[T, B, H, W, 3]`` (or, once :attr:`embedded`, their embeddings ``[T, B, E]``) -> ``[T, B, E]``."""
+        return frames if self.embedded else self.agent.encode(frames)
+
+    def unroll(self, frames: Tensor, prev_action: Tensor, prev_reward: Tensor, notdone: Tensor) -> CoreOutput:
+        """The core over whole episodes from a zero state, every step's state kept (as :meth:`LSTMAgent.forward`,
+        without the policy and value heads, which no QA loss reads)."""
+        agent = self.agent
+        inputs = agent.core_inputs(self.encode(frames), prev_action, prev_reward, notdone)
+        return agent.core(inputs, notdone, agent.initial_state(frames.shape[1]))
+
+
+@torch.no_grad()
+def embed_episodes(model: EpisodeReader, episodes: Episodes, chunk: int = 50) -> Episodes:
+    """``episodes`` with each frame replaced by its embedding under the model's (frozen) encoder, float32
+    ``[N, T, E]``; the reader is marked :attr:`~EpisodeReader.embedded`.  A frozen encoder gives the same embedding
+    at every update, so it is computed once: the update then costs the core and the probe alone (~0.8 s against
+    ~1.45 s an update, one thread, ``cpu_distinct``)."""
+    was_training = model.training
+    model.eval()
+    out = []
+    for start in range(0, len(episodes.objects), chunk):
+        frames = torch.from_numpy(episodes.frames[start : start + chunk]).transpose(0, 1)
+        out.append(model.agent.encode(frames).transpose(0, 1).contiguous().numpy())
+    model.train(was_training)
+    model.embedded = True
+    return replace(episodes, frames=np.concatenate(out) if out else np.zeros((0,), np.float32))
 
 
 def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
@@ -214,7 +247,10 @@ def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
         agent, env_cfg = policy.model, policy.env_cfg
     else:
         env_cfg = ENV_PRESETS[cfg.env_preset]
-        agent = make_agent("lstm", TRAIN_PRESETS[cfg.train_preset].net, env_cfg.height, env_cfg.width)
+        net = TRAIN_PRESETS[cfg.train_preset].net
+        if cfg.core_forget_bias is not None:
+            net = replace(net, core_forget_bias=cfg.core_forget_bias)
+        agent = make_agent("lstm", net, env_cfg.height, env_cfg.width)
     return EpisodeReader(agent, cfg.memory).train(), env_cfg
 
 
@@ -269,7 +305,7 @@ def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: 
     if blind:
         frames = torch.zeros_like(frames)
     agent = model.agent
-    embeddings = agent.encode(frames)  # [T, B, E]
+    embeddings = model.encode(frames)  # [T, B, E]
     if model.pool is not None:
         layers, hidden = agent.core.num_layers, agent.core.hidden_size
         state = torch.tanh(model.pool(embeddings.mean(0))).view(len(rows), 2, layers, hidden).permute(1, 2, 0, 3)
@@ -317,7 +353,7 @@ def dense_batch(
         x.repeat(cfg.asks_per_question, *([1] * (x.dim() - 1)))[keep] for x in (position, tokens, answers, seen_by)
     )
     frames, prev_action, prev_reward, notdone, _ = time_major(episodes, rooms)
-    out = model.agent(frames, prev_action, prev_reward, notdone)  # states: [T, layers, B, hidden]
+    out = model.unroll(frames, prev_action, prev_reward, notdone)  # states: [T, layers, B, hidden]
     ask = ask_steps(seen_by, steps, rng)
     h = out.states.h[ask, :, position].transpose(0, 1)  # [layers, n, hidden]
     c = out.states.c[ask, :, position].transpose(0, 1)
@@ -533,6 +569,9 @@ def run(
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
     if resume:
         progress = load_resume(folder / RESUME_FILE, cfg, modules, opt, rng)  # type: ignore[operator]
+    if cfg.freeze_encoder and not cfg.blind and cfg.memory == "lstm":
+        # the frozen (pretrained or resumed) encoder gives the same embeddings at every update: computed once
+        train, test = embed_episodes(model, train), embed_episodes(model, test)
     curve, losses = progress.curve, progress.losses
     metrics = None
     if folder is not None:

@@ -417,3 +417,40 @@ def test_a_frozen_encoder_keeps_its_weights_and_a_pretrained_one_moves(tiny_pres
     assert "encoder pretrained" in supervised.format_report(result)
     with pytest.raises(ValueError, match="freeze_encoder"):
         replace(cfg, objective="simcore")
+
+
+def test_a_frozen_encoders_embeddings_computed_once_give_the_same_batch(seen_episodes: episodes_mod.Episodes) -> None:
+    """embed_episodes: the dense batch and the final states read from the embeddings equal those read from the frames
+    (the frozen encoder's embedding is the same at every update), and the reader says it reads embeddings."""
+    room = ENV_PRESETS["distinct_small"]
+    qset = build_questions(
+        seen_episodes.objects,
+        QuestionConfig.for_env(room),
+        LEVELS,
+        np.random.default_rng(0),
+        seen_step=seen_episodes.seen_step,
+    )
+    pairs = supervised.PairIndex(qset, 8)
+    rooms = np.array([1, 4, 6])
+    cfg = supervised.SupervisedConfig(
+        env_preset="distinct_small",
+        train_preset="cpu_distinct",
+        dense=True,
+        train_episodes=8,
+        rooms_per_update=3,
+        asks_per_question=2,
+    )
+    model, _ = supervised.build_model(cfg)
+    model.eval()
+    with torch.no_grad():
+        frames = supervised.dense_batch(model, seen_episodes, pairs, rooms, cfg, np.random.default_rng(5))
+        final = supervised.final_states(model, seen_episodes, torch.from_numpy(rooms), blind=False)
+    embedded = supervised.embed_episodes(model, seen_episodes)
+    assert model.embedded and embedded.frames.shape == (*seen_episodes.frames.shape[:2], model.agent.cfg.embedding_size)
+    assert embedded.frames.dtype == np.float32 and seen_episodes.frames.dtype == np.uint8  # the original is kept
+    with torch.no_grad():
+        fast = supervised.dense_batch(model, embedded, pairs, rooms, cfg, np.random.default_rng(5))
+        fast_final = supervised.final_states(model, embedded, torch.from_numpy(rooms), blind=False)
+    assert torch.equal(fast.answers, frames.answers) and len(fast.answers) > 0
+    for a, b in zip((*fast.state, *fast_final), (*frames.state, *final), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
