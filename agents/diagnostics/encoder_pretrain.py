@@ -79,27 +79,40 @@ def pretrain_encoder(
     batch_size: int = 128,
     seed: int = 0,
     test_frames: int = 4096,
+    joint: bool = False,
 ) -> dict[str, Any]:
     """Train ``agent``'s encoder (and its embedding LayerNorm) for ``updates`` Adam steps on the most visible
     object's colour and shape in ``train``'s frames; returns the heads' accuracy on (at most ``test_frames``)
-    frames of ``test`` and the frame counts.  The heads are dropped."""
+    frames of ``test`` and the frame counts.  The heads are dropped.
+
+    ``joint`` adds a third linear head on the (colour, shape) pair, one class per combination: the embedding must
+    then hold features of the conjunction ("a red football"), not only a colour part and a shape part side by side.
+    A core that sums what it sees into its cell keeps which colour went with which shape only from such features."""
     labels = largest_object_labels(train, env_cfg)
     held_out = tuple(a[:test_frames] for a in largest_object_labels(test, env_cfg))
     if len(labels[0]) == 0:
         raise ValueError("no training frame shows an object: collect more or longer episodes")
     generator = torch.Generator().manual_seed(seed)
-    heads = nn.Linear(agent.cfg.embedding_size, len(COLORS) + len(env_cfg.shape_kinds))
+    n_shapes = len(env_cfg.shape_kinds)
+    heads = nn.Linear(agent.cfg.embedding_size, len(COLORS) + n_shapes)
+    pair_head = nn.Linear(agent.cfg.embedding_size, len(COLORS) * n_shapes) if joint else None
     with torch.no_grad():  # a seeded initialisation that leaves torch's global stream alone
         bound = 1 / agent.cfg.embedding_size**0.5
-        heads.weight.uniform_(-bound, bound, generator=generator)
-        heads.bias.zero_()
-    opt = torch.optim.Adam(encoder_parameters(agent) + list(heads.parameters()), lr=learning_rate)
+        for head in (heads, pair_head):
+            if head is not None:
+                head.weight.uniform_(-bound, bound, generator=generator)
+                head.bias.zero_()
+    extra = [] if pair_head is None else list(pair_head.parameters())
+    opt = torch.optim.Adam(encoder_parameters(agent) + list(heads.parameters()) + extra, lr=learning_rate)
     rng = np.random.default_rng([seed, 7])
     for _ in range(updates):
         pick = rng.choice(len(labels[0]), batch_size)
-        logits = heads(_embed(agent, _frames(train, labels[0][pick], labels[1][pick])))
+        z = _embed(agent, _frames(train, labels[0][pick], labels[1][pick]))
+        logits = heads(z)
         colour, shape = (torch.from_numpy(a[pick]) for a in labels[2:])
         loss = F.cross_entropy(logits[:, : len(COLORS)], colour) + F.cross_entropy(logits[:, len(COLORS) :], shape)
+        if pair_head is not None:
+            loss = loss + F.cross_entropy(pair_head(z), colour * n_shapes + shape)
         opt.zero_grad()
         loss.backward()
         opt.step()

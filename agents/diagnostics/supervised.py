@@ -151,6 +151,11 @@ class SupervisedConfig:
     shape of the most visible object in the training episodes' frames (:mod:`agents.diagnostics.encoder_pretrain`;
     labels from the segmentation render, privileged); 0: none, the pure end-to-end run.  The QA loss alone does
     not teach the encoder shape in a CPU-hour (about 27 shape answers an update against 800 unrolled frames)."""
+    encoder_pretrain_joint: bool = False
+    """``encoder_pretrain_updates``: also a head on the (colour, shape) pair, so that the embedding holds the
+    conjunction.  The QA network trained on a colour/shape-separate encoder remembers which colours and shapes a
+    room held but not which went together: 95% of its wrong colour answers name another object's colour in the
+    room (docs/notes/2026-12-17-supervised-binding.md)."""
     freeze_encoder: bool = False
     """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
     ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
@@ -167,6 +172,8 @@ class SupervisedConfig:
             raise ValueError(f"asks_per_question must be >= 1, and > 1 only with dense, got {self.asks_per_question}")
         if self.encoder_pretrain_updates < 0:
             raise ValueError(f"encoder_pretrain_updates must be >= 0, got {self.encoder_pretrain_updates}")
+        if self.encoder_pretrain_joint and not self.encoder_pretrain_updates:
+            raise ValueError("encoder_pretrain_joint needs encoder_pretrain_updates > 0")
         if self.freeze_encoder and self.objective != "qa":
             raise ValueError("freeze_encoder applies to objective qa (frozen and simcore decide what trains)")
         counts = ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level")
@@ -423,6 +430,49 @@ def curve_point(
     return out
 
 
+#: The levels whose answer is an attribute of one object of the room, and that attribute.
+BINDING_LEVELS = {"color": "color", "shape": "shape"}
+
+
+@torch.no_grad()
+def binding_errors(
+    probe: QAProbe,
+    states: StateSet,
+    qset: QuestionSet,
+    rooms: Sequence[Sequence[Any]],
+    vocab: Sequence[str],
+    chunk: int = 512,
+) -> dict[str, dict[str, float | int]]:
+    """Of each attribute level's wrong answers, how many name the attribute of *another* object of the room.
+
+    A network that remembers which colours a room held but not which object had which guesses among them: its
+    wrong colour answers are then nearly all another object's colour, and its accuracy near ``E[1/k]`` (k objects
+    a room; ``guess_among_room``).  Wrong answers absent from the room are perception (or memory) failures.
+    ``vocab``: the answer vocabulary's entries in id order."""
+    out: dict[str, dict[str, float | int]] = {}
+    for level, attribute in BINDING_LEVELS.items():
+        if level not in qset.answers or len(qset.answers[level]) == 0:
+            continue
+        rows = qset.room[level]
+        preds = []
+        for part in torch.arange(len(rows)).split(chunk):
+            state = (states.h[rows[part]].transpose(0, 1), states.c[rows[part]].transpose(0, 1))
+            preds.append(probe(state, qset.tokens[level][part]).argmax(-1))
+        pred = torch.cat(preds)
+        wrong = torch.nonzero(pred != qset.answers[level]).squeeze(1).tolist()
+        other = sum(any(getattr(obj, attribute) == vocab[int(pred[i])] for obj in rooms[int(rows[i])]) for i in wrong)
+        sizes = np.array([len(rooms[int(r)]) for r in rows])
+        out[level] = {
+            "n": len(rows),
+            "wrong": len(wrong),
+            "another_object": int(other),
+            "share": other / len(wrong) if wrong else 0.0,
+            "accuracy": 1 - len(wrong) / len(rows),
+            "guess_among_room": float((1 / sizes).mean()),
+        }
+    return out
+
+
 # ----------------------------------------------------------------------------- resuming
 class ResumeError(ValueError):
     """A resume file that is missing, unreadable, or written by a run with another config."""
@@ -558,7 +608,15 @@ def run(
     modules: dict[str, nn.Module] = {"model": model, "probe": probe} | ({"head": head} if head is not None else {})
     pretrained = None
     if cfg.encoder_pretrain_updates and not resume:  # a resumed run loads the pretrained weights from its file
-        pretrained = pretrain_encoder(model.agent, env_cfg, train, test, cfg.encoder_pretrain_updates, seed=cfg.seed)
+        pretrained = pretrain_encoder(
+            model.agent,
+            env_cfg,
+            train,
+            test,
+            cfg.encoder_pretrain_updates,
+            seed=cfg.seed,
+            joint=cfg.encoder_pretrain_joint,
+        )
     if cfg.freeze_encoder:
         for p in encoder_parameters(model.agent):
             p.requires_grad_(False)
@@ -638,6 +696,7 @@ def run(
     pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
     report = score_levels({"probe": (probe, False)}, train_q, test_states, test_q, levels, pcfg, qcfg)
     result: dict[str, Any] = {"overall": report.pop("overall"), **report}
+    result["binding"] = binding_errors(probe, test_states, test_q, test.objects, vocabulary(qcfg.count_values).entries)
     result |= {
         "skipped_levels": [lv for lv in LEVELS if lv not in levels],
         "explorer_return": {"train": float(train.returns.mean()), "test": float(test.returns.mean())},
@@ -721,6 +780,11 @@ def format_report(result: dict[str, Any]) -> str:
             f"SimCore head (kappa {result['geco']['kappa']}, lambda {result['geco']['lambda']:.3g}): per-pixel MSE "
             f"posterior {p['posterior']:.5f}, prior {p['prior']:.5f}, other room's state {p['prior_other_room']:.5f}, "
             f"mean frame {p['mean_frame']:.5f}; state gain {p['state_gain']:.5f} [{lo:.5f}, {hi:.5f}]"
+        )
+    for level, b in result.get("binding", {}).items():
+        lines.append(
+            f"{level}: {b['wrong']} of {b['n']} answers wrong, {b['share']:.0%} of them another object's {level} in "
+            f"the room (accuracy {b['accuracy']:.3f}; guessing among the room's objects {b['guess_among_room']:.3f})"
         )
     if result.get("encoder_pretrain"):
         pre = result["encoder_pretrain"]

@@ -69,3 +69,15 @@ def test_pretraining_moves_only_the_encoder_and_learns_the_labels(episodes: Epis
         assert torch.equal(v, before[k]) != k.startswith(encoder), k  # the encoder moved, nothing else did
     # Scored on its own training frames, 60 updates fit the labels far above chance (1/10).
     assert result["held_out"]["color"] > 0.5 and result["held_out"]["shape"] > 0.3
+
+
+def test_the_joint_head_trains_the_encoder_on_the_colour_shape_pair_too(episodes: Episodes) -> None:
+    """joint=True adds the (colour, shape) pair's loss: from the same seed the encoder ends elsewhere than without."""
+    weights = []
+    for joint in (False, True):
+        torch.manual_seed(0)
+        agent = make_agent("lstm", TRAIN_PRESETS["cpu_distinct"].net, ROOM.height, ROOM.width)
+        result = encoder_pretrain.pretrain_encoder(agent, ROOM, episodes, episodes, 20, batch_size=32, joint=joint)
+        assert 0 <= result["held_out"]["shape"] <= 1
+        weights.append(agent.encoder.fc.weight.detach().clone())
+    assert not torch.allclose(weights[0], weights[1])

@@ -454,3 +454,38 @@ def test_a_frozen_encoders_embeddings_computed_once_give_the_same_batch(seen_epi
     assert torch.equal(fast.answers, frames.answers) and len(fast.answers) > 0
     for a, b in zip((*fast.state, *fast_final), (*frames.state, *final), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_binding_errors_tell_another_objects_colour_from_a_colour_not_in_the_room() -> None:
+    """A probe that answers "blue" for every colour question: right about the blue plate; wrong about the football
+    with the colour of the room's other object (a binding error); wrong about the lamp with a colour the room lacks."""
+    from types import SimpleNamespace
+
+    from agents.probing.posthoc import QuestionSet
+    from env.questions.vocab import vocabulary
+
+    entries = vocabulary(QuestionConfig().count_values).entries
+    ids = {e: i for i, e in enumerate(entries)}
+    rooms = [
+        [SimpleNamespace(color="red", shape="football"), SimpleNamespace(color="blue", shape="plate")],
+        [SimpleNamespace(color="green", shape="table lamp"), SimpleNamespace(color="red", shape="keyboard")],
+    ]
+    qset = QuestionSet(
+        room={"color": torch.tensor([0, 0, 1])},
+        tokens={"color": torch.zeros(3, 15, dtype=torch.long)},
+        answers={"color": torch.tensor([ids["red"], ids["blue"], ids["green"]])},
+        texts={"color": ["a", "b", "c"]},
+    )
+
+    class AlwaysBlue(torch.nn.Module):
+        def forward(self, state, questions):
+            logits = torch.zeros(len(questions), len(entries))
+            logits[:, ids["blue"]] = 1.0
+            return logits
+
+    states = SimpleNamespace(h=torch.zeros(2, 2, 4), c=torch.zeros(2, 2, 4))
+    out = supervised.binding_errors(AlwaysBlue(), states, qset, rooms, entries)
+    assert set(out) == {"color"}
+    b = out["color"]
+    assert (b["n"], b["wrong"], b["another_object"]) == (3, 2, 1)
+    assert b["share"] == 0.5 and abs(b["accuracy"] - 1 / 3) < 1e-9 and b["guess_among_room"] == 0.5
