@@ -95,7 +95,8 @@ class ActorConfig:
     envs_per_actor: int = 8
     """Environments stepped by each actor; one forward pass serves all of them."""
     num_buffers: int = 64
-    """Shared-memory rollout slots of one env's unroll each; at least batch_size + num_actors * envs_per_actor."""
+    """Shared-memory rollout slots of one env's unroll each; at least batch_size + num_actors * envs_per_actor (the
+    process backend's; Ray actors send their unrolls instead)."""
     batch_timeout_seconds: float = 300.0
     """Longest wait for a batch before the learner gives up on its actors (a clear error, not a hang)."""
     backend: Literal["process", "ray"] = "process"
