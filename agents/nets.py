@@ -196,7 +196,9 @@ class PaperResNet(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """frames [N, 3, H, W] float in [0, 1] -> embeddings [N, embedding_size]."""
-        x = F.relu(self.blocks(frames))  # final activation of the pre-activation stack
+        # NCHW: on channels-last frames (as they arrive) oneDNN's backward here corrupted the C heap now and then
+        # (torch 2.13 on CPU, a learner batch of 96x72 frames; docs/notes/2026-12-16-faster-learner.md).
+        x = F.relu(self.blocks(frames.contiguous()))  # final activation of the pre-activation stack
         z = self.fc(torch.flatten(x, 1))
         return F.relu(z) if self.embedding_relu else z
 
@@ -444,9 +446,10 @@ class LSTMAgent(nn.Module):
                 nn.init.normal_(layer.weight, std=std / layer.in_features**0.5)
         if cfg.init == "kaiming" or cfg.core_forget_bias != 0.0:
             init_lstm(self.core.lstm, cfg.core_forget_bias, orthogonal=cfg.init == "kaiming")
-        # Channels-last conv weights, as the frames arrive (H, W, 3): oneDNN's convolutions then skip the layout
-        # reorders (~20% of the encoder's forward and backward on CPU).  After the initialisation: same values.
-        self.encoder.to(memory_format=torch.channels_last)
+        if isinstance(self.encoder, ConvEncoder):
+            # Channels-last conv weights, as the frames arrive (H, W, 3): oneDNN's convolutions then skip the layout
+            # reorders (~20% of the encoder's forward and backward on CPU).  After the initialisation: same values.
+            self.encoder.to(memory_format=torch.channels_last)
 
     def initial_state(self, batch_size: int) -> CoreState:
         """All-zero core state for ``batch_size`` sequences, on the agent's device."""
