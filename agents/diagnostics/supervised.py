@@ -155,7 +155,7 @@ class SupervisedConfig:
     """``encoder_pretrain_updates``: also a head on the (colour, shape) pair, so that the embedding holds the
     conjunction.  The QA network trained on a colour/shape-separate encoder remembers which colours and shapes a
     room held but not which went together: 95% of its wrong colour answers name another object's colour in the
-    room (docs/notes/2026-12-17-supervised-binding.md)."""
+    room (docs/notes/2026-12-16-supervised-binding.md)."""
     freeze_encoder: bool = False
     """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
     ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
