@@ -1,7 +1,6 @@
 """Fast memory experiments: frozen pretrained encoder, embeddings precomputed; core + probe trained densely."""
 
 import argparse
-import dataclasses
 import json
 import pickle
 import time
@@ -17,6 +16,7 @@ from agents.diagnostics.supervised import (
     build_probe,
     curve_point,
     dense_batch,
+    embed_episodes,
 )
 from agents.probe import train_qa
 from agents.probing.posthoc import build_questions
@@ -67,17 +67,7 @@ for q in encoder_parameters(model.agent):
     q.requires_grad_(False)
 
 
-@torch.no_grad()
-def embed(eps):
-    out = []
-    for i in range(0, len(eps.objects), 50):
-        fr = torch.from_numpy(eps.frames[i : i + 50]).transpose(0, 1)
-        out.append(model.agent.encode(fr).transpose(0, 1).numpy())
-    return dataclasses.replace(eps, frames=np.concatenate(out)[..., None, None])
-
-
-train_e, test_e = embed(train), embed(test)
-model.agent.encode = lambda x: x[..., 0, 0]
+train_e, test_e = embed_episodes(model, train), embed_episodes(model, test)  # as the tool does
 print("embedded", time.time() - t0, flush=True)
 qcfg = QuestionConfig.for_env(env_cfg)
 rng = np.random.default_rng([cfg.seed, 0])

@@ -273,6 +273,18 @@ def seen_episodes() -> episodes_mod.Episodes:
     return episodes_mod.collect_episodes(room, list(range(8)), explorer_seed=0, visibility=True)
 
 
+def _seen_pairs(episodes: episodes_mod.Episodes) -> supervised.PairIndex:
+    """The question pairs of the 8 seen-tracked rooms, per level, with the step by which each was seen."""
+    qset = build_questions(
+        episodes.objects,
+        QuestionConfig.for_env(ENV_PRESETS["distinct_small"]),
+        LEVELS,
+        np.random.default_rng(0),
+        seen_step=episodes.seen_step,
+    )
+    return supervised.PairIndex(qset, 8)
+
+
 def test_visibility_records_when_each_object_was_first_seen(seen_episodes: episodes_mod.Episodes) -> None:
     steps = seen_episodes.frames.shape[1]
     seen = seen_episodes.seen_step
@@ -309,19 +321,11 @@ def test_each_pair_is_seen_by_the_last_of_its_objects(seen_episodes: episodes_mo
 
 
 def test_dense_questions_are_asked_after_their_objects_were_seen(seen_episodes: episodes_mod.Episodes) -> None:
-    room = ENV_PRESETS["distinct_small"]
     cfg = supervised.SupervisedConfig(
         env_preset="distinct_small", train_preset="cpu_distinct", dense=True, train_episodes=8, rooms_per_update=4
     )
     model, _ = supervised.build_model(cfg)
-    qset = build_questions(
-        seen_episodes.objects,
-        QuestionConfig.for_env(room),
-        LEVELS,
-        np.random.default_rng(0),
-        seen_step=seen_episodes.seen_step,
-    )
-    pairs = supervised.PairIndex(qset, 8)
+    pairs = _seen_pairs(seen_episodes)
     rooms = np.array([0, 2, 5, 7])
     rng = np.random.default_rng(3)
     position, _, _, seen_by = pairs.batch(rooms, cfg.pairs_per_level, np.random.default_rng(3), with_seen=True)
@@ -365,15 +369,7 @@ def test_each_question_is_asked_at_several_steps_after_its_objects_were_seen(
     seen_episodes: episodes_mod.Episodes,
 ) -> None:
     """asks_per_question copies every kept question, each copy at its own step at or after its seen step."""
-    room = ENV_PRESETS["distinct_small"]
-    qset = build_questions(
-        seen_episodes.objects,
-        QuestionConfig.for_env(room),
-        LEVELS,
-        np.random.default_rng(0),
-        seen_step=seen_episodes.seen_step,
-    )
-    pairs = supervised.PairIndex(qset, 8)
+    pairs = _seen_pairs(seen_episodes)
     rooms = np.array([0, 2, 5, 7])
     one = supervised.SupervisedConfig(
         env_preset="distinct_small", train_preset="cpu_distinct", dense=True, train_episodes=8, rooms_per_update=4
@@ -422,15 +418,7 @@ def test_a_frozen_encoder_keeps_its_weights_and_a_pretrained_one_moves(tiny_pres
 def test_a_frozen_encoders_embeddings_computed_once_give_the_same_batch(seen_episodes: episodes_mod.Episodes) -> None:
     """embed_episodes: the dense batch and the final states read from the embeddings equal those read from the frames
     (the frozen encoder's embedding is the same at every update), and the reader says it reads embeddings."""
-    room = ENV_PRESETS["distinct_small"]
-    qset = build_questions(
-        seen_episodes.objects,
-        QuestionConfig.for_env(room),
-        LEVELS,
-        np.random.default_rng(0),
-        seen_step=seen_episodes.seen_step,
-    )
-    pairs = supervised.PairIndex(qset, 8)
+    pairs = _seen_pairs(seen_episodes)
     rooms = np.array([1, 4, 6])
     cfg = supervised.SupervisedConfig(
         env_preset="distinct_small",
