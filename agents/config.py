@@ -150,6 +150,11 @@ class AuxiliaryConfig:
     """Ask the online probe only at steps where the question's objects were seen so far (each had
     :data:`env.questions.seen.SEEN_PIXELS` visible pixels in some frame of the episode): the actors' rooms then
     track visibility (one segmentation render more per step).  False: uniform over the T new steps."""
+    qa_seen_every: int = 4
+    """With ``qa_seen_steps``, the actors' rooms render their segmentation every this many steps
+    (``EnvConfig.visibility_every``): the seen flag lags by at most 3 steps at a quarter of the render cost
+    (a render every step made the actors 1.6x slower end to end).  Scoring (``agents.evaluate``, the post-hoc
+    probe) renders every step whatever this is."""
     qa_extra_questions: int = 0
     """The probe's many-questions-per-episode mode: K more questions of each episode's room (answer-balanced,
     level-uniform; :class:`env.questions.wrapper.QuestionWrapper`), all asked at ``qa_extra_steps_per_trajectory``
@@ -169,6 +174,8 @@ class AuxiliaryConfig:
             raise ValueError(f"AuxiliaryConfig.qa_steps_per_trajectory must be >= 1, got {steps}")
         if self.qa_learning_rate is not None and not self.qa_learning_rate > 0:
             raise ValueError(f"AuxiliaryConfig.qa_learning_rate must be > 0 or None, got {self.qa_learning_rate}")
+        if self.qa_seen_every < 1:
+            raise ValueError(f"AuxiliaryConfig.qa_seen_every must be >= 1 (steps between renders), got {self.qa_seen_every}")
         if self.qa_extra_questions < 0 or self.qa_extra_steps_per_trajectory < 1:
             raise ValueError(
                 "AuxiliaryConfig.qa_extra_questions must be >= 0 and qa_extra_steps_per_trajectory >= 1, got "

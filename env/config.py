@@ -139,6 +139,10 @@ class EnvConfig:
     """...its centre is inside this fraction of the field of view (both ways), and nothing blocks the line of sight."""
     track_visibility: bool = False
     """Render a segmentation image every step and report per-object visible pixels (privileged; costs a render)."""
+    visibility_every: int = 1
+    """With ``track_visibility``, render the segmentation only every this many steps (and at reset); between
+    renders ``info["visible_pixels"]`` repeats the last count.  A running maximum (the seen protocol) then lags
+    by at most ``visibility_every - 1`` steps, at ``1 / visibility_every`` of the render cost.  Scoring keeps 1."""
     map_size: int = 256
     """Side of the top-down map image, pixels."""
     fast_render: bool = True
@@ -158,6 +162,8 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{name} must be a {cls.__name__} or a dict, got {type(value).__name__}")
         if not 0 < self.visit_fov_fraction <= 1:
             raise ValueError(f"visit_fov_fraction must be in (0, 1], got {self.visit_fov_fraction}")
+        if not isinstance(self.visibility_every, int) or isinstance(self.visibility_every, bool) or self.visibility_every < 1:
+            raise ValueError(f"visibility_every must be an integer >= 1 (steps between segmentation renders), got {self.visibility_every!r}")
         if self.visit_distance < 0:
             raise ValueError(f"visit_distance must be >= 0, got {self.visit_distance}")
         if not 16 <= self.map_size <= 2048:

@@ -58,6 +58,7 @@ class RoomEnv(gym.Env):
         self.steps = 0
         self.trajectory: list[tuple[float, float]] = []
         self._frame: np.ndarray | None = None
+        self._visible: np.ndarray | None = None  # the last segmentation's per-object pixels (visibility_every > 1)
 
     # ----------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -90,6 +91,7 @@ class RoomEnv(gym.Env):
         self.physics.set_scene(scene)
         self.task.reset(self.physics)
         self.steps = 0
+        self._visible = None
         self.trajectory = [tuple(self.physics.position)]
         obs = self._observe()
         return obs, self._info(reward=0.0)
@@ -149,7 +151,9 @@ class RoomEnv(gym.Env):
             "rounds": self.task.rounds,
         }
         if self.cfg.track_visibility:
-            info["visible_pixels"] = _padded(p.visible_pixels(self.segmentation()), self.cfg.max_objects)
+            if self._visible is None or self.steps % self.cfg.visibility_every == 0:
+                self._visible = _padded(p.visible_pixels(self.segmentation()), self.cfg.max_objects)
+            info["visible_pixels"] = self._visible.copy()
         return info
 
 

@@ -425,7 +425,7 @@ def rollout_setup(
     extra = cfg.auxiliary.qa_extra_questions if cfg.questions else 0
     seen = cfg.questions and cfg.auxiliary.qa_seen_steps
     if seen:  # the rooms count each object's visible pixels so the probe can be asked where it has seen
-        env_cfg = replace(env_cfg, track_visibility=True)
+        env_cfg = replace(env_cfg, track_visibility=True, visibility_every=cfg.auxiliary.qa_seen_every)
     spec = RolloutSpec(
         cfg.impala.unroll_length,
         env_cfg.height,

@@ -131,6 +131,32 @@ def test_segmentation_counts_visible_pixels(make_env):
     assert px[0] > 50 and px[1] == 0 and px[2:].sum() == 0
 
 
+def test_visibility_every_renders_the_segmentation_every_k_steps(make_env):
+    k = 3
+    e = make_env(preset("cpu", track_visibility=True, visibility_every=k))
+    every = make_env(preset("cpu", track_visibility=True))
+    renders = []
+    real = e.renderer.segmentation
+    e.renderer.segmentation = lambda *a: renders.append(e.steps) or real(*a)
+    _, info = e.reset(seed=3)
+    _, ref = every.reset(seed=3)
+    rng = np.random.default_rng(0)
+    best, best_ref = info["visible_pixels"].copy(), ref["visible_pixels"].copy()
+    assert np.array_equal(best, best_ref)  # the first frame is always counted
+    for t in range(1, 13):
+        a = int(rng.integers(8))
+        _, _, _, _, info = e.step(a)
+        _, _, _, _, ref = every.step(a)
+        if t % k == 0:  # a render step counts what the every-step room counts
+            assert np.array_equal(info["visible_pixels"], ref["visible_pixels"])
+        np.maximum(best, info["visible_pixels"], out=best)
+        np.maximum(best_ref, ref["visible_pixels"], out=best_ref)
+        assert np.all(best <= best_ref)  # a stale count never claims more than was seen
+    assert renders == [0, 3, 6, 9, 12]
+    with pytest.raises(ValueError, match="visibility_every"):
+        preset("cpu", visibility_every=0)
+
+
 def test_backend_error_names_what_was_tried(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "nonsense")
     err = backend_error(RuntimeError("boom"))

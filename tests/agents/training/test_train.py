@@ -211,6 +211,7 @@ def test_rollout_setup_tracks_visibility_for_the_seen_probe() -> None:
     spec, setup = rollout_setup(cfg, env_preset("cpu"), num_envs=2, seed=(0,))
     assert cfg.auxiliary.qa_seen_steps and spec.question_seen and setup.env_cfg.track_visibility
     assert "question_seen" in spec.shapes()
+    assert setup.env_cfg.visibility_every == cfg.auxiliary.qa_seen_every > 1  # the actors render a quarter as often
     off = replace(cfg, auxiliary=replace(cfg.auxiliary, qa_seen_steps=False))
     spec, setup = rollout_setup(off, env_preset("cpu"), num_envs=2, seed=(0,))
     assert not spec.question_seen and not setup.env_cfg.track_visibility and "question_seen" not in spec.shapes()
