@@ -1,6 +1,6 @@
 """Export a trained agent as a small serving checkpoint: weights and probe, no optimizer state.
 
-    python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json] [--force]
+    python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json] [--probe DIR] [--force]
 
 ``RUN_OR_CHECKPOINT`` is a run folder (its latest checkpoint), a checkpoint folder or its
 ``model.safetensors``.  The folder written (atomically: built under a temporary name, then
@@ -8,7 +8,9 @@ renamed) holds
 
 * ``model.safetensors``: the agent's weights, its metadata tagged ``"export": "serving"``;
 * ``probe.safetensors``: the QA probe trained online beside the agent, as
-  :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions);
+  :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions); with ``--probe DIR``
+  instead a probe trained post hoc on the frozen agent (``python -m agents.probe run --out DIR``), which must have
+  the run's probe architecture; its ``config.json`` is copied as ``posthoc_probe.json`` (its config and report);
 * ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
   the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
   (:mod:`agents.diagnostics.prediction`) from the served folder;
@@ -53,7 +55,9 @@ from agents.checkpoint import (
 from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
 from agents.probing.evaluate import format_table
 
-README_FILE, EVAL_FILE = "README.md", "eval.json"
+README_FILE, EVAL_FILE, POSTHOC_FILE = "README.md", "eval.json", "posthoc_probe.json"
+# ProbeConfig fields that only set the initialisation: a post-hoc probe may differ from the run's in these.
+PROBE_INIT_FIELDS = ("init_gain", "forget_bias", "answer_gain", "stop_gradient")
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
 
 AGENT_DESCRIPTIONS = {
@@ -125,11 +129,19 @@ def _eval_section(evaluation: dict[str, Any] | None) -> list[str]:
     return lines
 
 
-def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> str:
-    """The README of the folder ``out`` exported from ``ckpt``."""
+def readme(
+    ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path, posthoc: dict[str, Any] | None = None
+) -> str:
+    """The README of the folder ``out`` exported from ``ckpt`` (``posthoc``: the post-hoc probe's config.json)."""
     cfg, counters = ckpt.config, ckpt.counters
     command, preset_name, diffs = training_command(cfg)
     probe = "trained online beside the agent (`probe.safetensors`)" if ckpt.probe_state is not None else "none"
+    if posthoc is not None:
+        updates = posthoc.get("result", {}).get("config", {}).get("updates", "?")
+        probe = (
+            f"trained post hoc on the frozen agent (`probe.safetensors`, {updates} updates; "
+            f"`agents.probe run`, its config and report in `{POSTHOC_FILE}`), not the online one"
+        )
     lines = [
         f"# Exported checkpoint: `{cfg.agent}` agent",
         "",
@@ -162,7 +174,7 @@ def readme(ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path) -> st
     else:
         lines.append(f"No field differs from the `{preset_name}` preset (besides agent, seed, output and frames).")
     lines += [""] + _eval_section(evaluation)
-    probe_argument = ', probe="trained"' if ckpt.probe_state is not None else ""
+    probe_argument = ', probe="trained"' if ckpt.probe_state is not None or posthoc is not None else ""
     lines += [
         "",
         "## Files and loading",
@@ -194,19 +206,48 @@ def _read_eval(path: str | Path) -> tuple[bytes, dict[str, Any]]:
     return raw, data
 
 
-def export(source: str | Path, out: str | Path, eval_json: str | Path | None = None, force: bool = False) -> Path:
-    """Write the serving folder of ``source`` to ``out`` (see the module docstring); returns ``out``."""
+def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """A post-hoc probe's state, its config.json and its safetensors metadata; CheckpointError unless it fits."""
+    from agents.probing.posthoc import PROBE_CONFIG, load_probe  # posthoc imports the loading stack
+
+    probe = load_probe(folder)
+    if not ckpt.config.questions:
+        raise CheckpointError(f"{ckpt.folder}: the run trained without questions; it cannot serve a QA probe")
+    theirs, ours = asdict(probe.cfg), asdict(ckpt.config.probe)
+    differ = sorted(k for k in ours if k not in PROBE_INIT_FIELDS and theirs.get(k) != ours[k])
+    if differ:
+        pairs = ", ".join(f"{k}: {theirs.get(k)!r} (the run's {ours[k]!r})" for k in differ)
+        raise CheckpointError(f"{folder}: this probe does not fit {ckpt.folder}'s probe architecture ({pairs})")
+    config = json.loads((Path(folder) / PROBE_CONFIG).read_text())
+    meta = {"format": FORMAT, "probe_config": json.dumps(ours), "trained": "posthoc", "posthoc_source": str(folder)}
+    return probe.state_dict(), config, meta
+
+
+def export(
+    source: str | Path,
+    out: str | Path,
+    eval_json: str | Path | None = None,
+    force: bool = False,
+    probe: str | Path | None = None,
+) -> Path:
+    """Write the serving folder of ``source`` to ``out`` (see the module docstring); returns ``out``.
+
+    ``probe``: a post-hoc probe's folder (``agents.probe run --out``) to serve instead of the online probe."""
     ckpt = load_checkpoint(source)
     out = Path(out)
     if out.exists() and not force:
         raise CheckpointError(f"{out}: already exists; pass --force to replace it, or choose another --out")
     evaluation = _read_eval(eval_json) if eval_json is not None else None
+    posthoc = _read_posthoc(probe, ckpt) if probe is not None else None
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
     try:
         meta = {"format": FORMAT, "export": EXPORT_TAG, "source": str(ckpt.folder)}
         safetensors.torch.save_file(_contiguous(ckpt.model_state), str(tmp / MODEL_FILE), metadata=meta)
-        if ckpt.probe_state is not None:
+        if posthoc is not None:
+            safetensors.torch.save_file(_contiguous(posthoc[0]), str(tmp / PROBE_FILE), metadata=posthoc[2])
+            (tmp / POSTHOC_FILE).write_text(json.dumps(posthoc[1], indent=2) + "\n")
+        elif ckpt.probe_state is not None:
             probe_meta = {"format": FORMAT, "probe_config": json.dumps(asdict(ckpt.config.probe))}
             safetensors.torch.save_file(_contiguous(ckpt.probe_state), str(tmp / PROBE_FILE), metadata=probe_meta)
         if ckpt.head_state is not None:
@@ -216,7 +257,9 @@ def export(source: str | Path, out: str | Path, eval_json: str | Path | None = N
             shutil.copyfile(ckpt.folder / name, tmp / name)
         if evaluation is not None:
             (tmp / EVAL_FILE).write_bytes(evaluation[0])
-        (tmp / README_FILE).write_text(readme(ckpt, evaluation[1] if evaluation else None, out))
+        (tmp / README_FILE).write_text(
+            readme(ckpt, evaluation[1] if evaluation else None, out, posthoc[1] if posthoc else None)
+        )
         for path in (tmp, *tmp.iterdir()):  # mkdtemp and safetensors leave them private; a serving folder is shared
             path.chmod(0o755 if path.is_dir() else 0o644)
         _replace(tmp, out)
@@ -247,10 +290,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("source", metavar="RUN_OR_CHECKPOINT", help="run folder, checkpoint folder or its .safetensors")
     parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_s1")
     parser.add_argument("--eval", default=None, help="agents.probing.evaluate --json output to copy as eval.json")
+    parser.add_argument(
+        "--probe", default=None, help="a post-hoc probe's folder (agents.probe run --out) to serve instead of the online one"
+    )
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     args = parser.parse_args(argv)
     try:
-        folder = export(args.source, args.out, args.eval, args.force)
+        folder = export(args.source, args.out, args.eval, args.force, args.probe)
     except CheckpointError as e:
         sys.exit(f"error: {e}")
     print(f"exported {args.source} to {folder}", file=sys.stderr)

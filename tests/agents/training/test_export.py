@@ -143,3 +143,27 @@ def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path:
     assert not (target / "stale.txt").exists() and is_export(target)
     with pytest.raises(SystemExit, match="error: .*not a readable JSON"):
         export.main([str(exported), "--out", str(tmp_path / "bad"), "--eval", str(tmp_path / "missing.json")])
+
+
+def test_export_serves_a_posthoc_probe_in_place_of_the_online_one(run_dir: Path, tmp_path: Path) -> None:
+    from agents.probing.posthoc import save_probe
+
+    source = load_checkpoint(run_dir)
+    torch.manual_seed(7)
+    posthoc = QAProbe(replace(source.config.probe, init_gain=1.0))  # other weights, same architecture
+    save_probe(tmp_path / "probe", posthoc, {"config": {"updates": 6000}})
+    out = export.export(run_dir, tmp_path / "served", probe=tmp_path / "probe")
+    assert (out / "posthoc_probe.json").exists() and "post hoc" in (out / "README.md").read_text()
+    served = load_agent(out, probe="trained")
+    assert served.probe_trained
+    for k, v in posthoc.state_dict().items():
+        assert torch.equal(served.probe.state_dict()[k], v)
+    assert not all(torch.equal(source.probe_state[k], v) for k, v in posthoc.state_dict().items())
+
+    wide = QAProbe(replace(source.config.probe, mlp_hidden=(32,)))
+    save_probe(tmp_path / "wide", wide, {})
+    with pytest.raises(CheckpointError, match="mlp_hidden"):
+        export.export(run_dir, tmp_path / "refused", probe=tmp_path / "wide")
+    assert not (tmp_path / "refused").exists()
+    with pytest.raises(CheckpointError, match="not a saved post-hoc probe"):
+        export.export(run_dir, tmp_path / "refused", probe=tmp_path / "nowhere")
