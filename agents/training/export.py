@@ -58,6 +58,8 @@ from agents.probing.evaluate import format_table
 README_FILE, EVAL_FILE, POSTHOC_FILE = "README.md", "eval.json", "posthoc_probe.json"
 # ProbeConfig fields that only set the initialisation: a post-hoc probe may differ from the run's in these.
 PROBE_INIT_FIELDS = ("init_gain", "forget_bias", "answer_gain", "stop_gradient")
+# ...and in this one, which sets no weight: the served config takes the post-hoc probe's value.
+PROBE_SERVED_FIELDS = ("decoding_steps",)
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
 
 AGENT_DESCRIPTIONS = {
@@ -214,13 +216,27 @@ def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> tuple[dict[str, Any],
     if not ckpt.config.questions:
         raise CheckpointError(f"{ckpt.folder}: the run trained without questions; it cannot serve a QA probe")
     theirs, ours = asdict(probe.cfg), asdict(ckpt.config.probe)
-    differ = sorted(k for k in ours if k not in PROBE_INIT_FIELDS and theirs.get(k) != ours[k])
+    free = PROBE_INIT_FIELDS + PROBE_SERVED_FIELDS
+    differ = sorted(k for k in ours if k not in free and theirs.get(k) != ours[k])
     if differ:
         pairs = ", ".join(f"{k}: {theirs.get(k)!r} (the run's {ours[k]!r})" for k in differ)
         raise CheckpointError(f"{folder}: this probe does not fit {ckpt.folder}'s probe architecture ({pairs})")
     config = json.loads((Path(folder) / PROBE_CONFIG).read_text())
-    meta = {"format": FORMAT, "probe_config": json.dumps(ours), "trained": "posthoc", "posthoc_source": str(folder)}
+    served = {**ours, **{k: theirs[k] for k in PROBE_SERVED_FIELDS}}
+    meta = {"format": FORMAT, "probe_config": json.dumps(served), "trained": "posthoc", "posthoc_source": str(folder)}
     return probe.state_dict(), config, meta
+
+
+def _served_config(ckpt: Checkpoint, posthoc_meta: dict[str, Any] | None) -> bytes:
+    """The checkpoint's config.json, with the served probe's decoding steps when a post-hoc probe is served."""
+    raw = (ckpt.folder / CONFIG_FILE).read_bytes()
+    if posthoc_meta is None:
+        return raw
+    config = json.loads(raw)
+    served = json.loads(posthoc_meta["probe_config"])
+    for k in PROBE_SERVED_FIELDS:
+        config["train"]["probe"][k] = served[k]
+    return (json.dumps(config, indent=2) + "\n").encode()
 
 
 def export(
@@ -253,8 +269,8 @@ def export(
         if ckpt.head_state is not None:
             head_meta = {"format": FORMAT, "agent": ckpt.config.agent}
             safetensors.torch.save_file(_contiguous(ckpt.head_state), str(tmp / HEAD_FILE), metadata=head_meta)
-        for name in (CONFIG_FILE, TRAINER_FILE):
-            shutil.copyfile(ckpt.folder / name, tmp / name)
+        (tmp / CONFIG_FILE).write_bytes(_served_config(ckpt, posthoc[2] if posthoc else None))
+        shutil.copyfile(ckpt.folder / TRAINER_FILE, tmp / TRAINER_FILE)
         if evaluation is not None:
             (tmp / EVAL_FILE).write_bytes(evaluation[0])
         (tmp / README_FILE).write_text(

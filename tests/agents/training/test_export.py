@@ -150,12 +150,12 @@ def test_export_serves_a_posthoc_probe_in_place_of_the_online_one(run_dir: Path,
 
     source = load_checkpoint(run_dir)
     torch.manual_seed(7)
-    posthoc = QAProbe(replace(source.config.probe, init_gain=1.0))  # other weights, same architecture
+    posthoc = QAProbe(replace(source.config.probe, init_gain=1.0, decoding_steps=3))  # other weights and depth
     save_probe(tmp_path / "probe", posthoc, {"config": {"updates": 6000}})
     out = export.export(run_dir, tmp_path / "served", probe=tmp_path / "probe")
     assert (out / "posthoc_probe.json").exists() and "post hoc" in (out / "README.md").read_text()
     served = load_agent(out, probe="trained")
-    assert served.probe_trained
+    assert served.probe_trained and served.probe.cfg.decoding_steps == 3 != source.config.probe.decoding_steps
     for k, v in posthoc.state_dict().items():
         assert torch.equal(served.probe.state_dict()[k], v)
     assert not all(torch.equal(source.probe_state[k], v) for k, v in posthoc.state_dict().items())
