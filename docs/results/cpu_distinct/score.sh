@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Scores one cpu_distinct run as Table 2 does: a post-hoc probe on the frozen agent (held-out rooms, the seen-object
+# protocol), that probe exported with the agent for serving, and agents.evaluate on the export (its own seeds).
+#   bash docs/results/cpu_distinct/score.sh RUN NAME    e.g. runs/simcore_cpu_distinct_s0 simcore_s0
+# Writes docs/results/cpu_distinct/{posthoc,eval}_NAME.json and the serving folder runs/served/NAME.
+# TRAIN_ROOMS, TEST_ROOMS, UPDATES and EPISODES override the budget (defaults below).
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+RUN=$1 NAME=$2 R=docs/results/cpu_distinct
+TRAIN_ROOMS=${TRAIN_ROOMS:-3000} TEST_ROOMS=${TEST_ROOMS:-300} UPDATES=${UPDATES:-8000} EPISODES=${EPISODES:-200}
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+mkdir -p runs/probes runs/served
+python -m agents.probe run --checkpoint "$RUN" --train-episodes "$TRAIN_ROOMS" --test-episodes "$TEST_ROOMS" --seed 0 \
+  --updates "$UPDATES" --lr 3e-3 --decoding-steps 3 --control none --no-compositional --threads 1 \
+  --out "runs/probes/$NAME" --json > "$R/posthoc_$NAME.json"
+python -m agents.export "$RUN" --out "runs/served/$NAME" --probe "runs/probes/$NAME" --force
+python -m agents.evaluate --checkpoint "runs/served/$NAME" --episodes "$EPISODES" --seed 1 --threads 1 --json \
+  > "$R/eval_$NAME.json"
+python -m agents.export "$RUN" --out "runs/served/$NAME" --probe "runs/probes/$NAME" --eval "$R/eval_$NAME.json" --force
