@@ -22,14 +22,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.probing.evaluate import POSTHOC_DIR
 from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
 
 EVAL_FILE = "eval.json"
 """The online probe's evaluation beside a checkpoint (:mod:`agents.probing.evaluate`'s ``--json`` output)."""
-POSTHOC_DIR = "posthoc"
-"""A post-hoc probe saved beside a checkpoint by ``agents.probe run --out <checkpoint>/posthoc``."""
+# POSTHOC_DIR: a post-hoc probe saved beside a checkpoint (``agents.probe run --out <checkpoint>/posthoc``, or
+# ``agents.export --probe DIR``); agents.evaluate --probe posthoc reads the same folder.
 POSTHOC_CONFIG = "config.json"
 
 

@@ -59,6 +59,8 @@ from env.room_env import RoomEnv
 EVAL_SEED_OFFSET = 2**32  # every training room seed is a uint32 below this
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 COMPOSITIONAL_SPLITS = ("train", "test")
+PROBES = ("online", "posthoc")
+POSTHOC_DIR = "posthoc"  # a post-hoc probe saved beside a checkpoint (app.accuracy.POSTHOC_DIR)
 
 
 def wilson_interval(correct: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -160,14 +162,31 @@ def evaluate(
     levels: Sequence[str] = LEVELS,
     greedy: bool = False,
     batch_size: int = 32,
+    probe: str = "online",
 ) -> dict[str, Any]:
-    """Top-1 QA accuracy of a checkpoint's probe per level, overall and on the compositional split (see module doc)."""
+    """Top-1 QA accuracy of a checkpoint's probe per level, overall and on the compositional split (see module doc).
+
+    ``probe``: ``online`` (trained beside the agent) or ``posthoc`` (``<checkpoint>/posthoc``)."""
+    if probe not in PROBES:
+        raise ValueError(f"probe must be one of {', '.join(PROBES)}, got {probe!r}")
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
     unknown = [level for level in levels if level not in LEVELS]
     if unknown or not levels:
         raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
-    agent = load_agent(checkpoint_path, probe="trained")
+    if probe == "online":
+        agent = load_agent(checkpoint_path, probe="trained")
+    else:
+        from agents.probing.posthoc import load_probe  # posthoc imports this module
+
+        agent = load_agent(checkpoint_path)
+        folder = agent.checkpoint.folder / POSTHOC_DIR
+        if not folder.is_dir():
+            raise CheckpointError(
+                f"{folder}: no post-hoc probe beside the checkpoint (agents.probe run --checkpoint C --out {folder}, "
+                "or agents.export --probe DIR)"
+            )
+        agent.probe = load_probe(folder)
     result: dict[str, Any] = {}
     pooled: list[bool] = []
     pooled_seen: list[bool] = []
@@ -192,7 +211,12 @@ def evaluate(
     finally:
         for room in rooms:
             room.close()
-    info = {"checkpoint": str(agent.checkpoint.folder), "policy": "greedy" if greedy else "sampled", "seed": seed}
+    info = {
+        "checkpoint": str(agent.checkpoint.folder),
+        "probe": probe,
+        "policy": "greedy" if greedy else "sampled",
+        "seed": seed,
+    }
     return {"overall": summarise_seen(pooled, pooled_seen), **result, **info}
 
 
@@ -210,6 +234,8 @@ class EvaluateConfig:
     """Arg-max actions instead of the sampled policy."""
     batch_size: int = 32
     """Rooms stepped in lock-step (one forward pass)."""
+    probe: str = "online"
+    """Which probe answers: ``online`` (trained beside the agent) or ``posthoc`` (saved in ``<checkpoint>/posthoc``)."""
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -244,8 +270,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     cfg = replace_arguments(EvaluateConfig(), args)
     try:
-        result = evaluate(args.checkpoint, cfg.episodes, cfg.seed, cfg.levels, cfg.greedy, cfg.batch_size)
-    except CheckpointError as e:
+        result = evaluate(args.checkpoint, cfg.episodes, cfg.seed, cfg.levels, cfg.greedy, cfg.batch_size, cfg.probe)
+    except (CheckpointError, ValueError) as e:
         sys.exit(f"error: {e}")
     print(json.dumps(result, indent=2) if args.json else format_table(result))
 

@@ -8,9 +8,10 @@ renamed) holds
 
 * ``model.safetensors``: the agent's weights, its metadata tagged ``"export": "serving"``;
 * ``probe.safetensors``: the QA probe trained online beside the agent, as
-  :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions); with ``--probe DIR``
-  instead a probe trained post hoc on the frozen agent (``python -m agents.probe run --out DIR``), which must have
-  the run's probe architecture; its ``config.json`` is copied as ``posthoc_probe.json`` (its config and report);
+  :class:`agents.probe.QAProbe`'s ``state_dict`` (absent when the run had no questions);
+* ``posthoc/``: with ``--probe DIR``, a probe trained post hoc on the frozen agent (``python -m agents.probe run
+  --out DIR``: its weights and its ``config.json`` with its report), copied; the web app offers it beside the
+  online probe and ``agents.evaluate --probe posthoc`` scores it;
 * ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
   the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
   (:mod:`agents.diagnostics.prediction`) from the served folder;
@@ -53,13 +54,9 @@ from agents.checkpoint import (
     load_checkpoint,
 )
 from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
-from agents.probing.evaluate import format_table
+from agents.probing.evaluate import POSTHOC_DIR, format_table
 
-README_FILE, EVAL_FILE, POSTHOC_FILE = "README.md", "eval.json", "posthoc_probe.json"
-# ProbeConfig fields that only set the initialisation: a post-hoc probe may differ from the run's in these.
-PROBE_INIT_FIELDS = ("init_gain", "forget_bias", "answer_gain", "stop_gradient")
-# ...and in this one, which sets no weight: the served config takes the post-hoc probe's value.
-PROBE_SERVED_FIELDS = ("decoding_steps",)
+README_FILE, EVAL_FILE = "README.md", "eval.json"
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
 
 AGENT_DESCRIPTIONS = {
@@ -125,7 +122,8 @@ def _eval_section(evaluation: dict[str, Any] | None) -> list[str]:
     try:
         lines += ["```", format_table(evaluation), "```"]
         policy, seed, source = (evaluation.get(k) for k in ("policy", "seed", "checkpoint"))
-        lines.append(f"Policy: {policy}, seed {seed}, checkpoint `{source}`.")
+        probe = evaluation.get("probe", "online")
+        lines.append(f"Probe: {probe}; policy: {policy}, seed {seed}, checkpoint `{source}`.")
     except (KeyError, TypeError, ValueError, AttributeError):
         lines.append("`eval.json` is not in `agents.probing.evaluate`'s format; see the file.")
     return lines
@@ -140,9 +138,9 @@ def readme(
     probe = "trained online beside the agent (`probe.safetensors`)" if ckpt.probe_state is not None else "none"
     if posthoc is not None:
         updates = posthoc.get("result", {}).get("config", {}).get("updates", "?")
-        probe = (
-            f"trained post hoc on the frozen agent (`probe.safetensors`, {updates} updates; "
-            f"`agents.probe run`, its config and report in `{POSTHOC_FILE}`), not the online one"
+        probe += (
+            f"; and one trained post hoc on the frozen agent (`{POSTHOC_DIR}/`, {updates} updates, its config and "
+            f"report in `{POSTHOC_DIR}/config.json`; `agents.evaluate --probe posthoc` scores it)"
         )
     lines = [
         f"# Exported checkpoint: `{cfg.agent}` agent",
@@ -176,7 +174,7 @@ def readme(
     else:
         lines.append(f"No field differs from the `{preset_name}` preset (besides agent, seed, output and frames).")
     lines += [""] + _eval_section(evaluation)
-    probe_argument = ', probe="trained"' if ckpt.probe_state is not None or posthoc is not None else ""
+    probe_argument = ', probe="trained"' if ckpt.probe_state is not None else ""
     lines += [
         "",
         "## Files and loading",
@@ -208,35 +206,19 @@ def _read_eval(path: str | Path) -> tuple[bytes, dict[str, Any]]:
     return raw, data
 
 
-def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """A post-hoc probe's state, its config.json and its safetensors metadata; CheckpointError unless it fits."""
+def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> dict[str, Any]:
+    """A post-hoc probe folder's config.json; CheckpointError unless it loads and fits the run's agent."""
     from agents.probing.posthoc import PROBE_CONFIG, load_probe  # posthoc imports the loading stack
 
     probe = load_probe(folder)
     if not ckpt.config.questions:
         raise CheckpointError(f"{ckpt.folder}: the run trained without questions; it cannot serve a QA probe")
-    theirs, ours = asdict(probe.cfg), asdict(ckpt.config.probe)
-    free = PROBE_INIT_FIELDS + PROBE_SERVED_FIELDS
-    differ = sorted(k for k in ours if k not in free and theirs.get(k) != ours[k])
+    theirs, ours = probe.cfg, ckpt.config.probe
+    pairs = [(k, getattr(theirs, k), getattr(ours, k)) for k in ("vocab_size", "decoder_layers", "decoder_hidden")]
+    differ = [f"{k}: {a!r} (the run's {b!r})" for k, a, b in pairs if a != b]
     if differ:
-        pairs = ", ".join(f"{k}: {theirs.get(k)!r} (the run's {ours[k]!r})" for k in differ)
-        raise CheckpointError(f"{folder}: this probe does not fit {ckpt.folder}'s probe architecture ({pairs})")
-    config = json.loads((Path(folder) / PROBE_CONFIG).read_text())
-    served = {**ours, **{k: theirs[k] for k in PROBE_SERVED_FIELDS}}
-    meta = {"format": FORMAT, "probe_config": json.dumps(served), "trained": "posthoc", "posthoc_source": str(folder)}
-    return probe.state_dict(), config, meta
-
-
-def _served_config(ckpt: Checkpoint, posthoc_meta: dict[str, Any] | None) -> bytes:
-    """The checkpoint's config.json, with the served probe's decoding steps when a post-hoc probe is served."""
-    raw = (ckpt.folder / CONFIG_FILE).read_bytes()
-    if posthoc_meta is None:
-        return raw
-    config = json.loads(raw)
-    served = json.loads(posthoc_meta["probe_config"])
-    for k in PROBE_SERVED_FIELDS:
-        config["train"]["probe"][k] = served[k]
-    return (json.dumps(config, indent=2) + "\n").encode()
+        raise CheckpointError(f"{folder}: this probe does not read {ckpt.folder}'s agent ({', '.join(differ)})")
+    return json.loads((Path(folder) / PROBE_CONFIG).read_text())
 
 
 def export(
@@ -248,7 +230,7 @@ def export(
 ) -> Path:
     """Write the serving folder of ``source`` to ``out`` (see the module docstring); returns ``out``.
 
-    ``probe``: a post-hoc probe's folder (``agents.probe run --out``) to serve instead of the online probe."""
+    ``probe``: a post-hoc probe's folder (``agents.probe run --out``), copied to ``out/posthoc``."""
     ckpt = load_checkpoint(source)
     out = Path(out)
     if out.exists() and not force:
@@ -260,23 +242,26 @@ def export(
     try:
         meta = {"format": FORMAT, "export": EXPORT_TAG, "source": str(ckpt.folder)}
         safetensors.torch.save_file(_contiguous(ckpt.model_state), str(tmp / MODEL_FILE), metadata=meta)
-        if posthoc is not None:
-            safetensors.torch.save_file(_contiguous(posthoc[0]), str(tmp / PROBE_FILE), metadata=posthoc[2])
-            (tmp / POSTHOC_FILE).write_text(json.dumps(posthoc[1], indent=2) + "\n")
-        elif ckpt.probe_state is not None:
+        if ckpt.probe_state is not None:
             probe_meta = {"format": FORMAT, "probe_config": json.dumps(asdict(ckpt.config.probe))}
             safetensors.torch.save_file(_contiguous(ckpt.probe_state), str(tmp / PROBE_FILE), metadata=probe_meta)
         if ckpt.head_state is not None:
             head_meta = {"format": FORMAT, "agent": ckpt.config.agent}
             safetensors.torch.save_file(_contiguous(ckpt.head_state), str(tmp / HEAD_FILE), metadata=head_meta)
-        (tmp / CONFIG_FILE).write_bytes(_served_config(ckpt, posthoc[2] if posthoc else None))
-        shutil.copyfile(ckpt.folder / TRAINER_FILE, tmp / TRAINER_FILE)
+        for name in (CONFIG_FILE, TRAINER_FILE):
+            shutil.copyfile(ckpt.folder / name, tmp / name)
         if evaluation is not None:
             (tmp / EVAL_FILE).write_bytes(evaluation[0])
+        if posthoc is not None:
+            from agents.probing.posthoc import PROBE_CONFIG, PROBE_WEIGHTS
+
+            (tmp / POSTHOC_DIR).mkdir()
+            for name in (PROBE_WEIGHTS, PROBE_CONFIG):
+                shutil.copyfile(Path(probe) / name, tmp / POSTHOC_DIR / name)  # type: ignore[arg-type]
         (tmp / README_FILE).write_text(
-            readme(ckpt, evaluation[1] if evaluation else None, out, posthoc[1] if posthoc else None)
+            readme(ckpt, evaluation[1] if evaluation else None, out, posthoc)
         )
-        for path in (tmp, *tmp.iterdir()):  # mkdtemp and safetensors leave them private; a serving folder is shared
+        for path in (tmp, *tmp.rglob("*")):  # mkdtemp and safetensors leave them private; a serving folder is shared
             path.chmod(0o755 if path.is_dir() else 0o644)
         _replace(tmp, out)
     except BaseException:
@@ -307,7 +292,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_s1")
     parser.add_argument("--eval", default=None, help="agents.probing.evaluate --json output to copy as eval.json")
     parser.add_argument(
-        "--probe", default=None, help="a post-hoc probe's folder (agents.probe run --out) to serve instead of the online one"
+        "--probe", default=None, help="a post-hoc probe's folder (agents.probe run --out) to ship as posthoc/"
     )
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     args = parser.parse_args(argv)

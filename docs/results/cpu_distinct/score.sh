@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Scores one cpu_distinct run as Table 2 does: a post-hoc probe on the frozen agent (held-out rooms, the seen-object
-# protocol), that probe exported with the agent for serving, and agents.evaluate on the export (its own seeds).
+# protocol), that probe exported with the agent for serving (posthoc/), and agents.evaluate --probe posthoc on the
+# export (its own seeds).
 #   bash docs/results/cpu_distinct/score.sh RUN NAME    e.g. runs/simcore_cpu_distinct_s0 simcore_s0
 # Writes docs/results/cpu_distinct/{posthoc,eval}_NAME.json and the serving folder runs/served/NAME.
 # TRAIN_ROOMS, TEST_ROOMS, UPDATES and EPISODES override the budget (defaults below).
@@ -14,6 +15,6 @@ python -m agents.probe run --checkpoint "$RUN" --train-episodes "$TRAIN_ROOMS" -
   --updates "$UPDATES" --lr 3e-3 --decoding-steps 3 --control none --no-compositional --threads 1 \
   --out "runs/probes/$NAME" --json > "$R/posthoc_$NAME.json"
 python -m agents.export "$RUN" --out "runs/served/$NAME" --probe "runs/probes/$NAME" --force
-python -m agents.evaluate --checkpoint "runs/served/$NAME" --episodes "$EPISODES" --seed 1 --threads 1 --json \
+python -m agents.evaluate --checkpoint "runs/served/$NAME" --probe posthoc --episodes "$EPISODES" --seed 1 --threads 1 --json \
   > "$R/eval_$NAME.json"
 python -m agents.export "$RUN" --out "runs/served/$NAME" --probe "runs/probes/$NAME" --eval "$R/eval_$NAME.json" --force

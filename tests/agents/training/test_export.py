@@ -145,24 +145,34 @@ def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path:
         export.main([str(exported), "--out", str(tmp_path / "bad"), "--eval", str(tmp_path / "missing.json")])
 
 
-def test_export_serves_a_posthoc_probe_in_place_of_the_online_one(run_dir: Path, tmp_path: Path) -> None:
-    from agents.probing.posthoc import save_probe
+def test_export_ships_a_posthoc_probe_that_evaluate_scores(run_dir: Path, tmp_path: Path) -> None:
+    from agents.probing.posthoc import load_probe, save_probe
 
     source = load_checkpoint(run_dir)
     torch.manual_seed(7)
     posthoc = QAProbe(replace(source.config.probe, init_gain=1.0, decoding_steps=3))  # other weights and depth
     save_probe(tmp_path / "probe", posthoc, {"config": {"updates": 6000}})
     out = export.export(run_dir, tmp_path / "served", probe=tmp_path / "probe")
-    assert (out / "posthoc_probe.json").exists() and "post hoc" in (out / "README.md").read_text()
-    served = load_agent(out, probe="trained")
-    assert served.probe_trained and served.probe.cfg.decoding_steps == 3 != source.config.probe.decoding_steps
-    for k, v in posthoc.state_dict().items():
-        assert torch.equal(served.probe.state_dict()[k], v)
-    assert not all(torch.equal(source.probe_state[k], v) for k, v in posthoc.state_dict().items())
+    assert {p.name for p in (out / "posthoc").iterdir()} == {"probe.safetensors", "config.json"}
+    assert "trained post hoc" in (out / "README.md").read_text() and "6000 updates" in (out / "README.md").read_text()
+    served = load_agent(out, probe="trained")  # the online probe is still the default
+    assert all(torch.equal(served.probe.state_dict()[k], v) for k, v in source.probe_state.items())
+    shipped = load_probe(out / "posthoc")
+    assert shipped.cfg.decoding_steps == 3
+    assert all(torch.equal(shipped.state_dict()[k], v) for k, v in posthoc.state_dict().items())
 
-    wide = QAProbe(replace(source.config.probe, mlp_hidden=(32,)))
+    online = evaluate.evaluate(out, 2, seed=0, levels=("color",))
+    scored = evaluate.evaluate(out, 2, seed=0, levels=("color",), probe="posthoc")
+    assert online["probe"] == "online" and scored["probe"] == "posthoc"
+    assert scored["color"]["n"] == 2
+    with pytest.raises(CheckpointError, match="no post-hoc probe"):
+        evaluate.evaluate(run_dir, 1, seed=0, levels=("color",), probe="posthoc")
+    with pytest.raises(ValueError, match="probe must be one of"):
+        evaluate.evaluate(out, 1, seed=0, probe="best")
+
+    wide = QAProbe(replace(source.config.probe, decoder_hidden=32))
     save_probe(tmp_path / "wide", wide, {})
-    with pytest.raises(CheckpointError, match="mlp_hidden"):
+    with pytest.raises(CheckpointError, match="decoder_hidden"):
         export.export(run_dir, tmp_path / "refused", probe=tmp_path / "wide")
     assert not (tmp_path / "refused").exists()
     with pytest.raises(CheckpointError, match="not a saved post-hoc probe"):
