@@ -66,6 +66,16 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("untrained SimCore, post-hoc in ten-shape rooms", "posthoc_untrained_simcore_on_cpu10.json"),
         ],
     ),
+    "table2_cpu_distinct": (
+        "cpu_distinct",
+        [
+            ("SimCore, post-hoc probe", "posthoc_simcore_s0.json"),
+            ("LSTM, post-hoc probe", "posthoc_lstm_s0.json"),
+            ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
+            ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json"),
+            ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json"),
+        ],
+    ),
     "table2_cpu10_small": (
         "small_room",
         [
