@@ -175,7 +175,8 @@ class AuxiliaryConfig:
         if self.qa_learning_rate is not None and not self.qa_learning_rate > 0:
             raise ValueError(f"AuxiliaryConfig.qa_learning_rate must be > 0 or None, got {self.qa_learning_rate}")
         if self.qa_seen_every < 1:
-            raise ValueError(f"AuxiliaryConfig.qa_seen_every must be >= 1 (steps between renders), got {self.qa_seen_every}")
+            every = self.qa_seen_every
+            raise ValueError(f"AuxiliaryConfig.qa_seen_every must be >= 1 (steps between renders), got {every}")
         if self.qa_extra_questions < 0 or self.qa_extra_steps_per_trajectory < 1:
             raise ValueError(
                 "AuxiliaryConfig.qa_extra_questions must be >= 0 and qa_extra_steps_per_trajectory >= 1, got "

@@ -22,16 +22,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.probing.evaluate import POSTHOC_DIR
+from agents.probing.saved_probe import POSTHOC_DIR
+from agents.probing.saved_probe import PROBE_CONFIG as POSTHOC_CONFIG
 from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
 
 EVAL_FILE = "eval.json"
 """The online probe's evaluation beside a checkpoint (:mod:`agents.probing.evaluate`'s ``--json`` output)."""
-# POSTHOC_DIR: a post-hoc probe saved beside a checkpoint (``agents.probe run --out <checkpoint>/posthoc``, or
-# ``agents.export --probe DIR``); agents.evaluate --probe posthoc reads the same folder.
-POSTHOC_CONFIG = "config.json"
+# POSTHOC_DIR / POSTHOC_CONFIG: a post-hoc probe saved beside a checkpoint (agents.probing.saved_probe); the web
+# app, agents.export --probe and agents.evaluate --probe posthoc use the same folder.
 
 
 @dataclass(frozen=True)

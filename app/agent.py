@@ -31,7 +31,7 @@ from agents.config import preset as train_preset
 from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
-from agents.probing.posthoc import load_probe
+from agents.probing.saved_probe import load_probe
 from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
 from env.config import EnvConfig

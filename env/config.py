@@ -162,8 +162,9 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{name} must be a {cls.__name__} or a dict, got {type(value).__name__}")
         if not 0 < self.visit_fov_fraction <= 1:
             raise ValueError(f"visit_fov_fraction must be in (0, 1], got {self.visit_fov_fraction}")
-        if not isinstance(self.visibility_every, int) or isinstance(self.visibility_every, bool) or self.visibility_every < 1:
-            raise ValueError(f"visibility_every must be an integer >= 1 (steps between segmentation renders), got {self.visibility_every!r}")
+        every = self.visibility_every
+        if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+            raise ValueError(f"visibility_every must be an integer >= 1 (steps between renders), got {every!r}")
         if self.visit_distance < 0:
             raise ValueError(f"visit_distance must be >= 0, got {self.visit_distance}")
         if not 16 <= self.map_size <= 2048:

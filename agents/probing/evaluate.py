@@ -50,6 +50,7 @@ from agents.checkpoint import CheckpointError
 from agents.config import config_arguments, replace_arguments
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler, CoreState
+from agents.probing.saved_probe import POSTHOC_DIR, load_probe
 from agents.rollout import rollout
 from env.questions import LEVELS
 from env.questions.seen import question_seen
@@ -60,7 +61,6 @@ EVAL_SEED_OFFSET = 2**32  # every training room seed is a uint32 below this
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 COMPOSITIONAL_SPLITS = ("train", "test")
 PROBES = ("online", "posthoc")
-POSTHOC_DIR = "posthoc"  # a post-hoc probe saved beside a checkpoint (app.accuracy.POSTHOC_DIR)
 
 
 def wilson_interval(correct: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -177,8 +177,6 @@ def evaluate(
     if probe == "online":
         agent = load_agent(checkpoint_path, probe="trained")
     else:
-        from agents.probing.posthoc import load_probe  # posthoc imports this module
-
         agent = load_agent(checkpoint_path)
         folder = agent.checkpoint.folder / POSTHOC_DIR
         if not folder.is_dir():

@@ -29,7 +29,7 @@ checkpoint has one: the probe trained online beside the agent, scored on the sam
 retraining; ``overall`` pools the levels.  ``compositional``: a probe trained on ``shape``
 questions of the compositional split's train pairs only, scored on the train and test pairs of the
 test rooms (:mod:`env.questions.split`).  ``--out DIR`` saves the trained probe
-(:func:`save_probe`, :func:`load_probe`).
+(:func:`agents.probing.saved_probe.save_probe`, :func:`~agents.probing.saved_probe.load_probe`).
 
 State file protocol (how to probe your own agent)
 -------------------------------------------------
@@ -74,11 +74,12 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from agents.checkpoint import CheckpointError, load_checkpoint, read_tagged_safetensors
+from agents.checkpoint import load_checkpoint, read_tagged_safetensors
 from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.evaluate import eval_seeds, summarise
+from agents.probing.saved_probe import save_probe
 from agents.rollout import rollout
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
@@ -96,8 +97,6 @@ from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius, validate_object
 
 STATES_FORMAT = "probing-emergent-semantics/states/1"
-PROBE_FORMAT = "probing-emergent-semantics/posthoc-probe/1"
-PROBE_WEIGHTS, PROBE_CONFIG = "probe.safetensors", "config.json"
 POSTHOC_BLOCK = 100  # seed block of collected rooms: apart from agents.probing.evaluate's blocks 0..10
 EVAL_CHUNK = 1024
 
@@ -618,32 +617,6 @@ def probe_states(
         "seconds": round(time.perf_counter() - start, 1),
     }
     return result, probe
-
-
-def save_probe(folder: str | Path, probe: QAProbe, result: dict[str, Any]) -> Path:
-    """Write a trained post-hoc probe: ``probe.safetensors`` (its state_dict) and ``config.json`` (config, report)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    weights = {k: v.detach().cpu().contiguous() for k, v in probe.state_dict().items()}
-    probe_cfg = asdict(probe.cfg)
-    safetensors.torch.save_file(
-        weights, str(folder / PROBE_WEIGHTS), metadata={"format": PROBE_FORMAT, "probe_config": json.dumps(probe_cfg)}
-    )
-    config = {"format": PROBE_FORMAT, "probe": probe_cfg, "result": result}
-    (folder / PROBE_CONFIG).write_text(json.dumps(config, indent=2) + "\n")
-    return folder
-
-
-def load_probe(folder: str | Path) -> QAProbe:
-    """A probe saved by :func:`save_probe`; :class:`CheckpointError` if the folder is missing or damaged."""
-    folder = Path(folder)
-    try:
-        config = json.loads((folder / PROBE_CONFIG).read_text())
-        probe = QAProbe(ProbeConfig(**config["probe"]))
-        probe.load_state_dict(safetensors.torch.load_file(str(folder / PROBE_WEIGHTS)), strict=True)
-    except (OSError, KeyError, TypeError, ValueError, RuntimeError, safetensors.SafetensorError) as e:
-        raise CheckpointError(f"{folder}: not a saved post-hoc probe ({type(e).__name__}: {e})") from e
-    return probe.eval()
 
 
 # ----------------------------------------------------------------------------- command line

@@ -54,7 +54,8 @@ from agents.checkpoint import (
     load_checkpoint,
 )
 from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
-from agents.probing.evaluate import POSTHOC_DIR, format_table
+from agents.probing.evaluate import format_table
+from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_WEIGHTS, load_probe
 
 README_FILE, EVAL_FILE = "README.md", "eval.json"
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
@@ -208,8 +209,6 @@ def _read_eval(path: str | Path) -> tuple[bytes, dict[str, Any]]:
 
 def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> dict[str, Any]:
     """A post-hoc probe folder's config.json; CheckpointError unless it loads and fits the run's agent."""
-    from agents.probing.posthoc import PROBE_CONFIG, load_probe  # posthoc imports the loading stack
-
     probe = load_probe(folder)
     if not ckpt.config.questions:
         raise CheckpointError(f"{ckpt.folder}: the run trained without questions; it cannot serve a QA probe")
@@ -253,14 +252,10 @@ def export(
         if evaluation is not None:
             (tmp / EVAL_FILE).write_bytes(evaluation[0])
         if posthoc is not None:
-            from agents.probing.posthoc import PROBE_CONFIG, PROBE_WEIGHTS
-
             (tmp / POSTHOC_DIR).mkdir()
             for name in (PROBE_WEIGHTS, PROBE_CONFIG):
                 shutil.copyfile(Path(probe) / name, tmp / POSTHOC_DIR / name)  # type: ignore[arg-type]
-        (tmp / README_FILE).write_text(
-            readme(ckpt, evaluation[1] if evaluation else None, out, posthoc)
-        )
+        (tmp / README_FILE).write_text(readme(ckpt, evaluation[1] if evaluation else None, out, posthoc))
         for path in (tmp, *tmp.rglob("*")):  # mkdtemp and safetensors leave them private; a serving folder is shared
             path.chmod(0o755 if path.is_dir() else 0o644)
         _replace(tmp, out)

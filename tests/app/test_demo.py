@@ -252,7 +252,7 @@ def test_a_post_hoc_probe_saved_beside_a_checkpoint_is_served_with_its_own_figur
     import torch
 
     from agents.probe import QAProbe
-    from agents.probing.posthoc import save_probe
+    from agents.probing.saved_probe import save_probe
     from app.agent import checkpoint_agent
     from app.sessions import SessionManager
 

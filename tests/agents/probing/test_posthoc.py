@@ -14,9 +14,10 @@ import pytest
 import safetensors.torch
 import torch
 
+from agents.checkpoint import CheckpointError
 from agents.loading import load_agent
 from agents.nets import LSTMAgent
-from agents.probing import evaluate, posthoc
+from agents.probing import evaluate, posthoc, saved_probe
 from agents.rollout import rollout
 from agents.training.train import build_run, save
 from env import COLORS, SHAPES
@@ -250,15 +251,15 @@ def test_run_keeps_readable_state_files(cli_run: tuple[dict, Path], run_dir: Pat
 
 def test_the_saved_probe_loads_and_answers_as_trained(cli_run: tuple[dict, Path]) -> None:
     _, out = cli_run
-    probe = posthoc.load_probe(out / "probe")
+    probe = saved_probe.load_probe(out / "probe")
     assert json.loads((out / "probe" / "config.json").read_text())["probe"]["decoding_steps"] == 2
     test = posthoc.read_states(out / "states_test.safetensors")
     q = torch.ones(3, 15, dtype=torch.long)
     logits = probe((test.h.transpose(0, 1), test.c.transpose(0, 1)), q)
     assert logits.shape == (3, probe.cfg.vocab_size) and torch.isfinite(logits).all()
     (out / "probe" / "probe.safetensors").write_bytes(b"garbage")
-    with pytest.raises(posthoc.CheckpointError, match="not a saved post-hoc probe"):
-        posthoc.load_probe(out / "probe")
+    with pytest.raises(CheckpointError, match="not a saved post-hoc probe"):
+        saved_probe.load_probe(out / "probe")
 
 
 def test_train_on_state_files_and_clear_errors(

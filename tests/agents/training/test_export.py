@@ -146,7 +146,7 @@ def test_export_cli_refuses_to_overwrite_without_force(exported: Path, tmp_path:
 
 
 def test_export_ships_a_posthoc_probe_that_evaluate_scores(run_dir: Path, tmp_path: Path) -> None:
-    from agents.probing.posthoc import load_probe, save_probe
+    from agents.probing.saved_probe import load_probe, save_probe
 
     source = load_checkpoint(run_dir)
     torch.manual_seed(7)
