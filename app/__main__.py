@@ -12,11 +12,11 @@ from app.agent import DEFAULT_COMPARE_KINDS, load_agents
 from app.settings import ServerSettings
 from env.config import PRESETS as ENV_PRESETS
 
-#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent whose state holds the most
-#: (the small ten-shape room ``cpu10_small``, its loss in nats per frame: its post-hoc probe reads colour at 0.23
-#: where an untrained network's reads 0.15; its room-mates CPC|A, LSTM and cost-1 SimCore are offered for compare
-#: mode), resolved against the repository, so the command works from any folder.
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu10_small_nats"
+#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent of the ``cpu_distinct``
+#: preset (the small room of ten shapes with distinct silhouettes, trained with the checked network and the fixed
+#: explorer), with the post-hoc probe it ships (``posthoc/``); its room-mates under ``checkpoints/`` are the compare
+#: set. Resolved against the repository, so the command works from any folder.
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu_distinct"
 
 
 def default_checkpoint() -> str | None:

@@ -5,9 +5,11 @@ achieves on held-out rooms and what a guess from the question alone achieves:
 
 * the online probe (trained beside the agent): ``<checkpoint>/eval.json``, the JSON that
   ``python -m agents.evaluate --checkpoint C --json`` prints (``agents.export --eval`` copies it there);
-  per level and ``overall``, the top-1 accuracy at the episode's end on held-out rooms;
-* a post-hoc probe (``python -m agents.probe run --checkpoint C --out C/posthoc``): its report in
-  ``<checkpoint>/posthoc/config.json`` (``result``).
+  per level and ``overall``, the top-1 accuracy at the episode's end on held-out rooms (an ``eval.json`` that
+  records ``"probe": "posthoc"`` scored the other probe, and is not read as the online probe's);
+* a post-hoc probe (``python -m agents.probe run --checkpoint C --out C/posthoc``): ``<checkpoint>/posthoc/eval.json``
+  where ``agents.evaluate --probe posthoc`` scored it (``agents.export --eval`` puts it there), so that both probes'
+  figures come from the same protocol; else its own report in ``<checkpoint>/posthoc/config.json`` (``result``).
 
 "Guessing from the question alone" is :func:`env.questions.question_only_ceiling` for the agent's rooms (the
 best any answer chosen from the question's words can do under the episode sampler's balanced answers); a
@@ -84,6 +86,8 @@ def _counts(report: dict[str, Any]) -> dict[str, int]:
 def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy:
     """The online probe's figures from ``folder/eval.json``; ``probe`` None when the folder has none."""
     report = None if folder is None else _read_json(Path(folder) / EVAL_FILE)
+    if report and report.get("probe", "online") != "online":
+        report = None  # ``agents.evaluate --probe posthoc`` wrote it: another probe's figures, not the online one's
     measured = _levels(report) if report else {}
     if not measured:
         return Accuracy(None, question_only(qcfg), {}, None)
@@ -97,7 +101,18 @@ def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy
 
 
 def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
-    """A saved post-hoc probe's figures from its ``config.json`` report (its own ceilings where recorded)."""
+    """A saved post-hoc probe's figures: ``agents.evaluate --probe posthoc``'s ``eval.json`` beside it where there,
+    else its ``config.json`` report (its own ceilings where recorded)."""
+    evaluation = _read_json(Path(folder) / EVAL_FILE)
+    if evaluation and evaluation.get("probe") == "posthoc" and _levels(evaluation):
+        n = _counts(evaluation)
+        episodes = max((v for k, v in n.items() if k != "overall"), default=0)
+        source = (
+            f"{POSTHOC_DIR}/{EVAL_FILE} (agents.evaluate --probe posthoc: {episodes} held-out rooms per level, "
+            f"answered at the episode's end, {evaluation.get('policy', 'sampled')} policy, "
+            f"seed {evaluation.get('seed', '?')})"
+        )
+        return Accuracy(_levels(evaluation), question_only(qcfg, n), n, source)
     config = _read_json(Path(folder) / POSTHOC_CONFIG) or {}
     report = config.get("result") if isinstance(config.get("result"), dict) else {}
     measured = _levels(report)

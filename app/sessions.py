@@ -154,7 +154,9 @@ class Session:
         self._reason_cache: dict[tuple[int, str], str | None] = {}
         self._auto_next = settings.auto_next
         self._done_at: float | None = None
-        self._probe: ProbeKind = "online"
+        # The post-hoc probe answers where the agent ships one: it is the probe Table 2 scores, trained for
+        # thousands of updates on the frozen agent, where the online one had a run's few hundred.
+        self._probe: ProbeKind = "posthoc" if "posthoc" in agent.probe_kinds else "online"
         self._wanted = dict.fromkeys(FEATURES, 0)  # stream clients that want each feature
         self._wanted_until = dict.fromkeys(FEATURES, 0.0)  # and until when a REST request wants it
         self._best = np.zeros(0, np.int64)
@@ -263,7 +265,7 @@ class Session:
 
     @property
     def probe(self) -> ProbeKind:
-        """The probe answering this session's questions (``online`` unless switched to ``posthoc``)."""
+        """The probe answering this session's questions (``posthoc`` where the agent ships one, else ``online``)."""
         return self._probe
 
     def want(self, feature: str, on: bool = True) -> None:

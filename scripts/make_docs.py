@@ -74,6 +74,8 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
             ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json"),
+            ("SimCore served with its online probe, agents.evaluate", "eval_online_simcore_s0.json"),
+            ("LSTM served with its online probe, agents.evaluate", "eval_online_lstm_s0.json"),
         ],
     ),
     "table2_cpu10_small": (

@@ -357,6 +357,7 @@ async function startCompare(params, body, listed) {
 function setupProbeChoice(agents) {
   const posthoc = agents.length && agents.every((a) => a && (a.probes || []).includes("posthoc"));
   $("probe-choice").hidden = !posthoc;
+  $("probe").value = posthoc ? "posthoc" : "online";  // as the server starts a session: post hoc where shipped
 }
 
 // The viser 3D view, relayed through this page's own port under /viser/: link to it and embed it.

@@ -23,9 +23,9 @@ state, does the predicting.  Reported overall and per offset k.
 Episodes are the scripted random walk's (:func:`agents.diagnostics.supervised.collect_episodes`) on held-out
 room seeds, read by the agent's own network.  It needs the simulation network and ConvDRAW: a
 training checkpoint (``runs/NAME``) or an export that keeps them (``head.safetensors``, as
-``checkpoints/simcore_cpu10`` does).
+``checkpoints/simcore_cpu_distinct`` does).
 
-    python -m agents.diagnostics.prediction --checkpoint checkpoints/simcore_cpu10 --episodes 64 --json
+    python -m agents.diagnostics.prediction --checkpoint checkpoints/simcore_cpu_distinct --episodes 64 --json
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ seeds), so a readout cannot pass by memorising rooms.  A random-weights agent of
 (``--untrained``) is the usual control in probing work: random conv features of a frame already carry
 colour, so perception should read well above 0.5 even there.
 
-    python -m agents.diagnostics.readout --checkpoint checkpoints/simcore_cpu --episodes 600 --json
+    python -m agents.diagnostics.readout --checkpoint checkpoints/simcore_cpu_distinct --episodes 600 --json
 
 Logistic regression is written here in torch (LBFGS, ~20 lines) rather than taken from scikit-learn,
 which the project does not otherwise need.
@@ -246,7 +246,7 @@ def run(checkpoint: str | None, cfg: ReadoutConfig, untrained_agent: str | None 
         model = make_agent(untrained_agent, tcfg.net, env_cfg.height, env_cfg.width).eval()  # type: ignore[arg-type]
         agent = {"kind": untrained_agent, "checkpoint": None, "frames": 0}
     else:
-        checkpoint = checkpoint or "checkpoints/simcore_cpu"
+        checkpoint = checkpoint or "checkpoints/simcore_cpu_distinct"
         policy = load_agent(checkpoint)
         model, env_cfg = policy.model, policy.env_cfg
         frames = policy.checkpoint.counters.frames
@@ -316,7 +316,7 @@ def format_report(result: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.diagnostics.readout [--checkpoint DIR | --untrained KIND] [--json] [--episodes N] ...``."""
     parser = argparse.ArgumentParser(prog="python -m agents.diagnostics.readout", description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", help="checkpoint folder (default: checkpoints/simcore_cpu)")
+    parser.add_argument("--checkpoint", help="checkpoint folder (default: checkpoints/simcore_cpu_distinct)")
     parser.add_argument("--untrained", metavar="KIND", help="read a random-weights agent of this kind instead")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")

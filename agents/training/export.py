@@ -1,6 +1,6 @@
 """Export a trained agent as a small serving checkpoint: weights and probe, no optimizer state.
 
-    python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json] [--probe DIR] [--force]
+    python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json ...] [--probe DIR] [--force]
 
 ``RUN_OR_CHECKPOINT`` is a run folder (its latest checkpoint), a checkpoint folder or its
 ``model.safetensors``.  The folder written (atomically: built under a temporary name, then
@@ -19,7 +19,10 @@ renamed) holds
   frames/updates/episodes it had reached);
 * ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
   that differ from its preset, and the evaluation when given;
-* ``eval.json``: ``--eval``'s file (e.g. ``python -m agents.evaluate ... --json > eval.json``), copied.
+* ``eval.json``: ``--eval``'s file (e.g. ``python -m agents.evaluate ... --json > eval.json``), copied; an
+  evaluation of the post-hoc probe (one that records ``"probe": "posthoc"``, from ``agents.evaluate --probe
+  posthoc``) goes to ``posthoc/eval.json`` instead, so that each probe's figures sit beside its weights and the web
+  app never shows one probe's accuracy as the other's.  ``--eval`` may be given once for each.
 
 :func:`agents.checkpoint.load_checkpoint` (so :func:`agents.loading.load_agent`, evaluation and the web app)
 reads it like a training checkpoint, without optimizer or auxiliary state; resuming from it is
@@ -116,24 +119,29 @@ def training_command(cfg: TrainConfig) -> tuple[str, str, dict[str, tuple[Any, A
     return " ".join(parts), name, diffs
 
 
-def _eval_section(evaluation: dict[str, Any] | None) -> list[str]:
+def _eval_section(evaluation: dict[str, Any] | None, file: str = EVAL_FILE) -> list[str]:
     if evaluation is None:
         return ["## Evaluation", "", "None given (`python -m agents.evaluate --checkpoint THIS_FOLDER --json`)."]
-    lines = ["## Evaluation (`eval.json`)", ""]
+    lines = [f"## Evaluation (`{file}`)", ""]
     try:
         lines += ["```", format_table(evaluation), "```"]
         policy, seed, source = (evaluation.get(k) for k in ("policy", "seed", "checkpoint"))
         probe = evaluation.get("probe", "online")
         lines.append(f"Probe: {probe}; policy: {policy}, seed {seed}, checkpoint `{source}`.")
     except (KeyError, TypeError, ValueError, AttributeError):
-        lines.append("`eval.json` is not in `agents.probing.evaluate`'s format; see the file.")
+        lines.append(f"`{file}` is not in `agents.probing.evaluate`'s format; see the file.")
     return lines
 
 
 def readme(
-    ckpt: Checkpoint, evaluation: dict[str, Any] | None, out: Path, posthoc: dict[str, Any] | None = None
+    ckpt: Checkpoint,
+    evaluation: dict[str, Any] | None,
+    out: Path,
+    posthoc: dict[str, Any] | None = None,
+    posthoc_evaluation: dict[str, Any] | None = None,
 ) -> str:
-    """The README of the folder ``out`` exported from ``ckpt`` (``posthoc``: the post-hoc probe's config.json)."""
+    """The README of the folder ``out`` exported from ``ckpt`` (``posthoc``: the post-hoc probe's config.json;
+    ``posthoc_evaluation``: ``agents.evaluate --probe posthoc``'s JSON)."""
     cfg, counters = ckpt.config, ckpt.counters
     command, preset_name, diffs = training_command(cfg)
     probe = "trained online beside the agent (`probe.safetensors`)" if ckpt.probe_state is not None else "none"
@@ -174,7 +182,10 @@ def readme(
         lines += [f"- `{k}`: {v!r} (preset: {ref!r})" for k, (v, ref) in sorted(diffs.items())]
     else:
         lines.append(f"No field differs from the `{preset_name}` preset (besides agent, seed, output and frames).")
-    lines += [""] + _eval_section(evaluation)
+    if evaluation is not None or posthoc_evaluation is None:
+        lines += [""] + _eval_section(evaluation)
+    if posthoc_evaluation is not None:
+        lines += [""] + _eval_section(posthoc_evaluation, f"{POSTHOC_DIR}/{EVAL_FILE}")
     probe_argument = ', probe="trained"' if ckpt.probe_state is not None else ""
     lines += [
         "",
@@ -186,7 +197,8 @@ def readme(
         "",
         "```python",
         "from agents.loading import load_agent  # or agents.checkpoint.load_checkpoint",
-        f"agent = load_agent({str(out)!r}{probe_argument})",
+        "",
+        f"agent = load_agent({json.dumps(str(out))}{probe_argument})",
         "```",
         "",
     ]
@@ -220,21 +232,41 @@ def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> dict[str, Any]:
     return json.loads((Path(folder) / PROBE_CONFIG).read_text())
 
 
+def _sort_evals(
+    paths: Sequence[str | Path], has_probe: bool
+) -> tuple[tuple[bytes, dict[str, Any]] | None, tuple[bytes, dict[str, Any]] | None]:
+    """(online, post-hoc) evaluations from ``paths``, by the ``"probe"`` each records (absent: online)."""
+    found: dict[str, tuple[bytes, dict[str, Any]]] = {}
+    for path in paths:
+        raw, data = _read_eval(path)
+        kind = data.get("probe", "online")
+        if kind not in ("online", "posthoc"):
+            raise CheckpointError(f"{path}: unknown probe {kind!r} (expected 'online' or 'posthoc')")
+        if kind in found:
+            raise CheckpointError(f"{path}: a second evaluation of the {kind} probe; give --eval once per probe")
+        if kind == "posthoc" and not has_probe:
+            raise CheckpointError(f"{path}: it scores a post-hoc probe; pass that probe's folder with --probe")
+        found[kind] = (raw, data)
+    return found.get("online"), found.get("posthoc")
+
+
 def export(
     source: str | Path,
     out: str | Path,
-    eval_json: str | Path | None = None,
+    eval_json: str | Path | Sequence[str | Path] | None = None,
     force: bool = False,
     probe: str | Path | None = None,
 ) -> Path:
     """Write the serving folder of ``source`` to ``out`` (see the module docstring); returns ``out``.
 
-    ``probe``: a post-hoc probe's folder (``agents.probe run --out``), copied to ``out/posthoc``."""
+    ``eval_json``: one ``agents.evaluate --json`` file or several (one per probe); ``probe``: a post-hoc probe's
+    folder (``agents.probe run --out``), copied to ``out/posthoc``."""
     ckpt = load_checkpoint(source)
     out = Path(out)
     if out.exists() and not force:
         raise CheckpointError(f"{out}: already exists; pass --force to replace it, or choose another --out")
-    evaluation = _read_eval(eval_json) if eval_json is not None else None
+    paths = [] if eval_json is None else [eval_json] if isinstance(eval_json, str | Path) else list(eval_json)
+    evaluation, posthoc_evaluation = _sort_evals(paths, probe is not None)
     posthoc = _read_posthoc(probe, ckpt) if probe is not None else None
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
@@ -255,7 +287,11 @@ def export(
             (tmp / POSTHOC_DIR).mkdir()
             for name in (PROBE_WEIGHTS, PROBE_CONFIG):
                 shutil.copyfile(Path(probe) / name, tmp / POSTHOC_DIR / name)  # type: ignore[arg-type]
-        (tmp / README_FILE).write_text(readme(ckpt, evaluation[1] if evaluation else None, out, posthoc))
+            if posthoc_evaluation is not None:
+                (tmp / POSTHOC_DIR / EVAL_FILE).write_bytes(posthoc_evaluation[0])
+        online_report = evaluation[1] if evaluation else None
+        posthoc_report = posthoc_evaluation[1] if posthoc_evaluation else None
+        (tmp / README_FILE).write_text(readme(ckpt, online_report, out, posthoc, posthoc_report))
         for path in (tmp, *tmp.rglob("*")):  # mkdtemp and safetensors leave them private; a serving folder is shared
             path.chmod(0o755 if path.is_dir() else 0o644)
         _replace(tmp, out)
@@ -284,8 +320,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line and export; a bad checkpoint or eval file exits with its message."""
     parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
     parser.add_argument("source", metavar="RUN_OR_CHECKPOINT", help="run folder, checkpoint folder or its .safetensors")
-    parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_s1")
-    parser.add_argument("--eval", default=None, help="agents.probing.evaluate --json output to copy as eval.json")
+    parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_distinct_s1")
+    parser.add_argument(
+        "--eval",
+        action="append",
+        default=None,
+        help="agents.probing.evaluate --json output to copy as eval.json (one of the post-hoc probe, "
+        "agents.evaluate --probe posthoc, goes to posthoc/eval.json); once per probe",
+    )
     parser.add_argument(
         "--probe", default=None, help="a post-hoc probe's folder (agents.probe run --out) to ship as posthoc/"
     )

@@ -16,7 +16,7 @@ from agents.probing import evaluate, posthoc
 from app import agent as app_agent
 from env.config import EnvConfig
 
-EXPORTED = Path(__file__).resolve().parents[2] / "checkpoints" / "lstm_cpu"
+EXPORTED = Path(__file__).resolve().parents[2] / "checkpoints" / "lstm_cpu_distinct"
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

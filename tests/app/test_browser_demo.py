@@ -24,7 +24,7 @@ from tests.app.client import free_port, serving
 playwright = pytest.importorskip("playwright.sync_api")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHECKPOINT = default_checkpoint()
-ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("cpca_cpu10_small", "lstm_cpu10_small")]
+ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("lstm_cpu_distinct",)]
 pytestmark = [
     pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"),
     pytest.mark.skipif(
@@ -130,7 +130,8 @@ def test_a_suggestion_chip_is_asked_and_answered(page):
 def test_the_measured_accuracy_is_shown_beside_the_bars(page, server_url):
     page.fill("#question", "What is the color of the bed?")
     page.wait_for_function("document.querySelectorAll('#answers li').length === 5", timeout=30_000)
-    report = json.loads((Path(CHECKPOINT) / "eval.json").read_text())
+    posthoc = Path(CHECKPOINT) / "posthoc" / "eval.json"  # the post-hoc probe answers where the agent ships one
+    report = json.loads((posthoc if posthoc.is_file() else Path(CHECKPOINT) / "eval.json").read_text())
     expected = f"right {round(report['color']['accuracy'] * 100)}% of the time"
     accuracy = page.locator("#accuracy")
     page.wait_for_function(f"document.getElementById('accuracy').innerText.includes({json.dumps(expected)})")
@@ -199,7 +200,8 @@ def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url
     page = browser.new_page(viewport={"width": 1400, "height": 900}, bypass_csp=True)
     try:
         page.goto(server_url + "?compare&seed=11")
-        page.wait_for_function("document.querySelectorAll('#compare .column').length === 3", timeout=60_000)
+        columns = 1 + len(ROOM_MATES)  # the served agent and its room-mates
+        page.wait_for_function(f"document.querySelectorAll('#compare .column').length === {columns}", timeout=60_000)
         page.fill("#question", "What is the color of the bed?")
         page.wait_for_function(
             "[...document.querySelectorAll('#compare .column')].every((c) => c.querySelectorAll('.answers li')"
@@ -211,7 +213,8 @@ def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url
             "[...document.querySelectorAll('#compare .answers li')].map((li) => li.getBoundingClientRect())"
             ".map((r) => [r.top, r.bottom])"
         )
-        assert len(bottoms) == 15 and all(0 <= top and bottom <= 900 for top, bottom in bottoms)  # none below the fold
+        assert len(bottoms) == 5 * columns
+        assert all(0 <= top and bottom <= 900 for top, bottom in bottoms)  # none below the fold
         for accuracy in page.locator("#compare .accuracy").all():
             assert "guessing from the question alone" in accuracy.inner_text()
         assert page.evaluate("document.documentElement.scrollWidth") <= 1400  # no sideways scrolling either

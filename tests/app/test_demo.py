@@ -206,7 +206,7 @@ def test_knowledge_lists_every_object_with_the_probes_probabilities(c):
         assert (o["p_color"] is not None) == unique_shape
         if unique_shape:  # the probability of the right colour, as the probe's own distribution gives it
             ids = agent.vocab.encode(f"What is the color of the {o['shape']}?")
-            probs = agent.answer_probabilities(snap.state, ids[None])[0]
+            probs = agent.answer_probabilities(snap.state, ids[None], probe=session.probe)[0]
             assert o["p_color"] == pytest.approx(float(probs[agent.vocab.answers.index(o["color"])]), abs=1e-4)
         for p in (o["p_color"], o["p_shape"]):
             assert p is None or 0.0 <= p <= 1.0
@@ -256,8 +256,8 @@ def test_a_post_hoc_probe_saved_beside_a_checkpoint_is_served_with_its_own_figur
     from app.agent import checkpoint_agent
     from app.sessions import SessionManager
 
-    folder = tmp_path / "lstm_small"
-    shutil.copytree(Path(CHECKPOINT).parent / "lstm_cpu10_small", folder)
+    folder = tmp_path / "lstm_distinct"
+    shutil.copytree(Path(CHECKPOINT).parent / "lstm_cpu_distinct", folder, ignore=shutil.ignore_patterns("posthoc"))
     online = checkpoint_agent(folder)
     assert online.probe_kinds == ("online",)
     torch.manual_seed(1)
@@ -271,15 +271,18 @@ def test_a_post_hoc_probe_saved_beside_a_checkpoint_is_served_with_its_own_figur
     manager = SessionManager(agent, ServerSettings(start_playing=False, seed=0))
     try:
         session = manager.create(seed=2)
+        assert session.status()["probe"] == "posthoc"  # the post-hoc probe answers where there is one
         ids = agent.vocab.encode("What is the color of the chair?")
-        by_online = session.answer(ids)
-        session.control(None, probe="posthoc")
-        assert session.status()["probe"] == "posthoc" and session.answer(ids) != by_online  # other weights answer
+        by_posthoc = session.answer(ids)
+        session.control(None, probe="online")
+        assert session.status()["probe"] == "online" and session.answer(ids) != by_posthoc  # other weights answer
     finally:
         manager.shutdown()
     manager = SessionManager(online, ServerSettings(start_playing=False, seed=0))
     try:
+        session = manager.create(seed=2)
+        assert session.status()["probe"] == "online"  # no post-hoc probe: the online one answers
         with pytest.raises(ValueError, match="no 'posthoc' probe"):
-            manager.create(seed=2).control(None, probe="posthoc")
+            session.control(None, probe="posthoc")
     finally:
         manager.shutdown()

@@ -177,3 +177,31 @@ def test_export_ships_a_posthoc_probe_that_evaluate_scores(run_dir: Path, tmp_pa
     assert not (tmp_path / "refused").exists()
     with pytest.raises(CheckpointError, match="not a saved post-hoc probe"):
         export.export(run_dir, tmp_path / "refused", probe=tmp_path / "nowhere")
+
+
+def test_each_probes_evaluation_goes_beside_its_weights(run_dir: Path, tmp_path: Path) -> None:
+    """``--eval`` once per probe: the online probe's to ``eval.json``, the post-hoc one's to ``posthoc/eval.json``,
+    so that no reader takes one probe's accuracy for the other's."""
+    from agents.probing.saved_probe import save_probe
+
+    source = load_checkpoint(run_dir)
+    save_probe(tmp_path / "probe", QAProbe(source.config.probe), {"config": {"updates": 10}})
+    online, posthoc = tmp_path / "online.json", tmp_path / "posthoc.json"
+    online.write_text(json.dumps({"probe": "online", "color": {"accuracy": 0.2, "n": 5}}))
+    posthoc.write_text(json.dumps({"probe": "posthoc", "color": {"accuracy": 0.7, "n": 5}}))
+    out = export.export(run_dir, tmp_path / "served", [posthoc, online], probe=tmp_path / "probe")
+    assert json.loads((out / "eval.json").read_text())["color"]["accuracy"] == 0.2
+    assert json.loads((out / "posthoc" / "eval.json").read_text())["color"]["accuracy"] == 0.7
+    readme = (out / "README.md").read_text()
+    assert "## Evaluation (`eval.json`)" in readme and "## Evaluation (`posthoc/eval.json`)" in readme
+
+    alone = export.export(run_dir, tmp_path / "alone", posthoc, probe=tmp_path / "probe")
+    assert not (alone / "eval.json").exists() and (alone / "posthoc" / "eval.json").is_file()
+    with pytest.raises(CheckpointError, match="pass that probe's folder with --probe"):
+        export.export(run_dir, tmp_path / "refused", posthoc)
+    with pytest.raises(CheckpointError, match="a second evaluation of the online probe"):
+        export.export(run_dir, tmp_path / "refused", [online, online])
+    (tmp_path / "odd.json").write_text(json.dumps({"probe": "best"}))
+    with pytest.raises(CheckpointError, match="unknown probe 'best'"):
+        export.export(run_dir, tmp_path / "refused", tmp_path / "odd.json")
+    assert not (tmp_path / "refused").exists()

@@ -61,17 +61,17 @@ def test_the_paper_preset_learns_on_cuda_where_there_is_one(monkeypatch) -> None
         replace(preset("cpu"), device="gpu")
 
 
-def test_the_cpu_small_preset_is_what_trained_the_served_agent() -> None:
-    """The web app's default agent was trained by ``--preset cpu_small`` (then given as overrides of ``cpu``), with
-    the network as it was before its health fields (``LEGACY_NET_FIELDS``: PyTorch's initialisation, raw pixels, a
-    ReLU before the LayerNorm)."""
+def test_the_cpu_distinct_preset_is_what_trained_the_served_agent() -> None:
+    """The web app's default agent was trained by ``--preset cpu_distinct`` with only the frames cut short."""
     from agents.checkpoint import load_checkpoint
-    from agents.nets import LEGACY_NET_FIELDS
 
-    shipped = load_checkpoint(Path(__file__).resolve().parents[3] / "checkpoints" / "simcore_cpu10_small_nats").config
-    small_then = preset("cpu_small", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir)
-    small_then = replace(small_then, net=replace(small_then.net, **LEGACY_NET_FIELDS))
-    assert small_then == shipped
+    shipped = load_checkpoint(Path(__file__).resolve().parents[3] / "checkpoints" / "simcore_cpu_distinct").config
+    assert shipped.agent == "simcore"
+    then = preset("cpu_distinct", agent=shipped.agent, seed=shipped.seed, out_dir=shipped.out_dir)
+    assert replace(then, total_frames=shipped.total_frames) == shipped
+
+
+def test_the_cpu_small_preset_counts_simcore_in_nats_per_frame() -> None:
     small = preset("cpu_small")
     # SimCore's loss in nats per frame: the cost is the number of modelled values of the room's frame.
     assert small.auxiliary.simcore_cost == small.simcore.target_values == 3 * 18 * 24
