@@ -294,7 +294,7 @@ def plot_confusion(result: dict[str, Any], path: str | Path) -> Path:
     ax.set_ylabel("true shape")
     shape, colour = result["shape"], result["color"]
     ax.set_title(
-        f"{result['room']}: shape {shape['accuracy']:.2f}, colour {colour['accuracy']:.2f} "
+        f"{result['room']}\nshape {shape['accuracy']:.2f}, colour {colour['accuracy']:.2f} "
         f"({result['config']['minutes']:g} min, {shape['n']} held-out frames)",
         fontsize=9,
     )
@@ -366,7 +366,8 @@ def measure(net: NetConfig, env_cfg: EnvConfig, cfg: PerceptionConfig, room_name
                 point = {"minutes": elapsed / 60, "updates": updates, "frames_generated": buffer.added}
                 point |= {"color": float((pc == test_colours).mean()), "shape": float((ps == test_shapes).mean())}
                 curve.append(point)
-                bar.write(f"{point['minutes']:.1f} min: colour {point['color']:.3f}, shape {point['shape']:.3f}")
+                line = f"{point['minutes']:.1f} min: colour {point['color']:.3f}, shape {point['shape']:.3f}"
+                bar.write(line, file=sys.stderr)  # stdout carries the report alone (--json)
         bar.close()
     finally:
         stop.set()

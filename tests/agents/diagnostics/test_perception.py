@@ -70,12 +70,15 @@ def test_wilson_interval_and_confusion() -> None:
 def test_a_short_measurement_reports_held_out_accuracy(tmp_path, capsys) -> None:
     out, png = tmp_path / "p.json", tmp_path / "p.png"
     args = ["--preset", "cpu_small", "--minutes", "0.05", "--test-rooms", "2", "--views-per-room", "6"]
+    args += ["--eval-every-seconds", "0.5"]  # the curve's lines are written as it trains
     perception.main([*args, "--batch-size", "8", "--out", str(out), "--png", str(png), "--json"])
     result = json.loads(out.read_text())
     assert 0 <= result["color"]["accuracy"] <= 1 and result["shape"]["n"] > 0
     assert result["updates"] >= 1 and result["frames_generated"] > 0 and png.stat().st_size > 1000
     assert len(result["confusion"]["matrix"]) == len(ROOM.shape_kinds)
-    assert '"shape"' in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert json.loads(printed.out)["shape"] == result["shape"]  # stdout is the JSON alone, so it can be piped
+    assert " min: colour " in printed.err
 
 
 def test_bad_arguments_say_what_to_fix() -> None:
