@@ -104,7 +104,7 @@ class StreamClient:
             await asyncio.gather(*tasks, return_exceptions=True)
 
     async def _produce(self) -> None:
-        last_version = -1
+        last_version = hd_version = -1  # the snapshot versions whose frames, and HD camera, this client has
         while True:
             await self.wake.wait()
             self.wake.clear()
@@ -119,8 +119,11 @@ class StreamClient:
                 self._timeline_sent = None  # its timeline points are lost: the next update resends them all
             text = await asyncio.to_thread(self._update_json, snap)
             frames = [EGO_TAG + snap.ego_jpeg, MAP_TAG + snap.map_jpeg] if fresh else []
-            if fresh and "hd" in self.wanted and snap.ego_hd_jpeg is not None:
+            # Not only when fresh: a paused session renders the HD camera of the step it shows when a client asks,
+            # and republishes that snapshot under the same version.
+            if "hd" in self.wanted and snap.ego_hd_jpeg is not None and snap.version != hd_version:
                 frames.append(EGO_HD_TAG + snap.ego_hd_jpeg)
+                hd_version = snap.version
             self.queue.put_nowait((frames, text))
 
     def _update_json(self, snap: Snapshot) -> str:

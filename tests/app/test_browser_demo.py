@@ -24,7 +24,7 @@ from tests.app.client import free_port, serving
 playwright = pytest.importorskip("playwright.sync_api")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHECKPOINT = default_checkpoint()
-ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("lstm_cpu_distinct",)]
+ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("cpca_cpu_distinct", "lstm_cpu_distinct")]
 pytestmark = [
     pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"),
     pytest.mark.skipif(

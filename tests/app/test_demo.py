@@ -127,6 +127,25 @@ def test_the_stream_carries_the_hd_camera_and_knowledge_to_clients_that_ask(c):
         assert len(update["knowledge"]["objects"]) == len(c.app.state.manager.get(sid).snapshot().objects)
 
 
+def test_a_paused_session_sends_the_hd_camera_of_the_step_it_shows(c):
+    """The page of a session started paused showed no camera until its first step: the HD render came as the same
+    snapshot version, which the stream took for one it had sent."""
+    sid = _session(c, seed=12)
+    session = c.app.state.manager.get(sid)
+    with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        ws.send_text(json.dumps({"hd": True}))
+        _wait(lambda: session.snapshot().ego_hd_jpeg is not None, "the HD render of step 0")
+        ws.send_text(json.dumps({"question": "How many purple objects are there?"}))  # an update after it
+        tags = set()
+        while True:
+            message = ws.receive()
+            if message.get("bytes"):
+                tags.add(message["bytes"][0])
+            elif message.get("text") and json.loads(message["text"]).get("question"):
+                break
+        assert 3 in tags and session.snapshot().step == 0  # the camera at display resolution, no step taken
+
+
 # ---------------------------------------------------------------------- questions from the room at hand
 def test_suggestions_are_questions_this_room_answers(c):
     sid = _session(c, seed=7)
