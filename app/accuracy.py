@@ -26,6 +26,7 @@ from typing import Any
 
 from agents.probing.saved_probe import POSTHOC_DIR
 from agents.probing.saved_probe import PROBE_CONFIG as POSTHOC_CONFIG
+from agents.probing.saved_probe import PROBE_EVAL as POSTHOC_EVAL
 from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
@@ -103,12 +104,12 @@ def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy
 def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
     """A saved post-hoc probe's figures: ``agents.evaluate --probe posthoc``'s ``eval.json`` beside it where there,
     else its ``config.json`` report (its own ceilings where recorded)."""
-    evaluation = _read_json(Path(folder) / EVAL_FILE)
+    evaluation = _read_json(Path(folder) / POSTHOC_EVAL)
     if evaluation and evaluation.get("probe") == "posthoc" and _levels(evaluation):
         n = _counts(evaluation)
         episodes = max((v for k, v in n.items() if k != "overall"), default=0)
         source = (
-            f"{POSTHOC_DIR}/{EVAL_FILE} (agents.evaluate --probe posthoc: {episodes} held-out rooms per level, "
+            f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc: {episodes} held-out rooms per level, "
             f"answered at the episode's end, {evaluation.get('policy', 'sampled')} policy, "
             f"seed {evaluation.get('seed', '?')})"
         )

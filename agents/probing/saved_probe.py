@@ -24,12 +24,17 @@ PROBE_FORMAT = "probing-emergent-semantics/posthoc-probe/1"
 PROBE_WEIGHTS, PROBE_CONFIG = "probe.safetensors", "config.json"
 POSTHOC_DIR = "posthoc"
 """A post-hoc probe saved beside a checkpoint (``agents.probe run --out <checkpoint>/posthoc``)."""
+PROBE_EVAL = "eval.json"
+"""``agents.evaluate --probe posthoc``'s JSON on this probe, beside it (``agents.export --eval`` puts it there)."""
 
 
 def save_probe(folder: str | Path, probe: QAProbe, result: dict[str, Any]) -> Path:
-    """Write a trained post-hoc probe: ``probe.safetensors`` (its state_dict) and ``config.json`` (config, report)."""
+    """Write a trained post-hoc probe: ``probe.safetensors`` (its state_dict) and ``config.json`` (config, report).
+
+    An evaluation left in the folder (:data:`PROBE_EVAL`) scored the probe this one replaces, so it is removed."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / PROBE_EVAL).unlink(missing_ok=True)
     weights = {k: v.detach().cpu().contiguous() for k, v in probe.state_dict().items()}
     probe_cfg = asdict(probe.cfg)
     safetensors.torch.save_file(

@@ -58,7 +58,7 @@ from agents.checkpoint import (
 )
 from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
 from agents.probing.evaluate import format_table
-from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_WEIGHTS, load_probe
+from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_EVAL, PROBE_WEIGHTS, load_probe
 
 README_FILE, EVAL_FILE = "README.md", "eval.json"
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
@@ -185,7 +185,7 @@ def readme(
     if evaluation is not None or posthoc_evaluation is None:
         lines += [""] + _eval_section(evaluation)
     if posthoc_evaluation is not None:
-        lines += [""] + _eval_section(posthoc_evaluation, f"{POSTHOC_DIR}/{EVAL_FILE}")
+        lines += [""] + _eval_section(posthoc_evaluation, f"{POSTHOC_DIR}/{PROBE_EVAL}")
     probe_argument = ', probe="trained"' if ckpt.probe_state is not None else ""
     lines += [
         "",
@@ -288,7 +288,7 @@ def export(
             for name in (PROBE_WEIGHTS, PROBE_CONFIG):
                 shutil.copyfile(Path(probe) / name, tmp / POSTHOC_DIR / name)  # type: ignore[arg-type]
             if posthoc_evaluation is not None:
-                (tmp / POSTHOC_DIR / EVAL_FILE).write_bytes(posthoc_evaluation[0])
+                (tmp / POSTHOC_DIR / PROBE_EVAL).write_bytes(posthoc_evaluation[0])
         online_report = evaluation[1] if evaluation else None
         posthoc_report = posthoc_evaluation[1] if posthoc_evaluation else None
         (tmp / README_FILE).write_text(readme(ckpt, online_report, out, posthoc, posthoc_report))

@@ -195,6 +195,9 @@ def test_each_probes_evaluation_goes_beside_its_weights(run_dir: Path, tmp_path:
     readme = (out / "README.md").read_text()
     assert "## Evaluation (`eval.json`)" in readme and "## Evaluation (`posthoc/eval.json`)" in readme
 
+    save_probe(out / "posthoc", QAProbe(source.config.probe), {"config": {"updates": 20}})  # a new probe there
+    assert not (out / "posthoc" / "eval.json").exists()  # the evaluation scored the one it replaced
+
     alone = export.export(run_dir, tmp_path / "alone", posthoc, probe=tmp_path / "probe")
     assert not (alone / "eval.json").exists() and (alone / "posthoc" / "eval.json").is_file()
     with pytest.raises(CheckpointError, match="pass that probe's folder with --probe"):
