@@ -84,21 +84,25 @@ def _counts(report: dict[str, Any]) -> dict[str, int]:
     return {k: int(v["n"]) for k, v in report.items() if k in (*LEVELS, "overall") and isinstance(v, dict) and "n" in v}
 
 
+def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accuracy:
+    """A probe's figures from ``agents.evaluate --json``'s ``report`` (``label``: the file and the command)."""
+    n = _counts(report)
+    episodes = max((v for k, v in n.items() if k != "overall"), default=0)
+    source = (
+        f"{label}: {episodes} held-out rooms per level, answered at the episode's end, "
+        f"{report.get('policy', 'sampled')} policy, seed {report.get('seed', '?')})"
+    )
+    return Accuracy(_levels(report), question_only(qcfg, n), n, source)
+
+
 def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy:
     """The online probe's figures from ``folder/eval.json``; ``probe`` None when the folder has none."""
     report = None if folder is None else _read_json(Path(folder) / EVAL_FILE)
     if report and report.get("probe", "online") != "online":
         report = None  # ``agents.evaluate --probe posthoc`` wrote it: another probe's figures, not the online one's
-    measured = _levels(report) if report else {}
-    if not measured:
+    if not (report and _levels(report)):
         return Accuracy(None, question_only(qcfg), {}, None)
-    n = _counts(report)
-    episodes = max((v for k, v in n.items() if k != "overall"), default=0)
-    source = (
-        f"{EVAL_FILE} (agents.evaluate: {episodes} held-out rooms per level, answered at the episode's end, "
-        f"{report.get('policy', 'sampled')} policy, seed {report.get('seed', '?')})"
-    )
-    return Accuracy(measured, question_only(qcfg, n), n, source)
+    return _evaluated(report, qcfg, f"{EVAL_FILE} (agents.evaluate")
 
 
 def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
@@ -106,14 +110,7 @@ def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
     else its ``config.json`` report (its own ceilings where recorded)."""
     evaluation = _read_json(Path(folder) / POSTHOC_EVAL)
     if evaluation and evaluation.get("probe") == "posthoc" and _levels(evaluation):
-        n = _counts(evaluation)
-        episodes = max((v for k, v in n.items() if k != "overall"), default=0)
-        source = (
-            f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc: {episodes} held-out rooms per level, "
-            f"answered at the episode's end, {evaluation.get('policy', 'sampled')} policy, "
-            f"seed {evaluation.get('seed', '?')})"
-        )
-        return Accuracy(_levels(evaluation), question_only(qcfg, n), n, source)
+        return _evaluated(evaluation, qcfg, f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc")
     config = _read_json(Path(folder) / POSTHOC_CONFIG) or {}
     report = config.get("result") if isinstance(config.get("result"), dict) else {}
     measured = _levels(report)
