@@ -35,7 +35,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 
-#: Table 2 tables: name -> (folder under docs/results, [(row label, result file in that folder)]).
+#: Table 2 tables: name -> (folder under docs/results, [(row label, result file in that folder)]).  Several files,
+#: comma-separated, make one row of their mean across seeds (``agents.probing.report NAME=A.json,B.json``).
 REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     "table2_cpu": (
         "table2_cpu",
@@ -69,14 +70,14 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     "table2_cpu_distinct": (
         "cpu_distinct",
         [
-            ("SimCore, post-hoc probe", "posthoc_simcore_s0.json"),
+            ("SimCore, post-hoc probe", "posthoc_simcore_s0.json,posthoc_simcore_s1.json"),
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json"),
             ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
-            ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json"),
+            ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json"),
             ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json"),
-            ("SimCore served with its online probe, agents.evaluate", "eval_online_simcore_s0.json"),
+            ("SimCore served with its online probe, agents.evaluate", "eval_online_simcore_s0.json,eval_online_simcore_s1.json"),
             ("LSTM served with its online probe, agents.evaluate", "eval_online_lstm_s0.json"),
             ("CPC|A served with its online probe, agents.evaluate", "eval_online_cpca_s0.json"),
         ],
@@ -105,7 +106,7 @@ def report(name: str, figures: bool, check: bool) -> tuple[str, list[str]]:
     folder, rows = REPORTS[name]
     base = RESULTS / folder
     md_file = base / f"{name}.md"
-    args = [f"{label}={base / file}" for label, file in rows]
+    args = [f"{label}=" + ",".join(str(base / f) for f in files.split(",")) for label, files in rows]
     problems: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f"{name}.md" if check else md_file
