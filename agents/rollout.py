@@ -16,6 +16,11 @@ room's objects as they were at that frame (``info["objects"]``: carried objects 
 return, the number of actions, the room seed, and, in a :class:`~env.questions.wrapper.QuestionWrapper`,
 the episode's question tokens, answer id and level.
 
+``reader``, a second network, separates what an agent's policy shows from what its state keeps: the acting
+agent picks every action, and the reader consumes the same frames, previous actions and rewards; the states
+recorded are the reader's.  An untrained network reading a trained agent's episodes gives random features of
+the very frames that agent saw (``python -m agents.probe run --reader``).
+
 :mod:`agents.benchmarks.rollout` measures its speed against evaluation's batch-1 loop.
 """
 
@@ -104,13 +109,16 @@ def _play_chunk(
     options: Mapping[str, Any] | None,
     sampler: ActionSampler,
     step_index: Mapping[int, int],
+    reader: LSTMAgent | None = None,
 ) -> _Chunk:
     k = len(seeds)
-    layers, hidden = model.core.num_layers, model.core.hidden_size
+    recorded = model if reader is None else reader  # whose states are kept
+    layers, hidden = recorded.core.num_layers, recorded.core.hidden_size
     out = _Chunk(k, layers, hidden, len(step_index))
     current = [env.reset(seed=int(s), options=dict(options or {})) for env, s in zip(envs, seeds, strict=False)]
     alive = np.arange(k)  # episode positions still running, in batch order
     state = model.initial_state(k)
+    read = None if reader is None else reader.initial_state(k)
     prev_action = torch.zeros(k, dtype=torch.long)
     prev_reward = torch.zeros(k)
     first = torch.ones(k, dtype=torch.bool)  # every first frame starts an episode
@@ -121,17 +129,21 @@ def _play_chunk(
             out.see(int(i), current[j][1])
         step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
         state, actions = step.state, step.action  # [layers, a, hidden]: the state that consumed these frames; [a]
+        if reader is not None:  # the same frames, actions and rewards through the reader's network
+            read = reader(rgb[None], prev_action[None], prev_reward[None], torch.logical_not(first)[None], read)
+            read = read.final_state
+        kept_state = state if read is None else read
         if t in step_index:
             rows = torch.from_numpy(alive)
-            out.step_h[rows, step_index[t]] = state.h.transpose(0, 1)
-            out.step_c[rows, step_index[t]] = state.c.transpose(0, 1)
+            out.step_h[rows, step_index[t]] = kept_state.h.transpose(0, 1)
+            out.step_c[rows, step_index[t]] = kept_state.c.transpose(0, 1)
         keep, rewards, following = [], [], []
         for j, i in enumerate(alive):
             obs, reward, terminated, truncated, info = envs[i].step(int(actions[j]))
             out.returns[i] += float(reward)
             out.lengths[i] += 1
             if terminated or truncated:
-                out.h[i], out.c[i] = state.h[:, j], state.c[:, j]
+                out.h[i], out.c[i] = kept_state.h[:, j], kept_state.c[:, j]
                 out.last[i] = current[j]
             else:
                 keep.append(j)
@@ -140,6 +152,8 @@ def _play_chunk(
         if len(keep) < alive.size:  # some episodes ended: drop them from the batch
             kept = torch.tensor(keep, dtype=torch.long)
             state, actions = CoreState(state.h[:, kept], state.c[:, kept]), actions[kept]
+            if read is not None:
+                read = CoreState(read.h[:, kept], read.c[:, kept])
             alive = alive[keep]
         current, prev_action = following, actions
         prev_reward = torch.tensor(rewards, dtype=torch.float32)
@@ -158,6 +172,7 @@ def rollout(
     generator: torch.Generator | None = None,
     record_steps: Sequence[int] = (),
     on_episodes: Callable[[int], None] | None = None,
+    reader: LSTMAgent | None = None,
 ) -> Rollout:
     """Play one episode per seed with ``model``'s policy, ``len(envs)`` rooms at a time (see the module doc).
 
@@ -165,6 +180,8 @@ def rollout(
     QuestionWrapper), reset with ``seed`` and ``options`` (e.g. ``{"level": "color"}``) for each episode.
     Actions are sampled from the softmax with ``generator`` (arg-max if ``greedy``).  ``record_steps``
     are frame indices whose states are kept as well; ``on_episodes(n)`` is called as chunks of n finish.
+    With a ``reader`` (a network of the same frame size), the states recorded are the reader's as it consumes
+    the episodes ``model`` plays (see the module doc).
     """
     if not envs:
         raise ValueError("rollout needs at least one env")
@@ -176,10 +193,10 @@ def rollout(
     chunks = []
     for start in range(0, len(seeds), len(envs)):
         part = seeds[start : start + len(envs)]
-        chunks.append(_play_chunk(model, envs, part, options, sampler, step_index))
+        chunks.append(_play_chunk(model, envs, part, options, sampler, step_index, reader))
         if on_episodes is not None:
             on_episodes(len(part))
-    return _merge(list(seeds), chunks, steps, model)
+    return _merge(list(seeds), chunks, steps, model if reader is None else reader)
 
 
 def _merge(seeds: list[int], chunks: list[_Chunk], steps: tuple[int, ...], model: LSTMAgent) -> Rollout:

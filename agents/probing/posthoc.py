@@ -17,7 +17,9 @@ trains the probe with *many questions per episode*: every valid question of the 
 ``collect`` draws them); each batch draws a level uniformly, then a (room, question) pair
 uniformly within it; Adam on the cross-entropy.  One room's tens of questions are tens of facts
 learned from one episode, where the online probe of training sees one question per episode.
-``run`` does both in one go (temporary files, or ``--keep DIR``).
+``run`` does both in one go (temporary files, or ``--keep DIR``).  ``--reader R`` (collect and run) records
+R's network instead, as it consumes the very episodes C's agent plays: C's policy, R's representation.  With an
+untrained R, or another trained agent, it compares what two networks keep of the same frames.
 
 Report (one JSON object with ``--json``): per level the test top-1 ``accuracy``, its Wilson 95%
 interval ``ci95`` and ``n`` (test pairs scored, at most ``--eval-per-level``; pairs of one room are
@@ -237,35 +239,54 @@ def collect(
     greedy: bool = False,
     block: int = POSTHOC_BLOCK,
     shapes: tuple[str, ...] | None = None,
+    reader: str | Path | None = None,
 ) -> Path:
     """Play ``episodes`` held-out rooms with the checkpoint's agent and write their final states (a state file).
 
     ``shapes`` draws the rooms from those shapes instead of the checkpoint's own (``EnvConfig.shapes``); the
-    state file records them, so that the probe's questions range over them too.
+    state file records them, so that the probe's questions range over them too.  ``reader``, another checkpoint
+    of the same frame size, is the network whose states are written as it consumes the episodes the
+    checkpoint's agent plays (:func:`agents.rollout.rollout`): the policy of one, the representation of the other.
     """
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
     policy = load_agent(checkpoint)
     env_cfg = policy.env_cfg if shapes is None else replace(policy.env_cfg, shapes=shapes)
+    reading = None if reader is None else load_agent(reader)
+    if reading is not None:
+        size, other = (policy.env_cfg.height, policy.env_cfg.width), (reading.env_cfg.height, reading.env_cfg.width)
+        if size != other:
+            raise ValueError(f"the reader {reader} sees {other[1]}x{other[0]} frames, the agent {size[1]}x{size[0]}")
     seeds = eval_seeds(seed, block, episodes)
     generator = None if greedy else torch.Generator().manual_seed(seeds[0])
     # Visibility tracked for the seen-object protocol (a segmentation render per step; the frames are the same).
     rooms = [RoomEnv(replace(env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
     try:
         with tqdm(total=episodes, desc="collect", unit="episode", file=sys.stderr, dynamic_ncols=True) as bar:
-            done = rollout(policy.model, rooms, seeds, greedy=greedy, generator=generator, on_episodes=bar.update)
+            done = rollout(
+                policy.model,
+                rooms,
+                seeds,
+                greedy=greedy,
+                generator=generator,
+                on_episodes=bar.update,
+                reader=None if reading is None else reading.model,
+            )
     finally:
         for room in rooms:
             room.close()
     ckpt = policy.checkpoint
+    states_of = ckpt if reading is None else reading.checkpoint
     agent = {
-        "kind": ckpt.config.agent,
-        "checkpoint": str(ckpt.folder),
-        "frames": ckpt.counters.frames,
-        "updates": ckpt.counters.updates,
+        "kind": states_of.config.agent,
+        "checkpoint": str(states_of.folder),
+        "frames": states_of.counters.frames,
+        "updates": states_of.counters.updates,
         "policy": "greedy" if greedy else "sampled",
         "state": "after the last consumed frame",
     }
+    if reading is not None:  # whose actions the episodes are
+        agent["actions_of"] = {"kind": ckpt.config.agent, "checkpoint": str(ckpt.folder), "frames": ckpt.counters.frames}
     return write_states(
         out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels
     )
@@ -699,6 +720,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     c.add_argument("--batch-size", type=int, default=32, help="rooms stepped in lock-step")
     c.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
     c.add_argument("--shapes", type=parse_shapes, default=None, help=_SHAPES_HELP)
+    c.add_argument("--reader", default=None, help=_READER_HELP)
     c.add_argument("--threads", type=int, default=1, help="torch threads")
     shared = _train_arguments()
     t = sub.add_parser("train", parents=[shared], help="train and score a probe on two state files")
@@ -713,8 +735,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     r.add_argument("--rollout-batch", type=int, default=32, help="rooms stepped in lock-step")
     r.add_argument("--greedy", action="store_true", help="arg-max actions instead of the sampled policy")
     r.add_argument("--shapes", type=parse_shapes, default=None, help=_SHAPES_HELP)
+    r.add_argument("--reader", default=None, help=_READER_HELP)
     r.add_argument("--keep", default=None, help="folder to keep the state files in (default: temporary)")
     return parser.parse_args(argv)
+
+
+_READER_HELP = (
+    "checkpoint whose network's states are recorded as it consumes the episodes --checkpoint's agent plays "
+    "(e.g. an untrained network on a trained agent's episodes); default: the agent's own states"
+)
 
 
 def _train_and_report(args: argparse.Namespace, train: Path, test: Path, online: OnlineProbe | None) -> None:
@@ -740,8 +769,10 @@ def _run(args: argparse.Namespace) -> None:
                 args.greedy,
                 POSTHOC_BLOCK + block,
                 args.shapes,
+                args.reader,
             )
-        _train_and_report(args, train, test, online_probe_of(args.checkpoint))
+        # the checkpoint's online probe read its own agent's states, not the reader's
+        _train_and_report(args, train, test, None if args.reader else online_probe_of(args.checkpoint))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -751,7 +782,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         if args.command == "collect":
             path = collect(
-                args.checkpoint, args.episodes, args.seed, args.out, args.batch_size, args.greedy, shapes=args.shapes
+                args.checkpoint,
+                args.episodes,
+                args.seed,
+                args.out,
+                args.batch_size,
+                args.greedy,
+                shapes=args.shapes,
+                reader=args.reader,
             )
             print(f"wrote {args.episodes} episodes' states to {path}", file=sys.stderr)
         elif args.command == "train":

@@ -105,6 +105,28 @@ def test_rollout_keeps_the_state_that_consumed_each_episodes_last_frame(model: L
         rollout(model, envs, [0], record_steps=(1, 1))
 
 
+def test_a_reader_consumes_what_the_acting_agent_sees_and_leaves_its_actions_alone(model: LSTMAgent, rooms) -> None:
+    envs = [EndsEarly(room) for room in rooms(3)]  # uneven lengths: rows leave the batch mid-chunk
+    seeds, steps = [0, 1, 2, 4], (0, 2)
+    own = rollout(model, envs, seeds, record_steps=steps, generator=torch.Generator().manual_seed(0))
+    # the agent reading its own episodes: the same inputs reach the reader, so the same states
+    same = rollout(model, envs, seeds, record_steps=steps, generator=torch.Generator().manual_seed(0), reader=model)
+    torch.testing.assert_close(same.h, own.h, atol=0, rtol=0)
+    torch.testing.assert_close(same.step_c, own.step_c, atol=0, rtol=0, equal_nan=True)
+    torch.manual_seed(1)
+    other = LSTMAgent(replace(TINY_NET, lstm_size=TINY_NET.lstm_size + 3), 36, 48).eval()
+    read = rollout(model, envs, seeds, record_steps=steps, generator=torch.Generator().manual_seed(0), reader=other)
+    assert read.lengths.tolist() == own.lengths.tolist() and read.objects == own.objects  # the actor's policy
+    np.testing.assert_allclose(read.returns, own.returns)
+    assert read.h.shape == (4, TINY_NET.lstm_layers, TINY_NET.lstm_size + 3)  # the reader's states are kept
+    assert read.step_h is not None and read.step_h.shape[-1] == TINY_NET.lstm_size + 3
+    # ... and they do not depend on which rows share the batch: greedy actions, three rooms at a time or one
+    batched = rollout(model, envs, seeds, greedy=True, reader=other)
+    single = rollout(model, envs[:1], seeds, greedy=True, reader=other)
+    torch.testing.assert_close(batched.h, single.h, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(batched.h[..., : TINY_NET.lstm_size], rollout(model, envs, seeds, greedy=True).h)
+
+
 def test_evaluation_answers_from_the_rollout_as_play_episode_does(run_dir: Path, rooms) -> None:
     agent = load_agent(run_dir, probe="trained")
     seeds = evaluate.eval_seeds(0, 0, 4)
@@ -305,6 +327,25 @@ def test_collect_draws_rooms_from_other_shapes_and_records_them(run_dir: Path, t
     assert posthoc.parse_shapes("bed, chair") == ("chair", "bed")
     with pytest.raises(Exception, match="unknown shapes.*sofa"):
         posthoc.parse_shapes("chair,sofa")
+
+
+def test_collect_with_a_reader_writes_the_readers_states_of_the_agents_episodes(run_dir: Path, tmp_path: Path) -> None:
+    """``--reader R``: the run's agent plays, R's network is recorded, and the state file names both."""
+    reader = tmp_path / "reader"
+    cfg = small_config("lstm", reader)
+    save(build_run(replace(cfg, seed=cfg.seed + 1), resume=False))  # other weights, same room and frame size
+    own = posthoc.read_states(posthoc.collect(run_dir, 4, 0, tmp_path / "own.safetensors", batch_size=2))
+    read = posthoc.read_states(
+        posthoc.collect(run_dir, 4, 0, tmp_path / "read.safetensors", batch_size=2, reader=reader)
+    )
+    assert read.agent["checkpoint"] != own.agent["checkpoint"] and "actions_of" not in own.agent
+    assert read.agent["actions_of"]["checkpoint"] == own.agent["checkpoint"]
+    assert read.objects == own.objects and read.returns == own.returns  # the same episodes ...
+    assert not torch.allclose(read.h, own.h)  # ... through another network
+    big = tmp_path / "big"
+    save(build_run(replace(small_config("lstm", big), env_preset="paper"), resume=False))  # 96x72 frames
+    with pytest.raises(ValueError, match="reader .* sees 96x72 frames, the agent 48x36"):
+        posthoc.collect(run_dir, 1, 0, tmp_path / "x.safetensors", reader=big)
 
 
 def test_the_seen_subset_counts_only_questions_about_seen_objects(tmp_path: Path) -> None:
