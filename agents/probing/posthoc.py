@@ -286,7 +286,11 @@ def collect(
         "state": "after the last consumed frame",
     }
     if reading is not None:  # whose actions the episodes are
-        agent["actions_of"] = {"kind": ckpt.config.agent, "checkpoint": str(ckpt.folder), "frames": ckpt.counters.frames}
+        agent["actions_of"] = {
+            "kind": ckpt.config.agent,
+            "checkpoint": str(ckpt.folder),
+            "frames": ckpt.counters.frames,
+        }
     return write_states(
         out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels
     )
