@@ -72,17 +72,20 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         [
             ("SimCore, post-hoc probe", "posthoc_simcore_s0.json,posthoc_simcore_s1.json"),
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json"),
-            ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json"),
+            ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
             ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json"),
-            ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json"),
+            ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
                 "eval_online_simcore_s0.json,eval_online_simcore_s1.json",
             ),
             ("LSTM served with its online probe, agents.evaluate", "eval_online_lstm_s0.json,eval_online_lstm_s1.json"),
-            ("CPC|A served with its online probe, agents.evaluate", "eval_online_cpca_s0.json"),
+            (
+                "CPC|A served with its online probe, agents.evaluate",
+                "eval_online_cpca_s0.json,eval_online_cpca_s1.json",
+            ),
         ],
     ),
     "table2_cpu10_small": (

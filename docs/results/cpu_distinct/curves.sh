@@ -5,10 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 R=docs/results/cpu_distinct
-runs() { ls "$R"/"$1"_s*.metrics.jsonl | paste -sd, -; }
-python -m agents.probing.plot $(ls "$R"/{simcore,cpca,lstm}_s*.metrics.jsonl) \
+runs() { ls "$R"/"$1"_s?.metrics.jsonl | paste -sd, -; }
+python -m agents.probing.plot $(ls "$R"/{simcore,cpca,lstm}_s?.metrics.jsonl) \
   --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves.png"
-python -m agents.probing.report "SimCore=$(ls "$R"/posthoc_simcore_s*.json | paste -sd, -)" \
-  "CPC|A=$(ls "$R"/posthoc_cpca_s*.json | paste -sd, -)" "LSTM=$(ls "$R"/posthoc_lstm_s*.json | paste -sd, -)" \
+python -m agents.probing.report "SimCore=$(ls "$R"/posthoc_simcore_s?.json | paste -sd, -)" \
+  "CPC|A=$(ls "$R"/posthoc_cpca_s?.json | paste -sd, -)" "LSTM=$(ls "$R"/posthoc_lstm_s?.json | paste -sd, -)" \
   --curve "SimCore=$(runs simcore)" --curve "CPC|A=$(runs cpca)" --curve "LSTM=$(runs lstm)" --curves "$R/qa_curves.png" \
   --markdown /dev/null > /dev/null
