@@ -74,6 +74,11 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json"),
             ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
+            (
+                "untrained network reading SimCore seed 1's episodes, post-hoc",
+                "posthoc_untrained_reads_simcore_s1.json",
+            ),
+            ("LSTM seed 1 reading SimCore seed 1's episodes, post-hoc", "posthoc_lstm_s1_reads_simcore_s1.json"),
             ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json"),
             ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json"),
