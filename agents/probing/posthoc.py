@@ -230,6 +230,16 @@ def read_states(path: str | Path) -> StateSet:
 
 
 # ----------------------------------------------------------------------------- collection
+def _about(ckpt: Any) -> dict[str, Any]:
+    """A checkpoint as a state file's ``agent`` metadata names it."""
+    return {
+        "kind": ckpt.config.agent,
+        "checkpoint": str(ckpt.folder),
+        "frames": ckpt.counters.frames,
+        "updates": ckpt.counters.updates,
+    }
+
+
 def collect(
     checkpoint: str | Path,
     episodes: int,
@@ -275,22 +285,14 @@ def collect(
     finally:
         for room in rooms:
             room.close()
-    ckpt = policy.checkpoint
-    states_of = ckpt if reading is None else reading.checkpoint
+    states_of = policy if reading is None else reading
     agent = {
-        "kind": states_of.config.agent,
-        "checkpoint": str(states_of.folder),
-        "frames": states_of.counters.frames,
-        "updates": states_of.counters.updates,
+        **_about(states_of.checkpoint),
         "policy": "greedy" if greedy else "sampled",
         "state": "after the last consumed frame",
     }
     if reading is not None:  # whose actions the episodes are
-        agent["actions_of"] = {
-            "kind": ckpt.config.agent,
-            "checkpoint": str(ckpt.folder),
-            "frames": ckpt.counters.frames,
-        }
+        agent["actions_of"] = _about(policy.checkpoint)
     return write_states(
         out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels
     )
