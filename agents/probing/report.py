@@ -206,8 +206,16 @@ def _ceilings(results: Mapping[str, Mapping[str, Any]]) -> dict[str, str]:
     return out
 
 
-def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path) -> Path:
-    """Grouped bars per level: the paper's SimCore and question-only beside our rows, with 95% intervals."""
+def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path, rows_drawn: Sequence[str] | None = None) -> Path:
+    """Grouped bars per level: the paper's SimCore and question-only beside our rows, with 95% intervals.
+
+    ``rows_drawn`` names the rows of ``results`` to draw (all by default): a table of many rows stays readable as a
+    figure of its main ones.  A name that is not a row is refused with the rows there are."""
+    if rows_drawn is not None:
+        missing = [name for name in rows_drawn if name not in results]
+        if missing:
+            raise ValueError(f"no row named {missing!r} to draw; the rows are {list(results)!r}")
+        results = {name: results[name] for name in rows_drawn}
     import matplotlib
 
     matplotlib.use("Agg")
@@ -233,8 +241,19 @@ def figure(results: Mapping[str, Mapping[str, Any]], out: str | Path) -> Path:
     x = np.arange(len(COLUMNS))
     width = 0.8 / len(rows)
     fig, ax = plt.subplots(figsize=(15, 4.6))
+    # tab10 repeats its colours after ten rows, which makes two rows look like one; tab20 has twenty.
+    colours = plt.get_cmap("tab10" if len(rows) <= 10 else "tab20").colors
     for i, (label, accs, errs, style) in enumerate(rows):
-        ax.bar(x + (i - (len(rows) - 1) / 2) * width, accs, width, yerr=errs, capsize=2, label=label, **style)
+        ax.bar(
+            x + (i - (len(rows) - 1) / 2) * width,
+            accs,
+            width,
+            yerr=errs,
+            capsize=2,
+            label=label,
+            color=colours[i % len(colours)],
+            **style,
+        )
     ax.set_xticks(x, COLUMNS, rotation=30, ha="right")
     ax.set_ylabel("top-1 accuracy (%)")
     ax.set_ylim(0, 100)
@@ -322,6 +341,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--markdown", help="also write the table(s) to this file")
     parser.add_argument("--figure", help="write a bar chart PNG here")
     parser.add_argument(
+        "--figure-row",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="draw only this row in --figure (repeat for several; default: every row)",
+    )
+    parser.add_argument(
         "--curve", action="append", default=[], help="NAME=RUN[,RUN...]: a training run (one per seed) for --curves"
     )
     parser.add_argument("--curves", help="write the QA-accuracy-over-training PNG of the --curve runs here")
@@ -339,8 +365,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(table)
     if args.markdown:
         Path(args.markdown).write_text(table + "\n")
+    if args.figure_row and not args.figure:
+        parser.exit(2, "error: --figure-row picks rows of --figure OUT.png; give --figure too\n")
     if args.figure:
-        print(f"figure: {figure(results, args.figure)}", file=sys.stderr)
+        try:
+            print(f"figure: {figure(results, args.figure, args.figure_row)}", file=sys.stderr)
+        except ValueError as e:
+            parser.exit(2, f"error: {e}\n")
     if args.curves:
         try:
             print(f"curves: {curves_figure(args.curve, args.curves)}", file=sys.stderr)

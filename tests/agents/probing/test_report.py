@@ -125,3 +125,30 @@ def test_curves_draw_each_rows_seeds_and_refuse_runs_without_qa(tmp_path, capsys
         curves_figure([f"lstm={plain}"], tmp_path / "x.png")
     with pytest.raises(SystemExit):
         main([f"simcore={evaluation}", "--curves", str(png)])  # --curves without --curve
+
+
+def test_figure_draws_only_the_rows_named_and_refuses_a_name_that_is_not_a_row(tmp_path, capsys, monkeypatch) -> None:
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(_result(0.3)))
+    b.write_text(json.dumps(_result(0.6)))
+    png = tmp_path / "t.png"
+    from matplotlib.figure import Figure
+
+    drawn: list[list[str]] = []
+    save = Figure.savefig
+
+    def record(fig, *args, **kwargs):
+        drawn.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()])
+        return save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    main([f"a={a}", f"b={b}", "--figure", str(png), "--figure-row", "b"])
+    assert png.stat().st_size > 1000
+    assert drawn == [["paper: Question-only", "paper: SimCore", "ours: b"]]
+    assert "ours: a" in capsys.readouterr().out  # the table keeps every row
+    with pytest.raises(SystemExit):
+        main([f"a={a}", "--figure", str(tmp_path / "u.png"), "--figure-row", "c"])
+    assert "no row named ['c']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([f"a={a}", "--figure-row", "a"])
+    assert "give --figure too" in capsys.readouterr().err
