@@ -73,15 +73,19 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("SimCore, post-hoc probe", "posthoc_simcore_s0.json,posthoc_simcore_s1.json"),
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json"),
             ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json"),
+            ("No-SG oracle, post-hoc probe", "posthoc_nosg_s0.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
             (
                 "untrained network reading SimCore seed 1's episodes, post-hoc",
                 "posthoc_untrained_reads_simcore_s1.json",
             ),
             ("LSTM seed 1 reading SimCore seed 1's episodes, post-hoc", "posthoc_lstm_s1_reads_simcore_s1.json"),
+            ("SimCore seed 1 reading LSTM seed 1's episodes, post-hoc", "posthoc_simcore_s1_reads_lstm_s1.json"),
+            ("untrained network reading LSTM seed 1's episodes, post-hoc", "posthoc_untrained_reads_lstm_s1.json"),
             ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json"),
             ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json"),
+            ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
                 "eval_online_simcore_s0.json,eval_online_simcore_s1.json",
@@ -91,6 +95,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
                 "CPC|A served with its online probe, agents.evaluate",
                 "eval_online_cpca_s0.json,eval_online_cpca_s1.json",
             ),
+            ("No-SG oracle served with its online probe, agents.evaluate", "eval_online_nosg_s0.json"),
         ],
     ),
     "table2_cpu10_small": (
@@ -104,6 +109,17 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("untrained SimCore network, post-hoc", "posthoc_untrained_simcore_cpu10_small.json"),
         ],
     ),
+}
+
+#: The rows a Table 2 figure draws, where the table has too many to read as bars (default: every row).
+FIGURE_ROWS: dict[str, list[str]] = {
+    "table2_cpu_distinct": [
+        "SimCore, post-hoc probe",
+        "LSTM, post-hoc probe",
+        "CPC|A, post-hoc probe",
+        "No-SG oracle, post-hoc probe",
+        "untrained SimCore network, post-hoc probe",
+    ],
 }
 
 #: Written in a table's links where the results folder goes; :func:`fill` makes it relative to the page.
@@ -124,6 +140,8 @@ def report(name: str, figures: bool, check: bool) -> tuple[str, list[str]]:
         cmd = [sys.executable, "-m", "agents.probing.report", *args, "--markdown", str(out)]
         if figures and not check:
             cmd += ["--figure", str(base / f"{name}.png")]
+            for label in FIGURE_ROWS.get(name, []):
+                cmd += ["--figure-row", label]
         run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if run.returncode:
             raise SystemExit(f"{' '.join(cmd)}\n{run.stderr}")
@@ -335,6 +353,38 @@ def supervised_dense() -> str:
     return "\n".join(lines)
 
 
+#: The reader square: networks (rows) reading the episodes one agent played (columns); name -> result-file stem.
+READERS = {"SimCore seed 1": "simcore_s1", "LSTM seed 1": "lstm_s1", "untrained network": "untrained"}
+EPISODES_OF = ("SimCore seed 1", "LSTM seed 1")
+
+
+def readers() -> str:
+    """Seen colour and shape of each network reading each agent's episodes (``agents.probe run --reader``), from
+    ``posthoc_READER_reads_AGENT.json``; an agent reading its own episodes is its ``posthoc_AGENT.json``."""
+    folder = RESULTS / "cpu_distinct"
+
+    def cell(entry: dict[str, Any]) -> str:
+        lo, hi = entry["ci95"]
+        return f"{100 * entry['accuracy']:.0f} ({100 * lo:.0f}–{100 * hi:.0f})"
+
+    head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in EPISODES_OF) + " |"
+    lines = [head, "|---|" + "---:|" * (2 * len(EPISODES_OF))]
+    for reader, stem in READERS.items():
+        cells = []
+        for agent in EPISODES_OF:
+            own = READERS[agent]
+            name = f"posthoc_{own}.json" if stem == own else f"posthoc_{stem}_reads_{own}.json"
+            d = json.loads((folder / name).read_text())
+            link = f"[{cell(d['color']['seen'])}]({RESULTS_LINK}/cpu_distinct/{name})"
+            cells += [link, cell(d["shape"]["seen"])]
+        lines.append(f"| {reader} | " + " | ".join(cells) + " |")
+    ns = []
+    for agent in EPISODES_OF:
+        d = json.loads((folder / f"posthoc_{READERS[agent]}.json").read_text())
+        ns.append(f"{agent}'s episodes: n {d['color']['seen']['n']} colour, {d['shape']['seen']['n']} shape")
+    return "\n".join(lines) + "\n\nSeen questions, 300 held-out rooms, 95% intervals; " + "; ".join(ns) + "."
+
+
 def from_json(module: str, file: str) -> str:
     """What a benchmark prints for its committed JSON (``python -m MODULE --from-json FILE``)."""
     cmd = [sys.executable, "-m", module, "--from-json", str(RESULTS / "benchmarks" / file)]
@@ -410,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         "perception": perception,
         "frames_to_answers": frames_to_answers,
         "supervised_dense": supervised_dense,
+        "readers": readers,
     }
     for name, build in builders.items():
         tables[name] = build()

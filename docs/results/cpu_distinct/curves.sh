@@ -1,14 +1,21 @@
 #!/usr/bin/env bash
 # Redraws docs/results/cpu_distinct/{curves,qa_curves}.png from the committed metrics files (nothing is trained).
-# Every NAME_sK.metrics.jsonl of SimCore, CPC|A and LSTM in the folder is drawn: one line per run in curves.png,
-# the mean across a kind's seeds (their range shaded) in qa_curves.png.
+# Every NAME_sK.metrics.jsonl in the folder (SimCore, CPC|A, LSTM, No-SG, question-only; kinds with no run yet are
+# left out) is drawn: one line per run in curves.png, the mean across a kind's seeds (their range shaded) in
+# qa_curves.png beside the kind's post-hoc accuracy.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 R=docs/results/cpu_distinct
-runs() { ls "$R"/"$1"_s?.metrics.jsonl | paste -sd, -; }
-python -m agents.probing.plot $(ls "$R"/{simcore,cpca,lstm}_s?.metrics.jsonl) \
+declare -A LABEL=([simcore]=SimCore [cpca]="CPC|A" [lstm]=LSTM [nosg]=No-SG [question_only]=question-only)
+files=() reports=() curves=()
+for kind in simcore cpca lstm nosg question_only; do
+  compgen -G "$R/${kind}_s?.metrics.jsonl" > /dev/null || continue
+  files+=("$R"/"${kind}"_s?.metrics.jsonl)
+  curves+=(--curve "${LABEL[$kind]}=$(ls "$R"/"${kind}"_s?.metrics.jsonl | paste -sd, -)")
+  if compgen -G "$R/posthoc_${kind}_s?.json" > /dev/null; then
+    reports+=("${LABEL[$kind]}=$(ls "$R"/posthoc_"${kind}"_s?.json | paste -sd, -)")
+  fi
+done
+python -m agents.probing.plot "${files[@]}" \
   --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves.png"
-python -m agents.probing.report "SimCore=$(ls "$R"/posthoc_simcore_s?.json | paste -sd, -)" \
-  "CPC|A=$(ls "$R"/posthoc_cpca_s?.json | paste -sd, -)" "LSTM=$(ls "$R"/posthoc_lstm_s?.json | paste -sd, -)" \
-  --curve "SimCore=$(runs simcore)" --curve "CPC|A=$(runs cpca)" --curve "LSTM=$(runs lstm)" --curves "$R/qa_curves.png" \
-  --markdown /dev/null > /dev/null
+python -m agents.probing.report "${reports[@]}" "${curves[@]}" --curves "$R/qa_curves.png" --markdown /dev/null > /dev/null
