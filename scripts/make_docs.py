@@ -74,6 +74,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json"),
             ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json"),
             ("No-SG oracle, post-hoc probe", "posthoc_nosg_s0.json"),
+            ("question-only agent, post-hoc probe", "posthoc_question_only_s0.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
             (
                 "untrained network reading SimCore seed 1's episodes, post-hoc",
@@ -86,6 +87,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json"),
             ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json"),
             ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
+            ("question-only agent served with its post-hoc probe, agents.evaluate", "eval_question_only_s0.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
                 "eval_online_simcore_s0.json,eval_online_simcore_s1.json",
@@ -96,6 +98,10 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
                 "eval_online_cpca_s0.json,eval_online_cpca_s1.json",
             ),
             ("No-SG oracle served with its online probe, agents.evaluate", "eval_online_nosg_s0.json"),
+            (
+                "question-only agent served with its online probe, agents.evaluate",
+                "eval_online_question_only_s0.json",
+            ),
         ],
     ),
     "table2_cpu10_small": (
@@ -118,6 +124,7 @@ FIGURE_ROWS: dict[str, list[str]] = {
         "LSTM, post-hoc probe",
         "CPC|A, post-hoc probe",
         "No-SG oracle, post-hoc probe",
+        "question-only agent, post-hoc probe",
         "untrained SimCore network, post-hoc probe",
     ],
 }
