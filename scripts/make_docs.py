@@ -368,28 +368,30 @@ EPISODES_OF = ("SimCore seed 1", "LSTM seed 1")
 def readers() -> str:
     """Seen colour and shape of each network reading each agent's episodes (``agents.probe run --reader``), from
     ``posthoc_READER_reads_AGENT.json``; an agent reading its own episodes is its ``posthoc_AGENT.json``."""
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.report import cell
+
     folder = RESULTS / "cpu_distinct"
-
-    def cell(entry: dict[str, Any]) -> str:
-        lo, hi = entry["ci95"]
-        return f"{100 * entry['accuracy']:.0f} ({100 * lo:.0f}–{100 * hi:.0f})"
-
     head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in EPISODES_OF) + " |"
     lines = [head, "|---|" + "---:|" * (2 * len(EPISODES_OF))]
+    ns = {}
     for reader, stem in READERS.items():
         cells = []
         for agent in EPISODES_OF:
             own = READERS[agent]
             name = f"posthoc_{own}.json" if stem == own else f"posthoc_{stem}_reads_{own}.json"
             d = json.loads((folder / name).read_text())
-            link = f"[{cell(d['color']['seen'])}]({RESULTS_LINK}/cpu_distinct/{name})"
-            cells += [link, cell(d["shape"]["seen"])]
+            colour, shape = d["color"]["seen"], d["shape"]["seen"]
+            cells += [f"[{cell(colour)}]({RESULTS_LINK}/cpu_distinct/{name})", cell(shape)]
+            # the same episodes give every reader the same seen questions
+            ns[agent] = f"{agent}'s episodes: n {colour['n']} colour, {shape['n']} shape"
         lines.append(f"| {reader} | " + " | ".join(cells) + " |")
-    ns = []
-    for agent in EPISODES_OF:
-        d = json.loads((folder / f"posthoc_{READERS[agent]}.json").read_text())
-        ns.append(f"{agent}'s episodes: n {d['color']['seen']['n']} colour, {d['shape']['seen']['n']} shape")
-    return "\n".join(lines) + "\n\nSeen questions, 300 held-out rooms, 95% intervals; " + "; ".join(ns) + "."
+    return (
+        "\n".join(lines)
+        + "\n\nSeen questions, 300 held-out rooms, ± half the 95% interval; "
+        + "; ".join(ns.values())
+        + "."
+    )
 
 
 def from_json(module: str, file: str) -> str:

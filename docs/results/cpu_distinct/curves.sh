@@ -9,12 +9,11 @@ R=docs/results/cpu_distinct
 declare -A LABEL=([simcore]=SimCore [cpca]="CPC|A" [lstm]=LSTM [nosg]=No-SG [question_only]=question-only)
 files=() reports=() curves=()
 for kind in simcore cpca lstm nosg question_only; do
-  compgen -G "$R/${kind}_s?.metrics.jsonl" > /dev/null || continue
-  files+=("$R"/"${kind}"_s?.metrics.jsonl)
-  curves+=(--curve "${LABEL[$kind]}=$(ls "$R"/"${kind}"_s?.metrics.jsonl | paste -sd, -)")
-  if compgen -G "$R/posthoc_${kind}_s?.json" > /dev/null; then
-    reports+=("${LABEL[$kind]}=$(ls "$R"/posthoc_"${kind}"_s?.json | paste -sd, -)")
-  fi
+  runs=("$R"/"${kind}"_s?.metrics.jsonl) probes=("$R"/posthoc_"${kind}"_s?.json)
+  [[ -e ${runs[0]} ]] || continue  # an unmatched glob stays as written
+  files+=("${runs[@]}")
+  curves+=(--curve "${LABEL[$kind]}=$(IFS=,; echo "${runs[*]}")")
+  if [[ -e ${probes[0]} ]]; then reports+=("${LABEL[$kind]}=$(IFS=,; echo "${probes[*]}")"); fi
 done
 python -m agents.probing.plot "${files[@]}" \
   --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves.png"
