@@ -72,7 +72,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         [
             ("SimCore, post-hoc probe", "posthoc_simcore_s0.json,posthoc_simcore_s1.json,posthoc_simcore_s2.json"),
             ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json,posthoc_lstm_s2.json"),
-            ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json"),
+            ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json,posthoc_cpca_s2.json"),
             ("No-SG oracle, post-hoc probe", "posthoc_nosg_s0.json"),
             ("question-only agent, post-hoc probe", "posthoc_question_only_s0.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
@@ -85,7 +85,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("untrained network reading LSTM seed 1's episodes, post-hoc", "posthoc_untrained_reads_lstm_s1.json"),
             ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json,eval_simcore_s2.json"),
             ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json,eval_lstm_s2.json"),
-            ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json"),
+            ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json,eval_cpca_s2.json"),
             ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
             ("question-only agent served with its post-hoc probe, agents.evaluate", "eval_question_only_s0.json"),
             (
@@ -95,7 +95,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("LSTM served with its online probe, agents.evaluate", "eval_online_lstm_s0.json,eval_online_lstm_s1.json,eval_online_lstm_s2.json"),
             (
                 "CPC|A served with its online probe, agents.evaluate",
-                "eval_online_cpca_s0.json,eval_online_cpca_s1.json",
+                "eval_online_cpca_s0.json,eval_online_cpca_s1.json,eval_online_cpca_s2.json",
             ),
             ("No-SG oracle served with its online probe, agents.evaluate", "eval_online_nosg_s0.json"),
             (
