@@ -83,16 +83,28 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("LSTM seed 1 reading SimCore seed 1's episodes, post-hoc", "posthoc_lstm_s1_reads_simcore_s1.json"),
             ("SimCore seed 1 reading LSTM seed 1's episodes, post-hoc", "posthoc_simcore_s1_reads_lstm_s1.json"),
             ("untrained network reading LSTM seed 1's episodes, post-hoc", "posthoc_untrained_reads_lstm_s1.json"),
-            ("SimCore served with its post-hoc probe, agents.evaluate", "eval_simcore_s0.json,eval_simcore_s1.json,eval_simcore_s2.json"),
-            ("LSTM served with its post-hoc probe, agents.evaluate", "eval_lstm_s0.json,eval_lstm_s1.json,eval_lstm_s2.json"),
-            ("CPC|A served with its post-hoc probe, agents.evaluate", "eval_cpca_s0.json,eval_cpca_s1.json,eval_cpca_s2.json"),
+            (
+                "SimCore served with its post-hoc probe, agents.evaluate",
+                "eval_simcore_s0.json,eval_simcore_s1.json,eval_simcore_s2.json",
+            ),
+            (
+                "LSTM served with its post-hoc probe, agents.evaluate",
+                "eval_lstm_s0.json,eval_lstm_s1.json,eval_lstm_s2.json",
+            ),
+            (
+                "CPC|A served with its post-hoc probe, agents.evaluate",
+                "eval_cpca_s0.json,eval_cpca_s1.json,eval_cpca_s2.json",
+            ),
             ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
             ("question-only agent served with its post-hoc probe, agents.evaluate", "eval_question_only_s0.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
                 "eval_online_simcore_s0.json,eval_online_simcore_s1.json,eval_online_simcore_s2.json",
             ),
-            ("LSTM served with its online probe, agents.evaluate", "eval_online_lstm_s0.json,eval_online_lstm_s1.json,eval_online_lstm_s2.json"),
+            (
+                "LSTM served with its online probe, agents.evaluate",
+                "eval_online_lstm_s0.json,eval_online_lstm_s1.json,eval_online_lstm_s2.json",
+            ),
             (
                 "CPC|A served with its online probe, agents.evaluate",
                 "eval_online_cpca_s0.json,eval_online_cpca_s1.json,eval_online_cpca_s2.json",
@@ -363,11 +375,14 @@ def supervised_dense() -> str:
 #: The reader square: networks (rows) reading the episodes one agent played (columns); name -> result-file stem.
 READERS = {"SimCore seed 1": "simcore_s1", "LSTM seed 1": "lstm_s1", "untrained network": "untrained"}
 EPISODES_OF = ("SimCore seed 1", "LSTM seed 1")
+READERS_3M = {"SimCore 3M seed 2": "simcore_3m_s2", "LSTM 3M seed 2": "lstm_3m_s2", "untrained network": "untrained"}
+EPISODES_OF_3M = ("SimCore 3M seed 2", "LSTM 3M seed 2")
 
 
-def readers() -> str:
-    """Seen colour and shape of each network reading each agent's episodes (``agents.probe run --reader``), from
-    ``posthoc_READER_reads_AGENT.json``; an agent reading its own episodes is its ``posthoc_AGENT.json``."""
+def readers(by: dict[str, str] = READERS, episodes_of: tuple[str, ...] = EPISODES_OF, frames: str = "1M") -> str:
+    """Seen colour and shape of each network in ``by`` (label: result stem) reading the episodes of each agent in
+    ``episodes_of`` (``agents.probe run --reader``), from ``posthoc_READER_reads_AGENT.json``; an agent reading its
+    own episodes is its ``posthoc_AGENT.json``."""
     sys.path.insert(0, str(ROOT))
     from agents.probing.report import cell
 
@@ -375,10 +390,10 @@ def readers() -> str:
     head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in EPISODES_OF) + " |"
     lines = [head, "|---|" + "---:|" * (2 * len(EPISODES_OF))]
     ns = {}
-    for reader, stem in READERS.items():
+    for reader, stem in by.items():
         cells = []
         for agent in EPISODES_OF:
-            own = READERS[agent]
+            own = by[agent]
             name = f"posthoc_{own}.json" if stem == own else f"posthoc_{stem}_reads_{own}.json"
             d = json.loads((folder / name).read_text())
             colour, shape = d["color"]["seen"], d["shape"]["seen"]
@@ -388,7 +403,7 @@ def readers() -> str:
         lines.append(f"| {reader} | " + " | ".join(cells) + " |")
     return (
         "\n".join(lines)
-        + "\n\nSeen questions, 300 held-out rooms, ± half the 95% interval; "
+        + f"\n\nSeen questions, 300 held-out rooms, agents trained for {frames} frames, ± half the 95% interval; "
         + "; ".join(ns.values())
         + "."
     )
