@@ -394,12 +394,12 @@ def readers(by: dict[str, str] = READERS, episodes_of: tuple[str, ...] = EPISODE
     from agents.probing.report import cell
 
     folder = RESULTS / "cpu_distinct"
-    head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in EPISODES_OF) + " |"
-    lines = [head, "|---|" + "---:|" * (2 * len(EPISODES_OF))]
+    head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in episodes_of) + " |"
+    lines = [head, "|---|" + "---:|" * (2 * len(episodes_of))]
     ns = {}
     for reader, stem in by.items():
         cells = []
-        for agent in EPISODES_OF:
+        for agent in episodes_of:
             own = by[agent]
             name = f"posthoc_{own}.json" if stem == own else f"posthoc_{stem}_reads_{own}.json"
             d = json.loads((folder / name).read_text())
@@ -492,6 +492,7 @@ def main(argv: list[str] | None = None) -> int:
         "frames_to_answers": frames_to_answers,
         "supervised_dense": supervised_dense,
         "readers": readers,
+        "readers_3m": lambda: readers(READERS_3M, EPISODES_OF_3M, "3M"),
     }
     for name, build in builders.items():
         tables[name] = build()
