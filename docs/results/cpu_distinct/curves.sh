@@ -2,7 +2,8 @@
 # Redraws docs/results/cpu_distinct/{curves,qa_curves}.png from the committed metrics files (nothing is trained).
 # Every NAME_sK.metrics.jsonl in the folder (SimCore, CPC|A, LSTM, No-SG, question-only; kinds with no run yet are
 # left out) is drawn: one line per run in curves.png, the mean across a kind's seeds (their range shaded) in
-# qa_curves.png beside the kind's post-hoc accuracy.
+# qa_curves.png beside the kind's post-hoc accuracy. Runs trained on to 3M frames (NAME_3m_sK.metrics.jsonl) are
+# drawn apart, in curves_3m.png.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 R=docs/results/cpu_distinct
@@ -18,3 +19,8 @@ done
 python -m agents.probing.plot "${files[@]}" \
   --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves.png"
 python -m agents.probing.report "${reports[@]}" "${curves[@]}" --curves "$R/qa_curves.png" --markdown /dev/null > /dev/null
+long=("$R"/*_3m_s?.metrics.jsonl)
+if [[ -e ${long[0]} ]]; then
+  python -m agents.probing.plot "${long[@]}" \
+    --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves_3m.png"
+fi
