@@ -77,6 +77,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("question-only agent, post-hoc probe", "posthoc_question_only_s0.json"),
             ("SimCore seed 2 trained on to 3M frames, post-hoc probe", "posthoc_simcore_3m_s2.json"),
             ("LSTM seed 2 trained on to 3M frames, post-hoc probe", "posthoc_lstm_3m_s2.json"),
+            ("CPC|A seed 2 trained on to 3M frames, post-hoc probe", "posthoc_cpca_3m_s2.json"),
             ("SimCore 3M seed 2, post-hoc probe on 8,000 rooms", "posthoc_simcore_3m_s2_8000rooms.json"),
             ("untrained SimCore network, post-hoc probe", "posthoc_untrained_simcore.json"),
             (
@@ -101,6 +102,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
             ("SimCore 3M seed 2 served with its post-hoc probe, agents.evaluate", "eval_simcore_3m_s2.json"),
             ("LSTM 3M seed 2 served with its post-hoc probe, agents.evaluate", "eval_lstm_3m_s2.json"),
+            ("CPC|A 3M seed 2 served with its post-hoc probe, agents.evaluate", "eval_cpca_3m_s2.json"),
             ("question-only agent served with its post-hoc probe, agents.evaluate", "eval_question_only_s0.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
@@ -117,6 +119,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("No-SG oracle served with its online probe, agents.evaluate", "eval_online_nosg_s0.json"),
             ("SimCore 3M seed 2 served with its online probe, agents.evaluate", "eval_online_simcore_3m_s2.json"),
             ("LSTM 3M seed 2 served with its online probe, agents.evaluate", "eval_online_lstm_3m_s2.json"),
+            ("CPC|A 3M seed 2 served with its online probe, agents.evaluate", "eval_online_cpca_3m_s2.json"),
             (
                 "question-only agent served with its online probe, agents.evaluate",
                 "eval_online_question_only_s0.json",
