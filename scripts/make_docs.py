@@ -35,8 +35,14 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 
+
 #: Table 2 tables: name -> (folder under docs/results, [(row label, result file in that folder)]).  Several files,
 #: comma-separated, make one row of their mean across seeds (``agents.probing.report NAME=A.json,B.json``).
+def seeds(stem: str, n: int = 3) -> str:
+    """The result files of seeds 0..n-1 of a row, ``STEM_s0.json,STEM_s1.json,...``."""
+    return ",".join(f"{stem}_s{k}.json" for k in range(n))
+
+
 REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     "table2_cpu": (
         "table2_cpu",
@@ -70,9 +76,9 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     "table2_cpu_distinct": (
         "cpu_distinct",
         [
-            ("SimCore, post-hoc probe", "posthoc_simcore_s0.json,posthoc_simcore_s1.json,posthoc_simcore_s2.json"),
-            ("LSTM, post-hoc probe", "posthoc_lstm_s0.json,posthoc_lstm_s1.json,posthoc_lstm_s2.json"),
-            ("CPC|A, post-hoc probe", "posthoc_cpca_s0.json,posthoc_cpca_s1.json,posthoc_cpca_s2.json"),
+            ("SimCore, post-hoc probe", seeds("posthoc_simcore")),
+            ("LSTM, post-hoc probe", seeds("posthoc_lstm")),
+            ("CPC|A, post-hoc probe", seeds("posthoc_cpca")),
             ("No-SG oracle, post-hoc probe", "posthoc_nosg_s0.json"),
             ("question-only agent, post-hoc probe", "posthoc_question_only_s0.json"),
             ("SimCore seed 2 trained on to 3M frames, post-hoc probe", "posthoc_simcore_3m_s2.json"),
@@ -89,15 +95,15 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("untrained network reading LSTM seed 1's episodes, post-hoc", "posthoc_untrained_reads_lstm_s1.json"),
             (
                 "SimCore served with its post-hoc probe, agents.evaluate",
-                "eval_simcore_s0.json,eval_simcore_s1.json,eval_simcore_s2.json",
+                seeds("eval_simcore"),
             ),
             (
                 "LSTM served with its post-hoc probe, agents.evaluate",
-                "eval_lstm_s0.json,eval_lstm_s1.json,eval_lstm_s2.json",
+                seeds("eval_lstm"),
             ),
             (
                 "CPC|A served with its post-hoc probe, agents.evaluate",
-                "eval_cpca_s0.json,eval_cpca_s1.json,eval_cpca_s2.json",
+                seeds("eval_cpca"),
             ),
             ("No-SG oracle served with its post-hoc probe, agents.evaluate", "eval_nosg_s0.json"),
             ("SimCore 3M seed 2 served with its post-hoc probe, agents.evaluate", "eval_simcore_3m_s2.json"),
@@ -106,15 +112,15 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ("question-only agent served with its post-hoc probe, agents.evaluate", "eval_question_only_s0.json"),
             (
                 "SimCore served with its online probe, agents.evaluate",
-                "eval_online_simcore_s0.json,eval_online_simcore_s1.json,eval_online_simcore_s2.json",
+                seeds("eval_online_simcore"),
             ),
             (
                 "LSTM served with its online probe, agents.evaluate",
-                "eval_online_lstm_s0.json,eval_online_lstm_s1.json,eval_online_lstm_s2.json",
+                seeds("eval_online_lstm"),
             ),
             (
                 "CPC|A served with its online probe, agents.evaluate",
-                "eval_online_cpca_s0.json,eval_online_cpca_s1.json,eval_online_cpca_s2.json",
+                seeds("eval_online_cpca"),
             ),
             ("No-SG oracle served with its online probe, agents.evaluate", "eval_online_nosg_s0.json"),
             ("SimCore 3M seed 2 served with its online probe, agents.evaluate", "eval_online_simcore_3m_s2.json"),
@@ -383,20 +389,20 @@ def supervised_dense() -> str:
 
 
 #: The reader square: networks (rows) reading the episodes one agent played (columns); name -> result-file stem.
+#: Every reader but the untrained network also plays the episodes (a column).
 READERS = {"SimCore seed 1": "simcore_s1", "LSTM seed 1": "lstm_s1", "untrained network": "untrained"}
-EPISODES_OF = ("SimCore seed 1", "LSTM seed 1")
 READERS_3M = {"SimCore 3M seed 2": "simcore_3m_s2", "LSTM 3M seed 2": "lstm_3m_s2", "untrained network": "untrained"}
-EPISODES_OF_3M = ("SimCore 3M seed 2", "LSTM 3M seed 2")
 
 
-def readers(by: dict[str, str] = READERS, episodes_of: tuple[str, ...] = EPISODES_OF, frames: str = "1M") -> str:
+def readers(by: dict[str, str] = READERS, frames: str = "1M") -> str:
     """Seen colour and shape of each network in ``by`` (label: result stem) reading the episodes of each agent in
-    ``episodes_of`` (``agents.probe run --reader``), from ``posthoc_READER_reads_AGENT.json``; an agent reading its
-    own episodes is its ``posthoc_AGENT.json``."""
+    ``by`` (``agents.probe run --reader``), from ``posthoc_READER_reads_AGENT.json``; an agent reading its own
+    episodes is its ``posthoc_AGENT.json``."""
     sys.path.insert(0, str(ROOT))
     from agents.probing.report import cell
 
     folder = RESULTS / "cpu_distinct"
+    episodes_of = [label for label, stem in by.items() if stem != "untrained"]
     head = "| read by | " + " | ".join(f"{a}'s episodes: colour | shape" for a in episodes_of) + " |"
     lines = [head, "|---|" + "---:|" * (2 * len(episodes_of))]
     ns = {}
@@ -495,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
         "frames_to_answers": frames_to_answers,
         "supervised_dense": supervised_dense,
         "readers": readers,
-        "readers_3m": lambda: readers(READERS_3M, EPISODES_OF_3M, "3M"),
+        "readers_3m": lambda: readers(READERS_3M, "3M"),
     }
     for name, build in builders.items():
         tables[name] = build()

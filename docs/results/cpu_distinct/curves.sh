@@ -7,6 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 R=docs/results/cpu_distinct
+PANELS=(--metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none)
 declare -A LABEL=([simcore]=SimCore [cpca]="CPC|A" [lstm]=LSTM [nosg]=No-SG [question_only]=question-only)
 files=() reports=() curves=()
 for kind in simcore cpca lstm nosg question_only; do
@@ -16,11 +17,9 @@ for kind in simcore cpca lstm nosg question_only; do
   curves+=(--curve "${LABEL[$kind]}=$(IFS=,; echo "${runs[*]}")")
   if [[ -e ${probes[0]} ]]; then reports+=("${LABEL[$kind]}=$(IFS=,; echo "${probes[*]}")"); fi
 done
-python -m agents.probing.plot "${files[@]}" \
-  --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves.png"
+python -m agents.probing.plot "${files[@]}" "${PANELS[@]}" --out "$R/curves.png"
 python -m agents.probing.report "${reports[@]}" "${curves[@]}" --curves "$R/qa_curves.png" --markdown /dev/null > /dev/null
 long=("$R"/*_3m_s?.metrics.jsonl)
 if [[ -e ${long[0]} ]]; then
-  python -m agents.probing.plot "${long[@]}" \
-    --metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none --out "$R/curves_3m.png"
+  python -m agents.probing.plot "${long[@]}" "${PANELS[@]}" --out "$R/curves_3m.png"
 fi

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The reader square: each agent's episodes (the same rooms, actions and frames) read by the other agent's network
-# and by an untrained network, post hoc with score.sh's probe settings. Skips result files already written.
+# and by an untrained network, post hoc with score.sh's probe (probe.sh) and the committed rows' budget. Skips
+# result files already written.
 #   bash docs/results/cpu_distinct/readers.sh STEM=RUN STEM=RUN    e.g. simcore_3m_s2=runs/simcore_cpu_distinct_s2 \
 #                                                                        lstm_3m_s2=runs/lstm_cpu_distinct_s2
 # Writes posthoc_READER_reads_STEM.json here (READER: the other STEM, or "untrained"); each agent reading its own
@@ -9,7 +10,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 R=docs/results/cpu_distinct U=runs/untrained_simcore_cpu_distinct
+TRAIN_ROOMS=2000 TEST_ROOMS=300 UPDATES=6000
 export MUJOCO_GL=${MUJOCO_GL:-egl}
+source "$R/probe.sh"
 (( $# == 2 )) || { echo "usage: readers.sh STEM=RUN STEM=RUN" >&2; exit 2; }
 declare -A RUN=([untrained]=$U)
 stems=()
@@ -21,9 +24,7 @@ for own in "${stems[@]}"; do
     out=$R/posthoc_${reader}_reads_${own}.json
     if [[ -s $out ]]; then echo "$out: written already"; continue; fi
     echo "$reader reads $own: $(date -u +%H:%M)"
-    python -m agents.probe run --checkpoint "${RUN[$own]}" --reader "${RUN[$reader]}" --train-episodes 2000 \
-      --test-episodes 300 --seed 0 --updates 6000 --lr 3e-3 --decoding-steps 3 --control none --no-compositional \
-      --threads 1 --json > "$out.part"
+    posthoc_probe "${RUN[$own]}" --reader "${RUN[$reader]}" > "$out.part"
     mv "$out.part" "$out"
   done
 done

@@ -11,9 +11,8 @@ RUN=$1 NAME=$2 R=docs/results/cpu_distinct
 TRAIN_ROOMS=${TRAIN_ROOMS:-3000} TEST_ROOMS=${TEST_ROOMS:-300} UPDATES=${UPDATES:-8000} EPISODES=${EPISODES:-200}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p runs/probes runs/served
-python -m agents.probe run --checkpoint "$RUN" --train-episodes "$TRAIN_ROOMS" --test-episodes "$TEST_ROOMS" --seed 0 \
-  --updates "$UPDATES" --lr 3e-3 --decoding-steps 3 --control none --no-compositional --threads 1 \
-  --out "runs/probes/$NAME" --json > "$R/posthoc_$NAME.json"
+source "$R/probe.sh"
+posthoc_probe "$RUN" --out "runs/probes/$NAME" > "$R/posthoc_$NAME.json"
 python -m agents.export "$RUN" --out "runs/served/$NAME" --probe "runs/probes/$NAME" --force
 python -m agents.evaluate --checkpoint "runs/served/$NAME" --probe posthoc --episodes "$EPISODES" --seed 1 --threads 1 --json \
   > "$R/eval_$NAME.json"
