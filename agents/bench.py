@@ -1,6 +1,6 @@
-"""``python -m agents.bench``: training-speed benchmark, :mod:`agents.benchmarks.bench`."""
+"""``python -m agents.bench``: training-speed benchmark, :mod:`lab.benchmarks.training`."""
 
 import runpy
 
 if __name__ == "__main__":
-    runpy.run_module("agents.benchmarks.bench", run_name="__main__", alter_sys=True)
+    runpy.run_module("lab.benchmarks.training", run_name="__main__", alter_sys=True)

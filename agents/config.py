@@ -127,7 +127,7 @@ class AuxiliaryConfig:
     the encoder and core are: IMPALA 3.2, CPC|A 3.1, normalised SimCore 2.4 / 1.3 / 1.4 at lambda
     1 / 1e2 / 1e4 (unnormalised: 5 / 140 / 1.3e4, which the norm clip of 40 would turn into a
     near-zero RL gradient).  The QA probe has its own clip unless it trains the agent (``nosg``).
-    Those are figures at initialisation; on a trained run they drift apart: ``python -m agents.diagnostics.gradients``
+    Those are figures at initialisation; on a trained run they drift apart: ``python -m lab.diagnostics.gradients``
     measures every term's gradient on the encoder and core of a run's own unrolls
     (docs/notes/2026-12-15-which-loss-moves-the-state.md).  ``simcore_cost`` = the modelled values per frame
     (``SimCoreConfig.target_values``, 1,296 for ``cpu10_small``) with ``simcore_normalise=False`` makes SimCore's
@@ -363,7 +363,7 @@ PRESETS: dict[str, TrainConfig] = {
         simcore=SimCoreConfig(
             draw_steps=8,
             kappa=0.0015,
-            target_downsample=2,  # paper: 1; frames modelled at 24x18 (agents/bench_heads.py)
+            target_downsample=2,  # paper: 1; frames modelled at 24x18 (lab/benchmarks/heads.py)
             latent_downsample=3,  # paper: 4; an 8x6 latent grid, ~0.3 s per B=16 batch on one core
             hidden_channels=16,  # paper: 64; the finer 12x9 grid costs twice as much
             geco_step_size=1.0,
@@ -398,14 +398,14 @@ def _cpu_small() -> TrainConfig:
         # 4x4 m L-shaped room, 2-3 objects at scale 1.1, 50-step episodes, 10 shapes (env/config.py).
         env_preset="cpu10_small",
         # Not in the paper: GECO's multiplier capped at 10.  Uncapped, kappa 0.0015 is out of reach, lambda grows
-        # to ~1e4 and the ConvDRAW's posterior carries the frame instead of the state (agents.diagnostics.prediction).
+        # to ~1e4 and the ConvDRAW's posterior carries the frame instead of the state (lab.diagnostics.prediction).
         simcore=replace(PRESETS["cpu"].simcore, lambda_max=10.0),
         total_frames=1_500_000,  # ~35 min at ~700 frames/s
     )
     # SimCore's Lagrangian summed over the frame's modelled values, not divided by 1 + lambda: the KL in nats plus
     # lambda times the frame's summed squared error, the units in which the paper sums its losses.  At the ``cpu``
     # weights (per value, normalised) its gradient on the state fell to 1/1,100 of the value loss's
-    # (agents.diagnostics.gradients).  The cost follows this room's frame (1,296 values); it is not recomputed when
+    # (lab.diagnostics.gradients).  The cost follows this room's frame (1,296 values); it is not recomputed when
     # ``env_preset`` is overridden.
     return replace(
         cpu,
@@ -418,7 +418,7 @@ PRESETS["cpu_small"] = _cpu_small()
 # ``cpu_small`` in the room of ten shapes a frame tells apart, with the network checked before training: Kaiming
 # initialisation, standardised pixels, no ReLU before the embedding's LayerNorm, forget-gate bias 1 (NetConfig's
 # defaults), and a pooled conv head (global average and max), so that an object reads the same wherever it is in
-# view.  On single frames this encoder reads shape at the ceiling agents.diagnostics.perception measures.
+# view.  On single frames this encoder reads shape at the ceiling lab.diagnostics.perception measures.
 PRESETS["cpu_distinct"] = replace(
     PRESETS["cpu_small"],
     env_preset="distinct_small",

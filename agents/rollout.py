@@ -21,7 +21,7 @@ agent picks every action, and the reader consumes the same frames, previous acti
 recorded are the reader's.  An untrained network reading a trained agent's episodes gives random features of
 the very frames that agent saw (``python -m agents.probe run --reader``).
 
-:mod:`agents.benchmarks.rollout` measures its speed against evaluation's batch-1 loop.
+:mod:`lab.benchmarks.rollout` measures its speed against evaluation's batch-1 loop.
 """
 
 from __future__ import annotations

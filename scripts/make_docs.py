@@ -13,7 +13,7 @@ A page asks for a table with a pair of marker comments; everything between them 
 The Table 2 tables come from ``python -m agents.probing.report`` (their rows, labels and files are listed in
 ``REPORTS``); ``deviations`` from the training presets in ``agents/config.py`` and the room presets in
 ``env/config.py``; ``probe_validation`` from the configs recorded in ``docs/results/probe_validation/*.json``;
-``bench_env`` and ``bench_app`` by ``python -m env.bench|app.bench --from-json``; ``agents_speed`` from
+``bench_env`` and ``bench_app`` by ``python -m lab.benchmarks.room|app.bench --from-json``; ``agents_speed`` from
 ``bench_agents.json`` and ``profile_agents.json``.
 Nothing is trained or rendered.
 """
@@ -315,7 +315,7 @@ def probe_validation() -> str:
 
 
 def perception() -> str:
-    """The perception diagnostic's runs (``agents.diagnostics.perception``): room, head, accuracy along time."""
+    """The perception diagnostic's runs (``lab.diagnostics.perception``): room, head, accuracy along time."""
     lines = [
         "| file | room | shapes | conv head | minutes | colour | shape | shape at 1 / 2 / 4 min | held-out views"
         " | most confused |",
@@ -336,7 +336,7 @@ def perception() -> str:
 
 
 def frames_to_answers() -> str:
-    """The network at initialisation (``agents.diagnostics.health``) and the explorer's coverage (``env.explorer
+    """The network at initialisation (``lab.diagnostics.health``) and the explorer's coverage (``env.explorer
     stats``), before and after the fixes."""
     folder = RESULTS / "frames_to_answers"
     lines = [
@@ -371,7 +371,7 @@ def frames_to_answers() -> str:
 
 
 def supervised_dense() -> str:
-    """End-to-end QA without RL, dense questions (``agents.diagnostics.supervised --dense``): all and seen."""
+    """End-to-end QA without RL, dense questions (``lab.diagnostics.supervised --dense``): all and seen."""
     lines = [
         "| run | level | accuracy | n | seen | seen n | question-only ceiling |",
         "|---|---|---:|---:|---:|---:|---:|",
@@ -435,7 +435,7 @@ def from_json(module: str, file: str) -> str:
 
 
 def agents_speed() -> str:
-    """End-to-end training speed (``agents.bench``) beside the learner's phases (``agents.benchmarks.profile``)."""
+    """End-to-end training speed (``agents.bench``) beside the learner's phases (``lab.benchmarks.profile``)."""
     bench = json.loads((RESULTS / "benchmarks" / "bench_agents.json").read_text())
     prof = json.loads((RESULTS / "benchmarks" / "profile_agents.json").read_text())
     kinds = ("lstm", "cpca", "simcore")
@@ -494,7 +494,7 @@ def main(argv: list[str] | None = None) -> int:
     builders: dict[str, Callable[[], str]] = {
         "deviations": deviations,
         "probe_validation": probe_validation,
-        "bench_env": lambda: from_json("env.bench", "bench_env.json"),
+        "bench_env": lambda: from_json("lab.benchmarks.room", "bench_env.json"),
         "bench_app": lambda: from_json("app.bench", "bench_app.json"),
         "agents_speed": agents_speed,
         "perception": perception,

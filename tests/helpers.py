@@ -56,7 +56,7 @@ def saved_run(
     seen_steps: bool = True,
 ):
     """A training run of the ``cpu`` preset saved at its initial weights (seed 0) in ``room``: a checkpoint the
-    measuring tools (``agents.diagnostics.prediction``, ``.gradients``) can read without a training run."""
+    measuring tools (``lab.diagnostics.prediction``, ``.gradients``) can read without a training run."""
     from dataclasses import replace
 
     import torch

@@ -1,4 +1,4 @@
-"""Every command-line tool answers ``--help``: each module under ``agents/``, ``env/`` and ``app/`` with an
+"""Every command-line tool answers ``--help``: each module under ``agents/``, ``env/``, ``app/`` and ``lab/`` with an
 ``if __name__ == "__main__":`` block, found by walking the tree, so a new tool is covered without a line here.
 
 The modules run as ``python -m MODULE --help`` would (``runpy`` with ``alter_sys``) in two worker processes,
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("agents", "env", "app")
+PACKAGES = ("agents", "env", "app", "lab")
 WORKERS = 2
 
 # One worker: run each module named on the command line as __main__ with --help; one JSON line per module.
@@ -82,7 +82,7 @@ def help_results() -> dict[str, dict]:
 
 def test_the_walk_finds_the_everyday_commands() -> None:
     expected = {"app", "app.record", "agents.train", "agents.evaluate", "agents.probe", "agents.export"}
-    assert expected | {"agents.bench", "env.bench", "env.questions", "env.demo"} <= set(MODULES)
+    assert expected | {"agents.bench", "env.questions", "env.demo"} <= set(MODULES)
 
 
 @pytest.mark.parametrize("module", MODULES)

@@ -14,7 +14,7 @@ renamed) holds
   online probe and ``agents.evaluate --probe posthoc`` scores it;
 * ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
   the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
-  (:mod:`agents.diagnostics.prediction`) from the served folder;
+  (:mod:`lab.diagnostics.prediction`) from the served folder;
 * ``config.json`` and ``trainer.json``: copied from the checkpoint (the run's config, the
   frames/updates/episodes it had reached);
 * ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
@@ -163,7 +163,7 @@ def readme(
         *(
             [
                 f"- Predictive head: the simulation network and its model (`{HEAD_FILE}`), "
-                "for `agents.diagnostics.prediction`."
+                "for `lab.diagnostics.prediction`."
             ]
             if ckpt.head_state is not None
             else []

@@ -10,7 +10,7 @@ import torch
 
 from agents import loading
 from agents.checkpoint import MODEL_FILE, PROBE_FILE, CheckpointError, load_checkpoint
-from agents.diagnostics import prediction, readout, supervised
+from lab.diagnostics import prediction, readout, supervised
 from agents.loading import load_agent
 from agents.probing import evaluate, posthoc
 from app import agent as app_agent

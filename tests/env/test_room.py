@@ -199,7 +199,7 @@ def test_vector_env_steps_in_parallel():
 
 
 def test_bench_reports_steps_per_second():
-    from env.bench import bench_one, markdown_table
+    from lab.benchmarks.room import bench_one, markdown_table
 
     out = bench_one(preset("cpu"), seconds=0.3, fixed=False)
     assert out["steps_per_second"] > 0 and out["us_render"] > 0

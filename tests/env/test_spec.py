@@ -12,7 +12,7 @@ import pytest
 import env
 from env.catalog import COLORS
 from env.config import preset
-from env.contact_sheet import render_shape
+from lab.contact_sheet import render_shape
 from env.scene import circle_fits, sample_scene
 
 

@@ -1,4 +1,4 @@
-"""agents.probing.evaluate (held-out QA accuracy of a probe) and agents.benchmarks.bench (training frames/s)."""
+"""agents.probing.evaluate (held-out QA accuracy of a probe) and lab.benchmarks.training (training frames/s)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents.benchmarks import bench
+from lab.benchmarks import training as bench
 from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.probing import evaluate
 from agents.training.train import build_run, run, save

@@ -1,0 +1,369 @@
+"""``python -m app.bench [--json] [--seconds S]``: the web app's performance targets.
+
+Everything is measured against a real server: ``python -m app`` started in a subprocess on a
+free localhost port, with the session limit and the top speed raised for the benchmark.
+
+* **Question to first top-5 answer**: ``POST /api/sessions/{id}/answer`` round trips on a session
+  playing at real-time speed (30 steps/s), and the page's own path, a question sent over the
+  session's WebSocket until the first update that answers it arrives.  p50 / p95 / max in ms
+  (target: p95 at most 50 ms).
+* **Streaming**: egocentric frames per second received by one WebSocket client whose session
+  plays at top speed (target: at least 30), then by each of 8 clients at once, each with a
+  session of its own as 8 browser tabs would have, once at real-time speed and once at top
+  speed (target: at least 15 each).  The server process's CPU use over each window is reported
+  in percent of one core (psutil if installed, else ``/proc/<pid>/stat``).
+
+The clients run in this process, on the same cores as the server, as a browser on the same
+machine would.  Each window lasts ``--seconds`` after a one-second warm-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+EGO_TAG = 1  # first byte of an egocentric frame message (app/routes/stream.py)
+TARGETS = {"answer_p95_ms": 50.0, "one_client_fps": 30.0, "per_client_fps": 15.0}
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to measure and for how long."""
+
+    seconds: float = 20.0
+    """Length of each measurement window (after a one-second warm-up)."""
+    clients: int = 8
+    """Stream clients at once in the many-clients measurements, each with a session of its own."""
+    top_speed: float = 1000.0
+    """Steps per second asked for "top speed" (the server's ``--max-steps-per-second`` is set to it)."""
+    realtime_speed: float = 30.0
+    """Steps per second of real-time play."""
+    max_answer_requests: int = 2000
+    """At most this many answer requests per latency measurement (it also stops after ``seconds``)."""
+    startup_timeout: float = 120.0
+    """Seconds to wait for the server to answer ``/api/health``."""
+
+    def __post_init__(self) -> None:
+        if self.seconds <= 0 or self.clients < 1 or self.max_answer_requests < 1:
+            raise ValueError("seconds must be > 0, clients and max_answer_requests >= 1")
+        if not 0 < self.realtime_speed <= self.top_speed:
+            raise ValueError("need 0 < realtime_speed <= top_speed")
+
+
+# ----------------------------------------------------------------------------- the server
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process so far (all its threads)."""
+    try:
+        import psutil
+
+        t = psutil.Process(pid).cpu_times()
+        return t.user + t.system
+    except ImportError:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+class Server:
+    """``python -m app`` in a subprocess, its base URL, and its CPU use."""
+
+    def __init__(self, cfg: BenchConfig, workdir: Path) -> None:
+        self.port = _free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.log_path = workdir / "server.log"
+        self.args = [
+            sys.executable, "-m", "app", "--host", "127.0.0.1", "--port", str(self.port), "--seed", "0",
+            "--max-sessions", str(cfg.clients + 2), "--max-steps-per-second", str(cfg.top_speed),
+            "--compare", "lstm",  # no extra agents to load: the benchmark runs the main one
+            "--viser-port", "0", "--rerun-grpc-port", "0", "--recordings-dir", str(workdir / "recordings"),
+        ]  # fmt: skip
+        self._log = self.log_path.open("wb")
+        self.proc = subprocess.Popen(self.args, stdout=self._log, stderr=subprocess.STDOUT)
+        self._wait_ready(cfg.startup_timeout)
+
+    def _wait_ready(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"the server exited with {self.proc.returncode}:\n{self.log_tail()}")
+            try:
+                if httpx.get(f"{self.base}/api/health", timeout=2).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        self.stop()
+        raise RuntimeError(f"the server did not answer within {timeout:.0f} s:\n{self.log_tail()}")
+
+    def log_tail(self, chars: int = 3000) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")[-chars:]
+
+    def cpu_seconds(self) -> float:
+        return _cpu_seconds(self.proc.pid)
+
+    def stop(self) -> None:
+        """Interrupt the server (a graceful shutdown), kill it if it does not end."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
+@contextmanager
+def running_server(cfg: BenchConfig) -> Iterator[Server]:
+    with tempfile.TemporaryDirectory(prefix="app-bench-") as tmp:
+        server = Server(cfg, Path(tmp))
+        try:
+            yield server
+        finally:
+            server.stop()
+
+
+# ----------------------------------------------------------------------------- measurements
+def _summary_ms(samples: list[float]) -> dict[str, float]:
+    ms = np.asarray(samples) * 1000.0
+    return {
+        "n": int(ms.size),
+        "p50": float(np.percentile(ms, 50)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(ms.max()),
+    }
+
+
+def _questions(http: httpx.Client) -> list[str]:
+    examples = http.get("/api/vocabulary").json()["examples"]
+    return [q for level in examples.values() for q in level]
+
+
+_TOKENS: dict[str, str] = {}  # session id -> the token every request about it carries (app.deps)
+
+
+def _auth(sid: str) -> dict[str, str]:
+    return {"X-Session-Token": _TOKENS[sid]}
+
+
+def _stream_url(base: str, sid: str) -> str:
+    return base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream?token={_TOKENS[sid]}"
+
+
+def _new_session(http: httpx.Client, speed: float, seed: int = 0) -> str:
+    r = http.post("/api/sessions", json={"seed": seed})
+    r.raise_for_status()
+    sid = r.json()["id"]
+    _TOKENS[sid] = r.json()["token"]
+    control = {"action": "play", "speed": speed}
+    http.post(f"/api/sessions/{sid}/control", json=control, headers=_auth(sid)).raise_for_status()
+    return sid
+
+
+def measure_http_latency(http: httpx.Client, sid: str, questions: list[str], cfg: BenchConfig) -> dict[str, Any]:
+    """Round trips of ``POST /api/sessions/{sid}/answer``, the session playing meanwhile."""
+    samples: list[float] = []
+    deadline = time.monotonic() + cfg.seconds
+    while time.monotonic() < deadline and len(samples) < cfg.max_answer_requests:
+        question = questions[len(samples) % len(questions)]
+        t0 = time.perf_counter()
+        r = http.post(f"/api/sessions/{sid}/answer", json={"question": question}, headers=_auth(sid))
+        samples.append(time.perf_counter() - t0)
+        if r.status_code != 200 or len(r.json()["answers"]) != 5:
+            raise RuntimeError(f"answer request failed: {r.status_code} {r.text[:200]}")
+    return _summary_ms(samples)
+
+
+async def _ws_latency(url: str, questions: list[str], cfg: BenchConfig) -> dict[str, Any]:
+    from websockets.asyncio.client import connect
+
+    samples: list[float] = []
+    async with connect(url, max_size=2**22) as ws:
+        deadline = time.monotonic() + cfg.seconds
+        i = 0
+        while time.monotonic() < deadline and len(samples) < cfg.max_answer_requests:
+            question = questions[i % len(questions)]
+            i += 1
+            t0 = time.perf_counter()
+            await ws.send(json.dumps({"question": question}))
+            while True:
+                message = await asyncio.wait_for(ws.recv(), timeout=10)
+                if isinstance(message, str):
+                    update = json.loads(message)
+                    if update.get("question") == question and update.get("answers"):
+                        break
+            samples.append(time.perf_counter() - t0)
+    return _summary_ms(samples)
+
+
+async def _count_frames(
+    base: str, sid: str, stop_at: float, start_at: float, http: httpx.AsyncClient
+) -> tuple[int, int]:
+    """(egocentric frames received between ``start_at`` and ``stop_at``, episodes restarted) for one client.
+
+    A finished episode is restarted at once (``restart``: the same room again), as a looping demo would,
+    so the window holds whole episodes and the resets between them.
+    """
+    from websockets.asyncio.client import connect
+
+    frames, restarted, last_done_episode = 0, 0, -1
+    async with connect(_stream_url(base, sid), max_size=2**22) as ws:
+        while (now := time.monotonic()) < stop_at:
+            try:
+                message = await asyncio.wait_for(ws.recv(), timeout=max(0.01, stop_at - now))
+            except TimeoutError:
+                break
+            if isinstance(message, bytes):
+                frames += message[:1] == bytes([EGO_TAG]) and time.monotonic() >= start_at
+                continue
+            update = json.loads(message)
+            if update["done"] and update["episode"] != last_done_episode:
+                last_done_episode = update["episode"]
+                restarted += 1
+                await http.post(f"/api/sessions/{sid}/control", json={"action": "restart"}, headers=_auth(sid))
+    return frames, restarted
+
+
+def measure_streaming(server: Server, http: httpx.Client, clients: int, speed: float, cfg: BenchConfig) -> dict:
+    """Frames per second to each of ``clients`` WebSocket clients (a session each, playing at ``speed``)."""
+    sids = [_new_session(http, speed, seed=i) for i in range(clients)]
+
+    async def run() -> tuple[list[tuple[int, int]], float, float]:
+        async with httpx.AsyncClient(base_url=server.base, timeout=30) as control:
+            start_at = time.monotonic() + 1.0  # warm-up: connections open, first frames
+            stop_at = start_at + cfg.seconds
+            tasks = [asyncio.create_task(_count_frames(server.base, s, stop_at, start_at, control)) for s in sids]
+            await asyncio.sleep(max(0.0, start_at - time.monotonic()))
+            cpu0, t0 = server.cpu_seconds(), time.monotonic()
+            await asyncio.sleep(max(0.0, stop_at - time.monotonic()))
+            cpu1, t1 = server.cpu_seconds(), time.monotonic()
+            results = await asyncio.gather(*tasks)
+        return list(results), 100.0 * (cpu1 - cpu0) / (t1 - t0), t1 - t0
+
+    results, cpu, elapsed = asyncio.run(run())
+    fps = [frames / cfg.seconds for frames, _ in results]
+    for sid in sids:  # the sessions closed when their clients left; make sure
+        http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
+    return {
+        "clients": clients,
+        "speed": speed,
+        "fps_each": [round(f, 1) for f in fps],
+        "fps_min": min(fps),
+        "fps_median": statistics.median(fps),
+        "fps_total": sum(fps),
+        "server_cpu_percent": cpu,
+        "episodes_restarted": sum(r for _, r in results),
+        "window_seconds": round(elapsed, 2),
+    }
+
+
+def run(cfg: BenchConfig) -> dict[str, Any]:
+    """Start a server, run every measurement, stop the server; the figures as a JSON-ready dict."""
+    load_before = os.getloadavg()
+    with running_server(cfg) as server, httpx.Client(base_url=server.base, timeout=30) as http:
+        questions = _questions(http)
+        sid = _new_session(http, cfg.realtime_speed)
+        http_latency = measure_http_latency(http, sid, questions, cfg)
+        ws_latency = asyncio.run(_ws_latency(_stream_url(server.base, sid), questions, cfg))
+        http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
+        one = measure_streaming(server, http, 1, cfg.top_speed, cfg)
+        many_realtime = measure_streaming(server, http, cfg.clients, cfg.realtime_speed, cfg)
+        many_top = measure_streaming(server, http, cfg.clients, cfg.top_speed, cfg)
+        server_args = server.args[1:]
+    return {
+        "config": asdict(cfg),
+        "server": " ".join(["python", *server_args]),
+        "cpus": os.cpu_count(),
+        "load_average_before": [round(x, 2) for x in load_before],
+        "load_average_after": [round(x, 2) for x in os.getloadavg()],
+        "answer_latency_http_ms": http_latency,
+        "answer_latency_ws_ms": ws_latency,
+        "stream_one_client_top_speed": one,
+        "stream_many_clients_realtime": many_realtime,
+        "stream_many_clients_top_speed": many_top,
+        "targets": TARGETS,
+    }
+
+
+def format_table(r: dict[str, Any]) -> str:
+    """The figures as a Markdown table (the README's format)."""
+    t = r["targets"]
+    rows = []
+    for key, label in (("answer_latency_http_ms", "POST /answer"), ("answer_latency_ws_ms", "WebSocket question")):
+        s = r[key]
+        value = f"p50 {s['p50']:.1f} / p95 {s['p95']:.1f} / max {s['max']:.1f} ms"
+        met = s["p95"] <= t["answer_p95_ms"]
+        rows.append((f"question to top 5, {label} (n={s['n']})", value, f"p95 <= {t['answer_p95_ms']:.0f} ms", met, ""))
+    for key, label, target in (
+        ("stream_one_client_top_speed", "1 client, top speed", t["one_client_fps"]),
+        (
+            "stream_many_clients_realtime",
+            f"{r['config']['clients']} clients, {r['config']['realtime_speed']:g} steps/s each",
+            t["per_client_fps"],
+        ),
+        ("stream_many_clients_top_speed", f"{r['config']['clients']} clients, top speed", t["per_client_fps"]),
+    ):
+        s = r[key]
+        value = f"{s['fps_min']:.1f} frames/s" + (
+            f" (min per client; median {s['fps_median']:.1f}, total {s['fps_total']:.0f})" if s["clients"] > 1 else ""
+        )
+        rows.append(
+            (f"stream, {label}", value, f">= {target:.0f}", s["fps_min"] >= target, f"{s['server_cpu_percent']:.0f}%")
+        )
+    lines = ["| measurement | value | target | met | server CPU (% of a core) |", "|---|---|---|---|---:|"]
+    lines += [f"| {m} | {v} | {tg} | {'yes' if ok else 'no'} | {cpu} |" for m, v, tg, ok, cpu in rows]
+    lines.append(
+        f"\n{r['cpus']} CPUs; load average {r['load_average_before'][0]:.2f} before, {r['load_average_after'][0]:.2f}"
+        f" after; windows of {r['config']['seconds']:g} s; server: {r['server']}"
+    )
+    return "\n".join(lines)
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line, its config in ``config``."""
+    d = BenchConfig()
+    p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--seconds", type=float, default=d.seconds, help="length of each measurement window")
+    p.add_argument("--clients", type=int, default=d.clients, help="clients at once in the many-clients windows")
+    p.add_argument("--from-json", type=Path, default=None, help="print the table of a saved --json run")
+    a = p.parse_args(argv)
+    try:
+        a.config = BenchConfig(seconds=a.seconds, clients=a.clients)
+    except ValueError as e:
+        p.error(str(e))
+    return a
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m app.bench [--seconds S] [--json]``: start a server, measure it, print the figures."""
+    a = parse_args(argv)
+    result = json.loads(a.from_json.read_text()) if a.from_json else run(a.config)
+    print(json.dumps(result, indent=2) if a.json else format_table(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,242 @@
+"""Does SimCore's prediction use the agent's state?  A check of its generative model.
+
+SimCore is meant to make the agent's state predictive: the simulation network, started from the
+agent state at time t and fed the actions, conditions a ConvDRAW model of the frame at t + k.  But
+a ConvDRAW's *posterior* reads the target frame itself.  When GECO's multiplier lambda grows large
+(the reconstruction target ``kappa`` is out of reach), the KL term that ties the posterior to the
+state-conditioned *prior* weighs ``1 / lambda`` of the loss, the posterior can carry the whole frame
+through its latents, and the agent state is no longer asked to predict anything.  The training
+metrics show lambda and the KL; this tool measures the consequence on held-out episodes:
+
+* ``posterior``: the reconstruction error (per-pixel MSE of the likelihood mean, SimCore's ``err``)
+  with latents from the posterior, which sees the target: what training optimises;
+* ``prior``: the error of frames drawn from the prior given the simulated state (no target seen):
+  the model's actual prediction, averaged over ``samples`` draws;
+* ``prior_other_room``: the same prior, given the simulated state of *another* episode of the batch
+  (other room, other start and offset): what the prediction is worth without this room's state;
+* baselines: ``copy`` (the frame at t, as if nothing moved) and ``mean_frame`` (the average target).
+
+``state_gain = prior_other_room - prior`` is what the agent's state is worth to the prediction
+(with a 95% interval over episodes); ``posterior`` far below ``prior`` says the posterior, not the
+state, does the predicting.  Reported overall and per offset k.
+
+Episodes are the scripted random walk's (:func:`lab.diagnostics.supervised.collect_episodes`) on held-out
+room seeds, read by the agent's own network.  It needs the simulation network and ConvDRAW: a
+training checkpoint (``runs/NAME``) or an export that keeps them (``head.safetensors``, as
+``checkpoints/simcore_cpu_distinct`` does).
+
+    python -m lab.diagnostics.prediction --checkpoint checkpoints/simcore_cpu_distinct --episodes 64 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
+from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.config import config_arguments, replace_arguments
+from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
+from agents.loading import load_agent
+from agents.nets import frames_to_float
+from agents.predictive.simcore import downsample_frames
+from agents.predictive.simulation import gather_time
+from agents.probing.evaluate import eval_seeds
+
+PREDICTION_BLOCK = 302  # seed block of this tool's rooms (lab.diagnostics.supervised uses 300 and 301)
+ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
+
+
+@dataclass(frozen=True)
+class PredictionConfig:
+    """One check of a SimCore agent's predictions."""
+
+    episodes: int = 64
+    """Held-out scripted-explorer episodes."""
+    batch: int = 16
+    """Episodes per forward pass (also the pool the other-room states are drawn from)."""
+    samples: int = 4
+    """Prior draws averaged per prediction."""
+    seed: int = 0
+    """Seed of the rooms, the explorer, the overshoots and the draws."""
+
+    def __post_init__(self) -> None:
+        for name in ("episodes", "samples"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PredictionConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.batch < 2:
+            raise ValueError(
+                f"PredictionConfig.batch must be >= 2 (other-room states come from the batch), got {self.batch}"
+            )
+
+
+def load_simcore(checkpoint: str) -> tuple[Any, SimCoreAuxLoss, Any]:
+    """The agent, its trained SimCore head (simulation network + ConvDRAW, GECO state) and the checkpoint."""
+    ckpt = load_checkpoint(checkpoint)
+    if ckpt.config.agent != "simcore":
+        raise CheckpointError(f"{ckpt.folder}: a {ckpt.config.agent} agent has no SimCore model to check")
+    if ckpt.head_state is None:
+        raise CheckpointError(
+            f"{ckpt.folder}: this export keeps no SimCore head (head.safetensors); re-export it from its training "
+            "run with python -m agents.export, or pass the run (runs/NAME)"
+        )
+    policy = load_agent(checkpoint)
+    head = make_auxiliary_losses(ckpt.config, policy.model)[0]  # built as the run built it
+    try:
+        head.load_state_dict(ckpt.head_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{ckpt.folder}: the SimCore state does not fit the run's config ({e})") from e
+    return policy, head.eval(), ckpt
+
+
+@torch.no_grad()
+def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: PredictionConfig) -> dict[str, np.ndarray]:
+    """Per valid prediction: its episode, its offset k and each error of :data:`ERRORS`, plus the KL."""
+    sc = head.simcore.cfg
+    gen = torch.Generator().manual_seed(cfg.seed)
+    mean_frame = downsample_frames(frames_to_float(torch.from_numpy(episodes.frames)), sc.target_downsample).mean(0)
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in ("episode", "offset", "kl", *ERRORS)}
+    n = len(episodes.objects)
+    for first in tqdm(range(0, n, cfg.batch), desc="predict", unit="batch", file=sys.stderr, leave=False):
+        rows = np.arange(first, min(n, first + cfg.batch))
+        if len(rows) < 2:
+            break  # a last batch of one episode has no other room
+        frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
+        out = model(frames, prev_action, prev_reward, notdone)
+        sim = head.simulation(out.states, actions, notdone, generator=gen)
+        m, b = sim.valid.shape
+
+        targets, current = (
+            downsample_frames(frames_to_float(gather_time(frames, time)), sc.target_downsample)
+            for time in (sim.target_time, sim.start)
+        )  # [M * B, 3, h, w] each
+        states = sim.states.reshape(m * b, -1)
+        other = sim.states.roll(1, dims=1).reshape(m * b, -1)  # column b gets column b-1's simulation
+        draw = head.simcore.draw
+        with torch.random.fork_rng():  # the draws' noise: reproducible, and the caller's RNG is left alone
+            torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=gen)))
+            post = draw(states, targets)
+            prior = _prior_err(draw, states, targets, cfg.samples)
+            prior_other = _prior_err(draw, other, targets, cfg.samples)
+        errs = {
+            "posterior": post.err,
+            "prior": prior,
+            "prior_other_room": prior_other,
+            "copy": (current - targets).pow(2).mean((1, 2, 3)),
+            "mean_frame": (mean_frame - targets).pow(2).mean((1, 2, 3)),
+        }
+        keep = sim.valid.reshape(-1)
+        cols["episode"].append(np.repeat(rows[None], m, 0).reshape(-1)[keep.numpy()])
+        cols["offset"].append(sim.offset.reshape(-1)[keep].numpy())
+        cols["kl"].append(post.kl[keep].numpy())
+        for name, e in errs.items():
+            cols[name].append(e[keep].numpy())
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def _prior_err(draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int) -> torch.Tensor:
+    """Per-pixel MSE of frames drawn from the prior given ``states``, averaged over ``samples`` draws."""
+    return torch.stack([(draw.sample(states) - targets).pow(2).mean((1, 2, 3)) for _ in range(samples)]).mean(0)
+
+
+def _episode_mean_ci(values: np.ndarray, episode: np.ndarray) -> tuple[float, list[float]]:
+    """Mean over predictions and a 95% normal interval from the spread of per-episode means."""
+    per_episode = np.array([values[episode == e].mean() for e in np.unique(episode)])
+    half = 1.96 * per_episode.std(ddof=1) / np.sqrt(len(per_episode)) if len(per_episode) > 1 else float("nan")
+    mean = float(values.mean())
+    return mean, [round(mean - half, 6), round(mean + half, 6)]
+
+
+def summarise(table: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Overall and per-offset means of each error, the KL, and the state's gain with its interval."""
+    if table["offset"].size == 0:
+        raise ValueError("no valid prediction: episodes too short for the simulation's offsets")
+
+    def block(sel: np.ndarray) -> dict[str, Any]:
+        row: dict[str, Any] = {"n": int(sel.sum())}
+        for name in ERRORS:
+            row[name] = round(float(table[name][sel].mean()), 6)
+        row["kl"] = round(float(table["kl"][sel].mean()), 3)
+        gain, ci = _episode_mean_ci(table["prior_other_room"][sel] - table["prior"][sel], table["episode"][sel])
+        row["state_gain"], row["state_gain_ci95"] = round(gain, 6), ci
+        return row
+
+    everything = np.ones_like(table["offset"], dtype=bool)
+    return {
+        "overall": block(everything),
+        "per_offset": {str(k): block(table["offset"] == k) for k in np.unique(table["offset"])},
+    }
+
+
+def run(checkpoint: str, cfg: PredictionConfig) -> dict[str, Any]:
+    """Collect held-out episodes, measure, summarise (see the module docstring)."""
+    start = time.perf_counter()
+    torch.manual_seed(cfg.seed)
+    policy, head, ckpt = load_simcore(checkpoint)
+    episodes = collect_episodes(policy.env_cfg, eval_seeds(cfg.seed, PREDICTION_BLOCK, cfg.episodes), cfg.seed, "rooms")
+    result = summarise(measure(policy.model, head, episodes, cfg))
+    sc = head.simcore
+    return {
+        "agent": {"checkpoint": str(ckpt.folder), "frames": ckpt.counters.frames},
+        "geco": {
+            "kappa": sc.cfg.kappa,
+            "lambda": round(float(sc.geco_log_multiplier.exp()), 3),
+            "constraint_ma": round(float(sc.geco_constraint_ma), 6),
+        },
+        **result,
+        "config": asdict(cfg),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+
+
+def format_report(result: dict[str, Any]) -> str:
+    g = result["geco"]
+    lines = [
+        f"{result['agent']['checkpoint']} ({result['agent']['frames']:,} frames): GECO kappa {g['kappa']}, "
+        f"lambda {g['lambda']:,}; per-pixel MSE of predicted frames (held-out)",
+        f"{'offset':>6} {'n':>6} {'posterior':>9} {'prior':>8} {'other rm':>8} {'copy':>8} {'mean fr':>8} "
+        f"{'KL':>8} {'state gain [95% CI]':>28}",
+    ]
+    rows = [("all", result["overall"])] + list(result["per_offset"].items())
+    for name, r in rows:
+        lo, hi = r["state_gain_ci95"]
+        lines.append(
+            f"{name:>6} {r['n']:>6} {r['posterior']:>9.5f} {r['prior']:>8.5f} {r['prior_other_room']:>8.5f} "
+            f"{r['copy']:>8.5f} {r['mean_frame']:>8.5f} {r['kl']:>8.1f} {r['state_gain']:>9.5f} "
+            f"[{lo:.5f}, {hi:.5f}]"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m lab.diagnostics.prediction --checkpoint RUN [--json] [--episodes N] ...``."""
+    p = argparse.ArgumentParser(prog="python -m lab.diagnostics.prediction", description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", required=True, help="a SimCore training run or checkpoint folder (not an export)")
+    config_arguments(p, PredictionConfig)
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--out", default=None, help="also write the JSON report to this file")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    args = p.parse_args(argv)
+    try:
+        cfg = replace_arguments(PredictionConfig(), args)
+        torch.set_num_threads(args.threads)
+        result = run(args.checkpoint, cfg)
+    except (ValueError, CheckpointError) as e:
+        raise SystemExit(f"error: {e}") from None
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result) if args.json else format_report(result))
+
+
+if __name__ == "__main__":
+    main()
