@@ -117,9 +117,7 @@ class BenchHeadsConfig:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m lab.benchmarks.heads [--threads 1] [--repeats 5]``."""
-    parser = argparse.ArgumentParser(
-        prog="python -m lab.benchmarks.heads", description=__doc__.splitlines()[0]
-    )
+    parser = argparse.ArgumentParser(prog="python -m lab.benchmarks.heads", description=__doc__.splitlines()[0])
     config_arguments(parser, BenchHeadsConfig)
     cfg = replace_arguments(BenchHeadsConfig(), parser.parse_args(argv))
     run(cfg.threads, cfg.repeats)

@@ -19,11 +19,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lab.diagnostics.episodes import Episodes
 from agents.nets import LSTMAgent
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.questions.seen import SEEN_PIXELS
+from lab.diagnostics.episodes import Episodes
 
 
 def encoder_parameters(agent: LSTMAgent) -> list[nn.Parameter]:

@@ -420,9 +420,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     """``python -m lab.diagnostics.perception``: train C's encoder on single frames, print held-out accuracy."""
     import argparse
 
-    parser = argparse.ArgumentParser(
-        prog="python -m lab.diagnostics.perception", description=__doc__.split("\n\n")[0]
-    )
+    parser = argparse.ArgumentParser(prog="python -m lab.diagnostics.perception", description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", default=None, help="a run, checkpoint or exported folder: its encoder and room")
     parser.add_argument("--preset", default=None, help="a training preset instead of a checkpoint (cpu, cpu_small)")
     parser.add_argument("--env-preset", default=None, help="another room than the checkpoint's or preset's")

@@ -67,8 +67,6 @@ from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.config import config_arguments, replace_arguments
-from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
-from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import CoreOutput, LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
@@ -78,6 +76,8 @@ from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import LEVELS, QuestionConfig
 from env.questions.vocab import vocabulary
+from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
+from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
 
 MEMORIES = ("lstm", "mean")
 OBJECTIVES = ("qa", "simcore", "frozen")

@@ -10,11 +10,11 @@ import torch
 
 from agents import loading
 from agents.checkpoint import MODEL_FILE, PROBE_FILE, CheckpointError, load_checkpoint
-from lab.diagnostics import prediction, readout, supervised
 from agents.loading import load_agent
 from agents.probing import evaluate, posthoc
 from app import agent as app_agent
 from env.config import EnvConfig
+from lab.diagnostics import prediction, readout, supervised
 
 EXPORTED = Path(__file__).resolve().parents[2] / "checkpoints" / "lstm_cpu_distinct"
 

@@ -12,8 +12,8 @@ import pytest
 import env
 from env.catalog import COLORS
 from env.config import preset
-from lab.contact_sheet import render_shape
 from env.scene import circle_fits, sample_scene
+from lab.contact_sheet import render_shape
 
 
 @pytest.fixture(scope="module")

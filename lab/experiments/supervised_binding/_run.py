@@ -5,8 +5,8 @@ from pathlib import Path
 
 import safetensors.torch
 
-from lab.diagnostics.supervised import SupervisedConfig, build_model, build_probe
 from env.questions import QuestionConfig
+from lab.diagnostics.supervised import SupervisedConfig, build_model, build_probe
 
 
 def load_run(run_dir: str | Path):

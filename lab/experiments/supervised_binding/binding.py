@@ -11,10 +11,10 @@ import numpy as np
 import torch
 from _run import load_run
 
-from lab.diagnostics.supervised import binding_errors, state_set
 from agents.probing.posthoc import build_questions
 from env.questions import LEVELS
 from env.questions.vocab import vocabulary
+from lab.diagnostics.supervised import binding_errors, state_set
 
 torch.set_num_threads(1)
 cfg, model, probe, env_cfg, qcfg = load_run(sys.argv[1])

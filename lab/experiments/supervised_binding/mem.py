@@ -8,6 +8,9 @@ import time
 import numpy as np
 import torch
 
+from agents.probe import train_qa
+from agents.probing.posthoc import build_questions
+from env.questions import LEVELS, QuestionConfig
 from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from lab.diagnostics.supervised import (
     PairIndex,
@@ -18,9 +21,6 @@ from lab.diagnostics.supervised import (
     dense_batch,
     embed_episodes,
 )
-from agents.probe import train_qa
-from agents.probing.posthoc import build_questions
-from env.questions import LEVELS, QuestionConfig
 
 torch.set_num_threads(1)
 p = argparse.ArgumentParser()

@@ -10,6 +10,10 @@ import time
 import numpy as np
 import torch
 
+from agents.probe import train_qa
+from agents.probing.posthoc import build_questions
+from env.catalog import COLORS
+from env.questions import LEVELS, QuestionConfig
 from lab.diagnostics.supervised import (
     PairIndex,
     SupervisedConfig,
@@ -18,10 +22,6 @@ from lab.diagnostics.supervised import (
     curve_point,
     dense_batch,
 )
-from agents.probe import train_qa
-from agents.probing.posthoc import build_questions
-from env.catalog import COLORS
-from env.questions import LEVELS, QuestionConfig
 
 torch.set_num_threads(1)
 p = argparse.ArgumentParser()

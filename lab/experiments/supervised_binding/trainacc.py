@@ -9,11 +9,11 @@ import numpy as np
 import torch
 from _run import load_run
 
-from lab.diagnostics.episodes import collect_episodes
-from lab.diagnostics.supervised import SUPERVISED_BLOCK, state_set
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import build_questions, score
 from env.questions import LEVELS
+from lab.diagnostics.episodes import collect_episodes
+from lab.diagnostics.supervised import SUPERVISED_BLOCK, state_set
 
 torch.set_num_threads(1)
 cfg, model, probe, env_cfg, qcfg = load_run(sys.argv[1])

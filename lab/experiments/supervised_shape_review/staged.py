@@ -31,9 +31,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lab.diagnostics.encoder_pretrain import encoder_parameters, largest_object_labels, pretrain_encoder
-from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
-from lab.diagnostics.supervised import SUPERVISED_BLOCK, SupervisedConfig, build_model, build_probe
 from agents.probe import qa_loss
 from agents.probing.evaluate import eval_seeds
 from env.config import PRESETS as ENV_PRESETS
@@ -41,6 +38,9 @@ from env.questions import QuestionConfig
 from env.questions.seen import SEEN_PIXELS
 from env.questions.templates import render
 from env.questions.vocab import vocabulary
+from lab.diagnostics.encoder_pretrain import encoder_parameters, largest_object_labels, pretrain_encoder
+from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
+from lab.diagnostics.supervised import SUPERVISED_BLOCK, SupervisedConfig, build_model, build_probe
 
 ROOM = ENV_PRESETS["distinct_small"]
 MODES = ("largest", "dense", "final")

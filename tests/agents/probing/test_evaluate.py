@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from lab.benchmarks import training as bench
 from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.probing import evaluate
 from agents.training.train import build_run, run, save
+from lab.benchmarks import training as bench
 from tests.agents.helpers import small_config
 
 LEVELS = ("color", "shape")

@@ -9,13 +9,13 @@ import pytest
 import torch
 
 from agents.config import PRESETS as TRAIN_PRESETS
-from lab.diagnostics import encoder_pretrain
-from lab.diagnostics.episodes import Episodes, collect_episodes
 from agents.nets import make_agent
 from env.catalog import COLORS
 from env.config import PRESETS as ENV_PRESETS
 from env.explorer import RandomWalkExplorer
 from env.room_env import RoomEnv
+from lab.diagnostics import encoder_pretrain
+from lab.diagnostics.episodes import Episodes, collect_episodes
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -10,9 +10,9 @@ import torch
 
 from agents.checkpoint import CheckpointError
 from agents.config import preset
-from lab.diagnostics import gradients
 from agents.training.export import export
 from env.config import PRESETS as ENV_PRESETS
+from lab.diagnostics import gradients
 from tests.helpers import saved_run
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -15,10 +15,10 @@ import pytest
 import torch
 
 from agents.config import TrainConfig, preset
-from lab.diagnostics.episodes import collect_episodes
 from agents.nets import LEGACY_NET_FIELDS, LSTMAgent, make_agent
 from agents.probe import QAProbe, qa_loss
 from env.config import preset as env_preset
+from lab.diagnostics.episodes import collect_episodes
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

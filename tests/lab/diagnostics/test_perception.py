@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from agents.config import preset
-from lab.diagnostics import perception
 from env.catalog import COLORS
 from env.config import preset as env_preset
 from env.room_env import RoomEnv
+from lab.diagnostics import perception
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -11,10 +11,10 @@ import torch
 
 from agents.checkpoint import HEAD_FILE, CheckpointError, load_checkpoint
 from agents.config import preset
-from lab.diagnostics import prediction
-from lab.diagnostics.episodes import collect_episodes
 from agents.training.export import export
 from env.config import PRESETS as ENV_PRESETS
+from lab.diagnostics import prediction
+from lab.diagnostics.episodes import collect_episodes
 from tests.helpers import saved_run
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -9,6 +9,13 @@ import numpy as np
 import pytest
 import torch
 
+from agents.probe import ProbeConfig, QAProbe, set_forget_bias
+from env.catalog import COLORS
+from env.config import preset
+from env.questions import LEVELS, QuestionConfig
+from env.questions.generate import footprint_gap
+from env.scene import ObjectSpec, sample_scene
+from env.shapes import SHAPES
 from lab.diagnostics.probe_validation import (
     OracleEncoder,
     ValidationConfig,
@@ -19,13 +26,6 @@ from lab.diagnostics.probe_validation import (
     presence_code,
     validate,
 )
-from agents.probe import ProbeConfig, QAProbe, set_forget_bias
-from env.catalog import COLORS
-from env.config import preset
-from env.questions import LEVELS, QuestionConfig
-from env.questions.generate import footprint_gap
-from env.scene import ObjectSpec, sample_scene
-from env.shapes import SHAPES
 
 SMALL = ProbeConfig(decoder_hidden=64, decoding_steps=3, mlp_hidden=(64,))
 # The hybrid oracle's (50 + 10) x 6 count units need a cell of at least 360 units: 2 layers of 192.

@@ -11,11 +11,11 @@ import safetensors.torch
 import torch
 
 from agents import probe as probe_module
-from lab.diagnostics import episodes as episodes_mod
-from lab.diagnostics import supervised
 from agents.probing.posthoc import build_questions
 from env.config import PRESETS as ENV_PRESETS
 from env.questions import LEVELS, QuestionConfig
+from lab.diagnostics import episodes as episodes_mod
+from lab.diagnostics import supervised
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
