@@ -425,6 +425,78 @@ def readers(by: dict[str, str] = READERS, frames: str = "1M") -> str:
     )
 
 
+#: The README's headline rows: our agent (label) -> its post-hoc result files in docs/results/cpu_distinct (seeds
+#: comma-separated, averaged) and the paper's Table 2 row it stands beside (None: the paper has no such row).
+HEADLINE: list[tuple[str, str, str | None]] = [
+    ("SimCore", seeds("posthoc_simcore"), "SimCore"),
+    ("CPC|A", seeds("posthoc_cpca"), "CPC|A"),
+    ("LSTM", seeds("posthoc_lstm"), "LSTM"),
+    ("No-SG (oracle)", "posthoc_nosg_s0.json", "No SG (oracle)"),
+    ("question-only", "posthoc_question_only_s0.json", "Question-only"),
+    (
+        "untrained network (random weights), reading SimCore seed 1's episodes",
+        "posthoc_untrained_reads_simcore_s1.json",
+        None,
+    ),
+]
+
+
+def headline() -> str:
+    """The README's one table: per agent, seen colour, seen shape and overall, the paper's beside ours (post hoc,
+    ``cpu_distinct``, 1M frames), then what the figures say of the paper's ordering, computed from them."""
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.report import PAPER_TABLE2, _cell_text, cell, combine_seeds, load_result
+
+    folder = RESULTS / "cpu_distinct"
+    lines = [
+        "| agent | seeds | seen colour: paper | ours | seen shape: paper | ours | overall: paper | ours |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    ours: dict[str, dict[str, float]] = {}
+    for label, files, paper_row in HEADLINE:
+        result = combine_seeds([load_result(folder / f) for f in files.split(",")])
+        paper = PAPER_TABLE2.get(paper_row or "", {})
+        n_seeds = len(files.split(","))
+        cells = [str(n_seeds)]
+        for level, entry in (("color", result["color"]["seen"]), ("shape", result["shape"]["seen"])):
+            cells += [f"{paper[level][0]}" if paper else "–", cell(entry).removesuffix(f" ({n_seeds} seeds)")]
+        cells += [
+            f"{paper['overall'][0]}" if paper else "–",
+            cell(result["overall"]).removesuffix(f" ({n_seeds} seeds)"),
+        ]
+        link = f"[{_cell_text(label)}]({RESULTS_LINK}/cpu_distinct/{files.split(',')[0]})"
+        lines.append(f"| {link} | " + " | ".join(cells) + " |")
+        ours[label] = {
+            "color": 100 * result["color"]["seen"]["accuracy"],
+            "shape": 100 * result["shape"]["seen"]["accuracy"],
+            "overall": 100 * result["overall"]["accuracy"],
+        }
+
+    def gap(a: str, b: str, level: str) -> str:
+        return f"{ours[a][level] - ours[b][level]:+.0f}"
+
+    def paper_gap(a: str, b: str, level: str) -> str:
+        return f"{PAPER_TABLE2[a][level][0] - PAPER_TABLE2[b][level][0]:+d}"
+
+    untrained = HEADLINE[-1][0]
+    notes = [
+        "",
+        "Accuracies in percent on questions about objects the agent saw (overall: all questions), post-hoc probe "
+        "on 300 held-out rooms; several seeds give their mean ± the standard deviation across seeds, one seed ± "
+        "half its 95% interval. SimCore − LSTM, in points, ours (paper): "
+        + ", ".join(
+            f"{lv} {gap('SimCore', 'LSTM', lv)} ({paper_gap('SimCore', 'LSTM', lv)})"
+            for lv in ("color", "shape", "overall")
+        )
+        + "; SimCore − the untrained network: "
+        + ", ".join(f"{lv} {gap('SimCore', untrained, lv)}" for lv in ("color", "shape", "overall"))
+        + "; No-SG − SimCore: "
+        + ", ".join(f"{lv} {gap('No-SG (oracle)', 'SimCore', lv)}" for lv in ("color", "shape", "overall"))
+        + ".",
+    ]
+    return "\n".join(lines + notes)
+
+
 def from_json(module: str, file: str) -> str:
     """What a benchmark prints for its committed JSON (``python -m MODULE --from-json FILE``)."""
     cmd = [sys.executable, "-m", module, "--from-json", str(RESULTS / "benchmarks" / file)]
@@ -502,6 +574,7 @@ def main(argv: list[str] | None = None) -> int:
         "supervised_dense": supervised_dense,
         "readers": readers,
         "readers_3m": lambda: readers(READERS_3M, "3M"),
+        "headline": headline,
     }
     for name, build in builders.items():
         tables[name] = build()
