@@ -8,11 +8,45 @@ id and token headers, for tests that send them explicitly).
 
 from __future__ import annotations
 
+import os
+import shutil
+
 import pytest
 
 from app.main import create_app
 from app.settings import ServerSettings
 from tests.app.client import AppClient, new_session  # noqa: F401 -- new_session: for the test modules
+
+#: Chromium's flags for these machines: no sandbox as root, and nothing that reaches for the closed network.
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+
+
+def chromium_path() -> str:
+    """Debian's chromium, which the browser tests drive (``scripts/install.sh --dev`` installs it).  Missing, the
+    browser tests are skipped on a developer's machine and fail in CI (``CI`` set), where a skip would hide them."""
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        why = "Debian's chromium is not installed (bash scripts/install.sh --dev)"
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)
+    return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """One headless chromium per test module, driven by Playwright (no browser download)."""
+    try:
+        from playwright import sync_api
+    except ImportError:
+        if os.environ.get("CI"):
+            pytest.fail("playwright is not installed (bash scripts/install.sh --dev)")
+        pytest.skip("playwright is not installed (bash scripts/install.sh --dev)")
+    path = chromium_path()
+    with sync_api.sync_playwright() as p:
+        launched = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
+        yield launched
+        launched.close()
 
 
 @pytest.fixture(scope="module")

@@ -12,18 +12,10 @@ to move press Restart first instead of relying on the episode still running.
 
 from __future__ import annotations
 
-import shutil
-
 import pytest
 
 from tests.app.client import free_port, serving
 
-playwright = pytest.importorskip("playwright.sync_api")
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-pytestmark = pytest.mark.skipif(
-    CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"
-)
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
 COMPARE_AGENTS = ("cpca", "simcore")  # beside the main lstm agent: bare ?compare shows all three
 QUESTION = "How many red objects are there?"
 
@@ -63,14 +55,6 @@ def server_url(recordings_dir):
     server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
     with serving(server, timeout=60):
         yield f"http://127.0.0.1:{port}/"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser
-        browser.close()
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,6 @@ through the app's port; compare mode must fit 1400x900 with every panel's answer
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -21,17 +20,9 @@ import pytest
 from app.__main__ import default_checkpoint
 from tests.app.client import free_port, serving
 
-playwright = pytest.importorskip("playwright.sync_api")
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHECKPOINT = default_checkpoint()
 ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("cpca_cpu_distinct", "lstm_cpu_distinct")]
-pytestmark = [
-    pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/install.sh --dev)"),
-    pytest.mark.skipif(
-        CHECKPOINT is None or not all(p.is_dir() for p in ROOM_MATES), reason="the shipped checkpoints are not here"
-    ),
-]
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+assert CHECKPOINT is not None and all(p.is_dir() for p in ROOM_MATES), "the shipped checkpoints are committed"
 HD_WIDTH, DISPLAY_SCALE = 384, 2  # the camera 384 px wide; the agent's own 48x36 input upscaled twice
 RING_PIXELS = """(canvas) => {
   const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
@@ -68,14 +59,6 @@ def server_url(tmp_path_factory):
     server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
     with serving(server, timeout=120):
         yield f"http://127.0.0.1:{port}/"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield browser
-        browser.close()
 
 
 @pytest.fixture(scope="module")

@@ -164,7 +164,8 @@ def test_a_checkpoint_brings_its_trained_probe(trained_run):
 
 
 def test_exported_agents_under_checkpoints_dir_join_the_registry(trained_run, tmp_path):
-    export = pytest.importorskip("agents.training.export").export
+    from agents.training.export import export
+
     folder, _, aux = trained_run
     export(folder, tmp_path / "lstm_trained")
     registry = load_agents(ServerSettings(checkpoints_dir=str(tmp_path), seed=0))

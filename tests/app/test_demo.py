@@ -29,7 +29,7 @@ from env.scene import ObjectSpec
 from tests.app.client import AppClient, new_session
 
 CHECKPOINT = default_checkpoint()
-pytestmark = pytest.mark.skipif(CHECKPOINT is None, reason="the shipped checkpoint is not in this checkout")
+assert CHECKPOINT is not None, "the shipped checkpoint is committed under checkpoints/: a checkout without it is broken"
 
 
 @pytest.fixture(scope="module")

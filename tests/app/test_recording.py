@@ -39,7 +39,6 @@ from app.settings import ServerSettings  # noqa: E402
 from tests.app.client import AppClient as TestClient  # sends each session's token, as the page does
 
 QUESTION = "what is the color of the chair"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
 
 
 def _settings(folder: Path, **overrides) -> ServerSettings:
@@ -465,16 +464,11 @@ def test_the_default_cache_is_per_user_and_per_rerun_version(monkeypatch, tmp_pa
 
 
 # ---------------------------------------------------------------------- the page, in a real browser
-def test_the_page_records_and_lists_a_recording(tmp_path):
-    playwright = pytest.importorskip("playwright.sync_api")
-    import shutil
+def test_the_page_records_and_lists_a_recording(tmp_path, browser):
     import threading
 
     import uvicorn
 
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        pytest.skip("Debian's chromium is not installed (scripts/install.sh --dev)")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -487,17 +481,8 @@ def test_the_page_records_and_lists_a_recording(tmp_path):
         while not server.started:
             assert time.monotonic() < deadline and thread.is_alive(), "the app server did not start"
             time.sleep(0.1)
-        with playwright.sync_playwright() as p:
-            browser = p.chromium.launch(
-                executable_path=chromium,
-                args=[
-                    "--no-sandbox",
-                    "--disable-background-networking",
-                    "--disable-component-update",
-                    "--no-first-run",
-                ],
-            )
-            page = browser.new_page(bypass_csp=True)  # Playwright's wait_for_function evaluates strings
+        page = browser.new_page(bypass_csp=True)  # Playwright's wait_for_function evaluates strings
+        try:
             page.goto(f"http://127.0.0.1:{port}/")
             page.wait_for_selector("#recordings:not([hidden])", timeout=30_000)
             page.fill("#recording-name", "from_the_page")
@@ -507,7 +492,8 @@ def test_the_page_records_and_lists_a_recording(tmp_path):
             row = page.locator("#recordings-list tbody tr", has_text="from_the_page")
             row.locator("a", has_text="open in viewer").wait_for(timeout=15_000)
             assert row.locator("a", has_text="download").get_attribute("href") == "/api/recordings/from_the_page.rrd"
-            browser.close()
+        finally:
+            page.close()
     finally:
         server.should_exit = True
         thread.join(timeout=30)

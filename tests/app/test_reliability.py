@@ -427,21 +427,14 @@ def test_a_broken_export_under_checkpoints_dir_is_skipped_with_a_warning(tmp_pat
     assert list(registry) == ["lstm"] and any("broken_export" in r.message for r in caplog.records)
 
 
-def test_the_page_works_under_its_content_security_policy(server):
+def test_the_page_works_under_its_content_security_policy(server, browser):
     """The real page in Chromium, with its CSP enforced: it streams frames and no policy violation is reported."""
-    sync_api = pytest.importorskip("playwright.sync_api")
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        pytest.skip("Debian's chromium is not installed (scripts/install.sh --dev)")
-    args = ["--no-sandbox", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=args)
-        try:
-            page = browser.new_page()
-            violations = []
-            page.on("console", lambda m: violations.append(m.text) if "Content Security Policy" in m.text else None)
-            page.goto(f"http://127.0.0.1:{server}/")
-            page.wait_for_selector("#map[src^='blob:']", state="attached", timeout=60_000)  # over the token's socket
-            assert violations == []
-        finally:
-            browser.close()
+    page = browser.new_page()
+    try:
+        violations = []
+        page.on("console", lambda m: violations.append(m.text) if "Content Security Policy" in m.text else None)
+        page.goto(f"http://127.0.0.1:{server}/")
+        page.wait_for_selector("#map[src^='blob:']", state="attached", timeout=60_000)  # over the token's socket
+        assert violations == []
+    finally:
+        page.close()

@@ -449,11 +449,9 @@ def test_extra_questions_are_valid_balanced_pairs_of_the_room():
 
 
 def test_question_wrapper_on_the_room():
-    room_env = pytest.importorskip("env.room_env")
-    try:
-        env = room_env.RoomEnv(preset("cpu"))
-    except Exception as exc:  # no OpenGL context on this machine
-        pytest.skip(f"RoomEnv cannot render here: {exc}")
+    from env.room_env import RoomEnv
+
+    env = RoomEnv(preset("cpu"))
     try:
         wrapped = QuestionWrapper(env, qcfg=QCFG)
         _check_wrapped(wrapped)
@@ -465,15 +463,12 @@ def test_question_wrapper_on_the_room():
 def test_question_seen_follows_the_rooms_visible_pixels():
     """With a room that tracks visibility, ``question_seen`` is the seen-object protocol applied to the best
     visible pixels so far (recomputed here from the room's own counts), and once True it stays True."""
-    room_env = pytest.importorskip("env.room_env")
     from dataclasses import replace
 
     from env.questions.seen import question_seen
+    from env.room_env import RoomEnv
 
-    try:
-        env = room_env.RoomEnv(replace(preset("distinct_small"), track_visibility=True))
-    except Exception as exc:  # no OpenGL context on this machine
-        pytest.skip(f"RoomEnv cannot render here: {exc}")
+    env = RoomEnv(replace(preset("distinct_small"), track_visibility=True))
     try:
         wrapped = QuestionWrapper(env, extra_questions=2)
         for seed in range(3):
@@ -487,7 +482,7 @@ def test_question_seen_follows_the_rooms_visible_pixels():
                 assert info["question_seen"] is expected and info["extra_question_seen"].shape == (2,)
                 assert not (before and not expected)  # monotone within the episode
                 before = expected
-        plain_room = room_env.RoomEnv(preset("distinct_small"))
+        plain_room = RoomEnv(preset("distinct_small"))
         assert "question_seen" not in QuestionWrapper(plain_room).reset(seed=0)[1]  # no tracking: nothing said
         plain_room.close()
     finally:
