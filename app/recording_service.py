@@ -8,6 +8,14 @@ done right there, where the room's GL context lives); a re-published snapshot (t
 question changed) re-logs the answers.  The question answered is the one the session follows
 (what the page's user types), else the recording's own, else the episode's suggested one.
 
+A recording belongs to the session that made it (its *owner*: a hash of the session's token, kept in the summary):
+only a request that presents that token lists it, downloads it (through a signed link that lapses after
+:data:`LINK_SECONDS`, so that a plain ``<a href>`` and rerun's viewer can fetch it), publishes it or deletes it.
+A published recording is listed to everyone and readable by its plain link, never deletable but by its owner.  A
+file without an owner (written by ``python -m app.record``, or before recordings had owners) counts as published.
+The quota holds per owner (``max_recordings_per_owner``) and for the folder (``max_recordings``,
+``max_recordings_bytes``).
+
 Every recording ends cleanly: on request, after ``max_recording_steps``, or when its session
 ends for any reason (deleted, reaped, its last stream client gone, server shutdown) through
 :meth:`~app.sessions.Session.on_close`.  A finished file gets a ``<name>.json`` summary
@@ -17,11 +25,15 @@ beside it.  Names come only through :func:`app.paths.safe_child`.
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
+import hmac
 import json
 import logging
+import os
 import secrets
 import threading
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,6 +48,22 @@ from app.settings import ServerSettings
 
 log = logging.getLogger(__name__)
 SUFFIX = ".rrd"
+LINK_SECONDS = 600
+"""How long a signed download link of an unpublished recording stays valid."""
+
+
+def owner_key(token: str) -> str:
+    """The owner a session token stands for, as the summary keeps it (the token itself is never written)."""
+    return hashlib.sha256(token.encode()).hexdigest()[:32]
+
+
+def owners_of(tokens: Iterable[str]) -> frozenset[str]:
+    """The owners a request's session tokens stand for."""
+    return frozenset(owner_key(t) for t in tokens if t)
+
+
+class RecordingForbidden(PermissionError):
+    """The recording is readable by this request but not its to change (a published recording of another)."""
 
 
 class RecordingConflict(RuntimeError):
@@ -68,6 +96,10 @@ class SessionRecorders:
     started: str = field(default_factory=_now)
     listener: Callable[[], None] | None = None
 
+    @property
+    def owner(self) -> str:
+        return owner_key(self.session.token)
+
     def active(self) -> list[EpisodeRecorder]:
         return [r for r in (self.file, self.live) if r is not None]
 
@@ -90,6 +122,8 @@ class RecordingService:
         self._by_session: dict[str, SessionRecorders] = {}
         self._hooked: set[str] = set()  # sessions whose end already stops their recordings
         self._finishing: list[EpisodeRecorder] = []  # stopped, footer and summary not yet written
+        self._owner_of_writing: dict[str, str] = {}  # recording name -> owner, while it is being written
+        self._link_secret = secrets.token_bytes(32)  # signs download links; a restart voids the old ones
 
     # ------------------------------------------------------------------ per session
     def start(self, session: Session, name: str | None = None, question: tuple[str, np.ndarray] | None = None) -> dict:
@@ -106,13 +140,14 @@ class RecordingService:
                 )
             if path.exists() or self.in_progress(name) is not None:
                 raise RecordingConflict(f"a recording named {name!r} exists; choose another name or delete it")
-            self._check_quota()
+            self._check_quota(owner_key(session.token))
             self.folder.mkdir(parents=True, exist_ok=True)
             recorder = EpisodeRecorder(session.agent, name, name, path=path, jpeg_quality=self.settings.jpeg_quality)
             entry = self._entry(session)
             if question is not None:
                 entry.question = question
             entry.file, entry.started = recorder, _now()
+            self._owner_of_writing[name] = entry.owner
         self._log_now(entry, recorder)
         self._finish_if_ended(session)
         return self.status(session.id)
@@ -130,11 +165,12 @@ class RecordingService:
         try:
             recorder.close()
             extra = {"session": session_id, "question": recorder.question, "created": entry.started}
-            write_summary(recorder.path, recorder, **extra, finished=_now())
+            write_summary(recorder.path, recorder, **extra, finished=_now(), owner=entry.owner, published=False)
         finally:
             with self._lock:
                 self._finishing.remove(recorder)
-        return self.describe(recorder.name)
+                self._owner_of_writing.pop(recorder.name, None)
+        return self.describe(recorder.name, frozenset({entry.owner}))
 
     def follow_live(self, session: Session, question: tuple[str, np.ndarray] | None = None) -> dict:
         """Stream ``session`` to the viewer's gRPC server (started on first use)."""
@@ -246,12 +282,20 @@ class RecordingService:
                 self._hooked.discard(session_id)
 
     # ------------------------------------------------------------------ the folder
-    def _check_quota(self) -> None:
-        """RecordingQuotaError if the folder (with the recordings being written) is full by count or bytes."""
+    def _check_quota(self, owner: str) -> None:
+        """RecordingQuotaError if the owner holds ``max_recordings_per_owner`` recordings, or the folder (with the
+        recordings being written) is full by count or bytes."""
         files = list(self.folder.glob(f"*{SUFFIX}")) if self.folder.is_dir() else []
         writing = sum(1 for e in self._by_session.values() if e.file is not None) + len(self._finishing)
         count, size = len(files) + writing, sum(f.stat().st_size for f in files if f.is_file())
         s = self.settings
+        mine = sum(1 for f in files if self._summary(f).get("owner") == owner)
+        mine += sum(1 for o in self._owner_of_writing.values() if o == owner)
+        if mine >= s.max_recordings_per_owner:
+            raise RecordingQuotaError(
+                f"this session holds {mine} of its {s.max_recordings_per_owner} recordings: delete some with "
+                "DELETE /api/recordings/<name>.rrd"
+            )
         if count >= s.max_recordings or size >= s.max_recordings_bytes:
             raise RecordingQuotaError(
                 f"the recordings folder is full ({count} of {s.max_recordings} recordings, "
@@ -273,16 +317,57 @@ class RecordingService:
             writing = [e.file for e in self._by_session.values() if e.file is not None] + self._finishing
             return next((r for r in writing if r.name == stem), None)
 
-    def describe(self, stem: str) -> dict:
-        """One recording of the folder: name, size, creation time, steps and links."""
-        path = self.path_of(stem)
+    @staticmethod
+    def _summary(path: Path) -> dict:
+        """The ``<name>.json`` beside a recording, or {} if it is missing or unreadable."""
         summary_file = path.with_suffix(".json")
-        summary: dict = {}
-        if summary_file.is_file():
-            try:
-                summary = json.loads(summary_file.read_text())
-            except (OSError, ValueError):
-                summary = {}
+        if not summary_file.is_file():
+            return {}
+        try:
+            summary = json.loads(summary_file.read_text())
+        except (OSError, ValueError):
+            return {}
+        return summary if isinstance(summary, dict) else {}
+
+    def _owner_and_published(self, path: Path) -> tuple[str | None, bool]:
+        """Who owns a recording and whether it is published (a file without an owner counts as published)."""
+        with self._lock:
+            writing = self._owner_of_writing.get(path.stem)
+        if writing is not None:
+            return writing, False
+        summary = self._summary(path)
+        owner = summary.get("owner")
+        return (owner, bool(summary.get("published"))) if isinstance(owner, str) else (None, True)
+
+    def signed_url(self, stem: str, now: float | None = None) -> str:
+        """A download link of ``stem`` valid for :data:`LINK_SECONDS` without any token."""
+        expires = int((time.time() if now is None else now) + LINK_SECONDS)
+        return f"{_url(stem)}?expires={expires}&key={self._signature(stem, expires)}"
+
+    def _signature(self, stem: str, expires: int) -> str:
+        return hmac.new(self._link_secret, f"{stem}\n{expires}".encode(), hashlib.sha256).hexdigest()[:32]
+
+    def link_is_valid(self, stem: str, expires: int | None, key: str | None) -> bool:
+        """Whether ``(expires, key)`` is an unexpired signed link of ``stem``."""
+        if expires is None or not key or expires < time.time():
+            return False
+        return hmac.compare_digest(key.encode(), self._signature(stem, expires).encode())
+
+    def readable(self, name: str, owners: frozenset[str], expires: int | None = None, key: str | None = None) -> Path:
+        """The file of a recording that these owners (or this signed link) may read; FileNotFoundError otherwise,
+        as for a recording that does not exist (a stranger learns nothing of others' recordings)."""
+        path = self.path_of(name)
+        owner, published = self._owner_and_published(path)
+        if published or owner in owners or self.link_is_valid(path.stem, expires, key):
+            return path
+        raise FileNotFoundError(f"no recording {path.stem!r}; GET /api/recordings lists them")
+
+    def describe(self, stem: str, owners: frozenset[str] = frozenset()) -> dict:
+        """One recording of the folder, as these owners see it: name, size, creation time, steps and links."""
+        path = self.path_of(stem)
+        summary = self._summary(path)
+        owner, published = self._owner_and_published(path)
+        owned = owner is not None and owner in owners
         recorder = self.in_progress(path.stem)
         steps = recorder.steps if recorder is not None else summary.get("steps")
         if steps is None and recorder is None:
@@ -301,28 +386,52 @@ class RecordingService:
             "recording": recorder is not None,
             "agent": summary.get("agent"),
             "question": summary.get("question"),
-            "url": _url(path.stem),
+            "owned": owned,
+            "published": published,
+            "url": self.signed_url(path.stem) if owned and not published else _url(path.stem),
         }
 
-    def list(self) -> list[dict]:
-        """Every ``.rrd`` of the folder, newest first."""
+    def list(self, owners: frozenset[str] = frozenset()) -> list[dict]:
+        """The ``.rrd`` files these owners may see (their own and the published ones), newest first."""
         if not self.folder.is_dir():
             return []
         out = []
         for path in self.folder.glob(f"*{SUFFIX}"):
             try:
-                out.append(self.describe(path.stem))
+                owner, published = self._owner_and_published(path)
+                if published or owner in owners:
+                    out.append(self.describe(path.stem, owners))
             except (UnsafeNameError, FileNotFoundError):  # a file someone put there with an odd name
                 continue
         return sorted(out, key=lambda d: d["created"], reverse=True)
 
-    def delete(self, name: str) -> None:
-        """Remove a finished recording and its summary."""
-        path = self.path_of(name)
+    def _owned(self, name: str, owners: frozenset[str], doing: str) -> Path:
+        """The file of a recording these owners own; RecordingForbidden if they may only read it, FileNotFoundError
+        if they may not see it."""
+        path = self.readable(name, owners)
+        owner, _ = self._owner_and_published(path)
+        if owner is None or owner not in owners:
+            raise RecordingForbidden(f"recording {path.stem!r} is published by another session: only it may {doing} it")
+        return path
+
+    def delete(self, name: str, owners: frozenset[str]) -> None:
+        """Remove a finished recording of these owners, and its summary."""
+        path = self._owned(name, owners, "delete")
         if self.in_progress(path.stem):
             raise RecordingConflict(f"recording {path.stem!r} is still being written; stop it first")
         path.unlink()
         path.with_suffix(".json").unlink(missing_ok=True)
+
+    def publish(self, name: str, owners: frozenset[str]) -> dict:
+        """Make a finished recording of these owners readable by its plain link and listed to everyone."""
+        path = self._owned(name, owners, "publish")
+        if self.in_progress(path.stem):
+            raise RecordingConflict(f"recording {path.stem!r} is still being written; stop it first")
+        summary = {**self._summary(path), "published": True}
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(summary, indent=1))
+        os.replace(tmp, path.with_suffix(".json"))
+        return self.describe(path.stem, owners)
 
     def close(self) -> None:
         """Finish every recording (sessions normally did already) and stop the live server."""

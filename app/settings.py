@@ -103,6 +103,8 @@ class ServerSettings:
     """Most ``.rrd`` files the recordings folder may hold; starting another answers 409 until some are deleted."""
     max_recordings_bytes: int = 2 * 1024**3
     """Most bytes the recordings folder may hold; starting another recording beyond it answers 409."""
+    max_recordings_per_owner: int = 20
+    """Most recordings one session may own (finished or being written); starting another answers 409."""
     header_timeout_seconds: float = 10.0
     """A connection that sends no complete request head this long after opening (or after a response) is closed."""
     keep_alive_seconds: int = 5
@@ -164,8 +166,10 @@ class ServerSettings:
             raise ValueError(f"max_body_bytes must be >= 1024, got {self.max_body_bytes}")
         if self.max_session_seconds <= 0 or self.header_timeout_seconds <= 0 or self.keep_alive_seconds < 1:
             raise ValueError("max_session_seconds and header_timeout_seconds must be > 0, keep_alive_seconds >= 1")
-        if self.max_recordings < 1 or self.max_recordings_bytes < 1 or self.max_connections < 1:
-            raise ValueError("max_recordings, max_recordings_bytes and max_connections must be >= 1")
+        if min(self.max_recordings, self.max_recordings_bytes, self.max_connections, self.max_recordings_per_owner) < 1:
+            raise ValueError(
+                "max_recordings, max_recordings_bytes, max_recordings_per_owner and max_connections must be >= 1"
+            )
 
     @property
     def served_hosts(self) -> tuple[str, ...]:

@@ -1,6 +1,8 @@
 // Recordings with rerun (issue 5): record this page's session to an .rrd file, follow it live in rerun's web viewer
-// (served by this app under /rerun/, no internet needed), and list, download, open or delete the recordings.
-// Uses api(), $() and showError() of app.js.
+// (served by this app under /rerun/, no internet needed), and list, download, open, publish or delete the recordings.
+// A recording belongs to the session that made it: the list shows this session's and the published ones; the
+// download and viewer links of one's own are signed links the server gives. Uses api(), $(), state and showError()
+// of app.js.
 "use strict";
 
 const recording = { session: null, active: false, live: false, poll: null };
@@ -19,13 +21,16 @@ function link(text, href, download) {
 
 async function refreshRecordings() {
   let listed;
-  try { listed = await api("GET", "/api/recordings"); } catch (e) { showError(e.message); return; }
+  const token = state.tokens[recording.session];
+  try { listed = await api("GET", "/api/recordings", undefined, token); } catch (e) { showError(e.message); return; }
   $("live").hidden = !listed.viewer.enabled;
   const body = $("recordings-list").querySelector("tbody");
   body.replaceChildren();
   for (const r of listed.recordings) {
     const tr = document.createElement("tr");
-    const cells = [r.name, r.steps === null ? "?" : String(r.steps), formatSize(r.size), r.created.replace("T", " ")];
+    const whose = r.owned ? (r.published ? "yours, published" : "yours") : "published";
+    const cells = [r.name, r.steps === null ? "?" : String(r.steps), formatSize(r.size), r.created.replace("T", " "),
+      whose];
     for (const text of cells) { const td = document.createElement("td"); td.textContent = text; tr.appendChild(td); }
     const actions = document.createElement("td");
     if (r.recording) {
@@ -33,13 +38,25 @@ async function refreshRecordings() {
     } else {
       actions.append(link("download", r.url, true), " ");
       if (listed.viewer.enabled) actions.append(link("open in viewer", r.viewer, false), " ");
-      const del = document.createElement("button");
-      del.textContent = "delete";
-      del.addEventListener("click", async () => {
-        try { await api("DELETE", r.url); } catch (e) { showError(e.message); }
-        refreshRecordings();
-      });
-      actions.append(del);
+      if (r.owned && !r.published) {
+        const pub = document.createElement("button");
+        pub.textContent = "publish";
+        pub.title = "make it readable by anyone with its link (it cannot then be deleted by others)";
+        pub.addEventListener("click", async () => {
+          try { await api("POST", `/api/recordings/${r.name}/publish`, {}, token); } catch (e) { showError(e.message); }
+          refreshRecordings();
+        });
+        actions.append(pub, " ");
+      }
+      if (r.owned) {
+        const del = document.createElement("button");
+        del.textContent = "delete";
+        del.addEventListener("click", async () => {
+          try { await api("DELETE", `/api/recordings/${r.name}.rrd`, undefined, token); } catch (e) { showError(e.message); }
+          refreshRecordings();
+        });
+        actions.append(del);
+      }
     }
     tr.appendChild(actions);
     body.appendChild(tr);

@@ -3,8 +3,13 @@
 * ``POST /api/sessions/{id}/recording`` (``{"name": ..., "question": ...}``, both optional) starts
   recording the session to ``<name>.rrd``; ``GET`` tells what it records; ``DELETE`` stops it.
 * ``POST /api/sessions/{id}/live`` streams the session to the viewer's gRPC server; ``DELETE`` stops.
-* ``GET /api/recordings`` lists the folder; ``GET /api/recordings/{name}.rrd`` downloads one,
-  ``DELETE`` removes it.  A name that is not a plain file name of the folder answers 422.
+* ``GET /api/recordings`` lists the recordings the request may see: those of the sessions whose tokens it presents
+  (``X-Session-Token``, comma-separated) and the published ones.  ``GET /api/recordings/{name}.rrd`` downloads
+  one: a published one by its plain link, one's own by the signed link the list gives (``?expires=&key=``, valid
+  for ten minutes, so that a plain ``<a href>`` and rerun's viewer can fetch it) or with its token.  ``POST
+  /api/recordings/{name}/publish`` makes one's own readable by everyone; ``DELETE`` removes one's own.  Another
+  session's unpublished recording answers 404 as a missing one does; changing another's published one, 403.  A
+  name that is not a plain file name of the folder answers 422.
 * ``GET /rerun/`` is rerun's web viewer (bundled in rerun-sdk, no internet needed; served from a
   cache fetched once, see :mod:`app.rerun_viewer`); each recording's ``viewer`` link opens it on
   the file, ``live.viewer`` on the live stream.
@@ -15,15 +20,21 @@ from __future__ import annotations
 from typing import Annotated
 from urllib.parse import quote
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, RedirectResponse
 from pydantic import Field
 from starlette.requests import HTTPConnection
 
-from app.deps import LiveSession, Settings
+from app.deps import TOKEN_HEADER, LiveSession, Settings
 from app.paths import UnsafeNameError
 from app.questions import QuestionRejected, check_question
-from app.recording_service import RecordingConflict, RecordingQuotaError, RecordingService
+from app.recording_service import (
+    RecordingConflict,
+    RecordingForbidden,
+    RecordingQuotaError,
+    RecordingService,
+    owners_of,
+)
 from app.rerun_viewer import ViewerFetchError, ViewerUnavailable
 from app.schemas import RequestBody
 
@@ -36,6 +47,14 @@ def get_recordings(conn: HTTPConnection) -> RecordingService:
 
 
 Recordings = Annotated[RecordingService, Depends(get_recordings)]
+
+
+def get_owners(conn: HTTPConnection) -> frozenset[str]:
+    """The owners whose recordings the request may manage: its ``X-Session-Token`` header's tokens (never the URL's)."""
+    return owners_of(t.strip() for t in conn.headers.get(TOKEN_HEADER, "").split(","))
+
+
+Owners = Annotated[frozenset[str], Depends(get_owners)]
 
 
 class StartRecording(RequestBody):
@@ -137,40 +156,60 @@ def unfollow_live(session: LiveSession, service: Recordings) -> Response:
 
 
 @router.get("/api/recordings")
-def list_recordings(service: Recordings, request: Request) -> dict:
-    """Every recording of the folder, newest first, with download and viewer links."""
+def list_recordings(service: Recordings, owners: Owners, request: Request) -> dict:
+    """The request's own recordings and the published ones, newest first, with download and viewer links."""
     return {
-        "recordings": [_with_links(r, request) for r in service.list()],
+        "recordings": [_with_links(r, request) for r in service.list(owners)],
         "viewer": service.viewer.describe(),
     }
 
 
-def _path_or_error(service: RecordingService, name: str):
+def _refused(e: Exception) -> HTTPException:
+    if isinstance(e, UnsafeNameError):
+        return HTTPException(422, str(e))
+    if isinstance(e, FileNotFoundError):
+        return HTTPException(404, str(e))
+    if isinstance(e, RecordingForbidden):
+        return HTTPException(403, str(e))
+    if isinstance(e, RecordingConflict):
+        return HTTPException(409, str(e))
+    raise e
+
+
+@router.post("/api/recordings/{name}/publish")
+def publish_recording(name: str, service: Recordings, owners: Owners, request: Request) -> dict:
+    """Make one's own finished recording listed to everyone and readable by its plain link (never deletable)."""
     try:
-        return service.path_of(name)
-    except UnsafeNameError as e:
-        raise HTTPException(422, str(e)) from None
-    except FileNotFoundError as e:
-        raise HTTPException(404, str(e)) from None
+        return _with_links(service.publish(name, owners), request)
+    except (UnsafeNameError, FileNotFoundError, RecordingForbidden, RecordingConflict) as e:
+        raise _refused(e) from None
 
 
 @router.get("/api/recordings/{name:path}", responses={200: {"content": {"application/octet-stream": {}}}})
-def download_recording(name: str, service: Recordings) -> FileResponse:
-    """The ``.rrd`` file (409 while it is still being written)."""
-    path = _path_or_error(service, name)
+def download_recording(
+    name: str,
+    service: Recordings,
+    owners: Owners,
+    expires: Annotated[int | None, Query(description="the signed link's expiry (from the list)")] = None,
+    key: Annotated[str | None, Query(max_length=64, description="the signed link's key (from the list)")] = None,
+) -> FileResponse:
+    """The ``.rrd`` file, if published, one's own, or named by a valid signed link (409 while being written)."""
+    try:
+        path = service.readable(name, owners, expires, key)
+    except (UnsafeNameError, FileNotFoundError) as e:
+        raise _refused(e) from None
     if service.in_progress(path.stem) is not None:
         raise HTTPException(409, f"recording {path.stem!r} is still being written; stop it first")
     return FileResponse(path, media_type="application/octet-stream", filename=path.name)
 
 
 @router.delete("/api/recordings/{name:path}", status_code=204)
-def delete_recording(name: str, service: Recordings) -> Response:
-    """Remove a finished recording and its summary."""
-    _path_or_error(service, name)
+def delete_recording(name: str, service: Recordings, owners: Owners) -> Response:
+    """Remove one's own finished recording and its summary."""
     try:
-        service.delete(name)
-    except RecordingConflict as e:
-        raise HTTPException(409, str(e)) from None
+        service.delete(name, owners)
+    except (UnsafeNameError, FileNotFoundError, RecordingForbidden, RecordingConflict) as e:
+        raise _refused(e) from None
     return Response(status_code=204)
 
 

@@ -71,7 +71,7 @@ class AppClient(TestClient):
         return super().websocket_connect(url, *args, **kwargs)
 
     def _token_for(self, path: str) -> str | None:
-        if path.split("?")[0].rstrip("/") == "/api/sessions":
+        if path.split("?")[0].rstrip("/") == "/api/sessions" or path.startswith("/api/recordings"):
             return ",".join(self.tokens.values()) or None
         m = _SESSION_PATH.match(path)
         return self.tokens.get(m.group(1)) if m else None

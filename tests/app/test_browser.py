@@ -135,7 +135,7 @@ def test_a_recording_is_listed_and_downloads(page):
     assert page.locator("#record").inner_text() == "Record"
     assert int(row.locator("td").nth(1).inner_text()) >= 3  # the Steps column
     href = download.get_attribute("href")
-    assert href == f"/api/recordings/{name}.rrd"
+    assert href.startswith(f"/api/recordings/{name}.rrd?expires=")  # the owner's signed link
     body = page.request.get(page.url.rstrip("/") + href).body()
     assert body[:4] == b"RRF2" and len(body) > 1_000  # rerun's file header, and frames behind it
 

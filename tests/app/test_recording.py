@@ -77,9 +77,10 @@ def new_session(c, **body) -> str:
     return r.json()["id"]
 
 
-def step(c, session_id: str, n: int) -> None:
+def step(c, session_id: str, n: int, headers: dict | None = None) -> None:
     for _ in range(n):
-        assert c.post(f"/api/sessions/{session_id}/control", json={"action": "step"}).status_code == 200
+        r = c.post(f"/api/sessions/{session_id}/control", json={"action": "step"}, headers=headers)
+        assert r.status_code == 200
 
 
 # ---------------------------------------------------------------------- the recorder and its file
@@ -231,13 +232,78 @@ def test_record_list_download_delete(c, folder):
     listed = {r["name"]: r for r in c.get("/api/recordings").json()["recordings"]}
     entry = listed["api_1"]
     assert entry["steps"] == 4 and entry["size"] == (folder / "api_1.rrd").stat().st_size and entry["created"]
-    assert unquote(entry["viewer"]).endswith("/api/recordings/api_1.rrd") and entry["viewer"].startswith("/rerun/?url=")
+    assert entry["owned"] and not entry["published"]
+    assert entry["url"].startswith("/api/recordings/api_1.rrd?expires=") and "&key=" in entry["url"]
+    assert unquote(entry["viewer"]).endswith(entry["url"]) and entry["viewer"].startswith("/rerun/?url=")
     download = c.get(entry["url"])
     assert download.status_code == 200 and download.content == (folder / "api_1.rrd").read_bytes()
     assert c.post(f"/api/sessions/{sid}/recording", json={"name": "api_1"}).status_code == 409  # name taken
     assert c.delete("/api/recordings/api_1.rrd").status_code == 204
     assert not (folder / "api_1.rrd").exists() and not (folder / "api_1.json").exists()
     assert "api_1" not in {r["name"] for r in c.get("/api/recordings").json()["recordings"]}
+
+
+def _with_token(c) -> tuple[str, dict]:
+    r = c.post("/api/sessions", json={"seed": 3, "level": "color"})
+    assert r.status_code == 201, r.text
+    return r.json()["id"], {"X-Session-Token": r.json()["token"]}
+
+
+def _finished_recording(c, name: str) -> tuple[str, dict]:
+    sid, headers = _with_token(c)
+    assert c.post(f"/api/sessions/{sid}/recording", json={"name": name}, headers=headers).status_code == 201
+    step(c, sid, 1, headers)
+    assert c.delete(f"/api/sessions/{sid}/recording", headers=headers).status_code == 200
+    return sid, headers
+
+
+def test_a_recording_is_its_sessions_until_published(client, folder):
+    """Another visitor neither lists, downloads nor deletes an unpublished recording; once published it reads it
+    by its plain link and still cannot delete it; the owner's signed link works without a token, a forged one not."""
+    client.send_tokens = False  # each request below says whose it is
+    try:
+        _, mine = _finished_recording(client, "owned_1")
+        _, theirs = _with_token(client)
+        names = lambda headers: {r["name"] for r in client.get("/api/recordings", headers=headers).json()["recordings"]}  # noqa: E731
+        assert "owned_1" in names(mine) and "owned_1" not in names(theirs) and "owned_1" not in names({})
+        assert client.get("/api/recordings/owned_1.rrd", headers=theirs).status_code == 404  # as a missing one
+        assert client.delete("/api/recordings/owned_1.rrd", headers=theirs).status_code == 404
+        assert client.post("/api/recordings/owned_1/publish", headers=theirs).status_code == 404
+        assert client.get("/api/recordings/owned_1.rrd", headers=mine).status_code == 200
+        signed = next(r for r in client.get("/api/recordings", headers=mine).json()["recordings"] if r["owned"])["url"]
+        assert client.get(signed).status_code == 200  # a plain <a href> or rerun's viewer: no header
+        forged = signed[: -len("0000")] + "0000" if not signed.endswith("0000") else signed[:-4] + "1111"
+        assert client.get(forged).status_code == 404
+        expired = signed.replace("expires=", "expires=1")  # another expiry: the key no longer matches
+        assert client.get(expired).status_code == 404
+        published = client.post("/api/recordings/owned_1/publish", headers=mine)
+        assert published.status_code == 200 and published.json()["published"]
+        assert "owned_1" in names(theirs) and "owned_1" in names({})
+        assert client.get("/api/recordings/owned_1.rrd").status_code == 200  # its plain link, by anyone
+        r = client.delete("/api/recordings/owned_1.rrd", headers=theirs)
+        assert r.status_code == 403 and "published by another session" in r.json()["detail"]
+        assert client.delete("/api/recordings/owned_1.rrd", headers=mine).status_code == 204
+    finally:
+        client.send_tokens = True
+
+
+def test_a_file_without_an_owner_is_listed_to_all_and_deleted_by_none(c, folder):
+    """What ``python -m app.record`` writes into the folder: read by anyone, changed through no session."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "from_cli.rrd").write_bytes(b"RRF2")
+    listed = {r["name"]: r for r in c.get("/api/recordings").json()["recordings"]}
+    assert listed["from_cli"]["published"] and not listed["from_cli"]["owned"]
+    assert c.delete("/api/recordings/from_cli.rrd").status_code == 403
+    (folder / "from_cli.rrd").unlink()
+
+
+def test_the_quota_holds_per_owner(folder):
+    with TestClient(create_app(_settings(folder, max_recordings_per_owner=1))) as c:
+        sid, headers = _finished_recording(c, "quota_1")
+        r = c.post(f"/api/sessions/{sid}/recording", json={"name": "quota_2"}, headers=headers)
+        assert r.status_code == 409 and "1 of its 1 recordings" in r.json()["detail"]
+        other = new_session(c)
+        assert c.post(f"/api/sessions/{other}/recording", json={"name": "quota_3"}).status_code == 201
 
 
 def test_a_bad_question_is_refused_before_recording(c):
@@ -491,7 +557,8 @@ def test_the_page_records_and_lists_a_recording(tmp_path, browser):
             page.click("#record")
             row = page.locator("#recordings-list tbody tr", has_text="from_the_page")
             row.locator("a", has_text="open in viewer").wait_for(timeout=15_000)
-            assert row.locator("a", has_text="download").get_attribute("href") == "/api/recordings/from_the_page.rrd"
+            href = row.locator("a", has_text="download").get_attribute("href")
+            assert href.startswith("/api/recordings/from_the_page.rrd?expires=")  # the owner's signed link
         finally:
             page.close()
     finally:
