@@ -13,6 +13,9 @@
 * Security headers (:class:`SecurityHeadersMiddleware`) on every HTTP response: ``nosniff``, no
   referrer (tokens travel in URLs), framing by the app's own pages only, and a content security
   policy that keeps the page to the app's own origin (no CDN, no inline script).
+* Logs (:class:`RedactSecrets`): uvicorn's access and error loggers print request lines with their query strings;
+  every ``token``, ``app_token``, ``key`` or ``ticket`` value in them is written as ``REDACTED``, so whoever reads
+  the log holds no session.
 * Request size: a body over ``max_body_bytes`` answers 413, at once when its ``Content-Length`` says
   so (:class:`DeclaredSizeMiddleware`), else when starlette's ``RequestBodyLimitMiddleware`` has
   counted that much of a streamed one.
@@ -22,6 +25,8 @@ from __future__ import annotations
 
 import http.cookies
 import json
+import logging
+import re
 import secrets
 from collections.abc import Iterable
 from urllib.parse import parse_qs, urlsplit
@@ -50,6 +55,40 @@ VIEWER_POLICY = (
 analytics script are blocked, and it reaches recordings and the live stream through the app's own origin."""
 FRAMED_APP_POLICY = "frame-ancestors 'self'; object-src 'none'"
 """Pages of bundled apps relayed through the app (viser under ``/viser/``): framed by the app's page only."""
+
+
+SECRET_PARAMETERS = ("token", "app_token", "key", "ticket")
+"""Query parameters whose values are secrets (session and app tokens, signed-link keys, stream tickets)."""
+_SECRET_VALUE = re.compile(r"(?i)((?:^|[?&;\s])(?:" + "|".join(SECRET_PARAMETERS) + r")=)[^&;\s\"']*")
+REDACTED = "REDACTED"
+REDACTED_LOGGERS = ("uvicorn.access", "uvicorn.error", "uvicorn")
+
+
+def redact(text: str) -> str:
+    """``text`` with the value of every secret query parameter (:data:`SECRET_PARAMETERS`) replaced."""
+    return _SECRET_VALUE.sub(lambda m: m.group(1) + REDACTED, text)
+
+
+class RedactSecrets(logging.Filter):
+    """Rewrites a log record's message and string arguments through :func:`redact` (uvicorn passes the request
+    line, query string included, as an argument of ``'%s - "%s %s HTTP/%s" %d'``)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: redact(v) if isinstance(v, str) else v for k, v in record.args.items()}
+        return True
+
+
+def redact_server_logs() -> None:
+    """Install :class:`RedactSecrets` on uvicorn's loggers (once; a filter on a logger sees its own records)."""
+    for name in REDACTED_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactSecrets) for f in logger.filters):
+            logger.addFilter(RedactSecrets())
 
 
 def app_token_cookie(settings: ServerSettings) -> str:
@@ -207,7 +246,9 @@ class SecurityHeadersMiddleware:
 
 
 def add_protection(app: FastAPI, settings: ServerSettings) -> None:
-    """Put the checks around ``app``, outermost first: headers, Host, app token, Origin, body size."""
+    """Put the checks around ``app``, outermost first: headers, Host, app token, Origin, body size; and keep
+    secrets out of the server's logs."""
+    redact_server_logs()
     app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)  # added first: innermost
     app.add_middleware(DeclaredSizeMiddleware, max_body_size=settings.max_body_bytes)
     app.add_middleware(OriginCheckMiddleware)

@@ -7,11 +7,13 @@ the app does now are in docs/notes/2026-12-16-app-hardening.md.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 import socket
 import tempfile
 
+import httpx
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
@@ -438,3 +440,51 @@ def test_the_page_works_under_its_content_security_policy(server, browser):
         assert violations == []
     finally:
         page.close()
+
+
+def test_the_access_log_never_prints_a_token():
+    """uvicorn's access line carries the query string; the filter the app installs writes every secret as REDACTED."""
+    import logging
+
+    from app.security import REDACTED, RedactSecrets, redact, redact_server_logs
+
+    redact_server_logs()
+    redact_server_logs()  # once only, however often apps are made
+    access = logging.getLogger("uvicorn.access")
+    assert sum(isinstance(f, RedactSecrets) for f in access.filters) == 1
+    record = logging.LogRecord(
+        "uvicorn.access", logging.INFO, __file__, 1, '%s - "%s %s HTTP/%s" %d',
+        ("127.0.0.1:5000", "GET", "/api/sessions/ab/frames/ego.jpg?token=J8MXsecret&x=1", "1.1", 200), None,
+    )  # fmt: skip
+    for f in access.filters:
+        f.filter(record)
+    line = record.getMessage()
+    assert "J8MXsecret" not in line and f"token={REDACTED}&x=1" in line
+    assert redact("/a?app_token=s1&key=s2;ticket=s3 token=s4") == (
+        f"/a?app_token={REDACTED}&key={REDACTED};ticket={REDACTED} token={REDACTED}"
+    )
+    assert redact("/api/recordings/monkey.rrd?expires=5") == "/api/recordings/monkey.rrd?expires=5"  # names stay
+
+
+def test_a_served_request_with_a_token_in_its_url_logs_it_redacted(settings, caplog):
+    """The real server's access log, at info level, for a request whose URL carries a session token."""
+    import dataclasses
+
+    import uvicorn
+
+    from app.serving import bind_socket, uvicorn_config
+
+    served = dataclasses.replace(settings, port=free_port())
+    sock = bind_socket("127.0.0.1", served.port)
+    server = uvicorn.Server(uvicorn_config(create_app(served), served, log_level="info"))
+    secret = "J8MXdoNotLogMe"
+    access = logging.getLogger("uvicorn.access")  # uvicorn's own config stops it propagating to the root
+    access.addHandler(caplog.handler)
+    try:
+        with caplog.at_level(logging.INFO), serving(server, timeout=60, sockets=[sock]):
+            assert httpx.get(f"http://127.0.0.1:{served.port}/api/health?token={secret}").status_code == 200
+    finally:
+        access.removeHandler(caplog.handler)
+    lines = [r.getMessage() for r in caplog.records if r.name.startswith("uvicorn")]
+    assert any("/api/health?token=REDACTED" in line for line in lines), lines
+    assert not any(secret in line for line in lines)
