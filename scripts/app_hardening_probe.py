@@ -14,9 +14,13 @@ import gc
 import json
 import os
 import socket
+import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's root: its tests' AppClient
 
 
 def threads() -> int:
@@ -59,6 +63,31 @@ def bodies(c) -> None:
         body = f'{{"action": "play", "speed": {speed}}}'
         r = c.post(f"/api/sessions/{sid}/control", content=body, headers={"Content-Type": "application/json"})
         print(f"speed {speed}: {r.status_code}; the session lives: {c.get(f'/api/sessions/{sid}').status_code == 200}")
+    c.delete(f"/api/sessions/{sid}")
+
+
+def another_visitor(c, other) -> None:
+    """What a second visitor (its own session, not the first's token) gets of the first's recordings and views."""
+    sid = c.post("/api/sessions", json={}).json()["id"]
+    c.post(f"/api/sessions/{sid}/recording", json={"name": "victims"})
+    c.post(f"/api/sessions/{sid}/control", json={"action": "step"})
+    c.delete(f"/api/sessions/{sid}/recording")
+    mine = other.post("/api/sessions", json={}).json()
+    headers = {"X-Session-Token": mine["token"]}
+    listed = [r["name"] for r in other.get("/api/recordings", headers=headers).json()["recordings"]]
+    print(f"another visitor lists recordings: {listed}")
+    get = other.get("/api/recordings/victims.rrd", headers=headers).status_code
+    delete = other.delete("/api/recordings/victims.rrd", headers=headers).status_code
+    print(f"  downloads the first's recording: {get}; deletes it: {delete}")
+    c.post("/api/recordings/victims/publish")
+    get = other.get("/api/recordings/victims.rrd", headers=headers).status_code
+    delete = other.delete("/api/recordings/victims.rrd", headers=headers).status_code
+    print(f"  once published: downloads it: {get}; deletes it: {delete}")
+    from app.security import redact
+
+    line = f"GET /api/sessions/{sid}/frames/ego.jpg?token={c.tokens[sid]}"
+    print(f"an access-log line with a token: {redact(line).replace(sid, '<id>')}")
+    other.delete(f"/api/sessions/{mine['id']}", headers=headers)
     c.delete(f"/api/sessions/{sid}")
 
 
@@ -110,6 +139,7 @@ def main() -> None:
         c.post("/api/sessions", json={})
         listed = other.get("/api/sessions").json()
         print(f"GET /api/sessions from another client: {json.dumps(listed)}")
+        another_visitor(c, other)
     slow_headers(settings)
 
 
