@@ -141,6 +141,8 @@ def serve(settings: ServerSettings) -> None:
         raise SystemExit(f"python -m app: cannot use a checkpoint: {e}") from None
     port = sock.getsockname()[1]
     print(f"python -m app: serving the inspector at {served_url(settings, port)}", flush=True)
+    if settings.viser:  # viser's own port is loopback-only and relayed: the 3D view is under the app's port
+        print(f"python -m app: its 3D view (viser) at {served_url(settings, port).split('?')[0]}viser/", flush=True)
     uvicorn.Server(uvicorn_config(create_app(settings, agents), settings, port=port)).run(sockets=[sock])
 
 

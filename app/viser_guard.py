@@ -9,11 +9,15 @@ viser's ``process_request``: before viser's own handler, a request whose ``Host`
 loopback name (viser listens on loopback only; the app relays it) or whose ``Origin`` is not the
 server's own is answered 403.  A request without ``Origin`` (the app's relay, a script) passes.
 Nothing else of ``websockets`` changes, for viser or anyone else.
+
+A connection that is not a WebSocket handshake at all (a bare TCP connect, a port scan) made ``websockets`` log
+a three-part traceback; :class:`QuietHandshakeFailures` turns that record into one warning line.
 """
 
 from __future__ import annotations
 
 import http
+import logging
 import threading
 from typing import Any
 
@@ -65,10 +69,24 @@ def _guarded_serve(handler: Any, *args: Any, process_request: Any = None, **kwar
     return _original_serve(handler, *args, process_request=checked, **kwargs)
 
 
+class QuietHandshakeFailures(logging.Filter):
+    """``websockets.server``'s "opening handshake failed" with its traceback, as one line without it."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.getMessage() == "opening handshake failed" and record.exc_info:
+            cause = record.exc_info[1]
+            record.msg, record.args = "viser: a connection that was not a WebSocket handshake was closed (%s)", (cause,)
+            record.exc_info, record.exc_text, record.levelno, record.levelname = None, None, logging.INFO, "INFO"
+        return True
+
+
 def guard_viser() -> None:
     """Make viser's servers (those started from now on) check Host and Origin; idempotent."""
     from viser.infra import _infra
 
+    server_log = logging.getLogger("websockets.server")
+    if not any(isinstance(f, QuietHandshakeFailures) for f in server_log.filters):
+        server_log.addFilter(QuietHandshakeFailures())
     with _lock:
         if isinstance(_infra.websockets, _Overlay):
             return

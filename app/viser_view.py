@@ -148,7 +148,12 @@ class ViserView:
         self.room: dict[str, viser.MeshHandle] = {}
         # Loopback only: browsers reach it through the app's port (app.routes.viser_relay), so one port is open.
         guard_viser()  # Host and Origin checks on viser's page and WebSocket (app.viser_guard)
-        self.server = viser.ViserServer(host=RELAYED_HOST, port=settings.viser_port, label="Agent inspector")
+        # viser prints a start-up box naming its internal loopback port, which browsers never use (they reach it as
+        # /viser/ on the app's own port, which python -m app prints): kept off the console.
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(
+                host=RELAYED_HOST, port=settings.viser_port, label="Agent inspector", verbose=False
+            )
         try:
             self._build_panel(manager.agent.env_config)
             self._build_room(manager.agent.env_config)

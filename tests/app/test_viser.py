@@ -233,3 +233,22 @@ def test_viser_off_by_default_and_the_api_says_how_to_turn_it_on():
 def test_bad_viser_settings_are_refused(bad):
     with pytest.raises(ValueError, match="viser"):
         ServerSettings(**bad)
+
+
+def test_viser_starts_quietly_and_a_bare_connect_logs_one_line(c, capsys, caplog):
+    """viser's start-up box (its internal port, which no browser uses) stays off the console, and a TCP connect that
+    is no WebSocket handshake leaves one info line, not a traceback."""
+    import logging
+
+    view = ViserView(view_of(c).manager, dataclasses.replace(SETTINGS, viser_port=0))
+    try:
+        assert "Websocket" not in capsys.readouterr().out
+        with caplog.at_level(logging.INFO, logger="websockets.server"):
+            socket.create_connection(("127.0.0.1", view.port)).close()
+            deadline = time.monotonic() + 5
+            while not caplog.records and time.monotonic() < deadline:
+                time.sleep(0.05)
+        assert caplog.records, "websockets said nothing of the failed handshake"
+        assert all(r.exc_info is None and "not a WebSocket handshake" in r.getMessage() for r in caplog.records)
+    finally:
+        view.close()
