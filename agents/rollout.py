@@ -34,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from agents.act import AgentStepper, Recorder, Transition
 from agents.nets import ActionSampler, CoreState, LSTMAgent
 from env.scene import ObjectSpec
 
@@ -78,10 +79,15 @@ class Rollout:
         return CoreState(self.h.transpose(0, 1).contiguous(), self.c.transpose(0, 1).contiguous())
 
 
-class _Chunk:
-    """Per-episode outputs of one chunk of episodes, filled as the episodes end."""
+class _Chunk(Recorder):
+    """Per-episode outputs of one chunk of episodes, filled as the episodes end (a :class:`~agents.act.Recorder`).
 
-    def __init__(self, k: int, layers: int, hidden: int, steps: int) -> None:
+    With a ``reader``, the reader consumes the frames, previous actions and rewards the acting agent got, and its
+    states are the ones kept.
+    """
+
+    def __init__(self, k: int, recorded: LSTMAgent, step_index: Mapping[int, int], reader: LSTMAgent | None) -> None:
+        layers, hidden, steps = recorded.core.num_layers, recorded.core.hidden_size, len(step_index)
         self.h = torch.zeros(k, layers, hidden)
         self.c = torch.zeros(k, layers, hidden)
         self.step_h = torch.full((k, steps, layers, hidden), float("nan"))
@@ -90,6 +96,8 @@ class _Chunk:
         self.lengths = np.zeros(k, dtype=np.int64)
         self.last: list[tuple[Mapping[str, Any], Mapping[str, Any]] | None] = [None] * k  # (obs, info) consumed last
         self.best_pixels: np.ndarray | None = None  # [k, max_objects], allocated at the first visibility seen
+        self.step_index, self.reader = step_index, reader
+        self.read = None if reader is None else reader.initial_state(k)
 
     def see(self, i: int, info: Mapping[str, Any]) -> None:
         """Fold the visible pixels of a consumed frame of episode ``i`` into its best counts."""
@@ -99,6 +107,35 @@ class _Chunk:
         if self.best_pixels is None:
             self.best_pixels = np.zeros((len(self.lengths), len(pixels)), dtype=np.int64)
         np.maximum(self.best_pixels[i], pixels, out=self.best_pixels[i])
+
+    def kept_state(self, stepper: AgentStepper) -> CoreState:
+        """The state recorded after the current frames: the reader's, else the acting agent's."""
+        assert stepper.out is not None
+        return stepper.out.state if self.read is None else self.read
+
+    def acted(self, stepper: AgentStepper) -> None:
+        for j, i in enumerate(stepper.rows):
+            self.see(int(i), stepper.info[j])
+        if self.reader is not None:  # the same frames, actions and rewards through the reader's network
+            inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
+            self.read = self.reader(*(x[None] for x in inputs), self.read).final_state
+        if stepper.t in self.step_index:
+            kept, rows = self.kept_state(stepper), torch.from_numpy(stepper.rows)
+            self.step_h[rows, self.step_index[stepper.t]] = kept.h.transpose(0, 1)
+            self.step_c[rows, self.step_index[stepper.t]] = kept.c.transpose(0, 1)
+
+    def stepped(self, stepper: AgentStepper, transitions: Sequence[Transition]) -> None:
+        kept, keep = self.kept_state(stepper), []
+        for j, tr in enumerate(transitions):
+            if tr.done:
+                self.returns[tr.env], self.lengths[tr.env] = tr.episode_return, tr.episode_length
+                self.h[tr.env], self.c[tr.env] = kept.h[:, j], kept.c[:, j]
+                self.last[tr.env] = stepper.obs[j], stepper.info[j]
+            else:
+                keep.append(j)
+        if self.read is not None and len(keep) < len(transitions):  # the reader's batch follows the stepper's
+            rows = torch.tensor(keep, dtype=torch.long)
+            self.read = CoreState(self.read.h[:, rows], self.read.c[:, rows])
 
 
 @torch.no_grad()
@@ -112,53 +149,10 @@ def _play_chunk(
     reader: LSTMAgent | None = None,
 ) -> _Chunk:
     k = len(seeds)
-    recorded = model if reader is None else reader  # whose states are kept
-    layers, hidden = recorded.core.num_layers, recorded.core.hidden_size
-    out = _Chunk(k, layers, hidden, len(step_index))
-    current = [env.reset(seed=int(s), options=dict(options or {})) for env, s in zip(envs, seeds, strict=False)]
-    alive = np.arange(k)  # episode positions still running, in batch order
-    state = model.initial_state(k)
-    read = None if reader is None else reader.initial_state(k)
-    prev_action = torch.zeros(k, dtype=torch.long)
-    prev_reward = torch.zeros(k)
-    first = torch.ones(k, dtype=torch.bool)  # every first frame starts an episode
-    t = 0
-    while alive.size:
-        rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in current]))  # [a, H, W, 3]
-        for j, i in enumerate(alive):
-            out.see(int(i), current[j][1])
-        step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
-        state, actions = step.state, step.action  # [layers, a, hidden]: the state that consumed these frames; [a]
-        if reader is not None:  # the same frames, actions and rewards through the reader's network
-            read = reader(rgb[None], prev_action[None], prev_reward[None], torch.logical_not(first)[None], read)
-            read = read.final_state
-        kept_state = state if read is None else read
-        if t in step_index:
-            rows = torch.from_numpy(alive)
-            out.step_h[rows, step_index[t]] = kept_state.h.transpose(0, 1)
-            out.step_c[rows, step_index[t]] = kept_state.c.transpose(0, 1)
-        keep, rewards, following = [], [], []
-        for j, i in enumerate(alive):
-            obs, reward, terminated, truncated, info = envs[i].step(int(actions[j]))
-            out.returns[i] += float(reward)
-            out.lengths[i] += 1
-            if terminated or truncated:
-                out.h[i], out.c[i] = kept_state.h[:, j], kept_state.c[:, j]
-                out.last[i] = current[j]
-            else:
-                keep.append(j)
-                rewards.append(float(reward))
-                following.append((obs, info))
-        if len(keep) < alive.size:  # some episodes ended: drop them from the batch
-            kept = torch.tensor(keep, dtype=torch.long)
-            state, actions = CoreState(state.h[:, kept], state.c[:, kept]), actions[kept]
-            if read is not None:
-                read = CoreState(read.h[:, kept], read.c[:, kept])
-            alive = alive[keep]
-        current, prev_action = following, actions
-        prev_reward = torch.tensor(rewards, dtype=torch.float32)
-        first = torch.zeros(len(keep), dtype=torch.bool)
-        t += 1
+    out = _Chunk(k, model if reader is None else reader, step_index, reader)
+    AgentStepper(model, envs[:k], sampler, on_end="drop", recorders=[out]).run(
+        [int(s) for s in seeds], dict(options or {})
+    )
     return out
 
 
