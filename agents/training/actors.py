@@ -43,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from agents.act import AgentStepper
 from agents.config import TrainConfig
 from agents.nets import ActionSampler, CoreState, LSTMAgent
 from agents.rollout import Batch
@@ -172,16 +173,17 @@ class ActorSetup:
 
 
 class ActorLoop:
-    """One actor's envs and the pending step: inputs at the current frames, the action sampled there."""
+    """One actor's rooms, stepped by an :class:`~agents.act.AgentStepper` that starts a new episode wherever one ends,
+    and the questions of their current episodes; the stepper's current step is the pending slot of the unrolls."""
 
     def __init__(self, actor_id: int, setup: ActorSetup, model: LSTMAgent, stats: Any) -> None:
         self.actor_id, self.model, self.stats = actor_id, model, stats
         n = setup.num_envs
         seeds = np.random.SeedSequence([*setup.seed, actor_id]).generate_state(n + 1)
-        self.sampler = ActionSampler(generator=torch.Generator().manual_seed(int(seeds[-1])))
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(int(seeds[-1])))
         self.envs = [make_env(setup.env_cfg, setup.questions, setup.extra_questions) for _ in range(n)]
-        first = [env.reset(seed=int(seed)) for env, seed in zip(self.envs, seeds[:n], strict=True)]
-        self.rgb = torch.from_numpy(np.stack([obs["rgb"] for obs, _ in first]))  # [N, H, W, 3]
+        self.stepper = AgentStepper(model, self.envs, sampler, on_end="reset")
+        self.stepper.reset([int(seed) for seed in seeds[:n]])
         self.question = torch.zeros(n, MAX_QUESTION_TOKENS, dtype=torch.int64)
         self.answer_id = torch.full((n,), -1, dtype=torch.int64)
         k = setup.extra_questions if setup.questions else 0
@@ -190,56 +192,47 @@ class ActorLoop:
         # Whether the question's objects were seen so far; True where the room does not track visibility.
         self.question_seen = torch.ones(n, dtype=torch.bool)
         self.extra_question_seen = torch.ones(n, k, dtype=torch.bool) if k else None
-        for i, (obs, info) in enumerate(first):
-            self._set_question(i, obs, info)
-        self.notdone = torch.zeros(n, dtype=torch.bool)  # every first frame starts an episode
-        self.prev_action = torch.zeros(n, dtype=torch.int64)
-        self.prev_reward = torch.zeros(n, dtype=torch.float32)
-        self.episode_return, self.episode_length = np.zeros(n), np.zeros(n, dtype=np.int64)
-        self.state: CoreState = model.initial_state(n)  # state before the current frames
-        self.infer()
+        self._set_questions()
+        self.stepper.act()  # the policy sees frames, previous action and reward only
 
-    def _set_question(self, i: int, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
-        if "question" in obs:
-            self.question[i] = torch.from_numpy(np.asarray(obs["question"]))
-            self.answer_id[i] = int(info["answer_id"])
-        if self.extra_question is not None:
-            self.extra_question[i] = torch.from_numpy(np.asarray(info["extra_question_tokens"]))
-            self.extra_answer_id[i] = torch.from_numpy(np.asarray(info["extra_answer_ids"]))
-        self.question_seen[i] = bool(info.get("question_seen", True))
-        if self.extra_question_seen is not None and "extra_question_seen" in info:
-            self.extra_question_seen[i] = torch.from_numpy(np.asarray(info["extra_question_seen"], dtype=bool))
+    def _set_questions(self) -> None:
+        """The current frames' questions (every room is a batch row: its episodes never leave the batch)."""
+        for i, (obs, info) in enumerate(zip(self.stepper.obs, self.stepper.info, strict=True)):
+            if "question" in obs:
+                self.question[i] = torch.from_numpy(np.asarray(obs["question"]))
+                self.answer_id[i] = int(info["answer_id"])
+            if self.extra_question is not None:
+                self.extra_question[i] = torch.from_numpy(np.asarray(info["extra_question_tokens"]))
+                self.extra_answer_id[i] = torch.from_numpy(np.asarray(info["extra_answer_ids"]))
+            self.question_seen[i] = bool(info.get("question_seen", True))
+            if self.extra_question_seen is not None and "extra_question_seen" in info:
+                self.extra_question_seen[i] = torch.from_numpy(np.asarray(info["extra_question_seen"], dtype=bool))
 
-    def infer(self) -> None:
-        """Sample the action at the current frames; the policy sees frames, previous action and reward only."""
-        first = torch.logical_not(self.notdone)
-        step = self.model.act(self.rgb, self.prev_action, self.prev_reward, first, self.state, self.sampler)
-        self.logits, self.action, self.next_state = step.logits, step.action, step.state  # [N, A], [N]
-
-    def step_envs(self) -> None:
-        """Take the pending actions; envs whose episode ended start a new one (its frame has notdone False)."""
-        for i, env in enumerate(self.envs):
-            obs, reward, terminated, truncated, info = env.step(int(self.action[i]))
-            self.episode_return[i] += reward
-            self.episode_length[i] += 1
-            done = terminated or truncated
-            if done:
-                episode = EpisodeStats(self.actor_id, float(self.episode_return[i]), int(self.episode_length[i]))
-                self.stats.put(("episode", episode))
-                self.episode_return[i], self.episode_length[i] = 0.0, 0
-                obs, info = env.reset()
-            self.rgb[i] = torch.from_numpy(obs["rgb"])
-            self._set_question(i, obs, info)
-            self.notdone[i] = not done
-            self.prev_reward[i] = float(reward)
-        self.prev_action = self.action
-        self.state = self.next_state
+    def step(self) -> None:
+        """Take the pending actions (a room whose episode ended starts a new one, its first frame with notdone
+        False) and sample the next ones."""
+        for tr in self.stepper.step_rooms():
+            if tr.done:
+                self.stats.put(("episode", EpisodeStats(self.actor_id, tr.episode_return, tr.episode_length)))
+        self._set_questions()
+        self.stepper.act()
 
     def write(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, t: int) -> None:
         """Store the pending step as slot ``t`` of the unrolls in slots ``idx`` (one per env)."""
-        for name in ("rgb", "question", "answer_id", "notdone", "prev_action", "prev_reward", "action"):
-            buffers[name][idx, t] = getattr(self, name)
-        buffers["behaviour_logits"][idx, t] = self.logits
+        s = self.stepper
+        assert s.out is not None, "the pending step is acted on at once"
+        slot = {
+            "rgb": s.rgb,
+            "question": self.question,
+            "answer_id": self.answer_id,
+            "notdone": torch.logical_not(s.first),
+            "prev_action": s.prev_action,
+            "prev_reward": s.prev_reward,
+            "action": s.out.action,
+            "behaviour_logits": s.out.logits,
+        }
+        for name, value in slot.items():
+            buffers[name][idx, t] = value
         if self.extra_question is not None:
             buffers["extra_question"][idx, t] = self.extra_question
             buffers["extra_answer_id"][idx, t] = self.extra_answer_id
@@ -250,14 +243,13 @@ class ActorLoop:
 
     def unroll(self, buffers: Mapping[str, torch.Tensor], idx: torch.Tensor, length: int, stop: Any) -> bool:
         """Write one unroll of ``length`` + 1 steps per env; False if ``stop`` was set part-way."""
-        buffers["initial_h"][idx] = self.state.h.transpose(0, 1)  # [N, layers, hidden]
-        buffers["initial_c"][idx] = self.state.c.transpose(0, 1)
+        buffers["initial_h"][idx] = self.stepper.state.h.transpose(0, 1)  # [N, layers, hidden]: before slot 0
+        buffers["initial_c"][idx] = self.stepper.state.c.transpose(0, 1)
         self.write(buffers, idx, 0)
         for t in range(1, length + 1):
             if stop.is_set():
                 return False
-            self.step_envs()
-            self.infer()
+            self.step()
             self.write(buffers, idx, t)
         return True
 
