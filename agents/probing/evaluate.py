@@ -46,10 +46,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.act import AgentStepper
 from agents.checkpoint import CheckpointError
 from agents.config import config_arguments, replace_arguments
 from agents.loading import LoadedAgent, load_agent
-from agents.nets import ActionSampler, CoreState
+from agents.nets import ActionSampler
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
 from agents.rollout import rollout
 from env.questions import LEVELS
@@ -95,21 +96,18 @@ def play_episode(
 ) -> bool:
     """Play one episode with the agent's policy (sampled with ``policy``, greedy if None); True if answered right."""
     assert agent.probe is not None, "load the agent with its probe"
-    obs, info = env.reset(seed=room_seed, options={"level": level})
-    sampler = ActionSampler(greedy=policy is None, generator=policy)
-    state: CoreState = agent.model.initial_state(1)
-    action, reward, first = torch.zeros(1, dtype=torch.long), torch.zeros(1), torch.ones(1, dtype=torch.bool)
+    stepper = AgentStepper(agent.model, [env], ActionSampler(greedy=policy is None, generator=policy), on_end="drop")
+    stepper.reset([room_seed], {"level": level})
+    stepper.act()
     while True:
-        rgb = torch.from_numpy(np.asarray(obs["rgb"]))[None]  # [1, H, W, 3]
-        step = agent.model.act(rgb, action, reward, first, state, sampler)
-        state = step.state
-        question = torch.from_numpy(np.asarray(obs["question"], dtype=np.int64))[None]
-        answer_id = int(info["answer_id"])
-        obs, r, terminated, truncated, info = env.step(int(step.action))
-        if terminated or truncated:  # the state that consumed the last frame answers, as in training
+        assert stepper.out is not None
+        state, obs, info = stepper.out.state, stepper.obs[0], stepper.info[0]  # after consuming the current frame
+        (transition,) = stepper.step_rooms()
+        if transition.done:  # the state that consumed the last frame answers, as in training
+            question = torch.from_numpy(np.asarray(obs["question"], dtype=np.int64))[None]
             answer = agent.probe(state, question).argmax(-1)
-            return int(answer) == answer_id
-        action, reward, first = step.action, torch.tensor([float(r)]), torch.zeros(1, dtype=torch.bool)
+            return int(answer) == int(info["answer_id"])
+        stepper.act()
 
 
 def _policy_generator(seed: int, block: int, greedy: bool) -> torch.Generator | None:
