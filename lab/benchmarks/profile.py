@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.act import AgentStepper
 from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
 from agents.config import AGENT_KINDS, TrainConfig, config_arguments, replace_arguments
 from agents.config import preset as train_preset
@@ -151,27 +152,16 @@ def profile_actor(kind: str, preset: str = "cpu", steps: int = 100, batch_size: 
     model.eval()
     envs = [QuestionWrapper(RoomEnv(env_cfg)) for _ in range(n)]
     try:
-        obs = [e.reset(seed=i)[0] for i, e in enumerate(envs)]
-        state = model.initial_state(n)
-        action, reward, first = torch.zeros(n, dtype=torch.long), torch.zeros(n), torch.ones(n, dtype=torch.bool)
-        sampler = ActionSampler(generator=torch.Generator().manual_seed(0))
         rng = np.random.default_rng(0)
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(0))
+        stepper = AgentStepper(model, envs, sampler, on_end="reset", reset_seed=lambda i: int(rng.integers(1 << 30)))
+        stepper.reset(list(range(n)))
         env_times, policy_times = [], []
         for _ in range(steps):
             start = time.perf_counter()
-            rgb = torch.from_numpy(np.stack([o["rgb"] for o in obs]))
-            step = model.act(rgb, action, reward, first, state, sampler)
-            state, action = step.state, step.action
+            stepper.act()
             mid = time.perf_counter()
-            rewards, starts = [], []
-            for i, e in enumerate(envs):
-                o, r, term, trunc, _ = e.step(int(action[i]))
-                if term or trunc:
-                    o, _ = e.reset(seed=int(rng.integers(1 << 30)))
-                obs[i] = o
-                rewards.append(float(r))
-                starts.append(term or trunc)
-            reward, first = torch.tensor(rewards), torch.tensor(starts)
+            stepper.step_rooms()
             env_times.append(time.perf_counter() - mid)
             policy_times.append(mid - start)
     finally:
