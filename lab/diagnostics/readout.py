@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.act import AgentStepper, Recorder, Transition
 from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.nets import ActionSampler, make_agent
@@ -168,6 +169,50 @@ def _flat(state: Any) -> np.ndarray:
     return torch.cat([state.h.transpose(0, 1).flatten(1), state.c.transpose(0, 1).flatten(1)], 1).numpy()
 
 
+class _Frames(Recorder):
+    """One chunk's rows for the readouts (a :class:`~agents.act.Recorder`): every ``frame_stride``-th frame's
+    embedding, state and colour targets as the rooms play, and each episode's final state, seen and room colours."""
+
+    def __init__(self, k: int, cfg: ReadoutConfig, out: dict[str, list[np.ndarray]]) -> None:
+        self.cfg, self.out = cfg, out
+        self.seen = np.zeros((k, len(COLORS)), dtype=np.float32)
+        # The colours in view k steps back, -1 before the episode: [max lag + 1, rooms, colours].
+        self.history = np.full((max(cfg.lags, default=0) + 1, k, len(COLORS)), -1.0, dtype=np.float32)
+        self.final: np.ndarray | None = None  # [k, features], filled as the episodes end
+        self.room = np.zeros((k, len(COLORS)), dtype=np.float32)
+
+    def acted(self, stepper: AgentStepper) -> None:
+        assert stepper.out is not None
+        rows = stepper.rows
+        views = np.stack([_in_view(info, self.cfg.min_pixels) for info in stepper.info])
+        self.seen[rows] = np.maximum(self.seen[rows], views)
+        self.history = np.roll(self.history, 1, axis=0)
+        self.history[0, rows] = views
+        if stepper.t % self.cfg.frame_stride == 0:
+            self.out["z"].append(stepper.out.embeddings.numpy())
+            self.out["state"].append(_flat(stepper.out.state))
+            self.out["in_view"].append(views)
+            self.out["seen_t"].append(self.seen[rows])
+            self.out["lagged"].append(np.stack([self.history[lag, rows] for lag in self.cfg.lags], 1))  # [k, L, C]
+
+    def stepped(self, stepper: AgentStepper, transitions: Sequence[Transition]) -> None:
+        assert stepper.out is not None
+        final = _flat(stepper.out.state)
+        if self.final is None:
+            self.final = np.zeros((len(self.seen), final.shape[1]), dtype=final.dtype)
+        for j, tr in enumerate(transitions):
+            if tr.done:  # the state after the episode's last frame; the room's objects after its last step
+                self.final[tr.env] = final[j]
+                self.room[tr.env] = _colour_set(tr.info["objects"])
+
+    def finish(self) -> None:
+        """Append the chunk's per-episode rows (every episode has ended)."""
+        assert self.final is not None
+        self.out["final"].append(self.final)
+        self.out["seen"].append(self.seen)
+        self.out["room"].append(self.room)
+
+
 def _play_chunk(
     model: Any,
     envs: Sequence[RoomEnv],
@@ -177,42 +222,9 @@ def _play_chunk(
     out: dict[str, list[np.ndarray]],
 ) -> None:
     """Play one room per env in lock-step to the end of its episode, appending its rows to ``out``."""
-    k = len(seeds)
-    obs_info = [env.reset(seed=int(s)) for env, s in zip(envs, seeds, strict=False)]
-    state = model.initial_state(k)
-    prev_action, prev_reward = torch.zeros(k, dtype=torch.long), torch.zeros(k)
-    first = torch.ones(k, dtype=torch.bool)
-    seen = np.zeros((k, len(COLORS)), dtype=np.float32)
-    history = np.full((max(cfg.lags, default=0) + 1, k, len(COLORS)), -1.0, dtype=np.float32)  # -1: before the episode
-    done = np.zeros(k, dtype=bool)
-    for t in range(envs[0].cfg.episode_steps):
-        rgb = torch.from_numpy(np.stack([o["rgb"] for o, _ in obs_info]))
-        step = model.act(rgb, prev_action, prev_reward, first, state, sampler)
-        state = step.state
-        views = np.stack([_in_view(info, cfg.min_pixels) for _, info in obs_info])
-        seen = np.maximum(seen, views)
-        history = np.roll(history, 1, axis=0)
-        history[0] = views
-        if t % cfg.frame_stride == 0:
-            out["z"].append(step.embeddings.numpy()[~done])
-            out["state"].append(_flat(state)[~done])
-            out["in_view"].append(views[~done])
-            out["seen_t"].append(seen[~done].copy())
-            out["lagged"].append(np.stack([history[lag] for lag in cfg.lags], 1)[~done])  # [k, L, C]
-        actions = step.action
-        rewards = []
-        for j, env in enumerate(envs):
-            o, r, term, trunc, info = env.step(int(actions[j]))
-            done[j] |= term or trunc
-            obs_info[j] = (o, info)
-            rewards.append(float(r))
-        if done.all():
-            break
-        prev_action, prev_reward = actions, torch.tensor(rewards, dtype=torch.float32)
-        first = torch.zeros(k, dtype=torch.bool)
-    out["final"].append(_flat(state))
-    out["seen"].append(seen)
-    out["room"].append(np.stack([_colour_set(info["objects"]) for _, info in obs_info]))
+    frames = _Frames(len(seeds), cfg, out)
+    AgentStepper(model, envs, sampler, on_end="drop", recorders=[frames]).run([int(s) for s in seeds])
+    frames.finish()
 
 
 @torch.no_grad()
