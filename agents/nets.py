@@ -36,7 +36,8 @@ Acting
 ------
 Everything that runs the agent in a room (the training actors, :func:`agents.rollout.rollout`, evaluation,
 the diagnostics, the web app's sessions) takes one step for a batch of rooms with :meth:`LSTMAgent.act`,
-and picks the actions with one :class:`ActionSampler`: the arg-max, or a draw from the softmax.
+and picks the actions with one :class:`ActionSampler`: the arg-max, or a draw from the softmax.  The loop
+around it (frames in, actions out, the rooms stepped, episodes' ends) is :class:`agents.act.AgentStepper`.
 """
 
 from __future__ import annotations

@@ -1,13 +1,12 @@
 """Batched in-process rollouts of a trained agent: N rooms stepped in lock-step, one forward pass per step.
 
 This is what evaluation (:mod:`agents.probing.evaluate`) and the post-hoc probe (:mod:`agents.probing.posthoc`) use to
-run an agent: the layout of the training actors (:class:`agents.training.actors.ActorLoop`), without the
+run an agent: the step loop of the training actors (:class:`agents.act.AgentStepper`), without the
 processes and shared memory.  :func:`rollout` plays one episode per seed in ``len(envs)`` rooms at a
 time; at every step the still-running rooms' frames go through the agent as one batch
 (:meth:`agents.nets.LSTMAgent.act`), the actions are sampled from its softmax (or taken greedily), and
-each room is stepped.  A room whose episode
-ends (``terminated`` or ``truncated``) drops out of the batch; the next chunk of seeds starts once
-every room of the chunk is done.
+each room is stepped.  A room whose episode ends (``terminated`` or ``truncated``) drops out of the batch
+(``on_end="drop"``); the next chunk of seeds starts once every room of the chunk is done.
 
 What is recorded per episode (:class:`Rollout`): the agent's state ``(h, c)`` after it consumed the
 episode's last frame -- the frame at which it took its last action; the state an answer is read from

@@ -7,7 +7,8 @@ sees them only through :class:`ActorPool` (``start`` / ``next_batch`` / ``update
 
 :class:`ProcessActorPool` is the 2-core layout of monobeast and Sample Factory: actor
 processes started with ``spawn``, one torch thread each, each stepping ``envs_per_actor``
-rooms in-process with one batched, gradient-free forward pass over them, through a copy of
+rooms in-process with one batched, gradient-free forward pass over them (:class:`agents.act.AgentStepper`,
+which starts a new episode wherever one ends), through a copy of
 the model in shared memory that the learner overwrites after each update (actors may read
 it mid-copy; V-trace corrects for the lag as for any stale policy).  Unrolls are written
 into shared-memory slots, one env's unroll per slot, passed by index through a free and a

@@ -152,3 +152,20 @@ def test_guards(model: LSTMAgent, rooms) -> None:
     with pytest.raises(RuntimeError, match="step_rooms"):
         stepper.act()
     assert stepper.action.shape == (2,) and np.array_equal(stepper.rows, [0, 1])
+
+
+def test_only_the_stepper_calls_the_agent_step_in_the_library_and_the_lab() -> None:
+    """``LSTMAgent.act(frames, action, reward, first, state, sampler)`` is called from agents/act.py alone (the web
+    app's session keeps its own call until it is split, issue 30)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    callers = set()
+    for folder in ("agents", "lab"):
+        for path in (root / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "act":
+                    if len(node.args) + len(node.keywords) == 6:
+                        callers.add(path.relative_to(root).as_posix())
+    assert callers == {"agents/act.py"}
