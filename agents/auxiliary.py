@@ -66,21 +66,36 @@ class SimCoreAuxLoss(nn.Module):
     lambda (to ~1e4) until the global gradient-norm clip scaled the RL gradient away.
     """
 
+    group_name = "simcore"
+    """The Adam group of the head's parameters when it has its own ``learning_rate``."""
+
     def __init__(
-        self, simulation: SimulationConfig, simcore: SimCoreConfig, cost: float = 1.0, normalise: bool = True
+        self,
+        simulation: SimulationConfig,
+        simcore: SimCoreConfig,
+        cost: float = 1.0,
+        normalise: bool = True,
+        learning_rate: float | None = None,
     ) -> None:
         super().__init__()
         self.simulation = SimulationNetwork(simulation)
         self.simcore = SimCore(simcore)
         self.cost, self.normalise = cost, normalise
+        self.learning_rate = learning_rate
+        """Adam's rate for the head in a group of its own (:func:`agents.training.learner.parameter_groups`);
+        None: the head learns in the agent's group."""
 
-    def predict(self, states: CoreState, actions: Tensor, notdone: Tensor, rgb: Tensor) -> tuple[Tensor, SimCoreLoss]:
+    def predict(
+        self, states: CoreState, actions: Tensor, notdone: Tensor, rgb: Tensor, object_mask: Tensor | None = None
+    ) -> tuple[Tensor, SimCoreLoss]:
         """Simulate from the agent's per-step ``states`` on ``actions`` and model the frames ``rgb`` ``[T, B, H,
         W, 3]`` they reach: the loss this head adds per frame (GECO's Lagrangian, normalised if asked) and
-        SimCore's output."""
+        SimCore's output.  ``object_mask`` ``[T, B, H, W]``: the frames' object pixels, for the oracle diagnostic
+        (``SimCoreConfig.oracle_condition``)."""
         sim = self.simulation(states, actions, notdone)
         targets = frames_to_float(gather_time(rgb, sim.target_time))  # [M * B, 3, H, W] in [0, 1]
-        out = self.simcore(sim.states, targets, sim.valid)
+        masks = None if object_mask is None else gather_time(object_mask, sim.target_time)
+        out = self.simcore(sim.states, targets, sim.valid, masks)
         loss = out.loss / (1.0 + out.multiplier) if self.normalise else out.loss
         return loss, out
 
@@ -261,7 +276,15 @@ def make_auxiliary_losses(cfg: TrainConfig, model: LSTMAgent) -> list[AuxiliaryL
     if cfg.agent == "cpca":
         losses.append(CpcAuxLoss(cfg.simulation, cfg.cpca, weights.cpca_cost))
     elif cfg.agent == "simcore":
-        losses.append(SimCoreAuxLoss(cfg.simulation, cfg.simcore, weights.simcore_cost, weights.simcore_normalise))
+        losses.append(
+            SimCoreAuxLoss(
+                cfg.simulation,
+                cfg.simcore,
+                weights.simcore_cost,
+                weights.simcore_normalise,
+                learning_rate=weights.simcore_learning_rate,
+            )
+        )
     if cfg.questions:  # the probe's stop_gradient is off for nosg only (TrainConfig derives it)
         losses.append(
             ProbeAuxLoss(

@@ -164,6 +164,10 @@ class AuxiliaryConfig:
     qa_learning_rate: float | None = None
     """Adam's rate for the probe's own parameters; None: the agent's (``ImpalaConfig.learning_rate``).  For
     ``nosg`` the QA gradient still reaches the agent's parameters at the agent's rate."""
+    simcore_learning_rate: float | None = None
+    """Not in the paper: Adam's rate for SimCore's head (simulation network and ConvDRAW) in a parameter group of
+    its own (``simcore``), whose gradient norm is clipped apart from the agent's; SimCore's gradient still reaches
+    the agent's parameters at the agent's rate.  None: the head in the agent's group, at its rate, under its clip."""
 
     def __post_init__(self) -> None:
         for name in ("cpca_cost", "simcore_cost", "qa_cost"):
@@ -174,6 +178,9 @@ class AuxiliaryConfig:
             raise ValueError(f"AuxiliaryConfig.qa_steps_per_trajectory must be >= 1, got {steps}")
         if self.qa_learning_rate is not None and not self.qa_learning_rate > 0:
             raise ValueError(f"AuxiliaryConfig.qa_learning_rate must be > 0 or None, got {self.qa_learning_rate}")
+        if self.simcore_learning_rate is not None and not self.simcore_learning_rate > 0:
+            rate = self.simcore_learning_rate
+            raise ValueError(f"AuxiliaryConfig.simcore_learning_rate must be > 0 or None, got {rate}")
         if self.qa_seen_every < 1:
             every = self.qa_seen_every
             raise ValueError(f"AuxiliaryConfig.qa_seen_every must be >= 1 (steps between renders), got {every}")

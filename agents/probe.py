@@ -272,6 +272,7 @@ def train_qa(
     *,
     cosine: bool = False,
     clip_norm: float | None = None,
+    clip_apart: Sequence[nn.Parameter] | None = None,
     start: int = 0,
     losses: list[float] | None = None,
     eval_every: int = 0,
@@ -287,12 +288,15 @@ def train_qa(
     along a cosine to zero over ``updates``.  Every ``eval_every`` updates and at the last, ``evaluate(update)``
     runs; the progress bar then shows the mean loss since the previous evaluation and the evaluation's
     ``"mean"`` (a held-out accuracy) if it has one.  ``after_update(update, batch, evaluation)`` follows every
-    update.  Returns ``losses`` (the QA loss of every update) with this run's appended.
+    update.  Returns ``losses`` (the QA loss of every update) with this run's appended.  ``clip_apart``: parameters
+    whose gradient is clipped to ``clip_norm`` on its own, the rest's without them.
     """
     if cosine and start:
         raise ValueError("a cosine schedule starts at update 0")
     losses = [] if losses is None else losses
-    params = [p for group in optimizer.param_groups for p in group["params"]]
+    apart = {id(p) for p in clip_apart or ()}
+    params = [p for group in optimizer.param_groups for p in group["params"] if id(p) not in apart]
+    clip_sets = [params] + ([list(clip_apart)] if clip_apart else [])
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(updates, 1)) if cosine else None
     bar = tqdm(
         range(start, updates),
@@ -311,7 +315,8 @@ def train_qa(
         optimizer.zero_grad()
         objective.backward()
         if clip_norm is not None:
-            nn.utils.clip_grad_norm_(params, clip_norm)
+            for clipped in clip_sets:
+                nn.utils.clip_grad_norm_(clipped, clip_norm)
         optimizer.step()
         if schedule is not None:
             schedule.step()

@@ -48,12 +48,15 @@ from agents.config import config_arguments, replace_arguments
 from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import frames_to_float
-from agents.predictive.simcore import downsample_frames
+from agents.predictive.simcore import downsample_frames, object_map
 from agents.predictive.simulation import gather_time
 from agents.probing.evaluate import eval_seeds
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.diagnostics.supervised uses 300 and 301)
 ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
+SPLIT_COLUMNS = ("object_values", "room_values", "posterior_object_sq", "posterior_room_sq", "prior_object_sq", "prior_room_sq")
+"""Per prediction, with episodes that carry object maps: the modelled values showing objects (soft, from each
+modelled pixel's object share), and the posterior's and prior's squared error summed over object and room values."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,11 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
     gen = torch.Generator().manual_seed(cfg.seed)
     mean_frame = downsample_frames(frames_to_float(torch.from_numpy(episodes.frames)), sc.target_downsample).mean(0)
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ("episode", "offset", "kl", *ERRORS)}
+    split = episodes.object_slots is not None  # the object and room pixels' errors apart
+    if split:
+        cols |= {k: [] for k in SPLIT_COLUMNS}
+    if sc.oracle_condition and not split:
+        raise ValueError("the oracle-conditioned head needs episodes collected with their object maps")
     n = len(episodes.objects)
     for first in tqdm(range(0, n, cfg.batch), desc="predict", unit="batch", file=sys.stderr, leave=False):
         rows = np.arange(first, min(n, first + cfg.batch))
@@ -122,11 +130,30 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
         states = sim.states.reshape(m * b, -1)
         other = sim.states.roll(1, dims=1).reshape(m * b, -1)  # column b gets column b-1's simulation
         draw = head.simcore.draw
+        share = oracle = None
+        if split:  # each modelled pixel's object share [M * B, 1, h, w]
+            mask = gather_time(episodes.object_mask(rows), sim.target_time).reshape(m * b, 1, *frames.shape[2:4])
+            share = downsample_frames(mask.float(), sc.target_downsample)
+            oracle = object_map(targets, share) if sc.oracle_condition else None
         with torch.random.fork_rng():  # the draws' noise: reproducible, and the caller's RNG is left alone
             torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=gen)))
-            post = draw(states, targets)
-            prior = _prior_err(draw, states, targets, cfg.samples)
-            prior_other = _prior_err(draw, other, targets, cfg.samples)
+            post = draw(states, targets, oracle)
+            prior_draws = _prior_sq(draw, states, targets, cfg.samples, oracle)  # [samples, N, 3, h, w]
+            prior_other = _prior_sq(draw, other, targets, cfg.samples, oracle).mean((2, 3, 4)).mean(0)
+        prior, prior_sq = prior_draws.mean((2, 3, 4)).mean(0), prior_draws.mean(0)
+        if share is not None:
+            keep_np = sim.valid.reshape(-1).numpy()
+            post_sq = (post.mean - targets).pow(2)
+            parts = {
+                "object_values": 3 * share.sum((1, 2, 3)),
+                "room_values": 3 * (1 - share).sum((1, 2, 3)),
+                "posterior_object_sq": (post_sq * share).sum((1, 2, 3)),
+                "posterior_room_sq": (post_sq * (1 - share)).sum((1, 2, 3)),
+                "prior_object_sq": (prior_sq * share).sum((1, 2, 3)),
+                "prior_room_sq": (prior_sq * (1 - share)).sum((1, 2, 3)),
+            }
+            for name, value in parts.items():
+                cols[name].append(value.numpy()[keep_np])
         errs = {
             "posterior": post.err,
             "prior": prior,
@@ -145,7 +172,15 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
 
 def _prior_err(draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int) -> torch.Tensor:
     """Per-pixel MSE of frames drawn from the prior given ``states``, averaged over ``samples`` draws."""
-    return torch.stack([(draw.sample(states) - targets).pow(2).mean((1, 2, 3)) for _ in range(samples)]).mean(0)
+    return _prior_sq(draw, states, targets, samples).mean((2, 3, 4)).mean(0)
+
+
+def _prior_sq(
+    draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int, oracle: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Squared error of frames drawn from the prior given ``states`` per draw and modelled value ``[samples, N, 3,
+    h, w]`` (``oracle``: the targets' object maps, for the oracle-conditioned head)."""
+    return torch.stack([(draw.sample(states, oracle) - targets).pow(2) for _ in range(samples)])
 
 
 def _episode_mean_ci(values: np.ndarray, episode: np.ndarray) -> tuple[float, list[float]]:
@@ -168,6 +203,12 @@ def summarise(table: dict[str, np.ndarray]) -> dict[str, Any]:
         row["kl"] = round(float(table["kl"][sel].mean()), 3)
         gain, ci = _episode_mean_ci(table["prior_other_room"][sel] - table["prior"][sel], table["episode"][sel])
         row["state_gain"], row["state_gain_ci95"] = round(gain, 6), ci
+        if "object_values" in table:  # pooled over the predictions: squared error per object (room) value
+            objects, room = (float(table[f"{part}_values"][sel].sum()) for part in ("object", "room"))
+            row["object_share"] = round(objects / max(objects + room, 1e-9), 5)
+            for which in ("posterior", "prior"):
+                row[f"{which}_object"] = round(float(table[f"{which}_object_sq"][sel].sum()) / max(objects, 1e-9), 6)
+                row[f"{which}_room"] = round(float(table[f"{which}_room_sq"][sel].sum()) / max(room, 1e-9), 6)
         return row
 
     everything = np.ones_like(table["offset"], dtype=bool)

@@ -68,7 +68,7 @@ from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_sa
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.config import config_arguments, replace_arguments
 from agents.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
-from agents.diagnostics.episodes import Episodes, collect_episodes, time_major
+from agents.diagnostics.episodes import Episodes, cached_episodes, time_major
 from agents.loading import load_agent
 from agents.nets import CoreOutput, LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
@@ -128,6 +128,25 @@ class SupervisedConfig:
     """``simcore``: the longest simulation K (None: the ``cpu`` preset's)."""
     lambda_max: float | None = None
     """``simcore``: GECO's largest multiplier (None: the ``cpu`` preset's)."""
+    lambda_init: float | None = None
+    """``simcore``: GECO's initial multiplier (None: the ``cpu`` preset's 1).  With ``lambda_max`` equal to it and a
+    ``kappa`` out of reach, the multiplier stays there: a fixed-scale VAE of that ``lambda = 1 / (2 sigma^2)``."""
+    target_downsample: int | None = None
+    """``simcore``: average-pooling factor from the frames to the modelled resolution (None: the ``cpu`` preset's 2,
+    48x36 frames modelled at 24x18; 1: at full resolution)."""
+    latent_downsample: int | None = None
+    """``simcore``: factor from the modelled resolution to the ConvDRAW's latent grid (None: the ``cpu`` preset's 3)."""
+    oracle_condition: bool | None = None
+    """``simcore``, a diagnostic with privileged input: condition the ConvDRAW on the target frame's object map
+    (:attr:`~agents.predictive.simcore.SimCoreConfig.oracle_condition`; the training rooms are collected with
+    their object maps).  None: off."""
+    spatial_condition: bool | None = None
+    """``simcore``: condition every latent-grid cell on the state by a map of its own
+    (:attr:`~agents.predictive.simcore.SimCoreConfig.spatial_condition`; None: the ``cpu`` preset's, off)."""
+    head_learning_rate: float | None = None
+    """``simcore``: Adam's rate for the SimCore head (simulation network and ConvDRAW) in a parameter group of its
+    own, its gradient clipped apart from the network's and the probe's (None: today's, the head in the probe's
+    group at ``learning_rate``, under the clip shared by all the parameters)."""
     eval_every: int = 250
     """Updates between held-out checks of the learning curve (on ``curve_rooms`` test rooms)."""
     curve_rooms: int = 200
@@ -196,7 +215,17 @@ class SupervisedConfig:
             raise ValueError(
                 "objective simcore predicts the frames from the LSTM core's states: use memory lstm, not blind"
             )
-        simcore_only = {"kappa": self.kappa, "overshoot": self.overshoot, "lambda_max": self.lambda_max}
+        simcore_only = {
+            "kappa": self.kappa,
+            "overshoot": self.overshoot,
+            "lambda_max": self.lambda_max,
+            "lambda_init": self.lambda_init,
+            "target_downsample": self.target_downsample,
+            "latent_downsample": self.latent_downsample,
+            "spatial_condition": self.spatial_condition,
+            "oracle_condition": self.oracle_condition,
+            "head_learning_rate": self.head_learning_rate,
+        }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
         if self.init is None and self.env_preset not in ENV_PRESETS:
@@ -282,7 +311,10 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | No
         return None
     train = TRAIN_PRESETS["cpu"]
     overrides = {"kappa": cfg.kappa, "lambda_max": cfg.lambda_max, "frame_height": env_cfg.height}
-    overrides["frame_width"] = env_cfg.width
+    overrides["lambda_init"] = cfg.lambda_init
+    overrides |= {"frame_width": env_cfg.width, "spatial_condition": cfg.spatial_condition}
+    overrides["oracle_condition"] = cfg.oracle_condition
+    overrides |= {"target_downsample": cfg.target_downsample, "latent_downsample": cfg.latent_downsample}
     simcore = replace(train.simcore, **{k: v for k, v in overrides.items() if v is not None})
     simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
     torch.manual_seed(cfg.seed + 2)
@@ -296,7 +328,8 @@ def predictive_loss(
     state ``(h, c)`` and the head's metrics."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
-    loss, result = head.predict(out.states, actions, notdone, frames)
+    masks = episodes.object_mask(rows) if head.simcore.cfg.oracle_condition else None
+    loss, result = head.predict(out.states, actions, notdone, frames, masks)
     metrics = {
         "simcore_err": float(result.err),
         "simcore_kl": float(result.kl),
@@ -576,11 +609,13 @@ def run(
     out: str | Path | None = None,
     resume: bool = False,
     checkpoint_seconds: float = 300.0,
+    episode_cache: str | Path | None = None,
 ) -> dict[str, Any]:
     """Collect, train end to end, score; returns the report (and writes it with the curve under ``out``).
 
     With ``out``, the run's state is saved there every ``checkpoint_seconds`` and at the last update;
-    ``resume`` continues from it (see :func:`load_resume`).
+    ``resume`` continues from it (see :func:`load_resume`).  With ``episode_cache`` the explorer's episodes are
+    kept in (and read back from) that folder (:func:`~agents.diagnostics.episodes.cached_episodes`).
     """
     start = time.perf_counter()
     folder = Path(out) if out is not None else None
@@ -591,14 +626,21 @@ def run(
     model, env_cfg = build_model(cfg)
     qcfg = QuestionConfig.for_env(env_cfg)
     train_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes)
-    train = collect_episodes(env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True)
+    maps = bool(cfg.oracle_condition)  # the oracle conditions on the training frames' object maps
+    train = cached_episodes(
+        episode_cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps
+    )
     test_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes)
-    test = collect_episodes(env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True)
+    test = cached_episodes(
+        episode_cache, env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True, object_maps=True
+    )  # object maps: the prediction check's object and room pixels
     rng = np.random.default_rng([cfg.seed, 0])
     steps = env_cfg.episode_steps
     train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
     test_rng = np.random.default_rng([cfg.seed, 1])
-    test_q = build_questions(test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps)
+    test_q = build_questions(
+        test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps, pixels=test.pixels
+    )
     levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")
@@ -622,7 +664,10 @@ def run(
             p.requires_grad_(False)
     agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
     groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": agent_lr}]
+    own_head = head is not None and cfg.head_learning_rate is not None
     groups += [{"params": list(m.parameters())} for name, m in modules.items() if name != "model"]
+    if own_head:  # the head's group (the last) at its own rate, and clipped apart from the others (below)
+        groups[-1]["lr"] = cfg.head_learning_rate
     opt = torch.optim.Adam(groups, lr=cfg.learning_rate)
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
     if resume:
@@ -681,6 +726,7 @@ def run(
             opt,
             cfg.updates,
             clip_norm=40.0,
+            clip_apart=list(head.parameters()) if own_head else None,  # type: ignore[union-attr]
             start=progress.update,
             losses=losses,
             eval_every=cfg.eval_every,
@@ -773,6 +819,14 @@ def format_report(result: dict[str, Any]) -> str:
             f"{name:<18} {r['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {r['n']:>6} {r['ceiling']:>8.3f} "
             f"{r['ceiling_empirical']:>9.3f} {seen_acc} {seen['n']:>5}"
         )
+    for name in [lv for lv in ("color", "shape") if lv in result] + ["overall"]:
+        bins = result[name].get("seen", {}).get("by_recency")
+        if bins:
+            cells = ", ".join(
+                f"{b} {'n/a' if v['accuracy'] is None else format(v['accuracy'], '.3f')} (n {v['n']})"
+                for b, v in bins.items()
+            )
+            lines.append(f"{name} seen, by steps since last in view: {cells}")
     if "prediction" in result:
         p = result["prediction"]["overall"]
         lo, hi = p["state_gain_ci95"]
@@ -781,6 +835,12 @@ def format_report(result: dict[str, Any]) -> str:
             f"posterior {p['posterior']:.5f}, prior {p['prior']:.5f}, other room's state {p['prior_other_room']:.5f}, "
             f"mean frame {p['mean_frame']:.5f}; state gain {p['state_gain']:.5f} [{lo:.5f}, {hi:.5f}]"
         )
+        if "posterior_object" in p:
+            lines.append(
+                f"  object pixels ({p['object_share']:.1%} of the values): posterior {p['posterior_object']:.5f}, "
+                f"prior {p['prior_object']:.5f}; room pixels: posterior {p['posterior_room']:.5f}, "
+                f"prior {p['prior_room']:.5f}; KL {p['kl']:.1f} nats"
+            )
     for level, b in result.get("binding", {}).items():
         lines.append(
             f"{level}: {b['wrong']} of {b['n']} answers wrong, {b['share']:.0%} of them another object's {level} in "
@@ -818,6 +878,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--checkpoint-minutes", type=float, default=5.0, help="minutes between resume files (default 5)")
     p.add_argument("--out", default=None, help="folder for metrics.jsonl, curve.png, result.json and the weights")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument(
+        "--episode-cache",
+        default=None,
+        help="folder to keep the explorer's episodes in and read them back from (same rooms and seeds: same episodes)",
+    )
     return p.parse_args(argv)
 
 
@@ -832,7 +897,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         raise SystemExit("error: --resume needs --out, the folder of the run to continue")
     torch.set_num_threads(args.threads)
     try:
-        result = run(cfg, args.out, resume=args.resume, checkpoint_seconds=60 * args.checkpoint_minutes)
+        result = run(
+            cfg,
+            args.out,
+            resume=args.resume,
+            checkpoint_seconds=60 * args.checkpoint_minutes,
+            episode_cache=args.episode_cache,
+        )
     except ResumeError as e:
         raise SystemExit(f"error: {e}") from None
     print(json.dumps(result) if args.json else format_report(result))

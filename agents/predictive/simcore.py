@@ -75,6 +75,16 @@ class SimCoreConfig:
     """Smallest multiplier."""
     lambda_max: float = 1e6
     """Largest multiplier."""
+    spatial_condition: bool = False
+    """Not in the paper: also condition every latent-grid cell on the state through a map of its own (one linear
+    map from ``s_t^k`` to ``(8C + 2Z) x h x w``, added to the broadcast conditioning), so that the prior's first
+    DRAW step can say *where* something is; the broadcast map alone gives every interior cell the same
+    conditioning (issue 31, point 4).  False: the paper's broadcast conditioning alone."""
+    oracle_condition: bool = False
+    """A diagnostic, privileged, never for an agent: also condition the ConvDRAW (prior, posterior, decoder) on the
+    *target* frame's object map (its pixels where they show an object and the object mask, from the segmentation
+    render; :func:`object_map`) through a convolution added to the conditioning.  What a perfect memory of the
+    objects could give the prior: the KL and object error it saves bound what the state can gain."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -171,20 +181,32 @@ class ConvDraw(nn.Module):
         self.write = nn.Conv2d(ch, pixels, k, padding=k // 2)
         # Conditioning of the encoder, decoder and prior at every position (a 1x1 conv of broadcast s).
         self.condition = nn.Linear(cfg.state_dim, 8 * ch + 2 * z)
+        # Created after the others, so that without it the initial weights are those of the broadcast-only model.
+        cells = cfg.latent_height * cfg.latent_width
+        self.spatial = nn.Linear(cfg.state_dim, (8 * ch + 2 * z) * cells) if cfg.spatial_condition else None
+        self.oracle = nn.Conv2d(4 * s * s, 8 * ch + 2 * z, k, padding=k // 2) if cfg.oracle_condition else None
 
-    def _split_condition(self, states: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        ch = self.cfg.hidden_channels
+    def _split_condition(self, states: Tensor, oracle: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        c = self.cfg
+        ch = c.hidden_channels
         cond = self.condition(states)[:, :, None, None]  # [N, 8C + 2Z, 1, 1]
+        if self.spatial is not None:  # [N, 8C + 2Z, h, w]: a conditioning per grid cell
+            cond = cond + self.spatial(states).view(len(states), -1, c.latent_height, c.latent_width)
+        if self.oracle is not None:
+            if oracle is None:
+                raise ValueError("oracle_condition needs the target frames' object maps")
+            cond = cond + self.oracle(F.pixel_unshuffle(oracle, c.latent_downsample))
         return cond[:, : 4 * ch], cond[:, 4 * ch : 8 * ch], cond[:, 8 * ch :]
 
     def _zeros(self, states: Tensor) -> Tensor:
         c = self.cfg
         return states.new_zeros(states.shape[0], c.hidden_channels, c.latent_height, c.latent_width)
 
-    def forward(self, states: Tensor, targets: Tensor) -> DrawOutput:
-        """Posterior pass: conditions ``[N, state_dim]``, targets ``[N, 3, target_height, target_width]``."""
+    def forward(self, states: Tensor, targets: Tensor, oracle: Tensor | None = None) -> DrawOutput:
+        """Posterior pass: conditions ``[N, state_dim]``, targets ``[N, 3, target_height, target_width]`` (and with
+        ``oracle_condition`` their :func:`object_map` ``[N, 4, target_height, target_width]``)."""
         s = self.cfg.latent_downsample
-        enc_cond, dec_cond, prior_cond = self._split_condition(states)
+        enc_cond, dec_cond, prior_cond = self._split_condition(states, oracle)
         target_gates = self.target_in(F.pixel_unshuffle(targets, s)) + enc_cond  # [N, 4C, h, w], fixed over steps
         h_enc, c_enc, h_dec, c_dec = (self._zeros(states) for _ in range(4))
         canvas = 0.0
@@ -202,9 +224,10 @@ class ConvDraw(nn.Module):
         return DrawOutput(mean=mean, kl=kl, err=err)
 
     @torch.no_grad()
-    def sample(self, states: Tensor) -> Tensor:
-        """Frames ``[N, 3, target_height, target_width]`` (likelihood means) drawn from the prior given ``states``."""
-        _, dec_cond, prior_cond = self._split_condition(states)
+    def sample(self, states: Tensor, oracle: Tensor | None = None) -> Tensor:
+        """Frames ``[N, 3, target_height, target_width]`` (likelihood means) drawn from the prior given ``states``
+        (and with ``oracle_condition`` the targets' :func:`object_map`)."""
+        _, dec_cond, prior_cond = self._split_condition(states, oracle)
         h_dec, c_dec = self._zeros(states), self._zeros(states)
         canvas = 0.0
         for _ in range(self.cfg.draw_steps):
@@ -222,6 +245,12 @@ def downsample_frames(frames: Tensor, factor: int) -> Tensor:
     lead = frames.shape[:-3]
     pooled = F.avg_pool2d(frames.reshape(-1, *frames.shape[-3:]), factor)
     return pooled.view(*lead, *pooled.shape[-3:])
+
+
+def object_map(targets: Tensor, mask: Tensor) -> Tensor:
+    """The oracle's conditioning: ``targets`` ``[N, 3, h, w]`` where they show an object, and the object share of
+    each modelled pixel ``mask`` ``[N, 1, h, w]`` in [0, 1] -> ``[N, 4, h, w]``."""
+    return torch.cat([targets * mask, mask], 1)
 
 
 class GecoState(NamedTuple):
@@ -297,12 +326,21 @@ class SimCore(nn.Module):
         self.register_buffer("geco_log_multiplier", init.log_multiplier)
         self.register_buffer("geco_updates", init.updates)
 
-    def forward(self, states: Tensor, frames: Tensor, valid: Tensor | None = None) -> SimCoreLoss:
+    def forward(
+        self, states: Tensor, frames: Tensor, valid: Tensor | None = None, object_mask: Tensor | None = None
+    ) -> SimCoreLoss:
         """States ``[..., state_dim]`` (e.g. ``[M, B, H]``), their target frames ``[..., 3, frame_height,
-        frame_width]`` in [0, 1], and an optional validity mask ``[...]``."""
+        frame_width]`` in [0, 1], an optional validity mask ``[...]``, and with ``oracle_condition`` the targets'
+        object masks ``[..., frame_height, frame_width]`` (bool)."""
         c = self.cfg
         targets = downsample_frames(frames.reshape(-1, 3, c.frame_height, c.frame_width), c.target_downsample)
-        out = self.draw(states.reshape(-1, c.state_dim), targets)
+        oracle = None
+        if c.oracle_condition:
+            if object_mask is None:
+                raise ValueError("oracle_condition needs the target frames' object masks")
+            mask = object_mask.reshape(-1, 1, c.frame_height, c.frame_width).to(targets.dtype)
+            oracle = object_map(targets, downsample_frames(mask, c.target_downsample))
+        out = self.draw(states.reshape(-1, c.state_dim), targets, oracle)
         weight = torch.ones_like(out.kl) if valid is None else valid.reshape(-1).to(out.kl.dtype)
         count = weight.sum().clamp(min=1.0)
         kl = (out.kl * weight).sum() / count

@@ -81,6 +81,7 @@ from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.evaluate import eval_seeds, summarise
+from agents.probing.recency import by_recency, question_recency, steps_since_in_view
 from agents.probing.saved_probe import save_probe
 from agents.rollout import rollout
 from env.config import PRESETS as ENV_PRESETS
@@ -317,6 +318,10 @@ class QuestionSet:
     never: int = 1
     """The ``seen_by`` of a pair whose objects were not all seen (the final state is after the episode's last
     frame, so a pair is seen at the episode's end when ``seen_by < never``)."""
+    recency: dict[str, Tensor] | None = None
+    """Per level, the steps since the pair's objects were last in view at the step it is asked ``[n]``
+    (:mod:`agents.probing.recency`; ``NOT_SEEN`` if one never was), when the rooms' per-frame ``pixels`` were
+    given; else None."""
 
 
 def build_questions(
@@ -328,15 +333,22 @@ def build_questions(
     per_room: int = 0,
     seen_step: np.ndarray | None = None,
     never: int = 1,
+    pixels: np.ndarray | None = None,
+    ask_step: int | None = None,
 ) -> QuestionSet:
     """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0.
 
     ``seen_step`` ``[rooms, max_objects]`` (each object's first seen step, ``never`` if not seen) adds each pair's
-    ``seen_by``."""
+    ``seen_by``; ``pixels`` ``[rooms, T, max_objects]`` (each object's visible pixels per frame) adds each pair's
+    ``recency`` at ``ask_step`` (default the last frame, where the final state is read)."""
     vocab = vocabulary(qcfg.count_values)
     cache: dict[str, np.ndarray] = {}
     room, tokens, answers, texts = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
     seen_by: dict[str, list[int]] = defaultdict(list)
+    recency: dict[str, list[int]] = defaultdict(list)
+    since = None
+    if pixels is not None:
+        since = steps_since_in_view(pixels, pixels.shape[1] - 1 if ask_step is None else ask_step)
     for r, objects in enumerate(rooms):
         pairs = balanced_subset(rng, objects, enumerate_questions(objects, qcfg, split, levels), qcfg)
         if 0 < per_room < len(pairs):
@@ -351,6 +363,8 @@ def build_questions(
             if seen_step is not None:
                 about = question_objects(q.level, q.slots, objects)
                 seen_by[q.level].append(int(seen_step[r][about].max()) if about else 0)
+            if since is not None:
+                recency[q.level].append(question_recency(since[r], question_objects(q.level, q.slots, objects)))
     present = [lv for lv in levels if room[lv]]
     return QuestionSet(
         room={lv: torch.tensor(room[lv]) for lv in present},
@@ -359,6 +373,7 @@ def build_questions(
         texts={lv: texts[lv] for lv in present},
         seen_by={lv: torch.tensor(seen_by[lv]) for lv in present} if seen_step is not None else None,
         never=never,
+        recency={lv: torch.tensor(recency[lv], dtype=torch.int64) for lv in present} if since is not None else None,
     )
 
 
@@ -546,6 +561,12 @@ def score_levels(
             seen = [bool(test_q.seen_by[lv][i] < test_q.never) for i in idx.tolist()]
             report[lv]["seen"] = summarise([hit for hit, s in zip(hits["probe"], seen, strict=True) if s])
             pooled["seen"] += [hit for hit, s in zip(hits["probe"], seen, strict=True) if s]
+            if test_q.recency is not None:  # the seen questions split by how long ago their objects were in view
+                ago = [int(test_q.recency[lv][i]) for i in idx.tolist()]
+                kept = [(hit, a) for hit, a, s in zip(hits["probe"], ago, seen, strict=True) if s]
+                report[lv]["seen"]["by_recency"] = by_recency([h for h, _ in kept], [a for _, a in kept])
+                pooled["recency_hits"] += [h for h, _ in kept]
+                pooled["recency"] += [a for _, a in kept]
         pooled["ceiling_empirical"] += ceiling_hits
         weighted_ceiling += analytic * len(idx)
     n = len(pooled["probe"])
@@ -557,6 +578,8 @@ def score_levels(
     }
     if test_q.seen_by is not None:
         report["overall"]["seen"] = summarise(pooled["seen"])
+        if test_q.recency is not None:
+            report["overall"]["seen"]["by_recency"] = by_recency(pooled["recency_hits"], pooled["recency"])
     return report
 
 

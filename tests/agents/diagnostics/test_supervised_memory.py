@@ -1,0 +1,126 @@
+"""Issue 31's additions to the offline tool: recency split, SimCore knobs, object maps, the episode cache."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents.diagnostics import episodes as episodes_mod
+from agents.diagnostics import supervised
+from env.config import PRESETS as ENV_PRESETS
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+TINY_ROOM = replace(ENV_PRESETS["distinct_small"], episode_steps=8)
+
+
+@pytest.fixture()
+def tiny_preset(monkeypatch: pytest.MonkeyPatch) -> str:
+    monkeypatch.setitem(supervised.ENV_PRESETS, "tiny", TINY_ROOM)
+    return "tiny"
+
+
+def _tiny_run(preset: str, updates: int, **overrides) -> supervised.SupervisedConfig:
+    base = dict(
+        env_preset=preset,
+        train_episodes=8,
+        test_episodes=4,
+        updates=updates,
+        rooms_per_update=4,
+        pairs_per_level=4,
+        eval_every=2,
+        curve_rooms=4,
+    )
+    return supervised.SupervisedConfig(**{**base, **overrides})
+
+
+def test_object_maps_agree_with_the_visible_pixels_and_the_cache_gives_them_back(tmp_path) -> None:
+    seeds = [3, 4]
+    collected = episodes_mod.collect_episodes(TINY_ROOM, seeds, 0, visibility=True, object_maps=True)
+    slots, pixels = collected.object_slots, collected.pixels
+    assert slots is not None and slots.shape == (2, 8, TINY_ROOM.height, TINY_ROOM.width) and slots.dtype == np.int8
+    for slot in range(TINY_ROOM.max_objects):  # the map's pixels of each object are its visible pixels
+        assert np.array_equal((slots == slot).sum((2, 3)), pixels[..., slot])
+    mask = collected.object_mask(np.array([1, 0]))
+    assert mask.shape == (8, 2, TINY_ROOM.height, TINY_ROOM.width)
+    assert torch.equal(mask[:, 0], torch.from_numpy(slots[1] >= 0))
+    assert episodes_mod.collect_episodes(TINY_ROOM, seeds[:1], 0).object_slots is None
+    first = episodes_mod.cached_episodes(tmp_path, TINY_ROOM, seeds, 0, visibility=True, object_maps=True)
+    assert len(list(tmp_path.glob("episodes-*.npz"))) == 1
+    again = episodes_mod.cached_episodes(tmp_path, TINY_ROOM, seeds, 0, visibility=True, object_maps=True)
+    for name in ("frames", "prev_action", "prev_reward", "returns", "seen_step", "pixels", "object_slots"):
+        assert np.array_equal(getattr(again, name), getattr(collected, name)), name
+        assert np.array_equal(getattr(first, name), getattr(collected, name)), name
+    assert again.objects == collected.objects and again.seeds == collected.seeds
+    episodes_mod.cached_episodes(tmp_path, TINY_ROOM, seeds, 0, visibility=True)  # another key: another file
+    assert len(list(tmp_path.glob("episodes-*.npz"))) == 2
+
+
+def test_the_knobs_reach_the_head_and_only_apply_to_simcore(tiny_preset: str) -> None:
+    cfg = _tiny_run(
+        tiny_preset,
+        1,
+        objective="simcore",
+        target_downsample=1,
+        latent_downsample=6,
+        spatial_condition=True,
+        oracle_condition=True,
+        lambda_max=0.5,
+        lambda_init=0.5,
+    )
+    head = supervised.build_head(cfg, TINY_ROOM)
+    sc = head.simcore.cfg
+    assert (sc.target_height, sc.target_width, sc.latent_height, sc.latent_width) == (36, 48, 6, 8)
+    assert sc.spatial_condition and sc.oracle_condition and sc.lambda_max == sc.lambda_init == 0.5
+    today = supervised.build_head(_tiny_run(tiny_preset, 1, objective="simcore"), TINY_ROOM).simcore.cfg
+    assert (today.target_downsample, today.latent_downsample, today.spatial_condition) == (2, 3, False)
+    for field, value in (("spatial_condition", True), ("head_learning_rate", 1e-3), ("target_downsample", 1)):
+        with pytest.raises(ValueError, match="only apply to objective simcore"):
+            _tiny_run(tiny_preset, 1, **{field: value})
+
+
+def test_a_simcore_run_with_its_head_apart_reports_recency_and_object_errors(
+    tiny_preset: str, tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    clipped: list[int] = []
+    real_clip = torch.nn.utils.clip_grad_norm_
+
+    def spy(params, norm):
+        params = list(params)
+        clipped.append(len(params))
+        return real_clip(params, norm)
+
+    lrs: list[list[float]] = []
+    real_adam = torch.optim.Adam
+
+    def adam(groups, lr):
+        opt = real_adam(groups, lr=lr)
+        lrs.append([g["lr"] for g in opt.param_groups])
+        return opt
+
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", spy)
+    monkeypatch.setattr(supervised.torch.optim, "Adam", adam)
+    cfg = _tiny_run(
+        tiny_preset, 2, objective="simcore", head_learning_rate=5e-3, spatial_condition=True, oracle_condition=True
+    )
+    result = supervised.run(cfg, tmp_path)
+    assert lrs == [[1e-3, 1e-3, 5e-3]]  # network (its rate unset: the probe's), probe, head at its own rate
+    head = supervised.build_head(cfg, TINY_ROOM)
+    model, _ = supervised.build_model(cfg)
+    others = sum(1 for _ in model.parameters()) + sum(
+        1 for _ in supervised.build_probe(model, supervised.QuestionConfig.for_env(TINY_ROOM), cfg).parameters()
+    )
+    assert clipped[:2] == [others, sum(1 for _ in head.parameters())]  # the head's gradient is clipped apart
+    seen = result["overall"]["seen"]
+    assert set(seen["by_recency"]) == {"0", "1-4", "5-9", "10+", "5+"}
+    bins = seen["by_recency"]
+    assert bins["5+"]["n"] == bins["5-9"]["n"] + bins["10+"]["n"]
+    assert bins["0"]["n"] + bins["1-4"]["n"] + bins["5+"]["n"] <= seen["n"]
+    assert "by_recency" in result["color"]["seen"]
+    pred = result["prediction"]["overall"]
+    assert 0 < pred["object_share"] < 1 and pred["posterior_object"] >= 0 and pred["prior_room"] >= 0
+    text = supervised.format_report(result)
+    assert "by steps since last in view" in text and "object pixels" in text

@@ -1,0 +1,99 @@
+"""Issue 31's SimCore knobs: spatial conditioning, the oracle's object map, the head's own Adam group."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
+from agents.config import PRESETS, AuxiliaryConfig
+from agents.nets import make_agent
+from agents.predictive.simcore import ConvDraw, SimCore, SimCoreConfig, object_map
+from agents.predictive.simulation import SimulationConfig
+from agents.training.learner import parameter_groups
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+HIDDEN = 16
+
+
+def tiny(**overrides) -> SimCoreConfig:
+    base = dict(
+        state_dim=HIDDEN,
+        frame_height=12,
+        frame_width=16,
+        target_downsample=2,
+        latent_downsample=2,
+        draw_steps=3,
+        hidden_channels=8,
+        latent_channels=2,
+    )
+    return SimCoreConfig(**{**base, **overrides})
+
+
+def test_the_defaults_build_todays_convdraw_weight_for_weight() -> None:
+    torch.manual_seed(0)
+    today = ConvDraw(tiny())
+    torch.manual_seed(0)
+    spatial = ConvDraw(tiny(spatial_condition=True))
+    assert set(spatial.state_dict()) - set(today.state_dict()) == {"spatial.weight", "spatial.bias"}
+    for name, value in today.state_dict().items():  # the new map is created last: the others are unchanged
+        assert torch.equal(spatial.state_dict()[name], value), name
+    assert today.spatial is None and today.oracle is None
+
+
+def test_spatial_conditioning_differs_between_grid_cells_and_learns() -> None:
+    torch.manual_seed(0)
+    cfg = tiny(spatial_condition=True)
+    draw = ConvDraw(cfg)
+    states = torch.randn(4, HIDDEN)
+    enc, dec, prior = draw._split_condition(states)
+    assert prior.shape == (4, 2 * cfg.latent_channels, cfg.latent_height, cfg.latent_width)
+    assert not torch.allclose(prior[..., 0, 0], prior[..., 1, 1])  # cells get their own conditioning
+    flat = ConvDraw(tiny())._split_condition(states)[2]
+    assert flat.shape[-2:] == (1, 1)  # broadcast: one conditioning for every cell
+    out = draw(states, torch.rand(4, 3, 6, 8))
+    (out.kl.mean() + out.err.mean()).backward()
+    assert draw.spatial.weight.grad is not None and draw.spatial.weight.grad.abs().sum() > 0
+
+
+def test_the_oracle_conditions_on_the_targets_object_map() -> None:
+    torch.manual_seed(0)
+    cfg = tiny(oracle_condition=True)
+    head = SimCore(cfg)
+    states, frames = torch.randn(2, 3, HIDDEN), torch.rand(2, 3, 3, 12, 16)
+    mask = torch.zeros(2, 3, 12, 16, dtype=torch.bool)
+    mask[..., 2:6, 4:8] = True
+    with pytest.raises(ValueError, match="object masks"):
+        head(states, frames)
+    torch.manual_seed(1)
+    a = head(states, frames, object_mask=mask)
+    torch.manual_seed(1)
+    b = head(states, frames, object_mask=torch.zeros_like(mask))
+    assert a.kl != b.kl  # the map changes the conditioning
+    targets, share = torch.rand(1, 3, 6, 8), torch.zeros(1, 1, 6, 8)
+    share[..., 1, 2] = 0.5
+    m = object_map(targets, share)
+    assert m.shape == (1, 4, 6, 8) and torch.equal(m[:, 3:], share)
+    assert torch.equal(m[:, :3], targets * share) and m[:, :3, 0, 0].abs().sum() == 0
+    with pytest.raises(ValueError, match="object maps"):
+        head.draw.sample(states.reshape(-1, HIDDEN))
+
+
+def test_simcore_can_learn_in_an_adam_group_of_its_own() -> None:
+    cfg = replace(PRESETS["cpu_distinct"], agent="simcore")
+    model = make_agent("lstm", cfg.net, 36, 48)
+    today = parameter_groups(model, make_auxiliary_losses(cfg, model))
+    assert [g["name"] for g in today] == ["agent", "observers"]  # today: the head in the agent's group, its clip
+    own = replace(cfg, auxiliary=replace(cfg.auxiliary, simcore_learning_rate=1e-3))
+    losses = make_auxiliary_losses(own, model)
+    groups = parameter_groups(model, losses)
+    assert [g["name"] for g in groups] == ["agent", "observers", "simcore"] and groups[2]["lr"] == 1e-3
+    head = [m for m in losses if isinstance(m, SimCoreAuxLoss)][0]
+    assert {id(p) for p in groups[2]["params"]} == {id(p) for p in head.parameters()}
+    assert not {id(p) for p in groups[0]["params"]} & {id(p) for p in head.parameters()}
+    with pytest.raises(ValueError, match="simcore_learning_rate"):
+        AuxiliaryConfig(simcore_learning_rate=0.0)
+    assert SimCoreAuxLoss(SimulationConfig(hidden=HIDDEN), tiny()).learning_rate is None
