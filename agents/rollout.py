@@ -26,7 +26,7 @@ the very frames that agent saw (``python -m agents.probe run --reader``).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -35,7 +35,11 @@ import torch
 
 from agents.act import AgentStepper, Recorder, Transition
 from agents.nets import ActionSampler, CoreState, LSTMAgent
+from env.questions.seen import SEEN_PIXELS
 from env.scene import ObjectSpec
+
+NEVER_IN_VIEW = -1
+"""``Rollout.since_in_view`` of an object never in view (as :data:`agents.probing.recency.NOT_SEEN`)."""
 
 
 @dataclass
@@ -71,6 +75,14 @@ class Rollout:
     best_pixels: np.ndarray | None = None
     """``[N, max_objects]`` int64: each object's most visible pixels in one consumed frame of the episode, when the
     rooms track visibility (``EnvConfig.track_visibility``); else None."""
+    since_in_view: np.ndarray | None = None
+    """``[N, max_objects]`` int64: per object, the frames from the last consumed frame in which it had at least
+    :data:`~env.questions.seen.SEEN_PIXELS` visible pixels to the episode's last consumed frame (0: in view at the
+    end; :data:`agents.probing.recency.NOT_SEEN`, -1, if never), when the rooms track visibility; else None."""
+    reader_h: list[torch.Tensor] = field(default_factory=list)
+    """One ``[N, layers, hidden]`` per network of ``readers``: its h after consuming the episode's last frame."""
+    reader_c: list[torch.Tensor] = field(default_factory=list)
+    """Its c likewise."""
 
     @property
     def state(self) -> CoreState:
@@ -137,6 +149,53 @@ class _Chunk(Recorder):
             self.read = CoreState(self.read.h[:, rows], self.read.c[:, rows])
 
 
+class _Memory(Recorder):
+    """When each object was last in view, and the states of extra networks reading the same episodes.
+
+    ``readers`` each consume the frames, previous actions and rewards the acting agent got, as ``_Chunk``'s one
+    reader does; their states after the episode's last consumed frame are kept.  Kept apart from ``_Chunk`` so
+    that what it records, and the rollouts pinned by the fingerprint test, do not change.
+    """
+
+    def __init__(self, k: int, readers: Sequence[LSTMAgent]) -> None:
+        self.k, self.readers = k, list(readers)
+        self.last_in_view: np.ndarray | None = None  # [k, max_objects]: frame index, -1 if never
+        self.last_frame = np.full(k, -1, dtype=np.int64)  # the last frame consumed
+        self.states = [reader.initial_state(k) for reader in self.readers]
+        self.h = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in self.readers]
+        self.c = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in self.readers]
+
+    def acted(self, stepper: AgentStepper) -> None:
+        for j, i in enumerate(stepper.rows):
+            info = stepper.info[j]
+            self.last_frame[i] = stepper.t
+            if "visible_pixels" not in info:
+                continue
+            pixels = np.asarray(info["visible_pixels"], dtype=np.int64)
+            if self.last_in_view is None:
+                self.last_in_view = np.full((self.k, len(pixels)), -1, dtype=np.int64)
+            self.last_in_view[i, pixels >= SEEN_PIXELS] = stepper.t
+        inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
+        for r, reader in enumerate(self.readers):
+            self.states[r] = reader(*(x[None] for x in inputs), self.states[r]).final_state
+
+    def stepped(self, stepper: AgentStepper, transitions: Sequence[Transition]) -> None:
+        keep = [j for j, tr in enumerate(transitions) if not tr.done]
+        for r, state in enumerate(self.states):
+            for j, tr in enumerate(transitions):
+                if tr.done:
+                    self.h[r][tr.env], self.c[r][tr.env] = state.h[:, j], state.c[:, j]
+            if len(keep) < len(transitions):
+                rows = torch.tensor(keep, dtype=torch.long)
+                self.states[r] = CoreState(state.h[:, rows], state.c[:, rows])
+
+    def since_in_view(self) -> np.ndarray | None:
+        if self.last_in_view is None:
+            return None
+        ago = self.last_frame[:, None] - self.last_in_view
+        return np.where(self.last_in_view >= 0, ago, NEVER_IN_VIEW)
+
+
 @torch.no_grad()
 def _play_chunk(
     model: LSTMAgent,
@@ -146,13 +205,15 @@ def _play_chunk(
     sampler: ActionSampler,
     step_index: Mapping[int, int],
     reader: LSTMAgent | None = None,
-) -> _Chunk:
+    readers: Sequence[LSTMAgent] = (),
+) -> tuple[_Chunk, _Memory]:
     k = len(seeds)
     out = _Chunk(k, model if reader is None else reader, step_index, reader)
-    AgentStepper(model, envs[:k], sampler, on_end="drop", recorders=[out]).run(
+    memory = _Memory(k, readers)
+    AgentStepper(model, envs[:k], sampler, on_end="drop", recorders=[out, memory]).run(
         [int(s) for s in seeds], dict(options or {})
     )
-    return out
+    return out, memory
 
 
 def rollout(
@@ -166,6 +227,7 @@ def rollout(
     record_steps: Sequence[int] = (),
     on_episodes: Callable[[int], None] | None = None,
     reader: LSTMAgent | None = None,
+    readers: Sequence[LSTMAgent] = (),
 ) -> Rollout:
     """Play one episode per seed with ``model``'s policy, ``len(envs)`` rooms at a time (see the module doc).
 
@@ -174,7 +236,8 @@ def rollout(
     Actions are sampled from the softmax with ``generator`` (arg-max if ``greedy``).  ``record_steps``
     are frame indices whose states are kept as well; ``on_episodes(n)`` is called as chunks of n finish.
     With a ``reader`` (a network of the same frame size), the states recorded are the reader's as it consumes
-    the episodes ``model`` plays (see the module doc).
+    the episodes ``model`` plays (see the module doc); ``readers`` are more such networks, whose final states are
+    kept beside (``Rollout.reader_h`` / ``reader_c``), so that several networks read one set of episodes in one go.
     """
     if not envs:
         raise ValueError("rollout needs at least one env")
@@ -183,13 +246,21 @@ def rollout(
         raise ValueError(f"record_steps must be distinct frame indices >= 0, got {list(record_steps)}")
     step_index = {s: i for i, s in enumerate(steps)}
     sampler = ActionSampler(greedy, generator)
-    chunks = []
+    chunks, memories = [], []
     for start in range(0, len(seeds), len(envs)):
         part = seeds[start : start + len(envs)]
-        chunks.append(_play_chunk(model, envs, part, options, sampler, step_index, reader))
+        chunk, memory = _play_chunk(model, envs, part, options, sampler, step_index, reader, readers)
+        chunks.append(chunk)
+        memories.append(memory)
         if on_episodes is not None:
             on_episodes(len(part))
-    return _merge(list(seeds), chunks, steps, model if reader is None else reader)
+    out = _merge(list(seeds), chunks, steps, model if reader is None else reader)
+    since = [m.since_in_view() for m in memories]
+    if memories and all(x is not None for x in since):
+        out.since_in_view = np.concatenate(since)
+    out.reader_h = [torch.cat([m.h[r] for m in memories]) for r in range(len(readers))] if memories else []
+    out.reader_c = [torch.cat([m.c[r] for m in memories]) for r in range(len(readers))] if memories else []
+    return out
 
 
 def _merge(seeds: list[int], chunks: list[_Chunk], steps: tuple[int, ...], model: LSTMAgent) -> Rollout:

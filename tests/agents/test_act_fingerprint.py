@@ -187,8 +187,17 @@ def test_rollout_sampled_with_reader(stream: Stream, closing: list) -> None:
         record_steps=(0, 2, 5),
         reader=tiny_model(1),
     )
-    stream.add(dataclasses.asdict(done))
+    stream.add(pinned(done))
     check("rollout_sampled_reader", stream)
+
+
+#: Rollout fields added after the fingerprints were recorded (tests/agents/test_rollout_memory.py checks them).
+ADDED_LATER = ("since_in_view", "reader_h", "reader_c")
+
+
+def pinned(done: Any) -> dict:
+    """The rollout's fields as they were when its fingerprint was recorded."""
+    return {k: v for k, v in dataclasses.asdict(done).items() if k not in ADDED_LATER}
 
 
 def test_rollout_greedy_episodes_ending_apart(stream: Stream, closing: list) -> None:
@@ -197,7 +206,7 @@ def test_rollout_greedy_episodes_ending_apart(stream: Stream, closing: list) -> 
     closing.extend(rooms)
     done = rollout(tiny_model(0), [EndsEarly(r) for r in rooms], [9, 10, 11, 12], greedy=True, record_steps=(1, 3))
     assert sorted(done.lengths.tolist()) == [3, 3, 4, 5]
-    stream.add(dataclasses.asdict(done))
+    stream.add(pinned(done))
     check("rollout_greedy_ends_early", stream)
 
 
