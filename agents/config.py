@@ -9,28 +9,19 @@ losses are weighted) and :class:`TrainConfig` (a whole run, holding the
 presets, ``paper`` and ``cpu``, sit side by side in :data:`PRESETS`; a comment marks every
 value that is not the paper's table (or that the table does not give).  ``cpu_small`` is ``cpu``
 in the small room with SimCore's loss in nats per frame, the setting whose SimCore agent's
-state holds colour (docs/notes/2026-12-15-simcore-nats-per-frame.md).  :func:`add_arguments`
-and :func:`apply_arguments` turn every leaf field into a ``--section.field`` command-line flag
-whose help is the field's docstring, except the :data:`DERIVED_FIELDS` that
-:class:`TrainConfig` sets from the network, the room and the agent kind.  They are
-:func:`config_arguments` and :func:`replace_arguments` applied to :class:`TrainConfig`, which
-every tool's command line uses on its own config dataclass (``--field-name`` flags).
+state holds colour (docs/notes/2026-12-15-simcore-nats-per-frame.md).  ``python -m agents.train`` turns every
+leaf field into a ``--section.field`` flag whose help is the field's docstring
+(:func:`env.cli.config_arguments` with ``dotted``, the helper every tool's command line uses), except the
+:data:`DERIVED_FIELDS` that :class:`TrainConfig` sets from the network, the room and the agent kind.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
-import inspect
 import re
-import textwrap
-import types
 import typing
-from collections.abc import Collection, Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
-from functools import cache
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
 from agents.nets import LEGACY_NET_FIELDS, NetConfig
 from agents.predictive.cpca import CpcConfig
@@ -41,8 +32,6 @@ from env.actions import NUM_ACTIONS
 from env.config import PRESETS as ENV_PRESETS
 from env.questions.config import QuestionConfig
 from env.questions.vocab import MAX_QUESTION_TOKENS, vocabulary
-
-C = TypeVar("C")
 
 AgentKind = Literal["lstm", "cpca", "simcore", "question_only", "nosg"]
 AGENT_KINDS: tuple[str, ...] = typing.get_args(AgentKind)
@@ -201,6 +190,10 @@ DERIVED_FIELDS: tuple[str, ...] = (
     "probe.decoder_hidden",
     "probe.stop_gradient",
 )
+
+TRAIN_FLAGS: dict[str, str] = {"env_preset": "--room", "out_dir": "--out", "total_frames": "--frames"}
+"""The fields of :class:`TrainConfig` whose ``python -m agents.train`` flag is not ``--field`` (``--room NAME``:
+rooms are ``--room`` in every tool, training presets ``--preset``)."""
 
 
 @dataclass(frozen=True)
@@ -454,166 +447,3 @@ def _from_dict(cls: type, d: Any) -> Any:
             value = tuple(value)
         kwargs[name] = value
     return cls(**kwargs)
-
-
-# ----------------------------------------------------------------------------- command line
-@cache
-def field_docs(cls: type) -> dict[str, str]:
-    """The one-line docstring under each field of a dataclass, read from its source."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs = {}
-    for node, after in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
-                docs[node.target.id] = str(after.value.value).strip()
-    return docs
-
-
-def _leaf_fields(cls: type, prefix: str = "") -> list[tuple[str, Any, str]]:
-    """(dotted name, type hint, docstring) of every non-dataclass field, nested sections flattened."""
-    hints, docs, out = typing.get_type_hints(cls), field_docs(cls), []
-    for f in fields(cls):
-        hint = hints[f.name]
-        if dataclasses.is_dataclass(hint):
-            out += _leaf_fields(hint, f"{prefix}{f.name}.")
-        else:
-            out.append((prefix + f.name, hint, docs.get(f.name, "")))
-    return out
-
-
-def _parse_bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
-_NONE = "none"
-"""What an optional field's flag parses ``none`` to (unset flags stay None, so None cannot mark it)."""
-
-
-def _items(text: str, inner: type) -> list[Any]:
-    """One word of a tuple field's flag: comma-separated items, each parsed by ``inner``."""
-    return [inner(item) for item in text.split(",") if item]
-
-
-def config_arguments(
-    parser: argparse.ArgumentParser,
-    cls: type,
-    *,
-    skip: Collection[str] = (),
-    flags: Mapping[str, str] | None = None,
-    options: Mapping[str, Mapping[str, Any]] | None = None,
-    dotted: bool = False,
-    title: str | None = None,
-) -> None:
-    """Add a flag per leaf field of the dataclass ``cls`` (nested sections flattened), its help the docstring.
-
-    The flag is ``--field-name`` (``--section.field_name`` with ``dotted``, which also makes booleans take a
-    value, ``true`` or ``false``, instead of ``--name`` / ``--no-name``), or ``flags[name]``; ``options[name]``
-    adds or replaces :meth:`~argparse.ArgumentParser.add_argument` keywords (``choices``, ``type``).  A
-    ``Literal`` field gets its values as choices, a tuple field takes one or more words of comma-separated
-    items, an optional field also takes ``none``.  Unset flags stay None, so that :func:`replace_arguments`
-    keeps the base config's values; the help gives the dataclass's defaults.  Fields named in ``skip``
-    (dotted names) get no flag.
-    """
-    group = parser.add_argument_group(title or f"{cls.__name__} fields")
-    defaults = _leaf_defaults(cls)
-    for name, hint, doc in _leaf_fields(cls):
-        if name in skip:
-            continue
-        text = _plain(doc).replace("%", "%%")
-        if not dotted and name in defaults:
-            text += f" (default: {_show(defaults[name])})".replace("%", "%%")
-        kwargs: dict[str, Any] = {"default": None, "help": text}
-        optional = typing.get_origin(hint) in (typing.Union, types.UnionType)
-        if optional:
-            (hint,) = [t for t in typing.get_args(hint) if t is not type(None)]
-        if typing.get_origin(hint) is Literal:
-            kwargs["choices"] = typing.get_args(hint)
-        elif typing.get_origin(hint) is tuple:
-            inner = typing.get_args(hint)[0]
-            kwargs.update(nargs="+", type=lambda text, inner=inner: _items(text, inner))
-        elif hint is bool and not dotted:
-            kwargs["action"] = argparse.BooleanOptionalAction
-        elif optional:  # an optional number: "none" unsets it
-            kwargs["type"] = lambda text, inner=hint: _NONE if text.lower() == "none" else inner(text)
-        else:
-            kwargs["type"] = _parse_bool if hint is bool else hint
-        kwargs.update((options or {}).get(name, {}))
-        if "action" not in kwargs:
-            kwargs.setdefault("metavar", name.split(".")[-1].upper())
-        flag = (flags or {}).get(name) or (f"--{name}" if dotted else f"--{name.replace('_', '-')}")
-        group.add_argument(flag, dest=f"cfg.{name}", **kwargs)
-
-
-def _plain(doc: str) -> str:
-    """A docstring as help text: Sphinx roles and literal quotes dropped (``:class:`~a.B``` -> ``B``)."""
-    doc = re.sub(r":\w+:`~[\w.]*?(\w+)`", r"\1", doc)
-    return re.sub(r":\w+:`([^`]+)`", r"\1", doc).replace("``", "")
-
-
-def _leaf_defaults(cls: type) -> dict[str, Any]:
-    """The default of every top-level field of ``cls`` that has one and is not a section."""
-    hints, out = typing.get_type_hints(cls), {}
-    for f in fields(cls):
-        if dataclasses.is_dataclass(hints[f.name]):
-            continue
-        if f.default is not dataclasses.MISSING:
-            out[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            out[f.name] = f.default_factory()
-    return out
-
-
-def _show(value: Any) -> str:
-    if isinstance(value, tuple):
-        return ",".join(map(str, value)) if value else "none"
-    return str(value)
-
-
-def given_arguments(args: argparse.Namespace) -> dict[str, Any]:
-    """The config flags of :func:`config_arguments` that were given, by dotted field name, as field values."""
-    out = {}
-    for key, value in vars(args).items():
-        if key.startswith("cfg.") and value is not None:
-            if isinstance(value, list):  # a tuple field: words of comma-separated items
-                value = tuple(item for word in value for item in (word if isinstance(word, list) else [word]))
-            out[key[len("cfg.") :]] = None if value is _NONE else value
-    return out
-
-
-def replace_arguments(cfg: C, args: argparse.Namespace) -> C:
-    """``cfg`` (a dataclass, nested sections included) with every flag of :func:`config_arguments` that was given."""
-    return _replace_nested(cfg, given_arguments(args))
-
-
-def _replace_nested(cfg: C, values: Mapping[str, Any]) -> C:
-    direct = {k: v for k, v in values.items() if "." not in k}
-    for section in {k.split(".", 1)[0] for k in values if "." in k}:
-        inner = {k.split(".", 1)[1]: v for k, v in values.items() if k.startswith(section + ".")}
-        direct[section] = _replace_nested(getattr(cfg, section), inner)
-    return replace(cfg, **direct) if direct else cfg
-
-
-def add_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
-    """Add a ``--section.field`` flag per leaf field of :class:`TrainConfig` but ``skip`` and the derived ones.
-
-    Unset flags stay None.
-    """
-    title = "config fields (default: the preset's value)"
-    config_arguments(parser, TrainConfig, skip=(*skip, *DERIVED_FIELDS), dotted=True, title=title)
-
-
-def apply_arguments(cfg: TrainConfig, args: argparse.Namespace) -> TrainConfig:
-    """``cfg`` with every flag of :func:`add_arguments` that was given replaced."""
-    data = cfg.to_dict()
-    for key, value in given_arguments(args).items():
-        *sections, name = key.split(".")
-        target = data
-        for section in sections:
-            target = target[section]
-        target[name] = list(value) if isinstance(value, tuple) else value
-    return TrainConfig.from_dict(data)

@@ -48,11 +48,11 @@ from tqdm import tqdm
 
 from agents.act import AgentStepper
 from agents.checkpoint import CheckpointError
-from agents.config import config_arguments, replace_arguments
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
 from agents.rollout import rollout
+from env.cli import config_arguments, replace_arguments
 from env.questions import LEVELS
 from env.questions.seen import question_seen
 from env.questions.wrapper import QuestionWrapper

@@ -77,12 +77,12 @@ from torch import Tensor
 from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint, read_tagged_safetensors
-from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.probing.saved_probe import save_probe
 from agents.rollout import rollout
+from env.cli import config_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import (

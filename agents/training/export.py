@@ -56,7 +56,7 @@ from agents.checkpoint import (
     CheckpointError,
     load_checkpoint,
 )
-from agents.config import DERIVED_FIELDS, PRESETS, TrainConfig
+from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig
 from agents.probing.evaluate import format_table
 from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_EVAL, PROBE_WEIGHTS, load_probe
 
@@ -115,7 +115,7 @@ def training_command(cfg: TrainConfig) -> tuple[str, str, dict[str, tuple[Any, A
     parts.append(f"--out {cfg.out_dir}")
     if cfg.total_frames != PRESETS[name].total_frames:
         parts.append(f"--frames {cfg.total_frames}")
-    parts += [f"--{k} {_flag_value(v)}" for k, (v, _) in sorted(diffs.items())]
+    parts += [f"{TRAIN_FLAGS.get(k, '--' + k)} {_flag_value(v)}" for k, (v, _) in sorted(diffs.items())]
     return " ".join(parts), name, diffs
 
 

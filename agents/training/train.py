@@ -21,7 +21,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +30,12 @@ from tqdm import tqdm
 
 from agents.auxiliary import AuxiliaryLoss, make_auxiliary_losses
 from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoint, restore, save_checkpoint
-from agents.config import AGENT_KINDS, PRESETS, TrainConfig, add_arguments, apply_arguments, preset
+from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig, preset
 from agents.nets import LSTMAgent, make_agent
 from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
 from agents.training.learner import batch_to, keep_freed_memory, learn_step, make_optimizer
+from env.cli import config_arguments, replace_arguments
+from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.config import preset as env_preset
 
@@ -295,19 +297,31 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
 def parse_args(argv: Sequence[str] | None = None) -> tuple[TrainConfig, bool]:
     """The config and the resume flag of a command line."""
     parser = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--agent", choices=AGENT_KINDS, default="lstm", help="agent kind")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="training preset (agents.config)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed")
-    parser.add_argument("--out", default=None, help="run folder (default runs/<agent>-<preset>-<seed>)")
-    parser.add_argument("--frames", type=int, default=None, help="total frames (default: the preset's)")
     parser.add_argument("--resume", action="store_true", help="continue from the run folder's latest checkpoint")
-    add_arguments(parser, skip=("agent", "seed", "out_dir", "total_frames"))
+    run_fields = ("agent", "seed", "out_dir", "total_frames", "env_preset")
+    help_texts = {
+        "agent": "agent kind (default: lstm)",
+        "seed": "run seed (default: 0)",
+        "out_dir": "run folder (default runs/<agent>-<preset>-<seed>)",
+        "total_frames": "total frames (default: the preset's)",
+        "env_preset": "room preset (env.config; default: the preset's)",
+    }
+    options = {name: {"help": text} for name, text in help_texts.items()}
+    options["env_preset"]["choices"] = sorted(ENV_PRESETS)
+    common = {"dotted": True, "flags": TRAIN_FLAGS, "options": options}
+    config_arguments(parser, TrainConfig, only=run_fields, title="the run", **common)
+    title = "config fields (default: the preset's value)"
+    config_arguments(parser, TrainConfig, skip=(*run_fields, *DERIVED_FIELDS), title=title, **common)
     args = parser.parse_args(argv)
-    out = args.out or f"runs/{args.agent}-{args.preset}-{args.seed}"
-    cfg = preset(args.preset, agent=args.agent, seed=args.seed, out_dir=out)
-    if args.frames is not None:
-        cfg = replace(cfg, total_frames=args.frames)
-    return apply_arguments(cfg, args), args.resume
+    try:
+        base = preset(args.preset)
+        agent, seed = getattr(args, "cfg.agent") or base.agent, getattr(args, "cfg.seed")
+        seed = base.seed if seed is None else seed
+        out = f"runs/{agent}-{args.preset}-{seed}"
+        return replace_arguments(base, args, out_dir=out), args.resume
+    except ValueError as e:
+        parser.error(str(e))
 
 
 def main(argv: Sequence[str] | None = None) -> None:

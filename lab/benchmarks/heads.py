@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from agents.config import config_arguments, replace_arguments
 from agents.predictive.cpca import CpcA, CpcConfig
 from agents.predictive.simcore import SimCore, SimCoreConfig
 from agents.predictive.simulation import SimulationConfig, SimulationNetwork, gather_time
 from agents.probe import ProbeConfig, QAProbe, qa_loss
+from env.cli import config_arguments, replace_arguments
 
 STEPS, BATCH, LAYERS, HIDDEN, EMBEDDING, ACTIONS = 50, 16, 2, 256, 256, 26
 FRAME_HEIGHT, FRAME_WIDTH = 36, 48

@@ -35,12 +35,13 @@ import torch
 
 from agents.act import AgentStepper
 from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
-from agents.config import AGENT_KINDS, TrainConfig, config_arguments, replace_arguments
+from agents.config import AGENT_KINDS, TrainConfig
 from agents.config import preset as train_preset
 from agents.nets import ActionSampler, CoreState, make_agent
 from agents.rollout import Batch
 from agents.training.learner import compute_losses, impala_losses, keep_freed_memory, make_optimizer
 from env.actions import NUM_ACTIONS
+from env.cli import config_arguments, replace_arguments
 from env.config import preset as env_preset
 from env.questions.vocab import MAX_QUESTION_TOKENS
 

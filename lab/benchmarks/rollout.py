@@ -17,9 +17,9 @@ from typing import Any
 
 import torch
 
-from agents.config import config_arguments, replace_arguments
 from agents.nets import make_agent
 from agents.rollout import rollout
+from env.cli import config_arguments, replace_arguments
 
 
 # ----------------------------------------------------------------------------- benchmark

@@ -36,8 +36,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.config import AGENT_KINDS, config_arguments, replace_arguments
+from agents.config import AGENT_KINDS
 from agents.training.train import METRICS_FILE
+from env.cli import config_arguments, replace_arguments
 
 BACKENDS = ("process", "ray")
 STARTUP_TIMEOUT_SECONDS = 600.0  # the first two updates must be logged within this

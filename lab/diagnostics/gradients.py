@@ -33,10 +33,11 @@ from typing import Any
 import torch
 
 from agents.checkpoint import CheckpointError, load_checkpoint, restore
-from agents.config import ImpalaConfig, config_arguments, replace_arguments
+from agents.config import ImpalaConfig
 from agents.nets import make_agent
 from agents.training.actors import ActorLoop, allocate_buffers, gather_batch
 from agents.training.learner import compute_losses, make_optimizer
+from env.cli import config_arguments, replace_arguments
 from env.config import EnvConfig
 
 RL_TERMS = ("pg_loss", "baseline_loss", "entropy_loss")

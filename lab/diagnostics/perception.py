@@ -37,11 +37,11 @@ from torch import nn
 from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint
-from agents.config import config_arguments, replace_arguments
 from agents.config import preset as train_preset
 from agents.nets import NetConfig, make_encoder, standardise_frames
 from agents.probing.evaluate import wilson_interval
 from env.catalog import COLORS
+from env.cli import config_arguments, replace_arguments
 from env.config import EnvConfig
 from env.config import preset as env_preset
 

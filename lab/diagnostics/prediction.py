@@ -44,12 +44,12 @@ from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import CheckpointError, load_checkpoint
-from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.nets import frames_to_float
 from agents.predictive.simcore import downsample_frames
 from agents.predictive.simulation import gather_time
 from agents.probing.evaluate import eval_seeds
+from env.cli import config_arguments, replace_arguments
 from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (lab.diagnostics.supervised uses 300 and 301)

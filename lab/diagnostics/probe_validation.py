@@ -68,9 +68,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from agents.config import config_arguments, replace_arguments
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from env.catalog import COLORS
+from env.cli import config_arguments, replace_arguments
 from env.config import EnvConfig
 from env.config import preset as env_preset
 from env.questions import (

@@ -45,10 +45,10 @@ import torch
 from tqdm import tqdm
 
 from agents.act import AgentStepper, Recorder, Transition
-from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.nets import ActionSampler, make_agent
 from env.catalog import COLORS
+from env.cli import config_arguments, replace_arguments
 from env.config import preset as env_preset
 from env.room_env import RoomEnv
 

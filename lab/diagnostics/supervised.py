@@ -66,12 +66,12 @@ from torch import Tensor, nn
 from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
-from agents.config import config_arguments, replace_arguments
 from agents.loading import load_agent
 from agents.nets import CoreOutput, LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
+from env.cli import config_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import LEVELS, QuestionConfig
