@@ -4,116 +4,67 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-from pathlib import Path
 
 from agents.checkpoint import CheckpointError
-from agents.config import AGENT_KINDS
-from app.agent import DEFAULT_COMPARE_KINDS, load_agents
-from app.settings import ServerSettings
+from agents.config import PRESETS as TRAIN_PRESETS
+from app.agent import load_agents
+from app.settings import DEFAULT_CHECKPOINT, ServerSettings, default_checkpoint
+from env.cli import config_arguments, given_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
 
-#: The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent of the ``cpu_distinct``
-#: preset (the small room of ten shapes with distinct silhouettes, trained with the checked network and the fixed
-#: explorer), with the post-hoc probe it ships (``posthoc/``); its room-mates under ``checkpoints/`` are the compare
-#: set. Resolved against the repository, so the command works from any folder.
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu_distinct"
-
-
-def default_checkpoint() -> str | None:
-    """The shipped checkpoint's folder if it is there, else None (an untrained agent)."""
-    return str(DEFAULT_CHECKPOINT) if (DEFAULT_CHECKPOINT / "model.safetensors").is_file() else None
+FLAGS = (
+    "host",
+    "port",
+    "checkpoint",
+    "agent",
+    "preset",
+    "room",
+    "compare",
+    "checkpoints_dir",
+    "max_sessions",
+    "max_steps_per_second",
+    "seed",
+    "viser",
+    "viser_port",
+    "rerun_viewer",
+    "rerun_grpc_port",
+    "rerun_viewer_cache",
+    "recordings_dir",
+    "app_token",
+    "allowed_hosts",
+)
+"""The :class:`ServerSettings` fields that are flags; the others (timeouts, limits, sizes) keep their defaults."""
+CLI_DEFAULTS = ServerSettings(viser=True)
+"""The settings of a bare ``python -m app``: those of :class:`ServerSettings` with the viser view on."""
 
 
 def parse_args(argv: Sequence[str] | None = None) -> ServerSettings:
     """Settings from the command line."""
-    d = ServerSettings()
     p = argparse.ArgumentParser(prog="python -m app", description=__doc__)
-    p.add_argument("--host", default=d.host, help="interface to listen on (default: localhost only)")
-    p.add_argument("--port", type=int, default=d.port, help="TCP port")
     p.add_argument(
-        "--checkpoint",
-        default=None,
-        help="checkpoint folder, model.safetensors or run folder "
-        f"(default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})",
+        "--untrained",
+        action="store_true",
+        help="serve an untrained --agent (network of --preset, room of --room) instead of a checkpoint",
     )
-    p.add_argument(
-        "--untrained", action="store_true", help="serve an untrained --agent of --preset instead of a checkpoint"
-    )
-    p.add_argument("--agent", default=d.agent, choices=AGENT_KINDS, help="agent kind without a checkpoint")
-    p.add_argument("--preset", default=d.preset, choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
-    p.add_argument(
-        "--compare",
-        nargs="+",
-        default=list(d.compare),
-        metavar="CKPT_OR_KIND",
-        help="agents for compare mode beside the main one: agent kinds (untrained) or checkpoint folders "
-        f"(default: every exported agent under --checkpoints-dir, else untrained {', '.join(DEFAULT_COMPARE_KINDS)})",
-    )
-    p.add_argument("--checkpoints-dir", default=d.checkpoints_dir, help="folder of exported agents")
-    p.add_argument("--max-sessions", type=int, default=d.max_sessions, help="most sessions at once")
-    p.add_argument(
-        "--max-steps-per-second", type=float, default=d.max_steps_per_second, help="fastest speed a client may ask"
-    )
-    p.add_argument("--seed", type=int, default=None, help="seed of the untrained agent and the rooms")
-    p.add_argument(
-        "--viser", action=argparse.BooleanOptionalAction, default=True, help="serve the viser 3D view (default: on)"
-    )
-    p.add_argument(
-        "--viser-port", type=int, default=d.viser_port, help="viser's loopback port, relayed under /viser/ (0: free)"
-    )
-    p.add_argument(
-        "--rerun-viewer",
-        action=argparse.BooleanOptionalAction,
-        default=d.rerun_viewer,
-        help="serve rerun's web viewer under /rerun/ and live following (default: on; both start on first use)",
-    )
-    p.add_argument("--rerun-grpc-port", type=int, default=d.rerun_grpc_port, help="live gRPC port (0: a free one)")
-    p.add_argument(
-        "--rerun-viewer-cache",
-        metavar="DIR",
-        default=d.rerun_viewer_cache,
-        help="folder rerun's web viewer is fetched into once (default: ~/.cache/probing-emergent-semantics/"
-        "rerun-viewer-<rerun version>)",
-    )
-    p.add_argument("--recordings-dir", default=d.recordings_dir, help="folder of the sessions' .rrd recordings")
-    p.add_argument(
-        "--app-token",
-        default=None,
-        metavar="TOKEN",
-        help="token every request needs (default: none on loopback; beyond it one is generated and printed in the URL)",
-    )
-    p.add_argument(
-        "--allowed-hosts",
-        nargs="+",
-        default=list(d.allowed_hosts),
-        metavar="NAME",
-        help="host names the server answers to besides localhost and --host (e.g. its DNS name; '*': any)",
-    )
+    options = {
+        "checkpoint": {
+            "help": "checkpoint folder, model.safetensors or run folder "
+            f"(default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})"
+        },
+        "preset": {"choices": sorted(TRAIN_PRESETS)},
+        "room": {"choices": sorted(ENV_PRESETS)},
+        "compare": {"metavar": "CKPT_OR_KIND"},
+        "rerun_viewer_cache": {"metavar": "DIR"},
+        "app_token": {"metavar": "TOKEN"},
+        "allowed_hosts": {"metavar": "NAME"},
+    }
+    config_arguments(p, ServerSettings, only=FLAGS, options=options, base=CLI_DEFAULTS, title="server settings")
     a = p.parse_args(argv)
-    if a.untrained and a.checkpoint:
+    given = given_arguments(a)
+    if a.untrained and given.get("checkpoint"):
         p.error("--untrained and --checkpoint exclude each other")
-    checkpoint = None if a.untrained else (a.checkpoint or default_checkpoint())
     try:
-        return ServerSettings(
-            host=a.host,
-            port=a.port,
-            checkpoint=checkpoint,
-            agent=a.agent,
-            preset=a.preset,
-            compare=tuple(a.compare),
-            checkpoints_dir=a.checkpoints_dir,
-            max_sessions=a.max_sessions,
-            max_steps_per_second=a.max_steps_per_second,
-            seed=a.seed,
-            viser=a.viser,
-            viser_port=a.viser_port,
-            rerun_viewer=a.rerun_viewer,
-            rerun_grpc_port=a.rerun_grpc_port,
-            rerun_viewer_cache=a.rerun_viewer_cache,
-            recordings_dir=a.recordings_dir,
-            app_token=a.app_token,
-            allowed_hosts=tuple(a.allowed_hosts),
-        )
+        return replace_arguments(CLI_DEFAULTS, a, checkpoint=None if a.untrained else default_checkpoint())
     except ValueError as e:
         p.error(str(e))
 

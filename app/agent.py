@@ -18,7 +18,7 @@ import hashlib
 import json
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -166,11 +166,16 @@ def _finish(kind: str, model: LSTMAgent, probe: QAProbe, env_cfg: EnvConfig, **f
     )
 
 
-def untrained_agent(kind: str, preset: str, seed: int | None = None, name: str = "") -> InspectedAgent:
-    """An untrained agent of ``kind`` in the ``preset`` room, with an untrained probe (seeded when ``seed``)."""
+def untrained_agent(
+    kind: str, preset: str, seed: int | None = None, name: str = "", room: str | None = None
+) -> InspectedAgent:
+    """An untrained agent of ``kind`` with the network and probe of the training ``preset``, in the ``room`` preset
+    (default: the training preset's room), with an untrained probe (seeded when ``seed``)."""
     if kind not in AGENT_KINDS:
         raise ValueError(f"unknown agent kind {kind!r}; choose one of {', '.join(AGENT_KINDS)}")
     cfg = train_preset(preset)
+    if room is not None:  # the derived fields (the probe's vocabulary, SimCore's frame size) follow the room
+        cfg = replace(cfg, env_preset=room)
     env_cfg = env_preset(cfg.env_preset)
     if seed is not None:
         torch.manual_seed(seed)
@@ -230,7 +235,7 @@ def load_inspected_agent(settings: ServerSettings) -> InspectedAgent:
     """The main agent: the checkpoint's, or an untrained one of the preset (seeded by ``settings.seed``)."""
     if settings.checkpoint is not None:
         return checkpoint_agent(settings.checkpoint)
-    return untrained_agent(settings.agent, settings.preset, settings.seed)
+    return untrained_agent(settings.agent, settings.preset, settings.seed, room=settings.room)
 
 
 def exported_agents(folder: str | Path) -> list[Path]:
@@ -263,7 +268,7 @@ def load_agents(settings: ServerSettings) -> dict[str, InspectedAgent]:
                 continue
             # Offset seeds: untrained agents of different kinds must not share their initial weights.
             seed = None if settings.seed is None else settings.seed + i
-            agent = untrained_agent(spec, settings.preset, seed)
+            agent = untrained_agent(spec, settings.preset, seed, room=settings.room)
         else:
             if not Path(spec).exists():
                 raise CheckpointError(

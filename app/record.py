@@ -21,9 +21,12 @@ from pathlib import Path
 import torch
 
 from agents.checkpoint import CheckpointError
-from agents.config import AGENT_KINDS
+from agents.config import PRESETS as TRAIN_PRESETS
+from agents.config import AgentKind
 from app.paths import UnsafeNameError, check_name
 from app.questions import QuestionRejected, check_question
+from app.settings import DEFAULT_CHECKPOINT, default_checkpoint
+from env.cli import config_arguments, given_arguments
 from env.config import PRESETS as ENV_PRESETS
 from env.questions.templates import LEVELS
 
@@ -41,13 +44,15 @@ class RecordConfig:
     seed: int = 0
     """Seed of the room (and of an untrained agent's weights)."""
     steps: int | None = None
-    """Steps to record after the first frame; None: the whole episode."""
+    """Steps to record after the first frame; none: the whole episode."""
     level: str | None = None
-    """Question level of the room's suggested question (``color``, ...); None draws one."""
-    agent: str = "lstm"
+    """Question level of the room's suggested question (``color``, ...); none draws one."""
+    agent: AgentKind = "lstm"
     """Agent kind without a checkpoint."""
     preset: str = "cpu"
-    """Room and network preset without a checkpoint."""
+    """Training preset (agents.config) whose network and probe an agent without a checkpoint has."""
+    room: str | None = None
+    """Room preset (env.config) of an agent without a checkpoint; none: the training preset's room."""
     overwrite: bool = False
     """Replace ``out`` if it exists (else refuse)."""
 
@@ -81,6 +86,7 @@ def record(cfg: RecordConfig) -> dict:
         checkpoint=cfg.checkpoint,
         agent=cfg.agent,
         preset=cfg.preset,
+        room=cfg.room,
         seed=cfg.seed,
         start_playing=False,
         display_scale=1,
@@ -113,34 +119,30 @@ def record(cfg: RecordConfig) -> dict:
 
 def parse_args(argv: Sequence[str] | None = None) -> RecordConfig:
     """The config from the command line (a usage error for a bad value)."""
-    from app.__main__ import DEFAULT_CHECKPOINT, default_checkpoint
-
     p = argparse.ArgumentParser(prog="python -m app.record", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, help="the .rrd file to write (name: letters, digits, _ or -)")
     p.add_argument(
-        "--question", required=True, help="question answered at every step, e.g. 'What is the color of the chair?'"
+        "--untrained",
+        action="store_true",
+        help="record an untrained --agent (network of --preset, room of --room) instead",
     )
-    p.add_argument(
-        "--checkpoint",
-        default=None,
-        help=f"checkpoint folder (default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})",
-    )
-    p.add_argument("--untrained", action="store_true", help="record an untrained --agent of --preset instead")
-    p.add_argument("--seed", type=int, default=0, help="room seed (default 0)")
-    p.add_argument("--steps", type=int, default=None, help="steps to record (default: the whole episode)")
-    p.add_argument("--level", default=None, choices=LEVELS, help="level of the room's suggested question")
-    p.add_argument("--agent", default="lstm", choices=AGENT_KINDS, help="agent kind without a checkpoint")
-    p.add_argument("--preset", default="cpu", choices=sorted(ENV_PRESETS), help="room preset without a checkpoint")
-    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    options = {
+        "out": {"required": True},
+        "question": {
+            "required": True,
+            "help": "The question the probe answers at every step, e.g. 'What is the color of the chair?'",
+        },
+        "checkpoint": {"help": f"checkpoint folder (default: the shipped checkpoints/{DEFAULT_CHECKPOINT.name})"},
+        "level": {"choices": LEVELS},
+        "preset": {"choices": sorted(TRAIN_PRESETS)},
+        "room": {"choices": sorted(ENV_PRESETS)},
+    }
+    config_arguments(p, RecordConfig, options=options, title="the recording")
     a = p.parse_args(argv)
-    if a.untrained and a.checkpoint:
+    given = given_arguments(a)
+    if a.untrained and given.get("checkpoint"):
         p.error("--untrained and --checkpoint exclude each other")
-    values = vars(a)
-    untrained = values.pop("untrained")
-    if not untrained and values["checkpoint"] is None:
-        values["checkpoint"] = default_checkpoint()
     try:
-        return RecordConfig(**values)
+        return RecordConfig(**{"checkpoint": None if a.untrained else default_checkpoint(), **given})
     except (ValueError, UnsafeNameError) as e:
         p.error(str(e))
 

@@ -1,6 +1,8 @@
 """Typed settings of the inspection web server, one field one line, validated in ``__post_init__``.
 
-``python -m app`` builds a :class:`ServerSettings` from its flags; tests build small ones directly.
+``python -m app`` builds a :class:`ServerSettings` from its flags (one per field it names, its help the field's
+docstring: :func:`env.cli.config_arguments`); tests build small ones directly.  :data:`DEFAULT_CHECKPOINT` is the
+agent the server and ``app.record`` use when given none.
 """
 
 from __future__ import annotations
@@ -8,14 +10,27 @@ from __future__ import annotations
 import ipaddress
 import secrets
 from dataclasses import dataclass
+from pathlib import Path
 
-from agents.config import AGENT_KINDS
+from agents.config import AGENT_KINDS, AgentKind
+from agents.config import PRESETS as TRAIN_PRESETS
 from env.config import PRESETS as ENV_PRESETS
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "simcore_cpu_distinct"
+"""The agent ``python -m app`` serves without ``--checkpoint``: the shipped SimCore agent of the ``cpu_distinct``
+preset (the small room of ten shapes with distinct silhouettes, trained with the checked network and the fixed
+explorer), with the post-hoc probe it ships (``posthoc/``); its room-mates under ``checkpoints/`` are the compare
+set.  Resolved against the repository, so the command works from any folder."""
 
 MIN_STEPS_PER_SECOND = 0.1
 """Slowest playback speed a client may ask for (a step every 10 s); slower ones would overflow a thread's wait."""
 LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "::1", "[::1]")
 """Host names a loopback server answers to (a ``Host`` header naming anything else is refused: DNS rebinding)."""
+
+
+def default_checkpoint() -> str | None:
+    """The shipped checkpoint's folder if it is there, else None (an untrained agent)."""
+    return str(DEFAULT_CHECKPOINT) if (DEFAULT_CHECKPOINT / "model.safetensors").is_file() else None
 
 
 def is_loopback(host: str) -> bool:
@@ -38,12 +53,15 @@ class ServerSettings:
     """TCP port to listen on."""
     checkpoint: str | None = None
     """Checkpoint folder, its ``model.safetensors`` or a run folder; None runs an untrained agent."""
-    agent: str = "lstm"
-    """Agent kind when no checkpoint is given (a checkpoint names its own)."""
+    agent: AgentKind = "lstm"
+    """Agent kind without a checkpoint (a checkpoint names its own)."""
     preset: str = "cpu"
-    """Room and network preset when no checkpoint is given (``cpu`` or ``paper``)."""
+    """Training preset (agents.config) whose network and probe an agent without a checkpoint has."""
+    room: str | None = None
+    """Room preset (env.config) of an agent without a checkpoint; none: the training preset's room."""
     compare: tuple[str, ...] = ()
-    """Compare-mode agents: kinds (untrained) or checkpoint paths; empty: those in checkpoints_dir, else 3 kinds."""
+    """Agents for compare mode beside the main one: agent kinds (untrained) or checkpoint folders; none: every
+    exported agent under checkpoints_dir, else untrained lstm, cpca, simcore."""
     checkpoints_dir: str = "checkpoints"
     """Folder of exported agents, one sub-folder each (model.safetensors, probe.safetensors, config.json)."""
     max_sessions: int = 4
@@ -73,9 +91,10 @@ class ServerSettings:
     start_playing: bool = True
     """Whether a new session starts playing at once (tests start paused)."""
     seed: int | None = None
-    """Seed of the agent's initialisation when untrained and of the rooms' seeds; None draws one."""
+    """Seed of an untrained agent's weights and of the rooms; none draws one."""
     viser: bool = False
-    """Serve the viser 3D view on a port of its own (off here so tests open no second port; ``python -m app``: on)."""
+    """Serve the viser 3D view (its own loopback port, relayed under /viser/); ``python -m app`` turns it on, the
+    dataclass leaves it off so that tests open no second port."""
     viser_port: int = 8080
     """The viser server's port; 0 picks a free one, and a taken port makes viser try the next ones up."""
     viser_max_hz: float = 15.0
@@ -89,10 +108,10 @@ class ServerSettings:
     rerun_grpc_port: int = 9876
     """Port of the gRPC server that followed sessions stream to (started on first use); 0 picks a free one."""
     rerun_viewer_cache: str | None = None
-    """Folder of rerun's web-viewer files, fetched once; None: ~/.cache/probing-emergent-semantics/rerun-viewer-<v>."""
+    """Folder rerun's web viewer is fetched into once; none: ~/.cache/probing-emergent-semantics/rerun-viewer-<v>."""
     app_token: str | None = None
     """Token every request needs (open ``/?app_token=T`` once, a cookie keeps it; scripts send ``Authorization:
-    Bearer T``); None: generated when ``host`` is beyond loopback (``python -m app`` prints the URL), else none."""
+    Bearer T``); none: generated when ``host`` is beyond loopback (``python -m app`` prints the URL), else none."""
     allowed_hosts: tuple[str, ...] = ()
     """Host names answered besides the loopback ones and ``host`` (others get 400); ``("*",)``: any name."""
     max_body_bytes: int = 65_536
@@ -120,8 +139,12 @@ class ServerSettings:
         object.__setattr__(self, "compare", tuple(self.compare))
         if any(not isinstance(c, str) or not c.strip() for c in self.compare):
             raise ValueError(f"compare entries must be agent kinds or checkpoint paths, got {self.compare!r}")
-        if self.preset not in ENV_PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}; choose one of {', '.join(sorted(ENV_PRESETS))}")
+        if self.preset not in TRAIN_PRESETS:
+            raise ValueError(
+                f"unknown training preset {self.preset!r}; choose one of {', '.join(sorted(TRAIN_PRESETS))}"
+            )
+        if self.room is not None and self.room not in ENV_PRESETS:
+            raise ValueError(f"unknown room {self.room!r}; choose one of {', '.join(sorted(ENV_PRESETS))}")
         if self.max_sessions < 1:
             raise ValueError(f"max_sessions must be >= 1, got {self.max_sessions}")
         if self.idle_timeout_seconds <= 0 or self.reap_interval_seconds <= 0:

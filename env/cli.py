@@ -160,6 +160,8 @@ def _leaf_values(cfg: Any) -> dict[str, Any]:
 
 
 def _show(value: Any) -> str:
+    if value is None:
+        return _NONE
     if isinstance(value, tuple):
         return ",".join(map(str, value)) if value else "none"
     return str(value)

@@ -41,9 +41,8 @@ def main(argv: list[str] | None = None) -> None:
     import uvicorn
     from playwright.sync_api import sync_playwright
 
-    from app.__main__ import default_checkpoint
     from app.main import create_app
-    from app.settings import ServerSettings
+    from app.settings import ServerSettings, default_checkpoint
 
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:

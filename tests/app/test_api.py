@@ -206,9 +206,10 @@ def test_shutdown_joins_every_session_thread(settings):
 
 def test_command_line_serves_the_shipped_checkpoint_unless_told_otherwise(monkeypatch, tmp_path) -> None:
     import app.__main__ as cli
+    import app.settings
 
     shipped = tmp_path / "simcore_cpu"
-    monkeypatch.setattr(cli, "DEFAULT_CHECKPOINT", shipped)
+    monkeypatch.setattr(app.settings, "DEFAULT_CHECKPOINT", shipped)
     assert cli.parse_args([]).checkpoint is None  # nothing shipped: an untrained agent
     shipped.mkdir()
     (shipped / "model.safetensors").write_bytes(b"")

@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from app.__main__ import default_checkpoint
+from app.settings import default_checkpoint
 from tests.app.client import free_port, serving
 
 CHECKPOINT = default_checkpoint()

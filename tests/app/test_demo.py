@@ -18,10 +18,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.__main__ import default_checkpoint
 from app.accuracy import EVAL_FILE
 from app.main import create_app
-from app.settings import ServerSettings
+from app.settings import ServerSettings, default_checkpoint
 from app.suggestions import no_answer_reason, parse_question, room_suggestions
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS

@@ -568,13 +568,13 @@ def test_the_page_records_and_lists_a_recording(tmp_path, browser):
 
 
 def test_cli_records_the_shipped_agent_unless_told_otherwise(monkeypatch, tmp_path):
-    import app.__main__ as server_cli
+    import app.settings
     from app.record import parse_args
 
     shipped = tmp_path / "simcore_cpu"
     shipped.mkdir()
     (shipped / "model.safetensors").write_bytes(b"")
-    monkeypatch.setattr(server_cli, "DEFAULT_CHECKPOINT", shipped)
+    monkeypatch.setattr(app.settings, "DEFAULT_CHECKPOINT", shipped)
     base = ["--question", QUESTION, "--out", str(tmp_path / "x.rrd")]
     assert parse_args(base).checkpoint == str(shipped)
     assert parse_args([*base, "--untrained"]).checkpoint is None
