@@ -1,6 +1,6 @@
 """Demo: one episode of the room, written as an egocentric GIF and a top-down map.
 
-``python -m env.demo --out out/demo --seed 0 --steps 300`` (the scripted explorer acts).
+``python -m env.demo --out out/demo --seed 0 --steps 300 --room cpu`` (the scripted explorer acts).
 """
 
 from __future__ import annotations
@@ -8,21 +8,37 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from env.config import preset
+from env.cli import config_arguments, parse_config
+from env.config import PRESETS, preset
 from env.explorer import RandomWalkExplorer
 
 
-def run(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper", upscale: int = 4) -> dict:
-    """Run the explorer for ``steps`` steps; write ``ego.gif``, ``map.png`` and ``episode.json``."""
+@dataclass(frozen=True)
+class DemoConfig:
+    """One scripted episode written as pictures."""
+
+    out: str = "out/demo"
+    """Folder for ego.gif, map.png, episode.json."""
+    seed: int = 0
+    """Room and policy seed."""
+    steps: int = 300
+    """Agent steps (at most the episode length)."""
+    room: str = "paper"
+    """Room preset (env.config)."""
+
+
+def run(out: Path, seed: int = 0, steps: int = 300, room: str = "paper", upscale: int = 4) -> dict:
+    """Run the explorer ``steps`` steps in the ``room`` preset; write ``ego.gif``, ``map.png`` and ``episode.json``."""
     from env.room_env import RoomEnv
 
-    cfg = preset(preset_name)
+    cfg = preset(room)
     env = RoomEnv(cfg)
     obs, info = env.reset(seed=seed)
     policy = RandomWalkExplorer.for_room(np.random.default_rng(seed), cfg)
@@ -50,15 +66,12 @@ def run(out: Path, seed: int = 0, steps: int = 300, preset_name: str = "paper", 
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m env.demo [--out DIR] [--seed S]``: play one scripted episode and write its GIF and map."""
+    """``python -m env.demo [--out DIR] [--seed S] [--room NAME]``: play one scripted episode, write its GIF and map."""
     parser = argparse.ArgumentParser(prog="python -m env.demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for ego.gif, map.png, episode.json")
-    parser.add_argument("--seed", type=int, default=0, help="room and policy seed")
-    parser.add_argument("--steps", type=int, default=300, help="agent steps (at most the episode length)")
-    parser.add_argument("--preset", default="paper", help="environment preset: paper or cpu")
-    args = parser.parse_args(argv)
-    summary = run(args.out, args.seed, args.steps, args.preset)
-    print(f"wrote {args.out}/ego.gif, map.png, episode.json: {summary['steps']} steps, reward {summary['reward']:.0f}")
+    config_arguments(parser, DemoConfig, options={"room": {"choices": sorted(PRESETS)}}, title="the demo")
+    cfg, _ = parse_config(parser, DemoConfig(), argv)
+    summary = run(Path(cfg.out), cfg.seed, cfg.steps, cfg.room)
+    print(f"wrote {cfg.out}/ego.gif, map.png, episode.json: {summary['steps']} steps, reward {summary['reward']:.0f}")
 
 
 if __name__ == "__main__":

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from env.actions import ACTIONS
-from env.config import EnvConfig
+from env.cli import config_arguments, replace_arguments
+from env.config import PRESETS, EnvConfig
 
 FORWARD, LEFT, RIGHT = ACTIONS.index("MOVE_FORWARD"), ACTIONS.index("LOOK_LEFT"), ACTIONS.index("LOOK_RIGHT")
 UP, DOWN = ACTIONS.index("LOOK_UP"), ACTIONS.index("LOOK_DOWN")
@@ -177,6 +179,25 @@ def explorer_stats(preset_name: str = "cpu10_small", episodes: int = 100, seed: 
     }
 
 
+@dataclass(frozen=True)
+class ExplorerRunConfig:
+    """Episodes of the scripted explorer or baselines."""
+
+    room: str = "cpu10_small"
+    """Room preset (env.config)."""
+    episodes: int = 100
+    """Episodes to run."""
+    seed: int = 0
+    """Seed of rooms and policies."""
+
+
+COMMANDS: dict[str, tuple[str, ExplorerRunConfig]] = {
+    "stats": ("stuck share and per-object coverage", ExplorerRunConfig()),
+    "baseline": ("returns of scripted baselines", ExplorerRunConfig(room="cpu", episodes=150)),
+}
+"""Each command of ``python -m env.explorer``: what it prints and its defaults."""
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m env.explorer {stats,baseline}``: the explorer's coverage, or the scripted baselines' returns."""
     import argparse
@@ -184,17 +205,14 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     parser = argparse.ArgumentParser(prog="python -m env.explorer", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, what in (("stats", "stuck share and per-object coverage"), ("baseline", "returns of scripted baselines")):
+    for name, (what, base) in COMMANDS.items():
         p = sub.add_parser(name, help=what, description=what)
-        p.add_argument("--preset", default="cpu10_small" if name == "stats" else "cpu", help="environment preset")
-        p.add_argument("--episodes", type=int, default=100 if name == "stats" else 150, help="episodes to run")
-        p.add_argument("--seed", type=int, default=0, help="seed of rooms and policies")
+        config_arguments(p, ExplorerRunConfig, base=base, options={"room": {"choices": sorted(PRESETS)}})
         p.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    if args.command == "stats":
-        result = explorer_stats(args.preset, args.episodes, args.seed)
-    else:
-        result = baseline_returns(args.preset, args.episodes, args.seed)
+    cfg = replace_arguments(COMMANDS[args.command][1], args)
+    run = explorer_stats if args.command == "stats" else baseline_returns
+    result = run(cfg.room, cfg.episodes, cfg.seed)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

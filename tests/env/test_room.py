@@ -217,7 +217,7 @@ def test_bench_reports_steps_per_second():
 def test_demo_writes_its_files(tmp_path):
     from env.demo import run
 
-    summary = run(tmp_path, seed=1, steps=20, preset_name="cpu")
+    summary = run(tmp_path, seed=1, steps=20, room="cpu")
     assert summary["steps"] == 20
     assert (tmp_path / "ego.gif").stat().st_size > 0 and (tmp_path / "map.png").stat().st_size > 0
 
