@@ -182,8 +182,11 @@ def replace_arguments(cfg: C, args: argparse.Namespace, **values: Any) -> C:
     """``cfg`` (a dataclass, nested sections included) with every flag of :func:`config_arguments` that was given.
 
     ``values`` (top-level fields) are set too, before the flags: a tool's own defaults, which a flag overrides.
+    Flags of another dataclass on the same parser (a tool may have two) are left to that one.
     """
-    return _replace_nested(cfg, {**values, **given_arguments(args)})
+    names = {f.name for f in fields(cfg)}
+    given = {k: v for k, v in given_arguments(args).items() if k.split(".", 1)[0] in names}
+    return _replace_nested(cfg, {**values, **given})
 
 
 def _replace_nested(cfg: C, values: Mapping[str, Any]) -> C:
@@ -207,7 +210,9 @@ def parse_config(
     args = parser.parse_args(argv)
     try:
         if isinstance(cfg, type):
-            return cfg(**{**values, **given_arguments(args)}), args
+            names = {f.name for f in fields(cfg)}
+            given = {k: v for k, v in given_arguments(args).items() if k in names}
+            return cfg(**{**values, **given}), args
         return replace_arguments(cfg, args, **values), args
     except (ValueError, TypeError) as e:
         parser.error(str(e))

@@ -35,7 +35,7 @@ import torch
 
 from agents.act import AgentStepper
 from agents.auxiliary import AuxiliaryOutput, make_auxiliary_losses
-from agents.config import AGENT_KINDS, TrainConfig
+from agents.config import AGENT_KINDS, PRESETS, TrainConfig
 from agents.config import preset as train_preset
 from agents.nets import ActionSampler, CoreState, make_agent
 from agents.rollout import Batch
@@ -244,7 +244,7 @@ class ProfileConfig:
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m lab.benchmarks.profile [--kinds lstm,cpca] [--json]``."""
     parser = argparse.ArgumentParser(prog="python -m lab.benchmarks.profile", description=__doc__.split("\n\n")[0])
-    config_arguments(parser, ProfileConfig)
+    config_arguments(parser, ProfileConfig, options={"preset": {"choices": sorted(PRESETS)}})
     parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
     args = parser.parse_args(argv)
     cfg = replace_arguments(ProfileConfig(), args)

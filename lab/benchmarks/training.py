@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.config import AGENT_KINDS
+from agents.config import AGENT_KINDS, PRESETS
 from agents.training.train import METRICS_FILE
 from env.cli import config_arguments, replace_arguments
 
@@ -202,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     train_args = argv[argv.index("--") + 1 :] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     parser = argparse.ArgumentParser(prog="python -m agents.bench", description=__doc__.split("\n\n")[0])
-    config_arguments(parser, BenchConfig)
+    config_arguments(parser, BenchConfig, options={"preset": {"choices": sorted(PRESETS)}})
     parser.add_argument("--json", action="store_true", help="print one JSON object keyed by kind")
     args = parser.parse_args(argv)
     cfg = replace_arguments(BenchConfig(), args)

@@ -18,16 +18,32 @@ import argparse
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
+from agents.config import PRESETS as TRAIN_PRESETS
 from agents.config import preset as train_preset
 from agents.nets import LEGACY_NET_FIELDS, make_agent
 from agents.probe import QAProbe, qa_loss
+from env.cli import config_arguments, parse_config
 from env.config import preset as env_preset
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Which network is measured, and on how many frames."""
+
+    preset: str = "cpu_distinct"
+    """Training preset whose network and room are used."""
+    legacy: bool = False
+    """The network as it was before the checks."""
+    episodes: int = 16
+    """Explorer episodes whose frames are used."""
+    seed: int = 0
+    """Seed of the weights and the explorer."""
 
 
 def measure(preset_name: str, legacy: bool = False, episodes: int = 16, seed: int = 0) -> dict[str, Any]:
@@ -85,14 +101,11 @@ def measure(preset_name: str, legacy: bool = False, episodes: int = 16, seed: in
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m lab.diagnostics.health``: print the initial figures of a preset's network."""
     parser = argparse.ArgumentParser(prog="python -m lab.diagnostics.health", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", default="cpu_distinct", help="training preset whose network and room are used")
-    parser.add_argument("--legacy", action="store_true", help="the network as it was before the checks")
-    parser.add_argument("--episodes", type=int, default=16, help="explorer episodes whose frames are used")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the weights and the explorer")
+    config_arguments(parser, HealthConfig, options={"preset": {"choices": sorted(TRAIN_PRESETS)}}, title="the network")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args(argv)
+    cfg, args = parse_config(parser, HealthConfig(), argv)
     torch.set_num_threads(1)
-    result = measure(args.preset, args.legacy, args.episodes, args.seed)
+    result = measure(cfg.preset, cfg.legacy, cfg.episodes, cfg.seed)
     if args.json:
         print(json.dumps(result, indent=2))
         return

@@ -37,11 +37,13 @@ from torch import nn
 from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint
+from agents.config import PRESETS as TRAIN_PRESETS
 from agents.config import preset as train_preset
 from agents.nets import NetConfig, make_encoder, standardise_frames
 from agents.probing.evaluate import wilson_interval
 from env.catalog import COLORS
 from env.cli import config_arguments, replace_arguments
+from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.config import preset as env_preset
 
@@ -401,6 +403,20 @@ def measure(net: NetConfig, env_cfg: EnvConfig, cfg: PerceptionConfig, room_name
     }
 
 
+@dataclass(frozen=True)
+class PerceptionSource:
+    """Whose encoder and room are measured: a checkpoint's, or a training preset's (either in another room)."""
+
+    checkpoint: str | None = None
+    """A run, checkpoint or exported folder: its encoder and room."""
+    preset: str | None = None
+    """A training preset instead of a checkpoint (cpu, cpu_small)."""
+    room: str | None = None
+    """Another room than the checkpoint's or preset's."""
+    net: str | None = None
+    """JSON of NetConfig fields to change, e.g. '{"conv_head": "pool"}'."""
+
+
 def resolve(checkpoint: str | None, preset_name: str | None, env_name: str | None) -> tuple[NetConfig, EnvConfig, str]:
     """The encoder config and the room of a checkpoint, or of a training preset (optionally in another room)."""
     if (checkpoint is None) == (preset_name is None):
@@ -421,12 +437,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m lab.diagnostics.perception", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--checkpoint", default=None, help="a run, checkpoint or exported folder: its encoder and room")
-    parser.add_argument("--preset", default=None, help="a training preset instead of a checkpoint (cpu, cpu_small)")
-    parser.add_argument("--env-preset", default=None, help="another room than the checkpoint's or preset's")
-    parser.add_argument(
-        "--net", default=None, help='JSON of NetConfig fields to change, e.g. \'{"conv_head": "pool"}\''
-    )
+    options = {"preset": {"choices": sorted(TRAIN_PRESETS)}, "room": {"choices": sorted(ENV_PRESETS)}}
+    config_arguments(parser, PerceptionSource, options=options, title="the encoder and room")
     config_arguments(parser, PerceptionConfig)
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the trainer")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -435,9 +447,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
-        net, env_cfg, name = resolve(args.checkpoint, args.preset, args.env_preset)
-        if args.net:
-            net = replace(net, **json.loads(args.net))
+        source = replace_arguments(PerceptionSource(), args)
+        net, env_cfg, name = resolve(source.checkpoint, source.preset, source.room)
+        if source.net:
+            net = replace(net, **json.loads(source.net))
         cfg = replace_arguments(PerceptionConfig(), args)
     except (ValueError, TypeError, json.JSONDecodeError) as e:
         sys.exit(f"error: {e}")

@@ -71,6 +71,7 @@ from tqdm import tqdm
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from env.catalog import COLORS
 from env.cli import config_arguments, replace_arguments
+from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.config import preset as env_preset
 from env.questions import (
@@ -379,7 +380,8 @@ class ValidationConfig:
     """Data, budget and oracle of one validation run; the defaults made the committed ``docs/`` evidence."""
 
     preset: str = "cpu"
-    """Environment preset whose rooms (size, object count range) and question config are used."""
+    """Room preset (env.config) whose rooms (size, object count range) and question config are used (flag:
+    ``--room``; the field keeps its name, which the saved reports carry)."""
     rooms: int = 10000
     """Training rooms (every balanced question of each)."""
     test_rooms: int = 300
@@ -539,7 +541,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--kind", choices=KINDS, help="the state the probe reads: the oracle's or zeros")
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    config_arguments(parser, ValidationConfig, options={"oracle_code": {"choices": ORACLE_CODES}})
+    options = {"oracle_code": {"choices": ORACLE_CODES}, "preset": {"choices": sorted(ENV_PRESETS)}}
+    config_arguments(parser, ValidationConfig, flags={"preset": "--room"}, options=options)
     args = parser.parse_args(argv)
     if args.from_file:
         try:

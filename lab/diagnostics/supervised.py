@@ -37,7 +37,7 @@ If the network learns the facts here, the RL agents' failure is one of pressure 
 loss does not ask for them, and 1,875 updates at the agent's Adam 1e-4 are few); if it cannot, the
 bottleneck is the architecture or the frames.
 
-    python -m lab.diagnostics.supervised --preset cpu10 --train-episodes 4000 --test-episodes 500 --updates 2000 \\
+    python -m lab.diagnostics.supervised --room cpu10 --train-episodes 4000 --test-episodes 500 --updates 2000 \\
         --out runs/supervised_cpu10 --json
 
 Writes ``metrics.jsonl`` (loss and held-out accuracy along training), ``curve.png``, ``result.json``,
@@ -810,8 +810,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     config_arguments(
         p,
         SupervisedConfig,
-        flags={"env_preset": "--preset", "learning_rate": "--lr"},
-        options={"memory": {"choices": MEMORIES}, "objective": {"choices": OBJECTIVES}},
+        flags={"env_preset": "--room", "train_preset": "--preset", "learning_rate": "--lr"},
+        options={
+            "memory": {"choices": MEMORIES},
+            "objective": {"choices": OBJECTIVES},
+            "env_preset": {"choices": sorted(ENV_PRESETS)},
+            "train_preset": {"choices": sorted(TRAIN_PRESETS)},
+        },
     )
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its resume file")

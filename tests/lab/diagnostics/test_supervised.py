@@ -164,9 +164,13 @@ def test_a_short_run_writes_its_report_curve_and_weights(tiny_preset: str, tmp_p
     assert "overall" in supervised.format_report(result)
 
 
-def test_the_cli_rejects_a_bad_preset_with_a_message() -> None:
-    with pytest.raises(SystemExit, match="unknown env preset"):
-        supervised.main(["--preset", "nope"])
+@pytest.mark.parametrize(("flag", "valid"), [("--room", "distinct_small"), ("--preset", "cpu_distinct")])
+def test_the_cli_rejects_a_bad_room_or_preset_with_the_valid_names(flag: str, valid: str, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        supervised.main([flag, "nope"])
+    assert e.value.code == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"argument {flag}: invalid choice: 'nope'" in error and valid in error
 
 
 @pytest.mark.parametrize("objective", ["qa", "simcore"])
