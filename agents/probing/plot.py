@@ -14,9 +14,26 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from env.cli import config_arguments, parse_config
+
+
+@dataclass(frozen=True)
+class PlotConfig:
+    """What the figure shows and where it goes."""
+
+    out: str = "curves.png"
+    """PNG to write."""
+    baselines: str = "docs/results/baseline_returns/baseline_returns_cpu.json"
+    """Baselines' returns (drawn as horizontal lines if the file is there)."""
+    window: int = 20
+    """Moving-average window, in logged updates."""
+    metrics: str = "default"
+    """A group or comma-separated logged keys, one panel each."""
 
 
 def read_metrics(path: Path) -> list[dict]:
@@ -123,21 +140,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.probing.plot RUN [RUN ...] [--out curves.png]``."""
     parser = argparse.ArgumentParser(prog="python -m agents.probing.plot", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (or metrics.jsonl files)")
-    parser.add_argument("--out", type=Path, default=Path("curves.png"), help="PNG to write")
-    baselines = Path("docs/results/baseline_returns/baseline_returns_cpu.json")
-    parser.add_argument("--baselines", type=Path, default=baselines, help=f"baselines' returns (default {baselines})")
-    parser.add_argument("--window", type=int, default=20, help="moving-average window, in logged updates")
-    parser.add_argument(
-        "--metrics",
-        default="default",
-        help=f"a group ({', '.join(GROUPS)}) or comma-separated logged keys, one panel each (default: default)",
-    )
-    args = parser.parse_args(argv)
+    groups = f"A group ({', '.join(GROUPS)}) or comma-separated logged keys, one panel each (default: default)"
+    config_arguments(parser, PlotConfig, options={"metrics": {"help": groups}}, title="the figure")
+    cfg, args = parse_config(parser, PlotConfig(), argv)
     try:
-        plot_runs(args.runs, args.out, args.baselines, args.window, parse_metrics(args.metrics))
+        plot_runs(args.runs, Path(cfg.out), Path(cfg.baselines), cfg.window, parse_metrics(cfg.metrics))
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"error: {e}") from None
-    print(f"wrote {args.out}")
+    print(f"wrote {cfg.out}")
 
 
 if __name__ == "__main__":

@@ -16,12 +16,29 @@ import os
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from env.cli import config_arguments, parse_config
 from env.config import EnvConfig, preset
+
+
+@dataclass(frozen=True)
+class RoomBenchConfig:
+    """How long the room is measured, and on how many processes."""
+
+    seconds: float = 40.0
+    """Time budget of the four measurements together (plus start-up)."""
+    processes: int | None = None
+    """Processes for the all-cores figure; none: one per core."""
+
+    def __post_init__(self) -> None:
+        if self.seconds <= 0:
+            raise ValueError("--seconds must be > 0")
+        if self.processes is not None and self.processes < 1:
+            raise ValueError("--processes must be >= 1")
 
 
 def _windows(env, seconds: float, rng: np.random.Generator, fixed: bool, windows: int = 5) -> list[float]:
@@ -140,17 +157,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m lab.benchmarks.room", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from-json", type=Path, default=None, help="print the Markdown table of a saved --json run")
-    parser.add_argument(
-        "--seconds", type=float, default=40.0, help="time budget of the four measurements together (plus start-up)"
-    )
-    parser.add_argument("--processes", type=int, default=None, help="processes for the all-cores figure")
-    args = parser.parse_args(argv)
-    if args.seconds <= 0:
-        parser.error("--seconds must be > 0")
+    config_arguments(parser, RoomBenchConfig, title="the measurements")
+    cfg, args = parse_config(parser, RoomBenchConfig(), argv)
     if args.from_json is not None:
         print(markdown_table(json.loads(args.from_json.read_text())))
         return
-    result = run(args.seconds, args.processes)
+    result = run(cfg.seconds, cfg.processes)
     if args.json:
         print(json.dumps(result))
         return

@@ -39,6 +39,8 @@ from typing import Any
 import httpx
 import numpy as np
 
+from env.cli import config_arguments, parse_config
+
 EGO_TAG = 1  # first byte of an egocentric frame message (app/routes/stream.py)
 TARGETS = {"answer_p95_ms": 50.0, "one_client_fps": 30.0, "per_client_fps": 15.0}
 
@@ -344,17 +346,12 @@ def format_table(r: dict[str, Any]) -> str:
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The command line, its config in ``config``."""
-    d = BenchConfig()
     p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    p.add_argument("--seconds", type=float, default=d.seconds, help="length of each measurement window")
-    p.add_argument("--clients", type=int, default=d.clients, help="clients at once in the many-clients windows")
     p.add_argument("--from-json", type=Path, default=None, help="print the table of a saved --json run")
-    a = p.parse_args(argv)
-    try:
-        a.config = BenchConfig(seconds=a.seconds, clients=a.clients)
-    except ValueError as e:
-        p.error(str(e))
+    config_arguments(p, BenchConfig, title="the measurements")
+    config, a = parse_config(p, BenchConfig(), argv)
+    a.config = config
     return a
 
 
