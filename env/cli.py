@@ -130,7 +130,8 @@ def config_arguments(
             kwargs["type"] = _parse_bool if hint is bool else hint
         kwargs.update((options or {}).get(name, {}))
         flag = (flags or {}).get(name) or (f"--{name}" if dotted else f"--{name.replace('_', '-')}")
-        if "action" not in kwargs and "choices" not in kwargs:  # choices show as {a,b,c}
+        takes_value = kwargs.get("action", "store") in ("store", "append", "extend")
+        if takes_value and "choices" not in kwargs:  # choices show as {a,b,c}
             kwargs.setdefault("metavar", flag.lstrip("-").split(".")[-1].replace("-", "_").upper())
         group.add_argument(flag, dest=_DEST + name, **kwargs)
 

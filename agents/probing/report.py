@@ -25,9 +25,11 @@ import argparse
 import json
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from env.cli import config_arguments, parse_config
 from env.questions.templates import LEVELS
 
 #: The paper's Table 2 (top-1 accuracy, %, mean and its +- as printed), per level and overall.
@@ -332,27 +334,33 @@ def curves_figure(
     return out
 
 
+@dataclass(frozen=True)
+class ReportConfig:
+    """What the report writes besides the table it prints."""
+
+    markdown: str | None = None
+    """Also write the table(s) to this file."""
+    figure: str | None = None
+    """Write a bar chart PNG here."""
+    figure_row: tuple[str, ...] = ()
+    """Draw only this row in --figure (repeat for several); none: every row."""
+    curve: tuple[str, ...] = ()
+    """NAME=RUN[,RUN...]: a training run (one per seed) for --curves; repeat for several."""
+    curves: str | None = None
+    """Write the QA-accuracy-over-training PNG of the --curve runs here."""
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.probing.report``: print the markdown table, optionally write it and the figure."""
     parser = argparse.ArgumentParser(prog="python -m agents.probing.report", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "results", nargs="+", help="NAME=EVAL.json[,EVAL.json...] (agents.probing.evaluate --json; one per seed)"
     )
-    parser.add_argument("--markdown", help="also write the table(s) to this file")
-    parser.add_argument("--figure", help="write a bar chart PNG here")
-    parser.add_argument(
-        "--figure-row",
-        action="append",
-        default=None,
-        metavar="NAME",
-        help="draw only this row in --figure (repeat for several; default: every row)",
-    )
-    parser.add_argument(
-        "--curve", action="append", default=[], help="NAME=RUN[,RUN...]: a training run (one per seed) for --curves"
-    )
-    parser.add_argument("--curves", help="write the QA-accuracy-over-training PNG of the --curve runs here")
-    args = parser.parse_args(argv)
-    if bool(args.curve) != bool(args.curves):
+    repeated = {"action": "append", "nargs": None, "type": str}
+    options = {"figure_row": {**repeated, "metavar": "NAME"}, "curve": repeated}
+    config_arguments(parser, ReportConfig, options=options, title="what to write")
+    cfg, args = parse_config(parser, ReportConfig(), argv)
+    if bool(cfg.curve) != bool(cfg.curves):
         parser.exit(2, "error: --curve NAME=RUN and --curves OUT.png go together\n")
     try:
         results = parse_named(args.results)
@@ -363,18 +371,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     if seen:
         table += "\n\n" + seen
     print(table)
-    if args.markdown:
-        Path(args.markdown).write_text(table + "\n")
-    if args.figure_row and not args.figure:
+    if cfg.markdown:
+        Path(cfg.markdown).write_text(table + "\n")
+    if cfg.figure_row and not cfg.figure:
         parser.exit(2, "error: --figure-row picks rows of --figure OUT.png; give --figure too\n")
-    if args.figure:
+    if cfg.figure:
         try:
-            print(f"figure: {figure(results, args.figure, args.figure_row)}", file=sys.stderr)
+            print(f"figure: {figure(results, cfg.figure, list(cfg.figure_row) or None)}", file=sys.stderr)
         except ValueError as e:
             parser.exit(2, f"error: {e}\n")
-    if args.curves:
+    if cfg.curves:
         try:
-            print(f"curves: {curves_figure(args.curve, args.curves)}", file=sys.stderr)
+            print(f"curves: {curves_figure(list(cfg.curve), cfg.curves)}", file=sys.stderr)
         except (ValueError, FileNotFoundError) as e:
             parser.exit(2, f"error: {e}\n")
 

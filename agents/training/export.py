@@ -38,7 +38,7 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +59,7 @@ from agents.checkpoint import (
 from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig
 from agents.probing.evaluate import format_table
 from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_EVAL, PROBE_WEIGHTS, load_probe
+from env.cli import config_arguments, parse_config
 
 README_FILE, EVAL_FILE = "README.md", "eval.json"
 COMMAND_FIELDS = ("agent", "seed", "out_dir", "total_frames")  # given by the command's own flags
@@ -316,25 +317,30 @@ def _replace(tmp: Path, out: Path) -> None:
         os.replace(tmp, out)
 
 
+@dataclass(frozen=True)
+class ExportConfig:
+    """Where an export goes and what it ships beside the model."""
+
+    out: str
+    """Folder to write, e.g. checkpoints/lstm_cpu_distinct_s1."""
+    eval: tuple[str, ...] = ()
+    """agents.probing.evaluate --json output to copy as eval.json (one of the post-hoc probe, agents.evaluate
+    --probe posthoc, goes to posthoc/eval.json); once per probe."""
+    probe: str | None = None
+    """A post-hoc probe's folder (agents.probe run --out) to ship as posthoc/."""
+    force: bool = False
+    """Replace --out if it exists."""
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Parse the command line and export; a bad checkpoint or eval file exits with its message."""
     parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
     parser.add_argument("source", metavar="RUN_OR_CHECKPOINT", help="run folder, checkpoint folder or its .safetensors")
-    parser.add_argument("--out", required=True, help="folder to write, e.g. checkpoints/lstm_cpu_distinct_s1")
-    parser.add_argument(
-        "--eval",
-        action="append",
-        default=None,
-        help="agents.probing.evaluate --json output to copy as eval.json (one of the post-hoc probe, "
-        "agents.evaluate --probe posthoc, goes to posthoc/eval.json); once per probe",
-    )
-    parser.add_argument(
-        "--probe", default=None, help="a post-hoc probe's folder (agents.probe run --out) to ship as posthoc/"
-    )
-    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
-    args = parser.parse_args(argv)
+    repeated = {"action": "append", "nargs": None, "type": str}  # --eval A.json --eval B.json
+    config_arguments(parser, ExportConfig, options={"out": {"required": True}, "eval": repeated}, title="the export")
+    cfg, args = parse_config(parser, ExportConfig, argv)
     try:
-        folder = export(args.source, args.out, args.eval, args.force, args.probe)
+        folder = export(args.source, cfg.out, list(cfg.eval), cfg.force, cfg.probe)
     except CheckpointError as e:
         sys.exit(f"error: {e}")
     print(f"exported {args.source} to {folder}", file=sys.stderr)
