@@ -30,6 +30,8 @@ FLAGS = (
     "rerun_grpc_port",
     "rerun_viewer_cache",
     "recordings_dir",
+    "max_recordings",
+    "max_recordings_per_owner",
     "app_token",
     "allowed_hosts",
 )
