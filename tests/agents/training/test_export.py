@@ -95,6 +95,17 @@ def test_training_command_reproduces_the_config(run_dir: Path) -> None:
     assert parsed == cfg and not resume
 
 
+def test_training_command_names_the_room_with_room() -> None:
+    """A run in another room than its preset's is reproduced with ``--room`` (the flag of ``env_preset``)."""
+    from agents.config import preset
+    from agents.training.train import parse_args
+
+    cfg = replace(preset("cpu", agent="simcore", out_dir="runs/x"), env_preset="distinct_small", total_frames=123)
+    command, preset_name, _ = export.training_command(cfg)
+    assert preset_name == "cpu" and command.endswith("--frames 123 --room distinct_small")
+    assert parse_args(command.split()[3:]) == (cfg, False)
+
+
 def test_evaluate_runs_on_an_exported_folder(run_dir: Path, exported: Path) -> None:
     from_export = evaluate.evaluate(exported, 1, seed=0, levels=("color",))
     from_run = json.loads((exported / "eval.json").read_text())
