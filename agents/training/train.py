@@ -34,7 +34,7 @@ from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig, pre
 from agents.nets import LSTMAgent, make_agent
 from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
 from agents.training.learner import batch_to, keep_freed_memory, learn_step, make_optimizer
-from env.cli import config_arguments, replace_arguments
+from env.cli import config_arguments, given_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.config import preset as env_preset
@@ -315,10 +315,8 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[TrainConfig, bool]:
     config_arguments(parser, TrainConfig, skip=(*run_fields, *DERIVED_FIELDS), title=title, **common)
     args = parser.parse_args(argv)
     try:
-        base = preset(args.preset)
-        agent, seed = getattr(args, "cfg.agent") or base.agent, getattr(args, "cfg.seed")
-        seed = base.seed if seed is None else seed
-        out = f"runs/{agent}-{args.preset}-{seed}"
+        base, given = preset(args.preset), given_arguments(args)
+        out = f"runs/{given.get('agent', base.agent)}-{args.preset}-{given.get('seed', base.seed)}"
         return replace_arguments(base, args, out_dir=out), args.resume
     except ValueError as e:
         parser.error(str(e))
