@@ -4,7 +4,7 @@ Every tool of the project (``env``, ``agents``, ``app``, ``lab``) builds its fla
 :func:`config_arguments` adds a flag per leaf field of a dataclass (nested sections flattened),
 :func:`replace_arguments` puts the given ones into a base config, and :func:`parse_config` does both and turns a
 value the config refuses into a one-line usage error.  The module sits in ``env`` because ``env`` is the layer every
-other imports; it imports nothing of the project, so a tool pays only for ``argparse``.
+other imports (``env`` must not import ``agents``); it imports nothing else of the project.
 
     @dataclass(frozen=True)
     class DemoConfig:
