@@ -98,7 +98,8 @@ def config_arguments(
     items, an optional field also takes ``none``.  Unset flags stay None, so that :func:`replace_arguments`
     keeps the base config's values; the help gives the defaults of ``base`` (an instance of ``cls``; default: the
     dataclass's own).  Fields named in ``skip`` (dotted names) get no flag; with ``only``, just the fields it
-    names do, in its order.
+    names do, in its order.  Two dataclasses may share a parser unless they share a field name (a ``ValueError``:
+    both flags would land in one place).
     """
     group = parser.add_argument_group(title or f"{cls.__name__} fields")
     leaves = {name: (hint, doc) for name, hint, doc in _leaf_fields(cls)}
@@ -106,9 +107,12 @@ def config_arguments(
     if unknown:
         raise ValueError(f"{cls.__name__} has no fields {unknown}")
     defaults = _leaf_defaults(cls) if base is None else _leaf_values(base)
+    taken = {action.dest for action in parser._actions}
     for name in only if only is not None else list(leaves):
         if name in skip:
             continue
+        if _DEST + name in taken:
+            raise ValueError(f"{cls.__name__}.{name}: another config on this parser has a field of that name")
         hint, doc = leaves[name]
         text = _plain(doc)
         if not dotted and name in defaults:

@@ -103,6 +103,8 @@ def test_two_configs_share_a_parser_each_taking_its_own_flags():
     config_arguments(p, Other)
     args = p.parse_args(["--room", "cpu", "--steps", "5"])
     assert replace_arguments(Outer(), args).room == "cpu" and replace_arguments(Other(), args) == Other(steps=5)
+    with pytest.raises(ValueError, match="field of that name"):
+        config_arguments(p, Outer, only=("room",), flags={"room": "--where"})  # one destination, two flags
 
 
 def test_a_dataclass_with_required_fields_is_built_from_the_flags():
