@@ -78,10 +78,12 @@ from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint, read_tagged_safetensors
 from agents.loading import load_agent
+from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.probing.recency import by_recency, question_recency, steps_since_in_view
 from agents.probing.saved_probe import save_probe
+from agents.probing.stats import calibration, paired_bootstrap
 from agents.rollout import rollout
 from env.cli import config_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
@@ -130,6 +132,9 @@ class StateSet:
     best_pixels: np.ndarray | None = None
     """``[N, max_objects]``: each object's most visible pixels in one frame of the episode (``best_pixels`` in the
     file), for the seen-object protocol; None in files written without it."""
+    since_in_view: np.ndarray | None = None
+    """``[N, max_objects]``: per object, the frames since it was last in view at the final state's frame
+    (``since_in_view`` in the file; -1 if never), for the ``by_recency`` split; None in files written without it."""
 
     def seen_step(self) -> np.ndarray | None:
         """For :func:`build_questions`: 0 where an object was seen (>= SEEN_PIXELS in some frame), 1 where not."""
@@ -157,9 +162,11 @@ def write_states(
     seeds: Sequence[int | None] | None = None,
     returns: Sequence[float | None] | None = None,
     best_pixels: np.ndarray | None = None,
+    since_in_view: np.ndarray | None = None,
 ) -> Path:
     """Write a state file: ``h``, ``c`` ``[N, layers, hidden]`` and each episode's objects (module docstring), and
-    optionally ``best_pixels`` ``[N, max_objects]`` for the seen-object protocol."""
+    optionally ``best_pixels`` ``[N, max_objects]`` for the seen-object protocol and ``since_in_view`` (the same
+    shape) for the recency split."""
     n = len(objects)
     seeds = list(seeds) if seeds is not None else [None] * n
     returns = list(returns) if returns is not None else [None] * n
@@ -178,6 +185,8 @@ def write_states(
     tensors = {"h": h.detach().float().cpu().contiguous(), "c": c.detach().float().cpu().contiguous()}
     if best_pixels is not None:
         tensors["best_pixels"] = torch.from_numpy(np.ascontiguousarray(best_pixels, dtype=np.int64))
+    if since_in_view is not None:
+        tensors["since_in_view"] = torch.from_numpy(np.ascontiguousarray(since_in_view, dtype=np.int64))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     safetensors.torch.save_file(tensors, str(path), metadata=metadata)
@@ -227,7 +236,13 @@ def read_states(path: str | Path) -> StateSet:
             f"{path}: best_pixels must be [N, max_objects] for N={h.shape[0]}, is {tuple(best.shape)}"
         )
     best_pixels = None if best is None else best.numpy().astype(np.int64)
-    return StateSet(h.float(), c.float(), objects, seeds, returns, env_cfg, agent, best_pixels)
+    since = tensors.get("since_in_view")
+    if since is not None and (since.dim() != 2 or since.shape[0] != h.shape[0]):
+        raise StatesFileError(
+            f"{path}: since_in_view must be [N, max_objects] for N={h.shape[0]}, is {tuple(since.shape)}"
+        )
+    since_in_view = None if since is None else since.numpy().astype(np.int64)
+    return StateSet(h.float(), c.float(), objects, seeds, returns, env_cfg, agent, best_pixels, since_in_view)
 
 
 # ----------------------------------------------------------------------------- collection
@@ -239,6 +254,24 @@ def _about(ckpt: Any) -> dict[str, Any]:
         "frames": ckpt.counters.frames,
         "updates": ckpt.counters.updates,
     }
+
+
+UNTRAINED = "untrained"
+"""A reader name: the acting checkpoint's architecture at its run's initial weights (``torch.manual_seed(seed)``
+then ``make_agent``, as :func:`agents.training.train.build_run` starts a run)."""
+
+
+def untrained_like(checkpoint: str | Path) -> LSTMAgent:
+    """The network ``checkpoint``'s run started from: its architecture, at the weights its seed drew first."""
+    loaded = load_agent(checkpoint)
+    cfg, env_cfg = loaded.checkpoint.config, loaded.env_cfg
+    torch.manual_seed(cfg.seed)
+    return make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width).eval()
+
+
+def reader_name(spec: str) -> str:
+    """The name a reader's results go under: ``untrained``, or the checkpoint folder's name."""
+    return UNTRAINED if spec == UNTRAINED else Path(spec).name
 
 
 def collect(
@@ -259,15 +292,44 @@ def collect(
     of the same frame size, is the network whose states are written as it consumes the episodes the
     checkpoint's agent plays (:func:`agents.rollout.rollout`): the policy of one, the representation of the other.
     """
+    if reader is None:
+        return collect_readers(checkpoint, episodes, seed, {"agent": out}, batch_size, greedy, block, shapes)["agent"]
+    return collect_readers(
+        checkpoint, episodes, seed, {str(reader): out}, batch_size, greedy, block, shapes, own=False
+    )[str(reader)]
+
+
+def collect_readers(
+    checkpoint: str | Path,
+    episodes: int,
+    seed: int,
+    outs: dict[str, str | Path],
+    batch_size: int = 32,
+    greedy: bool = False,
+    block: int = POSTHOC_BLOCK,
+    shapes: tuple[str, ...] | None = None,
+    own: bool = True,
+) -> dict[str, Path]:
+    """Play the rooms once and write one state file per network reading them: ``outs`` maps ``"agent"`` (the
+    checkpoint's own states, when ``own``) and each reader (:data:`UNTRAINED` or a checkpoint of the same frame
+    size) to its file.  Every file holds the same episodes, objects and visibility; only the states differ."""
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes and batch_size must be >= 1, got {episodes} and {batch_size}")
     policy = load_agent(checkpoint)
     env_cfg = policy.env_cfg if shapes is None else replace(policy.env_cfg, shapes=shapes)
-    reading = None if reader is None else load_agent(reader)
-    if reading is not None:
+    specs = [name for name in outs if not (own and name == "agent")]
+    readers, about = [], {}
+    for spec in specs:
+        if spec == UNTRAINED:
+            readers.append(untrained_like(checkpoint))
+            about[spec] = {**_about(policy.checkpoint), "weights": "the run's initial weights (untrained)"}
+            continue
+        reading = load_agent(spec)
         size, other = (policy.env_cfg.height, policy.env_cfg.width), (reading.env_cfg.height, reading.env_cfg.width)
         if size != other:
-            raise ValueError(f"the reader {reader} sees {other[1]}x{other[0]} frames, the agent {size[1]}x{size[0]}")
+            raise ValueError(f"the reader {spec} sees {other[1]}x{other[0]} frames, the agent {size[1]}x{size[0]}")
+        readers.append(reading.model)
+        about[spec] = _about(reading.checkpoint)
     seeds = eval_seeds(seed, block, episodes)
     generator = None if greedy else torch.Generator().manual_seed(seeds[0])
     # Visibility tracked for the seen-object protocol (a segmentation render per step; the frames are the same).
@@ -281,22 +343,25 @@ def collect(
                 greedy=greedy,
                 generator=generator,
                 on_episodes=bar.update,
-                reader=None if reading is None else reading.model,
+                readers=readers,
             )
     finally:
         for room in rooms:
             room.close()
-    states_of = policy if reading is None else reading
-    agent = {
-        **_about(states_of.checkpoint),
-        "policy": "greedy" if greedy else "sampled",
-        "state": "after the last consumed frame",
-    }
-    if reading is not None:  # whose actions the episodes are
-        agent["actions_of"] = _about(policy.checkpoint)
-    return write_states(
-        out, done.h, done.c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels
-    )
+    policy_about = {"policy": "greedy" if greedy else "sampled", "state": "after the last consumed frame"}
+    written: dict[str, Path] = {}
+    for name, out in outs.items():
+        if own and name == "agent":
+            h, c, agent = done.h, done.c, {**_about(policy.checkpoint), **policy_about}
+        else:
+            r = specs.index(name)
+            h, c = done.reader_h[r], done.reader_c[r]
+            agent = {**about[name], **policy_about, "actions_of": _about(policy.checkpoint)}
+        written[name] = write_states(
+            out, h, c, done.objects, env_cfg, agent, done.seeds, done.returns.tolist(), done.best_pixels,
+            done.since_in_view,
+        )  # fmt: skip
+    return written
 
 
 # ----------------------------------------------------------------------------- questions
@@ -335,19 +400,23 @@ def build_questions(
     never: int = 1,
     pixels: np.ndarray | None = None,
     ask_step: int | None = None,
+    since: np.ndarray | None = None,
 ) -> QuestionSet:
     """Every valid question of each room, answer-balanced; at most ``per_room`` per room when it is > 0.
 
     ``seen_step`` ``[rooms, max_objects]`` (each object's first seen step, ``never`` if not seen) adds each pair's
     ``seen_by``; ``pixels`` ``[rooms, T, max_objects]`` (each object's visible pixels per frame) adds each pair's
-    ``recency`` at ``ask_step`` (default the last frame, where the final state is read)."""
+    ``recency`` at ``ask_step`` (default the last frame, where the final state is read); ``since`` ``[rooms,
+    max_objects]`` (each object's frames since it was last in view, -1 if never: a state file's ``since_in_view``)
+    gives the same without the frames."""
     vocab = vocabulary(qcfg.count_values)
     cache: dict[str, np.ndarray] = {}
     room, tokens, answers, texts = defaultdict(list), defaultdict(list), defaultdict(list), defaultdict(list)
     seen_by: dict[str, list[int]] = defaultdict(list)
     recency: dict[str, list[int]] = defaultdict(list)
-    since = None
     if pixels is not None:
+        if since is not None:
+            raise ValueError("give build_questions the frames' pixels or the objects' since, not both")
         since = steps_since_in_view(pixels, pixels.shape[1] - 1 if ask_step is None else ask_step)
     for r, objects in enumerate(rooms):
         pairs = balanced_subset(rng, objects, enumerate_questions(objects, qcfg, split, levels), qcfg)
@@ -463,14 +532,24 @@ def train_probe(
 
 
 @torch.no_grad()
-def score(probe: QAProbe, states: StateSet, qset: QuestionSet, level: str, index: Tensor, zero: bool) -> list[bool]:
-    """Right/wrong of the probe's top-1 answer on the pairs ``index`` of a level."""
+def score_detail(
+    probe: QAProbe, states: StateSet, qset: QuestionSet, level: str, index: Tensor, zero: bool
+) -> tuple[list[bool], list[float]]:
+    """Right/wrong of the probe's top-1 answer on the pairs ``index`` of a level, and its probability."""
     hits: list[bool] = []
+    confidence: list[float] = []
     for chunk in index.split(EVAL_CHUNK):
         rows = qset.room[level][chunk]
         logits = probe(_states(states.h, states.c, rows, zero), qset.tokens[level][chunk])
-        hits += (logits.argmax(-1) == qset.answers[level][chunk]).tolist()
-    return hits
+        top = logits.float().softmax(-1).max(-1)
+        hits += (top.indices == qset.answers[level][chunk]).tolist()
+        confidence += top.values.tolist()
+    return hits, confidence
+
+
+def score(probe: QAProbe, states: StateSet, qset: QuestionSet, level: str, index: Tensor, zero: bool) -> list[bool]:
+    """Right/wrong of the probe's top-1 answer on the pairs ``index`` of a level."""
+    return score_detail(probe, states, qset, level, index, zero)[0]
 
 
 # ----------------------------------------------------------------------------- the report
@@ -538,14 +617,26 @@ def score_levels(
     levels: list[str],
     cfg: PosthocConfig,
     qcfg: QuestionConfig,
+    keep: bool = False,
 ) -> dict[str, Any]:
-    """Per level (and pooled as ``overall``) each probe's top-1 accuracy beside the two ceilings."""
+    """Per level (and pooled as ``overall``) each probe's top-1 accuracy beside the two ceilings, and the probe's
+    calibration (``ece`` and the ``reliability`` bins, :func:`agents.probing.stats.calibration`).
+
+    ``keep`` adds ``"_scored"``: per level the main probe's right/wrong on each scored pair with its room, whether
+    it is seen and its recency, for paired comparisons between readers of the same episodes (not for JSON)."""
     report: dict[str, Any] = {}
     pooled: dict[str, list[bool]] = defaultdict(list)
+    confidence: list[float] = []
+    scored: dict[str, dict[str, list]] = {}
     weighted_ceiling = 0.0
     for lv in levels:
         idx = _eval_index(test_q, lv, cfg.eval_per_level, cfg.seed)
-        hits = {name: score(p, test, test_q, lv, idx, zero) for name, (p, zero) in probes.items()}
+        hits, conf = {}, []
+        for name, (p, zero) in probes.items():
+            hits[name], c = score_detail(p, test, test_q, lv, idx, zero)
+            if name == "probe":
+                conf = c
+        confidence += conf
         ceiling_hits = empirical_ceiling_hits(train, test_q, lv, idx)
         analytic = question_only_ceiling(lv, "all", qcfg)
         report[lv] = {
@@ -555,6 +646,12 @@ def score_levels(
             "train_pairs": len(train.answers[lv]),
             **{name: summarise(h) for name, h in hits.items() if name != "probe"},
         }
+        calibrated = calibration(conf, hits["probe"])
+        report[lv]["ece"], report[lv]["reliability"] = calibrated["ece"], calibrated["bins"]
+        rows = test_q.room[lv][idx].tolist()
+        seen_of = None if test_q.seen_by is None else [bool(test_q.seen_by[lv][i] < test_q.never) for i in idx.tolist()]
+        ago_of = [int(test_q.recency[lv][i]) for i in idx.tolist()] if test_q.recency is not None else None
+        scored[lv] = {"hits": hits["probe"], "rooms": rows, "seen": seen_of, "recency": ago_of}
         for name, h in hits.items():
             pooled[name] += h
         if test_q.seen_by is not None:  # the questions about objects seen by the episode's end
@@ -580,6 +677,10 @@ def score_levels(
         report["overall"]["seen"] = summarise(pooled["seen"])
         if test_q.recency is not None:
             report["overall"]["seen"]["by_recency"] = by_recency(pooled["recency_hits"], pooled["recency"])
+    calibrated = calibration(confidence, pooled["probe"])
+    report["overall"]["ece"], report["overall"]["reliability"] = calibrated["ece"], calibrated["bins"]
+    if keep:
+        report["_scored"] = scored
     return report
 
 
@@ -626,9 +727,15 @@ def state_statistics(h: Tensor, c: Tensor) -> dict[str, float]:
 
 
 def probe_states(
-    train: StateSet, test: StateSet, cfg: PosthocConfig | None = None, online: OnlineProbe | None = None
+    train: StateSet,
+    test: StateSet,
+    cfg: PosthocConfig | None = None,
+    online: OnlineProbe | None = None,
+    keep: bool = False,
 ) -> tuple[dict[str, Any], QAProbe]:
-    """Train the post-hoc probe (and its controls) on ``train`` and score it on ``test``: (report, probe)."""
+    """Train the post-hoc probe (and its controls) on ``train`` and score it on ``test``: (report, probe).
+
+    ``keep`` leaves :func:`score_levels`' per-pair ``"_scored"`` in the report (for :func:`paired_readers`)."""
     cfg = cfg or PosthocConfig()
     start = time.perf_counter()
     qcfg = _check_pair(train, test)
@@ -636,7 +743,12 @@ def probe_states(
         train.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 0]), "all", cfg.questions_per_room
     )
     test_q = build_questions(
-        test.objects, qcfg, cfg.levels, np.random.default_rng([cfg.seed, 1]), seen_step=test.seen_step()
+        test.objects,
+        qcfg,
+        cfg.levels,
+        np.random.default_rng([cfg.seed, 1]),
+        seen_step=test.seen_step(),
+        since=test.since_in_view,
     )
     levels = [lv for lv in cfg.levels if lv in train_q.answers and lv in test_q.answers]
     if not levels:
@@ -651,8 +763,10 @@ def probe_states(
     online_probe = _online(online, pcfg)
     if online_probe is not None:
         probes["online"] = (online_probe, False)
-    report = score_levels(probes, train_q, test, test_q, levels, cfg, qcfg)
+    report = score_levels(probes, train_q, test, test_q, levels, cfg, qcfg, keep=keep)
     result = {"overall": report.pop("overall"), **report}
+    train_pairs = sum(len(a) for a in train_q.answers.values())
+    result["passes"] = round(cfg.updates * cfg.batch_size / max(1, train_pairs), 3)  # times a pair is drawn, on average
     if cfg.compositional:
         result["compositional"] = _compositional(train, test, qcfg, pcfg, cfg)
     result |= {
@@ -667,6 +781,67 @@ def probe_states(
         "seconds": round(time.perf_counter() - start, 1),
     }
     return result, probe
+
+
+# ----------------------------------------------------------------------------- readers of the same episodes
+PAIRED_SUBSETS = {"seen": 0, "5+": 5}
+"""Paired comparisons per level: on every seen question, and on those whose objects were last in view 5 or more
+frames before the state is read."""
+
+
+def paired_readers(
+    a: dict[str, dict[str, list]], b: dict[str, dict[str, list]], replicates: int = 2000, seed: int = 0
+) -> dict[str, dict[str, Any]]:
+    """Per level (and ``overall``), reader A's accuracy minus reader B's on identical questions, with a 95% interval
+    from a bootstrap over rooms (:func:`agents.probing.stats.paired_bootstrap`): ``{"seen": {...}, "5+": {...}}``.
+
+    ``a`` and ``b`` are two readers' ``"_scored"`` (:func:`score_levels` with ``keep``) on the same episodes."""
+    out: dict[str, dict[str, Any]] = {}
+    pooled: dict[str, list[list]] = {name: [[], [], []] for name in PAIRED_SUBSETS}
+    for lv in a:
+        if lv not in b:
+            continue
+        x, y = a[lv], b[lv]
+        if x["rooms"] != y["rooms"] or x["seen"] != y["seen"]:
+            raise ValueError(f"{lv}: the two readers were not scored on the same questions of the same rooms")
+        out[lv] = {}
+        for name, least in PAIRED_SUBSETS.items():
+            if x["seen"] is None or (least > 0 and x["recency"] is None):
+                continue
+            keep = [i for i, seen in enumerate(x["seen"]) if seen and (least == 0 or (x["recency"][i] >= least))]
+            picked = [[x["hits"][i] for i in keep], [y["hits"][i] for i in keep], [x["rooms"][i] for i in keep]]
+            out[lv][name] = paired_bootstrap(*picked, replicates=replicates, seed=seed)
+            for k in range(3):
+                pooled[name][k] += picked[k]
+    out["overall"] = {
+        name: paired_bootstrap(*lists, replicates=replicates, seed=seed) for name, lists in pooled.items() if lists[0]
+    }
+    return out
+
+
+def probe_readers(
+    train: dict[str, StateSet],
+    test: dict[str, StateSet],
+    cfg: PosthocConfig,
+    online: OnlineProbe | None = None,
+) -> tuple[dict[str, Any], dict[str, QAProbe]]:
+    """One probe per reader, trained on the same batches of the same questions and scored on the same test pairs;
+    ``({"readers": {name: report}, "paired": {"agent-NAME": ...}}, {name: probe})``.  ``online`` (the agent's
+    online probe) is scored on the agent's own states only."""
+    if "agent" not in train or set(train) != set(test):
+        raise ValueError(f"probe_readers needs the agent and the same readers in train and test, got {sorted(train)}")
+    reports, probes, scored = {}, {}, {}
+    for name in train:
+        reports[name], probes[name] = probe_states(
+            train[name], test[name], cfg, online if name == "agent" else None, keep=True
+        )
+        scored[name] = reports[name].pop("_scored")
+    paired = {
+        f"agent-{name}": paired_readers(scored["agent"], scored[name], seed=cfg.seed)
+        for name in train
+        if name != "agent"
+    }
+    return {"readers": reports, "paired": paired}, probes
 
 
 # ----------------------------------------------------------------------------- command line
@@ -758,7 +933,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     t.add_argument("--online-probe", default=None, help="checkpoint whose online probe to score beside")
     r = sub.add_parser("run", parents=[shared], help="collect train and test states, then train (one go)")
     r.add_argument("--checkpoint", required=True, help="checkpoint folder, run folder or exported folder")
-    r.add_argument("--train-episodes", type=int, default=2000, help="training rooms")
+    r.add_argument(
+        "--train-episodes",
+        type=int,
+        default=None,
+        help=f"training rooms (default: 2000; with --stream {STREAM_ROOMS:,})",
+    )
     r.add_argument("--test-episodes", type=int, default=500, help="test rooms")
     r.add_argument("--seed", type=int, default=0, help="room and action seed")
     r.add_argument("--rollout-batch", type=int, default=32, help="rooms stepped in lock-step")
@@ -766,7 +946,41 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     r.add_argument("--shapes", type=parse_shapes, default=None, help=_SHAPES_HELP)
     r.add_argument("--reader", default=None, help=_READER_HELP)
     r.add_argument("--keep", default=None, help="folder to keep the state files in (default: temporary)")
-    return parser.parse_args(argv)
+    r.add_argument(
+        "--readers",
+        type=_reader_list,
+        default=(),
+        help="comma-separated networks that read the same episodes besides the agent, each probed on the same "
+        "batches and compared with it pair by pair: 'untrained' (the agent's architecture at its run's initial "
+        "weights) or checkpoints",
+    )
+    r.add_argument(
+        "--stream",
+        action="store_true",
+        help=f"train the probes on a pool of fresh rooms large enough that each question is drawn about once "
+        f"(--train-episodes defaults to {STREAM_ROOMS:,}; the report's 'passes' says how often): a probe that "
+        "cannot memorise its rooms",
+    )
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        if args.train_episodes is None:
+            args.train_episodes = STREAM_ROOMS if args.stream else 2000
+        if args.readers and args.reader:
+            parser.error("give --reader (one network instead of the agent) or --readers (networks beside it)")
+    return args
+
+
+STREAM_ROOMS = 20_000
+"""Training rooms of ``run --stream``: 6,000 updates of 128 pairs draw each pair of 20,000 rooms about once."""
+
+
+def _reader_list(text: str) -> tuple[str, ...]:
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("name at least one reader: untrained or a checkpoint folder")
+    if len({reader_name(n) for n in names}) != len(names) or "agent" in names:
+        raise argparse.ArgumentTypeError(f"readers need distinct names (and none called 'agent'), got {list(names)}")
+    return names
 
 
 _READER_HELP = (
@@ -785,6 +999,9 @@ def _train_and_report(args: argparse.Namespace, train: Path, test: Path, online:
 
 
 def _run(args: argparse.Namespace) -> None:
+    if args.readers:
+        _run_readers(args)
+        return
     with tempfile.TemporaryDirectory(prefix="posthoc-") as tmp:
         folder = Path(args.keep or tmp)
         train, test = folder / "states_train.safetensors", folder / "states_test.safetensors"
@@ -802,6 +1019,63 @@ def _run(args: argparse.Namespace) -> None:
             )
         # the checkpoint's online probe read its own agent's states, not the reader's
         _train_and_report(args, train, test, None if args.reader else online_probe_of(args.checkpoint))
+
+
+def _run_readers(args: argparse.Namespace) -> None:
+    """``run --readers``: one collection, a state file per network, one probe each, paired differences."""
+    start = time.perf_counter()
+    cfg = replace_arguments(PosthocConfig(), args)
+    with tempfile.TemporaryDirectory(prefix="posthoc-") as tmp:
+        folder = Path(args.keep or tmp)
+        files: dict[str, dict[str, Path]] = {}
+        for split, episodes, block in (("train", args.train_episodes, 0), ("test", args.test_episodes, 1)):
+            outs = {"agent": folder / f"states_{split}.safetensors"}
+            outs |= {spec: folder / f"states_{split}_{reader_name(spec)}.safetensors" for spec in args.readers}
+            files[split] = collect_readers(
+                args.checkpoint, episodes, args.seed, outs, args.rollout_batch, args.greedy,
+                POSTHOC_BLOCK + block, args.shapes,
+            )  # fmt: skip
+        collected = time.perf_counter() - start
+        train = {reader_name(k): read_states(v) for k, v in files["train"].items()}
+        test = {reader_name(k): read_states(v) for k, v in files["test"].items()}
+        result, probes = probe_readers(train, test, cfg, online_probe_of(args.checkpoint))
+    agent_report = result["readers"]["agent"]
+    result["probe_data"] = {
+        "variant": "pool" if args.stream else "rooms",
+        "train_rooms": args.train_episodes,
+        "test_rooms": args.test_episodes,
+        "passes": agent_report["passes"],
+        "collect_seconds": round(collected, 1),
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    if args.out:
+        result["saved_to"] = str(save_probe(args.out, probes["agent"], agent_report))
+    print(json.dumps(result, indent=2) if args.json else format_readers(result))
+
+
+def format_readers(result: dict[str, Any]) -> str:
+    """``run --readers`` as text: each reader's table, then the paired differences on seen and 5+ questions."""
+    parts = []
+    for name, report in result["readers"].items():
+        parts += [f"== {name}", format_report(report), ""]
+    for pair, levels in result["paired"].items():
+        parts.append(f"== {pair}: accuracy difference [95% interval, bootstrap over rooms]")
+        for lv, subsets in levels.items():
+            cells = []
+            for subset, d in subsets.items():
+                if d["diff"] is None:
+                    continue
+                lo, hi = d["ci95"]
+                cells.append(f"{subset} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] (n {d['n']})")
+            parts.append(f"{lv:<18} " + "   ".join(cells))
+        parts.append("")
+    data = result.get("probe_data", {})
+    if data:
+        parts.append(
+            f"{data['train_rooms']:,} training rooms ({data['variant']}), each pair drawn {data['passes']} times on "
+            f"average; {data['seconds']:.0f} s ({data['collect_seconds']:.0f} s collecting)"
+        )
+    return "\n".join(parts)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

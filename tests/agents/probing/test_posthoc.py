@@ -361,3 +361,107 @@ def test_the_seen_subset_counts_only_questions_about_seen_objects(tmp_path: Path
     result, _ = posthoc.probe_states(train, test, cfg)
     assert result["color"]["n"] == 20 and result["color"]["seen"]["n"] == 10
     assert result["overall"]["seen"]["n"] == 10
+
+
+# ----------------------------------------------------------------------------- readers, recency, calibration
+def test_readers_states_equal_a_reader_rollouts_and_recency_follows_the_visible_pixels(model: LSTMAgent, rooms) -> None:
+    """``readers=`` keeps, beside the agent's states, exactly the states ``reader=`` keeps for the same episodes, and
+    ``since_in_view`` is the frames since each object last had SEEN_PIXELS visible pixels (recomputed here)."""
+    from agents.rollout import NEVER_IN_VIEW
+    from env.questions.seen import SEEN_PIXELS
+
+    torch.manual_seed(5)
+    other = LSTMAgent(replace(TINY_NET, lstm_size=TINY_NET.lstm_size + 3), 36, 48).eval()
+    seeds = [21, 22, 23]
+    envs = rooms(2, track_visibility=True)
+    both = rollout(model, envs, seeds, generator=torch.Generator().manual_seed(3), readers=[other, model])
+    one = rollout(model, envs, seeds, generator=torch.Generator().manual_seed(3), reader=other)
+    assert torch.equal(both.reader_h[0], one.h) and torch.equal(both.reader_c[0], one.c)
+    assert torch.equal(both.reader_h[1], both.h)  # the agent reading its own episodes is the agent
+    # each object has a recency exactly when it was ever in view, within the episode's frames
+    assert both.since_in_view is not None and both.since_in_view.shape == both.best_pixels.shape
+    for i, objects in enumerate(both.objects):
+        n, ago = len(objects), both.since_in_view[i]
+        assert ((ago[:n] >= 0) == (both.best_pixels[i][:n] >= SEEN_PIXELS)).all()
+        assert (ago[n:] == NEVER_IN_VIEW).all() and (ago < both.lengths[i]).all()
+
+
+def test_paired_readers_compare_identical_questions_and_refuse_others() -> None:
+    scored = {"color": {"hits": [True, True, False, True], "rooms": [0, 0, 1, 2], "seen": [True, True, True, False],
+                        "recency": [0, 7, 9, -1]}}  # fmt: skip
+    worse = {"color": {**scored["color"], "hits": [False, False, False, True]}}
+    out = posthoc.paired_readers(scored, worse, replicates=200)
+    assert out["color"]["seen"]["diff"] == pytest.approx(2 / 3, abs=1e-4) and out["color"]["seen"]["n"] == 3
+    assert out["color"]["5+"]["n"] == 2 and out["overall"]["seen"]["n"] == 3
+    moved = {"color": {**scored["color"], "rooms": [0, 1, 1, 2]}}
+    with pytest.raises(ValueError, match="same questions"):
+        posthoc.paired_readers(scored, moved)
+
+
+@pytest.fixture(scope="module")
+def readers_run(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``run --readers untrained`` on the tiny checkpoint (an untrained run: the untrained reader is its own net)."""
+    out = tmp_path_factory.mktemp("posthoc-readers")
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        posthoc.main(["run", "--checkpoint", str(run_dir), "--train-episodes", "6", "--test-episodes", "4",
+                      "--rollout-batch", "3", "--updates", "3", "--batch-size", "8", "--decoding-steps", "2",
+                      "--readers", "untrained", "--keep", str(out), "--json", "--no-compositional"])  # fmt: skip
+    return json.loads(stdout.getvalue())
+
+
+def test_run_with_readers_reports_each_reader_the_pairs_and_calibration(readers_run: dict) -> None:
+    result = readers_run
+    assert set(result["readers"]) == {"agent", "untrained"} and set(result["paired"]) == {"agent-untrained"}
+    agent, untrained = result["readers"]["agent"], result["readers"]["untrained"]
+    assert "_scored" not in agent and untrained["agent"]["weights"].startswith("the run's initial weights")
+    for lv in [lv for lv in posthoc.LEVELS if lv in agent] + ["overall"]:
+        assert agent[lv]["n"] == untrained[lv]["n"]  # the same questions
+        assert 0 <= agent[lv]["ece"] <= 1 and sum(b["n"] for b in agent[lv]["reliability"]) == agent[lv]["n"]
+        assert set(agent[lv]["seen"]["by_recency"]) == {"0", "1-4", "5-9", "10+", "5+"}
+    # the tiny run is untrained: its own network and its initial weights are one network, so they read alike
+    for lv, subsets in result["paired"]["agent-untrained"].items():
+        for d in subsets.values():
+            assert d["diff"] in (0.0, None) or abs(d["diff"]) < 1e-9, (lv, d)
+    assert result["probe_data"]["variant"] == "rooms" and result["probe_data"]["train_rooms"] == 6
+    assert result["probe_data"]["passes"] > 0
+
+
+def test_readers_and_reader_do_not_mix_and_stream_sizes_the_pool() -> None:
+    with pytest.raises(SystemExit):
+        posthoc.parse_args(["run", "--checkpoint", "x", "--reader", "y", "--readers", "untrained"])
+    args = posthoc.parse_args(["run", "--checkpoint", "x", "--stream"])
+    assert args.train_episodes == posthoc.STREAM_ROOMS >= 20_000
+    assert posthoc.parse_args(["run", "--checkpoint", "x"]).train_episodes == 2000
+    with pytest.raises(SystemExit):
+        posthoc.parse_args(["run", "--checkpoint", "x", "--readers", "untrained,untrained"])
+
+
+class ScriptedPixels(gym.Wrapper):
+    """Object 0 in view at frames 1 and 2, object 1 at frame 4, object 2 never (``info["visible_pixels"]``)."""
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, self._pixels(info)
+
+    def step(self, action):
+        self.t += 1
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._pixels(info)
+
+    def _pixels(self, info):
+        pixels = np.zeros(len(info["visible_pixels"]), np.int64)
+        pixels[0] = 60 if self.t in (1, 2) else 10
+        pixels[1] = 60 if self.t == 4 else 0
+        return {**info, "visible_pixels": pixels}
+
+
+def test_since_in_view_counts_frames_back_from_the_last_consumed_one(model: LSTMAgent, rooms) -> None:
+    """Six actions consume frames 0..5 (the frame after the last action is not consumed): object 0, last in view at
+    frame 2, is 3 frames ago; object 1, at frame 4, 1 ago; object 2 was never in view."""
+    env = ScriptedPixels(rooms(1, track_visibility=True)[0])
+    done = rollout(model, [env], [4], greedy=True)
+    assert done.lengths[0] == EPISODE_STEPS == 6
+    assert done.since_in_view[0][:3].tolist() == [3, 1, -1]
+    assert done.best_pixels[0][:2].tolist() == [60, 60]
