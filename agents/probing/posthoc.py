@@ -831,9 +831,15 @@ def probe_readers(
     if "agent" not in train or set(train) != set(test):
         raise ValueError(f"probe_readers needs the agent and the same readers in train and test, got {sorted(train)}")
     reports, probes, scored = {}, {}, {}
+    # The zero-state control and the compositional probe depend on the questions, not the states: the agent's say it
+    other_cfg = replace(cfg, control=False, compositional=False)
     for name in train:
         reports[name], probes[name] = probe_states(
-            train[name], test[name], cfg, online if name == "agent" else None, keep=True
+            train[name],
+            test[name],
+            cfg if name == "agent" else other_cfg,
+            online if name == "agent" else None,
+            keep=True,
         )
         scored[name] = reports[name].pop("_scored")
     paired = {
