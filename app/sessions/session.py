@@ -1,0 +1,365 @@
+"""A session: one episode at a time of an agent in a room of its own, stepped by its own thread.
+
+The parts, each in its module: :class:`~app.sessions.stepping.EpisodeStepper` steps the room and the
+policy; :mod:`app.sessions.render` renders the frames and the pose a snapshot carries;
+:class:`~app.sessions.control.Playback` holds the commands and the clock;
+:class:`~app.sessions.questions.AnswerKey` and :class:`~app.sessions.questions.KnowledgeTracker` know
+the ground truth and what the probe reads of each object; the followed question and its timeline are
+:class:`app.live.QuestionTracker`'s; :class:`~app.sessions.snapshot.SnapshotBoard` hands the latest
+snapshot to other threads.  :class:`Session` puts them together: its public methods are safe on any
+thread, its ``_run`` is the session thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from app.agent import InspectedAgent, ProbeKind
+from app.live import QuestionTracker
+from app.sessions.control import ACTIONS, FeatureWants, Playback
+from app.sessions.questions import AnswerKey, KnowledgeTracker
+from app.sessions.render import encode_jpeg, render_hd, room_pose
+from app.sessions.snapshot import Snapshot, SnapshotBoard
+from app.sessions.stepping import EpisodeStart, EpisodeStepper
+from app.settings import MIN_STEPS_PER_SECOND, ServerSettings
+from env.questions.templates import LEVELS
+from env.room_env import RoomEnv
+
+START_TIMEOUT_SECONDS = 60.0
+log = logging.getLogger(__name__)
+
+
+class Session:
+    """One episode at a time of the shared agent in a room of its own, stepped by its own thread."""
+
+    def __init__(
+        self,
+        session_id: str,
+        agent: InspectedAgent,
+        settings: ServerSettings,
+        seed: int,
+        level: str | None,
+        group: str | None = None,
+    ) -> None:
+        if level is not None and level not in LEVELS:
+            raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
+        self.id = session_id
+        self.token = secrets.token_urlsafe(16)
+        """The capability every request about this session must present (:mod:`app.deps`)."""
+        self.agent = agent
+        self.settings = settings
+        self.level = level
+        self.seed = seed
+        self.group = group
+        self.question = QuestionTracker()
+        self.created = time.time()
+        self.last_active = time.monotonic()
+        self.stream_clients = 0
+        self.playback = Playback(settings)
+        self.features = FeatureWants()
+        self._board = SnapshotBoard()
+        self._answer_key = AnswerKey(agent)
+        self._knowledge = KnowledgeTracker(agent)
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._rng = np.random.default_rng(seed)
+        # The post-hoc probe answers where the agent ships one: it is the probe Table 2 scores, trained for
+        # thousands of updates on the frozen agent, where the online one had a run's few hundred.
+        self._probe: ProbeKind = "posthoc" if "posthoc" in agent.probe_kinds else "online"
+        self._stepper: EpisodeStepper | None = None
+        self._episode: tuple[int, EpisodeStart] | None = None  # (episode number, its room)
+        self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
+
+    # ------------------------------------------------------------------ control (any thread)
+    def start(self) -> None:
+        """Start the thread and wait for the first frame; re-raises an error of the room's start-up."""
+        self._thread.start()
+        if not self._ready.wait(START_TIMEOUT_SECONDS):
+            self.close()
+            raise RuntimeError(f"session {self.id} did not start within {START_TIMEOUT_SECONDS:.0f} s")
+        if self._error is not None:
+            self._thread.join()
+            raise self._error
+
+    def control(
+        self, action: str | None, speed: float | None = None, auto_next: bool | None = None, probe: str | None = None
+    ) -> None:
+        """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room`` (None: none), and a new speed
+        (steps/s), rolling on to a new room after an episode (``auto_next``) and the probe, each if given."""
+        if action is not None and action not in ACTIONS:
+            raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
+        if speed is not None and not MIN_STEPS_PER_SECOND <= speed <= self.settings.max_steps_per_second:
+            raise ValueError(
+                f"speed must be in [{MIN_STEPS_PER_SECOND:g}, {self.settings.max_steps_per_second:g}] steps per second"
+            )
+        if probe is not None and probe not in self.agent.probe_kinds:
+            kinds = ", ".join(self.agent.probe_kinds)
+            raise ValueError(f"agent {self.agent.name!r} has no {probe!r} probe; choose {kinds}")
+        if probe is not None and probe != self._probe:
+            self._probe = probe  # type: ignore[assignment]
+            self.question.new_episode()  # the timeline restarts: its points were the other probe's
+            self.playback.queue("question")
+        self.touch()
+        self.playback.control(action, speed, auto_next)
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Wait until every queued command has been applied (or the session stopped); False on timeout."""
+        return self.playback.wait_idle(self._thread.is_alive, timeout)
+
+    def snapshot(self) -> Snapshot:
+        """The latest published snapshot."""
+        snap = self._board.latest
+        assert snap is not None, "start() publishes the first snapshot"
+        return snap
+
+    def status(self) -> dict[str, object]:
+        """A JSON summary of the session."""
+        snap = self.snapshot()
+        playing, speed = self.playback.playing_and_speed(snap.done)
+        return {
+            "id": self.id,
+            "seed": snap.seed,
+            "level": snap.level,
+            "suggested_question": snap.suggested_question,
+            "episode": snap.episode,
+            "step": snap.step,
+            "episode_steps": self.agent.env_config.episode_steps,
+            "reward": snap.reward,
+            "episode_return": snap.episode_return,
+            "visits": snap.visits,
+            "done": snap.done,
+            "playing": playing,
+            "speed": speed,
+            "stream_clients": self.stream_clients,
+            "untrained": not self.agent.trained,
+            "agent": self.agent.name,
+            "group": self.group,
+            "auto_next": self.playback.auto_next,
+            "next_episode_in": self.playback.next_episode_in(snap.done),
+            "probe": self._probe,
+        }
+
+    @property
+    def probe(self) -> ProbeKind:
+        """The probe answering this session's questions (``posthoc`` where the agent ships one, else ``online``)."""
+        return self._probe
+
+    # ------------------------------------------------------------------ per-step extras someone wants
+    def want(self, feature: str, on: bool = True) -> None:
+        """A stream client starts (``on``) or stops wanting ``feature`` (:data:`FEATURES`) after every step."""
+        self.features.want(feature, on)
+        if on:
+            self.playback.queue(f"want_{feature}")  # the current snapshot gets it at once
+
+    def keep(self, feature: str) -> bool:
+        """Compute ``feature`` after every step for :data:`WANTED_SECONDS` from now, and for the latest snapshot
+        soon if it lacks it (without waiting); True if it had it."""
+        self.features.keep(feature)
+        snap = self.snapshot()
+        has = getattr(snap, "ego_hd_jpeg" if feature == "hd" else "knowledge") is not None
+        if not has:
+            self.playback.queue(f"want_{feature}")
+        return has
+
+    def request(self, feature: str, timeout: float = 10.0) -> Snapshot:
+        """The latest snapshot with ``feature`` computed (now, if it lacks it), and it kept for a while."""
+        if not self.keep(feature):
+            self.wait_idle(timeout)
+        return self.snapshot()
+
+    def wants(self, feature: str) -> bool:
+        """Whether ``feature`` is computed after every step now."""
+        return self.features.wants(feature)
+
+    # ------------------------------------------------------------------ questions
+    def answer(self, question_ids: np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
+        """The probe's top 5 on the agent's current state (or on ``snap``'s)."""
+        self.touch()
+        return self.agent.answer((snap or self.snapshot()).state, question_ids, probe=self._probe)
+
+    def ground_truth(self, text: str, snap: Snapshot | None = None) -> str | None:
+        """The correct answer of a template question in this room, None if it is none or ambiguous here."""
+        snap = snap or self.snapshot()
+        return self._answer_key.ground_truth(text, snap.episode, snap.objects)
+
+    def no_answer(self, text: str, snap: Snapshot | None = None) -> str | None:
+        """Why ``text`` has no correct answer in this room ("there is no rubber duck in this room"), None if it has."""
+        snap = snap or self.snapshot()
+        return self._answer_key.no_answer(text, snap.episode, snap.objects)
+
+    def follow_question(self, text: str, ids: np.ndarray) -> None:
+        """Answer ``text`` (checked; ``ids`` its tokens) after every step and keep its timeline."""
+        if self.question.set(text, ids):
+            self.playback.queue("question")
+
+    def unfollow_question(self, text: str | None = None) -> None:
+        """Stop following the question (only if it is ``text``, when given)."""
+        if self.question.clear(text):
+            self.playback.queue("question")
+
+    # ------------------------------------------------------------------ listeners and lifetime
+    def subscribe(self, listener: Callable[[], None]) -> None:
+        """Call ``listener()`` (from the session thread; keep it quick) after every new snapshot."""
+        self._board.subscribe(listener)
+
+    def unsubscribe(self, listener: Callable[[], None]) -> None:
+        self._board.unsubscribe(listener)
+
+    def touch(self) -> None:
+        """Mark the session as in use now (idle reaping)."""
+        self.last_active = time.monotonic()
+
+    def idle_seconds(self, now: float | None = None) -> float:
+        """Seconds since the last request, 0 while a stream client is connected."""
+        return 0.0 if self.stream_clients > 0 else (now or time.monotonic()) - self.last_active
+
+    def request_stop(self) -> None:
+        """Ask the thread to stop after its current step, without waiting."""
+        self._board.clear_listeners()
+        self.playback.stop()
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the thread and wait for it (it closes the room and its GL context)."""
+        self.request_stop()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def on_close(self, hook: Callable[[], None]) -> Callable[[], None]:
+        """Call ``hook()`` once when the session thread ends (at once if it has ended): recorders finish here.
+
+        Returns a function that removes the hook again (a stream client that leaves before the session ends).
+        """
+        return self._board.on_close(hook)
+
+    @property
+    def room(self) -> RoomEnv:
+        """The room; only touch it on the session thread (in a listener), which owns its GL context."""
+        return self._stepper.room
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    @property
+    def error(self) -> BaseException | None:
+        """What stopped the session thread, if it crashed."""
+        return self._error
+
+    @property
+    def stopping(self) -> bool:
+        """Whether the session was asked to stop (deleted, reaped or shut down) or has ended."""
+        return self.playback.stopped or self._board.ended
+
+    # ------------------------------------------------------------------ the session thread
+    def _run(self) -> None:
+        torch.set_num_threads(1)
+        try:
+            self._stepper = EpisodeStepper(self.agent)
+        except BaseException as e:  # noqa: BLE001 -- handed to start()
+            self._error = e
+            self._ready.set()
+            return
+        try:
+            self._begin_episode(self.seed, episode=0)
+            self._ready.set()
+            while (command := self.playback.next_command()) is not None:
+                self._apply(command)
+                self.playback.applied()
+        except BaseException as e:  # noqa: BLE001 -- a crashed session is logged, reported to its clients, reaped
+            log.exception("session %s stopped after an error", self.id)
+            self._error = e
+        finally:
+            self._ready.set()
+            self._stepper.close()
+            hooks = self._board.end()
+            self.playback.wake()
+            for hook in hooks:
+                hook()
+
+    def _apply(self, command: str) -> None:
+        snap = self.snapshot()
+        if command in ("tick", "step"):
+            if not snap.done:
+                self._step()
+        elif command == "restart":
+            self._begin_episode(snap.seed, snap.episode + 1)
+        elif command == "new_room":
+            self._begin_episode(int(self._rng.integers(2**31 - 1)), snap.episode + 1)
+        elif command == "question":  # the followed question changed: answer it now, frames unchanged
+            live = self.question.record(self.agent, snap.state, snap.step, self._probe)
+            self._republish(replace(snap, live=live))
+        elif command == "want_hd" and snap.ego_hd_jpeg is None:  # the same step, rendered at display resolution
+            self._republish(replace(snap, ego_hd_jpeg=self._render_hd()))
+        elif command == "want_knowledge" and snap.knowledge is None:
+            self._see(snap.step)
+            knows = self._knowledge.knowledge(self.room, self._stepper.state, snap.step, self._probe)
+            self._republish(replace(snap, best_pixels=self._knowledge.best.copy(), knowledge=knows))
+
+    def _republish(self, snap: Snapshot) -> None:
+        """Replace the latest snapshot by ``snap`` (the same step with more in it) and tell the listeners."""
+        self.playback.published(snap.done)
+        self._board.publish(snap)
+
+    def _render_hd(self) -> bytes:
+        return render_hd(self.room, self.agent.env_config, self.settings)
+
+    def _see(self, step: int) -> None:
+        """Track what is in view of each object, while someone wants the knowledge (a render per step)."""
+        if self.wants("knowledge"):
+            self._knowledge.see(self.room, step)
+
+    def _begin_episode(self, seed: int, episode: int) -> None:
+        self.playback.episode_begins()
+        start = self._stepper.reset(seed, self.level)
+        self._episode = (episode, start)
+        self._knowledge.new_episode(start.objects)
+        self._see(0)
+        self.question.new_episode()
+        self.playback.ticks_from_now()
+        self._publish(step=0, reward=0.0, visits=start.visits, done=False)
+
+    def _step(self) -> None:
+        outcome = self._stepper.step()
+        step = self.snapshot().step + 1
+        self._see(step)
+        if outcome.done:
+            self.playback.episode_ended()
+        self._publish(step=step, reward=outcome.reward, visits=outcome.visits, done=outcome.done)
+
+    def _publish(self, step: int, reward: float, visits: int, done: bool) -> None:
+        episode, start = self._episode
+        stepper, s = self._stepper, self.settings
+        last = self._board.latest
+        snap = Snapshot(
+            version=(last.version + 1) if last else 0,
+            episode=episode,
+            step=step,
+            reward=reward,
+            episode_return=stepper.episode_return,
+            visits=visits,
+            done=done,
+            seed=start.seed,
+            level=start.level,
+            suggested_question=start.question,
+            ego_jpeg=encode_jpeg(stepper.rgb, s.jpeg_quality, s.display_scale),
+            map_jpeg=encode_jpeg(self.room.render_map(), s.jpeg_quality),
+            state=stepper.state,
+            objects=start.objects,
+            pose=room_pose(self.room),
+            live=self.question.record(self.agent, stepper.state, step, self._probe),
+            rgb=stepper.rgb,
+            ego_hd_jpeg=self._render_hd() if self.wants("hd") else None,
+            best_pixels=self._knowledge.best.copy(),
+            knowledge=self._knowledge.knowledge(self.room, stepper.state, step, self._probe)
+            if self.wants("knowledge")
+            else None,
+        )
+        self._republish(snap)
