@@ -16,6 +16,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from agents.nets import CoreState
+from app.questions import TypedQuestion
 
 
 class Answerer(Protocol):
@@ -51,7 +52,7 @@ class QuestionTracker:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._question: tuple[str, np.ndarray] | None = None
+        self._question: TypedQuestion | None = None
         self._points: list[TimelinePoint] = []
         self._generation = 0
 
@@ -59,21 +60,27 @@ class QuestionTracker:
     def question(self) -> str | None:
         """The followed question's text, None when none is."""
         with self._lock:
-            return None if self._question is None else self._question[0]
+            return None if self._question is None else self._question.text
 
-    def set(self, text: str, ids: np.ndarray) -> bool:
-        """Follow ``text`` (already checked, ``ids`` its tokens); True if that changed the question."""
+    @property
+    def followed(self) -> TypedQuestion | None:
+        """The followed question, None when none is."""
         with self._lock:
-            if self._question is not None and self._question[0] == text:
+            return self._question
+
+    def set(self, question: TypedQuestion) -> bool:
+        """Follow ``question``; True if that changed the question (a question is the same by its text)."""
+        with self._lock:
+            if self._question is not None and self._question.text == question.text:
                 return False
-            self._question = (text, np.asarray(ids).copy())
+            self._question = question
             self._restart()
             return True
 
     def clear(self, text: str | None = None) -> bool:
         """Stop following a question (only ``text``, if given); True if one was followed."""
         with self._lock:
-            if self._question is None or (text is not None and self._question[0] != text):
+            if self._question is None or (text is not None and self._question.text != text):
                 return False
             self._question = None
             self._restart()
@@ -97,10 +104,10 @@ class QuestionTracker:
             question, generation = self._question, self._generation
         if question is None:
             return None
-        answers = agent.answer(state, question[1], probe=probe)
+        answers = agent.answer(state, np.asarray(question.ids), probe=probe)
         with self._lock:
             if generation != self._generation:
                 return None
             if not self._points or step > self._points[-1].step:
                 self._points.append(TimelinePoint(step, *answers[0]))
-            return LiveAnswers(question[0], tuple(answers), tuple(self._points), generation)
+            return LiveAnswers(question.text, tuple(answers), tuple(self._points), generation)

@@ -95,7 +95,7 @@ def record(cfg: RecordConfig) -> dict:
         max_recording_steps=10**9,
     )
     agent = load_inspected_agent(settings)
-    ids = check_question(cfg.question, agent.vocab, settings.max_question_chars)
+    question = check_question(cfg.question, agent.vocab, settings.max_question_chars)
     if not agent.trained:
         print("python -m app.record: recording an untrained agent (it acts and answers at random)")
     service = RecordingService(settings)
@@ -104,7 +104,7 @@ def record(cfg: RecordConfig) -> dict:
     session = Session("record", agent, settings, cfg.seed, cfg.level)
     session.start()
     try:
-        service.start(session, out.stem, (cfg.question, ids))
+        service.start(session, out.stem, question)
         steps = agent.env_config.episode_steps if cfg.steps is None else cfg.steps
         for _ in range(steps):
             if session.snapshot().done:

@@ -39,9 +39,9 @@ import rerun_bindings
 from rerun.chunk import RrdReader
 
 from app.agent import InspectedAgent
+from app.questions import TypedQuestion
 from env.catalog import COLOR_RGB
 from env.mapview import world_to_map
-from env.questions.generate import match_question
 from env.room_env import RoomEnv
 
 if TYPE_CHECKING:
@@ -104,10 +104,9 @@ def visible_pixels(room: RoomEnv) -> np.ndarray:
     return room.physics.visible_pixels(room.segmentation())
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Question:
-    text: str
-    ids: np.ndarray
+    asked: TypedQuestion
     chosen: bool  # False: the episode's suggested question, replaced at the next episode
 
 
@@ -142,7 +141,7 @@ class EpisodeRecorder:
         self._announce = True  # log the question at the next answers
         self._episode: int | None = None
         self._last: Snapshot | None = None
-        self._truth: dict[tuple[int, str], str | None] = {}
+        self._truth: dict[tuple, str | None] = {}
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         _open_sink(self.rec, self.path, grpc_url)
         self.rec.send_recording_name(name)
@@ -155,25 +154,26 @@ class EpisodeRecorder:
     def question_text(self) -> str | None:
         """The question chosen for this recording, None while it answers the episode's suggested one."""
         q = self._question
-        return q.text if q is not None and q.chosen else None
+        return q.asked.text if q is not None and q.chosen else None
 
     @property
     def question(self) -> str | None:
         """The question answered at the last step (chosen or suggested)."""
         q = self._question
-        return None if q is None else q.text
+        return None if q is None else q.asked.text
 
     def is_new(self, snap: Snapshot) -> bool:
         """Whether ``snap`` is a step this recorder has not logged (a re-published snapshot is not)."""
         last = self._last
         return last is None or snap.version != last.version
 
-    def set_question(self, text: str | None, ids: np.ndarray | None = None) -> None:
-        """Answer ``text`` (already checked, with its token ids) from now on; None: the episode's suggested one."""
+    def set_question(self, question: TypedQuestion | None) -> None:
+        """Answer ``question`` (checked: :func:`app.questions.check_question`) from now on; None: the episode's
+        suggested one."""
         with self._lock:
             if self.closed:
                 return
-            self._question = None if text is None else _Question(text, np.asarray(ids), chosen=True)
+            self._question = None if question is None else _Question(question, chosen=True)
             self._announce = True
             if self._last is not None:
                 self._set_time(self._last, self.steps - 1)
@@ -266,27 +266,29 @@ class EpisodeRecorder:
         q = self._question
         if q is None:  # the episode's suggested question until one is chosen
             text = snap.suggested_question
-            q = self._question = _Question(text, self.agent.vocab.encode(text), chosen=False)
+            suggested = TypedQuestion.read(text, self.agent.vocab.encode(text))
+            q = self._question = _Question(suggested, chosen=False)
         if self._announce:
             self._announce = False
-            self.rec.log("answers/question", rr.TextLog(f"question{'' if q.chosen else ' (suggested)'}: {q.text}"))
+            label = "question" if q.chosen else "question (suggested)"
+            self.rec.log("answers/question", rr.TextLog(f"{label}: {q.asked.text}"))
         answers = self.agent.vocab.answers
-        ranked = self.agent.answer(snap.state, q.ids, k=len(answers))
+        ranked = self.agent.answer(snap.state, np.asarray(q.asked.ids), k=len(answers))
         prob = dict(ranked)
         self.rec.log("answers/distribution", rr.BarChart(np.array([prob[a] for a in answers], dtype=np.float32)))
-        truth = self._ground_truth(q.text, snap)
+        truth = self._ground_truth(q.asked, snap)
         if truth is not None:
             self.rec.log("answers/correct_probability", rr.Scalars(prob.get(truth, 0.0)))
         rows = "\n".join(f"| {a} | {p * 100:.1f}% |" for a, p in ranked[:TOP_K])
         shown = "none (not a valid question in this room)" if truth is None else truth
-        doc = f"**Question:** {q.text}\n\n**Ground truth:** {shown}\n\n| answer | probability |\n|---|---|\n{rows}\n"
+        table = f"| answer | probability |\n|---|---|\n{rows}\n"
+        doc = f"**Question:** {q.asked.text}\n\n**Ground truth:** {shown}\n\n{table}"
         self.rec.log("answers/top", rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN))
 
-    def _ground_truth(self, text: str, snap: Snapshot) -> str | None:
-        key = (snap.episode, text)
+    def _ground_truth(self, question: TypedQuestion, snap: Snapshot) -> str | None:
+        key = (snap.episode, question.level, question.slots)
         if key not in self._truth:
-            match = match_question(text, snap.objects, self.agent.qcfg)
-            self._truth[key] = None if match is None else match.answer
+            self._truth[key] = question.ground_truth(snap.objects, self.agent.qcfg)
         return self._truth[key]
 
 

@@ -37,10 +37,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import rerun as rr
 
 from app.paths import UnsafeNameError, check_name, safe_child
+from app.questions import TypedQuestion
 from app.recording import EpisodeRecorder, count_steps, visible_pixels
 from app.rerun_viewer import RerunViewer
 from app.sessions import Session
@@ -90,7 +90,7 @@ class SessionRecorders:
     """The recorders of one session and the question the recording answers when the session follows none."""
 
     session: Session
-    question: tuple[str, np.ndarray] | None = None
+    question: TypedQuestion | None = None
     file: EpisodeRecorder | None = None
     live: EpisodeRecorder | None = None
     started: str = field(default_factory=_now)
@@ -126,7 +126,7 @@ class RecordingService:
         self._link_secret = secrets.token_bytes(32)  # signs download links; a restart voids the old ones
 
     # ------------------------------------------------------------------ per session
-    def start(self, session: Session, name: str | None = None, question: tuple[str, np.ndarray] | None = None) -> dict:
+    def start(self, session: Session, name: str | None = None, question: TypedQuestion | None = None) -> dict:
         """Record ``session`` to ``<name>.rrd`` (a name from the time and a random suffix if none)."""
         stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         # The folder's list is everyone's: a default name carries no session id.
@@ -172,7 +172,7 @@ class RecordingService:
                 self._owner_of_writing.pop(recorder.name, None)
         return self.describe(recorder.name, frozenset({entry.owner}))
 
-    def follow_live(self, session: Session, question: tuple[str, np.ndarray] | None = None) -> dict:
+    def follow_live(self, session: Session, question: TypedQuestion | None = None) -> dict:
         """Stream ``session`` to the viewer's gRPC server (started on first use)."""
         url = self.viewer.grpc_url()
         with self._lock:
@@ -238,15 +238,13 @@ class RecordingService:
             del self._by_session[entry.session.id]
             entry.session.unsubscribe(entry.listener)
 
-    def _question_for(self, entry: SessionRecorders) -> tuple[str | None, np.ndarray | None]:
-        followed = entry.session.question.question
-        if followed is not None:
-            return followed, entry.session.agent.vocab.encode(followed)
-        return entry.question if entry.question is not None else (None, None)
+    def _question_for(self, entry: SessionRecorders) -> TypedQuestion | None:
+        followed = entry.session.question.followed
+        return followed if followed is not None else entry.question
 
     def _log_now(self, entry: SessionRecorders, recorder: EpisodeRecorder) -> None:
         """The current snapshot as the recording's first step (no visibility: the GL context is elsewhere)."""
-        recorder.set_question(*self._question_for(entry))
+        recorder.set_question(self._question_for(entry))
         recorder.log_step(entry.session.snapshot())
 
     def _on_snapshot(self, entry: SessionRecorders) -> None:
@@ -259,10 +257,10 @@ class RecordingService:
             return
         try:
             snap = entry.session.snapshot()
-            text, ids = self._question_for(entry)
+            question = self._question_for(entry)
             for r in recorders:
-                if r.question_text != text:
-                    r.set_question(text, ids)
+                if r.question_text != (None if question is None else question.text):
+                    r.set_question(question)
             if any(r.is_new(snap) for r in recorders):
                 visible = visible_pixels(entry.session.room)
                 for r in recorders:

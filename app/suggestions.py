@@ -2,23 +2,24 @@
 
 * :func:`room_suggestions`: a few valid questions of every level the room has (each with exactly one
   correct answer here, :func:`env.questions.generate.enumerate_level`), for the page's clickable chips.
-* :func:`parse_question`: the template and slots a typed question reads as (any of the catalogue's shapes).
-* :func:`no_answer_reason`: why a question has no ground truth in this room, in words a person can act on
-  ("there is no rubber duck in this room"), or None where it has one.
+* :func:`no_answer_reason`: why a question (a :class:`~app.questions.TypedQuestion`, read once where it
+  entered) has no ground truth in this room, in words a person can act on ("there is no rubber duck in
+  this room"), or None where it has one.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from functools import lru_cache
 
 import numpy as np
 
+from app.questions import TypedQuestion, parse_question, room_question
 from env.questions.config import QuestionConfig
-from env.questions.generate import enumerate_level, footprint_gap, match_question
-from env.questions.templates import LEVELS, Question, plural, question_slots, render
-from env.questions.vocab import normalise
+from env.questions.generate import enumerate_level, footprint_gap
+from env.questions.templates import LEVELS, Question, plural
 from env.scene import ObjectSpec
+
+__all__ = ["SUGGESTION_ORDER", "no_answer_reason", "parse_question", "room_suggestions"]
 
 #: The order levels are offered in: about single objects first, then counts, comparisons and relations.
 SUGGESTION_ORDER = (
@@ -33,17 +34,6 @@ SUGGESTION_ORDER = (
     "compare_n_shape",
 )
 assert sorted(SUGGESTION_ORDER) == sorted(LEVELS)
-
-
-@lru_cache(maxsize=1)
-def template_index() -> dict[str, tuple[str, tuple[str, ...]]]:
-    """Every template question over the whole catalogue, normalised text -> (level, slots) (about 5,600)."""
-    return {normalise(render(level, slots)): (level, slots) for level in LEVELS for slots in question_slots(level)}
-
-
-def parse_question(text: str) -> tuple[str, tuple[str, ...]] | None:
-    """The (level, slots) ``text`` reads as (case and punctuation ignored), None for no template question."""
-    return template_index().get(normalise(text))
 
 
 def room_suggestions(
@@ -91,14 +81,20 @@ def _outside_room(shape: str, qcfg: QuestionConfig) -> str | None:
     return f"this agent's rooms never hold a {shape} (they are furnished from {len(qcfg.shape_kinds)} other shapes)"
 
 
-def no_answer_reason(text: str, objects: Sequence[ObjectSpec], qcfg: QuestionConfig) -> str | None:
-    """Why ``text`` has no correct answer in this room; None when it has one (:func:`match_question`)."""
-    if match_question(text, objects, qcfg) is not None:
-        return None
-    parsed = parse_question(text)
-    if parsed is None:
+def no_answer_reason(question: TypedQuestion | str, objects: Sequence[ObjectSpec], qcfg: QuestionConfig) -> str | None:
+    """Why ``question`` has no correct answer in this room; None when it has one.
+
+    A :class:`~app.questions.TypedQuestion` is taken as read where it entered; plain text (a script's, a
+    test's) is read as its template here.
+    """
+    if isinstance(question, TypedQuestion):
+        level, slots = question.level, question.slots
+    else:
+        level, slots = parse_question(question) or (None, ())
+    if level is None:
         return "it is not one of the nine question templates, so this room gives it no answer"
-    level, slots = parsed
+    if room_question(level, slots, objects, qcfg) is not None:
+        return None
     if level == "color":
         problem = _unique_problem(objects, "shape", slots[0], f"the {slots[0]}")
         outside = _outside_room(slots[0], qcfg)
@@ -135,9 +131,3 @@ def no_answer_reason(text: str, objects: Sequence[ObjectSpec], qcfg: QuestionCon
         f"more than one {named} is close to the {anchor}: 'near' needs one within {qcfg.near_distance:.2f} m "
         f"and every other beyond {qcfg.far_distance:.2f} m"
     )
-
-
-def question_level(text: str) -> str | None:
-    """The template level of a typed question, None when it is none."""
-    parsed = parse_question(text)
-    return None if parsed is None else parsed[0]

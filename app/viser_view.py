@@ -515,7 +515,7 @@ class ViserView:
             if text.strip():
                 agent = session.agent if session is not None else self.manager.agent
                 try:
-                    ids = check_question(text, agent.vocab, self.settings.max_question_chars)
+                    question = check_question(text, agent.vocab, self.settings.max_question_chars)
                 except QuestionRejected as e:
                     error = e.message  # it names the unknown words and close known ones
                 else:
@@ -523,8 +523,8 @@ class ViserView:
                         error = "No session to ask: open the inspector page, or press New session."
                     else:
                         snap = snap or session.snapshot()
-                        self.answers = session.answer(ids, snap)
-                        truth = session.ground_truth(text, snap)
+                        self.answers = session.answer(question.ids, snap)
+                        truth = session.ground_truth(question, snap)
             self.answers_box.content = answers_html(self.answers, truth, self.show_truth.value, error)
 
     # ------------------------------------------------------------------ the updater thread

@@ -27,7 +27,7 @@ from starlette.requests import HTTPConnection
 
 from app.deps import TOKEN_HEADER, LiveSession, Settings
 from app.paths import UnsafeNameError
-from app.questions import QuestionRejected, check_question
+from app.questions import QuestionRejected, TypedQuestion, check_question
 from app.recording_service import (
     RecordingConflict,
     RecordingForbidden,
@@ -70,11 +70,11 @@ class FollowLive(RequestBody):
     question: str | None = Field(None, description="question answered while the session follows none")
 
 
-def _checked_question(text: str | None, session, settings) -> tuple[str, object] | None:
+def _checked_question(text: str | None, session, settings) -> TypedQuestion | None:
     if text is None:
         return None
     try:
-        return text, check_question(text, session.agent.vocab, settings.max_question_chars)
+        return check_question(text, session.agent.vocab, settings.max_question_chars)
     except QuestionRejected as e:
         raise HTTPException(422, e.detail()) from None
 

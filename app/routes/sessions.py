@@ -17,7 +17,6 @@ from app.schemas import (
     SessionList,
 )
 from app.sessions import SessionLimitError
-from app.suggestions import question_level
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -102,18 +101,18 @@ def answer_question(body: AskQuestion, session: LiveSession, settings: Settings)
     """The probe's top-5 answers on the agent's current state, and the ground truth where there is one."""
     agent = session.agent
     try:
-        ids = check_question(body.question, agent.vocab, settings.max_question_chars)
+        question = check_question(body.question, agent.vocab, settings.max_question_chars)
     except QuestionRejected as e:
         raise HTTPException(422, e.detail()) from None
     snap = session.snapshot()
-    answers = session.answer(ids, snap)
+    answers = session.answer(question.ids, snap)
     return {
         "question": body.question,
         "step": snap.step,
         "answers": [{"answer": a, "probability": p} for a, p in answers],
-        "ground_truth": session.ground_truth(body.question, snap),
+        "ground_truth": session.ground_truth(question, snap),
         "untrained": not agent.trained,
-        "level": question_level(body.question),
-        "no_answer": session.no_answer(body.question, snap),
+        "level": question.level,
+        "no_answer": session.no_answer(question, snap),
         "probe": session.probe,
     }

@@ -29,15 +29,13 @@ import json
 import logging
 from typing import Any
 
-import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.deps import TOKEN_HEADER, TOKEN_QUERY, Manager, SessionRefused, Settings, session_for
 from app.live import LiveAnswers
-from app.questions import QuestionRejected, check_question
+from app.questions import QuestionRejected, TypedQuestion, check_question
 from app.sessions import Session, SessionManager, Snapshot
 from app.settings import ServerSettings
-from app.suggestions import question_level
 
 EGO_TAG = b"\x01"
 MAP_TAG = b"\x02"
@@ -61,7 +59,7 @@ class StreamClient:
         self.queue: asyncio.Queue[Update] = asyncio.Queue(maxsize=settings.stream_queue_size)
         self.wake = asyncio.Event()
         self.dropped = 0
-        self.asked: tuple[str, np.ndarray] | None = None
+        self.asked: TypedQuestion | None = None
         self.question_error: dict[str, Any] | None = None
         self._timeline_sent: tuple[int, int] | None = None  # (generation, points sent) of the session's timeline
         self._loop = asyncio.get_running_loop()
@@ -130,14 +128,14 @@ class StreamClient:
         """The JSON update of ``snap`` with this client's answers (runs in a worker thread)."""
         status = self.session.status()
         asked = self.asked  # one read: the receiver may replace it meanwhile
-        question, ids = asked if asked is not None else (None, None)
+        question = None if asked is None else asked.text
         answers, truth, timeline, no_answer = None, None, None, None
         if asked is not None:
             live = snap.live if snap.live is not None and snap.live.question == question else None
-            top = live.answers if live is not None else self.session.answer(ids, snap)
+            top = live.answers if live is not None else self.session.answer(asked.ids, snap)
             answers = [{"answer": a, "probability": p} for a, p in top]
-            truth = self.session.ground_truth(question, snap)
-            no_answer = self.session.no_answer(question, snap)
+            truth = self.session.ground_truth(asked, snap)
+            no_answer = self.session.no_answer(asked, snap)
             timeline = self._timeline_update(live)
         update = {
             "type": "update",
@@ -155,7 +153,7 @@ class StreamClient:
             "timeline": timeline,
             "untrained": status["untrained"],
             "dropped": self.dropped,
-            "question_level": None if question is None else question_level(question),
+            "question_level": None if asked is None else asked.level,
             "no_answer": no_answer,
             **{k: status[k] for k in ("auto_next", "next_episode_in", "probe")},
             "knowledge": snap.knowledge if "knowledge" in self.wanted else None,
@@ -209,14 +207,13 @@ class StreamClient:
             self.question_error = {"message": 'send JSON like {"question": "What is the color of the chair?"}'}
             return
         question = body.get("question")
-        previous = self.asked[0] if self.asked is not None else None
+        previous = self.asked.text if self.asked is not None else None
         self.asked, self.question_error = None, None
         try:
             if question is None:
                 return
-            ids = check_question(question, self.session.agent.vocab, self.settings.max_question_chars)
-            self.asked = (question, ids)
-            self.session.follow_question(question, ids)
+            self.asked = check_question(question, self.session.agent.vocab, self.settings.max_question_chars)
+            self.session.follow_question(self.asked)
         except QuestionRejected as e:
             self.question_error = e.detail()
         finally:

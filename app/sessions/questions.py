@@ -1,7 +1,8 @@
 """Questions in a session's room: their ground truth and why one has none, and what the probe knows of each object.
 
-* :class:`AnswerKey`: the correct answer of a typed question in the episode's room (None where it has none)
-  and the reason it has none, each computed once per episode and question (the page asks after every step).
+* :class:`AnswerKey`: the correct answer of a :class:`~app.questions.TypedQuestion` in the episode's room
+  (None where it has none) and the reason it has none, each computed once per episode and template question
+  (the page asks after every step).
 * :class:`KnowledgeTracker`: per episode, the most pixels of each object in view in one frame (the seen-object
   protocol) and the probe's probabilities of the right colour and shape of each (:mod:`app.knowledge`).
 
@@ -17,9 +18,8 @@ import numpy as np
 from agents.nets import CoreState
 from app.agent import InspectedAgent, ProbeKind
 from app.knowledge import ObjectQuestions, knowledge, object_questions
+from app.questions import TypedQuestion
 from app.suggestions import no_answer_reason
-from env.questions.generate import match_question
-from env.questions.vocab import normalise
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
@@ -33,27 +33,27 @@ class AnswerKey:
 
     def __init__(self, agent: InspectedAgent) -> None:
         self.agent = agent
-        self._truth: dict[tuple[int, str], str | None] = {}
-        self._reason: dict[tuple[int, str], str | None] = {}
+        self._truth: dict[tuple, str | None] = {}
+        self._reason: dict[tuple, str | None] = {}
 
-    def ground_truth(self, text: str, episode: int, objects: Sequence[ObjectSpec]) -> str | None:
+    def ground_truth(self, question: TypedQuestion, episode: int, objects: Sequence[ObjectSpec]) -> str | None:
         """The correct answer of a template question in this room, None if it is none or ambiguous here."""
-        key = (episode, normalise(text))
+        key = (episode, question.level, question.slots)
         truth = self._truth.get(key, _MISSING)
         if truth is _MISSING:
-            q = match_question(text, objects, self.agent.qcfg)
-            truth = None if q is None else q.answer
+            truth = question.ground_truth(objects, self.agent.qcfg)
             self._remember(self._truth, key, truth)
         return truth
 
-    def no_answer(self, text: str, episode: int, objects: Sequence[ObjectSpec]) -> str | None:
-        """Why ``text`` has no correct answer in this room ("there is no rubber duck in this room"), None if it has."""
-        if self.ground_truth(text, episode, objects) is not None:
+    def no_answer(self, question: TypedQuestion, episode: int, objects: Sequence[ObjectSpec]) -> str | None:
+        """Why ``question`` has no correct answer in this room ("there is no rubber duck in this room"), None if
+        it has one."""
+        if self.ground_truth(question, episode, objects) is not None:
             return None
-        key = (episode, normalise(text))
+        key = (episode, question.level, question.slots)
         reason = self._reason.get(key, _MISSING)
         if reason is _MISSING:
-            reason = no_answer_reason(text, objects, self.agent.qcfg)
+            reason = no_answer_reason(question, objects, self.agent.qcfg)
             self._remember(self._reason, key, reason)
         return reason
 

@@ -16,7 +16,7 @@ import logging
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -24,6 +24,7 @@ import torch
 
 from app.agent import InspectedAgent, ProbeKind
 from app.live import QuestionTracker
+from app.questions import TypedQuestion
 from app.sessions.control import ACTIONS, FeatureWants, Playback
 from app.sessions.questions import AnswerKey, KnowledgeTracker
 from app.sessions.render import encode_jpeg, render_hd, room_pose
@@ -180,24 +181,31 @@ class Session:
         return self.features.wants(feature)
 
     # ------------------------------------------------------------------ questions
-    def answer(self, question_ids: np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
-        """The probe's top 5 on the agent's current state (or on ``snap``'s)."""
+    def answer(self, question_ids: Sequence[int] | np.ndarray, snap: Snapshot | None = None) -> list[tuple[str, float]]:
+        """The probe's top 5 for a question's token ids (a :class:`~app.questions.TypedQuestion`'s ``ids``) on the
+        agent's current state (or on ``snap``'s)."""
         self.touch()
-        return self.agent.answer((snap or self.snapshot()).state, question_ids, probe=self._probe)
+        return self.agent.answer((snap or self.snapshot()).state, np.asarray(question_ids), probe=self._probe)
 
-    def ground_truth(self, text: str, snap: Snapshot | None = None) -> str | None:
+    def ground_truth(self, question: TypedQuestion, snap: Snapshot | None = None) -> str | None:
         """The correct answer of a template question in this room, None if it is none or ambiguous here."""
         snap = snap or self.snapshot()
-        return self._answer_key.ground_truth(text, snap.episode, snap.objects)
+        return self._answer_key.ground_truth(question, snap.episode, snap.objects)
 
-    def no_answer(self, text: str, snap: Snapshot | None = None) -> str | None:
-        """Why ``text`` has no correct answer in this room ("there is no rubber duck in this room"), None if it has."""
+    def no_answer(self, question: TypedQuestion, snap: Snapshot | None = None) -> str | None:
+        """Why ``question`` has no correct answer in this room ("there is no rubber duck in this room"), None if
+        it has one."""
         snap = snap or self.snapshot()
-        return self._answer_key.no_answer(text, snap.episode, snap.objects)
+        return self._answer_key.no_answer(question, snap.episode, snap.objects)
 
-    def follow_question(self, text: str, ids: np.ndarray) -> None:
-        """Answer ``text`` (checked; ``ids`` its tokens) after every step and keep its timeline."""
-        if self.question.set(text, ids):
+    def follow_question(self, question: TypedQuestion | str, ids: np.ndarray | None = None) -> None:
+        """Answer ``question`` after every step and keep its timeline (checked: a
+        :class:`~app.questions.TypedQuestion`, or its text and token ``ids``)."""
+        if not isinstance(question, TypedQuestion):
+            if ids is None:
+                raise ValueError("follow_question takes a TypedQuestion (check_question's), or a text and its ids")
+            question = TypedQuestion.read(question, ids)
+        if self.question.set(question):
             self.playback.queue("question")
 
     def unfollow_question(self, text: str | None = None) -> None:
