@@ -90,17 +90,21 @@ class Answer(BaseModel):
     probability: float
 
 
-class AnswerResponse(BaseModel):
-    """The probe's top 5 on the agent's current state."""
+class AnswerUpdate(BaseModel):
+    """The probe's top 5 for a question on one step's state, and what is known of the question in this room.
 
-    question: str
-    step: int
-    answers: list[Answer]
+    The reply of ``POST /api/sessions/{id}/answer``, and the same fields under the same names in every update of
+    the stream WebSocket (there every question field is null while the client asks none).
+    """
+
+    question: str | None = Field(description="the question as typed; null in a stream update that answers none")
+    step: int = Field(description="the step whose state was asked")
+    answers: list[Answer] | None = Field(description="the probe's top 5, most likely first; null without a question")
     ground_truth: str | None = Field(description="the correct answer; null if no template question in this room")
-    untrained: bool
-    level: str | None = Field(None, description="the question's template (its accuracy is in GET /api/agents)")
-    no_answer: str | None = Field(None, description="why the question has no correct answer in this room, if so")
-    probe: str = Field("online", description="the probe that answered")
+    level: str | None = Field(description="the question's template (its accuracy is in GET /api/agents); null: none")
+    no_answer: str | None = Field(description="why the question has no correct answer in this room, if so")
+    untrained: bool = Field(description="the agent has no checkpoint: it acts and answers at random")
+    probe: str = Field(description="the probe that answered: 'online' or 'posthoc'")
 
 
 class Suggestions(BaseModel):

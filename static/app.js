@@ -166,7 +166,7 @@ class SessionView {
       li.append(label, track, pct);
       list.appendChild(li);
     }
-    this.els.accuracy.textContent = u.question ? accuracyText(this.agent, u.question_level, u.probe) : "";
+    this.els.accuracy.textContent = u.question ? accuracyText(this.agent, u.level, u.probe) : "";
     this.els.noAnswer.hidden = !(u.question && u.no_answer);
     this.els.noAnswer.textContent = u.no_answer ? `No answer in this room: ${u.no_answer}.` : "";
     const truth = this.els.truth;

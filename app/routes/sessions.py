@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request, Response
 
+from app.answers import answer_update
 from app.deps import AnySession, LiveSession, Manager, Settings, presented_tokens, token_matches
 from app.questions import QuestionRejected, check_question
 from app.schemas import (
-    AnswerResponse,
+    AnswerUpdate,
     AskQuestion,
     Control,
     CreatedSession,
@@ -94,25 +95,13 @@ def read_frame(view: str, session: LiveSession) -> Response:
 
 @router.post(
     "/{session_id}/answer",
-    response_model=AnswerResponse,
+    response_model=AnswerUpdate,
     responses={**_NOT_FOUND, 422: {"model": dict[str, QuestionProblem], "description": "a question to fix"}},
 )
-def answer_question(body: AskQuestion, session: LiveSession, settings: Settings) -> dict[str, object]:
+def answer_question(body: AskQuestion, session: LiveSession, settings: Settings) -> AnswerUpdate:
     """The probe's top-5 answers on the agent's current state, and the ground truth where there is one."""
-    agent = session.agent
     try:
-        question = check_question(body.question, agent.vocab, settings.max_question_chars)
+        question = check_question(body.question, session.agent.vocab, settings.max_question_chars)
     except QuestionRejected as e:
         raise HTTPException(422, e.detail()) from None
-    snap = session.snapshot()
-    answers = session.answer(question.ids, snap)
-    return {
-        "question": body.question,
-        "step": snap.step,
-        "answers": [{"answer": a, "probability": p} for a, p in answers],
-        "ground_truth": session.ground_truth(question, snap),
-        "untrained": not agent.trained,
-        "level": question.level,
-        "no_answer": session.no_answer(question, snap),
-        "probe": session.probe,
-    }
+    return answer_update(session, question, session.snapshot())

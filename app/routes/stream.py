@@ -2,9 +2,10 @@
 
 Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG`
 for the upscaled egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text
-update (step, reward, visits, playback state, and the probe's top 5 for the client's
-question with the ground truth and the top answer's ``timeline``).  Client to server: JSON
-text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question becomes the one
+update (step, reward, visits, playback state, the suggested question and its ``suggested_level``,
+and the fields of :class:`app.schemas.AnswerUpdate` for the client's question -- the probe's top 5,
+the ground truth, the question's ``level`` and ``no_answer`` -- with the top answer's ``timeline``).
+Client to server: JSON text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question becomes the one
 the session follows (:mod:`app.live`), a refused one comes back as ``question_error`` in the
 next update.  ``{"hd": true}`` adds the agent's camera rendered at display resolution
 (:data:`EGO_HD_TAG`) beside the agent's own input after every step, ``{"knowledge": true}`` the
@@ -31,6 +32,7 @@ from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from app.answers import answer_update
 from app.deps import TOKEN_HEADER, TOKEN_QUERY, Manager, SessionRefused, Settings, session_for
 from app.live import LiveAnswers
 from app.questions import QuestionRejected, TypedQuestion, check_question
@@ -128,34 +130,26 @@ class StreamClient:
         """The JSON update of ``snap`` with this client's answers (runs in a worker thread)."""
         status = self.session.status()
         asked = self.asked  # one read: the receiver may replace it meanwhile
-        question = None if asked is None else asked.text
-        answers, truth, timeline, no_answer = None, None, None, None
+        top, timeline = None, None
         if asked is not None:
-            live = snap.live if snap.live is not None and snap.live.question == question else None
-            top = live.answers if live is not None else self.session.answer(asked.ids, snap)
-            answers = [{"answer": a, "probability": p} for a, p in top]
-            truth = self.session.ground_truth(asked, snap)
-            no_answer = self.session.no_answer(asked, snap)
+            live = snap.live if snap.live is not None and snap.live.question == asked.text else None
+            top = live.answers if live is not None else None
             timeline = self._timeline_update(live)
         update = {
             "type": "update",
-            **{k: status[k] for k in ("id", "episode", "seed", "level", "suggested_question", "playing", "speed")},
-            "step": snap.step,
+            **{k: status[k] for k in ("id", "episode", "seed", "suggested_question", "playing", "speed")},
+            # "level" is the answer's (the asked question's template), as in POST .../answer.
+            "suggested_level": status["level"],
             "episode_steps": status["episode_steps"],
             "reward": snap.reward,
             "episode_return": snap.episode_return,
             "visits": snap.visits,
             "done": snap.done,
-            "question": question,
-            "answers": answers,
-            "ground_truth": truth,
+            **answer_update(self.session, asked, snap, top).model_dump(),
             "question_error": self.question_error,
             "timeline": timeline,
-            "untrained": status["untrained"],
             "dropped": self.dropped,
-            "question_level": None if asked is None else asked.level,
-            "no_answer": no_answer,
-            **{k: status[k] for k in ("auto_next", "next_episode_in", "probe")},
+            **{k: status[k] for k in ("auto_next", "next_episode_in")},
             "knowledge": snap.knowledge if "knowledge" in self.wanted else None,
         }
         return json.dumps(update)

@@ -1,8 +1,9 @@
-"""The typed question: checked, tokenised and read as its template once, where it enters."""
+"""The typed question (read once where it enters) and the one answer update of REST and the stream."""
 
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import pytest
 import app.questions
 import app.suggestions
 from app.questions import QuestionRejected, TypedQuestion, check_question, parse_question, template_index
+from app.schemas import AnswerUpdate
 from app.suggestions import no_answer_reason
 from env.config import preset
 from env.questions.config import QuestionConfig
@@ -91,3 +93,51 @@ def test_the_typed_ground_truth_is_match_questions_in_random_rooms(vocab):
         for q in questions:
             match = match_question(q.text, objects, qcfg)
             assert q.ground_truth(objects, qcfg) == (None if match is None else match.answer), q.text
+
+
+# ---------------------------------------------------------------------- one answer update, REST and stream
+def test_rest_reads_the_question_once(c, monkeypatch):
+    s = c.post("/api/sessions", json={"seed": 3}).json()
+    objects = c.app.state.manager.get(s["id"]).snapshot().objects
+    absent = next(x for x in ("rubber duck", "chair", "bed", "wardrobe") if x not in {o.shape for o in objects})
+    calls = []
+    real = app.questions.parse_question
+    monkeypatch.setattr(app.questions, "parse_question", lambda text: calls.append(text) or real(text))
+    monkeypatch.setattr(app.suggestions, "parse_question", lambda text: calls.append(text) or real(text))
+    r = c.post(f"/api/sessions/{s['id']}/answer", json={"question": f"What is the color of the {absent}?"}).json()
+    assert r["level"] == "color" and r["ground_truth"] is None and "there is no" in r["no_answer"]
+    assert len(calls) == 1
+
+
+def _next_answer(ws, question: str) -> dict:
+    """The first stream update that answers ``question``."""
+    for _ in range(20):
+        m = ws.receive()
+        update = json.loads(m["text"]) if m.get("text") else None
+        if update and update["question"] == question and update["answers"]:
+            return update
+    raise AssertionError(f"no answers to {question!r} on the stream")
+
+
+def test_rest_and_the_stream_send_the_same_answer_update(c):
+    s = c.post("/api/sessions", json={"seed": 3, "level": "color"}).json()
+    questions = ("What is the color of the bed?", s["suggested_question"], "is there a chair near the bed")
+    rest = {q: c.post(f"/api/sessions/{s['id']}/answer", json={"question": q}).json() for q in questions}
+    assert all(set(r) == set(AnswerUpdate.model_fields) and r["question"] == q for q, r in rest.items())
+    assert rest[questions[2]]["level"] is None and rest[questions[2]]["no_answer"]
+    with c.websocket_connect(f"/api/sessions/{s['id']}/stream") as ws:
+        for q in questions:
+            ws.send_text(json.dumps({"question": q}))
+            update = _next_answer(ws, q)
+            assert {k: update[k] for k in AnswerUpdate.model_fields} == rest[q], q  # paused: one step, one state
+            assert "question_level" not in update and update["suggested_level"] == "color"
+
+
+def test_an_answer_update_without_a_question_is_null_but_for_the_step():
+    fields = {"question": None, "answers": None, "ground_truth": None, "level": None, "no_answer": None}
+    update = AnswerUpdate(step=4, untrained=True, probe="online", **fields)
+    assert update.step == 4 and update.model_dump()["answers"] is None
+    with pytest.raises(ValueError, match="step"):
+        AnswerUpdate(step="four", untrained=True, probe="online", **fields)
+    with pytest.raises(ValueError, match="probe"):
+        AnswerUpdate(step=4, untrained=True, **fields)
