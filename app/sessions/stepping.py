@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from agents.act import AgentStepper
 from agents.nets import ActionSampler, CoreState
 from app.agent import InspectedAgent
 from env.questions.wrapper import QuestionWrapper
@@ -42,55 +43,55 @@ class StepOutcome(NamedTuple):
 
 
 class EpisodeStepper:
-    """The agent's policy in a room of its own: build it, reset it to a seed, step it (on one thread)."""
+    """The agent's policy in a room of its own: build it, reset it to a seed, step it (on one thread).
+
+    The stepping itself is the library's one loop, :class:`agents.act.AgentStepper` with one room and
+    ``on_end="stop"`` (the episode's final frame is consumed like any other, as a person watching expects);
+    this class only names what the session reads of it.  A new stepper per episode: its sampler is seeded by the
+    room's seed, so an episode replays exactly.
+    """
 
     def __init__(self, agent: InspectedAgent) -> None:
         self.agent = agent
         self.env = QuestionWrapper(RoomEnv(agent.env_config), qcfg=agent.qcfg)
-        self.state: CoreState | None = None
-        """The agent's recurrent state after the latest frame."""
-        self.rgb: np.ndarray | None = None
-        """The latest egocentric frame (H, W, 3) uint8, as the agent saw it."""
-        self.episode_return = 0.0
-        self._action = 0
-        self._sampler: ActionSampler | None = None
+        self._loop: AgentStepper | None = None
 
     @property
     def room(self) -> RoomEnv:
         return self.env.unwrapped
 
+    @property
+    def state(self) -> CoreState | None:
+        """The agent's recurrent state after the latest frame."""
+        return None if self._loop is None or self._loop.out is None else self._loop.out.state
+
+    @property
+    def rgb(self) -> np.ndarray | None:
+        """The latest egocentric frame (H, W, 3) uint8, as the agent saw it."""
+        return None if self._loop is None else self._loop.obs[0]["rgb"]
+
+    @property
+    def episode_return(self) -> float:
+        return 0.0 if self._loop is None else float(self._loop.episode_return[0])
+
     @torch.inference_mode()
     def reset(self, seed: int, level: str | None) -> EpisodeStart:
         """Draw the room of ``seed`` (asking ``level``, or a random level) and feed its first frame to the agent."""
-        obs, info = self.env.reset(seed=seed, options={"level": level} if level else None)
-        self._sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
-        self.episode_return, self._action = 0.0, 0
-        self.state = self.agent.model.initial_state(1)
-        self._act(obs["rgb"], prev_action=0, prev_reward=0.0, first=True)
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
+        self._loop = AgentStepper(self.agent.model, [self.env], sampler, on_end="stop")
+        self._loop.reset([seed], {"level": level} if level else None)
+        self._loop.act()
+        info = self._loop.info[0]
         return EpisodeStart(seed, info["level"], info["question"], tuple(info["objects"]), int(info["visits"]))
 
     @torch.inference_mode()
     def step(self) -> StepOutcome:
         """Take the action sampled at the last frame, then feed the new frame to the agent."""
-        obs, reward, terminated, truncated, info = self.env.step(self._action)
-        self.episode_return += float(reward)
-        self._act(obs["rgb"], prev_action=self._action, prev_reward=float(reward), first=False)
-        return StepOutcome(float(reward), int(info["visits"]), bool(terminated or truncated))
+        if self._loop is None:
+            raise RuntimeError("reset() the stepper to a room first")
+        (tr,) = self._loop.step()
+        return StepOutcome(tr.reward, int(tr.info["visits"]), tr.done)
 
     def close(self) -> None:
         """Close the room and its GL context."""
         self.env.close()
-
-    def _act(self, rgb: np.ndarray, prev_action: int, prev_reward: float, first: bool) -> None:
-        """Feed one frame to the agent: its new state, and the next action sampled from its policy."""
-        step = self.agent.model.act(
-            torch.from_numpy(np.ascontiguousarray(rgb)).view(1, *rgb.shape),
-            torch.tensor([prev_action]),
-            torch.tensor([prev_reward]),
-            torch.tensor([first]),
-            self.state,
-            self._sampler,
-        )
-        self.state = step.state
-        self.rgb = rgb
-        self._action = int(step.action)

@@ -155,14 +155,15 @@ def test_guards(model: LSTMAgent, rooms) -> None:
 
 
 def test_only_the_stepper_calls_the_agent_step_in_the_library_and_the_lab() -> None:
-    """``LSTMAgent.act(frames, action, reward, first, state, sampler)`` is called from agents/act.py alone (the web
-    app's session keeps its own call until it is split, issue 30)."""
+    """``LSTMAgent.act(frames, action, reward, first, state, sampler)`` is called from agents/act.py alone: the
+    training actors, evaluation, the post-hoc collection, the diagnostics, profiling and the web app's session all
+    step through :class:`agents.act.AgentStepper`."""
     import ast
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     callers = set()
-    for folder in ("agents", "lab"):
+    for folder in ("agents", "lab", "app", "env"):
         for path in (root / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "act":
