@@ -258,7 +258,8 @@ def test_recordings_have_a_quota(c):
 
     sid, headers = new_session(c)
     service = c.app.state.recordings
-    service.settings = dataclasses.replace(service.settings, max_recordings=len(service.list()) + 1)
+    in_folder = len(list(service.folder.glob("*.rrd")))  # every file counts, whoever owns it (list() shows one's own)
+    service.settings = dataclasses.replace(service.settings, max_recordings=in_folder + 1)
     try:
         assert c.post(f"/api/sessions/{sid}/recording", json={}, headers=headers).status_code == 201
         assert c.delete(f"/api/sessions/{sid}/recording", headers=headers).status_code == 200
