@@ -422,5 +422,11 @@ $("hd").addEventListener("change", () => setHd($("hd").checked));
 $("question").addEventListener("input", onQuestionInput);
 $("show-truth").addEventListener("change", () => state.views.forEach((v) => v.render()));
 window.addEventListener("resize", () => state.views.forEach((v) => v.render()));
-window.addEventListener("beforeunload", () => state.views.forEach((v) => v.ws && v.ws.close()));
+// A session outlives its stream (the server reaps it once idle): the closing tab deletes its own at once.
+window.addEventListener("pagehide", () => state.views.forEach((v) => {
+  if (v.ws) v.ws.close();
+  if (v.id && state.tokens[v.id]) {
+    fetch(`/api/sessions/${v.id}`, { method: "DELETE", keepalive: true, headers: { "X-Session-Token": state.tokens[v.id] } });
+  }
+}));
 start();

@@ -1,25 +1,26 @@
 """``WebSocket /api/sessions/{id}/stream``: frames and live answers of one session.
 
-Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG`
-for the upscaled egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text
-update (step, reward, visits, playback state, the suggested question and its ``suggested_level``,
-and the fields of :class:`app.schemas.AnswerUpdate` for the client's question -- the probe's top 5,
-the ground truth, the question's ``level`` and ``no_answer`` -- with the top answer's ``timeline``).
-Client to server: JSON text ``{"question": "..."}`` (or ``null`` to stop asking); a valid question becomes the one
-the session follows (:mod:`app.live`), a refused one comes back as ``question_error`` in the
-next update.  ``{"hd": true}`` adds the agent's camera rendered at display resolution
-(:data:`EGO_HD_TAG`) beside the agent's own input after every step, ``{"knowledge": true}`` the
-update's ``knowledge`` (:mod:`app.knowledge`: what the probe reads about each object); both stay on
-until the client sends ``false`` or leaves.  Each client has a bounded queue of updates: a slow client
-loses the oldest ones instead of growing the server's memory.  When the last client of a session disconnects,
-the session is closed.  When the session ends (deleted, reaped, past its lifetime, or its thread
-crashed) the server sends ``{"type": "closed", "reason": ...}`` and closes the socket (code 4410,
-or 1011 after a crash).  The socket needs the session's token as the ``token`` query parameter
-(close codes 4401 without it, 4403 for a wrong one, 4404 for an unknown session).
+Server to client, per new step: binary messages of one tag byte then a JPEG (:data:`EGO_TAG` for the upscaled
+egocentric view, :data:`MAP_TAG` for the top-down map), then a JSON text update (step, reward, visits, playback
+state, the suggested question and its ``suggested_level``, and the fields of :class:`app.schemas.AnswerUpdate` for
+the client's question -- the probe's top 5, the ground truth, the question's ``level`` and ``no_answer`` -- with
+the top answer's ``timeline``). Client to server: JSON text ``{"question": "..."}`` (or ``null`` to stop asking); a
+valid question becomes the one the session follows (:mod:`app.live`), a refused one comes back as
+``question_error`` in the next update. ``{"hd": true}`` adds the agent's camera rendered at display resolution
+(:data:`EGO_HD_TAG`) beside the agent's own input after every step, ``{"knowledge": true}`` the update's
+``knowledge`` (:mod:`app.knowledge`: what the probe reads about each object); both stay on until the client sends
+``false`` or leaves. Each client has a bounded queue of updates: a slow client loses the oldest ones instead of
+growing the server's memory. A session outlives its stream clients: it ends when deleted (the page deletes its own
+as its tab closes), when idle for ``idle_timeout_seconds`` with no client, or past its lifetime, so a script may
+open and close streams on a session it made. When the session ends (deleted, reaped, past its lifetime, or its
+thread crashed) the server sends ``{"type": "closed", "reason": ...}`` and closes the socket (code 4410, or 1011
+after a crash). The socket needs the session's token as the ``token`` query parameter (the socket is accepted, then
+closed with 4401 without it, 4403 for a wrong one, 4404 for an unknown or ended session, 4410 for a crashed one: a
+browser sees these codes, not a refused handshake).
 
-The timeline is sent incrementally: ``{"generation", "start", "points": [[step, answer,
-probability], ...]}`` holds the points from index ``start`` on; ``start`` 0 replaces what the
-client had (a new question or episode, or an update dropped for a slow client).
+The timeline is sent incrementally: ``{"generation", "start", "points": [[step, answer, probability], ...]}`` holds
+the points from index ``start`` on; ``start`` 0 replaces what the client had (a new question or episode, or an
+update dropped for a slow client).
 """
 
 from __future__ import annotations
@@ -216,11 +217,9 @@ class StreamClient:
 
 
 async def _release(manager: SessionManager, session: Session) -> None:
+    """A client left: the session lives on (its idle time starts now) until deleted, reaped or past its lifetime."""
     session.stream_clients -= 1
     session.touch()
-    if session.stream_clients == 0:  # the last viewer left: free the session at once, join its thread later
-        if manager.detach(session.id) is not None:
-            await asyncio.to_thread(session.close)
 
 
 def _close_reason(text: str) -> str:
@@ -244,6 +243,8 @@ async def stream_session(websocket: WebSocket, session_id: str, manager: Manager
     try:
         session = session_for(manager, session_id, token)
     except SessionRefused as e:
+        # Accepted first: a refused handshake reaches a browser as a bare failure (1006), a close code says why.
+        await websocket.accept()
         await websocket.close(code=4000 + e.status, reason=_close_reason(e.message))
         return
     await websocket.accept()

@@ -267,7 +267,7 @@ def measure_streaming(server: Server, http: httpx.Client, clients: int, speed: f
 
     results, cpu, elapsed = asyncio.run(run())
     fps = [frames / cfg.seconds for frames, _ in results]
-    for sid in sids:  # the sessions closed when their clients left; make sure
+    for sid in sids:  # sessions outlive their streams: free them
         http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
     return {
         "clients": clients,

@@ -7,7 +7,6 @@ import threading
 import time
 
 import pytest
-from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
 from agents.config import preset as train_preset  # noqa: E402
 from app.main import create_app  # noqa: E402
@@ -164,7 +163,7 @@ def wait_closed(c, session_id: str) -> bool:
     return session_id not in session_ids(c)
 
 
-def test_stream_sends_frames_and_live_answers_and_frees_the_session(c):
+def test_stream_sends_frames_and_live_answers_and_the_session_outlives_it(c):
     s = new_session(c, seed=3, level="color")
     with c.websocket_connect(f"/api/sessions/{s['id']}/stream") as ws:
         first = read_until(ws, lambda m: isinstance(m, dict))
@@ -180,13 +179,15 @@ def test_stream_sends_frames_and_live_answers_and_frees_the_session(c):
         c.post(f"/api/sessions/{s['id']}/control", json={"action": "step"})
         stepped = read_until(ws, lambda m: isinstance(m, dict) and m["step"] == 1)
         assert any(isinstance(m, bytes) and m[:1] == b"\x01" for m in stepped)
+    assert c.get(f"/api/sessions/{s['id']}").status_code == 200  # the stream left; the session lives until deleted
+    assert c.delete(f"/api/sessions/{s['id']}").status_code == 204
     assert wait_closed(c, s["id"])
 
 
 def test_stream_of_an_unknown_session_is_refused(c):
-    with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect("/api/sessions/nope/stream") as ws:
-        ws.receive()
-    assert e.value.code == 4404
+    with c.websocket_connect("/api/sessions/nope/stream") as ws:  # accepted, then closed with the reason
+        message = ws.receive()
+    assert message["type"] == "websocket.close" and message["code"] == 4404
 
 
 def test_idle_sessions_are_reaped(c, settings):

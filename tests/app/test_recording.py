@@ -332,13 +332,15 @@ def test_deleting_the_session_finishes_its_recording(c, folder):
     assert read_recording(folder / "deleted_session.rrd").steps["ego"] == 3
 
 
-def test_a_disconnected_stream_client_finishes_the_recording(c, folder):
+def test_a_session_outlives_its_stream_and_its_deletion_finishes_the_recording(c, folder):
     sid = new_session(c)
     c.post(f"/api/sessions/{sid}/recording", json={"name": "disconnected"})
     with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
         ws.receive()
         step(c, sid, 1)
-    assert _wait_listed(c, "disconnected")["steps"] == 2  # the last client gone closes the session
+    assert c.get(f"/api/sessions/{sid}").status_code == 200  # a session outlives its stream clients
+    assert c.delete(f"/api/sessions/{sid}").status_code == 204  # as the page's closing tab does
+    assert _wait_listed(c, "disconnected")["steps"] == 2
     assert read_recording(folder / "disconnected.rrd").steps["ego"] == 2
 
 

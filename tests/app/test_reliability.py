@@ -99,9 +99,9 @@ def test_the_stream_needs_the_token(c, raw):
         (f"/api/sessions/{sid}/stream?token=wrong", 4403),
         ("/api/sessions/nope/stream?token=x", 4404),
     ]:
-        with pytest.raises(WebSocketDisconnect) as e, raw.websocket_connect(url) as ws:
-            ws.receive()
-        assert e.value.code == code, url
+        with raw.websocket_connect(url) as ws:  # accepted, then closed with the code that says why
+            message = ws.receive()
+        assert message["type"] == "websocket.close" and message["code"] == code, (url, message)
     with raw.websocket_connect(f"/api/sessions/{sid}/stream?token={mine[TOKEN_HEADER]}") as ws:
         assert ws.receive_bytes()[:1] == b"\x01"
 
@@ -489,3 +489,27 @@ def test_a_served_request_with_a_token_in_its_url_logs_it_redacted(settings, cap
     lines = [r.getMessage() for r in caplog.records if r.name.startswith("uvicorn")]
     assert any("/api/health?token=REDACTED" in line for line in lines), lines
     assert not any(secret in line for line in lines)
+
+
+def test_a_browser_sees_the_documented_close_codes_and_a_session_outlives_its_stream(server):
+    """Over a real socket (not the test client): a refused stream is accepted, then closed with 4404 / 4403 / 4401
+    (a refused handshake would reach a browser as a bare 1006); and closing the last stream leaves the session."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    def close_code(path: str) -> int | None:
+        with connect(f"ws://127.0.0.1:{server}{path}", open_timeout=30) as ws:
+            with pytest.raises(ConnectionClosed):
+                ws.recv(timeout=10)
+            return ws.protocol.close_code
+
+    r = httpx.post(f"http://127.0.0.1:{server}/api/sessions", json={})
+    sid, token = r.json()["id"], r.json()["token"]
+    assert close_code("/api/sessions/nope/stream?token=x") == 4404
+    assert close_code(f"/api/sessions/{sid}/stream?token=wrong") == 4403
+    assert close_code(f"/api/sessions/{sid}/stream") == 4401
+    with connect(f"ws://127.0.0.1:{server}/api/sessions/{sid}/stream?token={token}", open_timeout=30) as ws:
+        assert isinstance(ws.recv(timeout=30), bytes)  # a frame: the stream works, then the client leaves
+    headers = {TOKEN_HEADER: token}
+    assert httpx.get(f"http://127.0.0.1:{server}/api/sessions/{sid}", headers=headers).status_code == 200
+    assert httpx.delete(f"http://127.0.0.1:{server}/api/sessions/{sid}", headers=headers).status_code == 204
