@@ -166,10 +166,16 @@ class AgentStepper:
             recorder.acted(self)
         return self.out
 
-    def step_rooms(self) -> list[Transition]:
-        """Each room takes its pending action; the new frames become the current ones, ends handled per ``on_end``."""
+    def step_rooms(self, actions: Sequence[int] | torch.Tensor | None = None) -> list[Transition]:
+        """Each room takes its pending action; the new frames become the current ones, ends handled per ``on_end``.
+
+        ``actions`` (one per batch row) replace the sampled ones -- a person driving: the rooms take them, and they
+        become the agent's previous actions at the next frames, as its own would have.
+        """
         if not self.running:
             raise RuntimeError("the episodes are over: reset() first")
+        if actions is not None:
+            self._override(actions)
         actions = self.action  # [B]
         transitions = []
         for j, i in enumerate(self.rows):
@@ -184,9 +190,10 @@ class AgentStepper:
         self._next_frames(transitions)
         return transitions
 
-    def step(self) -> list[Transition]:
-        """:meth:`step_rooms`, then :meth:`act` on the new frames where rooms remain (their actions are then ready)."""
-        transitions = self.step_rooms()
+    def step(self, actions: Sequence[int] | torch.Tensor | None = None) -> list[Transition]:
+        """:meth:`step_rooms` (with ``actions`` instead of the sampled ones, if given), then :meth:`act` on the new
+        frames where rooms remain (their actions are then ready)."""
+        transitions = self.step_rooms(actions)
         if self.rows.size:
             self.act()
         return transitions
@@ -199,6 +206,17 @@ class AgentStepper:
         self.act()
         while self.running:
             self.step()
+
+    def _override(self, actions: Sequence[int] | torch.Tensor) -> None:
+        """Replace the sampled actions of ``out`` by ``actions`` (checked: one valid action per batch row)."""
+        assert self.out is not None
+        chosen = torch.as_tensor(actions, dtype=torch.long).reshape(-1)  # [B]
+        n, num_actions = int(self.rows.size), int(self.out.logits.shape[-1])
+        if chosen.numel() != n:
+            raise ValueError(f"{chosen.numel()} actions for {n} rooms in the batch")
+        if bool(((chosen < 0) | (chosen >= num_actions)).any()):
+            raise ValueError(f"actions must be in 0..{num_actions - 1}, got {chosen.tolist()}")
+        self.out = self.out._replace(action=chosen)
 
     def _next_frames(self, transitions: Sequence[Transition]) -> None:
         """The rooms' new frames as the agent's next inputs; episodes that ended reset, leave or stop."""

@@ -40,6 +40,8 @@ class StepOutcome(NamedTuple):
     visits: int
     done: bool
     """The episode ended (terminated or truncated)."""
+    action: int
+    """The action the room took (the policy's draw, or the person's)."""
 
 
 class EpisodeStepper:
@@ -85,12 +87,13 @@ class EpisodeStepper:
         return EpisodeStart(seed, info["level"], info["question"], tuple(info["objects"]), int(info["visits"]))
 
     @torch.inference_mode()
-    def step(self) -> StepOutcome:
-        """Take the action sampled at the last frame, then feed the new frame to the agent."""
+    def step(self, action: int | None = None) -> StepOutcome:
+        """Take the action sampled at the last frame (or ``action``, a person's), then feed the new frame to the
+        agent; it consumes a person's action as its own (its previous action at the new frame)."""
         if self._loop is None:
             raise RuntimeError("reset() the stepper to a room first")
-        (tr,) = self._loop.step()
-        return StepOutcome(tr.reward, int(tr.info["visits"]), tr.done)
+        (tr,) = self._loop.step(None if action is None else [action])
+        return StepOutcome(tr.reward, int(tr.info["visits"]), tr.done, int(self._loop.prev_action[0]))
 
     def close(self) -> None:
         """Close the room and its GL context."""

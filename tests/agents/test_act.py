@@ -170,3 +170,27 @@ def test_only_the_stepper_calls_the_agent_step_in_the_library_and_the_lab() -> N
                     if len(node.args) + len(node.keywords) == 6:
                         callers.add(path.relative_to(root).as_posix())
     assert callers == {"agents/act.py"}
+
+
+def test_given_actions_replace_the_sampled_ones_and_the_agent_consumes_them(model: LSTMAgent, rooms) -> None:
+    """A person driving: the rooms take the given actions, which become the agent's previous actions, and the
+    agent's inputs and state then differ from those of its own actions exactly as that action's consequences."""
+    own, driven = (AgentStepper(model, rooms(2), greedy()) for _ in range(2))
+    for stepper in (own, driven):
+        stepper.reset([0, 1])
+        stepper.act()
+    sampled = own.action.clone()
+    chosen = [(int(a) + 1) % 26 for a in sampled]  # never the policy's own pick
+    own.step(sampled)  # the policy's own actions, given explicitly: as if none were given
+    driven.step(chosen)
+    assert driven.prev_action.tolist() == chosen and own.prev_action.tolist() == sampled.tolist()
+    replay = AgentStepper(model, rooms(2), greedy())
+    replay.reset([0, 1])
+    replay.act()
+    replay.step()
+    assert torch.equal(replay.rgb, own.rgb) and torch.equal(replay.out.state.h, own.out.state.h)
+    assert not torch.equal(driven.rgb, own.rgb)  # the rooms moved otherwise
+    with pytest.raises(ValueError, match="1 actions for 2 rooms"):
+        driven.step([0])
+    with pytest.raises(ValueError, match=r"actions must be in 0\.\.25"):
+        driven.step([0, 26])
