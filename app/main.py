@@ -16,7 +16,18 @@ from app.agent import InspectedAgent, load_agents
 from app.errors import add_error_handlers
 from app.recording_service import RecordingService
 from app.routes import agents as agents_route
-from app.routes import compare, health, knowledge, recordings, rerun_relay, sessions, stream, viser_relay, vocabulary
+from app.routes import (
+    compare,
+    health,
+    knowledge,
+    recordings,
+    rerun_relay,
+    sessions,
+    steps,
+    stream,
+    viser_relay,
+    vocabulary,
+)
 from app.routes import viser as viser_route
 from app.security import add_protection
 from app.sessions import SessionManager, reap_forever
@@ -67,7 +78,18 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
     )
     add_protection(app, settings)
     add_error_handlers(app)
-    for module in (health, sessions, knowledge, stream, vocabulary, agents_route, compare, viser_route, recordings):
+    for module in (
+        health,
+        sessions,
+        steps,
+        knowledge,
+        stream,
+        vocabulary,
+        agents_route,
+        compare,
+        viser_route,
+        recordings,
+    ):
         app.include_router(module.router)
     app.include_router(recordings.viewer_router)
     app.include_router(viser_relay.router)

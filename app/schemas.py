@@ -46,6 +46,7 @@ class SessionInfo(BaseModel):
     auto_next: bool = Field(True, description="a finished episode rolls on to a new room by itself while playing")
     next_episode_in: float | None = Field(None, description="seconds until the next room starts; null: not rolling")
     probe: str = Field("online", description="the probe answering: 'online' or 'posthoc'")
+    driver: str = Field("agent", description="who picks the actions: 'agent' (its policy) or 'human' (POST .../act)")
 
 
 class CreatedSession(SessionInfo):
@@ -79,10 +80,24 @@ class Control(RequestBody):
     probe: Literal["online", "posthoc"] | None = Field(
         None, description="the probe that answers: 'online' (trained beside the agent) or 'posthoc' where it has one"
     )
+    driver: Literal["agent", "human"] | None = Field(
+        None,
+        description="who picks the actions: 'agent' (its policy, on the playback clock) or 'human' (the session "
+        "pauses and steps only on POST .../act); the episode and the agent's state go on as they are",
+    )
+
+
+class Act(RequestBody):
+    """A person's action for the room (while the session's driver is 'human')."""
+
+    action: str = Field(description="an action name of GET /api/vocabulary's 'actions', e.g. 'MOVE_FORWARD'")
 
 
 class AskQuestion(RequestBody):
     question: str = Field(description="an English question, e.g. 'What is the color of the chair?'")
+    step: int | None = Field(
+        None, strict=True, ge=0, description="answer on the state of this kept step (GET .../steps); absent: now"
+    )
 
 
 class Answer(BaseModel):
@@ -139,6 +154,47 @@ class Knowledge(BaseModel):
         "knowledge is first asked for, the page asks from its first frame)"
     )
     objects: list[ObjectKnowledge]
+
+
+class KeptStepInfo(BaseModel):
+    """One kept step in ``GET /api/sessions/{id}/steps``."""
+
+    step: int
+    action: str | None = Field(description="the action that led to this step; null at step 0")
+    driver: str | None = Field(description="who picked it: 'agent' or 'human'; null at step 0")
+    reward: float
+    done: bool
+    hd: bool = Field(description="its ego_hd.jpg was rendered (only while a client wanted the HD camera)")
+    knowledge: bool = Field(description="its knowledge was computed (only while a client wanted it)")
+
+
+class StepList(BaseModel):
+    """The steps of the current episode a session keeps for rewinding, oldest first."""
+
+    episode: int
+    steps: list[KeptStepInfo]
+    max_kept_steps: int = Field(description="the most steps kept (the server's --max-kept-steps); oldest go first")
+    bytes: int = Field(description="what the kept steps hold: JPEGs, states, answers, knowledge")
+
+
+class StepView(BaseModel):
+    """One kept step as it was shown live: its counters, the followed question's answers and the knowledge."""
+
+    id: str
+    episode: int
+    step: int
+    seed: int
+    level: str
+    suggested_question: str
+    reward: float
+    episode_return: float
+    visits: int
+    done: bool
+    action: str | None = Field(description="the action that led to this step; null at step 0")
+    driver: str | None = Field(description="who picked it: 'agent' or 'human'; null at step 0")
+    answer: AnswerUpdate = Field(description="the followed question's top 5 at this step (every field null: none)")
+    knowledge: Knowledge | None = Field(description="what the probe knew of each object; null: not computed then")
+    frames: dict[str, str | None] = Field(description="view -> its URL under this step (ego_hd null: not rendered)")
 
 
 class QuestionProblem(BaseModel):

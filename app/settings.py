@@ -88,6 +88,9 @@ class ServerSettings:
     """Updates queued per stream client before the oldest is dropped (a slow client drops frames)."""
     max_question_chars: int = 200
     """Longest question accepted."""
+    max_kept_steps: int = 1000
+    """Most steps of its current episode a session keeps for rewinding (``GET .../steps/{t}``; the oldest go first,
+    older episodes are dropped): about 17 kB a step with the page's views, so at most ~17 MB a session."""
     start_playing: bool = True
     """Whether a new session starts playing at once (tests start paused)."""
     seed: int | None = None
@@ -159,8 +162,8 @@ class ServerSettings:
             raise ValueError(f"hd_width must be in 64..1920 pixels, got {self.hd_width}")
         if not 1 <= self.display_scale <= 16:
             raise ValueError(f"display_scale must be in 1..16, got {self.display_scale}")
-        if self.stream_queue_size < 1 or self.max_question_chars < 1:
-            raise ValueError("stream_queue_size and max_question_chars must be >= 1")
+        if self.stream_queue_size < 1 or self.max_question_chars < 1 or self.max_kept_steps < 1:
+            raise ValueError("stream_queue_size, max_question_chars and max_kept_steps must be >= 1")
         if not 0 <= self.viser_port <= 65535:
             raise ValueError(f"viser_port must be in 0..65535 (0 picks a free port), got {self.viser_port}")
         if not 0 <= self.rerun_grpc_port <= 65535:

@@ -1,4 +1,4 @@
-"""Sessions under ``/api/sessions``: create, list, read, delete, control, frames and one-shot answers."""
+"""Sessions under ``/api/sessions``: create, list, read, delete, control, a person's actions, frames and answers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ from fastapi import APIRouter, HTTPException, Request, Response
 from app.answers import answer_update
 from app.deps import AnySession, LiveSession, Manager, Settings, presented_tokens, token_matches
 from app.questions import QuestionRejected, check_question
+from app.routes.steps import kept_step
 from app.schemas import (
+    Act,
     AnswerUpdate,
     AskQuestion,
     Control,
@@ -18,10 +20,14 @@ from app.schemas import (
     SessionList,
 )
 from app.sessions import SessionLimitError
+from app.sessions.control import DriverConflict
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
 _BUSY = {503: {"description": "every session slot is in use"}}
+_CONFLICT = {
+    409: {"description": "a command for the other driver (play or step while a person drives, or the reverse)"}
+}
 _NOT_FOUND = {
     404: {"description": "no such session"},
     401: {"description": "no session token (X-Session-Token header or `token` query parameter)"},
@@ -67,16 +73,33 @@ def delete_session(session: AnySession, manager: Manager) -> Response:
     return Response(status_code=204)
 
 
-@router.post("/{session_id}/control", response_model=SessionInfo, responses=_NOT_FOUND)
+@router.post("/{session_id}/control", response_model=SessionInfo, responses={**_NOT_FOUND, **_CONFLICT})
 def control_session(body: Control, session: LiveSession, settings: Settings) -> dict[str, object]:
     """Play, pause, single-step, restart the room or draw a new one; ``speed`` sets steps per second, ``auto_next``
-    whether a finished episode rolls on to a new room, ``probe`` which probe answers (online or post hoc)."""
+    whether a finished episode rolls on to a new room, ``probe`` which probe answers (online or post hoc),
+    ``driver`` who picks the actions (``human``: the session pauses and steps only on ``POST .../act``)."""
     try:
-        session.control(body.action, body.speed, auto_next=body.auto_next, probe=body.probe)
+        session.control(body.action, body.speed, auto_next=body.auto_next, probe=body.probe, driver=body.driver)
     except ValueError as e:
         raise HTTPException(422, str(e)) from None
+    except DriverConflict as e:
+        raise HTTPException(409, str(e)) from None
     if body.action in ("step", "restart", "new_room"):
         session.wait_idle()
+    return session.status()
+
+
+@router.post("/{session_id}/act", response_model=SessionInfo, responses={**_NOT_FOUND, **_CONFLICT})
+def act(body: Act, session: LiveSession) -> dict[str, object]:
+    """While a person drives: the room takes ``action`` (GET /api/vocabulary's ``actions``) instead of the policy's,
+    the agent consumes the new frame as after its own action, and the reply is the session after the step."""
+    try:
+        session.act(body.action)
+    except ValueError as e:
+        raise HTTPException(422, str(e)) from None
+    except DriverConflict as e:
+        raise HTTPException(409, str(e)) from None
+    session.wait_idle()
     return session.status()
 
 
@@ -99,9 +122,11 @@ def read_frame(view: str, session: LiveSession) -> Response:
     responses={**_NOT_FOUND, 422: {"model": dict[str, QuestionProblem], "description": "a question to fix"}},
 )
 def answer_question(body: AskQuestion, session: LiveSession, settings: Settings) -> AnswerUpdate:
-    """The probe's top-5 answers on the agent's current state, and the ground truth where there is one."""
+    """The probe's top-5 answers on the agent's current state (or on kept step ``step``'s: GET .../steps), and the
+    ground truth where there is one."""
     try:
         question = check_question(body.question, session.agent.vocab, settings.max_question_chars)
     except QuestionRejected as e:
         raise HTTPException(422, e.detail()) from None
-    return answer_update(session, question, session.snapshot())
+    snap = session.snapshot() if body.step is None else kept_step(session, body.step).snapshot
+    return answer_update(session, question, snap)

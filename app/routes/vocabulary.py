@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import Agent, Settings
+from env.actions import ACTIONS
 from env.catalog import COLORS
 from env.questions.templates import LEVELS, question_slots, render
 from env.questions.vocab import MAX_QUESTION_TOKENS
@@ -22,7 +23,8 @@ def _examples(shapes: tuple[str, ...], per_level: int = 3) -> dict[str, list[str
 
 @router.get("/vocabulary")
 def get_vocabulary(agent: Agent, settings: Settings) -> dict[str, object]:
-    """Single question words, answers, the room's shapes, colours, example questions per level and the limits.
+    """Single question words, answers, the room's shapes, colours, example questions per level, the limits and the
+    room's action names (what ``POST /api/sessions/{id}/act`` takes).
 
     ``shapes`` and the examples are those of the served agent's rooms (``EnvConfig.shapes``: ten for a run of
     the ``cpu10`` room); the words and answers are the probe's whole vocabulary.
@@ -37,4 +39,5 @@ def get_vocabulary(agent: Agent, settings: Settings) -> dict[str, object]:
         "examples": _examples(shapes),
         "max_question_chars": settings.max_question_chars,
         "max_question_tokens": MAX_QUESTION_TOKENS,
+        "actions": list(ACTIONS),
     }

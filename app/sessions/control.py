@@ -17,10 +17,16 @@ from collections.abc import Callable
 from app.settings import ServerSettings
 
 ACTIONS = ("play", "pause", "step", "restart", "new_room")
+DRIVERS = ("agent", "human")
+"""Who picks the room's actions: the agent's policy (playing on its clock), or a person (``POST .../act``)."""
 FEATURES = ("hd", "knowledge")
 """Per-step work a session does only while someone wants it: the HD camera and the knowledge of every object."""
 WANTED_SECONDS = 10.0
 """A REST request for a feature keeps it computed after every step this long (a stream client: while it is on)."""
+
+
+class DriverConflict(RuntimeError):
+    """A command for the other driver: ``play`` / ``step`` while a person drives, an action while the agent does."""
 
 
 class Playback:
@@ -33,6 +39,7 @@ class Playback:
         self._playing = settings.start_playing
         self._speed = settings.steps_per_second
         self._auto_next = settings.auto_next
+        self._driver = "agent"
         self._stop = False
         self._working = False
         self._done = False  # the published step ends its episode
@@ -46,6 +53,11 @@ class Playback:
             with self._cond:
                 self._auto_next = bool(auto_next)
         with self._cond:
+            if action in ("play", "step") and self._driver == "human":
+                raise DriverConflict(
+                    f"a person drives this session: {action!r} would step it with the agent's actions; send actions "
+                    'with POST .../act, or hand it back with POST .../control {"driver": "agent"}'
+                )
             if speed is not None:
                 self._speed = float(speed)
             if action is None:  # settings only
@@ -61,6 +73,20 @@ class Playback:
                     self._playing = False
                 self._commands.append("new_room" if action == "step" and self._done else action)
             self._cond.notify_all()
+
+    def drive(self, driver: str) -> None:
+        """Hand the room to ``driver`` (:data:`DRIVERS`); a person's session pauses: it steps only on their actions."""
+        if driver not in DRIVERS:
+            raise ValueError(f"unknown driver {driver!r}; choose one of {', '.join(DRIVERS)}")
+        with self._cond:
+            self._driver = driver
+            if driver == "human":
+                self._playing = False
+            self._cond.notify_all()
+
+    @property
+    def driver(self) -> str:
+        return self._driver
 
     def queue(self, command: str) -> None:
         """Have the session thread apply ``command`` next (after those already queued)."""
@@ -116,13 +142,13 @@ class Playback:
                 if self._commands:
                     self._working = True
                     return self._commands.popleft()
-                if self._playing and not self._done:
+                if self._playing and not self._done and self._driver == "agent":
                     wait = self._next_tick - time.monotonic()
                     if wait <= 0:
                         self._next_tick = max(self._next_tick + 1.0 / self._speed, time.monotonic())
                         return "tick"
                     self._cond.wait(wait)
-                elif self._playing and self._auto_next and self._done_at is not None:
+                elif self._playing and self._auto_next and self._done_at is not None and self._driver == "agent":
                     # The finished episode stays on screen for a pause, then a new room starts by itself.
                     wait = self._done_at + self.settings.auto_next_pause_seconds - time.monotonic()
                     if wait <= 0:

@@ -25,12 +25,14 @@ import torch
 from app.agent import InspectedAgent, ProbeKind
 from app.live import QuestionTracker
 from app.questions import TypedQuestion
-from app.sessions.control import ACTIONS, FeatureWants, Playback
+from app.sessions.control import ACTIONS, DRIVERS, DriverConflict, FeatureWants, Playback
+from app.sessions.history import StepHistory
 from app.sessions.questions import AnswerKey, KnowledgeTracker
 from app.sessions.render import encode_jpeg, render_hd, room_pose
 from app.sessions.snapshot import Snapshot, SnapshotBoard
 from app.sessions.stepping import EpisodeStart, EpisodeStepper
 from app.settings import MIN_STEPS_PER_SECOND, ServerSettings
+from env.actions import ACTIONS as ROOM_ACTIONS
 from env.questions.templates import LEVELS
 from env.room_env import RoomEnv
 
@@ -67,6 +69,9 @@ class Session:
         self.playback = Playback(settings)
         self.features = FeatureWants()
         self._board = SnapshotBoard()
+        self.history = StepHistory(settings.max_kept_steps)
+        """The current episode's steps as they were shown, for rewinding."""
+        self._taken: tuple[str, int] | None = None  # who picked the action that led to the shown step, and which
         self._answer_key = AnswerKey(agent)
         self._knowledge = KnowledgeTracker(agent)
         self._ready = threading.Event()
@@ -91,12 +96,23 @@ class Session:
             raise self._error
 
     def control(
-        self, action: str | None, speed: float | None = None, auto_next: bool | None = None, probe: str | None = None
+        self,
+        action: str | None,
+        speed: float | None = None,
+        auto_next: bool | None = None,
+        probe: str | None = None,
+        driver: str | None = None,
     ) -> None:
         """Apply ``play`` / ``pause`` / ``step`` / ``restart`` / ``new_room`` (None: none), and a new speed
-        (steps/s), rolling on to a new room after an episode (``auto_next``) and the probe, each if given."""
+        (steps/s), rolling on to a new room after an episode (``auto_next``), the probe and the driver (``agent`` or
+        ``human``: see :meth:`act`), each if given; the driver changes first, and the episode goes on as it is.
+
+        :class:`~app.sessions.control.DriverConflict` for ``play`` or ``step`` while a person drives.
+        """
         if action is not None and action not in ACTIONS:
             raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
+        if driver is not None and driver not in DRIVERS:
+            raise ValueError(f"unknown driver {driver!r}; choose one of {', '.join(DRIVERS)}")
         if speed is not None and not MIN_STEPS_PER_SECOND <= speed <= self.settings.max_steps_per_second:
             raise ValueError(
                 f"speed must be in [{MIN_STEPS_PER_SECOND:g}, {self.settings.max_steps_per_second:g}] steps per second"
@@ -104,12 +120,41 @@ class Session:
         if probe is not None and probe not in self.agent.probe_kinds:
             kinds = ", ".join(self.agent.probe_kinds)
             raise ValueError(f"agent {self.agent.name!r} has no {probe!r} probe; choose {kinds}")
+        if action in ("play", "step") and (driver or self.playback.driver) == "human":
+            self.playback.control(action, None, None)  # raises DriverConflict, saying what to do instead
         if probe is not None and probe != self._probe:
             self._probe = probe  # type: ignore[assignment]
             self.question.new_episode()  # the timeline restarts: its points were the other probe's
             self.playback.queue("question")
         self.touch()
+        if driver is not None:
+            self.playback.drive(driver)
         self.playback.control(action, speed, auto_next)
+
+    def act(self, action: str) -> None:
+        """Have the room take ``action`` (a name of :data:`env.actions.ACTIONS`) in place of the policy's draw, while
+        a person drives; the agent consumes the step as its own.  Without waiting (:meth:`wait_idle`).
+
+        ``ValueError`` for an unknown action, :class:`~app.sessions.control.DriverConflict` while the agent drives or
+        once the episode has ended.
+        """
+        if action not in ROOM_ACTIONS:
+            raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ROOM_ACTIONS)}")
+        if self.playback.driver != "human":
+            raise DriverConflict(
+                'the agent drives this session: take the controls first with POST .../control {"driver": "human"}'
+            )
+        if self.snapshot().done:
+            raise DriverConflict(
+                'the episode has ended: start the next with POST .../control {"action": "restart"} or "new_room"'
+            )
+        self.touch()
+        self.playback.queue(f"act:{ROOM_ACTIONS.index(action)}")
+
+    @property
+    def driver(self) -> str:
+        """Who picks the room's actions: ``agent`` or ``human``."""
+        return self.playback.driver
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
         """Wait until every queued command has been applied (or the session stopped); False on timeout."""
@@ -146,6 +191,7 @@ class Session:
             "auto_next": self.playback.auto_next,
             "next_episode_in": self.playback.next_episode_in(snap.done),
             "probe": self._probe,
+            "driver": self.playback.driver,
         }
 
     @property
@@ -297,6 +343,9 @@ class Session:
         if command in ("tick", "step"):
             if not snap.done:
                 self._step()
+        elif command.startswith("act:"):  # a person's action; one queued past the episode's end is dropped
+            if not snap.done:
+                self._step(int(command.removeprefix("act:")))
         elif command == "restart":
             self._begin_episode(snap.seed, snap.episode + 1)
         elif command == "new_room":
@@ -314,6 +363,8 @@ class Session:
     def _republish(self, snap: Snapshot) -> None:
         """Replace the latest snapshot by ``snap`` (the same step with more in it) and tell the listeners."""
         self.playback.published(snap.done)
+        driver, action = self._taken if self._taken is not None else (None, None)
+        self.history.keep(snap, self._probe, driver, action)
         self._board.publish(snap)
 
     def _render_hd(self) -> bytes:
@@ -328,14 +379,17 @@ class Session:
         self.playback.episode_begins()
         start = self._stepper.reset(seed, self.level)
         self._episode = (episode, start)
+        self._taken = None
         self._knowledge.new_episode(start.objects)
         self._see(0)
         self.question.new_episode()
         self.playback.ticks_from_now()
         self._publish(step=0, reward=0.0, visits=start.visits, done=False)
 
-    def _step(self) -> None:
-        outcome = self._stepper.step()
+    def _step(self, action: int | None = None) -> None:
+        """One step: the policy's action, or ``action`` (a person's)."""
+        outcome = self._stepper.step(action)
+        self._taken = ("agent" if action is None else "human", outcome.action)
         step = self.snapshot().step + 1
         self._see(step)
         if outcome.done:
