@@ -90,7 +90,7 @@ class ServerSettings:
     """Longest question accepted."""
     max_kept_steps: int = 1000
     """Most steps of its current episode a session keeps for rewinding (``GET .../steps/{t}``; the oldest go first,
-    older episodes are dropped): about 17 kB a step with the page's views, so at most ~17 MB a session."""
+    older episodes are dropped): about 18 kB a step with the page's views (at most 25 kB), so at most ~25 MB."""
     start_playing: bool = True
     """Whether a new session starts playing at once (tests start paused)."""
     seed: int | None = None
