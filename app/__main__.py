@@ -23,6 +23,7 @@ FLAGS = (
     "checkpoints_dir",
     "max_sessions",
     "max_steps_per_second",
+    "max_kept_steps",
     "seed",
     "viser",
     "viser_port",
