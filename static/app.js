@@ -10,7 +10,7 @@ const EGO_TAG = 1, MAP_TAG = 2, EGO_HD_TAG = 3;
 const $ = (id) => document.getElementById(id);
 const state = {
   session: null, ws: null, views: [], vocab: new Set(), sendTimer: null, compare: false, tokens: {},
-  hd: true, agents: {}, suggestionsEpisode: null,
+  hd: true, agents: {}, suggestionsEpisode: null, actions: new Set(), driving: false, acting: false,
 };
 
 function showError(text) {
@@ -295,6 +295,47 @@ async function control(action, extra) {
   } catch (e) { showError(e.message); }
 }
 
+// Driving by hand: keys -> action names of GET /api/vocabulary's "actions"; Shift adds GRAB to a move or look.
+const KEY_ACTIONS = {
+  w: "MOVE_FORWARD", s: "MOVE_BACKWARD", a: "MOVE_LEFT", d: "MOVE_RIGHT",
+  ArrowLeft: "LOOK_LEFT", ArrowRight: "LOOK_RIGHT", ArrowUp: "LOOK_UP", ArrowDown: "LOOK_DOWN",
+  " ": "NOOP", g: "GRAB",
+};
+
+function keyAction(event) {
+  const key = event.key.length === 1 ? event.key.toLowerCase() : event.key;
+  const name = KEY_ACTIONS[key];
+  if (!name) return null;
+  const held = event.shiftKey && name !== "GRAB" ? (name === "NOOP" ? "GRAB" : `GRAB+${name}`) : name;
+  return state.actions.has(held) ? held : null;
+}
+
+async function setDriving(on) {
+  try {
+    await Promise.all(state.views.map((v) => api("POST", `/api/sessions/${v.id}/control`, { driver: on ? "human" : "agent" })));
+    state.driving = on;
+    showError("");
+  } catch (e) { showError(e.message); $("drive").checked = state.driving; }
+  $("keymap").hidden = !state.driving;
+  $("play").disabled = $("step").disabled = state.driving;
+  if (state.driving) $("drive").blur();  // the keys go to the room, not to the checkbox
+}
+
+async function onKey(event) {
+  if (!state.driving || event.ctrlKey || event.metaKey || event.altKey) return;
+  const typing = 'input[type="text"], input:not([type]), textarea, select';
+  if (event.target.closest && event.target.closest(typing)) return;  // typing a question
+  const action = keyAction(event);
+  if (!action) return;
+  event.preventDefault();  // arrows and space would scroll the page
+  if (state.acting) return;  // one action at a time: a held key steps as fast as the room answers
+  state.acting = true;
+  try {
+    await Promise.all(state.views.map((v) => api("POST", `/api/sessions/${v.id}/act`, { action })));
+    showError("");
+  } catch (e) { showError(e.message); } finally { state.acting = false; }
+}
+
 function setHd(on) {
   state.hd = on;
   for (const view of state.views) {
@@ -308,6 +349,7 @@ function setHd(on) {
 async function loadVocabulary() {
   const v = await api("GET", "/api/vocabulary");
   state.vocab = new Set(v.words);
+  state.actions = new Set(v.actions);
   const list = $("examples");
   for (const examples of Object.values(v.examples)) {
     for (const q of examples) { const o = document.createElement("option"); o.value = q; list.appendChild(o); }
@@ -419,6 +461,8 @@ $("speed").addEventListener("change", () => control("play"));
 $("auto-next").addEventListener("change", () => control(null, { auto_next: $("auto-next").checked }));
 $("probe").addEventListener("change", () => control(null, { probe: $("probe").value }));
 $("hd").addEventListener("change", () => setHd($("hd").checked));
+$("drive").addEventListener("change", () => setDriving($("drive").checked));
+document.addEventListener("keydown", onKey);
 $("question").addEventListener("input", onQuestionInput);
 $("show-truth").addEventListener("change", () => state.views.forEach((v) => v.render()));
 window.addEventListener("resize", () => state.views.forEach((v) => v.render()));
