@@ -463,6 +463,8 @@ $("probe").addEventListener("change", () => control(null, { probe: $("probe").va
 $("hd").addEventListener("change", () => setHd($("hd").checked));
 $("drive").addEventListener("change", () => setDriving($("drive").checked));
 document.addEventListener("keydown", onKey);
+// A focused button or checkbox would also take Space (on keyup): while driving, a key drives and does nothing else.
+document.addEventListener("keyup", (event) => { if (state.driving && keyAction(event)) event.preventDefault(); });
 $("question").addEventListener("input", onQuestionInput);
 $("show-truth").addEventListener("change", () => state.views.forEach((v) => v.render()));
 window.addEventListener("resize", () => state.views.forEach((v) => v.render()));
