@@ -100,6 +100,37 @@ class SessionView {
     this.knowledgeHistory = [];
     this.knowledgeEpisode = null;
     this.followed = null;  // index of the object the timeline follows, or null: the question's top answer
+    this.rewound = null;  // {step, update, knowledge} of a kept step shown instead of the live one, or null
+  }
+
+  // Show kept step t (GET .../steps/{t}) instead of the live one: its frames, the answers to the question asked
+  // now on its state, and the knowledge then; the stream goes on underneath (live() returns).
+  async rewind(t) {
+    const base = `/api/sessions/${this.id}/steps/${t}`;
+    try {
+      const step = await api("GET", base);
+      const asked = this.last && this.last.question;
+      const update = asked ? await api("POST", `/api/sessions/${this.id}/answer`, { question: asked, step: t })
+        : step.answer;
+      this.rewound = { step: t, update: { ...this.last, ...update, episode_steps: this.last.episode_steps }, knowledge: step.knowledge };
+      const ego = state.hd && step.frames.ego_hd ? step.frames.ego_hd : step.frames.ego;
+      this.els.ego.src = withToken(ego, this.id);
+      this.els.map.src = withToken(step.frames.map, this.id);
+      if (this === state.views[0]) {
+        $("live").hidden = false;
+        $("rewound").textContent = `Rewound to step ${t} (action ${step.action || "none"}` +
+          `${step.driver ? `, by the ${step.driver === "human" ? "person" : "agent"}` : ""})`;
+      }
+      this.render();
+    } catch (e) { showError(e.message); }
+  }
+
+  live() {
+    this.rewound = null;
+    if (this.urls.map) this.els.map.src = this.urls.map;
+    this.showEgo();
+    if (this === state.views[0]) { $("live").hidden = true; $("rewound").textContent = ""; }
+    this.render();
   }
 
   connect(id) {
@@ -122,6 +153,7 @@ class SessionView {
     const key = tag === EGO_TAG ? "ego" : tag === EGO_HD_TAG ? "ego_hd" : "map";
     if (this.urls[key]) URL.revokeObjectURL(this.urls[key]);  // one live object URL per kind of frame
     this.urls[key] = URL.createObjectURL(blob.slice(1, blob.size, "image/jpeg"));
+    if (this.rewound) return;  // a kept step is shown: the live frames wait for live()
     if (key === "map") this.els.map.src = this.urls.map;
     else if ((key === "ego_hd") === state.hd) this.els.ego.src = this.urls[key];
   }
@@ -129,11 +161,12 @@ class SessionView {
   showEgo() {
     this.els.ego.classList.toggle("agent-input", !state.hd);
     const url = state.hd ? this.urls.ego_hd : this.urls.ego;
-    if (url) this.els.ego.src = url;
+    if (url && !this.rewound) this.els.ego.src = url;
   }
 
   onUpdate(u) {
     if (u.type && u.type !== "update") return;
+    if (this.rewound && this.last && u.episode !== this.last.episode) this.live();  // its steps are gone
     this.last = u;
     if (this.els.counters) this.els.counters.textContent = formatCounters(u);
     this.lastTruth = u.question ? u.ground_truth : undefined;
@@ -150,7 +183,7 @@ class SessionView {
   }
 
   render() {
-    const u = this.last || { answers: [] };
+    const u = (this.rewound && this.rewound.update) || this.last || { answers: [] };
     const showTruth = $("show-truth").checked;
     const list = this.els.answers;
     list.replaceChildren();
@@ -173,7 +206,8 @@ class SessionView {
     truth.hidden = !showTruth || this.lastTruth === undefined;
     truth.textContent = this.lastTruth === null ? "Ground truth: none here (the question has no answer in this room)"
       : `Ground truth: ${this.lastTruth}`;
-    const knowledge = this.knowledgeHistory[this.knowledgeHistory.length - 1] || null;
+    const knowledge = this.rewound ? this.rewound.knowledge
+      : this.knowledgeHistory[this.knowledgeHistory.length - 1] || null;
     drawKnowledgeRings(this.els.rings, this.els.map, knowledge, this.followed);
     if (this.els.objects) renderObjectList(this.els.objects, knowledge, this.followed, (i) => this.follow(i));
     this.renderTimeline();
@@ -187,6 +221,7 @@ class SessionView {
       const o = knowledge.objects[this.followed];
       canvas.hidden = false;
       drawObjectTimeline(canvas, this.knowledgeHistory, this.followed, u.episode_steps);
+      if (this.rewound) markStep(canvas, this.rewound.step, u.episode_steps);
       const fmt = (p) => (p === null ? "n/a" : percent(p));
       this.els.caption.textContent = `Following the ${o.color} ${o.shape} (${o.seen ? "seen" : "not seen yet"}): ` +
         `right colour ${fmt(o.p_color)}, right shape ${fmt(o.p_shape)} at step ${knowledge.step}; ticks: in view`;
@@ -197,6 +232,7 @@ class SessionView {
     if (!asked) { this.els.caption.textContent = ""; return; }
     const truth = $("show-truth").checked ? this.lastTruth : undefined;
     drawTimeline(canvas, this.timeline, u.episode_steps, truth);
+    if (this.rewound) markStep(canvas, this.rewound.step, u.episode_steps);
     const lastPoint = this.timeline[this.timeline.length - 1];
     this.els.caption.textContent = lastPoint
       ? `Top answer over the episode: now "${lastPoint[1]}" at ${(lastPoint[2] * 100).toFixed(0)}% (step ${lastPoint[0]})`
@@ -336,6 +372,28 @@ async function onKey(event) {
   } catch (e) { showError(e.message); } finally { state.acting = false; }
 }
 
+// The timeline is a scrubber: a click or a drag on it shows that step (the canvas's x axis: timeline.js).
+function stepAt(canvas, event, episodeSteps) {
+  const rect = canvas.getBoundingClientRect();
+  const left = 28, right = 6;  // probabilityAxes' padding
+  const f = (event.clientX - rect.left - left) / Math.max(1, rect.width - left - right);
+  return Math.round(Math.min(1, Math.max(0, f)) * episodeSteps);
+}
+
+function setupScrubber(view) {
+  const canvas = view.els.timeline;
+  let dragging = false, shown = null;
+  const show = (event) => {
+    if (!view.last) return;
+    const last = view.timeline.length ? view.timeline[view.timeline.length - 1][0] : view.last.step;
+    const t = Math.min(stepAt(canvas, event, view.last.episode_steps), last);
+    if (t !== shown) { shown = t; view.rewind(t); }
+  };
+  canvas.addEventListener("pointerdown", (e) => { dragging = true; shown = null; canvas.setPointerCapture(e.pointerId); show(e); });
+  canvas.addEventListener("pointermove", (e) => { if (dragging) show(e); });
+  canvas.addEventListener("pointerup", () => { dragging = false; });
+}
+
 function setHd(on) {
   state.hd = on;
   for (const view of state.views) {
@@ -443,6 +501,7 @@ async function start() {
         `${agent.trained && !agent.probe_trained ? ", untrained probe" : ""}`;
       state.views = [singleView(agent)];
       state.views[0].connect(s.id);
+      setupScrubber(state.views[0]);
       setupProbeChoice([agent]);
       setupViser(s.id);
       setupRecordings(s.id);
@@ -462,6 +521,7 @@ $("auto-next").addEventListener("change", () => control(null, { auto_next: $("au
 $("probe").addEventListener("change", () => control(null, { probe: $("probe").value }));
 $("hd").addEventListener("change", () => setHd($("hd").checked));
 $("drive").addEventListener("change", () => setDriving($("drive").checked));
+$("live").addEventListener("click", () => state.views.forEach((v) => v.live()));
 document.addEventListener("keydown", onKey);
 // A focused button or checkbox would also take Space (on keyup): while driving, a key drives and does nothing else.
 document.addEventListener("keyup", (event) => { if (state.driving && keyAction(event)) event.preventDefault(); });

@@ -73,3 +73,14 @@ function drawSeries(canvas, series, episodeSteps) {
     ctx.stroke();
   }
 }
+
+// The step a rewound page shows: a vertical orange line across the plot drawn last.
+function markStep(canvas, step, episodeSteps) {
+  const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
+  const pad = { left: 28, right: 6, top: 6, bottom: 14 };
+  const x = pad.left + ((width - pad.left - pad.right) * step) / Math.max(1, episodeSteps);
+  const ctx = canvas.getContext("2d");
+  ctx.strokeStyle = "#e08a00";
+  ctx.lineWidth = 2;
+  ctx.beginPath(); ctx.moveTo(x, pad.top); ctx.lineTo(x, height - pad.bottom); ctx.stroke();
+}

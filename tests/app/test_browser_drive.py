@@ -12,6 +12,7 @@ import pytest
 
 from tests.app.client import free_port, serving
 
+QUESTION = "How many red objects are there?"
 KEYS = [("w", "MOVE_FORWARD"), ("ArrowLeft", "LOOK_LEFT"), ("Shift+d", "GRAB+MOVE_RIGHT"), ("Space", "NOOP")]
 
 # The page's own session state (its top-level `state`), read over REST with its token.
@@ -74,5 +75,36 @@ def test_the_keys_drive_the_agent_step_by_step(browser, server_url):
         page.uncheck("#drive")
         page.wait_for_function("() => !state.driving", timeout=30_000)
         assert page.is_hidden("#keymap") and page.evaluate(SESSION, "")["driver"] == "agent"
+    finally:
+        page.close()
+
+
+def test_the_timeline_scrubs_back_to_a_step_and_shows_what_was_live_there(browser, server_url):
+    page = browser.new_page(viewport={"width": 1280, "height": 800}, bypass_csp=True)
+    try:
+        page.goto(server_url + "?seed=5")
+        page.wait_for_function("() => state.session && state.views[0].ws.readyState === 1", timeout=60_000)
+        page.fill("#question", QUESTION)
+        wait_for(page, lambda s: s["step"] >= 12, timeout=60)
+        page.click("#pause")
+        page.wait_for_function("() => state.views[0].timeline.length >= 10", timeout=30_000)
+        points = page.evaluate("state.views[0].timeline.map((p) => p[0])")  # steps since the question was asked
+        target, steps = points[len(points) // 2], page.evaluate("state.views[0].last.episode_steps")
+        box = page.locator("#timeline").bounding_box()  # probabilityAxes' x axis: 28 px left, 6 px right
+        page.mouse.click(box["x"] + 28 + (box["width"] - 34) * target / steps, box["y"] + box["height"] / 2)
+        page.wait_for_function("() => !document.getElementById('live').hidden", timeout=30_000)
+        page.wait_for_function("() => /Rewound to step \\d+/.test(document.getElementById('rewound').textContent)")
+        t = int(page.text_content("#rewound").split("step ")[1].split(" ")[0])
+        assert abs(t - target) <= 1 and points[0] <= t
+        shown = page.eval_on_selector_all(
+            "#answers li", "els => els.map(li => [li.querySelector('.label').textContent, li.lastChild.textContent])"
+        )
+        kept = page.evaluate(SESSION, f"/steps/{t}")
+        assert kept["answer"]["question"] == QUESTION  # the page's question was followed live
+        assert shown == [[a["answer"], f"{a['probability'] * 100:.1f}%"] for a in kept["answer"]["answers"]]
+        assert page.get_attribute("#map", "src").startswith(f"/api/sessions/{kept['id']}/steps/{t}/frames/map.jpg")
+        page.click("#live")
+        page.wait_for_function("() => document.getElementById('live').hidden && !state.views[0].rewound")
+        assert page.get_attribute("#map", "src").startswith("blob:")
     finally:
         page.close()
