@@ -149,7 +149,7 @@ class StreamClient:
             "question_error": self.question_error,
             "timeline": timeline,
             "dropped": self.dropped,
-            **{k: status[k] for k in ("auto_next", "next_episode_in")},
+            **{k: status[k] for k in ("auto_next", "next_episode_in", "driver")},
             "knowledge": snap.knowledge if "knowledge" in self.wanted else None,
         }
         return json.dumps(update)

@@ -7,6 +7,7 @@ cpu agent, with 5-step episodes so that a whole episode is rewound.
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import pytest
@@ -106,6 +107,25 @@ def test_switching_the_driver_mid_episode_keeps_the_episode_and_the_state(c):
     assert (r["episode"], r["step"], r["driver"]) == (0, 3, "agent")
     drivers = [k["driver"] for k in c.get(f"{base}/steps").json()["steps"]]
     assert drivers == [None, "agent", "human", "agent"]
+
+
+def test_the_stream_says_who_drives(c):
+    s = new_session(c, seed=2)
+    with c.websocket_connect(f"/api/sessions/{s['id']}/stream") as ws:
+        assert read_update(ws)["driver"] == "agent"
+        c.post(f"/api/sessions/{s['id']}/control", json={"driver": "human"})
+        c.post(f"/api/sessions/{s['id']}/act", json={"action": "NOOP"})
+        while (update := read_update(ws))["step"] != 1:
+            pass
+        assert update["driver"] == "human"
+
+
+def read_update(ws) -> dict:
+    """The next JSON update of a stream (its frames skipped)."""
+    while True:
+        message = ws.receive()
+        if message.get("text") is not None:
+            return json.loads(message["text"])
 
 
 def test_commands_for_the_other_driver_and_bad_input_say_what_to_do(c):
