@@ -34,7 +34,7 @@ import viser
 from PIL import Image
 
 from app.questions import QuestionRejected, check_question
-from app.sessions import Session, SessionLimitError, SessionManager, Snapshot
+from app.sessions import DriverConflict, Session, SessionLimitError, SessionManager, Snapshot
 from app.settings import ServerSettings
 from app.viser_geometry import BODY_TO_OPENCV, MeshPart, object_parts, room_parts
 from app.viser_guard import guard_viser
@@ -363,7 +363,11 @@ class ViserView:
     def _on_playback(self, label: str) -> None:
         session = self._session
         if session is not None:
-            session.control(label.lower().replace(" ", "_"))
+            try:
+                session.control(label.lower().replace(" ", "_"))
+            except DriverConflict as e:  # a person drives it from the page: say so rather than fail in a callback
+                self.status.content = f"**A person drives this session:** {e}"
+                return
             self._wake.set()
 
     def _set_visible(self, handles: dict[str, viser.MeshHandle], prefix: str, visible: bool) -> None:

@@ -19,8 +19,7 @@ from app.schemas import (
     SessionInfo,
     SessionList,
 )
-from app.sessions import SessionLimitError
-from app.sessions.control import DriverConflict
+from app.sessions import DriverConflict, SessionLimitError
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 

@@ -16,7 +16,7 @@ what the probe knows of each object), :mod:`~app.sessions.control` (playback: co
 :mod:`~app.sessions.session` (the session that puts them together) and :mod:`~app.sessions.manager`.
 """
 
-from app.sessions.control import ACTIONS, FEATURES, WANTED_SECONDS
+from app.sessions.control import ACTIONS, DRIVERS, FEATURES, WANTED_SECONDS, DriverConflict
 from app.sessions.manager import COMPARE_SIZES, SessionLimitError, SessionManager, reap_forever
 from app.sessions.render import encode_jpeg
 from app.sessions.session import START_TIMEOUT_SECONDS, Session
@@ -25,9 +25,11 @@ from app.sessions.snapshot import RoomPose, Snapshot
 __all__ = [
     "ACTIONS",
     "COMPARE_SIZES",
+    "DRIVERS",
     "FEATURES",
     "START_TIMEOUT_SECONDS",
     "WANTED_SECONDS",
+    "DriverConflict",
     "RoomPose",
     "Session",
     "SessionLimitError",
