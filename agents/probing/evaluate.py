@@ -29,6 +29,12 @@ pools the per-level episodes (not the compositional ones); intervals are Wilson 
 also holds ``"seen": {"accuracy", "ci95", "n"}``, the same over the episodes whose question is about objects the
 agent saw (each had at least 50 visible pixels in some frame of the episode; every object of the room for the
 room-wide levels; :mod:`env.questions.seen`): a question about an object never in view has no answer to read.
+Every level and ``overall`` also holds ``"calibration": {"temperature", "before": {"ece", "reliability", "n"},
+"after": {...}}``: the expected calibration error of the probe's top-1 probability and its reliability bins
+(``[{"confidence", "accuracy", "n"}]``, :func:`agents.probing.stats.calibration`) at ``T = 1`` and at the probe's
+fitted temperature (:mod:`agents.probing.temperature`; ``python -m agents.probe calibrate`` fits it on other
+held-out rooms; 1 where it was never fitted, and then before and after agree).  With fewer than about 1,000
+episodes per level the ECE is biased upward.
 """
 
 from __future__ import annotations
@@ -51,7 +57,8 @@ from agents.checkpoint import CheckpointError
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
-from agents.rollout import rollout
+from agents.probing.temperature import before_after, online_temperature, posthoc_temperature
+from agents.rollout import Rollout, rollout
 from env.cli import config_arguments, replace_arguments
 from env.questions import LEVELS
 from env.questions.seen import question_seen
@@ -117,6 +124,35 @@ def _policy_generator(seed: int, block: int, greedy: bool) -> torch.Generator | 
     return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, block, 1]).generate_state(1)[0]))
 
 
+def play_level(
+    model: torch.nn.Module,
+    envs: Sequence[QuestionWrapper],
+    level: str,
+    seeds: list[int],
+    policy: torch.Generator | None,
+    bar: tqdm | None = None,
+) -> Rollout:
+    """Play one episode of ``level`` per seed in batches of ``len(envs)`` with the agent's policy (sampled with
+    ``policy``, greedy if None): the state after each episode's last frame, its question and its answer."""
+    done = rollout(
+        model,
+        envs,
+        seeds,
+        options={"level": level},
+        greedy=policy is None,
+        generator=policy,
+        on_episodes=None if bar is None else bar.update,
+    )
+    assert done.questions is not None and done.answer_ids is not None
+    return done
+
+
+@torch.no_grad()
+def answer_logits(probe: torch.nn.Module, done: Rollout) -> torch.Tensor:
+    """The probe's logits ``[N, V]`` on each episode's question, read from the state after its last frame."""
+    return probe(done.state, done.questions).float()
+
+
 def _run_block(
     agent: LoadedAgent,
     envs: Sequence[QuestionWrapper],
@@ -124,28 +160,19 @@ def _run_block(
     seeds: list[int],
     policy: torch.Generator | None,
     bar: tqdm,
-) -> tuple[list[bool], list[bool]]:
-    """Play a block's episodes in batches of ``len(envs)``: True where the probe answered right, and True where
-    the agent saw every object the question ranges over (:mod:`env.questions.seen`)."""
+) -> tuple[list[bool], list[bool], torch.Tensor, torch.Tensor]:
+    """Play a block's episodes in batches of ``len(envs)``: True where the probe answered right, True where
+    the agent saw every object the question ranges over (:mod:`env.questions.seen`), and the probe's logits
+    ``[N, V]`` with the answers ``[N]`` (for its calibration)."""
     assert agent.probe is not None, "load the agent with its probe"
-    done = rollout(
-        agent.model,
-        envs,
-        seeds,
-        options={"level": level},
-        greedy=policy is None,
-        generator=policy,
-        on_episodes=bar.update,
-    )
-    assert done.questions is not None and done.answer_ids is not None
-    with torch.no_grad():
-        answers = agent.probe(done.state, done.questions).argmax(-1)
+    done = play_level(agent.model, envs, level, seeds, policy, bar)
+    logits = answer_logits(agent.probe, done)
     assert done.levels is not None and done.slots is not None and done.best_pixels is not None
     seen = [
         question_seen(lv, sl, objs, px)
         for lv, sl, objs, px in zip(done.levels, done.slots, done.objects, done.best_pixels, strict=True)
     ]
-    return (answers == done.answer_ids).tolist(), seen
+    return (logits.argmax(-1) == done.answer_ids).tolist(), seen, logits, done.answer_ids
 
 
 def summarise_seen(outcomes: Sequence[bool], seen: Sequence[bool]) -> dict[str, Any]:
@@ -174,6 +201,7 @@ def evaluate(
         raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
     if probe == "online":
         agent = load_agent(checkpoint_path, probe="trained")
+        temperature = online_temperature(agent.checkpoint.folder)
     else:
         agent = load_agent(checkpoint_path)
         folder = agent.checkpoint.folder / POSTHOC_DIR
@@ -183,9 +211,12 @@ def evaluate(
                 "or agents.export --probe DIR)"
             )
         agent.probe = load_probe(folder)
+        temperature = posthoc_temperature(folder)
     result: dict[str, Any] = {}
     pooled: list[bool] = []
     pooled_seen: list[bool] = []
+    pooled_logits: list[torch.Tensor] = []
+    pooled_answers: list[torch.Tensor] = []
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
     # Visibility tracked (a segmentation render per step) for the seen-object protocol; the frames are the same.
     rooms = [RoomEnv(replace(agent.env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
@@ -195,14 +226,19 @@ def evaluate(
             for level in levels:
                 block = LEVELS.index(level)
                 policy = _policy_generator(seed, block, greedy)
-                outcomes, seen = _run_block(agent, envs, level, eval_seeds(seed, block, episodes), policy, bar)
+                seeds = eval_seeds(seed, block, episodes)
+                outcomes, seen, logits, answers = _run_block(agent, envs, level, seeds, policy, bar)
                 result[level] = summarise_seen(outcomes, seen)
+                result[level]["calibration"] = before_after(logits, answers, temperature)
                 pooled, pooled_seen = pooled + outcomes, pooled_seen + seen
+                pooled_logits.append(logits)
+                pooled_answers.append(answers)
             result["compositional"] = {}
             for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
                 envs = [QuestionWrapper(room, levels=("shape",), split=split) for room in rooms]
                 policy = _policy_generator(seed, block, greedy)
-                outcomes, seen = _run_block(agent, envs, "shape", eval_seeds(seed, block, episodes), policy, bar)
+                seeds = eval_seeds(seed, block, episodes)
+                outcomes, seen, _, _ = _run_block(agent, envs, "shape", seeds, policy, bar)
                 result["compositional"][split] = summarise_seen(outcomes, seen)
     finally:
         for room in rooms:
@@ -210,10 +246,13 @@ def evaluate(
     info = {
         "checkpoint": str(agent.checkpoint.folder),
         "probe": probe,
+        "temperature": round(temperature, 4),
         "policy": "greedy" if greedy else "sampled",
         "seed": seed,
     }
-    return {"overall": summarise_seen(pooled, pooled_seen), **result, **info}
+    overall = summarise_seen(pooled, pooled_seen)
+    overall["calibration"] = before_after(torch.cat(pooled_logits), torch.cat(pooled_answers), temperature)
+    return {"overall": overall, **result, **info}
 
 
 @dataclass(frozen=True)
@@ -248,7 +287,9 @@ def format_table(result: dict[str, Any]) -> str:
     """A human-readable table of :func:`evaluate`'s result."""
     rows = [(k, v) for k, v in result.items() if isinstance(v, dict) and "accuracy" in v]
     rows += [(f"compositional/{k}", v) for k, v in result["compositional"].items()]
-    lines = [f"{'level':<22} {'accuracy':>8}  {'95% CI':<15} {'n':>6}   {'seen':>6}  {'95% CI':<15} {'n':>6}"]
+    head = f"{'level':<22} {'accuracy':>8}  {'95% CI':<15} {'n':>6}   {'seen':>6}  {'95% CI':<15} {'n':>6}"
+    calibrated = any("calibration" in s for _, s in rows)
+    lines = [head + (f"   {'ECE T=1':>7} {'ECE T':>7}" if calibrated else "")]
     for name, s in rows:
         lo, hi = s["ci95"]
         line = f"{name:<22} {s['accuracy']:>8.3f}  [{lo:.3f}, {hi:.3f}] {s['n']:>6}"
@@ -256,8 +297,16 @@ def format_table(result: dict[str, Any]) -> str:
             v = s["seen"]
             acc = "   n/a" if v["accuracy"] is None else f"{v['accuracy']:>6.3f}"
             line += f"   {acc}  [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}] {v['n']:>6}"
+        if "calibration" in s:
+            line += "".join(f" {_ece(s['calibration'][k]):>7}" for k in ("before", "after")).replace(" ", "   ", 1)
         lines.append(line)
+    if "temperature" in result:
+        lines.append(f"temperature T = {result['temperature']} (1: not calibrated)")
     return "\n".join(lines)
+
+
+def _ece(figures: dict[str, Any]) -> str:
+    return "-" if figures.get("ece") is None else f"{figures['ece']:.3f}"
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -7,6 +7,7 @@ train a fresh :class:`agents.probe.QAProbe` on those frozen states, and score it
     python -m agents.probe collect --checkpoint C --episodes N --seed S --out states.safetensors
     python -m agents.probe train --train states_train.safetensors --test states_test.safetensors [--json]
     python -m agents.probe run --checkpoint C --train-episodes 2000 --test-episodes 500 --seed S [--json]
+    python -m agents.probe calibrate --checkpoint C [--episodes 200] [--check-episodes 200]
 
 ``collect`` plays N episodes with the agent's policy (:func:`agents.rollout.rollout`, batched) in
 unconstrained rooms of the checkpoint's preset, seeded from ``--seed`` (held out from training
@@ -17,9 +18,11 @@ trains the probe with *many questions per episode*: every valid question of the 
 ``collect`` draws them); each batch draws a level uniformly, then a (room, question) pair
 uniformly within it; Adam on the cross-entropy.  One room's tens of questions are tens of facts
 learned from one episode, where the online probe of training sees one question per episode.
-``run`` does both in one go (temporary files, or ``--keep DIR``).  ``--reader R`` (collect and run) records
-R's network instead, as it consumes the very episodes C's agent plays: C's policy, R's representation.  With an
-untrained R, or another trained agent, it compares what two networks keep of the same frames.
+``run`` does both in one go (temporary files, or ``--keep DIR``).  ``calibrate`` fits the temperature of the
+checkpoint's probes on held-out rooms and writes it beside them (:mod:`agents.probing.calibrate`).  ``--reader R``
+(collect and run) records R's network instead, as it consumes the very episodes C's agent plays: C's policy, R's
+representation.  With an untrained R, or another trained agent, it compares what two networks keep of the same
+frames.
 
 Report (one JSON object with ``--json``): per level the test top-1 ``accuracy``, its Wilson 95%
 interval ``ci95`` and ``n`` (test pairs scored, at most ``--eval-per-level``; pairs of one room are
@@ -80,6 +83,8 @@ from agents.checkpoint import load_checkpoint, read_tagged_safetensors
 from agents.loading import load_agent
 from agents.nets import LSTMAgent, make_agent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
+from agents.probing.calibrate import add_arguments as calibrate_arguments
+from agents.probing.calibrate import run as run_calibration
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.probing.recency import by_recency, question_recency, steps_since_in_view
 from agents.probing.saved_probe import save_probe
@@ -919,7 +924,7 @@ _SHAPES_HELP = "rooms' shapes: own (the checkpoint's), an env preset (cpu10) or 
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """The ``python -m agents.probe`` command line (subcommands collect, train, run)."""
+    """The ``python -m agents.probe`` command line (subcommands collect, train, run, calibrate)."""
     parser = argparse.ArgumentParser(prog="python -m agents.probe", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     c = sub.add_parser("collect", help="play episodes and write their final agent states")
@@ -967,6 +972,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         f"(--train-episodes defaults to {STREAM_ROOMS:,}; the report's 'passes' says how often): a probe that "
         "cannot memorise its rooms",
     )
+    k = sub.add_parser("calibrate", help="fit the temperature of a checkpoint's probes on held-out rooms")
+    calibrate_arguments(k)
     args = parser.parse_args(argv)
     if args.command == "run":
         if args.train_episodes is None:
@@ -1104,6 +1111,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         elif args.command == "train":
             online = online_probe_of(args.online_probe) if args.online_probe else None
             _train_and_report(args, Path(args.train), Path(args.test), online)
+        elif args.command == "calibrate":
+            run_calibration(args)
         else:
             _run(args)
     except ValueError as e:  # CheckpointError, StatesFileError and bad settings: the message says what to fix

@@ -1,0 +1,213 @@
+"""Calibrate a checkpoint's probes on held-out rooms: ``python -m agents.probe calibrate --checkpoint C``.
+
+The agent plays ``--episodes`` held-out episodes per level in the protocol of :mod:`agents.probing.evaluate` (the
+episode sampler's balanced rooms and question, the sampled policy, the answer read from the state after the last
+frame), and every probe the checkpoint has (the online one, and the post-hoc one in ``C/posthoc``) answers the
+same episodes.  Each probe's temperature is fitted on the pooled pairs (:func:`agents.probing.temperature.
+fit_temperature`) and written beside it (:mod:`agents.probing.temperature` says where); ``--check-episodes`` more
+episodes per level, on other rooms, measure each level's ECE and reliability bins before and after.
+
+Rooms: the fit uses ``eval_seeds(seed, CALIBRATION_BLOCK + i, n)`` and the check ``eval_seeds(seed, CHECK_BLOCK + i,
+n)`` for the i-th level of :data:`env.questions.LEVELS`: apart from ``agents.evaluate``'s blocks (0 to 10, whose
+rooms the reported figures use) and the post-hoc probe's training and test rooms (blocks 100 and 101), and, as every
+evaluation room, from the training rooms (seeds of 2**32 and above).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from agents.checkpoint import CheckpointError
+from agents.loading import load_agent
+from agents.probe import QAProbe
+from agents.probing.evaluate import PROBES, _policy_generator, answer_logits, eval_seeds, play_level
+from agents.probing.saved_probe import POSTHOC_DIR, load_probe
+from agents.probing.temperature import (
+    before_after,
+    fit_temperature,
+    temperature_nll,
+    write_online_temperature,
+    write_posthoc_temperature,
+)
+from env.cli import config_arguments, replace_arguments
+from env.config import EnvConfig
+from env.questions import LEVELS
+from env.questions.wrapper import QuestionWrapper
+from env.room_env import RoomEnv
+
+CALIBRATION_BLOCK = 200
+"""Seed block of the fit's rooms of level i: ``CALIBRATION_BLOCK + i``."""
+CHECK_BLOCK = 300
+"""Seed block of the check's rooms of level i: ``CHECK_BLOCK + i``."""
+METHOD = "temperature scaling (Guo et al. 2017): one T > 0 minimising the NLL of softmax(logits / T)"
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    """What ``agents.probe calibrate`` plays and fits."""
+
+    episodes: int = 200
+    """Held-out episodes per level the temperature is fitted on (one question each)."""
+    check_episodes: int = 200
+    """Other held-out episodes per level on which each level's ECE is measured before and after; 0: no check."""
+    seed: int = 0
+    """Seed of the rooms and of the sampled actions."""
+    levels: tuple[str, ...] = LEVELS
+    """Levels whose episodes are played."""
+    probes: tuple[str, ...] = ()
+    """Probes to calibrate (online, posthoc); empty: every probe the checkpoint has."""
+    greedy: bool = False
+    """Arg-max actions instead of the sampled policy."""
+    batch_size: int = 32
+    """Rooms stepped in lock-step (one forward pass)."""
+    bins: int = 10
+    """Equal-width confidence bins of the ECE."""
+    write: bool = True
+    """Write each fitted temperature beside its probe (--no-write: report only)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.check_episodes < 0 or self.batch_size < 1 or self.bins < 1:
+            raise ValueError("episodes, batch_size and bins must be >= 1 and check_episodes >= 0")
+        unknown = [lv for lv in self.levels if lv not in LEVELS]
+        if unknown or not self.levels:
+            raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
+        bad = [p for p in self.probes if p not in PROBES]
+        if bad:
+            raise ValueError(f"unknown probes {bad}; choose from {', '.join(PROBES)}")
+
+
+def _probes(checkpoint: str | Path, wanted: tuple[str, ...]) -> tuple[Any, dict[str, QAProbe]]:
+    """The agent and its probes by name; :class:`CheckpointError` for one asked for that it does not have."""
+    agent = load_agent(checkpoint, probe="any")
+    folder = agent.checkpoint.folder
+    probes: dict[str, QAProbe] = {}
+    if agent.probe_trained:
+        assert agent.probe is not None
+        probes["online"] = agent.probe
+    if (folder / POSTHOC_DIR).is_dir():
+        probes["posthoc"] = load_probe(folder / POSTHOC_DIR)
+    missing = [p for p in wanted if p not in probes]
+    if missing or not probes:
+        raise CheckpointError(f"{folder}: no trained {' or '.join(missing or PROBES)} probe to calibrate")
+    return agent, {name: probes[name] for name in (wanted or tuple(probes))}
+
+
+def collect_logits(
+    model: torch.nn.Module,
+    probes: dict[str, QAProbe],
+    env_cfg: EnvConfig,
+    cfg: CalibrateConfig,
+    first_block: int,
+    episodes: int,
+    desc: str,
+) -> dict[str, tuple[dict[str, torch.Tensor], torch.Tensor]]:
+    """Per level: every probe's logits ``[episodes, V]`` on the same held-out episodes, and their answers."""
+    rooms = [RoomEnv(env_cfg) for _ in range(min(cfg.batch_size, episodes))]
+    out = {}
+    try:
+        envs = [QuestionWrapper(room) for room in rooms]
+        with tqdm(total=episodes * len(cfg.levels), desc=desc, unit="episode", file=sys.stderr) as bar:
+            for level in cfg.levels:
+                block = first_block + LEVELS.index(level)
+                seeds = eval_seeds(cfg.seed, block, episodes)
+                done = play_level(model, envs, level, seeds, _policy_generator(cfg.seed, block, cfg.greedy), bar)
+                out[level] = ({name: answer_logits(p, done) for name, p in probes.items()}, done.answer_ids)
+    finally:
+        for room in rooms:
+            room.close()
+    return out
+
+
+def _pooled(per_level: dict[str, tuple[dict[str, torch.Tensor], torch.Tensor]], name: str):
+    return torch.cat([lg[name] for lg, _ in per_level.values()]), torch.cat([a for _, a in per_level.values()])
+
+
+def calibrate(checkpoint: str | Path, cfg: CalibrateConfig | None = None) -> dict[str, Any]:
+    """Fit each probe's temperature on held-out rooms, check it on others, write it (module docstring)."""
+    cfg = cfg or CalibrateConfig()
+    start = time.perf_counter()
+    agent, probes = _probes(checkpoint, cfg.probes)
+    folder = agent.checkpoint.folder
+    fit = collect_logits(agent.model, probes, agent.env_cfg, cfg, CALIBRATION_BLOCK, cfg.episodes, "fit rooms")
+    check = None
+    if cfg.check_episodes:
+        check = collect_logits(agent.model, probes, agent.env_cfg, cfg, CHECK_BLOCK, cfg.check_episodes, "check rooms")
+    policy = "greedy" if cfg.greedy else "sampled"
+    report: dict[str, Any] = {"checkpoint": str(folder), "method": METHOD, "config": asdict(cfg), "probes": {}}
+    for name in probes:
+        logits, answers = _pooled(fit, name)
+        t = fit_temperature(logits, answers)
+        details: dict[str, Any] = {
+            "method": METHOD,
+            "fit": {
+                "seed": cfg.seed,
+                "blocks": [CALIBRATION_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
+                "episodes_per_level": cfg.episodes,
+                "n": len(answers),
+                "policy": policy,
+                "nll_before": round(temperature_nll(logits, answers, 1.0), 4),
+                "nll_after": round(temperature_nll(logits, answers, t), 4),
+                **before_after(logits, answers, t, cfg.bins),
+            },
+        }
+        if check is not None:
+            levels = {lv: before_after(lg[name], a, t, cfg.bins) for lv, (lg, a) in check.items()}
+            details["check"] = {
+                "seed": cfg.seed,
+                "blocks": [CHECK_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
+                "episodes_per_level": cfg.check_episodes,
+                "policy": policy,
+                **levels,
+                "overall": before_after(*_pooled(check, name), t, cfg.bins),
+            }
+        if cfg.write:
+            write = write_online_temperature if name == "online" else write_posthoc_temperature
+            details["written_to"] = str(write(folder if name == "online" else folder / POSTHOC_DIR, t, details))
+        report["probes"][name] = {"temperature": round(t, 4), **details}
+    report["seconds"] = round(time.perf_counter() - start, 1)
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """A table per probe: its temperature, and per level of the check rooms the ECE before and after."""
+    lines = []
+    for name, r in report["probes"].items():
+        fit = r["fit"]
+        lines.append(
+            f"== {name}: T = {r['temperature']} (fit on {fit['n']} pairs, NLL {fit['nll_before']} -> "
+            f"{fit['nll_after']}, ECE {fit['before']['ece']} -> {fit['after']['ece']})"
+        )
+        check = r.get("check")
+        if check:
+            lines.append(f"{'check level':<18} {'n':>6} {'ECE T=1':>8} {'ECE T':>8}")
+            for lv in (*report["config"]["levels"], "overall"):
+                if lv in check:
+                    c = check[lv]
+                    lines.append(f"{lv:<18} {c['before']['n']:>6} {c['before']['ece']:>8} {c['after']['ece']:>8}")
+        if "written_to" in r:
+            lines.append(f"written to {r['written_to']}")
+    lines.append(f"{report['seconds']} s")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``calibrate``'s flags: the checkpoint, a flag per :class:`CalibrateConfig` field, the output's."""
+    parser.add_argument("--checkpoint", required=True, help="checkpoint folder, run folder or exported folder")
+    config_arguments(parser, CalibrateConfig, title="calibration")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (default: a table)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+
+
+def run(args: argparse.Namespace) -> None:
+    """``agents.probe calibrate``: calibrate, then print the report (JSON or a table)."""
+    report = calibrate(args.checkpoint, replace_arguments(CalibrateConfig(), args))
+    print(json.dumps(report, indent=2) if args.json else format_report(report))

@@ -1,0 +1,175 @@
+"""Temperature scaling of a probe's answers, and where each probe keeps its temperature.
+
+Temperature scaling (Guo et al. 2017, "On calibration of modern neural networks"): one scalar ``T > 0`` divides
+the probe's logits, chosen to minimise the negative log-likelihood of the right answers on held-out question
+pairs.  It moves no arg-max, so a probe's accuracy is unchanged and only its stated confidence moves; with one
+parameter it cannot over-fit a thousand pairs (histogram binning or isotonic regression, per level, would need
+many more pairs per level than a CPU budget gives, and Guo et al. find them no better).  The NLL is convex in
+``1 / T`` (a log-sum-exp minus a linear term), so it is unimodal in ``log T`` and a golden-section search on
+``log T`` over :data:`TEMPERATURE_RANGE` finds its minimum.
+
+Where T is kept (absent means ``T = 1``, so folders written before calibration load unchanged):
+
+* a post-hoc probe (:mod:`agents.probing.saved_probe`): ``"temperature"`` in its ``config.json``, with the fit and
+  its held-out check in ``"calibration"``;
+* the online probe: :data:`ONLINE_CALIBRATION` (``calibration.json``) in the checkpoint folder, ``{"format",
+  "probe": "online", "temperature", "calibration"}``; ``agents.export`` copies it.
+
+``python -m agents.probe calibrate`` (:mod:`agents.probing.calibrate`) fits and writes both.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from agents.checkpoint import CheckpointError
+from agents.probing.saved_probe import PROBE_CONFIG
+from agents.probing.stats import calibration
+
+TEMPERATURE_KEY = "temperature"
+CALIBRATION_KEY = "calibration"
+ONLINE_CALIBRATION = "calibration.json"
+"""The online probe's temperature, beside the checkpoint's weights."""
+CALIBRATION_FORMAT = "probing-emergent-semantics/calibration/1"
+TEMPERATURE_RANGE = (0.05, 20.0)
+"""The temperatures searched: a fit at either end says the probe's logits carry (almost) no ranking, or are
+(almost) always right."""
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def temperature_nll(logits: Tensor, answers: Tensor, temperature: float) -> float:
+    """Mean negative log-likelihood of ``answers`` ``[N]`` under ``softmax(logits / temperature)`` (``[N, V]``)."""
+    return float(torch.nn.functional.cross_entropy(logits.double() / temperature, answers))
+
+
+def fit_temperature(
+    logits: Tensor, answers: Tensor, bounds: tuple[float, float] = TEMPERATURE_RANGE, iterations: int = 60
+) -> float:
+    """The ``T`` in ``bounds`` minimising :func:`temperature_nll` on held-out pairs (logits ``[N, V]``, answers
+    ``[N]``)."""
+    if logits.dim() != 2 or answers.shape != logits.shape[:1]:
+        raise ValueError(f"need logits [N, V] and answers [N], got {tuple(logits.shape)} and {tuple(answers.shape)}")
+    if len(answers) == 0:
+        raise ValueError("no question pair to fit a temperature on")
+    lo, hi = math.log(bounds[0]), math.log(bounds[1])
+    if not (0 < bounds[0] < bounds[1] and math.isfinite(hi)):
+        raise ValueError(f"temperature bounds must be 0 < low < high, got {bounds}")
+    z, y = logits.detach().double(), answers.long()
+
+    def nll(log_t: float) -> float:
+        return temperature_nll(z, y, math.exp(log_t))
+
+    a, b = lo + (1 - _GOLDEN) * (hi - lo), lo + _GOLDEN * (hi - lo)
+    fa, fb = nll(a), nll(b)
+    for _ in range(iterations):  # the bracket shrinks by 0.618 each time: 60 steps leave ~1e-12 of log T
+        if fa <= fb:
+            hi, b, fb = b, a, fa
+            a = lo + (1 - _GOLDEN) * (hi - lo)
+            fa = nll(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + _GOLDEN * (hi - lo)
+            fb = nll(b)
+    return math.exp((lo + hi) / 2)
+
+
+def confidence(logits: Tensor, temperature: float = 1.0) -> Tensor:
+    """The top-1 probability ``[N]`` of ``softmax(logits / temperature)`` over the whole vocabulary (``[N, V]``)."""
+    return (logits.double() / temperature).softmax(-1).max(-1).values
+
+
+def before_after(logits: Tensor, answers: Tensor, temperature: float, bins: int = 10) -> dict[str, Any]:
+    """``{"temperature", "before": {"ece", "reliability", "n"}, "after": {...}}``: the calibration
+    (:func:`agents.probing.stats.calibration`) of the top-1 answers at ``T = 1`` and at ``temperature``."""
+    hits = (logits.argmax(-1) == answers).tolist()  # the same at every temperature
+    out: dict[str, Any] = {"temperature": round(float(temperature), 4)}
+    for name, t in (("before", 1.0), ("after", temperature)):
+        c = calibration(confidence(logits, t).tolist(), hits, bins)
+        out[name] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
+    return out
+
+
+def check_temperature(value: Any, where: str | Path) -> float:
+    """``value`` as a temperature; :class:`CheckpointError` naming ``where`` unless it is a finite number > 0."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        raise CheckpointError(f"{where}: temperature must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise CheckpointError(f"{path}: unreadable ({type(e).__name__}: {e})") from e
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def posthoc_temperature(folder: str | Path) -> float:
+    """A saved post-hoc probe's temperature (its ``config.json``'s ``"temperature"``; 1 where absent)."""
+    path = Path(folder) / PROBE_CONFIG
+    data = _read(path)
+    return check_temperature(data[TEMPERATURE_KEY], path) if TEMPERATURE_KEY in data else 1.0
+
+
+def online_calibration(checkpoint_folder: str | Path) -> dict[str, Any] | None:
+    """A checkpoint's :data:`ONLINE_CALIBRATION` (checked), or None where there is none."""
+    path = Path(checkpoint_folder) / ONLINE_CALIBRATION
+    if not path.exists():
+        return None
+    data = _read(path)
+    if data.get("format") != CALIBRATION_FORMAT or TEMPERATURE_KEY not in data:
+        raise CheckpointError(f"{path}: not a probe calibration (format {CALIBRATION_FORMAT}, with a temperature)")
+    check_temperature(data[TEMPERATURE_KEY], path)
+    return data
+
+
+def online_temperature(checkpoint_folder: str | Path) -> float:
+    """The online probe's temperature (:data:`ONLINE_CALIBRATION` in the checkpoint folder; 1 where absent)."""
+    data = online_calibration(checkpoint_folder)
+    return 1.0 if data is None else float(data[TEMPERATURE_KEY])
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``path`` atomically (a reader never sees half a file), readable by all as the exports are."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(data, indent=2) + "\n")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_posthoc_temperature(folder: str | Path, temperature: float, details: dict[str, Any]) -> Path:
+    """Put ``temperature`` and its fit (``details``) into a saved post-hoc probe's ``config.json``."""
+    path = Path(folder) / PROBE_CONFIG
+    data = _read(path)
+    data[TEMPERATURE_KEY] = check_temperature(temperature, path)
+    data[CALIBRATION_KEY] = details
+    _write_json(path, data)
+    return path
+
+
+def write_online_temperature(checkpoint_folder: str | Path, temperature: float, details: dict[str, Any]) -> Path:
+    """Write the online probe's :data:`ONLINE_CALIBRATION` into the checkpoint folder."""
+    path = Path(checkpoint_folder) / ONLINE_CALIBRATION
+    data = {
+        "format": CALIBRATION_FORMAT,
+        "probe": "online",
+        TEMPERATURE_KEY: check_temperature(temperature, path),
+        CALIBRATION_KEY: details,
+    }
+    _write_json(path, data)
+    return path
