@@ -15,18 +15,26 @@ achieves on held-out rooms and what a guess from the question alone achieves:
 best any answer chosen from the question's words can do under the episode sampler's balanced answers); a
 post-hoc report records the same ceiling per level, and that figure is used where it is there.  Where a file
 is absent the accuracy is None and the page says "not measured".
+
+Calibration (issue 33): per level and ``overall``, the expected calibration error and the reliability bins of the
+probe's top-1 probability, ``{"temperature", "before": {"ece", "reliability", "n"}, "after": {...}}``, before and
+after dividing its logits by its temperature (:mod:`agents.probing.temperature`).  They come from the evaluation
+where it was run at the probe's current temperature (``agents.evaluate --json`` reports them per level), else from
+the held-out check rooms of ``agents.probe calibrate`` (``calibration.json``'s or ``posthoc/config.json``'s
+``"calibration"``); None where neither has them.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from agents.probing.saved_probe import POSTHOC_DIR
 from agents.probing.saved_probe import PROBE_CONFIG as POSTHOC_CONFIG
 from agents.probing.saved_probe import PROBE_EVAL as POSTHOC_EVAL
+from agents.probing.temperature import ONLINE_CALIBRATION
 from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
@@ -49,9 +57,21 @@ class Accuracy:
     """Level -> held-out questions the accuracy was measured on (empty when not measured)."""
     source: str | None
     """What measured it, for people: the file's name and the protocol (never a path on the server's disk)."""
+    calibration: dict[str, dict[str, Any]] | None = None
+    """Level (and ``overall``) -> ``{"temperature", "before", "after"}``, each ``{"ece", "reliability", "n"}``;
+    None when nothing measured it."""
+    calibration_source: str | None = None
+    """What measured the calibration, for people (a file's name and the protocol)."""
 
     def describe(self) -> dict[str, Any]:
-        return {"probe_accuracy": self.probe, "question_only": self.question_only, "n": self.n, "source": self.source}
+        return {
+            "probe_accuracy": self.probe,
+            "question_only": self.question_only,
+            "n": self.n,
+            "source": self.source,
+            "calibration": self.calibration,
+            "calibration_source": self.calibration_source,
+        }
 
 
 def question_only(qcfg: QuestionConfig, weights: dict[str, int] | None = None) -> dict[str, float]:
@@ -84,6 +104,41 @@ def _counts(report: dict[str, Any]) -> dict[str, int]:
     return {k: int(v["n"]) for k, v in report.items() if k in (*LEVELS, "overall") and isinstance(v, dict) and "n" in v}
 
 
+def _calibrated_levels(
+    report: dict[str, Any], temperature: float | None = None, nested: bool = True
+) -> dict[str, dict[str, Any]]:
+    """``{level: report[level]["calibration"]}`` (``report[level]`` itself unless ``nested``) for each level (and
+    overall) that has before and after figures (at ``temperature``, when given: figures measured at another
+    temperature describe another probe)."""
+    out = {}
+    for key in (*LEVELS, "overall"):
+        entry = report.get(key)
+        c = (entry.get("calibration") if nested else entry) if isinstance(entry, dict) else None
+        if not (isinstance(c, dict) and isinstance(c.get("before"), dict) and isinstance(c.get("after"), dict)):
+            continue
+        if temperature is not None and not _same_temperature(c.get("temperature"), temperature):
+            continue
+        out[key] = {"temperature": c.get("temperature"), "before": c["before"], "after": c["after"]}
+    return out
+
+
+def _same_temperature(recorded: Any, temperature: float) -> bool:
+    return isinstance(recorded, int | float) and abs(float(recorded) - temperature) <= 1e-3 * max(1.0, temperature)
+
+
+def _calibration(
+    evaluation: dict[str, Any] | None, label: str, fitted: dict[str, Any] | None, fitted_label: str, temperature: float
+) -> tuple[dict[str, dict[str, Any]] | None, str | None]:
+    """The calibration figures (module docstring): the evaluation's at the probe's temperature, else the fit's check."""
+    if evaluation and (levels := _calibrated_levels(evaluation, temperature)):
+        return levels, f"{label}: held-out rooms per level, at T = {temperature:g})"
+    check = fitted.get("check") if isinstance(fitted, dict) else None
+    if isinstance(check, dict) and (levels := _calibrated_levels(check, nested=False)):
+        rooms = check.get("episodes_per_level", "?")
+        return levels, f"{fitted_label} (agents.probe calibrate: {rooms} check rooms per level, T = {temperature:g})"
+    return None, None
+
+
 def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accuracy:
     """A probe's figures from ``agents.evaluate --json``'s ``report`` (``label``: the file and the command)."""
     n = _counts(report)
@@ -95,29 +150,41 @@ def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accu
     return Accuracy(_levels(report), question_only(qcfg, n), n, source)
 
 
-def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig) -> Accuracy:
-    """The online probe's figures from ``folder/eval.json``; ``probe`` None when the folder has none."""
+def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig, temperature: float = 1.0) -> Accuracy:
+    """The online probe's figures from ``folder/eval.json`` (and its calibration, ``folder/calibration.json``);
+    ``probe`` None when the folder has none."""
     report = None if folder is None else _read_json(Path(folder) / EVAL_FILE)
     if report and report.get("probe", "online") != "online":
         report = None  # ``agents.evaluate --probe posthoc`` wrote it: another probe's figures, not the online one's
+    fitted = None if folder is None else _read_json(Path(folder) / ONLINE_CALIBRATION)
+    label = f"{EVAL_FILE} (agents.evaluate"
+    calibration, calibration_source = _calibration(
+        report, label, (fitted or {}).get("calibration"), ONLINE_CALIBRATION, temperature
+    )
     if not (report and _levels(report)):
-        return Accuracy(None, question_only(qcfg), {}, None)
-    return _evaluated(report, qcfg, f"{EVAL_FILE} (agents.evaluate")
+        return Accuracy(None, question_only(qcfg), {}, None, calibration, calibration_source)
+    return replace(_evaluated(report, qcfg, label), calibration=calibration, calibration_source=calibration_source)
 
 
-def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig) -> Accuracy:
+def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperature: float = 1.0) -> Accuracy:
     """A saved post-hoc probe's figures: ``agents.evaluate --probe posthoc``'s ``eval.json`` beside it where there,
-    else its ``config.json`` report (its own ceilings where recorded)."""
+    else its ``config.json`` report (its own ceilings where recorded); its calibration likewise, else the fit's."""
     evaluation = _read_json(Path(folder) / POSTHOC_EVAL)
-    if evaluation and evaluation.get("probe") == "posthoc" and _levels(evaluation):
-        return _evaluated(evaluation, qcfg, f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc")
     config = _read_json(Path(folder) / POSTHOC_CONFIG) or {}
+    eval_label = f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc"
+    scored = evaluation if evaluation and evaluation.get("probe") == "posthoc" else None
+    calibrated = _calibration(
+        scored, eval_label, config.get("calibration"), f"{POSTHOC_DIR}/{POSTHOC_CONFIG}", temperature
+    )
+    if scored and _levels(scored):
+        figures = _evaluated(scored, qcfg, eval_label)
+        return replace(figures, calibration=calibrated[0], calibration_source=calibrated[1])
     report = config.get("result") if isinstance(config.get("result"), dict) else {}
     measured = _levels(report)
     n = _counts(report)
     ceilings = {**question_only(qcfg, n), **_levels(report, "ceiling")}
     if not measured:
-        return Accuracy(None, ceilings, {}, None)
+        return Accuracy(None, ceilings, {}, None, *calibrated)
     test_rooms = report.get("test_episodes", "?")
     source = f"{POSTHOC_DIR}/{POSTHOC_CONFIG} (agents.probe: trained post hoc, scored on {test_rooms} test rooms)"
-    return Accuracy(measured, ceilings, n, source)
+    return Accuracy(measured, ceilings, n, source, *calibrated)

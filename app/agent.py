@@ -32,6 +32,7 @@ from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
 from agents.probing.saved_probe import load_probe
+from agents.probing.temperature import online_temperature, posthoc_temperature
 from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
 from env.config import EnvConfig
@@ -79,6 +80,10 @@ class InspectedAgent:
     """A probe trained post hoc on the frozen agent's states, where the checkpoint has one."""
     posthoc: Accuracy | None = None
     """Its measured accuracy."""
+    temperature: float = 1.0
+    """The online probe's temperature (:mod:`agents.probing.temperature`): its logits are divided by it."""
+    posthoc_temperature: float = 1.0
+    """The post-hoc probe's temperature."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -86,7 +91,8 @@ class InspectedAgent:
         answers = [self.vocab.entries.index(a) for a in self.vocab.answers]
         self._answer_ids = torch.tensor(answers, dtype=torch.long)
         if self.accuracy is None:
-            self.accuracy = online_accuracy(self.folder if self.probe_trained else None, self.qcfg)
+            folder = self.folder if self.probe_trained else None
+            self.accuracy = online_accuracy(folder, self.qcfg, self.temperature)
 
     def probe_for(self, kind: ProbeKind = "online") -> QAProbe:
         """The probe of ``kind``; ``ValueError`` for a post-hoc probe the agent does not have."""
@@ -95,6 +101,11 @@ class InspectedAgent:
         if kind == "posthoc" and self.posthoc_probe is not None:
             return self.posthoc_probe
         raise ValueError(f"agent {self.name!r} has no {kind} probe; choose one of {', '.join(self.probe_kinds)}")
+
+    def temperature_for(self, kind: ProbeKind = "online") -> float:
+        """The temperature the probe of ``kind`` answers at (1: not calibrated)."""
+        self.probe_for(kind)  # the same error for a probe the agent does not have
+        return self.temperature if kind == "online" else self.posthoc_temperature
 
     @property
     def probe_kinds(self) -> tuple[ProbeKind, ...]:
@@ -115,16 +126,18 @@ class InspectedAgent:
 
     @torch.inference_mode()
     def answer_probabilities(self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"):
-        """Each answer's probability ``[Q, answers]`` for ``Q`` questions ``[Q, tokens]`` on one state, in one pass."""
+        """Each answer's probability ``[Q, answers]`` for ``Q`` questions ``[Q, tokens]`` on one state, in one pass:
+        the softmax of the probe's answer logits divided by its temperature (its calibration on held-out rooms)."""
         q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
         h = state.h.expand(-1, len(q), -1).contiguous()  # [layers, Q, hidden]
         c = state.c.expand(-1, len(q), -1).contiguous()
         logits = self.probe_for(probe)((h, c), q)  # [Q, V]
-        return torch.softmax(logits[:, self._answer_ids], dim=-1)
+        return torch.softmax(logits[:, self._answer_ids] / self.temperature_for(probe), dim=-1)
 
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page (names only: no path on the server's disk)."""
         accuracy = self.accuracy.describe()
+        posthoc = None if self.posthoc is None else {**self.posthoc.describe(), "temperature": self.posthoc_temperature}
         return {
             "name": self.name,
             "kind": self.kind,
@@ -140,8 +153,11 @@ class InspectedAgent:
             "question_only": accuracy["question_only"],
             "accuracy_n": accuracy["n"],
             "accuracy_source": accuracy["source"],
+            "temperature": self.temperature,
+            "calibration": accuracy["calibration"],
+            "calibration_source": accuracy["calibration_source"],
             "probes": list(self.probe_kinds),
-            "posthoc": None if self.posthoc is None else self.posthoc.describe(),
+            "posthoc": posthoc,
         }
 
 
@@ -198,16 +214,18 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
 
     The probe's weights are the checkpoint's ``probe_state`` (an export's ``probe.safetensors`` or a
     training checkpoint's QA loss state) when it has one; otherwise the probe is untrained and
-    ``probe_trained`` is False.  Everything is read through safetensors and JSON only
+    ``probe_trained`` is False.  Each trained probe answers at its temperature where one was fitted
+    (:mod:`agents.probing.temperature`), else at 1.  Everything is read through safetensors and JSON only
     (:func:`agents.loading.load_agent`).
     """
     loaded = load_agent(path, probe="any")
     assert loaded.probe is not None
     folder = Path(loaded.checkpoint.folder)
-    posthoc, posthoc_probe = None, None
+    posthoc, posthoc_probe, posthoc_t = None, None, 1.0
     if (folder / POSTHOC_DIR).is_dir():  # ``agents.probe run --out <checkpoint>/posthoc`` saved one here
         posthoc_probe = load_probe(folder / POSTHOC_DIR)
-        posthoc = posthoc_accuracy(folder / POSTHOC_DIR, QuestionConfig.for_env(loaded.env_cfg))
+        posthoc_t = posthoc_temperature(folder / POSTHOC_DIR)
+        posthoc = posthoc_accuracy(folder / POSTHOC_DIR, QuestionConfig.for_env(loaded.env_cfg), posthoc_t)
     return _finish(
         loaded.checkpoint.config.agent,
         loaded.model,
@@ -220,6 +238,8 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
         folder=folder,
         posthoc_probe=posthoc_probe,
         posthoc=posthoc,
+        temperature=online_temperature(folder) if loaded.probe_trained else 1.0,
+        posthoc_temperature=posthoc_t,
     )
 
 

@@ -145,6 +145,36 @@ class QuestionProblem(BaseModel):
     suggestions: dict[str, list[str]]
 
 
+class ReliabilityBin(BaseModel):
+    """One equal-width bin of a reliability diagram: the answers whose top-1 probability fell in it."""
+
+    confidence: float = Field(description="their mean top-1 probability")
+    accuracy: float = Field(description="the fraction of them answered right")
+    n: int
+
+
+class CalibrationFigures(BaseModel):
+    """The calibration of a probe's top-1 probability on held-out questions, at one temperature."""
+
+    ece: float | None = Field(description="expected calibration error (count-weighted |confidence - accuracy|)")
+    reliability: list[ReliabilityBin] = Field(description="the non-empty confidence bins")
+    n: int = Field(description="held-out questions measured (fewer than about 1,000 bias the ECE upward)")
+
+
+class LevelCalibration(BaseModel):
+    """A level's calibration before (T = 1) and after dividing the probe's logits by its temperature."""
+
+    temperature: float | None
+    before: CalibrationFigures
+    after: CalibrationFigures
+
+
+_CALIBRATION = (
+    "level (and 'overall') -> ECE and reliability bins before and after the probe's temperature, from its "
+    "evaluation at that temperature, else from agents.probe calibrate's check rooms; null: not measured"
+)
+
+
 class PosthocAccuracy(BaseModel):
     """A post-hoc probe's measured accuracy, from its saved report."""
 
@@ -152,6 +182,9 @@ class PosthocAccuracy(BaseModel):
     question_only: dict[str, float]
     n: dict[str, int]
     source: str | None
+    temperature: float = Field(1.0, description="its logits are divided by it (1: not calibrated)")
+    calibration: dict[str, LevelCalibration] | None = Field(None, description=_CALIBRATION)
+    calibration_source: str | None = None
 
 
 class AgentInfo(BaseModel):
@@ -176,6 +209,9 @@ class AgentInfo(BaseModel):
     )
     accuracy_n: dict[str, int] = Field(description="level -> held-out questions behind probe_accuracy")
     accuracy_source: str | None = Field(description="what measured probe_accuracy (a file name and protocol)")
+    temperature: float = Field(1.0, description="the online probe's logits are divided by it (1: not calibrated)")
+    calibration: dict[str, LevelCalibration] | None = Field(None, description="the online probe's: " + _CALIBRATION)
+    calibration_source: str | None = Field(None, description="what measured the online probe's calibration")
     probes: list[str] = Field(description="probes a session can answer with: 'online', and 'posthoc' where saved")
     posthoc: PosthocAccuracy | None = Field(
         None, description="the post-hoc probe's figures (agents.probe run --out <checkpoint>/posthoc), if any"

@@ -15,6 +15,9 @@ renamed) holds
 * ``head.safetensors``: a predictive agent's head (the simulation network with the ConvDRAW or
   the CPC|A discriminator, GECO's statistics included), so that its predictions can be checked
   (:mod:`lab.diagnostics.prediction`) from the served folder;
+* ``calibration.json``: the online probe's temperature, fitted on held-out rooms (``python -m agents.probe calibrate``,
+  :mod:`agents.probing.temperature`), copied where the checkpoint has one; a post-hoc probe's is in its
+  ``config.json``, copied with it.  Absent, a probe answers at T = 1;
 * ``config.json`` and ``trainer.json``: copied from the checkpoint (the run's config, the
   frames/updates/episodes it had reached);
 * ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
@@ -59,6 +62,7 @@ from agents.checkpoint import (
 from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig
 from agents.probing.evaluate import format_table
 from agents.probing.saved_probe import POSTHOC_DIR, PROBE_CONFIG, PROBE_EVAL, PROBE_WEIGHTS, load_probe
+from agents.probing.temperature import ONLINE_CALIBRATION, online_calibration, posthoc_temperature
 from env.cli import config_arguments, parse_config
 
 README_FILE, EVAL_FILE = "README.md", "eval.json"
@@ -146,12 +150,17 @@ def readme(
     cfg, counters = ckpt.config, ckpt.counters
     command, preset_name, diffs = training_command(cfg)
     probe = "trained online beside the agent (`probe.safetensors`)" if ckpt.probe_state is not None else "none"
+    calibrated = online_calibration(ckpt.folder)
+    if calibrated is not None:
+        probe += f", answering at temperature T = {calibrated['temperature']:.3g} (`{ONLINE_CALIBRATION}`)"
     if posthoc is not None:
         updates = posthoc.get("result", {}).get("config", {}).get("updates", "?")
         probe += (
             f"; and one trained post hoc on the frozen agent (`{POSTHOC_DIR}/`, {updates} updates, its config and "
             f"report in `{POSTHOC_DIR}/config.json`; `agents.evaluate --probe posthoc` scores it)"
         )
+        if "temperature" in posthoc:
+            probe += f", at temperature T = {posthoc['temperature']:.3g}"
     lines = [
         f"# Exported checkpoint: `{cfg.agent}` agent",
         "",
@@ -223,6 +232,7 @@ def _read_eval(path: str | Path) -> tuple[bytes, dict[str, Any]]:
 def _read_posthoc(folder: str | Path, ckpt: Checkpoint) -> dict[str, Any]:
     """A post-hoc probe folder's config.json; CheckpointError unless it loads and fits the run's agent."""
     probe = load_probe(folder)
+    posthoc_temperature(folder)  # a damaged temperature is refused here, not by the server that loads the export
     if not ckpt.config.questions:
         raise CheckpointError(f"{ckpt.folder}: the run trained without questions; it cannot serve a QA probe")
     theirs, ours = probe.cfg, ckpt.config.probe
@@ -282,6 +292,8 @@ def export(
             safetensors.torch.save_file(_contiguous(ckpt.head_state), str(tmp / HEAD_FILE), metadata=head_meta)
         for name in (CONFIG_FILE, TRAINER_FILE):
             shutil.copyfile(ckpt.folder / name, tmp / name)
+        if online_calibration(ckpt.folder) is not None:  # checked: a damaged one is refused, not shipped
+            shutil.copyfile(ckpt.folder / ONLINE_CALIBRATION, tmp / ONLINE_CALIBRATION)
         if evaluation is not None:
             (tmp / EVAL_FILE).write_bytes(evaluation[0])
         if posthoc is not None:

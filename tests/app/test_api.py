@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
@@ -218,3 +219,61 @@ def test_command_line_serves_the_shipped_checkpoint_unless_told_otherwise(monkey
     assert cli.parse_args(["--checkpoint", "elsewhere"]).checkpoint == "elsewhere"
     with pytest.raises(SystemExit):
         cli.parse_args(["--untrained", "--checkpoint", "elsewhere"])
+
+
+def test_agents_carry_each_probes_temperature_and_calibration(c):
+    body = c.get("/api/agents").json()
+    for agent in body["agents"]:  # untrained agents: no temperature fitted, no calibration measured
+        assert agent["temperature"] == 1.0 and agent["calibration"] is None and agent["calibration_source"] is None
+
+
+def test_the_apps_probabilities_are_the_probes_divided_by_its_temperature():
+    """The bars are softmax(answer logits / T): a fitted temperature changes them by exactly T and nothing else."""
+    import torch
+
+    from app.agent import untrained_agent
+
+    agent = untrained_agent("lstm", "cpu", seed=0)
+    torch.manual_seed(0)
+    state = agent.model.initial_state(1)
+    state = type(state)(torch.randn_like(state.h), torch.randn_like(state.c))
+    ids = agent.vocab.encode("What is the color of the chair?").reshape(1, -1)
+    plain = agent.answer_probabilities(state, ids)
+    answer_ids = [agent.vocab.entries.index(a) for a in agent.vocab.answers]
+    with torch.inference_mode():
+        logits = agent.probe((state.h, state.c), torch.as_tensor(ids))[:, answer_ids]
+    assert torch.allclose(plain, logits.softmax(-1), atol=1e-6)
+    agent.temperature = 2.5
+    assert torch.allclose(agent.answer_probabilities(state, ids), (logits / 2.5).softmax(-1), atol=1e-6)
+    assert agent.answer_probabilities(state, ids).argmax() == plain.argmax()  # the same top answer, less sure
+    with pytest.raises(ValueError, match="no posthoc probe"):
+        agent.answer_probabilities(state, ids, "posthoc")
+
+
+def test_agents_serve_a_calibrated_checkpoints_temperatures_and_reliability_bins(tmp_path):
+    """A checkpoint calibrated by agents.probe calibrate: /api/agents carries each probe's T and, per level, the ECE
+    and reliability bins before and after, as the calibration's check measured them."""
+    import shutil
+
+    from agents.probe import QAProbe
+    from agents.probing.saved_probe import save_probe
+    from agents.probing.temperature import write_online_temperature, write_posthoc_temperature
+    from app.settings import ServerSettings, default_checkpoint
+
+    folder = tmp_path / "lstm_calibrated"
+    ignore = shutil.ignore_patterns("posthoc", "calibration.json", "eval.json")
+    shutil.copytree(Path(default_checkpoint()).parent / "lstm_cpu_distinct", folder, ignore=ignore)
+    bins = [{"confidence": 0.9, "accuracy": 0.3, "n": 5}, {"confidence": 0.35, "accuracy": 0.3, "n": 5}]
+    level = {"temperature": 2.0, "before": {"ece": 0.3, "reliability": bins, "n": 10}}
+    level["after"] = {"ece": 0.03, "reliability": bins, "n": 10}
+    write_online_temperature(folder, 2.0, {"check": {"episodes_per_level": 10, "color": level, "overall": level}})
+    probe = save_probe(folder / "posthoc", QAProbe(train_preset("cpu").probe), {"color": {"accuracy": 0.5, "n": 4}})
+    write_posthoc_temperature(probe, 3.0, {})
+    settings = ServerSettings(checkpoint=folder, compare=("lstm",), max_sessions=1, start_playing=False, seed=0)
+    with TestClient(create_app(settings)) as c:
+        body = c.get("/api/agents").json()
+    served = next(a for a in body["agents"] if a["name"] == "lstm_calibrated")
+    assert served["temperature"] == 2.0 and served["calibration"]["color"]["after"] == level["after"]
+    assert served["calibration"]["overall"]["before"]["reliability"] == bins
+    assert served["calibration_source"].startswith("calibration.json (agents.probe calibrate: 10 check rooms")
+    assert served["posthoc"]["temperature"] == 3.0 and served["posthoc"]["calibration"] is None

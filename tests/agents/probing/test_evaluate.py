@@ -45,7 +45,7 @@ def result(trained_run: Path) -> dict:
 
 
 def check_summary(summary: dict, n: int) -> None:
-    assert set(summary) == {"accuracy", "ci95", "n", "seen"}
+    assert set(summary) - {"calibration"} == {"accuracy", "ci95", "n", "seen"}
     assert summary["n"] == n
     lo, hi = summary["ci95"]
     assert 0.0 <= summary["accuracy"] <= 1.0
@@ -91,6 +91,19 @@ def test_evaluate_reports_every_level_overall_and_the_compositional_split(result
     for split in ("train", "test"):
         check_summary(result["compositional"][split], EPISODES)
     json.dumps(result)  # one JSON object
+
+
+def test_evaluate_reports_the_calibration_before_and_after_per_level_and_overall(result: dict) -> None:
+    assert result["temperature"] == 1.0  # never calibrated: before and after agree
+    for key, n in [(level, EPISODES) for level in LEVELS] + [("overall", EPISODES * len(LEVELS))]:
+        calibration = result[key]["calibration"]
+        assert set(calibration) == {"temperature", "before", "after"} and calibration["temperature"] == 1.0
+        for figures in (calibration["before"], calibration["after"]):
+            assert set(figures) == {"ece", "reliability", "n"} and figures["n"] == n
+            assert 0 <= figures["ece"] <= 1 and sum(b["n"] for b in figures["reliability"]) == n
+            assert all(set(b) == {"confidence", "accuracy", "n"} for b in figures["reliability"])
+        assert calibration["before"] == calibration["after"]
+    assert "calibration" not in result["compositional"]["train"]
 
 
 def test_evaluate_accepts_the_checkpoint_folder_and_its_safetensors(trained_run: Path, result: dict) -> None:

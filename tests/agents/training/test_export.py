@@ -219,3 +219,32 @@ def test_each_probes_evaluation_goes_beside_its_weights(run_dir: Path, tmp_path:
     with pytest.raises(CheckpointError, match="unknown probe 'best'"):
         export.export(run_dir, tmp_path / "refused", tmp_path / "odd.json")
     assert not (tmp_path / "refused").exists()
+
+
+def test_export_ships_each_probes_temperature(run_dir: Path, tmp_path: Path) -> None:
+    """The online probe's calibration.json is copied beside the weights, a post-hoc probe's temperature travels in
+    its config.json; a damaged one is refused at export, not by the server that loads the folder."""
+    from agents.probing.saved_probe import save_probe
+    from agents.probing.temperature import (
+        ONLINE_CALIBRATION,
+        online_temperature,
+        posthoc_temperature,
+        write_online_temperature,
+        write_posthoc_temperature,
+    )
+
+    source = load_checkpoint(run_dir)
+    probe = save_probe(tmp_path / "probe", QAProbe(source.config.probe), {"config": {"updates": 10}})
+    write_posthoc_temperature(probe, 2.0, {})
+    write_online_temperature(source.folder, 1.5, {"fit": {"n": 9}})
+    try:
+        out = export.export(run_dir, tmp_path / "served", probe=probe)
+        assert online_temperature(out) == 1.5 and posthoc_temperature(out / "posthoc") == 2.0
+        readme = (out / "README.md").read_text()
+        assert "temperature T = 1.5" in readme and "temperature T = 2" in readme
+        (source.folder / ONLINE_CALIBRATION).write_text('{"format": "probing-emergent-semantics/calibration/1"}')
+        with pytest.raises(CheckpointError, match="not a probe calibration"):
+            export.export(run_dir, tmp_path / "refused", probe=probe)
+    finally:
+        (source.folder / ONLINE_CALIBRATION).unlink()
+    assert online_temperature(export.export(run_dir, tmp_path / "plain")) == 1.0  # none fitted: T = 1
