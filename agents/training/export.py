@@ -1,6 +1,7 @@
 """Export a trained agent as a small serving checkpoint: weights and probe, no optimizer state.
 
     python -m agents.export RUN_OR_CHECKPOINT --out checkpoints/NAME [--eval eval.json ...] [--probe DIR] [--force]
+        [--calibrate EPISODES]
 
 ``RUN_OR_CHECKPOINT`` is a run folder (its latest checkpoint), a checkpoint folder or its
 ``model.safetensors``.  The folder written (atomically: built under a temporary name, then
@@ -17,7 +18,8 @@ renamed) holds
   (:mod:`lab.diagnostics.prediction`) from the served folder;
 * ``calibration.json``: the online probe's temperature, fitted on held-out rooms (``python -m agents.probe calibrate``,
   :mod:`agents.probing.temperature`), copied where the checkpoint has one; a post-hoc probe's is in its
-  ``config.json``, copied with it.  Absent, a probe answers at T = 1;
+  ``config.json``, copied with it.  Absent, a probe answers at T = 1.  ``--calibrate N`` fits both afresh on the
+  exported folder (N held-out episodes per level, and N more to check them);
 * ``config.json`` and ``trainer.json``: copied from the checkpoint (the run's config, the
   frames/updates/episodes it had reached);
 * ``README.md``: the agent kind, the frames it saw, the exact training command and the fields
@@ -342,6 +344,13 @@ class ExportConfig:
     """A post-hoc probe's folder (agents.probe run --out) to ship as posthoc/."""
     force: bool = False
     """Replace --out if it exists."""
+    calibrate: int = 0
+    """Held-out episodes per level to fit the exported probes' temperatures on, and as many to check them on
+    (agents.probe calibrate); 0: ship the source's, if any."""
+
+    def __post_init__(self) -> None:
+        if self.calibrate < 0:
+            raise ValueError(f"ExportConfig.calibrate must be >= 0, got {self.calibrate}")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -353,6 +362,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     cfg, args = parse_config(parser, ExportConfig, argv)
     try:
         folder = export(args.source, cfg.out, list(cfg.eval), cfg.force, cfg.probe)
+        if cfg.calibrate:
+            from agents.probing.calibrate import CalibrateConfig, calibrate, format_report
+
+            report = calibrate(folder, CalibrateConfig(episodes=cfg.calibrate, check_episodes=cfg.calibrate))
+            print(format_report(report), file=sys.stderr)
+            fitted = ", ".join(f"{name} probe T = {r['temperature']:.3g}" for name, r in report["probes"].items())
+            with (folder / README_FILE).open("a") as f:
+                f.write(f"\n## Calibration\n\nFitted at export (`agents.probe calibrate`, {cfg.calibrate} held-out "
+                        f"episodes per level, as many to check): {fitted}.\n")  # fmt: skip
     except CheckpointError as e:
         sys.exit(f"error: {e}")
     print(f"exported {args.source} to {folder}", file=sys.stderr)

@@ -248,3 +248,15 @@ def test_export_ships_each_probes_temperature(run_dir: Path, tmp_path: Path) -> 
     finally:
         (source.folder / ONLINE_CALIBRATION).unlink()
     assert online_temperature(export.export(run_dir, tmp_path / "plain")) == 1.0  # none fitted: T = 1
+
+
+def test_export_can_calibrate_the_probes_it_ships(run_dir: Path, tmp_path: Path) -> None:
+    from agents.probing.temperature import online_temperature
+
+    export.main([str(run_dir), "--out", str(tmp_path / "calibrated"), "--calibrate", "1"])
+    calibration = json.loads((tmp_path / "calibrated" / "calibration.json").read_text())
+    assert calibration["calibration"]["fit"]["episodes_per_level"] == 1
+    assert online_temperature(load_checkpoint(run_dir).folder) == 1.0  # the source is left as it was
+    assert "## Calibration" in (tmp_path / "calibrated" / "README.md").read_text()
+    with pytest.raises(SystemExit):
+        export.main([str(run_dir), "--out", str(tmp_path / "bad"), "--calibrate", "-1"])
