@@ -298,7 +298,7 @@ def format_table(result: dict[str, Any]) -> str:
             acc = "   n/a" if v["accuracy"] is None else f"{v['accuracy']:>6.3f}"
             line += f"   {acc}  [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}] {v['n']:>6}"
         if "calibration" in s:
-            line += "".join(f" {_ece(s['calibration'][k]):>7}" for k in ("before", "after")).replace(" ", "   ", 1)
+            line += "   " + " ".join(f"{_ece(s['calibration'][k]):>7}" for k in ("before", "after"))
         lines.append(line)
     if "temperature" in result:
         lines.append(f"temperature T = {result['temperature']} (1: not calibrated)")
