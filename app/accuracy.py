@@ -34,7 +34,7 @@ from typing import Any
 from agents.probing.saved_probe import POSTHOC_DIR
 from agents.probing.saved_probe import PROBE_CONFIG as POSTHOC_CONFIG
 from agents.probing.saved_probe import PROBE_EVAL as POSTHOC_EVAL
-from agents.probing.temperature import ONLINE_CALIBRATION
+from agents.probing.temperature import ONLINE_CALIBRATION, Temperatures
 from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
@@ -104,38 +104,40 @@ def _counts(report: dict[str, Any]) -> dict[str, int]:
     return {k: int(v["n"]) for k, v in report.items() if k in (*LEVELS, "overall") and isinstance(v, dict) and "n" in v}
 
 
-def _calibrated_levels(
-    report: dict[str, Any], temperature: float | None = None, nested: bool = True
-) -> dict[str, dict[str, Any]]:
+def _calibrated_levels(report: dict[str, Any], nested: bool = True) -> dict[str, dict[str, Any]]:
     """``{level: report[level]["calibration"]}`` (``report[level]`` itself unless ``nested``) for each level (and
-    overall) that has before and after figures (at ``temperature``, when given: figures measured at another
-    temperature describe another probe)."""
+    overall) that has before and after figures."""
     out = {}
     for key in (*LEVELS, "overall"):
         entry = report.get(key)
         c = (entry.get("calibration") if nested else entry) if isinstance(entry, dict) else None
-        if not (isinstance(c, dict) and isinstance(c.get("before"), dict) and isinstance(c.get("after"), dict)):
-            continue
-        if temperature is not None and not _same_temperature(c.get("temperature"), temperature):
-            continue
-        out[key] = {"temperature": c.get("temperature"), "before": c["before"], "after": c["after"]}
+        if isinstance(c, dict) and isinstance(c.get("before"), dict) and isinstance(c.get("after"), dict):
+            out[key] = {"temperature": c.get("temperature"), "before": c["before"], "after": c["after"]}
     return out
 
 
-def _same_temperature(recorded: Any, temperature: float) -> bool:
-    return isinstance(recorded, int | float) and abs(float(recorded) - temperature) <= 1e-3 * max(1.0, temperature)
+def _same_temperatures(report: dict[str, Any], temperatures: Temperatures) -> bool:
+    """Whether ``report`` (an evaluation) was measured at the probe's current temperatures (else it describes the
+    probe as it answered before a calibration)."""
+    recorded = {"temperature": report.get("temperature", 1.0), "temperatures": report.get("temperatures", {})}
+    return recorded == temperatures.to_json()
 
 
 def _calibration(
-    evaluation: dict[str, Any] | None, label: str, fitted: dict[str, Any] | None, fitted_label: str, temperature: float
+    evaluation: dict[str, Any] | None,
+    label: str,
+    fitted: dict[str, Any] | None,
+    fitted_label: str,
+    temperatures: Temperatures,
 ) -> tuple[dict[str, dict[str, Any]] | None, str | None]:
-    """The calibration figures (module docstring): the evaluation's at the probe's temperature, else the fit's check."""
-    if evaluation and (levels := _calibrated_levels(evaluation, temperature)):
-        return levels, f"{label}: held-out rooms per level, at T = {temperature:g})"
+    """The calibration figures (module docstring): the evaluation's at the probe's temperatures, else the fit's
+    check."""
+    if evaluation and _same_temperatures(evaluation, temperatures) and (levels := _calibrated_levels(evaluation)):
+        return levels, f"{label}: held-out rooms per level, at the probe's temperatures)"
     check = fitted.get("check") if isinstance(fitted, dict) else None
     if isinstance(check, dict) and (levels := _calibrated_levels(check, nested=False)):
         rooms = check.get("episodes_per_level", "?")
-        return levels, f"{fitted_label} (agents.probe calibrate: {rooms} check rooms per level, T = {temperature:g})"
+        return levels, f"{fitted_label} (agents.probe calibrate: {rooms} check rooms per level)"
     return None, None
 
 
@@ -150,7 +152,9 @@ def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accu
     return Accuracy(_levels(report), question_only(qcfg, n), n, source)
 
 
-def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig, temperature: float = 1.0) -> Accuracy:
+def online_accuracy(
+    folder: str | Path | None, qcfg: QuestionConfig, temperatures: Temperatures | None = None
+) -> Accuracy:
     """The online probe's figures from ``folder/eval.json`` (and its calibration, ``folder/calibration.json``);
     ``probe`` None when the folder has none."""
     report = None if folder is None else _read_json(Path(folder) / EVAL_FILE)
@@ -159,14 +163,14 @@ def online_accuracy(folder: str | Path | None, qcfg: QuestionConfig, temperature
     fitted = None if folder is None else _read_json(Path(folder) / ONLINE_CALIBRATION)
     label = f"{EVAL_FILE} (agents.evaluate"
     calibration, calibration_source = _calibration(
-        report, label, (fitted or {}).get("calibration"), ONLINE_CALIBRATION, temperature
+        report, label, (fitted or {}).get("calibration"), ONLINE_CALIBRATION, temperatures or Temperatures()
     )
     if not (report and _levels(report)):
         return Accuracy(None, question_only(qcfg), {}, None, calibration, calibration_source)
     return replace(_evaluated(report, qcfg, label), calibration=calibration, calibration_source=calibration_source)
 
 
-def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperature: float = 1.0) -> Accuracy:
+def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperatures: Temperatures | None = None) -> Accuracy:
     """A saved post-hoc probe's figures: ``agents.evaluate --probe posthoc``'s ``eval.json`` beside it where there,
     else its ``config.json`` report (its own ceilings where recorded); its calibration likewise, else the fit's."""
     evaluation = _read_json(Path(folder) / POSTHOC_EVAL)
@@ -174,7 +178,7 @@ def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperature: floa
     eval_label = f"{POSTHOC_DIR}/{POSTHOC_EVAL} (agents.evaluate --probe posthoc"
     scored = evaluation if evaluation and evaluation.get("probe") == "posthoc" else None
     calibrated = _calibration(
-        scored, eval_label, config.get("calibration"), f"{POSTHOC_DIR}/{POSTHOC_CONFIG}", temperature
+        scored, eval_label, config.get("calibration"), f"{POSTHOC_DIR}/{POSTHOC_CONFIG}", temperatures or Temperatures()
     )
     if scored and _levels(scored):
         figures = _evaluated(scored, qcfg, eval_label)

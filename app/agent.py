@@ -32,9 +32,10 @@ from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
 from agents.probing.saved_probe import load_probe
-from agents.probing.temperature import online_temperature, posthoc_temperature
+from agents.probing.temperature import Temperatures, online_temperatures, posthoc_temperatures
 from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
+from app.suggestions import question_level
 from env.config import EnvConfig
 from env.config import preset as env_preset
 from env.questions.config import QuestionConfig
@@ -80,10 +81,11 @@ class InspectedAgent:
     """A probe trained post hoc on the frozen agent's states, where the checkpoint has one."""
     posthoc: Accuracy | None = None
     """Its measured accuracy."""
-    temperature: float = 1.0
-    """The online probe's temperature (:mod:`agents.probing.temperature`): its logits are divided by it."""
-    posthoc_temperature: float = 1.0
-    """The post-hoc probe's temperature."""
+    temperatures: Temperatures = field(default_factory=Temperatures)
+    """The online probe's temperatures (:mod:`agents.probing.temperature`): its logits are divided by the one of
+    the question's level."""
+    posthoc_temperatures: Temperatures = field(default_factory=Temperatures)
+    """The post-hoc probe's."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -92,7 +94,7 @@ class InspectedAgent:
         self._answer_ids = torch.tensor(answers, dtype=torch.long)
         if self.accuracy is None:
             folder = self.folder if self.probe_trained else None
-            self.accuracy = online_accuracy(folder, self.qcfg, self.temperature)
+            self.accuracy = online_accuracy(folder, self.qcfg, self.temperatures)
 
     def probe_for(self, kind: ProbeKind = "online") -> QAProbe:
         """The probe of ``kind``; ``ValueError`` for a post-hoc probe the agent does not have."""
@@ -102,10 +104,18 @@ class InspectedAgent:
             return self.posthoc_probe
         raise ValueError(f"agent {self.name!r} has no {kind} probe; choose one of {', '.join(self.probe_kinds)}")
 
-    def temperature_for(self, kind: ProbeKind = "online") -> float:
-        """The temperature the probe of ``kind`` answers at (1: not calibrated)."""
+    def temperatures_for(self, kind: ProbeKind = "online") -> Temperatures:
+        """The temperatures the probe of ``kind`` answers at (all 1: not calibrated)."""
         self.probe_for(kind)  # the same error for a probe the agent does not have
-        return self.temperature if kind == "online" else self.posthoc_temperature
+        return self.temperatures if kind == "online" else self.posthoc_temperatures
+
+    def question_temperatures(self, question_ids: torch.Tensor, kind: ProbeKind = "online") -> torch.Tensor:
+        """Each question's temperature ``[Q, 1]``: its level's (the template it reads as), else the pooled one."""
+        t = self.temperatures_for(kind)
+        if not t.levels:
+            return torch.full((len(question_ids), 1), t.default)
+        levels = [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
+        return torch.tensor([[t.of(level)] for level in levels])
 
     @property
     def probe_kinds(self) -> tuple[ProbeKind, ...]:
@@ -127,17 +137,18 @@ class InspectedAgent:
     @torch.inference_mode()
     def answer_probabilities(self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"):
         """Each answer's probability ``[Q, answers]`` for ``Q`` questions ``[Q, tokens]`` on one state, in one pass:
-        the softmax of the probe's answer logits divided by its temperature (its calibration on held-out rooms)."""
+        the softmax of the probe's answer logits divided by the temperature of the question's level (its calibration
+        on held-out rooms)."""
         q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
         h = state.h.expand(-1, len(q), -1).contiguous()  # [layers, Q, hidden]
         c = state.c.expand(-1, len(q), -1).contiguous()
         logits = self.probe_for(probe)((h, c), q)  # [Q, V]
-        return torch.softmax(logits[:, self._answer_ids] / self.temperature_for(probe), dim=-1)
+        return torch.softmax(logits[:, self._answer_ids] / self.question_temperatures(q, probe), dim=-1)
 
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page (names only: no path on the server's disk)."""
         accuracy = self.accuracy.describe()
-        posthoc = None if self.posthoc is None else {**self.posthoc.describe(), "temperature": self.posthoc_temperature}
+        posthoc = None if self.posthoc is None else {**self.posthoc.describe(), **self.posthoc_temperatures.to_json()}
         return {
             "name": self.name,
             "kind": self.kind,
@@ -153,7 +164,7 @@ class InspectedAgent:
             "question_only": accuracy["question_only"],
             "accuracy_n": accuracy["n"],
             "accuracy_source": accuracy["source"],
-            "temperature": self.temperature,
+            **self.temperatures.to_json(),
             "calibration": accuracy["calibration"],
             "calibration_source": accuracy["calibration_source"],
             "probes": list(self.probe_kinds),
@@ -221,10 +232,10 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
     loaded = load_agent(path, probe="any")
     assert loaded.probe is not None
     folder = Path(loaded.checkpoint.folder)
-    posthoc, posthoc_probe, posthoc_t = None, None, 1.0
+    posthoc, posthoc_probe, posthoc_t = None, None, Temperatures()
     if (folder / POSTHOC_DIR).is_dir():  # ``agents.probe run --out <checkpoint>/posthoc`` saved one here
         posthoc_probe = load_probe(folder / POSTHOC_DIR)
-        posthoc_t = posthoc_temperature(folder / POSTHOC_DIR)
+        posthoc_t = posthoc_temperatures(folder / POSTHOC_DIR)
         posthoc = posthoc_accuracy(folder / POSTHOC_DIR, QuestionConfig.for_env(loaded.env_cfg), posthoc_t)
     return _finish(
         loaded.checkpoint.config.agent,
@@ -238,8 +249,8 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
         folder=folder,
         posthoc_probe=posthoc_probe,
         posthoc=posthoc,
-        temperature=online_temperature(folder) if loaded.probe_trained else 1.0,
-        posthoc_temperature=posthoc_t,
+        temperatures=online_temperatures(folder) if loaded.probe_trained else Temperatures(),
+        posthoc_temperatures=posthoc_t,
     )
 
 

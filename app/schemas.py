@@ -169,6 +169,9 @@ class LevelCalibration(BaseModel):
     after: CalibrationFigures
 
 
+_TEMPERATURES = (
+    "level -> temperature: a question's answer logits are divided by its level's, else by the pooled temperature"
+)
 _CALIBRATION = (
     "level (and 'overall') -> ECE and reliability bins before and after the probe's temperature, from its "
     "evaluation at that temperature, else from agents.probe calibrate's check rooms; null: not measured"
@@ -182,7 +185,8 @@ class PosthocAccuracy(BaseModel):
     question_only: dict[str, float]
     n: dict[str, int]
     source: str | None
-    temperature: float = Field(1.0, description="its logits are divided by it (1: not calibrated)")
+    temperature: float = Field(1.0, description="its pooled temperature (1: not calibrated)")
+    temperatures: dict[str, float] = Field(default_factory=dict, description=_TEMPERATURES)
     calibration: dict[str, LevelCalibration] | None = Field(None, description=_CALIBRATION)
     calibration_source: str | None = None
 
@@ -209,7 +213,8 @@ class AgentInfo(BaseModel):
     )
     accuracy_n: dict[str, int] = Field(description="level -> held-out questions behind probe_accuracy")
     accuracy_source: str | None = Field(description="what measured probe_accuracy (a file name and protocol)")
-    temperature: float = Field(1.0, description="the online probe's logits are divided by it (1: not calibrated)")
+    temperature: float = Field(1.0, description="the online probe's pooled temperature (1: not calibrated)")
+    temperatures: dict[str, float] = Field(default_factory=dict, description="the online probe's " + _TEMPERATURES)
     calibration: dict[str, LevelCalibration] | None = Field(None, description="the online probe's: " + _CALIBRATION)
     calibration_source: str | None = Field(None, description="what measured the online probe's calibration")
     probes: list[str] = Field(description="probes a session can answer with: 'online', and 'posthoc' where saved")

@@ -3,9 +3,11 @@
 The agent plays ``--episodes`` held-out episodes per level in the protocol of :mod:`agents.probing.evaluate` (the
 episode sampler's balanced rooms and question, the sampled policy, the answer read from the state after the last
 frame), and every probe the checkpoint has (the online one, and the post-hoc one in ``C/posthoc``) answers the
-same episodes.  Each probe's temperature is fitted on the pooled pairs (:func:`agents.probing.temperature.
-fit_temperature`) and written beside it (:mod:`agents.probing.temperature` says where); ``--check-episodes`` more
-episodes per level, on other rooms, measure each level's ECE and reliability bins before and after.
+same episodes.  Each probe's temperatures, one per level and a pooled one
+(:func:`agents.probing.temperature.fit_temperatures`), are fitted on these pairs and written beside it
+(:mod:`agents.probing.temperature` says where); ``--check-episodes`` more episodes per level, on other rooms,
+measure each level's ECE and reliability bins before and after (and, in ``pooled_t``, what the one pooled
+temperature would give each level).
 
 Rooms: the fit uses ``eval_seeds(seed, CALIBRATION_BLOCK + i, n)`` and the check ``eval_seeds(seed, CHECK_BLOCK + i,
 n)`` for the i-th level of :data:`env.questions.LEVELS`: apart from ``agents.evaluate``'s blocks (0 to 10, whose
@@ -32,8 +34,10 @@ from agents.probe import QAProbe
 from agents.probing.evaluate import PROBES, _policy_generator, answer_logits, eval_seeds, play_level
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
 from agents.probing.temperature import (
+    MIN_LEVEL_PAIRS,
+    Temperatures,
     before_after,
-    fit_temperature,
+    fit_temperatures,
     temperature_nll,
     write_online_temperature,
     write_posthoc_temperature,
@@ -48,7 +52,10 @@ CALIBRATION_BLOCK = 200
 """Seed block of the fit's rooms of level i: ``CALIBRATION_BLOCK + i``."""
 CHECK_BLOCK = 300
 """Seed block of the check's rooms of level i: ``CHECK_BLOCK + i``."""
-METHOD = "temperature scaling (Guo et al. 2017): one T > 0 minimising the NLL of softmax(logits / T)"
+METHOD = (
+    "temperature scaling (Guo et al. 2017) per question level: each level's T > 0 minimises the NLL of "
+    f"softmax(logits / T) on its fit pairs (levels with fewer than {MIN_LEVEL_PAIRS} keep the pooled T)"
+)
 
 
 @dataclass(frozen=True)
@@ -127,8 +134,18 @@ def collect_logits(
     return out
 
 
-def _pooled(per_level: dict[str, tuple[dict[str, torch.Tensor], torch.Tensor]], name: str):
-    return torch.cat([lg[name] for lg, _ in per_level.values()]), torch.cat([a for _, a in per_level.values()])
+def _pooled(
+    per_level: dict[str, tuple[dict[str, torch.Tensor], torch.Tensor]], name: str, t: Temperatures
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Every level's logits and answers of probe ``name`` pooled, and each row's temperature ``[N]``."""
+    logits = torch.cat([lg[name] for lg, _ in per_level.values()])
+    answers = torch.cat([a for _, a in per_level.values()])
+    rows = torch.cat([torch.full((len(a),), t.of(lv), dtype=torch.float64) for lv, (_, a) in per_level.items()])
+    return logits, answers, rows
+
+
+def _nll(logits: torch.Tensor, answers: torch.Tensor, rows: torch.Tensor) -> float:
+    return round(temperature_nll(logits.double() / rows.unsqueeze(-1), answers, 1.0), 4)
 
 
 def calibrate(checkpoint: str | Path, cfg: CalibrateConfig | None = None) -> dict[str, Any]:
@@ -144,35 +161,40 @@ def calibrate(checkpoint: str | Path, cfg: CalibrateConfig | None = None) -> dic
     policy = "greedy" if cfg.greedy else "sampled"
     report: dict[str, Any] = {"checkpoint": str(folder), "method": METHOD, "config": asdict(cfg), "probes": {}}
     for name in probes:
-        logits, answers = _pooled(fit, name)
-        t = fit_temperature(logits, answers)
+        t = fit_temperatures({lv: (lg[name], a) for lv, (lg, a) in fit.items()})
+        logits, answers, rows = _pooled(fit, name, t)
         details: dict[str, Any] = {
             "method": METHOD,
+            **t.to_json(),
             "fit": {
                 "seed": cfg.seed,
                 "blocks": [CALIBRATION_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
                 "episodes_per_level": cfg.episodes,
                 "n": len(answers),
                 "policy": policy,
-                "nll_before": round(temperature_nll(logits, answers, 1.0), 4),
-                "nll_after": round(temperature_nll(logits, answers, t), 4),
-                **before_after(logits, answers, t, cfg.bins),
+                "nll_before": _nll(logits, answers, torch.ones_like(rows)),
+                "nll_after": _nll(logits, answers, rows),
+                "nll_pooled_t": _nll(logits, answers, torch.full_like(rows, t.default)),
+                **before_after(logits, answers, rows, cfg.bins),
             },
         }
         if check is not None:
-            levels = {lv: before_after(lg[name], a, t, cfg.bins) for lv, (lg, a) in check.items()}
+            levels = {lv: before_after(lg[name], a, t.of(lv), cfg.bins) for lv, (lg, a) in check.items()}
+            pooled_t = {lv: before_after(lg[name], a, t.default, cfg.bins)["after"] for lv, (lg, a) in check.items()}
+            logits, answers, rows = _pooled(check, name, t)
             details["check"] = {
                 "seed": cfg.seed,
                 "blocks": [CHECK_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
                 "episodes_per_level": cfg.check_episodes,
                 "policy": policy,
                 **levels,
-                "overall": before_after(*_pooled(check, name), t, cfg.bins),
+                "overall": before_after(logits, answers, rows, cfg.bins),
+                "pooled_t": pooled_t,  # each level at the one pooled T: what a single temperature would give
             }
         if cfg.write:
             write = write_online_temperature if name == "online" else write_posthoc_temperature
             details["written_to"] = str(write(folder if name == "online" else folder / POSTHOC_DIR, t, details))
-        report["probes"][name] = {"temperature": round(t, 4), **details}
+        report["probes"][name] = details
     report["seconds"] = round(time.perf_counter() - start, 1)
     return report
 
@@ -183,16 +205,21 @@ def format_report(report: dict[str, Any]) -> str:
     for name, r in report["probes"].items():
         fit = r["fit"]
         lines.append(
-            f"== {name}: T = {r['temperature']} (fit on {fit['n']} pairs, NLL {fit['nll_before']} -> "
-            f"{fit['nll_after']}, ECE {fit['before']['ece']} -> {fit['after']['ece']})"
+            f"== {name}: pooled T = {r['temperature']} (fit on {fit['n']} pairs, NLL {fit['nll_before']} -> "
+            f"{fit['nll_after']} per level, {fit['nll_pooled_t']} pooled; ECE {fit['before']['ece']} -> "
+            f"{fit['after']['ece']})"
         )
         check = r.get("check")
         if check:
-            lines.append(f"{'check level':<18} {'n':>6} {'ECE T=1':>8} {'ECE T':>8}")
+            lines.append(f"{'check level':<18} {'T':>7} {'n':>6} {'ECE T=1':>8} {'ECE T':>8} {'pooled T':>8}")
             for lv in (*report["config"]["levels"], "overall"):
                 if lv in check:
-                    c = check[lv]
-                    lines.append(f"{lv:<18} {c['before']['n']:>6} {c['before']['ece']:>8} {c['after']['ece']:>8}")
+                    c, t = check[lv], r["temperatures"].get(lv, r["temperature"]) if lv != "overall" else "-"
+                    pooled = check["pooled_t"][lv]["ece"] if lv in check["pooled_t"] else "-"
+                    lines.append(
+                        f"{lv:<18} {t:>7} {c['before']['n']:>6} {c['before']['ece']:>8} {c['after']['ece']:>8} "
+                        f"{pooled:>8}"
+                    )
         if "written_to" in r:
             lines.append(f"written to {r['written_to']}")
     lines.append(f"{report['seconds']} s")

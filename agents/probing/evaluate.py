@@ -32,8 +32,9 @@ room-wide levels; :mod:`env.questions.seen`): a question about an object never i
 Every level and ``overall`` also holds ``"calibration": {"temperature", "before": {"ece", "reliability", "n"},
 "after": {...}}``: the expected calibration error of the probe's top-1 probability and its reliability bins
 (``[{"confidence", "accuracy", "n"}]``, :func:`agents.probing.stats.calibration`) at ``T = 1`` and at the probe's
-fitted temperature (:mod:`agents.probing.temperature`; ``python -m agents.probe calibrate`` fits it on other
-held-out rooms; 1 where it was never fitted, and then before and after agree).  With fewer than about 1,000
+fitted temperature for the level (:mod:`agents.probing.temperature`; ``python -m agents.probe calibrate`` fits it
+on other held-out rooms; 1 where it was never fitted, and then before and after agree); the top level's
+``temperature`` and ``temperatures`` say which were used.  With fewer than about 1,000
 episodes per level the ECE is biased upward.
 """
 
@@ -57,7 +58,7 @@ from agents.checkpoint import CheckpointError
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
-from agents.probing.temperature import before_after, online_temperature, posthoc_temperature
+from agents.probing.temperature import before_after, online_temperatures, posthoc_temperatures
 from agents.rollout import Rollout, rollout
 from env.cli import config_arguments, replace_arguments
 from env.questions import LEVELS
@@ -201,7 +202,7 @@ def evaluate(
         raise ValueError(f"unknown or no levels {unknown}; known levels: {', '.join(LEVELS)}")
     if probe == "online":
         agent = load_agent(checkpoint_path, probe="trained")
-        temperature = online_temperature(agent.checkpoint.folder)
+        temperatures = online_temperatures(agent.checkpoint.folder)
     else:
         agent = load_agent(checkpoint_path)
         folder = agent.checkpoint.folder / POSTHOC_DIR
@@ -211,12 +212,13 @@ def evaluate(
                 "or agents.export --probe DIR)"
             )
         agent.probe = load_probe(folder)
-        temperature = posthoc_temperature(folder)
+        temperatures = posthoc_temperatures(folder)
     result: dict[str, Any] = {}
     pooled: list[bool] = []
     pooled_seen: list[bool] = []
     pooled_logits: list[torch.Tensor] = []
     pooled_answers: list[torch.Tensor] = []
+    pooled_t: list[torch.Tensor] = []
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
     # Visibility tracked (a segmentation render per step) for the seen-object protocol; the frames are the same.
     rooms = [RoomEnv(replace(agent.env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
@@ -229,10 +231,11 @@ def evaluate(
                 seeds = eval_seeds(seed, block, episodes)
                 outcomes, seen, logits, answers = _run_block(agent, envs, level, seeds, policy, bar)
                 result[level] = summarise_seen(outcomes, seen)
-                result[level]["calibration"] = before_after(logits, answers, temperature)
+                result[level]["calibration"] = before_after(logits, answers, temperatures.of(level))
                 pooled, pooled_seen = pooled + outcomes, pooled_seen + seen
                 pooled_logits.append(logits)
                 pooled_answers.append(answers)
+                pooled_t.append(torch.full((len(answers),), temperatures.of(level)))
             result["compositional"] = {}
             for block, split in enumerate(COMPOSITIONAL_SPLITS, start=len(LEVELS)):
                 envs = [QuestionWrapper(room, levels=("shape",), split=split) for room in rooms]
@@ -246,12 +249,12 @@ def evaluate(
     info = {
         "checkpoint": str(agent.checkpoint.folder),
         "probe": probe,
-        "temperature": round(temperature, 4),
+        **temperatures.to_json(),
         "policy": "greedy" if greedy else "sampled",
         "seed": seed,
     }
     overall = summarise_seen(pooled, pooled_seen)
-    overall["calibration"] = before_after(torch.cat(pooled_logits), torch.cat(pooled_answers), temperature)
+    overall["calibration"] = before_after(torch.cat(pooled_logits), torch.cat(pooled_answers), torch.cat(pooled_t))
     return {"overall": overall, **result, **info}
 
 
@@ -301,7 +304,9 @@ def format_table(result: dict[str, Any]) -> str:
             line += "   " + " ".join(f"{_ece(s['calibration'][k]):>7}" for k in ("before", "after"))
         lines.append(line)
     if "temperature" in result:
-        lines.append(f"temperature T = {result['temperature']} (1: not calibrated)")
+        own = ", ".join(f"{k} {v}" for k, v in result.get("temperatures", {}).items())
+        per_level = f"; per level: {own}" if own else ""
+        lines.append(f"temperature T = {result['temperature']} (1: not calibrated){per_level}")
     return "\n".join(lines)
 
 

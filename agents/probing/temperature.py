@@ -3,17 +3,25 @@
 Temperature scaling (Guo et al. 2017, "On calibration of modern neural networks"): one scalar ``T > 0`` divides
 the probe's logits, chosen to minimise the negative log-likelihood of the right answers on held-out question
 pairs.  It moves no arg-max, so a probe's accuracy is unchanged and only its stated confidence moves; with one
-parameter it cannot over-fit a thousand pairs (histogram binning or isotonic regression, per level, would need
-many more pairs per level than a CPU budget gives, and Guo et al. find them no better).  The NLL is convex in
-``1 / T`` (a log-sum-exp minus a linear term), so it is unimodal in ``log T`` and a golden-section search on
-``log T`` over :data:`TEMPERATURE_RANGE` finds its minimum.
+parameter it cannot over-fit a few hundred pairs (histogram binning or isotonic regression would need many more
+pairs than a CPU budget gives, and Guo et al. find them no better).  The NLL is convex in ``1 / T`` (a
+log-sum-exp minus a linear term), so it is unimodal in ``log T`` and a golden-section search on ``log T`` over
+:data:`TEMPERATURE_RANGE` finds its minimum.
+
+One temperature per question level (:class:`Temperatures`), and a pooled one for the rest: a single T cannot
+calibrate a probe that is over-confident on one kind of question and right on another.  The shipped post-hoc
+probes say 90% on colour and shape questions they get right a third of the time, and are calibrated on the yes/no
+levels (existence, comparison); the pooled T that halves the first gap opens one of 0.2 on the second
+(docs/results/calibration).  The level is a function of the question (its template), so this is still a map from
+the probe's own input, fitted post hoc, that moves no top answer.  A level with fewer than
+:data:`MIN_LEVEL_PAIRS` fitting pairs keeps the pooled T.
 
 Where T is kept (absent means ``T = 1``, so folders written before calibration load unchanged):
 
-* a post-hoc probe (:mod:`agents.probing.saved_probe`): ``"temperature"`` in its ``config.json``, with the fit and
-  its held-out check in ``"calibration"``;
+* a post-hoc probe (:mod:`agents.probing.saved_probe`): ``"temperature"`` (the pooled T) and ``"temperatures"``
+  (``{level: T}``) in its ``config.json``, with the fit and its held-out check in ``"calibration"``;
 * the online probe: :data:`ONLINE_CALIBRATION` (``calibration.json``) in the checkpoint folder, ``{"format",
-  "probe": "online", "temperature", "calibration"}``; ``agents.export`` copies it.
+  "probe": "online", "temperature", "temperatures", "calibration"}``; ``agents.export`` copies it.
 
 ``python -m agents.probe calibrate`` (:mod:`agents.probing.calibrate`) fits and writes both.
 """
@@ -24,6 +32,7 @@ import json
 import math
 import os
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +42,13 @@ from torch import Tensor
 from agents.checkpoint import CheckpointError
 from agents.probing.saved_probe import PROBE_CONFIG
 from agents.probing.stats import calibration
+from env.questions import LEVELS
 
 TEMPERATURE_KEY = "temperature"
+LEVELS_KEY = "temperatures"
 CALIBRATION_KEY = "calibration"
+MIN_LEVEL_PAIRS = 50
+"""Fitting pairs a level needs for a temperature of its own (fewer: the pooled one)."""
 ONLINE_CALIBRATION = "calibration.json"
 """The online probe's temperature, beside the checkpoint's weights."""
 CALIBRATION_FORMAT = "probing-emergent-semantics/calibration/1"
@@ -43,6 +56,24 @@ TEMPERATURE_RANGE = (0.05, 20.0)
 """The temperatures searched: a fit at either end says the probe's logits carry (almost) no ranking, or are
 (almost) always right."""
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class Temperatures:
+    """A probe's temperatures: one per question level where fitted, ``default`` (pooled) for any other question."""
+
+    default: float = 1.0
+    """The pooled temperature: for levels without their own, and for questions that are no template."""
+    levels: dict[str, float] = field(default_factory=dict)
+    """Level -> its own temperature."""
+
+    def of(self, level: str | None) -> float:
+        """The temperature of a question of ``level`` (None: not a template question)."""
+        return self.levels.get(level, self.default) if level is not None else self.default
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"temperature": default, "temperatures": levels}``, rounded as the files keep them."""
+        return {TEMPERATURE_KEY: round(self.default, 4), LEVELS_KEY: {k: round(v, 4) for k, v in self.levels.items()}}
 
 
 def temperature_nll(logits: Tensor, answers: Tensor, temperature: float) -> float:
@@ -81,16 +112,29 @@ def fit_temperature(
     return math.exp((lo + hi) / 2)
 
 
-def confidence(logits: Tensor, temperature: float = 1.0) -> Tensor:
-    """The top-1 probability ``[N]`` of ``softmax(logits / temperature)`` over the whole vocabulary (``[N, V]``)."""
-    return (logits.double() / temperature).softmax(-1).max(-1).values
+def fit_temperatures(per_level: dict[str, tuple[Tensor, Tensor]], least: int = MIN_LEVEL_PAIRS) -> Temperatures:
+    """The pooled temperature of every level's ``(logits [N, V], answers [N])``, and each level's own where it has
+    at least ``least`` pairs (:func:`fit_temperature`)."""
+    logits, answers = torch.cat([z for z, _ in per_level.values()]), torch.cat([a for _, a in per_level.values()])
+    pooled = fit_temperature(logits, answers)
+    own = {lv: fit_temperature(z, a) for lv, (z, a) in per_level.items() if len(a) >= least}
+    return Temperatures(pooled, own)
 
 
-def before_after(logits: Tensor, answers: Tensor, temperature: float, bins: int = 10) -> dict[str, Any]:
+def confidence(logits: Tensor, temperature: float | Tensor = 1.0) -> Tensor:
+    """The top-1 probability ``[N]`` of ``softmax(logits / temperature)`` over the whole vocabulary (``[N, V]``);
+    ``temperature`` one number or one per row ``[N]``."""
+    t = temperature.double().unsqueeze(-1) if isinstance(temperature, Tensor) else temperature
+    return (logits.double() / t).softmax(-1).max(-1).values
+
+
+def before_after(logits: Tensor, answers: Tensor, temperature: float | Tensor, bins: int = 10) -> dict[str, Any]:
     """``{"temperature", "before": {"ece", "reliability", "n"}, "after": {...}}``: the calibration
-    (:func:`agents.probing.stats.calibration`) of the top-1 answers at ``T = 1`` and at ``temperature``."""
+    (:func:`agents.probing.stats.calibration`) of the top-1 answers at ``T = 1`` and at ``temperature`` (one number,
+    or one per row ``[N]``: then ``"temperature"`` is None, as for pooled levels of different temperatures)."""
     hits = (logits.argmax(-1) == answers).tolist()  # the same at every temperature
-    out: dict[str, Any] = {"temperature": round(float(temperature), 4)}
+    single = not isinstance(temperature, Tensor)
+    out: dict[str, Any] = {"temperature": round(float(temperature), 4) if single else None}
     for name, t in (("before", 1.0), ("after", temperature)):
         c = calibration(confidence(logits, t).tolist(), hits, bins)
         out[name] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
@@ -114,11 +158,24 @@ def _read(path: Path) -> dict[str, Any]:
     return data
 
 
-def posthoc_temperature(folder: str | Path) -> float:
-    """A saved post-hoc probe's temperature (its ``config.json``'s ``"temperature"``; 1 where absent)."""
+def _temperatures(data: dict[str, Any], where: Path) -> Temperatures:
+    """The temperatures a file keeps (``"temperature"``, ``"temperatures"``); T = 1 where absent."""
+    default = check_temperature(data[TEMPERATURE_KEY], where) if TEMPERATURE_KEY in data else 1.0
+    levels = data.get(LEVELS_KEY, {})
+    if not isinstance(levels, dict) or not set(levels) <= set(LEVELS):
+        raise CheckpointError(f"{where}: temperatures must map question levels ({', '.join(LEVELS)}) to numbers")
+    return Temperatures(default, {lv: check_temperature(t, where) for lv, t in levels.items()})
+
+
+def posthoc_temperatures(folder: str | Path) -> Temperatures:
+    """A saved post-hoc probe's temperatures (its ``config.json``'s; T = 1 where absent)."""
     path = Path(folder) / PROBE_CONFIG
-    data = _read(path)
-    return check_temperature(data[TEMPERATURE_KEY], path) if TEMPERATURE_KEY in data else 1.0
+    return _temperatures(_read(path), path)
+
+
+def posthoc_temperature(folder: str | Path) -> float:
+    """A saved post-hoc probe's pooled temperature (its ``config.json``'s ``"temperature"``; 1 where absent)."""
+    return posthoc_temperatures(folder).default
 
 
 def online_calibration(checkpoint_folder: str | Path) -> dict[str, Any] | None:
@@ -129,14 +186,19 @@ def online_calibration(checkpoint_folder: str | Path) -> dict[str, Any] | None:
     data = _read(path)
     if data.get("format") != CALIBRATION_FORMAT or TEMPERATURE_KEY not in data:
         raise CheckpointError(f"{path}: not a probe calibration (format {CALIBRATION_FORMAT}, with a temperature)")
-    check_temperature(data[TEMPERATURE_KEY], path)
+    _temperatures(data, path)
     return data
 
 
-def online_temperature(checkpoint_folder: str | Path) -> float:
-    """The online probe's temperature (:data:`ONLINE_CALIBRATION` in the checkpoint folder; 1 where absent)."""
+def online_temperatures(checkpoint_folder: str | Path) -> Temperatures:
+    """The online probe's temperatures (:data:`ONLINE_CALIBRATION` in the checkpoint folder; T = 1 where absent)."""
     data = online_calibration(checkpoint_folder)
-    return 1.0 if data is None else float(data[TEMPERATURE_KEY])
+    return Temperatures() if data is None else _temperatures(data, Path(checkpoint_folder) / ONLINE_CALIBRATION)
+
+
+def online_temperature(checkpoint_folder: str | Path) -> float:
+    """The online probe's pooled temperature (1 where none was fitted)."""
+    return online_temperatures(checkpoint_folder).default
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -152,24 +214,28 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
         raise
 
 
-def write_posthoc_temperature(folder: str | Path, temperature: float, details: dict[str, Any]) -> Path:
-    """Put ``temperature`` and its fit (``details``) into a saved post-hoc probe's ``config.json``."""
+def _as_temperatures(temperature: float | Temperatures, where: Path) -> dict[str, Any]:
+    t = temperature if isinstance(temperature, Temperatures) else Temperatures(temperature)
+    return _temperatures(t.to_json(), where).to_json()  # the same checks as reading it back
+
+
+def write_posthoc_temperature(folder: str | Path, temperature: float | Temperatures, details: dict[str, Any]) -> Path:
+    """Put ``temperature`` (one, or :class:`Temperatures`) and its fit (``details``) into a saved post-hoc probe's
+    ``config.json``."""
     path = Path(folder) / PROBE_CONFIG
     data = _read(path)
-    data[TEMPERATURE_KEY] = check_temperature(temperature, path)
+    data |= _as_temperatures(temperature, path)
     data[CALIBRATION_KEY] = details
     _write_json(path, data)
     return path
 
 
-def write_online_temperature(checkpoint_folder: str | Path, temperature: float, details: dict[str, Any]) -> Path:
+def write_online_temperature(
+    checkpoint_folder: str | Path, temperature: float | Temperatures, details: dict[str, Any]
+) -> Path:
     """Write the online probe's :data:`ONLINE_CALIBRATION` into the checkpoint folder."""
     path = Path(checkpoint_folder) / ONLINE_CALIBRATION
-    data = {
-        "format": CALIBRATION_FORMAT,
-        "probe": "online",
-        TEMPERATURE_KEY: check_temperature(temperature, path),
-        CALIBRATION_KEY: details,
-    }
+    data = {"format": CALIBRATION_FORMAT, "probe": "online", **_as_temperatures(temperature, path)}
+    data[CALIBRATION_KEY] = details
     _write_json(path, data)
     return path

@@ -48,20 +48,21 @@ def _calibrated(t: float, before: float, after: float) -> dict:
 
 def test_calibration_comes_from_the_evaluation_at_the_probes_temperature_else_the_fits_check(tmp_path: Path) -> None:
     from agents.probing.saved_probe import save_probe
-    from agents.probing.temperature import write_online_temperature, write_posthoc_temperature
+    from agents.probing.temperature import Temperatures, write_online_temperature, write_posthoc_temperature
 
     stale = {"seed": 0, "color": {"accuracy": 0.2, "n": 9, "calibration": _calibrated(1.0, 0.3, 0.3)}}
     _write(tmp_path / "eval.json", stale)
     assert online_accuracy(tmp_path, QCFG).calibration == {"color": _calibrated(1.0, 0.3, 0.3)}
-    assert online_accuracy(tmp_path, QCFG, temperature=2.0).calibration is None  # measured at another T
+    assert online_accuracy(tmp_path, QCFG, Temperatures(2.0)).calibration is None  # measured at another T
     check = {"episodes_per_level": 9, "color": _calibrated(2.0, 0.3, 0.04), "overall": _calibrated(2.0, 0.3, 0.03)}
     write_online_temperature(tmp_path, 2.0, {"check": check})
-    fitted = online_accuracy(tmp_path, QCFG, temperature=2.0)
+    fitted = online_accuracy(tmp_path, QCFG, Temperatures(2.0))
     assert fitted.calibration["color"]["after"]["ece"] == 0.04 and fitted.calibration["overall"]["before"]["ece"] == 0.3
     assert fitted.calibration_source.startswith("calibration.json (agents.probe calibrate: 9 check rooms")
     assert fitted.probe == {"color": 0.2}  # the accuracy still comes from eval.json: T moves no top answer
-    _write(tmp_path / "eval.json", {**stale, "color": {**stale["color"], "calibration": _calibrated(2.0, 0.3, 0.05)}})
-    scored = online_accuracy(tmp_path, QCFG, temperature=2.0)
+    at_two = {**stale, "temperature": 2.0, "color": {**stale["color"], "calibration": _calibrated(2.0, 0.3, 0.05)}}
+    _write(tmp_path / "eval.json", at_two)
+    scored = online_accuracy(tmp_path, QCFG, Temperatures(2.0))
     assert scored.calibration["color"]["after"]["ece"] == 0.05 and scored.calibration_source.startswith("eval.json")
     assert scored.describe()["calibration"] == scored.calibration
 
@@ -70,6 +71,6 @@ def test_calibration_comes_from_the_evaluation_at_the_probes_temperature_else_th
     folder = save_probe(tmp_path / "posthoc", QAProbe(ProbeConfig(decoder_hidden=8)), {"color": {"accuracy": 0.4}})
     assert posthoc_accuracy(folder, QCFG).calibration is None  # not calibrated, not evaluated
     write_posthoc_temperature(folder, 3.0, {"check": check | {"color": _calibrated(3.0, 0.5, 0.02)}})
-    report = posthoc_accuracy(folder, QCFG, temperature=3.0)
+    report = posthoc_accuracy(folder, QCFG, Temperatures(3.0))
     assert report.calibration["color"]["after"]["ece"] == 0.02 and report.probe == {"color": 0.4}
     assert report.calibration_source.startswith("posthoc/config.json (agents.probe calibrate")

@@ -7,6 +7,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
@@ -223,14 +224,17 @@ def test_command_line_serves_the_shipped_checkpoint_unless_told_otherwise(monkey
 
 def test_agents_carry_each_probes_temperature_and_calibration(c):
     body = c.get("/api/agents").json()
-    for agent in body["agents"]:  # untrained agents: no temperature fitted, no calibration measured
-        assert agent["temperature"] == 1.0 and agent["calibration"] is None and agent["calibration_source"] is None
+    for agent in body["agents"]:
+        assert {"temperature", "temperatures", "calibration", "calibration_source"} <= set(agent)
+        if agent["untrained"]:  # no temperature fitted, no calibration measured
+            assert agent["temperature"] == 1.0 and agent["temperatures"] == {} and agent["calibration"] is None
 
 
 def test_the_apps_probabilities_are_the_probes_divided_by_its_temperature():
     """The bars are softmax(answer logits / T): a fitted temperature changes them by exactly T and nothing else."""
     import torch
 
+    from agents.probing.temperature import Temperatures
     from app.agent import untrained_agent
 
     agent = untrained_agent("lstm", "cpu", seed=0)
@@ -243,9 +247,17 @@ def test_the_apps_probabilities_are_the_probes_divided_by_its_temperature():
     with torch.inference_mode():
         logits = agent.probe((state.h, state.c), torch.as_tensor(ids))[:, answer_ids]
     assert torch.allclose(plain, logits.softmax(-1), atol=1e-6)
-    agent.temperature = 2.5
+    agent.temperatures = Temperatures(2.5)
     assert torch.allclose(agent.answer_probabilities(state, ids), (logits / 2.5).softmax(-1), atol=1e-6)
     assert agent.answer_probabilities(state, ids).argmax() == plain.argmax()  # the same top answer, less sure
+    # one temperature per level: a colour question at the colour level's, any other at the pooled one
+    agent.temperatures = Temperatures(1.5, {"color": 4.0})
+    both = np.stack([ids[0], agent.vocab.encode("What is the shape of the red object?")])
+    with torch.inference_mode():
+        logits = agent.probe((state.h.expand(-1, 2, -1), state.c.expand(-1, 2, -1)), torch.as_tensor(both))
+    expected = logits[:, answer_ids] / torch.tensor([[4.0], [1.5]])
+    assert torch.allclose(agent.answer_probabilities(state, both), expected.softmax(-1), atol=1e-6)
+    assert agent.describe()["temperatures"] == {"color": 4.0} and agent.describe()["temperature"] == 1.5
     with pytest.raises(ValueError, match="no posthoc probe"):
         agent.answer_probabilities(state, ids, "posthoc")
 

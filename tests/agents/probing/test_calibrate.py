@@ -42,7 +42,9 @@ def test_calibrate_fits_checks_and_writes_both_probes_temperatures(run_dir: Path
         assert r["fit"]["nll_after"] <= r["fit"]["nll_before"] + 1e-4  # the fit minimises the NLL of its pairs
         assert r["check"]["blocks"] == [CHECK_BLOCK, CHECK_BLOCK + 1]
         assert {"color", "shape", "overall"} <= set(r["check"]) and r["check"]["overall"]["after"]["n"] == 4
-        assert r["check"]["color"]["temperature"] == r["temperature"]
+        assert r["temperatures"] == {}  # 3 pairs a level are too few for a level's own temperature
+        assert r["check"]["color"]["temperature"] == r["temperature"] and "color" in r["check"]["pooled_t"]
+        assert r["check"]["overall"]["temperature"] is None  # pooled over levels, each at its own T
     fitted = {name: r["temperature"] for name, r in report["probes"].items()}
     assert online_temperature(folder) == pytest.approx(fitted["online"], abs=1e-4)
     assert posthoc_temperature(folder / "posthoc") == pytest.approx(fitted["posthoc"], abs=1e-4)

@@ -94,10 +94,11 @@ def test_evaluate_reports_every_level_overall_and_the_compositional_split(result
 
 
 def test_evaluate_reports_the_calibration_before_and_after_per_level_and_overall(result: dict) -> None:
-    assert result["temperature"] == 1.0  # never calibrated: before and after agree
+    assert result["temperature"] == 1.0 and result["temperatures"] == {}  # never calibrated: before and after agree
     for key, n in [(level, EPISODES) for level in LEVELS] + [("overall", EPISODES * len(LEVELS))]:
         calibration = result[key]["calibration"]
-        assert set(calibration) == {"temperature", "before", "after"} and calibration["temperature"] == 1.0
+        assert set(calibration) == {"temperature", "before", "after"}
+        assert calibration["temperature"] == (None if key == "overall" else 1.0)  # overall: each level at its own
         for figures in (calibration["before"], calibration["after"]):
             assert set(figures) == {"ece", "reliability", "n"} and figures["n"] == n
             assert 0 <= figures["ece"] <= 1 and sum(b["n"] for b in figures["reliability"]) == n

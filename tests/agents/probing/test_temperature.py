@@ -14,11 +14,15 @@ from agents.probe import ProbeConfig, QAProbe
 from agents.probing.saved_probe import save_probe
 from agents.probing.temperature import (
     ONLINE_CALIBRATION,
+    Temperatures,
     before_after,
     confidence,
     fit_temperature,
+    fit_temperatures,
     online_temperature,
+    online_temperatures,
     posthoc_temperature,
+    posthoc_temperatures,
     temperature_nll,
     write_online_temperature,
     write_posthoc_temperature,
@@ -90,3 +94,31 @@ def test_the_online_probes_temperature_is_a_file_beside_the_checkpoint(tmp_path:
         online_temperature(tmp_path)
     with pytest.raises(CheckpointError, match="finite number > 0"):
         write_online_temperature(tmp_path, float("nan"), {})
+
+
+def test_one_temperature_per_level_calibrates_what_a_pooled_one_cannot() -> None:
+    """A probe surer than it should be on one level (x3) and calibrated on another: the pooled T lands between
+    and leaves both off; each level's own T calibrates both."""
+    sure, calibrated = overconfident(sharpen=3.0, seed=2), overconfident(sharpen=1.0, seed=3)
+    t = fit_temperatures({"color": sure, "existence_shape": calibrated})
+    assert t.of("color") == pytest.approx(3.0, rel=0.1) and t.of("existence_shape") == pytest.approx(1.0, rel=0.1)
+    assert 1.1 < t.default < 2.9 and t.of(None) == t.default and t.of("shape") == t.default
+    for level, (logits, answers) in (("color", sure), ("existence_shape", calibrated)):
+        pooled = before_after(logits, answers, t.default)["after"]["ece"]
+        assert before_after(logits, answers, t.of(level))["after"]["ece"] < min(0.03, pooled)
+    few = fit_temperatures({"color": (sure[0][:10], sure[1][:10]), "shape": calibrated})
+    assert set(few.levels) == {"shape"}  # 10 pairs are too few for a level's own: it keeps the pooled T
+    rows = torch.tensor([t.of("color")] * len(sure[1]))
+    assert before_after(*sure, rows)["after"] == before_after(*sure, t.of("color"))["after"]
+    assert before_after(*sure, rows)["temperature"] is None
+
+
+def test_per_level_temperatures_round_trip_and_are_checked(tmp_path: Path) -> None:
+    folder = save_probe(tmp_path / "posthoc", QAProbe(ProbeConfig(decoder_hidden=8)), {})
+    write_posthoc_temperature(folder, Temperatures(2.0, {"color": 3.0}), {})
+    assert posthoc_temperatures(folder) == Temperatures(2.0, {"color": 3.0}) and posthoc_temperature(folder) == 2.0
+    write_online_temperature(tmp_path, Temperatures(1.2, {"shape": 0.9}), {})
+    assert online_temperatures(tmp_path).of("shape") == 0.9 and online_temperatures(tmp_path).of("color") == 1.2
+    with pytest.raises(CheckpointError, match="question levels"):
+        write_online_temperature(tmp_path, Temperatures(1.0, {"colour": 2.0}), {})
+    assert Temperatures().to_json() == {"temperature": 1.0, "temperatures": {}}
