@@ -56,7 +56,7 @@ def _verdict(check: dict, levels: list[str]) -> str:
 def table(reports: dict[str, dict]) -> str:
     """The README's markdown from ``{kind: report}``."""
     levels = [lv for lv in LEVELS if any(lv in r["config"]["levels"] for r in reports.values())]
-    header = ["agent", "probe", "T", "n/level", *levels, "overall", "ECE <= 0.05 on every level?"]
+    header = ["agent", "probe", "pooled T", "n/level", *levels, "overall", "ECE <= 0.05 on every level?"]
     lines = [HEAD, "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for kind, report in reports.items():
         for name, probe in report["probes"].items():
