@@ -32,10 +32,9 @@ from agents.loading import load_agent
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
 from agents.probing.saved_probe import load_probe
-from agents.probing.temperature import Temperatures, online_temperatures, posthoc_temperatures
+from agents.probing.temperature import Temperatures, online_temperatures, posthoc_temperatures, question_level
 from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
-from app.suggestions import question_level
 from env.config import EnvConfig
 from env.config import preset as env_preset
 from env.questions.config import QuestionConfig

@@ -33,6 +33,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,8 @@ from agents.checkpoint import CheckpointError
 from agents.probing.saved_probe import PROBE_CONFIG
 from agents.probing.stats import calibration
 from env.questions import LEVELS
+from env.questions.templates import question_slots, render
+from env.questions.vocab import normalise
 
 TEMPERATURE_KEY = "temperature"
 LEVELS_KEY = "temperatures"
@@ -74,6 +77,18 @@ class Temperatures:
     def to_json(self) -> dict[str, Any]:
         """``{"temperature": default, "temperatures": levels}``, rounded as the files keep them."""
         return {TEMPERATURE_KEY: round(self.default, 4), LEVELS_KEY: {k: round(v, 4) for k, v in self.levels.items()}}
+
+
+@lru_cache(maxsize=1)
+def _template_levels() -> dict[str, str]:
+    """Every template question over the whole catalogue, normalised text -> its level (about 5,600)."""
+    return {normalise(render(level, slots)): level for level in LEVELS for slots in question_slots(level)}
+
+
+def question_level(text: str) -> str | None:
+    """The level of the template ``text`` reads as (case and punctuation ignored), None for no template question:
+    which temperature answers it."""
+    return _template_levels().get(normalise(text))
 
 
 def temperature_nll(logits: Tensor, answers: Tensor, temperature: float) -> float:

@@ -122,3 +122,13 @@ def test_per_level_temperatures_round_trip_and_are_checked(tmp_path: Path) -> No
     with pytest.raises(CheckpointError, match="question levels"):
         write_online_temperature(tmp_path, Temperatures(1.0, {"colour": 2.0}), {})
     assert Temperatures().to_json() == {"temperature": 1.0, "temperatures": {}}
+
+
+def test_a_question_reads_as_its_templates_level() -> None:
+    from agents.probing.temperature import question_level
+
+    assert question_level("What is the color of the chair?") == "color"
+    assert question_level("what is THE color of the chair") == "color"  # case and punctuation ignored
+    assert question_level("what is the color of the") is None  # no template: the pooled temperature
+    t = Temperatures(1.5, {"color": 4.0})
+    assert t.of(question_level("What is the color of the chair?")) == 4.0 and t.of(question_level("hi")) == 1.5
