@@ -9,6 +9,7 @@ questions) is checked on each row.  Nothing is typed in: every figure is read fr
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -95,7 +96,8 @@ def table(reports: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)  # --help, and no stray arguments
     reports = {k: json.loads((FOLDER / f"{k}.json").read_text()) for k in KINDS if (FOLDER / f"{k}.json").is_file()}
     if not reports:
         sys.exit(f"error: no report in {FOLDER} (bash lab/experiments/calibration/calibrate.sh)")
