@@ -1,0 +1,140 @@
+"""Regenerate this folder's README table from each run's result.json (``python docs/results/simcore_memory/table.py``).
+
+Every sub-folder holds one offline run of ``agents.diagnostics.supervised``: ``result.json`` as the tool wrote it and
+``command.txt``, the command that made it.  The table is written between the README's markers; nothing in it is
+typed by hand.  Differences against the frozen control are unpaired normal intervals (the runs score the same
+held-out questions, so a paired interval would be narrower: these are conservative).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BEGIN, END = "<!-- table:begin -->", "<!-- table:end -->"
+CONTROL = "frozen"
+
+
+def knobs(cfg: dict) -> str:
+    """What the run changed from today's offline SimCore."""
+    if cfg["objective"] != "simcore":
+        return cfg["objective"]
+    parts = []
+    names = {
+        "overshoot": "overshoot {}",
+        "lambda_max": "λ cap {:g}",
+        "lambda_init": "λ init {:g}",
+        "kappa": "κ {:g}",
+        "target_downsample": "target ÷{}",
+        "latent_downsample": "latent ÷{}",
+        "head_learning_rate": "head Adam {:g} apart",
+    }
+    for key, fmt in names.items():
+        if cfg.get(key) is not None:
+            parts.append(fmt.format(cfg[key]))
+    for key, label in (("spatial_condition", "spatial map"), ("oracle_condition", "ORACLE object map")):
+        if cfg.get(key):
+            parts.append(label)
+    if cfg.get("agent_learning_rate") not in (None, 1e-4):
+        parts.append(f"agent Adam {cfg['agent_learning_rate']:g}")
+    return "simcore" + (": " + ", ".join(parts) if parts else " (today's)")
+
+
+def acc(cell: dict | None) -> str:
+    if not cell or cell.get("accuracy") is None:
+        return "n/a"
+    return f"{cell['accuracy']:.3f}"
+
+
+def diff(cell: dict | None, base: dict | None) -> str:
+    """``cell - base`` in points with a 95% unpaired normal interval."""
+    if not cell or not base or cell.get("accuracy") is None or base.get("accuracy") is None:
+        return ""
+    p, q, n, m = cell["accuracy"], base["accuracy"], cell["n"], base["n"]
+    half = 1.96 * math.sqrt(p * (1 - p) / n + q * (1 - q) / m) * 100
+    d = (p - q) * 100
+    return f"{d:+.1f} [{d - half:+.1f}, {d + half:+.1f}]"
+
+
+def seen(result: dict, level: str) -> dict:
+    return result.get(level, {}).get("seen", {})
+
+
+def row(name: str, result: dict, control: dict | None) -> list[str]:
+    cfg = result["config"]
+    five = {lv: seen(result, lv).get("by_recency", {}).get("5+") for lv in ("color", "shape", "overall")}
+    base5 = {lv: seen(control, lv).get("by_recency", {}).get("5+") for lv in ("color", "shape", "overall")} if control else {}
+    pred = result.get("prediction", {}).get("overall", {})
+    geco = result.get("geco", {})
+    frames = cfg["updates"] * cfg["rooms_per_update"] * result["env_config"]["episode_steps"]
+    minutes = result["train_seconds"] / 60
+    cells = [
+        name,
+        knobs(cfg),
+        acc(seen(result, "color")),
+        acc(seen(result, "shape")),
+        acc(seen(result, "overall")),
+        acc(seen(result, "color").get("by_recency", {}).get("0")),
+        f"{acc(five['color'])} (n {five['color']['n'] if five['color'] else 0})",
+        f"{acc(five['shape'])} (n {five['shape']['n'] if five['shape'] else 0})",
+        acc(five["overall"]),
+        diff(five["color"], base5.get("color")) if name != CONTROL else "",
+        diff(five["shape"], base5.get("shape")) if name != CONTROL else "",
+        f"{pred['posterior_object']:.4f}" if "posterior_object" in pred else "",
+        f"{pred['prior_object']:.4f}" if "prior_object" in pred else "",
+        f"{pred['kl']:.1f}" if "kl" in pred else "",
+        f"{geco['lambda']:.3g}" if "lambda" in geco else "",
+        f"{pred['state_gain']:.4f}" if "state_gain" in pred else "",
+        f"{minutes:.1f} ({frames / result['train_seconds']:.0f})",
+    ]
+    return cells
+
+
+HEADER = [
+    "run",
+    "what trains the network",
+    "seen colour",
+    "seen shape",
+    "seen overall",
+    "colour, in view (0)",
+    "colour 5+",
+    "shape 5+",
+    "overall 5+",
+    "colour 5+ minus frozen, points",
+    "shape 5+ minus frozen, points",
+    "posterior object MSE",
+    "prior object MSE",
+    "KL (nats)",
+    "final λ",
+    "prior's state gain",
+    "train minutes (frames/s)",
+]
+
+
+def table() -> str:
+    runs = {p.parent.name: json.loads(p.read_text()) for p in sorted(HERE.glob("*/result.json"))}
+    control = runs.get(CONTROL)
+    order = ([CONTROL] if control else []) + [n for n in runs if n != CONTROL]
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(row(n, runs[n], control)) + " |" for n in order]
+    lines.append("")
+    lines.append("Commands (each run's `command.txt`):")
+    lines.append("")
+    for n in order:
+        command = (HERE / n / "command.txt").read_text().strip() if (HERE / n / "command.txt").is_file() else "?"
+        lines.append(f"- `{n}`: `{command}`")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    readme = HERE / "README.md"
+    text = readme.read_text() if readme.is_file() else f"# SimCore's state and memory, offline\n\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(f"{head}{BEGIN}\n{table()}\n{END}{tail}")
+
+
+if __name__ == "__main__":
+    main()
