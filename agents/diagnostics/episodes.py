@@ -156,9 +156,10 @@ def cached_episodes(
     path = Path(cache) / f"episodes-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
     if path.is_file():
         with np.load(path, allow_pickle=False) as z:
-            objects = [[ObjectSpec(**{**o, "position": tuple(o["position"])}) for o in room] for room in json.loads(
-                str(z["objects"])
-            )]
+            objects = [
+                [ObjectSpec(**{**o, "position": tuple(o["position"])}) for o in room]
+                for room in json.loads(str(z["objects"]))
+            ]
             return Episodes(
                 z["frames"],
                 z["prev_action"],

@@ -54,7 +54,14 @@ from agents.probing.evaluate import eval_seeds
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (agents.diagnostics.supervised uses 300 and 301)
 ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
-SPLIT_COLUMNS = ("object_values", "room_values", "posterior_object_sq", "posterior_room_sq", "prior_object_sq", "prior_room_sq")
+SPLIT_COLUMNS = (
+    "object_values",
+    "room_values",
+    "posterior_object_sq",
+    "posterior_room_sq",
+    "prior_object_sq",
+    "prior_room_sq",
+)
 """Per prediction, with episodes that carry object maps: the modelled values showing objects (soft, from each
 modelled pixel's object share), and the posterior's and prior's squared error summed over object and room values."""
 

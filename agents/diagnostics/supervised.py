@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
@@ -62,6 +63,7 @@ import numpy as np
 import safetensors.torch
 import torch
 from torch import Tensor, nn
+from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
@@ -147,6 +149,15 @@ class SupervisedConfig:
     """``simcore``: Adam's rate for the SimCore head (simulation network and ConvDRAW) in a parameter group of its
     own, its gradient clipped apart from the network's and the probe's (None: today's, the head in the probe's
     group at ``learning_rate``, under the clip shared by all the parameters)."""
+    probe_after: bool = False
+    """``simcore`` or ``frozen``: train the network first (``simcore``: ``simcore_updates`` updates of SimCore's loss
+    alone, its own Adam, rooms drawn by a generator of their own), then the probe for ``updates`` updates on the
+    final network's detached states, computed once for every training room, its batches those the frozen control
+    draws.  The probe then reads one fixed network, as the post-hoc probe does, and its budget is the same whatever
+    the network's training cost (a SimCore update costs ~6 probe updates).  False: the probe learns beside the
+    network, reading its state as it changes (the issue 31 figures)."""
+    simcore_updates: int | None = None
+    """``probe_after``: SimCore's updates before the probe's (None: ``updates``)."""
     eval_every: int = 250
     """Updates between held-out checks of the learning curve (on ``curve_rooms`` test rooms)."""
     curve_rooms: int = 200
@@ -228,6 +239,12 @@ class SupervisedConfig:
         }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
+        if self.probe_after and (self.objective not in ("simcore", "frozen") or self.dense):
+            raise ValueError("probe_after applies to objective simcore or frozen, without dense questions")
+        if self.simcore_updates is not None and (not self.probe_after or self.objective != "simcore"):
+            raise ValueError("simcore_updates needs probe_after and objective simcore")
+        if self.simcore_updates is not None and self.simcore_updates < 0:
+            raise ValueError(f"simcore_updates must be >= 0, got {self.simcore_updates}")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -336,6 +353,46 @@ def predictive_loss(
         "simcore_lambda": float(result.multiplier),
     }
     return loss, out.final_state.h, out.final_state.c, metrics
+
+
+def pretrain_simcore(
+    model: EpisodeReader, head: SimCoreAuxLoss, episodes: Episodes, cfg: SupervisedConfig, metrics: Any = None
+) -> float:
+    """``probe_after``: ``simcore_updates`` Adam updates of SimCore's loss alone on the network and the head (the
+    network at ``agent_learning_rate``, the head at ``head_learning_rate`` clipped apart, else at
+    ``learning_rate`` under one clip of 40 with the network), on rooms drawn by a generator of their own.  Returns
+    the seconds it took."""
+    start = time.perf_counter()
+    updates = cfg.updates if cfg.simcore_updates is None else cfg.simcore_updates
+    rng = np.random.default_rng([cfg.seed, 2])
+    agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
+    head_lr = cfg.learning_rate if cfg.head_learning_rate is None else cfg.head_learning_rate
+    groups = [{"params": list(model.parameters()), "lr": agent_lr}, {"params": list(head.parameters()), "lr": head_lr}]
+    opt = torch.optim.Adam(groups)
+    clip_sets = (
+        [g["params"] for g in groups]
+        if cfg.head_learning_rate is not None
+        else [groups[0]["params"] + groups[1]["params"]]
+    )
+    model.train()
+    head.train()
+    bar = tqdm(range(updates), desc="simcore", unit="update", file=sys.stderr, dynamic_ncols=True)
+    for update in bar:
+        rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
+        loss, _, _, info = predictive_loss(model, head, episodes, rooms)
+        opt.zero_grad()
+        loss.backward()
+        for params in clip_sets:
+            nn.utils.clip_grad_norm_(params, 40.0)
+        opt.step()
+        if metrics is not None:
+            metrics.write(json.dumps({"phase": "simcore", "update": update + 1, "loss": float(loss.detach()), **info}))
+            metrics.write("\n")
+        if update % 25 == 0:
+            bar.set_postfix(
+                err=f"{info['simcore_err']:.4f}", kl=f"{info['simcore_kl']:.1f}", lam=f"{info['simcore_lambda']:.3g}"
+            )
+    return time.perf_counter() - start
 
 
 def final_states(model: EpisodeReader, episodes: Episodes, rows: Tensor, blind: bool) -> tuple[Tensor, Tensor]:
@@ -683,9 +740,23 @@ def run(
         metrics.writelines(line + "\n" for line in kept)
     train_start, last_save = time.perf_counter(), time.perf_counter()
     model.train()
+    fixed: StateSet | None = None  # probe_after: the final network's states of every training room
+    simcore_seconds = None
+    if cfg.probe_after:
+        if resume:
+            raise ResumeError("probe_after runs do not resume: run again without --resume")
+        if head is not None:
+            simcore_seconds = pretrain_simcore(model, head, train, cfg, metrics)
+        model.eval()
+        fixed = state_set(model, train, env_cfg, cfg.blind)
 
     def next_batch() -> QABatch:
         rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
+        if fixed is not None:  # the probe on the trained (or frozen) network's states, computed once
+            position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
+            rows = torch.from_numpy(rooms)
+            h, c = fixed.h[rows].transpose(0, 1), fixed.c[rows].transpose(0, 1)  # [layers, B, hidden]
+            return QABatch((h[:, position], c[:, position]), tokens, answers)
         if cfg.dense:
             return dense_batch(model, train, pairs, rooms, cfg, rng)
         position, tokens, answers = pairs.batch(rooms, cfg.pairs_per_level, rng)
@@ -753,6 +824,7 @@ def run(
         "seconds": round(time.perf_counter() - start, 1),
         "train_seconds": round(progress.seconds + time.perf_counter() - train_start, 1),
         "resumed_at_update": progress.update if resume else None,
+        "simcore_seconds": None if simcore_seconds is None else round(simcore_seconds, 1),
         "encoder_pretrain": pretrained,
     }
     if head is not None:

@@ -65,7 +65,11 @@ def seen(result: dict, level: str) -> dict:
 def row(name: str, result: dict, control: dict | None) -> list[str]:
     cfg = result["config"]
     five = {lv: seen(result, lv).get("by_recency", {}).get("5+") for lv in ("color", "shape", "overall")}
-    base5 = {lv: seen(control, lv).get("by_recency", {}).get("5+") for lv in ("color", "shape", "overall")} if control else {}
+    base5 = (
+        {lv: seen(control, lv).get("by_recency", {}).get("5+") for lv in ("color", "shape", "overall")}
+        if control
+        else {}
+    )
     pred = result.get("prediction", {}).get("overall", {})
     geco = result.get("geco", {})
     frames = cfg["updates"] * cfg["rooms_per_update"] * result["env_config"]["episode_steps"]

@@ -124,3 +124,24 @@ def test_a_simcore_run_with_its_head_apart_reports_recency_and_object_errors(
     assert 0 < pred["object_share"] < 1 and pred["posterior_object"] >= 0 and pred["prior_room"] >= 0
     text = supervised.format_report(result)
     assert "by steps since last in view" in text and "object pixels" in text
+
+
+def test_probe_after_trains_the_network_first_then_the_probe_on_its_fixed_states(tiny_preset: str, tmp_path) -> None:
+    cfg = _tiny_run(tiny_preset, 2, objective="simcore", probe_after=True, simcore_updates=2)
+    initial, _ = supervised.build_model(cfg)
+    result = supervised.run(cfg, tmp_path)
+    import safetensors.torch
+
+    trained = safetensors.torch.load_file(tmp_path / "model.safetensors")
+    assert any(not torch.equal(trained[k], v) for k, v in initial.state_dict().items())  # SimCore moved it
+    rows = [line for line in (tmp_path / "metrics.jsonl").read_text().splitlines() if '"phase": "simcore"' in line]
+    assert len(rows) == 2 and result["simcore_seconds"] > 0 and "by_recency" in result["overall"]["seen"]
+    # the frozen control read the same way draws the same probe batches as the in-loop one: the same probe
+    frozen = _tiny_run(tiny_preset, 2, objective="frozen")
+    a = supervised.run(frozen, tmp_path / "a")
+    b = supervised.run(replace(frozen, probe_after=True), tmp_path / "b")
+    assert a["overall"]["accuracy"] == pytest.approx(b["overall"]["accuracy"], abs=0.02)
+    with pytest.raises(ValueError, match="probe_after"):
+        _tiny_run(tiny_preset, 1, probe_after=True)
+    with pytest.raises(ValueError, match="simcore_updates"):
+        _tiny_run(tiny_preset, 1, objective="simcore", simcore_updates=3)
