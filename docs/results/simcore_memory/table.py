@@ -72,8 +72,14 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
     )
     pred = result.get("prediction", {}).get("overall", {})
     geco = result.get("geco", {})
-    frames = cfg["updates"] * cfg["rooms_per_update"] * result["env_config"]["episode_steps"]
-    minutes = result["train_seconds"] / 60
+    steps = result["env_config"]["episode_steps"]
+    if result.get("simcore_seconds"):  # probe_after: SimCore's own phase, frames through the network per second
+        sim_updates = cfg.get("simcore_updates") or cfg["updates"]
+        speed = f"{result['simcore_seconds'] / 60:.1f} ({sim_updates * cfg['rooms_per_update'] * steps / result['simcore_seconds']:.0f})"
+    elif cfg["objective"] == "frozen":
+        speed = ""
+    else:  # the probe beside SimCore: the whole training loop
+        speed = f"{result['train_seconds'] / 60:.1f} ({cfg['updates'] * cfg['rooms_per_update'] * steps / result['train_seconds']:.0f})"
     cells = [
         name,
         knobs(cfg),
@@ -91,7 +97,10 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
         f"{pred['kl']:.1f}" if "kl" in pred else "",
         f"{geco['lambda']:.3g}" if "lambda" in geco else "",
         f"{pred['state_gain']:.4f}" if "state_gain" in pred else "",
-        f"{minutes:.1f} ({frames / result['train_seconds']:.0f})",
+        speed,
+        f"{cfg.get('simcore_updates') or cfg['updates']} / {cfg['updates']}"
+        if cfg["objective"] == "simcore"
+        else f"0 / {cfg['updates']}",
     ]
     return cells
 
@@ -113,7 +122,8 @@ HEADER = [
     "KL (nats)",
     "final λ",
     "prior's state gain",
-    "train minutes (frames/s)",
+    "SimCore minutes (frames/s)",
+    "SimCore / probe updates",
 ]
 
 
