@@ -158,6 +158,10 @@ class SupervisedConfig:
     network, reading its state as it changes (the issue 31 figures)."""
     simcore_updates: int | None = None
     """``probe_after``: SimCore's updates before the probe's (None: ``updates``)."""
+    freeze_core: bool = False
+    """``simcore``: keep the core LSTM at its initial weights, so that SimCore's gradient trains the encoder (through
+    the core) and the head only.  400 SimCore updates lower the core's mean forget gate (layer 0: 0.72 to 0.64)
+    and the state's memory with it; a frozen core keeps the random network's memory."""
     eval_every: int = 250
     """Updates between held-out checks of the learning curve (on ``curve_rooms`` test rooms)."""
     curve_rooms: int = 200
@@ -245,6 +249,8 @@ class SupervisedConfig:
             raise ValueError("simcore_updates needs probe_after and objective simcore")
         if self.simcore_updates is not None and self.simcore_updates < 0:
             raise ValueError(f"simcore_updates must be >= 0, got {self.simcore_updates}")
+        if self.freeze_core and self.objective != "simcore":
+            raise ValueError("freeze_core applies to objective simcore")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -367,7 +373,8 @@ def pretrain_simcore(
     rng = np.random.default_rng([cfg.seed, 2])
     agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
     head_lr = cfg.learning_rate if cfg.head_learning_rate is None else cfg.head_learning_rate
-    groups = [{"params": list(model.parameters()), "lr": agent_lr}, {"params": list(head.parameters()), "lr": head_lr}]
+    trained = [p for p in model.parameters() if p.requires_grad]
+    groups = [{"params": trained, "lr": agent_lr}, {"params": list(head.parameters()), "lr": head_lr}]
     opt = torch.optim.Adam(groups)
     clip_sets = (
         [g["params"] for g in groups]
@@ -718,6 +725,9 @@ def run(
         )
     if cfg.freeze_encoder:
         for p in encoder_parameters(model.agent):
+            p.requires_grad_(False)
+    if cfg.freeze_core:
+        for p in model.agent.core.parameters():
             p.requires_grad_(False)
     agent_lr = cfg.learning_rate if cfg.agent_learning_rate is None else cfg.agent_learning_rate
     groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": agent_lr}]

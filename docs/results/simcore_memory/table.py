@@ -75,11 +75,13 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
     steps = result["env_config"]["episode_steps"]
     if result.get("simcore_seconds"):  # probe_after: SimCore's own phase, frames through the network per second
         sim_updates = cfg.get("simcore_updates") or cfg["updates"]
-        speed = f"{result['simcore_seconds'] / 60:.1f} ({sim_updates * cfg['rooms_per_update'] * steps / result['simcore_seconds']:.0f})"
+        seconds = result["simcore_seconds"]
+        speed = f"{seconds / 60:.1f} ({sim_updates * cfg['rooms_per_update'] * steps / seconds:.0f})"
     elif cfg["objective"] == "frozen":
         speed = ""
     else:  # the probe beside SimCore: the whole training loop
-        speed = f"{result['train_seconds'] / 60:.1f} ({cfg['updates'] * cfg['rooms_per_update'] * steps / result['train_seconds']:.0f})"
+        seconds = result["train_seconds"]
+        speed = f"{seconds / 60:.1f} ({cfg['updates'] * cfg['rooms_per_update'] * steps / seconds:.0f})"
     cells = [
         name,
         knobs(cfg),

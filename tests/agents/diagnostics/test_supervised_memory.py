@@ -145,3 +145,18 @@ def test_probe_after_trains_the_network_first_then_the_probe_on_its_fixed_states
         _tiny_run(tiny_preset, 1, probe_after=True)
     with pytest.raises(ValueError, match="simcore_updates"):
         _tiny_run(tiny_preset, 1, objective="simcore", simcore_updates=3)
+
+
+def test_a_frozen_core_keeps_its_weights_while_simcore_trains_the_encoder(tiny_preset: str, tmp_path) -> None:
+    cfg = _tiny_run(tiny_preset, 1, objective="simcore", probe_after=True, simcore_updates=2, freeze_core=True)
+    initial, _ = supervised.build_model(cfg)
+    supervised.run(cfg, tmp_path)
+    import safetensors.torch
+
+    trained = safetensors.torch.load_file(tmp_path / "model.safetensors")
+    core = [k for k in trained if k.startswith("agent.core.")]
+    encoder = [k for k in trained if k.startswith("agent.encoder.")]
+    assert core and all(torch.equal(trained[k], initial.state_dict()[k]) for k in core)
+    assert any(not torch.equal(trained[k], initial.state_dict()[k]) for k in encoder)
+    with pytest.raises(ValueError, match="freeze_core"):
+        _tiny_run(tiny_preset, 1, freeze_core=True)
