@@ -33,6 +33,14 @@ episodes, and the probe reads its final state *detached* (stop-gradient, as in t
 predictive loss by itself makes the state hold.  The report adds :mod:`agents.diagnostics.prediction`'s check of
 the trained head (does its prior predict from the state?).
 
+Every level's ``"seen"`` score carries ``"by_recency"`` (:mod:`agents.probing.recency`): the seen questions split by
+the steps since their objects were last in view at the final frame.  For SimCore, ``--overshoot``, ``--lambda-max``
+/ ``--lambda-init``, ``--target-downsample`` / ``--latent-downsample``, ``--spatial-condition``,
+``--head-learning-rate`` (the head's own Adam group, clipped apart), ``--freeze-core`` and the privileged
+``--oracle-condition`` vary the head; ``--probe-after`` trains the network by SimCore first (``--simcore-updates``)
+and then the probe on its fixed states, on the frozen control's batches; ``--episode-cache DIR`` keeps the
+explorer's episodes between runs (docs/results/simcore_memory).
+
 If the network learns the facts here, the RL agents' failure is one of pressure and budget (the RL
 loss does not ask for them, and 1,875 updates at the agent's Adam 1e-4 are few); if it cannot, the
 bottleneck is the architecture or the frames.
