@@ -34,7 +34,11 @@ def knobs(cfg: dict) -> str:
     for key, fmt in names.items():
         if cfg.get(key) is not None:
             parts.append(fmt.format(cfg[key]))
-    for key, label in (("spatial_condition", "spatial map"), ("oracle_condition", "ORACLE object map")):
+    for key, label in (
+        ("spatial_condition", "spatial map"),
+        ("oracle_condition", "ORACLE object map"),
+        ("freeze_core", "core frozen"),
+    ):
         if cfg.get(key):
             parts.append(label)
     if cfg.get("agent_learning_rate") not in (None, 1e-4):
