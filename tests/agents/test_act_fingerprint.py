@@ -240,7 +240,8 @@ def test_evaluate_block(stream: Stream, closing: list) -> None:
     agent = _loaded_agent(tiny_model())
     envs = _question_rooms(2, closing, track_visibility=True)
     with tqdm(total=3, disable=True) as bar:
-        outcomes, seen = _run_block(agent, envs, "color", eval_seeds(0, 1, 3), _policy_generator(0, 1, False), bar)
+        # the right/wrong and seen flags it returned when the fingerprint was recorded (logits and answers came later)
+        outcomes, seen, *_ = _run_block(agent, envs, "color", eval_seeds(0, 1, 3), _policy_generator(0, 1, False), bar)
     stream.add((outcomes, seen))
     check("evaluate_block", stream)
 

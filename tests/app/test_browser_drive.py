@@ -85,9 +85,9 @@ def test_the_timeline_scrubs_back_to_a_step_and_shows_what_was_live_there(browse
         page.goto(server_url + "?seed=5")
         page.wait_for_function("() => state.session && state.views[0].ws.readyState === 1", timeout=60_000)
         page.fill("#question", QUESTION)
-        wait_for(page, lambda s: s["step"] >= 12, timeout=60)
+        # ten answered steps first, then pause: the question may be typed late in an episode, or the load may slow it
+        page.wait_for_function("() => state.views[0].timeline.length >= 10", timeout=90_000)
         page.click("#pause")
-        page.wait_for_function("() => state.views[0].timeline.length >= 10", timeout=30_000)
         points = page.evaluate("state.views[0].timeline.map((p) => p[0])")  # steps since the question was asked
         target, steps = points[len(points) // 2], page.evaluate("state.views[0].last.episode_steps")
         box = page.locator("#timeline").bounding_box()  # probabilityAxes' x axis: 28 px left, 6 px right
