@@ -6,10 +6,12 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import gymnasium as gym
 import torch
 
 from agents.config import ActorConfig, TrainConfig, preset
 from agents.nets import CoreState, NetConfig
+from agents.predictive.simcore import SimCoreConfig
 from agents.rollout import Batch
 from env.actions import NUM_ACTIONS
 
@@ -66,3 +68,32 @@ def random_batch(height: int = 36, width: int = 48, seed: int = 0, net: NetConfi
 def metrics_lines(out: Path) -> list[dict]:
     """The records of a run folder's ``metrics.jsonl``."""
     return [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+
+
+def tiny_simcore_config(state_dim: int = 16, **overrides) -> SimCoreConfig:
+    """A ConvDRAW small enough for unit tests: 16x12 frames, 3 DRAW steps, 8 hidden and 2 latent channels."""
+    base = dict(
+        state_dim=state_dim,
+        frame_height=12,
+        frame_width=16,
+        target_downsample=2,
+        latent_downsample=2,
+        draw_steps=3,
+        hidden_channels=8,
+        latent_channels=2,
+    )
+    return SimCoreConfig(**{**base, **overrides})
+
+
+class EndsEarly(gym.Wrapper):
+    """Terminates the episode after ``3 + seed % 3`` steps (the room itself only truncates), so that a batch's
+    episodes end at different steps."""
+
+    def reset(self, *, seed=None, options=None):
+        self.limit, self.steps = 3 + int(seed) % 3, 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        return obs, reward, terminated or self.steps >= self.limit, truncated, info

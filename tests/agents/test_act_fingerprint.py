@@ -21,7 +21,6 @@ from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -34,7 +33,7 @@ from agents.training.actors import ActorLoop, ActorSetup, RolloutSpec, allocate_
 from env.config import preset as env_preset
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
-from tests.agents.helpers import TINY_NET
+from tests.agents.helpers import TINY_NET, EndsEarly
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -117,19 +116,6 @@ def check(name: str, s: Stream) -> None:
 def tiny_model(seed: int = 0) -> LSTMAgent:
     torch.manual_seed(seed)
     return LSTMAgent(TINY_NET, 36, 48).eval()
-
-
-class EndsEarly(gym.Wrapper):
-    """Terminates the episode after ``3 + seed % 3`` steps, so that a batch's episodes end at different steps."""
-
-    def reset(self, *, seed=None, options=None):
-        self.limit, self.steps = 3 + int(seed) % 3, 0
-        return self.env.reset(seed=seed, options=options)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.steps += 1
-        return obs, reward, terminated or self.steps >= self.limit, truncated, info
 
 
 class _Sink(list):

@@ -26,6 +26,7 @@ from agents.predictive.simulation import (
     sample_overshoots,
     target_mask,
 )
+from tests.agents.helpers import tiny_simcore_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -197,20 +198,6 @@ def test_cpca_gradient_reaches_simulation_and_embeddings():
 
 
 # --- ConvDRAW and GECO ----------------------------------------------------------------------------------------
-
-
-def tiny_simcore_config(**overrides) -> SimCoreConfig:
-    base = dict(
-        state_dim=HIDDEN,
-        frame_height=12,
-        frame_width=16,
-        target_downsample=2,
-        latent_downsample=2,
-        draw_steps=3,
-        hidden_channels=8,
-        latent_channels=2,
-    )
-    return SimCoreConfig(**{**base, **overrides})
 
 
 def test_config_derives_resolutions_and_checks_divisibility():

@@ -10,34 +10,21 @@ import torch
 from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.config import PRESETS, AuxiliaryConfig
 from agents.nets import make_agent
-from agents.predictive.simcore import ConvDraw, SimCore, SimCoreConfig, object_map
+from agents.predictive.simcore import ConvDraw, SimCore, object_map
 from agents.predictive.simulation import SimulationConfig
 from agents.training.learner import parameter_groups
+from tests.agents.helpers import tiny_simcore_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 HIDDEN = 16
 
 
-def tiny(**overrides) -> SimCoreConfig:
-    base = dict(
-        state_dim=HIDDEN,
-        frame_height=12,
-        frame_width=16,
-        target_downsample=2,
-        latent_downsample=2,
-        draw_steps=3,
-        hidden_channels=8,
-        latent_channels=2,
-    )
-    return SimCoreConfig(**{**base, **overrides})
-
-
 def test_the_defaults_build_todays_convdraw_weight_for_weight() -> None:
     torch.manual_seed(0)
-    today = ConvDraw(tiny())
+    today = ConvDraw(tiny_simcore_config(HIDDEN))
     torch.manual_seed(0)
-    spatial = ConvDraw(tiny(spatial_condition=True))
+    spatial = ConvDraw(tiny_simcore_config(HIDDEN, spatial_condition=True))
     assert set(spatial.state_dict()) - set(today.state_dict()) == {"spatial.weight", "spatial.bias"}
     for name, value in today.state_dict().items():  # the new map is created last: the others are unchanged
         assert torch.equal(spatial.state_dict()[name], value), name
@@ -46,13 +33,13 @@ def test_the_defaults_build_todays_convdraw_weight_for_weight() -> None:
 
 def test_spatial_conditioning_differs_between_grid_cells_and_learns() -> None:
     torch.manual_seed(0)
-    cfg = tiny(spatial_condition=True)
+    cfg = tiny_simcore_config(HIDDEN, spatial_condition=True)
     draw = ConvDraw(cfg)
     states = torch.randn(4, HIDDEN)
     enc, dec, prior = draw._split_condition(states)
     assert prior.shape == (4, 2 * cfg.latent_channels, cfg.latent_height, cfg.latent_width)
     assert not torch.allclose(prior[..., 0, 0], prior[..., 1, 1])  # cells get their own conditioning
-    flat = ConvDraw(tiny())._split_condition(states)[2]
+    flat = ConvDraw(tiny_simcore_config(HIDDEN))._split_condition(states)[2]
     assert flat.shape[-2:] == (1, 1)  # broadcast: one conditioning for every cell
     out = draw(states, torch.rand(4, 3, 6, 8))
     (out.kl.mean() + out.err.mean()).backward()
@@ -61,7 +48,7 @@ def test_spatial_conditioning_differs_between_grid_cells_and_learns() -> None:
 
 def test_the_oracle_conditions_on_the_targets_object_map() -> None:
     torch.manual_seed(0)
-    cfg = tiny(oracle_condition=True)
+    cfg = tiny_simcore_config(HIDDEN, oracle_condition=True)
     head = SimCore(cfg)
     states, frames = torch.randn(2, 3, HIDDEN), torch.rand(2, 3, 3, 12, 16)
     mask = torch.zeros(2, 3, 12, 16, dtype=torch.bool)
@@ -96,4 +83,4 @@ def test_simcore_can_learn_in_an_adam_group_of_its_own() -> None:
     assert not {id(p) for p in groups[0]["params"]} & {id(p) for p in head.parameters()}
     with pytest.raises(ValueError, match="simcore_learning_rate"):
         AuxiliaryConfig(simcore_learning_rate=0.0)
-    assert SimCoreAuxLoss(SimulationConfig(hidden=HIDDEN), tiny()).learning_rate is None
+    assert SimCoreAuxLoss(SimulationConfig(hidden=HIDDEN), tiny_simcore_config(HIDDEN)).learning_rate is None

@@ -26,7 +26,7 @@ from env.questions import QuestionConfig
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec, footprint_radius
-from tests.agents.helpers import TINY_NET, small_config
+from tests.agents.helpers import TINY_NET, EndsEarly, small_config
 
 EPISODE_STEPS = 6
 
@@ -59,19 +59,6 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("posthoc-run")
     save(build_run(small_config("lstm", out), resume=False))
     return out
-
-
-class EndsEarly(gym.Wrapper):
-    """Terminates the episode after ``3 + seed % 3`` steps (the room itself only truncates)."""
-
-    def reset(self, *, seed=None, options=None):
-        self.limit, self.steps = 3 + int(seed) % 3, 0
-        return self.env.reset(seed=seed, options=options)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.steps += 1
-        return obs, reward, terminated or self.steps >= self.limit, truncated, info
 
 
 # ----------------------------------------------------------------------------- rollout
