@@ -17,7 +17,7 @@ summarised (the gradient of one batch of ``batches x batch_size`` unrolls), and 
 checked against the gradient of the learner's ``total_loss``.  The QA probe of a stop-gradient agent
 never reaches these weights and reports 0.
 
-    python -m lab.diagnostics.gradients --checkpoint runs/NAME [--batches 2] [--batch-size 16] [--json]
+    python -m lab.diagnostics.gradients --checkpoint runs/NAME|checkpoints/NAME [--batches 2] [--batch-size 16] [--json]
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ from typing import Any
 
 import torch
 
-from agents.checkpoint import CheckpointError, load_checkpoint, restore
+from agents.auxiliary import ProbeAuxLoss
+from agents.checkpoint import Checkpoint, CheckpointError, load_checkpoint, restore
 from agents.config import ImpalaConfig
 from agents.nets import make_agent
 from agents.training.actors import ActorLoop, allocate_buffers, gather_batch
@@ -118,22 +119,51 @@ def collect_batch(model: torch.nn.Module, env_cfg: EnvConfig, cfg: Any, batch_si
     return gather_batch(buffers, list(range(batch_size)))
 
 
+def restore_export(ck: Checkpoint, model: torch.nn.Module, aux_losses: Sequence[Any]) -> None:
+    """An exported folder's weights into ``model`` and its auxiliary losses: the predictive head
+    (``head.safetensors``: the simulation network and ConvDRAW with GECO's statistics, or CPC|A's discriminator)
+    into the first, the QA probe (``probe.safetensors``) into the probe's loss.  What an export does not keep (the
+    optimizer, the RNG) the gradients do not need.  A predictive export without its head is refused: its
+    auxiliary gradient would be that of a fresh head."""
+    try:
+        model.load_state_dict(ck.model_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{ck.folder}: the weights do not fit the run's config ({e})") from e
+    for aux in aux_losses:
+        if isinstance(aux, ProbeAuxLoss):
+            if ck.probe_state is None:
+                raise CheckpointError(f"{ck.folder}: this export keeps no probe (probe.safetensors)")
+            aux.probe.load_state_dict(ck.probe_state, strict=True)
+        elif ck.head_state is None:
+            raise CheckpointError(
+                f"{ck.folder}: this export keeps no {cfg_name(aux)} head (head.safetensors); re-export it from its "
+                "training run with python -m agents.export, or pass the run (runs/NAME)"
+            )
+        else:
+            try:
+                aux.load_state_dict(ck.head_state, strict=True)
+            except RuntimeError as e:
+                raise CheckpointError(f"{ck.folder}: the head does not fit the run's config ({e})") from e
+
+
+def cfg_name(aux: Any) -> str:
+    return type(aux).__name__.removesuffix("AuxLoss")
+
+
 def measure(checkpoint_path: str, batches: int = 2, batch_size: int = 16, seed: int = 7, warmup: int = 1) -> dict:
     """Per-term gradient statistics on the encoder, the core and both (``shared``), the gradients summed over
     ``batches`` batches; ``total_check`` is the largest relative difference, over the batches, between the
     terms' summed gradient and the gradient of the learner's ``total_loss`` on the shared weights."""
     ck = load_checkpoint(checkpoint_path)
-    if ck.exported:
-        raise CheckpointError(
-            f"{checkpoint_path} is an export; lab.diagnostics.gradients needs a training run (runs/NAME), "
-            "whose auxiliary losses and GECO state it replays"
-        )
     cfg, env_cfg = ck.config, EnvConfig.from_dict(ck.env_config)
     from agents.auxiliary import make_auxiliary_losses  # train imports the actor pool; keep this module light
 
     model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
     aux_losses = make_auxiliary_losses(cfg, model)
-    restore(ck, model, make_optimizer(model, aux_losses, cfg.impala), aux_losses)
+    if ck.exported:
+        restore_export(ck, model, aux_losses)
+    else:
+        restore(ck, model, make_optimizer(model, aux_losses, cfg.impala), aux_losses)
     for aux in aux_losses:
         aux.eval()  # GECO's statistics stay as the checkpoint left them
     torch.manual_seed(seed)  # the simulation's start steps and the ConvDRAW's latents
@@ -199,7 +229,9 @@ class GradientsConfig:
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m lab.diagnostics.gradients --checkpoint RUN [--batches N] [--json]``."""
     p = argparse.ArgumentParser(prog="python -m lab.diagnostics.gradients", description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", required=True, help="a training run folder (runs/NAME) or one of its checkpoints")
+    p.add_argument(
+        "--checkpoint", required=True, help="a training run (runs/NAME), one of its checkpoints, or an export"
+    )
     config_arguments(p, GradientsConfig)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--json", action="store_true", help="print one JSON object")

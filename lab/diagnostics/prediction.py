@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
@@ -49,21 +50,27 @@ from agents.nets import frames_to_float
 from agents.predictive.simcore import downsample_frames, object_map
 from agents.predictive.simulation import gather_time
 from agents.probing.evaluate import eval_seeds
+from agents.probing.recency import steps_since_in_view
 from env.cli import config_arguments, replace_arguments
+from env.questions.seen import SEEN_PIXELS
 from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (lab.diagnostics.supervised uses 300 and 301)
-ERRORS = ("posterior", "prior", "prior_other_room", "copy", "mean_frame")
-SPLIT_COLUMNS = (
-    "object_values",
-    "room_values",
-    "posterior_object_sq",
-    "posterior_room_sq",
-    "prior_object_sq",
-    "prior_room_sq",
+ERRORS = ("posterior", "prior", "prior_other_room", "prior_mean", "prior_mean_other_room", "copy", "mean_frame")
+"""Per-pixel MSE per prediction.  ``posterior`` and ``prior`` are likelihood means under *sampled* latents (one
+posterior draw; the prior averaged over ``samples`` draws' errors); ``prior_mean`` is the error of the mean of the
+prior's draws, an estimate of the predictive mean, to set beside the point predictions ``copy`` and
+``mean_frame`` (a sample's error is the mean's plus the draws' spread: comparing it with a point prediction mixes
+sampling variance into the comparison)."""
+PARTS = ("object", "room", "remembered")
+"""Where the modelled values are: ``object`` pixels, ``room`` pixels (walls, floor, sky), and ``remembered``: object
+pixels of the target frame showing an object that was in view (>= ``SEEN_PIXELS``) at some step before the
+simulation's start t and is not in view at t, so a prediction of it must come from the state's memory."""
+SPLIT_COLUMNS = tuple(f"{part}_values" for part in PARTS) + tuple(
+    f"{which}_{part}_sq" for which in ("posterior", "prior", "prior_other_room") for part in PARTS
 )
-"""Per prediction, with episodes that carry object maps: the modelled values showing objects (soft, from each
-modelled pixel's object share), and the posterior's and prior's squared error summed over object and room values."""
+"""Per prediction, with episodes that carry object maps: the modelled values in each part (soft, from each
+modelled pixel's share) and the posterior's and prior's (own state, another room's) squared error summed over them."""
 
 
 @dataclass(frozen=True)
@@ -142,29 +149,32 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
             mask = gather_time(episodes.object_mask(rows), sim.target_time).reshape(m * b, 1, *frames.shape[2:4])
             share = downsample_frames(mask.float(), sc.target_downsample)
             oracle = object_map(targets, share) if sc.oracle_condition else None
+            remembered = downsample_frames(
+                remembered_mask(episodes, rows, sim.start, sim.target_time).reshape(m * b, 1, *frames.shape[2:4]),
+                sc.target_downsample,
+            )
         with torch.random.fork_rng():  # the draws' noise: reproducible, and the caller's RNG is left alone
             torch.manual_seed(int(torch.randint(2**31 - 1, (1,), generator=gen)))
             post = draw(states, targets, oracle)
-            prior_draws = _prior_sq(draw, states, targets, cfg.samples, oracle)  # [samples, N, 3, h, w]
-            prior_other = _prior_sq(draw, other, targets, cfg.samples, oracle).mean((2, 3, 4)).mean(0)
-        prior, prior_sq = prior_draws.mean((2, 3, 4)).mean(0), prior_draws.mean(0)
+            own_draws = _prior_draws(draw, states, cfg.samples, oracle)  # [samples, N, 3, h, w]
+            other_draws = _prior_draws(draw, other, cfg.samples, oracle)
+        prior_sq, other_sq = ((d - targets).pow(2).mean(0) for d in (own_draws, other_draws))  # mean over draws
+        prior, prior_other = prior_sq.mean((1, 2, 3)), other_sq.mean((1, 2, 3))
         if share is not None:
             keep_np = sim.valid.reshape(-1).numpy()
-            post_sq = (post.mean - targets).pow(2)
-            parts = {
-                "object_values": 3 * share.sum((1, 2, 3)),
-                "room_values": 3 * (1 - share).sum((1, 2, 3)),
-                "posterior_object_sq": (post_sq * share).sum((1, 2, 3)),
-                "posterior_room_sq": (post_sq * (1 - share)).sum((1, 2, 3)),
-                "prior_object_sq": (prior_sq * share).sum((1, 2, 3)),
-                "prior_room_sq": (prior_sq * (1 - share)).sum((1, 2, 3)),
-            }
+            weights = {"object": share, "room": 1 - share, "remembered": remembered}
+            squares = {"posterior": (post.mean - targets).pow(2), "prior": prior_sq, "prior_other_room": other_sq}
+            parts = {f"{part}_values": 3 * w.sum((1, 2, 3)) for part, w in weights.items()}
+            for which, sq in squares.items():
+                parts |= {f"{which}_{part}_sq": (sq * w).sum((1, 2, 3)) for part, w in weights.items()}
             for name, value in parts.items():
                 cols[name].append(value.numpy()[keep_np])
         errs = {
             "posterior": post.err,
             "prior": prior,
             "prior_other_room": prior_other,
+            "prior_mean": (own_draws.mean(0) - targets).pow(2).mean((1, 2, 3)),
+            "prior_mean_other_room": (other_draws.mean(0) - targets).pow(2).mean((1, 2, 3)),
             "copy": (current - targets).pow(2).mean((1, 2, 3)),
             "mean_frame": (mean_frame - targets).pow(2).mean((1, 2, 3)),
         }
@@ -177,17 +187,35 @@ def measure(model: Any, head: SimCoreAuxLoss, episodes: Episodes, cfg: Predictio
     return {k: np.concatenate(v) for k, v in cols.items()}
 
 
+def remembered_mask(episodes: Episodes, rows: np.ndarray, start: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per prediction ``[M, B]`` (start ``t``, target time ``t + k``), which pixels of its target frame show an
+    object that was in view (>= ``SEEN_PIXELS`` pixels) in some frame before ``t`` and is not in view at ``t``:
+    ``[M, B, H, W]`` float, from the segmentation (privileged)."""
+    slots = torch.from_numpy(episodes.object_slots[rows].astype(np.int64))  # [B, T, H, W], -1 for the room
+    b, steps = slots.shape[:2]
+    kinds = int(max(episodes.object_slots.max(), 0)) + 1
+    counts = F.one_hot(slots.clamp(min=0).flatten(2), kinds).mul((slots >= 0).flatten(2)[..., None]).sum(2)
+    pixels = counts.numpy()  # [B, T, slots]: each object's visible pixels per frame
+    since = np.stack([steps_since_in_view(pixels, t) for t in range(steps)], 1)  # [B, T, slots]
+    out_of_view = torch.from_numpy(since >= 1)  # seen before t, not in view at t
+    columns = torch.arange(b)
+    held = out_of_view[columns, start.clamp(max=steps - 1)]  # [M, B, slots]
+    shown = slots.transpose(0, 1)[target, columns]  # [M, B, H, W] slot of each target pixel
+    picked = held.gather(2, shown.clamp(min=0).flatten(2)).view_as(shown)
+    return (picked & (shown >= 0)).float()
+
+
+def _prior_draws(
+    draw: Any, states: torch.Tensor, samples: int, oracle: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Frames (likelihood means) drawn from the prior given ``states``, ``[samples, N, 3, h, w]`` (``oracle``: the
+    targets' object maps, for the oracle-conditioned head)."""
+    return torch.stack([draw.sample(states, oracle) for _ in range(samples)])
+
+
 def _prior_err(draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int) -> torch.Tensor:
     """Per-pixel MSE of frames drawn from the prior given ``states``, averaged over ``samples`` draws."""
-    return _prior_sq(draw, states, targets, samples).mean((2, 3, 4)).mean(0)
-
-
-def _prior_sq(
-    draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int, oracle: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Squared error of frames drawn from the prior given ``states`` per draw and modelled value ``[samples, N, 3,
-    h, w]`` (``oracle``: the targets' object maps, for the oracle-conditioned head)."""
-    return torch.stack([(draw.sample(states, oracle) - targets).pow(2) for _ in range(samples)])
+    return (_prior_draws(draw, states, samples) - targets).pow(2).mean((2, 3, 4)).mean(0)
 
 
 def _episode_mean_ci(values: np.ndarray, episode: np.ndarray) -> tuple[float, list[float]]:
@@ -196,6 +224,28 @@ def _episode_mean_ci(values: np.ndarray, episode: np.ndarray) -> tuple[float, li
     half = 1.96 * per_episode.std(ddof=1) / np.sqrt(len(per_episode)) if len(per_episode) > 1 else float("nan")
     mean = float(values.mean())
     return mean, [round(mean - half, 6), round(mean + half, 6)]
+
+
+def _pooled_gain_ci(table: dict[str, np.ndarray], sel: np.ndarray, part: str) -> tuple[float, list[float], int]:
+    """Another room's state's prior error minus this room's on ``part``'s values (pooled per value), with a 95%
+    normal interval from the spread of per-episode pooled gains (episodes with none of those values left out),
+    and how many episodes had some."""
+    values = table[f"{part}_values"][sel]
+    gain_sq = table[f"prior_other_room_{part}_sq"][sel] - table[f"prior_{part}_sq"][sel]
+    episode = table["episode"][sel]
+    total = float(values.sum())
+    if total <= 1e-9:
+        return float("nan"), [float("nan"), float("nan")], 0
+    per_episode = []
+    for e in np.unique(episode):
+        v = values[episode == e].sum()
+        if v > 1e-9:
+            per_episode.append(gain_sq[episode == e].sum() / v)
+    gain = float(gain_sq.sum()) / total
+    if len(per_episode) < 2:
+        return round(gain, 6), [float("nan"), float("nan")], len(per_episode)
+    half = 1.96 * float(np.std(per_episode, ddof=1)) / np.sqrt(len(per_episode))
+    return round(gain, 6), [round(gain - half, 6), round(gain + half, 6)], len(per_episode)
 
 
 def summarise(table: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -211,11 +261,17 @@ def summarise(table: dict[str, np.ndarray]) -> dict[str, Any]:
         gain, ci = _episode_mean_ci(table["prior_other_room"][sel] - table["prior"][sel], table["episode"][sel])
         row["state_gain"], row["state_gain_ci95"] = round(gain, 6), ci
         if "object_values" in table:  # pooled over the predictions: squared error per object (room) value
-            objects, room = (float(table[f"{part}_values"][sel].sum()) for part in ("object", "room"))
-            row["object_share"] = round(objects / max(objects + room, 1e-9), 5)
-            for which in ("posterior", "prior"):
-                row[f"{which}_object"] = round(float(table[f"{which}_object_sq"][sel].sum()) / max(objects, 1e-9), 6)
-                row[f"{which}_room"] = round(float(table[f"{which}_room_sq"][sel].sum()) / max(room, 1e-9), 6)
+            values = {part: float(table[f"{part}_values"][sel].sum()) for part in PARTS}
+            row["object_share"] = round(values["object"] / max(values["object"] + values["room"], 1e-9), 5)
+            row["remembered_share"] = round(values["remembered"] / max(values["object"] + values["room"], 1e-9), 5)
+            for which in ("posterior", "prior", "prior_other_room"):
+                for part in PARTS:
+                    pooled = float(table[f"{which}_{part}_sq"][sel].sum()) / max(values[part], 1e-9)
+                    row[f"{which}_{part}"] = round(pooled, 6)
+            for part in ("object", "remembered"):  # what this room's state saves the prior on these pixels
+                gain, ci, rooms = _pooled_gain_ci(table, sel, part)
+                row[f"{part}_state_gain"], row[f"{part}_state_gain_ci95"] = gain, ci
+                row[f"{part}_state_gain_rooms"] = rooms
         return row
 
     everything = np.ones_like(table["offset"], dtype=bool)
@@ -230,7 +286,8 @@ def run(checkpoint: str, cfg: PredictionConfig) -> dict[str, Any]:
     start = time.perf_counter()
     torch.manual_seed(cfg.seed)
     policy, head, ckpt = load_simcore(checkpoint)
-    episodes = collect_episodes(policy.env_cfg, eval_seeds(cfg.seed, PREDICTION_BLOCK, cfg.episodes), cfg.seed, "rooms")
+    seeds = eval_seeds(cfg.seed, PREDICTION_BLOCK, cfg.episodes)
+    episodes = collect_episodes(policy.env_cfg, seeds, cfg.seed, "rooms", object_maps=True)  # the parts apart
     result = summarise(measure(policy.model, head, episodes, cfg))
     sc = head.simcore
     return {

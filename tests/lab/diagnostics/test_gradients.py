@@ -78,9 +78,18 @@ def test_the_oracle_probe_reaches_the_agent(tmp_path: Path) -> None:
     assert report["shared"]["aux/qa_loss"]["norm"] > 0.0
 
 
-def test_it_refuses_an_export_and_a_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    exported = export(_saved_run(tmp_path / "run"), tmp_path / "export")
-    with pytest.raises(CheckpointError, match="needs a training run"):
+def test_an_export_reports_as_its_run_and_a_missing_folder_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = _saved_run(tmp_path / "run")
+    exported = export(run, tmp_path / "export")
+    from_run = gradients.measure(str(run), batches=1, batch_size=2)
+    from_export = gradients.measure(str(exported), batches=1, batch_size=2)
+    for part in ("encoder", "core", "shared"):  # same weights, head, GECO state and rooms: the same gradients
+        for term, stats in from_run[part].items():
+            assert from_export[part][term]["norm"] == pytest.approx(stats["norm"], rel=1e-4), (part, term)
+    (exported / "head.safetensors").unlink()  # an export written before heads were exported
+    with pytest.raises(CheckpointError, match="keeps no SimCore head"):
         gradients.measure(str(exported))
     with pytest.raises(SystemExit):
         gradients.main(["--checkpoint", str(tmp_path / "nowhere")])

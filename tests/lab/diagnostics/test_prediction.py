@@ -79,3 +79,35 @@ def test_it_refuses_what_it_cannot_check(tmp_path: Path) -> None:
         prediction.PredictionConfig(batch=1)
     with pytest.raises(SystemExit, match="error: .*no such checkpoint"):
         prediction.main(["--checkpoint", str(tmp_path / "nothing")])
+
+
+def test_remembered_pixels_are_objects_seen_before_the_start_and_out_of_view_at_it() -> None:
+    """Hand-built segmentation: object 0 in view at steps 0-1 and back at 4; object 1 in view throughout."""
+    slots = np.full((1, 6, 10, 10), -1, np.int8)
+    slots[0, :2, :, :6] = 0  # 60 px of object 0 at steps 0 and 1
+    slots[0, 4, :, :6] = 0  # and again at step 4
+    slots[0, :, :, 8:] = 1  # 20 px of object 1 at every step: below SEEN_PIXELS (50), never in view
+    base = collect_episodes(replace(ROOM, episode_steps=6), [1], explorer_seed=0, object_maps=True)
+    episodes = replace(base, object_slots=slots, frames=base.frames[:, :6, :10, :10])
+    start = torch.tensor([[1], [3], [3]])  # object 0 in view at 1; out of view at 3 after being seen at 0-1
+    target = torch.tensor([[4], [4], [5]])  # it shows at 4, not at 5
+    mask = prediction.remembered_mask(episodes, np.array([0]), start, target)
+    assert mask.shape == (3, 1, 10, 10)
+    assert mask[0].sum() == 0  # in view at the start: not a memory
+    assert mask[1].sum() == 60 and torch.all(mask[1, 0, :, :6] == 1)  # seen before, out of view, back in the target
+    assert mask[2].sum() == 0  # not in the target frame
+    assert torch.all(mask[1, 0, :, 6:] == 0)  # object 1 was never in view: not remembered
+
+
+def test_the_mean_of_the_draws_is_compared_with_the_point_predictions(tmp_path: Path) -> None:
+    run = _saved_run(tmp_path)
+    result = prediction.run(str(run), prediction.PredictionConfig(episodes=4, batch=4, samples=3))
+    overall = result["overall"]
+    # The mean of several draws is closer to the target than the draws are on average (Jensen), never farther.
+    assert overall["prior_mean"] <= overall["prior"] + 1e-9
+    assert overall["prior_mean_other_room"] <= overall["prior_other_room"] + 1e-9
+    for part in prediction.PARTS:
+        assert overall[f"prior_{part}"] >= 0.0 and overall[f"prior_other_room_{part}"] >= 0.0
+    assert 0.0 <= overall["remembered_share"] <= overall["object_share"] <= 1.0
+    gain, (lo, hi) = overall["object_state_gain"], overall["object_state_gain_ci95"]
+    assert lo <= gain <= hi

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Issue 31, step 2, second round: does keeping the core's timescale (a forget-gate bias of 3 at initialisation,
+# sigmoid(3) = 0.95 kept a step) let SimCore's state beat the same network at its initial weights on objects
+# last seen 5+ steps ago?  Each control is the frozen network with the same bias.  One run at a time, one thread;
+# each run resumes (--resume) from its folder if the session stops.
+#   bash lab/experiments/simcore_memory/queue_forget.sh [RUN ...]   (default: all, in order)
+set -u
+cd "$(dirname "$0")/../../.."
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after"
+COMBO="--objective simcore --overshoot 16 --head-learning-rate 1e-3 --lambda-max 100 --spatial-condition"
+declare -A ARGS=(
+  [frozen_fb3]="--objective frozen --core-forget-bias 3"
+  [sc400_combo100_fb3]="$COMBO --simcore-updates 400 --core-forget-bias 3"
+  [sc1500_combo100_fb3]="$COMBO --simcore-updates 1500 --core-forget-bias 3"
+  [sc1500_combo100]="$COMBO --simcore-updates 1500"
+)
+ORDER=(frozen_fb3 sc400_combo100_fb3 sc1500_combo100_fb3 sc1500_combo100)
+[ $# -gt 0 ] && ORDER=("$@")
+for name in "${ORDER[@]}"; do
+  out="runs/simcore_memory/$name"
+  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
+  mkdir -p "$out"
+  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
+  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
+  resume=""; ls "$out"/resume* >/dev/null 2>&1 && resume="--resume"
+  echo "== $name $(date -u +%H:%M)"
+  $cmd $resume > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -5 "$out/stderr.log"; }
+done
