@@ -17,14 +17,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "simcore_memory"  # the results it tables
 BEGIN, END = "<!-- table:begin -->", "<!-- table:end -->"
-CONTROL = "frozen"
 
 
 def knobs(cfg: dict) -> str:
     """What the run changed from today's offline SimCore."""
+    bias = f"forget bias {cfg['core_forget_bias']:g}" if cfg.get("core_forget_bias") is not None else ""
     if cfg["objective"] != "simcore":
-        return cfg["objective"]
-    parts = []
+        return cfg["objective"] + (f": {bias}" if bias else "")
+    parts = [bias] if bias else []
     names = {
         "overshoot": "overshoot {}",
         "lambda_max": "λ cap {:g}",
@@ -99,8 +99,8 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
         f"{acc(five['color'])} (n {five['color']['n'] if five['color'] else 0})",
         f"{acc(five['shape'])} (n {five['shape']['n'] if five['shape'] else 0})",
         acc(five["overall"]),
-        diff(five["color"], base5.get("color")) if name != CONTROL else "",
-        diff(five["shape"], base5.get("shape")) if name != CONTROL else "",
+        diff(five["color"], base5.get("color")) if control is not result else "",
+        diff(five["shape"], base5.get("shape")) if control is not result else "",
         f"{pred['posterior_object']:.4f}" if "posterior_object" in pred else "",
         f"{pred['prior_object']:.4f}" if "prior_object" in pred else "",
         f"{pred['kl']:.1f}" if "kl" in pred else "",
@@ -124,8 +124,8 @@ HEADER = [
     "colour 5+",
     "shape 5+",
     "overall 5+",
-    "colour 5+ minus frozen, points",
-    "shape 5+ minus frozen, points",
+    "colour 5+ minus its frozen control, points",
+    "shape 5+ minus its frozen control, points",
     "posterior object MSE",
     "prior object MSE",
     "KL (nats)",
@@ -136,12 +136,21 @@ HEADER = [
 ]
 
 
+def control_of(result: dict, runs: dict[str, dict]) -> dict | None:
+    """The frozen run of the same network at initialisation (same forget-gate bias): each run's control."""
+    bias = result["config"].get("core_forget_bias")
+    for other in runs.values():
+        if other["config"]["objective"] == "frozen" and other["config"].get("core_forget_bias") == bias:
+            return other
+    return None
+
+
 def table() -> str:
     runs = {p.parent.name: json.loads(p.read_text()) for p in sorted(HERE.glob("*/result.json"))}
-    control = runs.get(CONTROL)
-    order = ([CONTROL] if control else []) + [n for n in runs if n != CONTROL]
+    frozen = [n for n in runs if runs[n]["config"]["objective"] == "frozen"]
+    order = frozen + [n for n in runs if n not in frozen]
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
-    lines += ["| " + " | ".join(row(n, runs[n], control)) + " |" for n in order]
+    lines += ["| " + " | ".join(row(n, runs[n], control_of(runs[n], runs))) + " |" for n in order]
     lines.append("")
     lines.append("Commands (each run's `command.txt`):")
     lines.append("")
