@@ -1,0 +1,123 @@
+"""Paired differences between the offline runs and their frozen controls, from a bootstrap over rooms.
+
+    python -m lab.experiments.simcore_memory.paired [--cache runs/cache] [--runs runs/simcore_memory]
+
+Every run of ``lab.diagnostics.supervised`` scores the same held-out questions of the same 500 rooms, so a run and
+its control (the frozen network with the same forget-gate bias) can be compared question by question: the
+interval of a paired bootstrap over rooms is narrower than the unpaired one the table gives.  The result files
+keep accuracies, not per-question answers, so each run is scored again from its saved weights (``model`` and
+``probe.safetensors`` in its run folder, under ``--runs``) on the cached test episodes; the re-scored accuracies
+are checked against the run's ``result.json`` before they are used.  Each run's answers are kept in its results
+folder as ``scored.json.gz`` (so the comparison can be redone without the weights), and the differences are
+written to ``docs/results/simcore_memory/paired.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import safetensors.torch
+import torch
+
+from agents.probing.evaluate import eval_seeds
+from agents.probing.posthoc import PosthocConfig, build_questions, paired_readers, score_levels
+from env.questions import LEVELS, QuestionConfig
+from lab.diagnostics import supervised
+from lab.diagnostics.episodes import cached_episodes
+
+HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "simcore_memory"
+SCORED = "scored.json.gz"
+
+
+def config_of(result: dict) -> supervised.SupervisedConfig:
+    known = {f.name for f in fields(supervised.SupervisedConfig)}
+    return supervised.SupervisedConfig(**{k: v for k, v in result["config"].items() if k in known})
+
+
+@torch.no_grad()
+def rescore(result: dict, weights: Path, cache: str) -> dict:
+    """The run's probe on its held-out questions, every answer kept (``score_levels`` with ``keep``)."""
+    cfg = config_of(result)
+    model, env_cfg = supervised.build_model(cfg)
+    model.load_state_dict(safetensors.torch.load_file(weights / "model.safetensors"))
+    qcfg = QuestionConfig.for_env(env_cfg)
+    probe = supervised.build_probe(model, qcfg, cfg)
+    probe.load_state_dict(safetensors.torch.load_file(weights / "probe.safetensors"))
+    model.eval(), probe.eval()
+    train_seeds = eval_seeds(cfg.seed, supervised.SUPERVISED_BLOCK, cfg.train_episodes)
+    test_seeds = eval_seeds(cfg.seed, supervised.SUPERVISED_BLOCK + 1, cfg.test_episodes)
+    maps = bool(cfg.oracle_condition)
+    train = cached_episodes(cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps)
+    test = cached_episodes(cache, env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True, object_maps=True)
+    steps = env_cfg.episode_steps
+    rng = np.random.default_rng([cfg.seed, 0])  # as supervised.run draws them: the same questions
+    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
+    test_rng = np.random.default_rng([cfg.seed, 1])
+    test_q = build_questions(
+        test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps, pixels=test.pixels
+    )
+    levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
+    states = supervised.state_set(model, test, env_cfg, cfg.blind)
+    pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
+    report = score_levels({"probe": (probe, False)}, train_q, states, test_q, levels, pcfg, qcfg, keep=True)
+    scored = report.pop("_scored")
+    for lv in levels:  # the weights and questions are the run's: its accuracies must come back
+        was, now = result[lv]["accuracy"], report[lv]["accuracy"]
+        if abs(was - now) > 0.002:
+            raise ValueError(f"{weights}: {lv} re-scored {now:.4f}, result.json says {was:.4f}: not the same run")
+    return scored
+
+
+def scored_of(name: str, runs: Path, cache: str) -> dict:
+    path = HERE / name / SCORED
+    if path.is_file():
+        return json.loads(gzip.decompress(path.read_bytes()))
+    result = json.loads((HERE / name / "result.json").read_text())
+    print(f"re-scoring {name} from {runs / name}", file=sys.stderr)
+    scored = rescore(result, runs / name, cache)
+    path.write_bytes(gzip.compress(json.dumps(scored).encode(), mtime=0))
+    return scored
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cache", default="runs/cache", help="the runs' --episode-cache")
+    p.add_argument("--runs", default="runs/simcore_memory", help="folder of the run folders with their weights")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    results = {q.parent.name: json.loads(q.read_text()) for q in sorted(HERE.glob("*/result.json"))}
+    controls = {
+        r["config"].get("core_forget_bias"): n for n, r in results.items() if r["config"]["objective"] == "frozen"
+    }
+    out: dict = {}
+    for name, result in results.items():
+        control = controls.get(result["config"].get("core_forget_bias"))
+        if control is None or control == name:
+            continue
+        try:
+            a, b = scored_of(name, Path(args.runs), args.cache), scored_of(control, Path(args.runs), args.cache)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"{name}: skipped ({e})", file=sys.stderr)
+            continue
+        paired = paired_readers(a, b)
+        out[name] = {"control": control, **{lv: paired[lv] for lv in ("color", "shape", "overall") if lv in paired}}
+    (HERE / "paired.json").write_text(json.dumps(out, indent=1) + "\n")
+    for name, row in out.items():
+        cells = []
+        for lv in ("color", "shape", "overall"):
+            for sub in ("seen", "5+"):
+                d = row.get(lv, {}).get(sub)
+                if d and d.get("diff") is not None:
+                    lo, hi = d["ci95"]
+                    cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+        print(f"{name} - {row['control']}: " + "; ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
