@@ -145,12 +145,42 @@ def control_of(result: dict, runs: dict[str, dict]) -> dict | None:
     return None
 
 
+def paired_table() -> list[str]:
+    """Each run minus its control on identical questions, 95% interval of a bootstrap over rooms (``paired.json``,
+    written by ``python -m lab.experiments.simcore_memory.paired`` from the runs' weights)."""
+    path = HERE / "paired.json"
+    if not path.is_file():
+        return []
+    paired = json.loads(path.read_text())
+    cols = [(lv, sub) for lv in ("color", "shape", "overall") for sub in ("seen", "5+")]
+    names = {"color": "colour", "shape": "shape", "overall": "overall"}
+    lines = [
+        "",
+        "Paired over rooms (`paired.json`: the same held-out questions, bootstrap over the 500 rooms), points:",
+        "",
+        "| run | control | " + " | ".join(f"{names[lv]} {sub}" for lv, sub in cols) + " |",
+        "|" + "---|" * (2 + len(cols)),
+    ]
+    for name, row in paired.items():
+        cells = []
+        for lv, sub in cols:
+            d = row.get(lv, {}).get(sub)
+            if not d or d.get("diff") is None:
+                cells.append("")
+                continue
+            lo, hi = d["ci95"]
+            cells.append(f"{100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] (n {d['n']})")
+        lines.append(f"| {name} | {row['control']} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def table() -> str:
     runs = {p.parent.name: json.loads(p.read_text()) for p in sorted(HERE.glob("*/result.json"))}
     frozen = [n for n in runs if runs[n]["config"]["objective"] == "frozen"]
     order = frozen + [n for n in runs if n not in frozen]
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(row(n, runs[n], control_of(runs[n], runs))) + " |" for n in order]
+    lines += paired_table()
     lines.append("")
     lines.append("Commands (each run's `command.txt`):")
     lines.append("")
