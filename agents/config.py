@@ -426,6 +426,24 @@ PRESETS["cpu_distinct"] = replace(
 )
 
 
+# ``cpu_distinct`` with what issue 31's offline runs found keeps SimCore's state from forgetting faster than random
+# weights (docs/results/simcore_memory): the core's forget-gate bias at 3 (sigmoid(3) = 0.95 of the cell kept a
+# step; at 1, SimCore's gradient lowered layer 0's mean forget gate from 0.72 to 0.64 in 400 updates, at 3 from
+# 0.94 to 0.93), the paper's overshoot of 16, GECO's cap at 100 (so that object errors cost), a conditioning map
+# per latent-grid cell, and the ConvDRAW in an Adam group of its own at 1e-3.  Offline, 400 SimCore updates of
+# this combination beat the frozen network of the same bias on seen colour by +4.9 points [+1.6, +8.1] and on all
+# questions about objects last seen 5+ steps ago by +1.6 [+0.2, +3.1] (paired over rooms).  Not yet trained with
+# RL.  The offline runs normalised SimCore's loss per value (the ``cpu`` head settings,
+# lab.diagnostics.supervised's ``head_preset``); this preset keeps ``cpu_distinct``'s nats per frame.
+PRESETS["cpu_distinct_memory"] = replace(
+    PRESETS["cpu_distinct"],
+    net=replace(PRESETS["cpu_distinct"].net, core_forget_bias=3.0),
+    simulation=replace(PRESETS["cpu_distinct"].simulation, overshoot=16),
+    simcore=replace(PRESETS["cpu_distinct"].simcore, lambda_max=100.0, spatial_condition=True),
+    auxiliary=replace(PRESETS["cpu_distinct"].auxiliary, simcore_learning_rate=1e-3),
+)
+
+
 def preset(name: str, **overrides: Any) -> TrainConfig:
     """A named preset with top-level fields replaced; unknown names raise a ``ValueError``."""
     if name not in PRESETS:

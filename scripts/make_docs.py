@@ -231,15 +231,19 @@ WHY = {
     "net.embedding_relu": "no ReLU straight before the LayerNorm (it left 22-30% of the units dead)",
     "net.conv_head": "pooled: an object reads the same wherever it is in view",
     "net.init": "Kaiming: at PyTorch's default the embedding barely differs across frames",
-    "net.core_forget_bias": "forget-gate bias 1: at 0 the core halves its memory every step at init",
+    "net.core_forget_bias": "1: at 0 the core halves its memory every step at init; 3 (`cpu_distinct_memory`): "
+    "at 1 SimCore's gradient shortens the core's memory (docs/results/simcore_memory)",
     "net.pixel_mean": "standardised pixels",
     "net.pixel_std": "standardised pixels",
     "actor.num_actors": "one actor process steps all rooms with batched inference; the other core learns",
-    "simulation.overshoot": "a shorter prediction horizon",
+    "simulation.overshoot": "a shorter prediction horizon (`cpu_distinct_memory`: the paper's)",
     "simcore.target_downsample": "SimCore models the frame at half resolution",
     "simcore.latent_downsample": "a coarser ConvDRAW latent grid",
     "simcore.hidden_channels": "a smaller ConvDRAW",
-    "simcore.lambda_max": "GECO's multiplier capped: uncapped, the posterior carries the frame",
+    "simcore.lambda_max": "GECO's multiplier capped: uncapped, the posterior carries the frame; 100 so object errors "
+    "cost",
+    "simcore.spatial_condition": "not in the paper: the state conditions each latent-grid cell by a map of its own",
+    "auxiliary.simcore_learning_rate": "not in the paper: the ConvDRAW in an Adam group of its own, clipped apart",
     "auxiliary.simcore_cost": "SimCore's loss summed over the frame's modelled values (nats per frame)",
     "auxiliary.simcore_normalise": "not divided by 1 + lambda, so its gradient is not swamped by the RL terms",
     "auxiliary.qa_steps_per_trajectory": "the probe asked at a few steps of each unroll, not every step",
@@ -270,12 +274,13 @@ SKIP = ("simcore.frame_height", "simcore.frame_width", "seed", "out_dir", "check
 
 
 def deviations() -> str:
-    """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small`` and ``cpu_distinct`` presets."""
+    """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small``, ``cpu_distinct`` and
+    ``cpu_distinct_memory`` presets."""
     sys.path.insert(0, str(ROOT))
     from agents.config import PRESETS
     from env.config import PRESETS as ENV_PRESETS
 
-    names = ("paper", "cpu", "cpu_small", "cpu_distinct")
+    names = ("paper", "cpu", "cpu_small", "cpu_distinct", "cpu_distinct_memory")
     flat = {}
     for n in names:
         cfg = PRESETS[n]

@@ -201,13 +201,22 @@ class SupervisedConfig:
     freeze_encoder: bool = False
     """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
     ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
+    head_preset: str = "cpu"
+    """``simcore``: the training preset whose SimCore, simulation and auxiliary settings build the head before the
+    overrides above (``kappa``, ``overshoot``, ...).  ``cpu`` (the default, what every run in
+    docs/results/simcore_memory used): GECO uncapped unless ``lambda_max`` says, the loss normalised per value
+    (cost 1); ``cpu_distinct``: capped at 10, nats per frame.  Independent of ``train_preset``, which builds the
+    network."""
     core_forget_bias: float | None = None
     """The core LSTM's forget-gate bias at initialisation (None: the training preset's ``NetConfig``, 1.0).  At 1
     the cell keeps sigmoid(1) = 0.73 of itself a step, 0.002 after 20 steps; ignored with ``init``."""
 
     def __post_init__(self) -> None:
-        if self.train_preset not in TRAIN_PRESETS:
-            raise ValueError(f"unknown training preset {self.train_preset!r}; choose one of {sorted(TRAIN_PRESETS)}")
+        for name in ("train_preset", "head_preset"):
+            if getattr(self, name) not in TRAIN_PRESETS:
+                raise ValueError(
+                    f"unknown {name} {getattr(self, name)!r}; choose one of {sorted(TRAIN_PRESETS)}"
+                )
         if self.dense and (self.memory != "lstm" or self.objective != "qa"):
             raise ValueError("dense questions read the core's state at every step: use memory lstm, objective qa")
         if self.asks_per_question < 1 or (self.asks_per_question > 1 and not self.dense):
@@ -336,11 +345,11 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
 
 
 def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | None:
-    """``simcore``: the ``cpu`` preset's simulation network and ConvDRAW with GECO (and the config's overrides),
+    """``simcore``: the ``head_preset``'s simulation network and ConvDRAW with GECO (and the config's overrides),
     modelling ``env_cfg``'s frames."""
     if cfg.objective != "simcore":
         return None
-    train = TRAIN_PRESETS["cpu"]
+    train = TRAIN_PRESETS[cfg.head_preset]
     overrides = {"kappa": cfg.kappa, "lambda_max": cfg.lambda_max, "frame_height": env_cfg.height}
     overrides["lambda_init"] = cfg.lambda_init
     overrides |= {"frame_width": env_cfg.width, "spatial_condition": cfg.spatial_condition}

@@ -84,3 +84,16 @@ def test_simcore_can_learn_in_an_adam_group_of_its_own() -> None:
     with pytest.raises(ValueError, match="simcore_learning_rate"):
         AuxiliaryConfig(simcore_learning_rate=0.0)
     assert SimCoreAuxLoss(SimulationConfig(hidden=HIDDEN), tiny_simcore_config(HIDDEN)).learning_rate is None
+
+
+def test_the_memory_preset_builds_its_long_memory_core_and_head() -> None:
+    cfg = replace(PRESETS["cpu_distinct_memory"], agent="simcore")
+    model = make_agent("simcore", cfg.net, 36, 48)
+    forget = model.core.lstm.bias_ih_l0.chunk(4)[1] + model.core.lstm.bias_hh_l0.chunk(4)[1]  # i, f, g, o
+    assert torch.allclose(forget, torch.full_like(forget, 3.0))  # sigmoid(3) = 0.95 of the cell kept a step
+    losses = make_auxiliary_losses(cfg, model)
+    head = [m for m in losses if isinstance(m, SimCoreAuxLoss)][0]
+    assert head.simcore.draw.spatial is not None and head.simcore.cfg.lambda_max == 100.0
+    assert head.simulation.cfg.overshoot == 16 and head.learning_rate == 1e-3
+    base = PRESETS["cpu_distinct"]
+    assert base.net.core_forget_bias == 1.0 and base.simulation.overshoot == 4  # the old preset is kept

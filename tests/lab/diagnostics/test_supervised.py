@@ -144,6 +144,7 @@ def test_pair_index_asks_only_about_the_updates_rooms(episodes: episodes_mod.Epi
         ("rooms_per_update", 61, "exceeds train_episodes"),
         ("learning_rate", 0.0, "learning_rate"),
         ("env_preset", "nope", "unknown env preset"),
+        ("head_preset", "nope", "unknown head_preset 'nope'; choose one of"),
     ],
 )
 def test_bad_configs_say_what_to_fix(field: str, value: object, match: str) -> None:
@@ -257,6 +258,19 @@ def test_the_simcore_objective_trains_the_network_and_probes_it_detached(tiny_pr
 def test_simcore_objective_configs_say_what_to_fix(overrides: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         supervised.SupervisedConfig(train_episodes=60, **overrides)
+
+
+def test_the_head_is_built_from_its_own_preset_not_the_networks() -> None:
+    env_cfg = ENV_PRESETS["distinct_small"]
+    default = supervised.build_head(
+        supervised.SupervisedConfig(objective="simcore", train_preset="cpu_distinct"), env_cfg
+    )
+    assert default.simcore.cfg.lambda_max == 1e6 and default.normalise  # the cpu head, whatever train_preset says
+    distinct = supervised.build_head(
+        supervised.SupervisedConfig(objective="simcore", head_preset="cpu_distinct", lambda_max=50.0), env_cfg
+    )
+    assert distinct.simcore.cfg.lambda_max == 50.0 and not distinct.normalise  # its own preset, then the overrides
+    assert supervised.build_head(supervised.SupervisedConfig(objective="frozen"), env_cfg) is None
 
 
 def test_the_frozen_control_trains_only_the_probe(tiny_preset: str, tmp_path) -> None:
