@@ -7,7 +7,7 @@
 # TRAIN_ROOMS, TEST_ROOMS, UPDATES and EPISODES override the budget (defaults below).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-RUN=$1 NAME=$2 R=docs/results/cpu_distinct
+RUN=$1 NAME=$2 R=docs/results/${PRESET:-cpu_distinct}  # PRESET: the run's training preset (run.sh)
 TRAIN_ROOMS=${TRAIN_ROOMS:-3000} TEST_ROOMS=${TEST_ROOMS:-300} UPDATES=${UPDATES:-8000} EPISODES=${EPISODES:-200}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p runs/probes runs/served
