@@ -13,10 +13,11 @@ declare -A ARGS=(
   [frozen_fb3]="--objective frozen --core-forget-bias 3"
   [sc400_combo100_fb3]="$COMBO --simcore-updates 400 --core-forget-bias 3"
   [sc400_combo100_fb3_frozencore]="$COMBO --simcore-updates 400 --core-forget-bias 3 --freeze-core"
+  [sc400_fb3]="--objective simcore --simcore-updates 400 --core-forget-bias 3"
   [sc1500_combo100_fb3]="$COMBO --simcore-updates 1500 --core-forget-bias 3"
   [sc1500_combo100]="$COMBO --simcore-updates 1500"
 )
-ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc1500_combo100)
+ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc400_fb3 sc1500_combo100)
 [ $# -gt 0 ] && ORDER=("$@")
 [ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a run already under way
 for name in "${ORDER[@]}"; do
