@@ -24,6 +24,7 @@ FLAGS = (
     "max_sessions",
     "max_steps_per_second",
     "max_kept_steps",
+    "max_export_steps",
     "seed",
     "viser",
     "viser_port",

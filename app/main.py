@@ -20,6 +20,7 @@ from app.routes import (
     compare,
     health,
     knowledge,
+    moments,
     recordings,
     rerun_relay,
     sessions,
@@ -89,6 +90,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         compare,
         viser_route,
         recordings,
+        moments,
     ):
         app.include_router(module.router)
     app.include_router(recordings.viewer_router)

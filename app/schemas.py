@@ -21,6 +21,20 @@ class CreateSession(RequestBody):
     seed: int | None = Field(None, strict=True, ge=0, le=2**31 - 1, description="room seed; random when absent")
     level: str | None = Field(None, description="question level (template) to suggest, e.g. 'color'; random if absent")
     agent: str | None = Field(None, max_length=200, description="agent name (GET /api/agents); the default if absent")
+    # A moment (GET .../moment): these replay the first episode to `step` before the session is shown (paused).
+    policy_seed: int | None = Field(
+        None,
+        strict=True,
+        ge=0,
+        le=2**31 - 1,
+        description="seed of the policy's action sampler; the room seed if absent",
+    )
+    probe: Literal["online", "posthoc"] | None = Field(None, description="the probe answering; the agent's default")
+    actions: str | None = Field(
+        None, max_length=4000, description="a person's actions of steps 1..step, encoded as GET .../moment gives them"
+    )
+    step: int | None = Field(None, strict=True, ge=0, description="replay the episode to this step and pause there")
+    question: str | None = Field(None, max_length=200, description="a question to follow from step 0 of the replay")
 
 
 class SessionInfo(BaseModel):
@@ -47,6 +61,21 @@ class SessionInfo(BaseModel):
     next_episode_in: float | None = Field(None, description="seconds until the next room starts; null: not rolling")
     probe: str = Field("online", description="the probe answering: 'online' or 'posthoc'")
     driver: str = Field("agent", description="who picks the actions: 'agent' (its policy) or 'human' (POST .../act)")
+    policy_seed: int | None = Field(None, description="the seed of the policy's action sampler this episode")
+
+
+class Moment(BaseModel):
+    """One step of a session's episode as a link holds it: POST /api/sessions with these fields replays it."""
+
+    agent: str
+    probe: str
+    seed: int = Field(description="the room's seed")
+    policy_seed: int = Field(description="the seed of the policy's action sampler")
+    level: str | None = Field(description="the level the session drew its rooms for; null: drawn from the seed")
+    actions: str = Field(description="a person's actions of steps 1..step: '-' the policy's draw, a-z an action")
+    step: int
+    question: str | None
+    url: str = Field(description="the page's address that opens this moment (relative; it holds no token)")
 
 
 class CreatedSession(SessionInfo):

@@ -91,6 +91,12 @@ class ServerSettings:
     max_kept_steps: int = 1000
     """Most steps of its current episode a session keeps for rewinding (``GET .../steps/{t}``; the oldest go first,
     older episodes are dropped): about 18 kB a step with the page's views (at most 25 kB), so at most ~25 MB."""
+    max_export_steps: int = 300
+    """Most frames (one per kept step) an MP4 or GIF export may have (``GET .../export.mp4``); past it, 413."""
+    max_export_megapixels: float = 120.0
+    """Most pixels an export's frames may hold together, in millions (300 frames of 1012x314 are 95); past it, 413."""
+    max_export_seconds: float = 60.0
+    """An export that takes longer than this to draw and encode stops with 413 (ask for fewer steps)."""
     start_playing: bool = True
     """Whether a new session starts playing at once (tests start paused)."""
     seed: int | None = None
@@ -170,6 +176,8 @@ class ServerSettings:
             raise ValueError(f"rerun_grpc_port must be in 0..65535 (0 picks a free port), got {self.rerun_grpc_port}")
         if self.rerun_viewer_cache is not None and not self.rerun_viewer_cache.strip():
             raise ValueError("rerun_viewer_cache must name a folder (or be None for the per-user cache)")
+        if self.max_export_steps < 1 or self.max_export_megapixels <= 0 or self.max_export_seconds <= 0:
+            raise ValueError("max_export_steps must be >= 1, max_export_megapixels and max_export_seconds > 0")
         if self.max_recording_steps < 1:
             raise ValueError(f"max_recording_steps must be >= 1, got {self.max_recording_steps}")
         if not self.recordings_dir.strip():

@@ -6,6 +6,7 @@ from fastapi import APIRouter, HTTPException, Request, Response
 
 from app.answers import answer_update
 from app.deps import AnySession, LiveSession, Manager, Settings, presented_tokens, token_matches
+from app.moments import Replay, decode_actions
 from app.questions import QuestionRejected, check_question
 from app.routes.steps import kept_step
 from app.schemas import (
@@ -35,13 +36,33 @@ _NOT_FOUND = {
 
 
 @router.post("", status_code=201, response_model=CreatedSession, responses=_BUSY)
-def create_session(body: CreateSession, manager: Manager, response: Response) -> dict[str, object]:
-    """Start an episode of ``agent`` (the default one if absent) in a room (random, or ``seed``) asking ``level``.
+def create_session(body: CreateSession, manager: Manager, settings: Settings, response: Response) -> dict[str, object]:
+    """Start an episode of ``agent`` (the default one if absent) in a room (random, or ``seed``) asking ``level``, its
+    policy's sampler seeded by ``policy_seed`` (else the room's seed); with ``step``, ``actions`` or ``question`` (a
+    moment, ``GET .../moment``) the first episode is replayed to ``step`` (a person's ``actions`` in place of the
+    policy's draws, ``question`` followed from step 0) and the session waits there, paused.
 
     The reply's ``token`` is the session's capability: every request about the session must send it.
     """
+    replay = None
+    if body.step is not None or body.actions is not None or body.question is not None:
+        try:
+            actions = decode_actions(body.actions or "", body.step)
+        except ValueError as e:
+            raise HTTPException(422, str(e)) from None
+        question = None
+        if body.question is not None:
+            vocab = manager.agents[body.agent].vocab if body.agent in manager.agents else manager.agent.vocab
+            try:
+                question = check_question(body.question, vocab, settings.max_question_chars)
+            except QuestionRejected as e:
+                raise HTTPException(422, e.detail()) from None
+        replay = Replay(len(actions), tuple(actions), question)
     try:
-        session = manager.create(seed=body.seed, level=body.level, agent=body.agent)
+        session = manager.create(
+            seed=body.seed, level=body.level, agent=body.agent, policy_seed=body.policy_seed, probe=body.probe,
+            replay=replay,
+        )  # fmt: skip
     except SessionLimitError as e:
         raise HTTPException(503, str(e), headers={"Retry-After": "10"}) from None
     except ValueError as e:

@@ -8,10 +8,12 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 
 from app.agent import InspectedAgent
+from app.moments import Replay
 from app.sessions.session import Session
 from app.settings import ServerSettings
 from env.questions.templates import LEVELS
@@ -40,13 +42,30 @@ class SessionManager:
         self._lock = threading.Lock()
         self._rng = np.random.default_rng(settings.seed)
 
-    def create(self, seed: int | None = None, level: str | None = None, agent: str | None = None) -> Session:
-        """Start a session of ``agent`` (by name; the default agent if None) in a room (random unless ``seed``).
+    def create(
+        self,
+        seed: int | None = None,
+        level: str | None = None,
+        agent: str | None = None,
+        policy_seed: int | None = None,
+        probe: str | None = None,
+        replay: Replay | None = None,
+    ) -> Session:
+        """Start a session of ``agent`` (by name; the default agent if None) in a room (random unless ``seed``),
+        its policy's sampler seeded by ``policy_seed`` (None: each room's seed), answering with ``probe`` (None: the
+        agent's default), replaying a moment's steps first where ``replay`` says (:mod:`app.moments`).
 
-        ``ValueError`` for an unknown level or agent, :class:`SessionLimitError` past ``max_sessions``.
+        ``ValueError`` for an unknown level, agent or probe, a replay past the episode's end,
+        :class:`SessionLimitError` past ``max_sessions``.
         """
         chosen = self.agent if agent is None else self._agent(agent)
-        return self._start([chosen], seed, level, group=None)[0]
+        if replay is not None and replay.step > chosen.env_config.episode_steps:
+            raise ValueError(
+                f"step {replay.step} is past the end of agent {chosen.name!r}'s episodes "
+                f"({chosen.env_config.episode_steps} steps)"
+            )
+        extra = {"policy_seed": policy_seed, "probe": probe, "replay": replay}
+        return self._start([chosen], seed, level, group=None, extra=extra)[0]
 
     def create_group(
         self, agents: Sequence[str], seed: int | None = None, level: str | None = None
@@ -69,7 +88,12 @@ class SessionManager:
         return self.agents[name]
 
     def _start(
-        self, agents: list[InspectedAgent], seed: int | None, level: str | None, group: str | None
+        self,
+        agents: list[InspectedAgent],
+        seed: int | None,
+        level: str | None,
+        group: str | None,
+        extra: dict[str, Any] | None = None,
     ) -> list[Session]:
         """Reserve a slot per agent, then start their sessions in one room; all or none."""
         if level is not None and level not in LEVELS:
@@ -87,7 +111,15 @@ class SessionManager:
             if seed is None:
                 seed = int(self._rng.integers(2**31 - 1))
             ids = [secrets.token_urlsafe(8) for _ in agents]
-        sessions = [Session(i, a, self.settings, seed, level, group) for i, a in zip(ids, agents, strict=True)]
+        try:
+            sessions = [
+                Session(i, a, self.settings, seed, level, group, **(extra or {}))
+                for i, a in zip(ids, agents, strict=True)
+            ]
+        except ValueError:
+            with self._lock:
+                self._starting -= n
+            raise
         try:
             if n == 1:
                 sessions[0].start()

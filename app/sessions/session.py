@@ -24,6 +24,7 @@ import torch
 
 from app.agent import InspectedAgent, ProbeKind
 from app.live import QuestionTracker
+from app.moments import Moment, Replay, encode_actions
 from app.questions import TypedQuestion
 from app.sessions.control import ACTIONS, DRIVERS, DriverConflict, FeatureWants, Playback
 from app.sessions.history import StepHistory
@@ -51,9 +52,14 @@ class Session:
         seed: int,
         level: str | None,
         group: str | None = None,
+        policy_seed: int | None = None,
+        probe: str | None = None,
+        replay: Replay | None = None,
     ) -> None:
         if level is not None and level not in LEVELS:
             raise ValueError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")
+        if probe is not None and probe not in agent.probe_kinds:
+            raise ValueError(f"agent {agent.name!r} has no {probe!r} probe; choose {', '.join(agent.probe_kinds)}")
         self.id = session_id
         self.token = secrets.token_urlsafe(16)
         """The capability every request about this session must present (:mod:`app.deps`)."""
@@ -61,6 +67,8 @@ class Session:
         self.settings = settings
         self.level = level
         self.seed = seed
+        self.policy_seed = policy_seed
+        """The seed of the policy's sampler in every episode, where one was given; None: each room's own seed."""
         self.group = group
         self.question = QuestionTracker()
         self.created = time.time()
@@ -79,7 +87,13 @@ class Session:
         self._rng = np.random.default_rng(seed)
         # The post-hoc probe answers where the agent ships one: it is the probe Table 2 scores, trained for
         # thousands of updates on the frozen agent, where the online one had a run's few hundred.
-        self._probe: ProbeKind = "posthoc" if "posthoc" in agent.probe_kinds else "online"
+        self._probe: ProbeKind = probe or ("posthoc" if "posthoc" in agent.probe_kinds else "online")  # type: ignore
+        self._replay = replay
+        self._actions: tuple[int, list[int | None]] = (-1, [])  # (episode, a person's action or None per step)
+        if replay is not None:  # a moment: shown paused at its step, the question followed from step 0
+            self.playback.control("pause", None, None)
+            if replay.question is not None:
+                self.question.set(replay.question)  # type: ignore[arg-type]
         self._stepper: EpisodeStepper | None = None
         self._episode: tuple[int, EpisodeStart] | None = None  # (episode number, its room)
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
@@ -192,7 +206,30 @@ class Session:
             "next_episode_in": self.playback.next_episode_in(snap.done),
             "probe": self._probe,
             "driver": self.playback.driver,
+            "policy_seed": snap.policy_seed,
         }
+
+    def moment(self, step: int | None = None, question: str | None = None) -> Moment:
+        """Step ``step`` (None: the current one) of the current episode as a link holds it (:mod:`app.moments`),
+        asking ``question``; ``ValueError`` for a step the episode has not reached."""
+        snap = self.snapshot()
+        episode, actions = self._actions
+        if episode != snap.episode:  # a new episode began between the two reads
+            snap = self.snapshot()
+            episode, actions = self._actions
+        step = snap.step if step is None else step
+        if not 0 <= step <= snap.step:
+            raise ValueError(f"step {step} is not reached: episode {snap.episode} is at step {snap.step}")
+        return Moment(
+            agent=self.agent.name,
+            probe=self._probe,
+            seed=snap.seed,
+            policy_seed=snap.policy_seed,
+            level=self.level,
+            actions=encode_actions(actions[:step]),
+            step=step,
+            question=question,
+        )
 
     @property
     def probe(self) -> ProbeKind:
@@ -323,6 +360,8 @@ class Session:
             return
         try:
             self._begin_episode(self.seed, episode=0)
+            if self._replay is not None:
+                self._replay_to(self._replay)
             self._ready.set()
             while (command := self.playback.next_command()) is not None:
                 self._apply(command)
@@ -375,10 +414,24 @@ class Session:
         if self.wants("knowledge"):
             self._knowledge.see(self.room, step)
 
+    def _replay_to(self, replay: Replay) -> None:
+        """Step the first episode through a moment's actions (the HD camera and the knowledge computed at each, as the
+        page shows them), so the session starts at the moment's step with every step before it kept."""
+        for t, action in enumerate(replay.actions, start=1):
+            if self.snapshot().done:
+                raise ValueError(f"this episode ended at step {t - 1}: a moment of it names a step in 0..{t - 1}")
+            self.features.keep("hd")
+            self.features.keep("knowledge")
+            self._step(action)
+
     def _begin_episode(self, seed: int, episode: int) -> None:
         self.playback.episode_begins()
-        start = self._stepper.reset(seed, self.level)
+        if self._replay is not None and episode == 0:
+            self.features.keep("hd")
+            self.features.keep("knowledge")
+        start = self._stepper.reset(seed, self.level, self.policy_seed)
         self._episode = (episode, start)
+        self._actions = (episode, [])
         self._taken = None
         self._knowledge.new_episode(start.objects)
         self._see(0)
@@ -389,6 +442,7 @@ class Session:
     def _step(self, action: int | None = None) -> None:
         """One step: the policy's action, or ``action`` (a person's)."""
         outcome = self._stepper.step(action)
+        self._actions[1].append(action)
         self._taken = ("agent" if action is None else "human", outcome.action)
         step = self.snapshot().step + 1
         self._see(step)
@@ -409,6 +463,7 @@ class Session:
             visits=visits,
             done=done,
             seed=start.seed,
+            policy_seed=start.policy_seed,
             level=start.level,
             suggested_question=start.question,
             ego_jpeg=encode_jpeg(stepper.rgb, s.jpeg_quality, s.display_scale),

@@ -64,6 +64,8 @@ class Snapshot:
     """(n,) each object's most visible pixels in one frame so far this episode (the seen-object protocol)."""
     knowledge: dict | None = None
     """What the probe knows of each object (:func:`app.knowledge.knowledge`), while someone wants it."""
+    policy_seed: int | None = None
+    """The seed of the policy's action sampler this episode (with ``seed`` and a person's actions, the episode)."""
 
 
 class SnapshotBoard:

@@ -2,7 +2,8 @@
 
 An :class:`EpisodeStepper` owns the room (a :class:`~env.questions.wrapper.QuestionWrapper` around a
 :class:`~env.room_env.RoomEnv`, with its GL context) and the agent's recurrent state, and samples each
-action from the policy with a generator seeded by the room's seed, so an episode replays exactly.  It
+action from the policy with a generator of its own seed (the policy seed; the room's seed unless told another),
+so an episode replays exactly from the two seeds and a person's actions.  It
 knows nothing of threads, snapshots or questions: the session thread calls it and publishes what it did.
 """
 
@@ -31,6 +32,8 @@ class EpisodeStart(NamedTuple):
     objects: tuple
     """The room's objects (:class:`~env.scene.ObjectSpec`), in slot order."""
     visits: int
+    policy_seed: int
+    """The seed of the policy's action sampler this episode."""
 
 
 class StepOutcome(NamedTuple):
@@ -49,8 +52,8 @@ class EpisodeStepper:
 
     The stepping itself is the library's one loop, :class:`agents.act.AgentStepper` with one room and
     ``on_end="stop"`` (the episode's final frame is consumed like any other, as a person watching expects);
-    this class only names what the session reads of it.  A new stepper per episode: its sampler is seeded by the
-    room's seed, so an episode replays exactly.
+    this class only names what the session reads of it.  A new sampler per episode, seeded by the policy seed (the
+    room's seed unless given), so an episode replays exactly.
     """
 
     def __init__(self, agent: InspectedAgent) -> None:
@@ -77,14 +80,18 @@ class EpisodeStepper:
         return 0.0 if self._loop is None else float(self._loop.episode_return[0])
 
     @torch.inference_mode()
-    def reset(self, seed: int, level: str | None) -> EpisodeStart:
-        """Draw the room of ``seed`` (asking ``level``, or a random level) and feed its first frame to the agent."""
-        sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
+    def reset(self, seed: int, level: str | None, policy_seed: int | None = None) -> EpisodeStart:
+        """Draw the room of ``seed`` (asking ``level``, or a random level) and feed its first frame to the agent,
+        whose actions are drawn from a sampler seeded by ``policy_seed`` (None: ``seed``)."""
+        policy_seed = seed if policy_seed is None else policy_seed
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(policy_seed))
         self._loop = AgentStepper(self.agent.model, [self.env], sampler, on_end="stop")
         self._loop.reset([seed], {"level": level} if level else None)
         self._loop.act()
         info = self._loop.info[0]
-        return EpisodeStart(seed, info["level"], info["question"], tuple(info["objects"]), int(info["visits"]))
+        return EpisodeStart(
+            seed, info["level"], info["question"], tuple(info["objects"]), int(info["visits"]), policy_seed
+        )
 
     @torch.inference_mode()
     def step(self, action: int | None = None) -> StepOutcome:
