@@ -43,7 +43,8 @@ async function api(method, path, body, token) {
   const data = r.status === 204 ? null : await r.json();
   if (!r.ok) {
     const d = data && data.detail;
-    throw new Error(typeof d === "string" ? d : (d && d.message) || `HTTP ${r.status}`);
+    const listed = Array.isArray(d) ? d.map((e) => `${(e.loc || []).slice(1).join(".")}: ${e.msg}`).join("; ") : null;
+    throw new Error(typeof d === "string" ? d : listed || (d && d.message) || `HTTP ${r.status}`);
   }
   return data;
 }
@@ -494,6 +495,7 @@ async function start() {
       await startCompare(params, body, listed);
     } else {
       if (params.has("agent")) body.agent = params.get("agent");
+      Object.assign(body, momentBody(params));  // a moment link's episode (moments.js)
       const s = await api("POST", "/api/sessions", body);
       remember([s]);
       const agent = listed.agents.find((a) => a.name === s.agent) || health.agent;
@@ -505,6 +507,7 @@ async function start() {
       setupProbeChoice([agent]);
       setupViser(s.id);
       setupRecordings(s.id);
+      setupMoments(s, params);
     }
     state.session = state.views[0].id;
     state.ws = state.views[0].ws;
