@@ -79,13 +79,17 @@ def _checked_question(text: str | None, session, settings) -> TypedQuestion | No
         raise HTTPException(422, e.detail()) from None
 
 
-def _viewer_link(url: str) -> str:
+def _viewer_link(url: str, step: int | None = None) -> str:
+    """rerun's viewer opening ``url``; at the episode's ``step`` where given (rerun's URI fragment
+    ``#when=<timeline>@<time>`` on the recording's URL: the recordings' ``episode_step`` timeline)."""
+    if step is not None:
+        url = f"{url}#when=episode_step@{step}"
     return f"/rerun/?url={quote(url, safe='')}"
 
 
-def _with_links(item: dict, request: Request) -> dict:
+def _with_links(item: dict, request: Request, step: int | None = None) -> dict:
     base = str(request.base_url).rstrip("/")
-    return {**item, "viewer": _viewer_link(base + item["url"])}
+    return {**item, "viewer": _viewer_link(base + item["url"], step)}
 
 
 def _status(status: dict, request: Request, service: RecordingService) -> dict:
@@ -156,10 +160,16 @@ def unfollow_live(session: LiveSession, service: Recordings) -> Response:
 
 
 @router.get("/api/recordings")
-def list_recordings(service: Recordings, owners: Owners, request: Request) -> dict:
-    """The request's own recordings and the published ones, newest first, with download and viewer links."""
+def list_recordings(
+    service: Recordings,
+    owners: Owners,
+    request: Request,
+    step: Annotated[int | None, Query(ge=0, description="open the viewer links at this step of the episode")] = None,
+) -> dict:
+    """The request's own recordings and the published ones, newest first, with download and viewer links (at the
+    episode's ``step`` where given)."""
     return {
-        "recordings": [_with_links(r, request) for r in service.list(owners)],
+        "recordings": [_with_links(r, request, step) for r in service.list(owners)],
         "viewer": service.viewer.describe(),
     }
 

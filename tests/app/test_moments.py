@@ -221,3 +221,15 @@ def test_the_pixel_bound(settings):
     check_clip(layout, 100, ExportLimits(100, 100 * layout.pixels / 1e6, 1))
     with pytest.raises(ExportTooLarge, match="ask for at most 99 steps"):
         check_clip(layout, 100, ExportLimits(100, 99.5 * layout.pixels / 1e6, 1))
+
+
+def test_rerun_viewer_links_carry_the_step(c):
+    from urllib.parse import quote
+
+    from app.routes.recordings import _viewer_link
+
+    rrd = "http://127.0.0.1/api/recordings/demo.rrd?expires=1&key=k"
+    assert _viewer_link(rrd) == f"/rerun/?url={quote(rrd, safe='')}"
+    assert _viewer_link(rrd, 12) == f"/rerun/?url={quote(rrd + '#when=episode_step@12', safe='')}"
+    assert c.get("/api/recordings", params={"step": 3}).status_code == 200
+    assert c.get("/api/recordings", params={"step": -1}).status_code == 422
