@@ -205,8 +205,10 @@ def encode_mp4(frames: Iterator[np.ndarray], size: tuple[int, int], fps: float) 
 
 
 def encode_gif(frames: Iterator[np.ndarray], fps: float) -> bytes:
-    """An endlessly looping GIF (each frame quantised to its own 256-colour palette)."""
-    images = [Image.fromarray(rgb).quantize(256, dither=Image.Dither.NONE) for rgb in frames]
+    """An endlessly looping GIF, each frame quantised to its own 256-colour palette (fast octree: a tenth of median
+    cut's time here, and the flat colours of the room and the panel lose nothing to it)."""
+    octree = Image.Quantize.FASTOCTREE
+    images = [Image.fromarray(rgb).quantize(256, method=octree, dither=Image.Dither.NONE) for rgb in frames]
     buf = io.BytesIO()
     images[0].save(
         buf, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0, optimize=False
