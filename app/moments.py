@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from urllib.parse import urlencode
 
+from app.questions import TypedQuestion
 from env.actions import ACTIONS
 
 POLICY = "-"
@@ -80,8 +81,8 @@ class Replay:
 
     step: int
     actions: tuple[int | None, ...]
-    question: object | None = None
-    """A checked :class:`app.questions.TypedQuestion`, or None."""
+    question: TypedQuestion | None = None
+    """The question, checked (:func:`app.questions.check_question`), or None."""
 
     def __post_init__(self) -> None:
         if self.step < 0 or len(self.actions) != self.step:

@@ -93,7 +93,7 @@ class Session:
         if replay is not None:  # a moment: shown paused at its step, the question followed from step 0
             self.playback.control("pause", None, None)
             if replay.question is not None:
-                self.question.set(replay.question)  # type: ignore[arg-type]
+                self.question.set(replay.question)
         self._stepper: EpisodeStepper | None = None
         self._episode: tuple[int, EpisodeStart] | None = None  # (episode number, its room)
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
