@@ -3,7 +3,8 @@
 * :func:`render_clip`: one video frame per kept step at display resolution, the camera (the HD render where the step
   had one, else the agent's input scaled up), the map, the question, the probe's top-5 bars and the ground truth
   drawn in with Pillow, encoded as MP4 (H.264 through PyAV) or GIF (Pillow).  Frames are drawn one at a time: an MP4
-  holds one frame and the encoded bytes at once; Pillow's GIF writer holds every (palette) frame until it finishes.
+  holds one frame and the encoded bytes at once; Pillow's GIF writer holds every palette frame (a byte a pixel)
+  until it finishes, which the megapixel bound bounds.
 * :func:`render_timeline`: the probability of each answer the probe ever ranked first (and of the right one) over
   the kept steps, with the step where each object was first seen marked (matplotlib, PNG or SVG).
 
@@ -208,10 +209,13 @@ def encode_gif(frames: Iterator[np.ndarray], fps: float) -> bytes:
     """An endlessly looping GIF, each frame quantised to its own 256-colour palette (fast octree: a tenth of median
     cut's time here, and the flat colours of the room and the panel lose nothing to it)."""
     octree = Image.Quantize.FASTOCTREE
-    images = [Image.fromarray(rgb).quantize(256, method=octree, dither=Image.Dither.NONE) for rgb in frames]
+    images = (Image.fromarray(rgb).quantize(256, method=octree, dither=Image.Dither.NONE) for rgb in frames)
     buf = io.BytesIO()
-    images[0].save(
-        buf, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0, optimize=False
+    # Pillow keeps a copy of every palette frame until it writes the file (one byte a pixel): the megapixel bound
+    # bounds that; the frames are handed over one at a time, so no second copy is held here.
+    first = next(images)
+    first.save(
+        buf, format="GIF", save_all=True, append_images=images, duration=round(1000 / fps), loop=0, optimize=False
     )
     return buf.getvalue()
 

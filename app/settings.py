@@ -93,8 +93,9 @@ class ServerSettings:
     older episodes are dropped): about 18 kB a step with the page's views (at most 25 kB), so at most ~25 MB."""
     max_export_steps: int = 300
     """Most frames (one per kept step) an MP4 or GIF export may have (``GET .../export.mp4``); past it, 413."""
-    max_export_megapixels: float = 120.0
-    """Most pixels an export's frames may hold together, in millions (300 frames of 1012x314 are 95); past it, 413."""
+    max_export_megapixels: float = 100.0
+    """Most pixels an export's frames may hold together, in millions (300 frames of 1012x314 are 95); past it, 413.
+    A GIF holds them all while it is written, a byte a pixel: at most this many MB."""
     max_export_seconds: float = 60.0
     """An export that takes longer than this to draw and encode stops with 413 (ask for fewer steps)."""
     start_playing: bool = True

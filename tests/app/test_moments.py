@@ -233,3 +233,21 @@ def test_rerun_viewer_links_carry_the_step(c):
     assert _viewer_link(rrd, 12) == f"/rerun/?url={quote(rrd + '#when=episode_step@12', safe='')}"
     assert c.get("/api/recordings", params={"step": 3}).status_code == 200
     assert c.get("/api/recordings", params={"step": -1}).status_code == 422
+
+
+def test_a_moment_of_a_later_room_reopens_it(c):
+    """After "new room" the episode's seed is drawn by the session: the link names it, and the policy seed with it."""
+    s = new_session(c, seed=1)
+    base = f"/api/sessions/{s['id']}"
+    r = c.post(f"{base}/control", json={"action": "new_room"}).json()
+    assert r["episode"] == 1 and r["seed"] != 1 and r["policy_seed"] == r["seed"]
+    steps_to(c, s["id"], 3)
+    question = r["suggested_question"]
+    m = c.get(f"{base}/moment", params={"question": question}).json()
+    assert (m["seed"], m["policy_seed"], m["step"]) == (r["seed"], r["seed"], 3)
+    o = new_session(c, **link_body(m["url"]))
+    assert (o["seed"], o["suggested_question"], o["step"]) == (r["seed"], question, 3)
+    asked = [
+        c.post(f"/api/sessions/{x}/answer", json={"question": question}).json()["answers"] for x in (s["id"], o["id"])
+    ]
+    assert asked[0] == asked[1]
