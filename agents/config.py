@@ -426,21 +426,18 @@ PRESETS["cpu_distinct"] = replace(
 )
 
 
-# ``cpu_distinct`` with what issue 31's offline runs found keeps SimCore's state from forgetting faster than random
-# weights (docs/results/simcore_memory): the core's forget-gate bias at 3 (sigmoid(3) = 0.95 of the cell kept a
-# step; at 1, SimCore's gradient lowered layer 0's mean forget gate from 0.72 to 0.64 in 400 updates, at 3 from
-# 0.94 to 0.93), the paper's overshoot of 16, GECO's cap at 100 (so that object errors cost), a conditioning map
-# per latent-grid cell, and the ConvDRAW in an Adam group of its own at 1e-3.  Offline, 400 SimCore updates of
-# this combination beat the frozen network of the same bias on seen colour by +4.9 points [+1.6, +8.1] and on all
-# questions about objects last seen 5+ steps ago by +1.6 [+0.2, +3.1] (paired over rooms).  Not yet trained with
-# RL.  The offline runs normalised SimCore's loss per value (the ``cpu`` head settings,
-# lab.diagnostics.supervised's ``head_preset``); this preset keeps ``cpu_distinct``'s nats per frame.
+# ``cpu_distinct`` with the one change that issue 31's offline runs found keeps SimCore's state from forgetting faster
+# than random weights (docs/results/simcore_memory): the core's forget-gate bias at 3 (sigmoid(3) = 0.95 of the cell
+# kept a step).  At 1, 400 SimCore updates lowered layer 0's mean forget gate from 0.72 to 0.64 and every variant
+# tried (overshoot 16, GECO cap 100 or lambda 1, a spatial conditioning map, the ConvDRAW's own Adam group) read
+# objects last seen 5+ steps ago 5-10 points worse than the frozen network; at 3 the gate stays at 0.93 and
+# SimCore's state beats the frozen network of the same bias, paired over rooms: colour 5+ +3.9 points [+0.5, +7.5],
+# all questions 5+ +2.2 [+0.8, +3.6] (bias 3 alone, ``sc400_fb3``); the combination of the other changes with bias
+# 3 was no better (+1.6 [+0.2, +3.1]), so they are left out to keep the comparison with ``cpu_distinct`` to one
+# change.  Not yet trained with RL.
 PRESETS["cpu_distinct_memory"] = replace(
     PRESETS["cpu_distinct"],
     net=replace(PRESETS["cpu_distinct"].net, core_forget_bias=3.0),
-    simulation=replace(PRESETS["cpu_distinct"].simulation, overshoot=16),
-    simcore=replace(PRESETS["cpu_distinct"].simcore, lambda_max=100.0, spatial_condition=True),
-    auxiliary=replace(PRESETS["cpu_distinct"].auxiliary, simcore_learning_rate=1e-3),
 )
 
 

@@ -86,14 +86,14 @@ def test_simcore_can_learn_in_an_adam_group_of_its_own() -> None:
     assert SimCoreAuxLoss(SimulationConfig(hidden=HIDDEN), tiny_simcore_config(HIDDEN)).learning_rate is None
 
 
-def test_the_memory_preset_builds_its_long_memory_core_and_head() -> None:
+def test_the_memory_preset_is_cpu_distinct_with_a_long_memory_core() -> None:
     cfg = replace(PRESETS["cpu_distinct_memory"], agent="simcore")
     model = make_agent("simcore", cfg.net, 36, 48)
-    forget = model.core.lstm.bias_ih_l0.chunk(4)[1] + model.core.lstm.bias_hh_l0.chunk(4)[1]  # i, f, g, o
-    assert torch.allclose(forget, torch.full_like(forget, 3.0))  # sigmoid(3) = 0.95 of the cell kept a step
-    losses = make_auxiliary_losses(cfg, model)
-    head = [m for m in losses if isinstance(m, SimCoreAuxLoss)][0]
-    assert head.simcore.draw.spatial is not None and head.simcore.cfg.lambda_max == 100.0
-    assert head.simulation.cfg.overshoot == 16 and head.learning_rate == 1e-3
+    for layer in range(cfg.net.lstm_layers):
+        lstm = model.core.lstm
+        forget = getattr(lstm, f"bias_ih_l{layer}").chunk(4)[1] + getattr(lstm, f"bias_hh_l{layer}").chunk(4)[1]
+        assert torch.allclose(forget, torch.full_like(forget, 3.0))  # sigmoid(3) = 0.95 of the cell kept a step
     base = PRESETS["cpu_distinct"]
-    assert base.net.core_forget_bias == 1.0 and base.simulation.overshoot == 4  # the old preset is kept
+    assert base.net.core_forget_bias == 1.0  # the old preset is kept
+    # One change: everything but the forget-gate bias is cpu_distinct's.
+    assert replace(cfg.net, core_forget_bias=1.0) == base.net and replace(cfg, net=base.net, agent=base.agent) == base
