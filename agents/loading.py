@@ -12,7 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import (
+    HEAD_FILE,
     PREDICTIVE_AGENTS,
     PROBE_FILE,
     STATE_FILE,
@@ -65,6 +67,22 @@ def load_agent(checkpoint_path: str | Path, probe: ProbeLoading = "none") -> Loa
     if probe != "none":
         loaded.probe, loaded.probe_trained = _load_probe(ckpt, env_cfg, required=probe == "trained")
     return loaded
+
+
+def load_simcore_head(loaded: LoadedAgent) -> SimCoreAuxLoss | None:
+    """A SimCore agent's generative model (the simulation network and ConvDRAW, with GECO's state) as its run built
+    it, in eval mode; None for another kind of agent or an export that keeps no head (written before heads were
+    exported).  :class:`CheckpointError` where the head's weights do not fit the run's config."""
+    ckpt = loaded.checkpoint
+    if ckpt.config.agent != "simcore" or ckpt.head_state is None:
+        return None
+    head = make_auxiliary_losses(ckpt.config, loaded.model)[0]
+    assert isinstance(head, SimCoreAuxLoss)
+    try:
+        head.load_state_dict(ckpt.head_state, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{ckpt.folder / HEAD_FILE}: the SimCore head does not fit the run's config ({e})") from e
+    return head.eval()
 
 
 def _load_probe(ckpt: Checkpoint, env_cfg: EnvConfig, required: bool) -> tuple[QAProbe, bool]:

@@ -25,10 +25,11 @@ from typing import Literal
 import numpy as np
 import torch
 
+from agents.auxiliary import SimCoreAuxLoss, make_auxiliary_losses
 from agents.checkpoint import MODEL_FILE, CheckpointError
 from agents.config import AGENT_KINDS
 from agents.config import preset as train_preset
-from agents.loading import load_agent
+from agents.loading import load_agent, load_simcore_head
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
 from agents.probing.saved_probe import load_probe
@@ -85,6 +86,9 @@ class InspectedAgent:
     the question's level."""
     posthoc_temperatures: Temperatures = field(default_factory=Temperatures)
     """The post-hoc probe's."""
+    generative: SimCoreAuxLoss | None = None
+    """A SimCore agent's generative model (simulation network + ConvDRAW), which the imagination view draws from;
+    None for agents without one (or an export that keeps no ``head.safetensors``)."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -134,6 +138,17 @@ class InspectedAgent:
         return [(self.vocab.answers[int(i)], float(p)) for p, i in zip(top.values, top.indices, strict=True)]
 
     @torch.inference_mode()
+    def answer_probabilities_of_states(
+        self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"
+    ) -> torch.Tensor:
+        """Each answer's probability ``[B, answers]`` for one question ``[tokens]`` on B states ``[layers, B,
+        hidden]`` (as :meth:`answer_probabilities`, batched over states instead of questions)."""
+        q = torch.as_tensor(np.asarray(question_ids), dtype=torch.long).view(1, -1)
+        batch = state.h.shape[1]
+        logits = self.probe_for(probe)((state.h.contiguous(), state.c.contiguous()), q.expand(batch, -1))  # [B, V]
+        return torch.softmax(logits[:, self._answer_ids] / self.question_temperatures(q, probe), dim=-1)
+
+    @torch.inference_mode()
     def answer_probabilities(self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"):
         """Each answer's probability ``[Q, answers]`` for ``Q`` questions ``[Q, tokens]`` on one state, in one pass:
         the softmax of the probe's answer logits divided by the temperature of the question's level (its calibration
@@ -168,6 +183,7 @@ class InspectedAgent:
             "calibration_source": accuracy["calibration_source"],
             "probes": list(self.probe_kinds),
             "posthoc": posthoc,
+            "imagination": self.generative is not None,
         }
 
 
@@ -207,6 +223,7 @@ def untrained_agent(
         torch.manual_seed(seed)
     model = make_agent(kind, cfg.net, env_cfg.height, env_cfg.width)  # type: ignore[arg-type]
     probe = QAProbe(cfg.probe)  # the preset's probe, sized for its vocabulary and the agent's LSTM
+    generative = make_auxiliary_losses(cfg, model)[0].eval() if kind == "simcore" else None
     return _finish(
         kind,
         model,
@@ -216,6 +233,7 @@ def untrained_agent(
         probe_trained=False,
         source=f"untrained ({preset} preset)",
         name=name,
+        generative=generative,
     )
 
 
@@ -250,6 +268,7 @@ def checkpoint_agent(path: str | Path, name: str = "") -> InspectedAgent:
         posthoc=posthoc,
         temperatures=online_temperatures(folder) if loaded.probe_trained else Temperatures(),
         posthoc_temperatures=posthoc_t,
+        generative=load_simcore_head(loaded),
     )
 
 

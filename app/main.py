@@ -14,11 +14,13 @@ from fastapi.staticfiles import StaticFiles
 
 from app.agent import InspectedAgent, load_agents
 from app.errors import add_error_handlers
+from app.insight.room_copy import RoomWorker
 from app.recording_service import RecordingService
 from app.routes import agents as agents_route
 from app.routes import (
     compare,
     health,
+    insight,
     knowledge,
     recordings,
     rerun_relay,
@@ -51,6 +53,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         manager = SessionManager(agent, settings, registry)
         app.state.settings, app.state.agent, app.state.manager = settings, agent, manager
         app.state.recordings = RecordingService(settings)  # rerun's viewer and gRPC server start on first use
+        app.state.insight = RoomWorker()  # the insight views' copies of the rooms, on a thread of their own
         app.state.viser = None
         if settings.viser:  # imported here: apps without the 3D view never load viser
             from app.viser_view import ViserView
@@ -67,6 +70,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
                 await asyncio.to_thread(app.state.viser.close)
             await asyncio.to_thread(manager.shutdown)  # each session's end finishes its recordings
             await asyncio.to_thread(app.state.recordings.close)
+            await asyncio.to_thread(app.state.insight.close)
 
     app = FastAPI(
         title="Probing emergent semantics: agent inspector",
@@ -83,6 +87,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         sessions,
         steps,
         knowledge,
+        insight,
         stream,
         vocabulary,
         agents_route,

@@ -281,6 +281,9 @@ class AgentInfo(BaseModel):
     posthoc: PosthocAccuracy | None = Field(
         None, description="the post-hoc probe's figures (agents.probe run --out <checkpoint>/posthoc), if any"
     )
+    imagination: bool = Field(
+        False, description="whether it has a generative model to imagine with (GET /api/sessions/{id}/imagination.png)"
+    )
 
 
 class AgentList(BaseModel):

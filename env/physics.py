@@ -133,8 +133,8 @@ class RoomPhysics:
         self.obj_rot = np.zeros((n, 3, 3))
         self.obj_centre_local = np.zeros((n, 3))
         self.obj_bound_radius = np.zeros(n)
-        self.obj_targets_local: list[np.ndarray] = []  # points on each object that a visit ray may aim at
-        self.obj_corners_local: list[np.ndarray] = []  # per object: every part's box corners (K, 3)
+        self.obj_targets_local: list[np.ndarray] = [np.zeros((0, 3))] * n  # points a visit ray may aim at
+        self.obj_corners_local: list[np.ndarray] = [np.zeros((0, 3))] * n  # per object: every part's box corners
         self.fp_centre = np.zeros((n, 2))
         self.fp_radius = np.zeros(n)
         for i in range(self.cfg.max_objects):
@@ -193,10 +193,10 @@ class RoomPhysics:
             m.geom_rbound[geom] = rbound
             corners.append(part.corners() * scale)
         pts = np.concatenate(corners)
-        self.obj_corners_local.append(pts)
+        self.obj_corners_local[i] = pts
         self.obj_centre_local[i] = (pts.min(axis=0) + pts.max(axis=0)) / 2
         self.obj_bound_radius[i] = float(np.linalg.norm(pts - self.obj_centre_local[i], axis=1).max())
-        self.obj_targets_local.append(_visit_targets(parts, scale, self.obj_centre_local[i]))
+        self.obj_targets_local[i] = _visit_targets(parts, scale, self.obj_centre_local[i])
         self.obj_rot[i] = rot_z(obj.yaw)
         self.obj_pos[i] = (obj.position[0], obj.position[1], 0.0)
         self._update_footprint(i)
@@ -217,6 +217,84 @@ class RoomPhysics:
         self.objects[i] = ObjectSpec(
             o.shape, o.color, o.size, (float(centre[0]), float(centre[1])), yaw, self.fp_radius[i]
         )
+
+    def set_pose(
+        self,
+        position: tuple[float, float],
+        yaw: float,
+        pitch: float,
+        object_poses: np.ndarray,
+        held: int = -1,
+    ) -> None:
+        """Put the agent and the scene's objects where a running episode had them: the agent's (x, y), heading and
+        pitch (degrees), each object's pose ``(n, 7)`` (:meth:`object_poses`) and the held object's slot (-1: none).
+
+        With :meth:`set_scene` of the episode's objects first, this rebuilds the episode's room as it stood (a copy
+        of it, for rendering what it would show under other actions)."""
+        n = len(self.objects)
+        if len(object_poses) < n:
+            raise ValueError(f"{len(object_poses)} object poses for {n} objects")
+        for i in range(n):
+            self.obj_pos[i] = object_poses[i, :3]
+            self.obj_rot[i] = quat_to_mat(np.asarray(object_poses[i, 3:], dtype=float))
+            self._update_footprint(i)
+        self.position = np.asarray(position, dtype=float).copy()
+        self.yaw, self.pitch = float(yaw), float(pitch)
+        self.held = None
+        if held >= 0:
+            rot = self.body_rot
+            self.held = Held(held, rot.T @ self.obj_rot[held], rot.T @ (self.obj_pos[held] - self.camera_pos))
+        self.sync()
+
+    def replace_object(self, i: int, shape: str | None = None, color: str | None = None) -> ObjectSpec:
+        """Give object ``i`` another colour and/or shape where it stands (the slot's geoms are rewritten in place, as a
+        new episode rewrites them); returns its new :class:`ObjectSpec`.
+
+        A new shape keeps the object's heading and the centre of its footprint; ``ValueError`` if its footprint
+        would then leave the floor or overlap the agent or another object (the room is left as it was), or if the
+        object is held (drop it first: its grip was taken on the old shape).
+        """
+        if not 0 <= i < len(self.objects):
+            raise ValueError(f"no object {i}: the room has objects 0..{len(self.objects) - 1}")
+        old = self.objects[i]
+        new = ObjectSpec(shape or old.shape, color or old.color, old.size, old.position, old.yaw, old.radius)
+        validate_object(new)
+        if new.shape != old.shape and self.held is not None and self.held.slot == i:
+            raise ValueError(f"the {old.color} {old.shape} is held: drop it before changing its shape")
+        pos, rot = self.obj_pos[i].copy(), self.obj_rot[i].copy()
+        centre = pos + rot @ self.obj_centre_local[i]
+        saved = (self.obj_corners_local[i], self.obj_targets_local[i], self.obj_centre_local[i].copy())
+        self.objects[i] = new
+        self._write_slot(i, new)
+        # _write_slot stands the shape upright at the spec's yaw: keep the pose it had, the footprint's centre fixed.
+        self.obj_rot[i] = rot
+        self.obj_pos[i] = pos
+        self.obj_pos[i][:2] += (centre - (pos + rot @ self.obj_centre_local[i]))[:2]
+        self._update_footprint(i)
+        if new.shape != old.shape and not self._fits_where_it_stands(i):
+            self.objects[i] = old
+            self._write_slot(i, old)  # put the old shape back exactly
+            self.obj_corners_local[i], self.obj_targets_local[i], self.obj_centre_local[i] = saved
+            self.obj_rot[i], self.obj_pos[i] = rot, pos
+            self._update_footprint(i)
+            self.sync()
+            raise ValueError(
+                f"a {new.size} {new.shape} does not fit where the {old.color} {old.shape} stands (it would leave the "
+                "floor or touch the agent or another object)"
+            )
+        self.sync()
+        return self.objects[i]
+
+    def _fits_where_it_stands(self, i: int) -> bool:
+        """Object ``i``'s footprint lies on the floor, clear of the agent and of every other object."""
+        centre, radius = self.fp_centre[i], float(self.fp_radius[i])
+        if not circle_fits(self.cfg.room, centre, radius):
+            return False
+        if np.hypot(*(centre - self.position)) < radius + self.cfg.agent.radius:
+            return False
+        others = np.arange(len(self.objects)) != i
+        gaps = np.hypot(*(self.fp_centre[others] - centre).T) - self.fp_radius[others] - radius
+        return bool((gaps >= 0).all())
 
     # ----------------------------------------------------------------- named accessors
     @property

@@ -38,7 +38,7 @@ class AnswerKey:
 
     def ground_truth(self, question: TypedQuestion, episode: int, objects: Sequence[ObjectSpec]) -> str | None:
         """The correct answer of a template question in this room, None if it is none or ambiguous here."""
-        key = (episode, question.level, question.slots)
+        key = (episode, _kinds(objects), question.level, question.slots)
         truth = self._truth.get(key, _MISSING)
         if truth is _MISSING:
             truth = question.ground_truth(objects, self.agent.qcfg)
@@ -50,7 +50,7 @@ class AnswerKey:
         it has one."""
         if self.ground_truth(question, episode, objects) is not None:
             return None
-        key = (episode, question.level, question.slots)
+        key = (episode, _kinds(objects), question.level, question.slots)
         reason = self._reason.get(key, _MISSING)
         if reason is _MISSING:
             reason = no_answer_reason(question, objects, self.agent.qcfg)
@@ -62,6 +62,12 @@ class AnswerKey:
         if len(cache) > CACHE_SIZE:
             cache.clear()
         cache[key] = value
+
+
+def _kinds(objects: Sequence[ObjectSpec]) -> tuple[tuple[str, str, str], ...]:
+    """What the answers of a room depend on besides positions: its objects' shapes, colours and sizes (an edit of
+    the room changes them mid-episode)."""
+    return tuple((o.shape, o.color, o.size) for o in objects)
 
 
 class KnowledgeTracker:
@@ -80,6 +86,10 @@ class KnowledgeTracker:
         self._objects = objects
         self.best = np.zeros(len(objects), np.int64)
         self._questions, self.seen_from = None, None
+
+    def objects_changed(self, objects: tuple[ObjectSpec, ...]) -> None:
+        """The room's objects were edited mid-episode: ask about them as they are now (what was seen stays)."""
+        self._objects, self._questions = objects, None
 
     def see(self, room: RoomEnv, step: int) -> None:
         """Fold this frame's visible pixels per object into the episode's best so far.

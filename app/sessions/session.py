@@ -16,7 +16,9 @@ import logging
 import secrets
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 from dataclasses import replace
 
 import numpy as np
@@ -33,8 +35,10 @@ from app.sessions.snapshot import Snapshot, SnapshotBoard
 from app.sessions.stepping import EpisodeStart, EpisodeStepper
 from app.settings import MIN_STEPS_PER_SECOND, ServerSettings
 from env.actions import ACTIONS as ROOM_ACTIONS
+from env.catalog import COLORS
 from env.questions.templates import LEVELS
 from env.room_env import RoomEnv
+from env.scene import ObjectSpec
 
 START_TIMEOUT_SECONDS = 60.0
 log = logging.getLogger(__name__)
@@ -82,6 +86,7 @@ class Session:
         self._probe: ProbeKind = "posthoc" if "posthoc" in agent.probe_kinds else "online"
         self._stepper: EpisodeStepper | None = None
         self._episode: tuple[int, EpisodeStart] | None = None  # (episode number, its room)
+        self._edits: deque[tuple[int, str | None, str | None, Future]] = deque()  # for the session thread
         self._thread = threading.Thread(target=self._run, name=f"session-{session_id}", daemon=True)
 
     # ------------------------------------------------------------------ control (any thread)
@@ -150,6 +155,30 @@ class Session:
             )
         self.touch()
         self.playback.queue(f"act:{ROOM_ACTIONS.index(action)}")
+
+    def edit(self, index: int, color: str | None = None, shape: str | None = None, timeout: float = 10.0) -> ObjectSpec:
+        """Give object ``index`` of the room another ``color`` and/or ``shape`` while the episode runs; its new spec.
+
+        The room changes (what the agent sees from its next frame on), and with it the ground truth, the questions
+        and the knowledge; the agent's state does not.  ``ValueError`` saying what to fix: an unknown colour, a shape
+        the agent's rooms are not drawn from, no such object, nothing to change, or a shape that does not fit where
+        the object stands; :class:`~app.sessions.control.DriverConflict` for a new shape of a held object.
+        """
+        objects = self.snapshot().objects
+        if color is None and shape is None:
+            raise ValueError('nothing to change: give "color" and/or "shape"')
+        if not 0 <= index < len(objects):
+            raise ValueError(f"no object {index}: this room has objects 0..{len(objects) - 1} (GET .../knowledge)")
+        if color is not None and color not in COLORS:
+            raise ValueError(f"unknown color {color[:40]!r}; choose one of {', '.join(COLORS)}")
+        shapes = self.agent.env_config.shape_kinds
+        if shape is not None and shape not in shapes:
+            raise ValueError(f"shape {shape[:40]!r} is not one of this agent's rooms' shapes: {', '.join(shapes)}")
+        self.touch()
+        done: Future = Future()
+        self._edits.append((index, color, shape, done))
+        self.playback.queue("edit")
+        return done.result(timeout)
 
     @property
     def driver(self) -> str:
@@ -355,6 +384,12 @@ class Session:
             self._republish(replace(snap, live=live))
         elif command == "want_hd" and snap.ego_hd_jpeg is None:  # the same step, rendered at display resolution
             self._republish(replace(snap, ego_hd_jpeg=self._render_hd()))
+        elif command == "edit":
+            index, color, shape, done = self._edits.popleft()
+            try:
+                done.set_result(self._edit(snap, index, color, shape))
+            except (ValueError, DriverConflict) as e:
+                done.set_exception(e)
         elif command == "want_knowledge" and snap.knowledge is None:
             self._see(snap.step)
             knows = self._knowledge.knowledge(self.room, self._stepper.state, snap.step, self._probe)
@@ -366,6 +401,36 @@ class Session:
         driver, action = self._taken if self._taken is not None else (None, None)
         self.history.keep(snap, self._probe, driver, action)
         self._board.publish(snap)
+
+    def _edit(self, snap: Snapshot, index: int, color: str | None, shape: str | None) -> ObjectSpec:
+        """Change object ``index`` in the room and in the episode's objects (what the ground truth reads), and show
+        the same step again with it: the map, the HD camera and the knowledge; the agent's state and its frame as
+        it saw it stay."""
+        physics = self.room.physics
+        if shape is not None and physics.held is not None and physics.held.slot == index:
+            raise DriverConflict(f"object {index} is held: drop it (release GRAB) before changing its shape")
+        placed = physics.replace_object(index, shape=shape, color=color)
+        episode, start = self._episode
+        objects = list(start.objects)
+        old = objects[index]
+        objects[index] = ObjectSpec(placed.shape, placed.color, old.size, old.position, old.yaw, placed.radius)
+        start = start._replace(objects=tuple(objects))
+        self._episode = (episode, start)
+        self._knowledge.objects_changed(start.objects)
+        knows = None
+        if snap.knowledge is not None:
+            knows = self._knowledge.knowledge(self.room, self._stepper.state, snap.step, self._probe)
+        self._republish(
+            replace(
+                snap,
+                objects=start.objects,
+                map_jpeg=encode_jpeg(self.room.render_map(), self.settings.jpeg_quality),
+                pose=room_pose(self.room),
+                ego_hd_jpeg=self._render_hd() if snap.ego_hd_jpeg is not None else None,
+                knowledge=knows,
+            )
+        )
+        return objects[index]
 
     def _render_hd(self) -> bytes:
         return render_hd(self.room, self.agent.env_config, self.settings)
