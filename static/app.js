@@ -211,6 +211,7 @@ class SessionView {
     drawKnowledgeRings(this.els.rings, this.els.map, knowledge, this.followed);
     if (this.els.objects) renderObjectList(this.els.objects, knowledge, this.followed, (i) => this.follow(i));
     this.renderTimeline();
+    if (typeof insightRender === "function" && !state.compare) insightRender(this, knowledge);  // insight.js
   }
 
   renderTimeline() {
@@ -232,6 +233,7 @@ class SessionView {
     if (!asked) { this.els.caption.textContent = ""; return; }
     const truth = $("show-truth").checked ? this.lastTruth : undefined;
     drawTimeline(canvas, this.timeline, u.episode_steps, truth);
+    if (typeof shadeAttribution === "function") shadeAttribution(this, canvas);  // insight.js
     if (this.rewound) markStep(canvas, this.rewound.step, u.episode_steps);
     const lastPoint = this.timeline[this.timeline.length - 1];
     this.els.caption.textContent = lastPoint

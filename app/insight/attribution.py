@@ -65,6 +65,42 @@ def window(kept: Sequence[KeptStep], step: int, size: int = MAX_WINDOW) -> tuple
     return [by_step[s] for s in range(first, step + 1)], before
 
 
+def kept_frames(room: RoomEnv, steps: Sequence[KeptStep]) -> np.ndarray:
+    """The egocentric frames of kept steps ``[T, H, W, 3]``, rendered again from a copy of the room at each."""
+    frames = []
+    for k in steps:
+        rebuild(room, k.snapshot)
+        frames.append(ego_frame(room))
+    return np.stack(frames)
+
+
+def rerun_blanked(
+    agent: InspectedAgent,
+    frames: np.ndarray,
+    steps: Sequence[KeptStep],
+    before: CoreState | None,
+    blanked: np.ndarray,
+) -> CoreState:
+    """The agent's state after the last of ``steps`` when it consumed ``frames`` ``[T, H, W, 3]`` with the frames of
+    ``blanked`` ``[B, T]`` (bool) replaced by :func:`blank_frame`, one run per row: ``[layers, B, hidden]`` each.
+
+    The actions and rewards are the kept steps' own; the run starts from ``before`` (None: the episode's start)."""
+    model = agent.model
+    n, batch = len(steps), len(blanked)
+    emb = model.encode(torch.from_numpy(frames)[:, None])  # [T, 1, E]
+    blank = model.encode(torch.from_numpy(blank_frame(agent))[None, None])[0, 0]  # [E]
+    mask = torch.from_numpy(np.asarray(blanked, bool)).t()[..., None]  # [T, B, 1]
+    columns = torch.where(mask, blank, emb.expand(n, batch, -1))  # [T, B, E]
+    prev_action = torch.tensor([0 if k.action is None else k.action for k in steps])[:, None].expand(n, batch)
+    prev_reward = torch.tensor([k.snapshot.reward for k in steps], dtype=torch.float32)[:, None].expand(n, batch)
+    notdone = torch.tensor([k.snapshot.step > 0 for k in steps])[:, None].expand(n, batch)
+    if before is None:
+        start = model.initial_state(batch)
+    else:
+        start = CoreState(before.h.expand(-1, batch, -1).contiguous(), before.c.expand(-1, batch, -1).contiguous())
+    return model.core(model.core_inputs(columns, prev_action, prev_reward, notdone), notdone, start).final_state
+
+
 def attribute(
     agent: InspectedAgent,
     room: RoomEnv,
@@ -76,28 +112,10 @@ def attribute(
 ) -> Attribution:
     """Blank each frame of the window ending at ``step`` in turn (on the thread owning ``room``)."""
     steps, before = window(kept, step, size)
-    frames = []
-    for k in steps:
-        rebuild(room, k.snapshot)
-        frames.append(ego_frame(room))
+    frames = kept_frames(room, steps)
     n = len(steps)
-    model = agent.model
-    rgb = torch.from_numpy(np.stack(frames))[:, None]  # [T, 1, H, W, 3]
-    emb = model.encode(rgb)  # [T, 1, E]
-    blank = model.encode(torch.from_numpy(blank_frame(agent))[None, None])  # [1, 1, E]
-    columns = emb.expand(n, n + 1, -1).clone()  # column 0 as it ran, column 1 + j with frame j blanked
-    idx = torch.arange(n)
-    columns[idx, idx + 1] = blank[0, 0]
-    prev_action = torch.tensor([0 if k.action is None else k.action for k in steps])[:, None].expand(n, n + 1)
-    prev_reward = torch.tensor([k.snapshot.reward for k in steps], dtype=torch.float32)[:, None].expand(n, n + 1)
-    notdone = torch.tensor([k.snapshot.step > 0 for k in steps])[:, None].expand(n, n + 1)
-    start = (
-        model.initial_state(n + 1)
-        if before is None
-        else CoreState(before.h.expand(-1, n + 1, -1).contiguous(), before.c.expand(-1, n + 1, -1).contiguous())
-    )
-    core = model.core(model.core_inputs(columns, prev_action, prev_reward, notdone), notdone, start)
-    final = core.final_state  # [layers, n + 1, hidden]
+    blanked = np.concatenate([np.zeros((1, n), bool), np.eye(n, dtype=bool)])  # row 0 as it ran, 1 + j: j blanked
+    final = rerun_blanked(agent, frames, steps, before, blanked)  # [layers, n + 1, hidden]
     kept_state = steps[-1].snapshot.state
     error = max(float((final.h[:, :1] - kept_state.h).abs().max()), float((final.c[:, :1] - kept_state.c).abs().max()))
     probs = agent.answer_probabilities_of_states(final, question_ids, probe).numpy()
