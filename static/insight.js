@@ -49,7 +49,9 @@ function insightRender(view, knowledge) {
     insight.objectsKey = key;
     const select = $("edit-object"), keep = select.value;
     select.replaceChildren(...objects.map((o, i) => {
-      const opt = document.createElement("option"); opt.value = String(i); opt.textContent = `${o.color} ${o.shape}`;
+      const opt = document.createElement("option");
+      opt.value = String(o.index === undefined ? i : o.index);
+      opt.textContent = `${o.color} ${o.shape}`;
       return opt;
     }));
     if (keep && Number(keep) < objects.length) select.value = keep;

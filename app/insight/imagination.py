@@ -39,6 +39,9 @@ MAX_SAMPLES = 8
 """The most prior draws the error is averaged over."""
 OTHER_ROOM_STEPS = 100
 """The most steps the agent acts in the other room before its state is taken."""
+OTHER_ROOMS_KEPT = 16
+"""Other rooms whose per-step states are kept (about 4 kB a step each)."""
+_OTHER_ROOMS: dict[tuple[int, int], list[CoreState]] = {}  # (model, seed) -> state after each step; worker thread only
 DEFAULT_ACTION = "LOOK_LEFT"
 """The default action sequence turns on the spot: what the agent expects behind it."""
 TILE_SCALE = 3
@@ -168,17 +171,25 @@ def _draw(agent: InspectedAgent, state: CoreState, actions: list[int], samples: 
 
 
 def _state_in_room(agent: InspectedAgent, room: RoomEnv, seed: int, steps: int) -> tuple[CoreState, int]:
-    """The agent's state after ``steps`` steps of its own policy in the room of ``seed`` (a fresh episode)."""
-    sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
-    loop = AgentStepper(agent.model, [room], sampler, on_end="stop")
-    loop.reset([seed])
-    loop.act()
-    done = 0
-    while done < steps and loop.running:
-        loop.step()
-        done += 1
-    assert loop.out is not None
-    return loop.out.state, done
+    """The agent's state after ``steps`` steps of its own policy in the room of ``seed`` (a fresh episode; fewer
+    where the episode ends first), and how many it took."""
+    key = (id(agent.model), seed)
+    states = _OTHER_ROOMS.get(key)
+    if states is None:  # one episode per other room, its state at every step kept: a later ask is a look-up
+        sampler = ActionSampler(generator=torch.Generator().manual_seed(seed))
+        loop = AgentStepper(agent.model, [room], sampler, on_end="stop")
+        loop.reset([seed])
+        loop.act()
+        assert loop.out is not None
+        states = [loop.out.state]
+        while len(states) <= OTHER_ROOM_STEPS and loop.running:
+            loop.step()
+            states.append(loop.out.state)
+        if len(_OTHER_ROOMS) >= OTHER_ROOMS_KEPT:
+            _OTHER_ROOMS.pop(next(iter(_OTHER_ROOMS)))
+        _OTHER_ROOMS[key] = states
+    done = min(steps, len(states) - 1)
+    return states[done], done
 
 
 def picture(im: Imagination) -> bytes:

@@ -32,7 +32,8 @@ def rebuild(room: RoomEnv, snap: Snapshot) -> None:
     pose = snap.pose
     if pose is None:
         raise ValueError(f"step {snap.step} has no pose to rebuild its room from")
-    room.reset(options={"scene": Scene(list(snap.objects), pose.agent_position, pose.agent_yaw)})
+    if room.scene is None or tuple(room.scene.objects) != tuple(snap.objects):  # else its slots hold these already
+        room.reset(options={"scene": Scene(list(snap.objects), pose.agent_position, pose.agent_yaw)})
     room.physics.set_pose(pose.agent_position, pose.agent_yaw, pose.agent_pitch, pose.object_poses, pose.held)
     room.trajectory = [tuple(room.physics.position)]
 
