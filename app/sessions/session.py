@@ -423,6 +423,7 @@ class Session:
         self._republish(
             replace(
                 snap,
+                version=snap.version + 1,  # new frames (the map, the HD camera): stream clients and viser redraw
                 objects=start.objects,
                 map_jpeg=encode_jpeg(self.room.render_map(), self.settings.jpeg_quality),
                 pose=room_pose(self.room),

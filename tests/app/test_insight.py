@@ -229,7 +229,8 @@ def test_an_edit_changes_the_ground_truth_and_not_the_agents_state(c):
     knowledge = c.get(f"/api/sessions/{sid}/knowledge").json()
     plate = next(o["index"] for o in knowledge["objects"] if o["shape"] == "plate")
     before = c.post(f"/api/sessions/{sid}/answer", json={"question": QUESTION}).json()
-    state = session.snapshot().state
+    shown = session.snapshot()
+    state = shown.state
     assert before["ground_truth"] == "blue"
     r = c.post(f"/api/sessions/{sid}/edit", json={"object": plate, "color": "yellow"})
     assert r.status_code == 200, r.text
@@ -241,6 +242,8 @@ def test_an_edit_changes_the_ground_truth_and_not_the_agents_state(c):
     assert after["ground_truth"] == "yellow" and after["answers"] == before["answers"]
     snap = session.snapshot()
     assert torch.equal(snap.state.h, state.h) and torch.equal(snap.state.c, state.c) and snap.step == 12
+    assert snap.ego_jpeg == shown.ego_jpeg  # what the agent saw at this step stays
+    assert snap.version > shown.version and snap.map_jpeg != shown.map_jpeg  # the map shows the yellow plate
     edited = c.get(f"/api/sessions/{sid}/knowledge").json()["objects"][plate]
     assert edited["color"] == "yellow" and edited["shape"] == "plate"
     earlier = c.post(f"/api/sessions/{sid}/answer", json={"question": QUESTION, "step": 11}).json()
