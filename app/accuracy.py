@@ -22,6 +22,12 @@ after dividing its logits by its temperature (:mod:`agents.probing.temperature`)
 where it was run at the probe's current temperature (``agents.evaluate --json`` reports them per level), else from
 the held-out check rooms of ``agents.probe calibrate`` (``calibration.json``'s or ``posthoc/config.json``'s
 ``"calibration"``); None where neither has them.
+
+The audit (issue 33, :mod:`app.audit`: ``<checkpoint>/audit.json``) measures the served probabilities themselves on
+held-out rooms played as a session plays them; where it was run at the probe's current temperatures its calibration
+is the one shown (it has the most questions: 1,000 or more per level), and it gives the accuracy by recency bin
+(``by_recency``: the steps since the question's objects were last in view) and the confident wrong answers the
+page's gallery of failures opens (:func:`failures`).
 """
 
 from __future__ import annotations
@@ -39,6 +45,9 @@ from env.questions.balance import question_only_ceiling
 from env.questions.config import QuestionConfig
 from env.questions.templates import LEVELS
 
+AUDIT_FILE = "audit.json"
+"""The served probes' audit beside a checkpoint (:mod:`app.audit`)."""
+AUDIT_FORMAT = "probing-emergent-semantics/audit/1"
 EVAL_FILE = "eval.json"
 """The online probe's evaluation beside a checkpoint (:mod:`agents.probing.evaluate`'s ``--json`` output)."""
 # POSTHOC_DIR / POSTHOC_CONFIG: a post-hoc probe saved beside a checkpoint (agents.probing.saved_probe); the web
@@ -62,9 +71,14 @@ class Accuracy:
     None when nothing measured it."""
     calibration_source: str | None = None
     """What measured the calibration, for people (a file's name and the protocol)."""
+    by_recency: dict[str, dict[str, Any]] | None = None
+    """Level (and ``overall``) -> recency bin -> ``{"accuracy", "ci95", "n"}``; None where nothing measured it."""
+    by_recency_source: str | None = None
 
     def describe(self) -> dict[str, Any]:
         return {
+            "by_recency": self.by_recency,
+            "by_recency_source": self.by_recency_source,
             "probe_accuracy": self.probe,
             "question_only": self.question_only,
             "n": self.n,
@@ -141,6 +155,47 @@ def _calibration(
     return None, None
 
 
+def read_audit(checkpoint_folder: str | Path | None) -> dict[str, Any] | None:
+    """The checkpoint's :data:`AUDIT_FILE` (``python -m app.audit``), or None where there is none (or not one)."""
+    data = None if checkpoint_folder is None else _read_json(Path(checkpoint_folder) / AUDIT_FILE)
+    if not data or data.get("format") != AUDIT_FORMAT or not isinstance(data.get("probes"), dict):
+        return None
+    return data
+
+
+def _audited(audit: dict[str, Any] | None, probe: str) -> dict[str, Any] | None:
+    entry = None if audit is None else audit["probes"].get(probe)
+    return entry if isinstance(entry, dict) else None
+
+
+def _audit_label(audit: dict[str, Any]) -> str:
+    rooms = min((n for n in audit.get("episodes_per_level", {}).values()), default=0)
+    return f"{AUDIT_FILE} (app.audit: {rooms} held-out rooms per level, played as a session plays them"
+
+
+def _with_audit(figures: Accuracy, audit: dict[str, Any] | None, probe: str, temperatures: Temperatures) -> Accuracy:
+    """``figures`` with the audit's calibration (where it was run at the probe's temperatures) and recency split."""
+    entry = _audited(audit, probe)
+    if entry is None or audit is None:
+        return figures
+    label = _audit_label(audit)
+    recency = {k: v["by_recency"] for k, v in entry.items() if k in (*LEVELS, "overall") and "by_recency" in v}
+    figures = replace(figures, by_recency=recency or None, by_recency_source=f"{label})" if recency else None)
+    if _same_temperatures(entry, temperatures) and (levels := _calibrated_levels(entry)):
+        return replace(figures, calibration=levels, calibration_source=f"{label}, at the served temperatures)")
+    return figures
+
+
+def failures(checkpoint_folder: str | Path | None, probe: str) -> tuple[list[dict[str, Any]], str | None] | None:
+    """The audit's confident wrong answers of ``probe`` (most confident first) and what measured them; None where
+    the checkpoint has no audit of that probe."""
+    audit = read_audit(checkpoint_folder)
+    entry = _audited(audit, probe)
+    if entry is None or audit is None or not isinstance(entry.get("failures"), list):
+        return None
+    return entry["failures"], f"{_audit_label(audit)}, at temperatures {entry.get('temperatures')})"
+
+
 def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accuracy:
     """A probe's figures from ``agents.evaluate --json``'s ``report`` (``label``: the file and the command)."""
     n = _counts(report)
@@ -165,12 +220,23 @@ def online_accuracy(
     calibration, calibration_source = _calibration(
         report, label, (fitted or {}).get("calibration"), ONLINE_CALIBRATION, temperatures or Temperatures()
     )
+    audit = read_audit(folder)
+    t = temperatures or Temperatures()
     if not (report and _levels(report)):
-        return Accuracy(None, question_only(qcfg), {}, None, calibration, calibration_source)
-    return replace(_evaluated(report, qcfg, label), calibration=calibration, calibration_source=calibration_source)
+        return _with_audit(
+            Accuracy(None, question_only(qcfg), {}, None, calibration, calibration_source), audit, "online", t
+        )
+    figures = replace(_evaluated(report, qcfg, label), calibration=calibration, calibration_source=calibration_source)
+    return _with_audit(figures, audit, "online", t)
 
 
 def posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperatures: Temperatures | None = None) -> Accuracy:
+    """A saved post-hoc probe's figures (with the audit of the checkpoint it sits in, where there is one)."""
+    audit = read_audit(Path(folder).parent)
+    return _with_audit(_posthoc_accuracy(folder, qcfg, temperatures), audit, "posthoc", temperatures or Temperatures())
+
+
+def _posthoc_accuracy(folder: str | Path, qcfg: QuestionConfig, temperatures: Temperatures | None = None) -> Accuracy:
     """A saved post-hoc probe's figures: ``agents.evaluate --probe posthoc``'s ``eval.json`` beside it where there,
     else its ``config.json`` report (its own ceilings where recorded); its calibration likewise, else the fit's."""
     evaluation = _read_json(Path(folder) / POSTHOC_EVAL)

@@ -139,10 +139,29 @@ class InspectedAgent:
         the softmax of the probe's answer logits divided by the temperature of the question's level (its calibration
         on held-out rooms)."""
         q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
+        logits = self.answer_logits(state, q, probe)  # [Q, answers]
+        return torch.softmax(logits / self.question_temperatures(q, probe), dim=-1)
+
+    @torch.inference_mode()
+    def answer_logits(self, state: CoreState, question_ids: np.ndarray | torch.Tensor, probe: ProbeKind = "online"):
+        """The probe's logits ``[Q, answers]`` of the answer entries (in ``vocab.answers``' order) for ``Q``
+        questions on one state, before any temperature."""
+        q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
         h = state.h.expand(-1, len(q), -1).contiguous()  # [layers, Q, hidden]
         c = state.c.expand(-1, len(q), -1).contiguous()
-        logits = self.probe_for(probe)((h, c), q)  # [Q, V]
-        return torch.softmax(logits[:, self._answer_ids] / self.question_temperatures(q, probe), dim=-1)
+        return self.probe_for(probe)((h, c), q)[:, self._answer_ids]  # [Q, V] -> [Q, answers]
+
+    @torch.inference_mode()
+    def probabilities_over_states(
+        self, states: list[CoreState], question_ids: np.ndarray, probe: ProbeKind = "online"
+    ) -> torch.Tensor:
+        """Each answer's probability ``[N, answers]`` for one question on ``N`` states (each ``[layers, 1, hidden]``),
+        in one pass, as :meth:`answer_probabilities` gives them one state at a time."""
+        q = torch.as_tensor(np.asarray(question_ids), dtype=torch.long).view(1, -1).expand(len(states), -1)
+        h = torch.cat([s.h for s in states], dim=1)  # [layers, N, hidden]
+        c = torch.cat([s.c for s in states], dim=1)
+        logits = self.probe_for(probe)((h, c), q.contiguous())[:, self._answer_ids]  # [N, answers]
+        return torch.softmax(logits / self.question_temperatures(q[:1], probe), dim=-1)
 
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page (names only: no path on the server's disk)."""
@@ -166,6 +185,8 @@ class InspectedAgent:
             **self.temperatures.to_json(),
             "calibration": accuracy["calibration"],
             "calibration_source": accuracy["calibration_source"],
+            "by_recency": accuracy["by_recency"],
+            "by_recency_source": accuracy["by_recency_source"],
             "probes": list(self.probe_kinds),
             "posthoc": posthoc,
         }

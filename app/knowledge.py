@@ -6,7 +6,8 @@ or the colour, unique: :func:`env.questions.generate.enumerate_level`), else Non
 has seen it (at least :data:`env.questions.seen.SEEN_PIXELS` of its pixels in one frame so far: the
 seen-object protocol of the evaluation).  Both questions of every object go through the probe in one batch.
 The page draws each object on the map with rings filled by these probabilities; the viser view draws the
-same rings on the floor.
+same rings on the floor.  Each object also says the step it was last in view and the steps since (issue 33's
+memory view: what the probe still reads of an object the agent saw a while ago).
 """
 
 from __future__ import annotations
@@ -78,13 +79,16 @@ def knowledge(
     positions: np.ndarray | None = None,
     probe: str = "online",
     seen_from: int | None = 0,
+    last_seen: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """``{"step", "seen_pixels", "objects": [{"index", "shape", "color", "seen", "pixels", "p_color", "p_shape",
     "map", "position"}]}``.
 
     ``map`` is the object's place on the top-down map as fractions (column, row) of its width and height
     (``positions``: the objects' current (x, y), since the agent can carry them; else where they were placed).
-    ``seen_from`` is the step from which ``best_pixels`` were tracked (0: the whole episode).
+    ``seen_from`` is the step from which ``best_pixels`` were tracked (0: the whole episode).  ``last_seen`` (per
+    object, the last step it was in view, -1 for none; :mod:`agents.probing.recency`'s definition) adds each
+    object's ``last_seen`` and ``steps_since`` (``step - last_seen``), both None until it is in view.
     """
     p: dict[tuple[int, str], float] = {}
     if len(questions.ids):
@@ -107,6 +111,14 @@ def knowledge(
                 "p_shape": p.get((i, "shape")),
                 "map": [round(float(where[i, 0]), 4), round(float(where[i, 1]), 4)],
                 "position": [round(float(xy[i, 0]), 4), round(float(xy[i, 1]), 4)],
+                **_recency(last_seen, i, step),
             }
         )
     return {"step": step, "seen_pixels": SEEN_PIXELS, "seen_from": seen_from, "objects": out}
+
+
+def _recency(last_seen: np.ndarray | None, i: int, step: int) -> dict[str, int | None]:
+    """Object ``i``'s last step in view and the steps since (None until it is in view, or where not tracked)."""
+    if last_seen is None or i >= len(last_seen) or last_seen[i] < 0:
+        return {"last_seen": None, "steps_since": None}
+    return {"last_seen": int(last_seen[i]), "steps_since": step - int(last_seen[i])}

@@ -25,6 +25,7 @@ from app.routes import (
     sessions,
     steps,
     stream,
+    trust,
     viser_relay,
     vocabulary,
 )
@@ -89,6 +90,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         compare,
         viser_route,
         recordings,
+        trust,
     ):
         app.include_router(module.router)
     app.include_router(recordings.viewer_router)

@@ -18,7 +18,13 @@ class RequestBody(BaseModel):
 class CreateSession(RequestBody):
     """Start an episode: a given room (seed) and question level, or random ones."""
 
-    seed: int | None = Field(None, strict=True, ge=0, le=2**31 - 1, description="room seed; random when absent")
+    seed: int | None = Field(
+        None,
+        strict=True,
+        ge=0,
+        le=2**33 - 1,
+        description="room seed; random when absent (held-out evaluation rooms have seeds of 2**32 and above)",
+    )
     level: str | None = Field(None, description="question level (template) to suggest, e.g. 'color'; random if absent")
     agent: str | None = Field(None, max_length=200, description="agent name (GET /api/agents); the default if absent")
 
@@ -142,6 +148,10 @@ class ObjectKnowledge(BaseModel):
     p_shape: float | None = Field(description="P(right answer) to 'What shape is the <color> object?'; null: invalid")
     map: list[float] = Field(description="its place on the top-down map: (column, row) as fractions of the map")
     position: list[float] = Field(description="its (x, y) on the floor, metres (it moves when the agent carries it)")
+    last_seen: int | None = Field(
+        None, description="the last step it was in view (at least seen_pixels of it in the frame); null: not yet"
+    )
+    steps_since: int | None = Field(None, description="steps since then (0: in view now); null: not in view yet")
 
 
 class Knowledge(BaseModel):
@@ -238,6 +248,12 @@ _CALIBRATION = (
 )
 
 
+_BY_RECENCY = (
+    "level (and 'overall') -> recency bin ('0', '1-4', '5-9', '10+', '5+': steps since the question's objects were "
+    "last in view) -> {accuracy, ci95, n}, from the served probe's audit (python -m app.audit); null: not measured"
+)
+
+
 class PosthocAccuracy(BaseModel):
     """A post-hoc probe's measured accuracy, from its saved report."""
 
@@ -249,6 +265,10 @@ class PosthocAccuracy(BaseModel):
     temperatures: dict[str, float] = Field(default_factory=dict, description=_TEMPERATURES)
     calibration: dict[str, LevelCalibration] | None = Field(None, description=_CALIBRATION)
     calibration_source: str | None = None
+    by_recency: dict[str, dict[str, dict[str, float | int | list[float] | None]]] | None = Field(
+        None, description=_BY_RECENCY
+    )
+    by_recency_source: str | None = None
 
 
 class AgentInfo(BaseModel):
@@ -277,9 +297,63 @@ class AgentInfo(BaseModel):
     temperatures: dict[str, float] = Field(default_factory=dict, description="the online probe's " + _TEMPERATURES)
     calibration: dict[str, LevelCalibration] | None = Field(None, description="the online probe's: " + _CALIBRATION)
     calibration_source: str | None = Field(None, description="what measured the online probe's calibration")
+    by_recency: dict[str, dict[str, dict[str, float | int | list[float] | None]]] | None = Field(
+        None, description="the online probe's accuracy by recency: " + _BY_RECENCY
+    )
+    by_recency_source: str | None = Field(None, description="what measured the online probe's by_recency")
     probes: list[str] = Field(description="probes a session can answer with: 'online', and 'posthoc' where saved")
     posthoc: PosthocAccuracy | None = Field(
         None, description="the post-hoc probe's figures (agents.probe run --out <checkpoint>/posthoc), if any"
+    )
+
+
+class Failure(BaseModel):
+    """A held-out moment where the probe was confident and wrong (``python -m app.audit``)."""
+
+    seed: int = Field(description="the room's seed (held-out rooms have seeds of 2**32 and above)")
+    level: str = Field(description="the question's template; with the seed it fixes the room a session draws")
+    step: int = Field(description="the step whose state answered (the frame of the episode's last action)")
+    question: str
+    answer: str = Field(description="the probe's top answer")
+    truth: str = Field(description="the right answer")
+    confidence: float = Field(description="the probability the page's bar gave its answer (served temperature)")
+    p_truth: float = Field(description="the probability it gave the right answer")
+    recency: int | None = Field(description="steps since the question's objects were last in view; null: one never")
+    probe: str
+    url: str = Field(description="the page's URL of this moment: a session on the seed and level, at the step")
+
+
+class FailureList(BaseModel):
+    agent: str
+    probe: str
+    source: str | None = Field(description="what measured them (the audit's file and protocol)")
+    total: int = Field(description="confident wrong answers the audit kept (the list shows the first `limit`)")
+    failures: list[Failure] = Field(description="most confident first")
+
+
+class MemoryPoint(BaseModel):
+    step: int
+    p_right: float = Field(description="the probe's probability of the right answer on this step's state")
+    steps_since: int | None = Field(
+        description="steps since the question's objects were last in view then (0: all in view); null: one not yet"
+    )
+
+
+class Memory(BaseModel):
+    """One question over the episode so far: P(right answer) against the steps since its objects were in view."""
+
+    episode: int
+    step: int
+    question: str
+    level: str | None
+    probe: str
+    ground_truth: str | None
+    no_answer: str | None = Field(description="why the question has no right answer here (then no points)")
+    objects: list[int] = Field(description="the objects (indices into the knowledge's list) the question is about")
+    seen_from: int | None = Field(description="the step from which what was in view is tracked; null: not tracked")
+    points: list[MemoryPoint] = Field(description="one per kept step of the episode, oldest first")
+    by_recency: dict[str, dict[str, float | int | list[float] | None]] | None = Field(
+        description="the agent's held-out accuracy per recency bin for this level (its audit); null: not measured"
     )
 
 

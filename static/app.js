@@ -211,6 +211,7 @@ class SessionView {
     drawKnowledgeRings(this.els.rings, this.els.map, knowledge, this.followed);
     if (this.els.objects) renderObjectList(this.els.objects, knowledge, this.followed, (i) => this.follow(i));
     this.renderTimeline();
+    if (window.trust) window.trust.render(this, u);  // the reliability diagram, memory plot, failures (trust.js)
   }
 
   renderTimeline() {

@@ -39,7 +39,9 @@ class KeptStep(NamedTuple):
             n += len(json.dumps([snap.live.question, snap.live.answers]))
         if snap.knowledge is not None:
             n += len(json.dumps(snap.knowledge))
-        arrays = [snap.best_pixels] + ([] if snap.pose is None else [snap.pose.object_poses, snap.pose.trajectory])
+        arrays = [snap.best_pixels, snap.last_seen] + (
+            [] if snap.pose is None else [snap.pose.object_poses, snap.pose.trajectory]
+        )
         return n + sum(a.nbytes for a in arrays if a is not None)
 
 

@@ -4,7 +4,8 @@
   (None where it has none) and the reason it has none, each computed once per episode and template question
   (the page asks after every step).
 * :class:`KnowledgeTracker`: per episode, the most pixels of each object in view in one frame (the seen-object
-  protocol) and the probe's probabilities of the right colour and shape of each (:mod:`app.knowledge`).
+  protocol), the last step each was in view (issue 33's memory view) and the probe's probabilities of the right
+  colour and shape of each (:mod:`app.knowledge`).
 
 The question the session follows after every step and its timeline are :class:`app.live.QuestionTracker`'s.
 """
@@ -20,6 +21,7 @@ from app.agent import InspectedAgent, ProbeKind
 from app.knowledge import ObjectQuestions, knowledge, object_questions
 from app.questions import TypedQuestion
 from app.suggestions import no_answer_reason
+from env.questions.seen import SEEN_PIXELS
 from env.room_env import RoomEnv
 from env.scene import ObjectSpec
 
@@ -73,12 +75,15 @@ class KnowledgeTracker:
         """(n,) each object's most pixels in view in one frame so far this episode."""
         self.seen_from: int | None = None
         """The step from which ``best`` is tracked this episode (None: not yet)."""
+        self.last_seen = np.zeros(0, np.int64)
+        """(n,) the last step each object was in view (at least ``SEEN_PIXELS`` of it in the frame), -1: not yet."""
         self._objects: tuple[ObjectSpec, ...] = ()
         self._questions: ObjectQuestions | None = None
 
     def new_episode(self, objects: tuple[ObjectSpec, ...]) -> None:
         self._objects = objects
         self.best = np.zeros(len(objects), np.int64)
+        self.last_seen = np.full(len(objects), -1, np.int64)
         self._questions, self.seen_from = None, None
 
     def see(self, room: RoomEnv, step: int) -> None:
@@ -90,6 +95,7 @@ class KnowledgeTracker:
         """
         pixels = room.physics.visible_pixels(room.segmentation())[: len(self.best)]
         np.maximum(self.best, pixels, out=self.best)
+        self.last_seen[: len(pixels)][pixels >= SEEN_PIXELS] = step
         if self.seen_from is None:
             self.seen_from = step
 
@@ -101,5 +107,5 @@ class KnowledgeTracker:
         poses = room.physics.object_poses()[: len(objects)]
         return knowledge(
             self.agent, state, self._questions, objects, self.best, step,
-            self.agent.env_config, poses[:, :2], probe, self.seen_from,
+            self.agent.env_config, poses[:, :2], probe, self.seen_from, last_seen=self.last_seen,
         )  # fmt: skip

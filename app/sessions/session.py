@@ -358,7 +358,12 @@ class Session:
         elif command == "want_knowledge" and snap.knowledge is None:
             self._see(snap.step)
             knows = self._knowledge.knowledge(self.room, self._stepper.state, snap.step, self._probe)
-            self._republish(replace(snap, best_pixels=self._knowledge.best.copy(), knowledge=knows))
+            self._republish(
+                replace(
+                    snap, best_pixels=self._knowledge.best.copy(), last_seen=self._knowledge.last_seen.copy(),
+                    knowledge=knows,
+                )
+            )  # fmt: skip
 
     def _republish(self, snap: Snapshot) -> None:
         """Replace the latest snapshot by ``snap`` (the same step with more in it) and tell the listeners."""
@@ -420,6 +425,7 @@ class Session:
             rgb=stepper.rgb,
             ego_hd_jpeg=self._render_hd() if self.wants("hd") else None,
             best_pixels=self._knowledge.best.copy(),
+            last_seen=self._knowledge.last_seen.copy(),
             knowledge=self._knowledge.knowledge(self.room, stepper.state, step, self._probe)
             if self.wants("knowledge")
             else None,

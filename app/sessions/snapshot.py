@@ -64,6 +64,9 @@ class Snapshot:
     """(n,) each object's most visible pixels in one frame so far this episode (the seen-object protocol)."""
     knowledge: dict | None = None
     """What the probe knows of each object (:func:`app.knowledge.knowledge`), while someone wants it."""
+    last_seen: np.ndarray | None = None
+    """(n,) the last step each object was in view so far this episode, -1 for none (while what is in view is
+    tracked: see ``knowledge``)."""
 
 
 class SnapshotBoard:

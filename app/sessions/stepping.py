@@ -8,6 +8,7 @@ knows nothing of threads, snapshots or questions: the session thread calls it an
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -53,9 +54,11 @@ class EpisodeStepper:
     room's seed, so an episode replays exactly.
     """
 
-    def __init__(self, agent: InspectedAgent) -> None:
+    def __init__(self, agent: InspectedAgent, track_visibility: bool = False) -> None:
         self.agent = agent
-        self.env = QuestionWrapper(RoomEnv(agent.env_config), qcfg=agent.qcfg)
+        # Tracking visibility (a segmentation render per step, for app.audit) leaves the frames as they are.
+        env_config = replace(agent.env_config, track_visibility=True) if track_visibility else agent.env_config
+        self.env = QuestionWrapper(RoomEnv(env_config), qcfg=agent.qcfg)
         self._loop: AgentStepper | None = None
 
     @property
@@ -71,6 +74,13 @@ class EpisodeStepper:
     def rgb(self) -> np.ndarray | None:
         """The latest egocentric frame (H, W, 3) uint8, as the agent saw it."""
         return None if self._loop is None else self._loop.obs[0]["rgb"]
+
+    @property
+    def visible_pixels(self) -> np.ndarray | None:
+        """Each object slot's visible pixels in the latest frame, in a stepper built with ``track_visibility``."""
+        if self._loop is None or "visible_pixels" not in self._loop.info[0]:
+            return None
+        return np.asarray(self._loop.info[0]["visible_pixels"], dtype=np.int64)
 
     @property
     def episode_return(self) -> float:
