@@ -134,6 +134,8 @@ def _same_temperatures(report: dict[str, Any], temperatures: Temperatures) -> bo
     """Whether ``report`` (an evaluation) was measured at the probe's current temperatures (else it describes the
     probe as it answered before a calibration)."""
     recorded = {"temperature": report.get("temperature", 1.0), "temperatures": report.get("temperatures", {})}
+    if "answer_mask" in report:
+        recorded["answer_mask"] = report["answer_mask"]
     return recorded == temperatures.to_json()
 
 
@@ -151,7 +153,8 @@ def _calibration(
     check = fitted.get("check") if isinstance(fitted, dict) else None
     if isinstance(check, dict) and (levels := _calibrated_levels(check, nested=False)):
         rooms = check.get("episodes_per_level", "?")
-        return levels, f"{fitted_label} (agents.probe calibrate: {rooms} check rooms per level)"
+        how = check.get("protocol") or f"agents.probe calibrate: {rooms} check rooms per level"
+        return levels, f"{fitted_label} ({how})"
     return None, None
 
 
@@ -182,7 +185,9 @@ def _with_audit(figures: Accuracy, audit: dict[str, Any] | None, probe: str, tem
     recency = {k: v["by_recency"] for k, v in entry.items() if k in (*LEVELS, "overall") and "by_recency" in v}
     figures = replace(figures, by_recency=recency or None, by_recency_source=f"{label})" if recency else None)
     if _same_temperatures(entry, temperatures) and (levels := _calibrated_levels(entry)):
-        return replace(figures, calibration=levels, calibration_source=f"{label}, at the served temperatures)")
+        refit = audit.get("recalibration")
+        how = f"; {refit['check']}" if isinstance(refit, dict) and refit.get("check") else ", as served"
+        return replace(figures, calibration=levels, calibration_source=f"{label}{how})")
     return figures
 
 

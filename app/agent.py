@@ -37,6 +37,7 @@ from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accurac
 from app.settings import ServerSettings
 from env.config import EnvConfig
 from env.config import preset as env_preset
+from env.questions.balance import balanced_answer_distribution
 from env.questions.config import QuestionConfig
 from env.questions.vocab import Vocabulary, vocabulary
 
@@ -86,6 +87,7 @@ class InspectedAgent:
     posthoc_temperatures: Temperatures = field(default_factory=Temperatures)
     """The post-hoc probe's."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
+    _level_answers: dict[str, torch.Tensor] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.name = self.name or self.kind
@@ -113,8 +115,32 @@ class InspectedAgent:
         t = self.temperatures_for(kind)
         if not t.levels:
             return torch.full((len(question_ids), 1), t.default)
-        levels = [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
-        return torch.tensor([[t.of(level)] for level in levels])
+        return torch.tensor([[t.of(level)] for level in self.question_levels(question_ids)])
+
+    def question_levels(self, question_ids: torch.Tensor) -> list[str | None]:
+        """The template level each question ``[Q, tokens]`` reads as (None: no template question)."""
+        return [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
+
+    def level_answers(self, level: str | None) -> torch.Tensor:
+        """``[answers]`` bool: the answers a question of ``level`` can have in this agent's rooms (every answer for
+        no template question): the answers of the episode sampler's balanced distribution of the level."""
+        if level is None:
+            return torch.ones(len(self.vocab.answers), dtype=torch.bool)
+        if level not in self._level_answers:
+            possible = {a for _, a in balanced_answer_distribution(level, "all", self.qcfg)}
+            self._level_answers[level] = torch.tensor([a in possible for a in self.vocab.answers])
+        return self._level_answers[level]
+
+    def served_probabilities(self, logits: torch.Tensor, levels: list[str | None], kind: ProbeKind = "online"):
+        """What the page's bars show for answer logits ``[Q, answers]`` of questions of ``levels``: the softmax of the
+        logits divided by each question's level's temperature, over the answers its level can have where the
+        probe's calibration says so (:attr:`agents.probing.temperature.Temperatures.answer_mask`), else over all."""
+        t = self.temperatures_for(kind)
+        temps = torch.tensor([[t.of(level)] for level in levels], dtype=logits.dtype)
+        if t.answer_mask:
+            allowed = torch.stack([self.level_answers(level) for level in levels])  # [Q, answers]
+            logits = logits.masked_fill(~allowed, float("-inf"))
+        return torch.softmax(logits / temps, dim=-1)
 
     @property
     def probe_kinds(self) -> tuple[ProbeKind, ...]:
@@ -126,8 +152,8 @@ class InspectedAgent:
     ) -> list[tuple[str, float]]:
         """Top-``k`` (answer, probability) for one question on a state ``[layers, 1, hidden]``.
 
-        The probe's softmax is over the whole vocabulary; the probabilities shown are renormalised
-        over the answer entries (a trained probe puts almost all its mass there anyway).
+        The probe's softmax is over the answer entries (:meth:`served_probabilities`: at its level's temperature,
+        and over the level's own answers where its calibration masks).
         """
         probs = self.answer_probabilities(state, np.asarray(question_ids).reshape(1, -1), probe)[0]
         top = torch.topk(probs, min(k, len(probs)))
@@ -140,7 +166,10 @@ class InspectedAgent:
         on held-out rooms)."""
         q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
         logits = self.answer_logits(state, q, probe)  # [Q, answers]
-        return torch.softmax(logits / self.question_temperatures(q, probe), dim=-1)
+        t = self.temperatures_for(probe)
+        if not (t.levels or t.answer_mask):  # one temperature: no need to read the questions' levels
+            return torch.softmax(logits / t.default, dim=-1)
+        return self.served_probabilities(logits, self.question_levels(q), probe)
 
     @torch.inference_mode()
     def answer_logits(self, state: CoreState, question_ids: np.ndarray | torch.Tensor, probe: ProbeKind = "online"):
@@ -161,7 +190,7 @@ class InspectedAgent:
         h = torch.cat([s.h for s in states], dim=1)  # [layers, N, hidden]
         c = torch.cat([s.c for s in states], dim=1)
         logits = self.probe_for(probe)((h, c), q.contiguous())[:, self._answer_ids]  # [N, answers]
-        return torch.softmax(logits / self.question_temperatures(q[:1], probe), dim=-1)
+        return self.served_probabilities(logits, self.question_levels(q[:1]) * len(states), probe)
 
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page (names only: no path on the server's disk)."""

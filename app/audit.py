@@ -33,7 +33,7 @@ import json
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -46,7 +46,7 @@ from agents.act import AgentStepper, Recorder, Transition
 from agents.nets import CoreState
 from agents.probing.evaluate import eval_seeds, summarise
 from agents.probing.recency import NOT_SEEN, by_recency, question_recency, steps_since_in_view
-from agents.probing.temperature import before_after
+from agents.probing.stats import calibration
 from app.accuracy import AUDIT_FILE, AUDIT_FORMAT
 from app.agent import InspectedAgent, ProbeKind, checkpoint_agent
 from app.sessions.stepping import EpisodeStepper
@@ -198,23 +198,30 @@ def play_moments(
     return recorder.moments  # type: ignore[return-value]
 
 
-def _served_temperatures(agent: InspectedAgent, probe: ProbeKind, levels: Sequence[str]) -> torch.Tensor:
-    t = agent.temperatures_for(probe)
-    return torch.tensor([t.of(lv) for lv in levels], dtype=torch.float64)
+def served(agent: InspectedAgent, moments: Sequence[Moment], probe: ProbeKind) -> torch.Tensor:
+    """The probabilities ``[N, answers]`` the page's bars show at these moments (the probe's served transform)."""
+    logits = torch.from_numpy(np.stack([m.logits[probe] for m in moments])).double()
+    return agent.served_probabilities(logits, [m.level for m in moments], probe)
 
 
-def failures(agent: InspectedAgent, moments: Sequence[Moment], probe: ProbeKind, top: int) -> list[dict[str, Any]]:
-    """The ``top`` most confident wrong answers of ``probe`` at the served temperatures, most confident first."""
+def failures(
+    agent: InspectedAgent,
+    moments: Sequence[Moment],
+    probe: ProbeKind,
+    top: int,
+    look_up: Callable[[Moment], Moment] | None = None,
+) -> list[dict[str, Any]]:
+    """The ``top`` most confident wrong answers of ``probe`` as served, most confident first (``look_up``: where a
+    moment's question and step must be read again, e.g. by replaying its episode)."""
     if not moments or top == 0:
         return []
-    logits = torch.from_numpy(np.stack([m.logits[probe] for m in moments])).double()
-    probs = (logits / _served_temperatures(agent, probe, [m.level for m in moments]).unsqueeze(-1)).softmax(-1)
+    probs = served(agent, moments, probe)
     conf, answer = probs.max(-1)
     wrong = [i for i, m in enumerate(moments) if int(answer[i]) != m.truth]
     wrong.sort(key=lambda i: -float(conf[i]))
     out = []
     for i in wrong[:top]:
-        m = moments[i]
+        m = moments[i] if look_up is None else look_up(moments[i])
         out.append(
             {
                 "seed": m.seed,
@@ -231,25 +238,53 @@ def failures(agent: InspectedAgent, moments: Sequence[Moment], probe: ProbeKind,
     return out
 
 
-def score(agent: InspectedAgent, moments: Sequence[Moment], probe: ProbeKind, cfg: AuditConfig) -> dict[str, Any]:
-    """Per level and ``overall``: accuracy, calibration before/after and accuracy by recency of ``probe``."""
+def _figures(confidence: torch.Tensor, hits: list[bool], bins: int) -> dict[str, Any]:
+    c = calibration(confidence.tolist(), hits, bins)
+    return {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
+
+
+def score(
+    agent: InspectedAgent,
+    moments: Sequence[Moment],
+    probe: ProbeKind,
+    cfg: AuditConfig,
+    held_out: torch.Tensor | None = None,
+    look_up: Callable[[Moment], Moment] | None = None,
+) -> dict[str, Any]:
+    """Per level and ``overall``: accuracy, calibration before (``T = 1`` over every answer) and after (as served;
+    or ``held_out`` ``[N, answers]``, each moment's probabilities from a calibration fitted without it) and the
+    accuracy by recency of ``probe``, and its confident wrong answers."""
     out: dict[str, Any] = {**agent.temperatures_for(probe).to_json()}
-    groups = {lv: [m for m in moments if m.level == lv] for lv in cfg.levels}
-    groups["overall"] = list(moments)
-    for name, group in groups.items():
-        if not group:
+    if not moments:
+        return out | {"failures": []}
+    logits = torch.from_numpy(np.stack([m.logits[probe] for m in moments])).double()
+    probs = served(agent, moments, probe)
+    after = probs if held_out is None else held_out
+    truth = torch.tensor([m.truth for m in moments])
+    levels = np.asarray([m.level for m in moments])
+    groups = {lv: levels == lv for lv in cfg.levels} | {"overall": np.ones(len(moments), bool)}
+    t = agent.temperatures_for(probe)
+    for name, rows in groups.items():
+        if not rows.any():
             continue
-        logits = torch.from_numpy(np.stack([m.logits[probe] for m in group])).double()
-        truth = torch.tensor([m.truth for m in group])
-        t = _served_temperatures(agent, probe, [m.level for m in group])
-        served = t[0].item() if name != "overall" else t
-        hits = (logits.argmax(-1) == truth).tolist()
+        index = torch.from_numpy(np.flatnonzero(rows))
+        hits = (probs[index].argmax(-1) == truth[index]).tolist()
         out[name] = {
             **summarise(hits),
-            "calibration": before_after(logits, truth, served, cfg.bins),
-            "by_recency": by_recency(hits, [m.recency for m in group]),
+            "calibration": {
+                "temperature": round(t.of(name), 4) if name != "overall" else None,
+                "before": _figures(
+                    logits[index].softmax(-1).max(-1).values,
+                    (logits[index].argmax(-1) == truth[index]).tolist(),
+                    cfg.bins,
+                ),
+                "after": _figures(
+                    after[index].max(-1).values, (after[index].argmax(-1) == truth[index]).tolist(), cfg.bins
+                ),
+            },
+            "by_recency": by_recency(hits, [moments[i].recency for i in index.tolist()]),
         }
-    out["failures"] = failures(agent, moments, probe, cfg.top)
+    out["failures"] = failures(agent, moments, probe, cfg.top, look_up)
     return out
 
 
@@ -262,8 +297,8 @@ def report(agent: InspectedAgent, moments: Sequence[Moment], cfg: AuditConfig, *
         "protocol": (
             "held-out rooms played as a session plays them (app.sessions.stepping.EpisodeStepper: the seed's room and "
             "level, the policy sampled with the room seed's generator); the episode's question answered at its last "
-            "action's frame (step L - 1) with the served probabilities (softmax over the answers of logits / the "
-            "level's temperature)"
+            "action's frame (step L - 1) with the served probabilities (InspectedAgent.served_probabilities: the "
+            "softmax of the answer logits over the level's temperature, over the level's answers where it masks)"
         ),
         "config": asdict(cfg),
         "blocks": {lv: AUDIT_BLOCK + LEVELS.index(lv) for lv in cfg.levels},
@@ -282,11 +317,15 @@ def save_logits(path: Path, agent: InspectedAgent, moments: Sequence[Moment]) ->
         "truth": np.asarray([m.truth for m in moments], np.int64),
         "recency": np.asarray([m.recency for m in moments], np.int64),
         "seeds": np.asarray([m.seed for m in moments], np.int64),
+        "steps": np.asarray([m.step for m in moments], np.int64),
+        "questions": np.asarray([m.question for m in moments]),
         "answers": np.asarray(agent.vocab.answers),
     }
     for k in agent.probe_kinds:
         arrays[f"logits_{k}"] = np.stack([m.logits[k] for m in moments]) if moments else np.zeros((0, 0), np.float32)
-    np.savez_compressed(path, **arrays)
+    tmp = path.with_name(f".{path.stem}.tmp.npz")  # a reader never sees half a file
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
 
 
 def _write(path: Path, data: dict[str, Any]) -> None:
@@ -310,8 +349,10 @@ def audit(
     stop = {"asked": False}
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.update(asked=True))
 
+    commit = _commit()  # the code that plays the episodes: HEAD when the audit starts
+
     def flush() -> dict[str, Any]:
-        data = report(agent, moments, cfg, seconds=round(time.monotonic() - start, 1), commit=_commit())
+        data = report(agent, moments, cfg, seconds=round(time.monotonic() - start, 1), commit=commit)
         if out is not None:
             _write(out, data)
         if logits_path is not None:

@@ -50,6 +50,9 @@ from env.questions.vocab import normalise
 TEMPERATURE_KEY = "temperature"
 LEVELS_KEY = "temperatures"
 CALIBRATION_KEY = "calibration"
+MASK_KEY = "answer_mask"
+MASK_LEVEL = "level"
+"""``"answer_mask": "level"``: a level's softmax runs over its own answers only (:attr:`Temperatures.answer_mask`)."""
 MIN_LEVEL_PAIRS = 50
 """Fitting pairs a level needs for a temperature of its own (fewer: the pooled one)."""
 ONLINE_CALIBRATION = "calibration.json"
@@ -69,14 +72,21 @@ class Temperatures:
     """The pooled temperature: for levels without their own, and for questions that are no template."""
     levels: dict[str, float] = field(default_factory=dict)
     """Level -> its own temperature."""
+    answer_mask: bool = False
+    """The softmax of a question of a level runs over the answers a question of that level can have in the agent's
+    rooms (counts for a count question, yes and no for a yes/no one; the app's ``served_probabilities``), each
+    level's temperature fitted on that softmax (issue 33: one temperature over the whole vocabulary cannot make a
+    count question's uninformative confidence read as the 1 in 4 it is).  False: over every answer."""
 
     def of(self, level: str | None) -> float:
         """The temperature of a question of ``level`` (None: not a template question)."""
         return self.levels.get(level, self.default) if level is not None else self.default
 
     def to_json(self) -> dict[str, Any]:
-        """``{"temperature": default, "temperatures": levels}``, rounded as the files keep them."""
-        return {TEMPERATURE_KEY: round(self.default, 4), LEVELS_KEY: {k: round(v, 4) for k, v in self.levels.items()}}
+        """``{"temperature": default, "temperatures": levels}`` (and ``"answer_mask": "level"`` where set), rounded as
+        the files keep them."""
+        out = {TEMPERATURE_KEY: round(self.default, 4), LEVELS_KEY: {k: round(v, 4) for k, v in self.levels.items()}}
+        return out | ({MASK_KEY: MASK_LEVEL} if self.answer_mask else {})
 
 
 @lru_cache(maxsize=1)
@@ -179,7 +189,10 @@ def _temperatures(data: dict[str, Any], where: Path) -> Temperatures:
     levels = data.get(LEVELS_KEY, {})
     if not isinstance(levels, dict) or not set(levels) <= set(LEVELS):
         raise CheckpointError(f"{where}: temperatures must map question levels ({', '.join(LEVELS)}) to numbers")
-    return Temperatures(default, {lv: check_temperature(t, where) for lv, t in levels.items()})
+    mask = data.get(MASK_KEY)
+    if mask not in (None, MASK_LEVEL):
+        raise CheckpointError(f"{where}: answer_mask must be {MASK_LEVEL!r} or absent, got {mask!r}")
+    return Temperatures(default, {lv: check_temperature(t, where) for lv, t in levels.items()}, mask == MASK_LEVEL)
 
 
 def posthoc_temperatures(folder: str | Path) -> Temperatures:
@@ -239,6 +252,7 @@ def write_posthoc_temperature(folder: str | Path, temperature: float | Temperatu
     ``config.json``."""
     path = Path(folder) / PROBE_CONFIG
     data = _read(path)
+    data.pop(MASK_KEY, None)  # the new temperatures say whether they mask
     data |= _as_temperatures(temperature, path)
     data[CALIBRATION_KEY] = details
     _write_json(path, data)

@@ -19,17 +19,20 @@ import torch
 
 from agents.probing.recency import RECENCY_BINS, steps_since_in_view
 from agents.probing.stats import calibration
+from agents.probing.temperature import Temperatures, online_temperatures, posthoc_temperatures
 from app.agent import checkpoint_agent
 from app.audit import AUDIT_BLOCK, play_moment, play_moments
 from app.memory import question_recency
 from app.questions import check_question
+from app.recalibrate import recalibrate, refit
 from app.sessions.stepping import EpisodeStepper
 from app.settings import ServerSettings
 from env.questions import LEVELS as ALL_LEVELS
+from env.questions.balance import balanced_answer_distribution
 from env.questions.seen import question_objects
 from env.questions.wrapper import QuestionWrapper
 from env.room_env import RoomEnv
-from tests.app.audited import CONFIG, LEVELS, audited_checkpoint
+from tests.app.audited import CHECKPOINT, CONFIG, LEVELS, audited_checkpoint
 from tests.app.client import TOKEN_HEADER, new_session
 
 
@@ -67,10 +70,16 @@ def test_the_audit_scores_every_probe_on_every_level_from_the_served_probabiliti
         z = torch.from_numpy(logits[f"logits_{probe}"]).double()
         for level in LEVELS:
             rows = levels == level
-            served = (z[rows] / t.of(level)).softmax(-1)  # the page's bars: answers only, the level's temperature
+            zl = z[rows]
+            if t.answer_mask:  # the level's own answers only (the episode sampler's answers of the level)
+                possible = {a for _, a in balanced_answer_distribution(level, "all", agent.qcfg)}
+                zl = zl.masked_fill(~torch.tensor([a in possible for a in agent.vocab.answers]), float("-inf"))
+            served = (zl / t.of(level)).softmax(-1)  # the page's bars: answers only, the level's temperature
             hits = (served.argmax(-1) == truth[rows]).tolist()
             after = calibration(served.max(-1).values.tolist(), hits)
-            before = calibration(z[rows].softmax(-1).max(-1).values.tolist(), hits)
+            before = calibration(
+                z[rows].softmax(-1).max(-1).values.tolist(), (z[rows].argmax(-1) == truth[rows]).tolist()
+            )
             figures = scored[level]["calibration"]
             assert figures["after"]["ece"] == pytest.approx(after["ece"], abs=1e-4)
             assert figures["before"]["ece"] == pytest.approx(before["ece"], abs=1e-4)
@@ -252,3 +261,57 @@ def test_memory_refuses_bad_questions_and_other_sessions(c):
         assert c.get(url, params={"question": "What is the color of the chair?"}).status_code == 401
     finally:
         c.send_tokens = True
+
+
+# ---------------------------------------------------------------------- the refit over each level's own answers
+def test_a_level_whose_confidence_ranks_nothing_is_calibrated_only_over_its_own_answers():
+    """Four possible answers, a top answer right a quarter of the time whatever its logit says: no temperature over
+    every answer reads 25%, the level's own answers at a large temperature do."""
+    agent = checkpoint_agent(CHECKPOINT)
+    counts = agent.level_answers("count_shape")
+    g = torch.Generator().manual_seed(0)
+    n = 4000
+    logits = torch.randn(n, len(counts), generator=g, dtype=torch.float64) * 3
+    logits[:, counts] += 4  # the probe knows it is a count question, not which count
+    truth = torch.from_numpy(np.flatnonzero(counts.numpy()))[torch.randint(0, 4, (n,), generator=g)]
+    levels = np.full(n, "count_shape")
+    t, held_out, folds = refit(agent, "online", logits, truth, levels)
+    assert t.answer_mask and len(folds["count_shape"]) == 2
+    hits = (held_out.argmax(-1) == truth).tolist()
+    masked = calibration(held_out.max(-1).values.tolist(), hits)["ece"]
+    best_unmasked = min(
+        calibration((logits / s).softmax(-1).max(-1).values.tolist(), (logits.argmax(-1) == truth).tolist())["ece"]
+        for s in (0.5, 1, 2, 5, 20, 100)
+    )
+    assert masked < 0.03 < best_unmasked
+    assert held_out[:, ~counts].abs().max() == 0  # no mass on an answer a count question cannot have
+
+
+def test_served_probabilities_mask_only_where_the_calibration_says_so():
+    agent = checkpoint_agent(CHECKPOINT)
+    logits = torch.randn(3, len(agent.vocab.answers), dtype=torch.float64)
+    levels = ["existence_shape", "color", None]
+    agent.temperatures = Temperatures(2.0, {"color": 1.5}, answer_mask=True)
+    p = agent.served_probabilities(logits, levels, "online")
+    yes_no = agent.level_answers("existence_shape")
+    assert int(yes_no.sum()) == 2 and p[0, ~yes_no].abs().max() == 0 and p[0].sum() == pytest.approx(1.0)
+    assert p[1].argmax() == logits[1].masked_fill(~agent.level_answers("color"), float("-inf")).argmax()
+    assert torch.allclose(p[2], (logits[2] / 2.0).softmax(-1))  # no template question: every answer, pooled T
+    agent.temperatures = Temperatures(2.0, {"color": 1.5})
+    assert torch.allclose(agent.served_probabilities(logits, levels, "online")[1], (logits[1] / 1.5).softmax(-1))
+
+
+def test_recalibrate_refits_writes_and_rescores_the_audit(tmp_path):
+    folder, _ = audited_checkpoint(tmp_path)
+    rescored = recalibrate(folder, tmp_path / "logits.npz", write=True)
+    for probe in ("online", "posthoc"):
+        written = online_temperatures(folder) if probe == "online" else posthoc_temperatures(folder / "posthoc")
+        assert written.answer_mask and set(written.levels) == set(LEVELS)
+        r = rescored["probes"][probe]
+        assert r["answer_mask"] == "level" and r["previous"]["color"]["n"] == CONFIG.episodes
+        for f in r["failures"]:  # replayed as a session plays them: its question and step read again
+            assert f["question"] and f["step"] == 49
+    on_disk = json.loads((folder / "audit.json").read_text())
+    assert on_disk["recalibration"]["check"].startswith("2-fold cross-fit")
+    agent = checkpoint_agent(folder)  # serves the refit: the audit's figures are at its temperatures now
+    assert agent.posthoc.calibration_source.startswith("audit.json") and "cross-fit" in agent.posthoc.calibration_source
