@@ -198,7 +198,7 @@ def failures(checkpoint_folder: str | Path | None, probe: str) -> tuple[list[dic
     entry = _audited(audit, probe)
     if entry is None or audit is None or not isinstance(entry.get("failures"), list):
         return None
-    return entry["failures"], f"{_audit_label(audit)}, at temperatures {entry.get('temperatures')})"
+    return entry["failures"], f"{_audit_label(audit)}, as served)"
 
 
 def _evaluated(report: dict[str, Any], qcfg: QuestionConfig, label: str) -> Accuracy:

@@ -75,7 +75,7 @@ const trust = {
     }
     const reply = this.memory.key === key ? this.memory.reply : null;
     canvas.hidden = !reply;
-    if (reply) drawMemory(canvas, caption, reply, u.episode_steps);
+    if (reply) drawMemory(canvas, caption, reply);
   },
 };
 
@@ -156,14 +156,14 @@ function drawReliability(canvas, caption, figures, u) {
   caption.title = figures.calibration_source || "";
 }
 
-function drawMemory(canvas, caption, reply, episodeSteps) {
+function drawMemory(canvas, caption, reply) {
   const points = reply.points;
-  const far = Math.max(10, episodeSteps || 0, ...points.map((p) => p.steps_since || 0));
+  const far = Math.max(10, ...points.map((p) => (p.steps_since || 0) + 1));
   const { ctx, w, y, pad, height } = unitAxes(canvas, "steps since last in view \u2192");
   const never = pad.left + w - 8;  // a column of its own for steps before the objects were in view
   const x = (s) => pad.left + (w - 22) * (s / far);
   ctx.fillStyle = TRUST_COLORS.text;
-  ctx.fillText("not yet", never - 14, height - 12);
+  ctx.fillText("not yet", never - 30, y(1) + 9);
   ctx.fillText(String(far), x(far) - 8, height - 12);
   for (const [bin, [lo, hi]] of Object.entries(RECENCY_RANGES)) {  // the agent's held-out accuracy at that recency
     const entry = reply.by_recency && reply.by_recency[bin];
@@ -181,7 +181,7 @@ function drawMemory(canvas, caption, reply, episodeSteps) {
   }
   const what = reply.objects.length === 1 ? "its object was" : `its ${reply.objects.length} objects were`;
   const now = last ? ` Now (red): ${percent(last.p_right)} at step ${last.step}, ` +
-    `${last.steps_since === null ? "not all in view yet" : `${last.steps_since} steps since`}.` : "";
+    `${last.steps_since === null ? "not all in view yet" : `${last.steps_since} step${last.steps_since === 1 ? "" : "s"} since`}.` : "";
   caption.textContent = `P(right answer) at each step of this episode against the steps since ${what} last in ` +
     `view${reply.by_recency ? "; green: the agent's held-out accuracy at that recency" : ""}.${now}`;
 }
