@@ -124,6 +124,24 @@ def test_per_level_temperatures_round_trip_and_are_checked(tmp_path: Path) -> No
     assert Temperatures().to_json() == {"temperature": 1.0, "temperatures": {}}
 
 
+def test_a_level_mask_round_trips_and_is_dropped_by_temperatures_without_one(tmp_path: Path) -> None:
+    """``"answer_mask": "level"`` (issue 33: each level's softmax over its own answers) is kept beside the
+    temperatures it was fitted with, and only with them: new temperatures without a mask remove it."""
+    folder = save_probe(tmp_path / "posthoc", QAProbe(ProbeConfig(decoder_hidden=8)), {})
+    masked = Temperatures(2.0, {"count_shape": 250.0}, answer_mask=True)
+    write_posthoc_temperature(folder, masked, {})
+    assert posthoc_temperatures(folder) == masked
+    assert masked.to_json() == {"temperature": 2.0, "temperatures": {"count_shape": 250.0}, "answer_mask": "level"}
+    write_posthoc_temperature(folder, Temperatures(2.0, {"count_shape": 5.0}), {})
+    assert not posthoc_temperatures(folder).answer_mask
+    write_online_temperature(tmp_path, masked, {})
+    assert online_temperatures(tmp_path).answer_mask
+    data = json.loads((tmp_path / ONLINE_CALIBRATION).read_text())
+    (tmp_path / ONLINE_CALIBRATION).write_text(json.dumps({**data, "answer_mask": "colour"}))
+    with pytest.raises(CheckpointError, match="answer_mask must be 'level'"):
+        online_temperatures(tmp_path)
+
+
 def test_a_question_reads_as_its_templates_level() -> None:
     from agents.probing.temperature import question_level
 
