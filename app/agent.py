@@ -38,6 +38,7 @@ from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accurac
 from app.settings import ServerSettings
 from env.config import EnvConfig
 from env.config import preset as env_preset
+from env.questions.balance import balanced_answer_distribution
 from env.questions.config import QuestionConfig
 from env.questions.vocab import Vocabulary, vocabulary
 
@@ -90,6 +91,7 @@ class InspectedAgent:
     """A SimCore agent's generative model (simulation network + ConvDRAW), which the imagination view draws from;
     None for agents without one (or an export that keeps no ``head.safetensors``)."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
+    _level_answers: dict[str, torch.Tensor] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.name = self.name or self.kind
@@ -117,8 +119,32 @@ class InspectedAgent:
         t = self.temperatures_for(kind)
         if not t.levels:
             return torch.full((len(question_ids), 1), t.default)
-        levels = [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
-        return torch.tensor([[t.of(level)] for level in levels])
+        return torch.tensor([[t.of(level)] for level in self.question_levels(question_ids)])
+
+    def question_levels(self, question_ids: torch.Tensor) -> list[str | None]:
+        """The template level each question ``[Q, tokens]`` reads as (None: no template question)."""
+        return [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
+
+    def level_answers(self, level: str | None) -> torch.Tensor:
+        """``[answers]`` bool: the answers a question of ``level`` can have in this agent's rooms (every answer for
+        no template question): the answers of the episode sampler's balanced distribution of the level."""
+        if level is None:
+            return torch.ones(len(self.vocab.answers), dtype=torch.bool)
+        if level not in self._level_answers:
+            possible = {a for _, a in balanced_answer_distribution(level, "all", self.qcfg)}
+            self._level_answers[level] = torch.tensor([a in possible for a in self.vocab.answers])
+        return self._level_answers[level]
+
+    def served_probabilities(self, logits: torch.Tensor, levels: list[str | None], kind: ProbeKind = "online"):
+        """What the page's bars show for answer logits ``[Q, answers]`` of questions of ``levels``: the softmax of the
+        logits divided by each question's level's temperature, over the answers its level can have where the
+        probe's calibration says so (:attr:`agents.probing.temperature.Temperatures.answer_mask`), else over all."""
+        t = self.temperatures_for(kind)
+        temps = torch.tensor([[t.of(level)] for level in levels], dtype=logits.dtype)
+        if t.answer_mask:
+            allowed = torch.stack([self.level_answers(level) for level in levels])  # [Q, answers]
+            logits = logits.masked_fill(~allowed, float("-inf"))
+        return torch.softmax(logits / temps, dim=-1)
 
     @property
     def probe_kinds(self) -> tuple[ProbeKind, ...]:
@@ -130,8 +156,8 @@ class InspectedAgent:
     ) -> list[tuple[str, float]]:
         """Top-``k`` (answer, probability) for one question on a state ``[layers, 1, hidden]``.
 
-        The probe's softmax is over the whole vocabulary; the probabilities shown are renormalised
-        over the answer entries (a trained probe puts almost all its mass there anyway).
+        The probe's softmax is over the answer entries (:meth:`served_probabilities`: at its level's temperature,
+        and over the level's own answers where its calibration masks).
         """
         probs = self.answer_probabilities(state, np.asarray(question_ids).reshape(1, -1), probe)[0]
         top = torch.topk(probs, min(k, len(probs)))
@@ -154,10 +180,32 @@ class InspectedAgent:
         the softmax of the probe's answer logits divided by the temperature of the question's level (its calibration
         on held-out rooms)."""
         q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
+        logits = self.answer_logits(state, q, probe)  # [Q, answers]
+        t = self.temperatures_for(probe)
+        if not (t.levels or t.answer_mask):  # one temperature: no need to read the questions' levels
+            return torch.softmax(logits / t.default, dim=-1)
+        return self.served_probabilities(logits, self.question_levels(q), probe)
+
+    @torch.inference_mode()
+    def answer_logits(self, state: CoreState, question_ids: np.ndarray | torch.Tensor, probe: ProbeKind = "online"):
+        """The probe's logits ``[Q, answers]`` of the answer entries (in ``vocab.answers``' order) for ``Q``
+        questions on one state, before any temperature."""
+        q = torch.as_tensor(question_ids, dtype=torch.long).view(len(question_ids), -1)
         h = state.h.expand(-1, len(q), -1).contiguous()  # [layers, Q, hidden]
         c = state.c.expand(-1, len(q), -1).contiguous()
-        logits = self.probe_for(probe)((h, c), q)  # [Q, V]
-        return torch.softmax(logits[:, self._answer_ids] / self.question_temperatures(q, probe), dim=-1)
+        return self.probe_for(probe)((h, c), q)[:, self._answer_ids]  # [Q, V] -> [Q, answers]
+
+    @torch.inference_mode()
+    def probabilities_over_states(
+        self, states: list[CoreState], question_ids: np.ndarray, probe: ProbeKind = "online"
+    ) -> torch.Tensor:
+        """Each answer's probability ``[N, answers]`` for one question on ``N`` states (each ``[layers, 1, hidden]``),
+        in one pass, as :meth:`answer_probabilities` gives them one state at a time."""
+        q = torch.as_tensor(np.asarray(question_ids), dtype=torch.long).view(1, -1).expand(len(states), -1)
+        h = torch.cat([s.h for s in states], dim=1)  # [layers, N, hidden]
+        c = torch.cat([s.c for s in states], dim=1)
+        logits = self.probe_for(probe)((h, c), q.contiguous())[:, self._answer_ids]  # [N, answers]
+        return self.served_probabilities(logits, self.question_levels(q[:1]) * len(states), probe)
 
     def describe(self) -> dict[str, object]:
         """A JSON summary for the API and the page (names only: no path on the server's disk)."""
@@ -181,6 +229,8 @@ class InspectedAgent:
             **self.temperatures.to_json(),
             "calibration": accuracy["calibration"],
             "calibration_source": accuracy["calibration_source"],
+            "by_recency": accuracy["by_recency"],
+            "by_recency_source": accuracy["by_recency_source"],
             "probes": list(self.probe_kinds),
             "posthoc": posthoc,
             "imagination": self.generative is not None,

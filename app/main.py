@@ -28,6 +28,7 @@ from app.routes import (
     sessions,
     steps,
     stream,
+    trust,
     viser_relay,
     vocabulary,
 )
@@ -96,6 +97,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         viser_route,
         recordings,
         moments,
+        trust,
     ):
         app.include_router(module.router)
     app.include_router(recordings.viewer_router)

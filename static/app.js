@@ -213,6 +213,7 @@ class SessionView {
     if (this.els.objects) renderObjectList(this.els.objects, knowledge, this.followed, (i) => this.follow(i));
     this.renderTimeline();
     if (typeof insightRender === "function" && !state.compare) insightRender(this, knowledge);  // insight.js
+    if (window.trust) window.trust.render(this, u);  // the reliability diagram, memory plot, failures (trust.js)
   }
 
   renderTimeline() {

@@ -66,6 +66,9 @@ class Snapshot:
     """What the probe knows of each object (:func:`app.knowledge.knowledge`), while someone wants it."""
     policy_seed: int | None = None
     """The seed of the policy's action sampler this episode (with ``seed`` and a person's actions, the episode)."""
+    last_seen: np.ndarray | None = None
+    """(n,) the last step each object was in view so far this episode, -1 for none (while what is in view is
+    tracked: see ``knowledge``)."""
 
 
 class SnapshotBoard:
