@@ -143,7 +143,7 @@ def test_a_link_to_no_agent_step_or_action_is_a_4xx_that_says_why(c):
     for body, why in cases:
         r = c.post("/api/sessions", json=body)
         assert r.status_code == 422 and why in r.json()["detail"], (body, r.text)
-    for body in ({"seed": -1, "step": 1}, {"seed": 2**31, "step": 1}, {"seed": "abc"}, {"policy_seed": -3}):
+    for body in ({"seed": -1, "step": 1}, {"seed": 2**33, "step": 1}, {"seed": "abc"}, {"policy_seed": -3}):
         r = c.post("/api/sessions", json=body)
         assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] in body, r.text
     r = c.post("/api/sessions", json={"seed": 1, "step": 1, "question": "what is the colour of the blorp"})
