@@ -32,7 +32,7 @@ class CreateSession(RequestBody):
         None,
         strict=True,
         ge=0,
-        le=2**31 - 1,
+        le=2**33 - 1,  # as the room seed, its default (held-out rooms have seeds >= 2**32)
         description="seed of the policy's action sampler; the room seed if absent",
     )
     probe: Literal["online", "posthoc"] | None = Field(None, description="the probe answering; the agent's default")

@@ -251,3 +251,14 @@ def test_a_moment_of_a_later_room_reopens_it(c):
         c.post(f"/api/sessions/{x}/answer", json={"question": question}).json()["answers"] for x in (s["id"], o["id"])
     ]
     assert asked[0] == asked[1]
+
+
+def test_a_moment_of_a_held_out_room_reopens(c):
+    """Held-out rooms have seeds >= 2**32 and the policy's seed defaults to the room's: its link must reopen."""
+    made = c.post("/api/sessions", json={"seed": 2**32 + 5, "step": 2})
+    assert made.status_code == 201, made.text
+    token = made.json()["token"]
+    m = c.get(f"/api/sessions/{made.json()['id']}/moment", headers={"X-Session-Token": token}).json()
+    assert m["policy_seed"] == 2**32 + 5
+    again = c.post("/api/sessions", json={"seed": m["seed"], "policy_seed": m["policy_seed"], "step": m["step"]})
+    assert again.status_code == 201 and again.json()["step"] == 2, again.text
