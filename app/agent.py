@@ -114,13 +114,6 @@ class InspectedAgent:
         self.probe_for(kind)  # the same error for a probe the agent does not have
         return self.temperatures if kind == "online" else self.posthoc_temperatures
 
-    def question_temperatures(self, question_ids: torch.Tensor, kind: ProbeKind = "online") -> torch.Tensor:
-        """Each question's temperature ``[Q, 1]``: its level's (the template it reads as), else the pooled one."""
-        t = self.temperatures_for(kind)
-        if not t.levels:
-            return torch.full((len(question_ids), 1), t.default)
-        return torch.tensor([[t.of(level)] for level in self.question_levels(question_ids)])
-
     def question_levels(self, question_ids: torch.Tensor) -> list[str | None]:
         """The template level each question ``[Q, tokens]`` reads as (None: no template question)."""
         return [question_level(self.vocab.decode(row.tolist())) for row in question_ids]
@@ -172,7 +165,8 @@ class InspectedAgent:
         q = torch.as_tensor(np.asarray(question_ids), dtype=torch.long).view(1, -1)
         batch = state.h.shape[1]
         logits = self.probe_for(probe)((state.h.contiguous(), state.c.contiguous()), q.expand(batch, -1))  # [B, V]
-        return torch.softmax(logits[:, self._answer_ids] / self.question_temperatures(q, probe), dim=-1)
+        # What the page's bars show (the level's temperature and answer mask), for each state.
+        return self.served_probabilities(logits[:, self._answer_ids], self.question_levels(q) * batch, probe)
 
     @torch.inference_mode()
     def answer_probabilities(self, state: CoreState, question_ids: np.ndarray, probe: ProbeKind = "online"):
