@@ -32,6 +32,7 @@ from app.routes import viser as viser_route
 from app.security import add_protection
 from app.sessions import SessionManager, reap_forever
 from app.settings import ServerSettings
+from app.tickets import TicketBook
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 
@@ -50,6 +51,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         agent = next(iter(registry.values()))  # the main agent comes first
         manager = SessionManager(agent, settings, registry)
         app.state.settings, app.state.agent, app.state.manager = settings, agent, manager
+        app.state.tickets = TicketBook(settings.ticket_seconds)
         app.state.recordings = RecordingService(settings)  # rerun's viewer and gRPC server start on first use
         app.state.viser = None
         if settings.viser:  # imported here: apps without the 3D view never load viser

@@ -1,7 +1,7 @@
 """Recording sessions from the server: the recordings folder and each session's recorders.
 
 A :class:`RecordingService` (``app.state.recordings``) starts and stops, per session, one file
-recording (``<recordings_dir>/<name>.rrd``) and one live stream to the viewer's gRPC server.
+recording (``<recordings_dir>/<name>.rrd``) and one live stream to a gRPC server of the session's own.
 Both are :class:`~app.recording.EpisodeRecorder` s fed by a listener on the session thread: a
 new snapshot is logged as a step (with the objects' visible pixels from a segmentation render
 done right there, where the room's GL context lives); a re-published snapshot (the followed
@@ -93,6 +93,8 @@ class SessionRecorders:
     question: TypedQuestion | None = None
     file: EpisodeRecorder | None = None
     live: EpisodeRecorder | None = None
+    live_pass: str | None = None
+    """The secret that lets a browser read the live stream (:meth:`RecordingService.live_session_of`)."""
     started: str = field(default_factory=_now)
     listener: Callable[[], None] | None = None
 
@@ -124,6 +126,7 @@ class RecordingService:
         self._finishing: list[EpisodeRecorder] = []  # stopped, footer and summary not yet written
         self._owner_of_writing: dict[str, str] = {}  # recording name -> owner, while it is being written
         self._link_secret = secrets.token_bytes(32)  # signs download links; a restart voids the old ones
+        self._live_passes: dict[str, str] = {}  # live pass -> session id, while the session is followed live
 
     # ------------------------------------------------------------------ per session
     def start(self, session: Session, name: str | None = None, question: TypedQuestion | None = None) -> dict:
@@ -173,8 +176,8 @@ class RecordingService:
         return self.describe(recorder.name, frozenset({entry.owner}))
 
     def follow_live(self, session: Session, question: TypedQuestion | None = None) -> dict:
-        """Stream ``session`` to the viewer's gRPC server (started on first use)."""
-        url = self.viewer.grpc_url()
+        """Stream ``session`` to a gRPC server of its own (started on first use)."""
+        url = self.viewer.serve_live(session.id)
         with self._lock:
             entry = self._entry(session)
             if question is not None:
@@ -188,6 +191,8 @@ class RecordingService:
                     grpc_url=url,
                     jpeg_quality=self.settings.jpeg_quality,
                 )
+                entry.live_pass = secrets.token_urlsafe(32)
+                self._live_passes[entry.live_pass] = session.id
         if recorder is not None:
             self._log_now(entry, recorder)
             self._finish_if_ended(session)
@@ -201,9 +206,25 @@ class RecordingService:
             if recorder is None:
                 return False
             entry.live = None
+            self._live_passes.pop(entry.live_pass or "", None)
+            entry.live_pass = None
             self._forget_if_idle(entry)
         recorder.close()
+        self.viewer.stop_live(session_id)
         return True
+
+    def live_pass(self, session_id: str) -> str | None:
+        """The secret a browser presents (as a cookie) to read the session's live stream; None if not followed."""
+        with self._lock:
+            entry = self._by_session.get(session_id)
+            return entry.live_pass if entry is not None else None
+
+    def live_session_of(self, live_pass: str | None) -> str | None:
+        """The id of the session followed live whose pass this is, else None."""
+        if not live_pass:
+            return None
+        with self._lock:
+            return self._live_passes.get(live_pass)
 
     def status(self, session_id: str) -> dict:
         """What the session records now."""
@@ -214,7 +235,7 @@ class RecordingService:
             "session": session_id,
             "recording": None if file is None else {"name": file.name, "steps": file.steps, "url": _url(file.name)},
             "live": live is not None,
-            "grpc_port": self.viewer.grpc_port if live is not None else None,
+            "grpc_port": self.viewer.live_port(session_id) if live is not None else None,
         }
 
     def _entry(self, session: Session) -> SessionRecorders:
@@ -432,7 +453,7 @@ class RecordingService:
         return self.describe(path.stem, owners)
 
     def close(self) -> None:
-        """Finish every recording (sessions normally did already) and stop the live server."""
+        """Finish every recording (sessions normally did already) and stop the live servers."""
         for session_id in list(self._by_session):
             self._on_session_end(session_id)
         self.viewer.close()

@@ -15,11 +15,15 @@ cache (by default ``~/.cache/probing-emergent-semantics/rerun-viewer-<rerun vers
 from its files.  The page, the viewer and ``/api/recordings/<name>.rrd`` share the app's
 origin, so the viewer opens a recording with ``/rerun/?url=<the .rrd's URL>`` and needs no CORS.
 
-Live following: the first followed session starts a gRPC server (a ``rr.GrpcServerSink`` on a
-hub recording stream that logs nothing) on the app's host and ``rerun_grpc_port``; every
-followed session's :class:`~app.recording.EpisodeRecorder` connects to it as a client, and the
-viewer opens ``/rerun/?url=rerun+http://<host>:<port>/proxy``.  :meth:`RerunViewer.close` (the
-app's lifespan) stops that server.  Nothing starts unless it is used, so tests stay fast.
+Live following: each followed session gets a gRPC server of its own (a ``rr.GrpcServerSink`` on a
+hub recording stream that logs nothing) on loopback, on ``rerun_grpc_port`` for the first one while it is free
+and on a free port otherwise; the session's :class:`~app.recording.EpisodeRecorder` connects to it as a client,
+and the viewer opens ``/rerun/?url=rerun+http://<the app's host:port>/proxy``, which the app relays to the server
+of the session the request may read (:mod:`app.routes.rerun_relay`).  One server per session, because a rerun
+0.41 gRPC server hands every stream it holds to every reader and has no access control of its own; it answers on
+loopback only, where every local user can still read it (a limit of rerun, stated in docs/app.md).
+:meth:`RerunViewer.stop_live` stops a session's server, :meth:`RerunViewer.close` (the app's lifespan) all.
+Nothing starts unless it is used, so tests stay fast.
 """
 
 from __future__ import annotations
@@ -45,8 +49,8 @@ from pathlib import Path
 
 import rerun as rr
 
-SERVER_MEMORY_LIMIT = "256MiB"
-"""Log data the gRPC server keeps for viewers that connect late (the oldest is dropped past it)."""
+SERVER_MEMORY_LIMIT = "64MiB"
+"""Log data each session's gRPC server keeps for viewers that connect late (the oldest is dropped past it)."""
 MANIFEST = ".manifest.json"
 """The cache's list of files, written last: a folder without it is not a (complete) viewer cache."""
 FETCH_TIMEOUT_SECONDS = 120.0
@@ -280,8 +284,7 @@ class RerunViewer:
         self._fetch_lock = threading.Lock()
         self._files: dict[str, int] | None = None
         self._failure: tuple[float, str] | None = None  # (monotonic time, message) of the last failed fetch
-        self._hub: rr.RecordingStream | None = None
-        self._grpc_url: str | None = None
+        self._servers: dict[str, tuple[rr.RecordingStream, int]] = {}  # session id -> (hub stream, its port)
 
     def _check(self) -> None:
         if not self.enabled:
@@ -318,47 +321,56 @@ class RerunViewer:
             raise ViewerFetchError(f"{path} is gone from the viewer cache; reload the page to fetch it again")
         return path, media_type(name)
 
-    def grpc_url(self) -> str:
-        """``rerun+http://127.0.0.1:<port>/proxy``: the live server, started on first call."""
+    def serve_live(self, session_id: str) -> str:
+        """``rerun+http://127.0.0.1:<port>/proxy``: the gRPC server of ``session_id`` alone, started on first call."""
         self._check()
         with self._lock:
-            if self._grpc_url is None:
-                port = self.grpc_port or _free_port(self.host)
-                if not _port_is_free(self.host, port):
-                    raise ViewerUnavailable(
-                        f"the rerun gRPC port {port} is in use; start the server with --rerun-grpc-port 0 "
-                        "(a free port) or another port"
-                    )
-                origins = cors_origins(self.app_port)
-                hub = rr.RecordingStream("probing-emergent-semantics-hub", recording_id="hub")
-                hub.set_sinks(
-                    rr.GrpcServerSink(
-                        bind_ip=self.host, port=port, server_memory_limit=SERVER_MEMORY_LIMIT, cors_allow_origin=origins
-                    )
-                )
-                self._hub, self.grpc_port = hub, port
-                self._grpc_url = f"rerun+http://127.0.0.1:{port}/proxy"
-            return self._grpc_url
+            if session_id not in self._servers:
+                taken = {port for _, port in self._servers.values()}
+                wanted = self.grpc_port
+                port = wanted if wanted and wanted not in taken and _port_is_free(self.host, wanted) else 0
+                port = port or _free_port(self.host)
+                hub = rr.RecordingStream("probing-emergent-semantics-hub", recording_id=f"hub-{session_id}")
+                try:
+                    hub.set_sinks(
+                        rr.GrpcServerSink(
+                            bind_ip=self.host, port=port, server_memory_limit=SERVER_MEMORY_LIMIT,
+                            cors_allow_origin=cors_origins(self.app_port),
+                        )
+                    )  # fmt: skip
+                except Exception as e:  # noqa: BLE001 -- rerun raises its own errors for a port it cannot bind
+                    raise ViewerUnavailable(f"rerun's gRPC server could not start on port {port}: {e}") from None
+                self._servers[session_id] = (hub, port)
+            return f"rerun+http://127.0.0.1:{self._servers[session_id][1]}/proxy"
+
+    def live_port(self, session_id: str) -> int | None:
+        """The port of the session's live gRPC server, None if it is not followed live."""
+        with self._lock:
+            server = self._servers.get(session_id)
+        return None if server is None else server[1]
+
+    def stop_live(self, session_id: str) -> None:
+        """Stop the session's gRPC server (its port is freed)."""
+        with self._lock:
+            server = self._servers.pop(session_id, None)
+        if server is not None:
+            server[0].disconnect()
 
     @property
     def live(self) -> bool:
-        """Whether the gRPC server is running."""
-        return self._grpc_url is not None
+        """Whether any session's gRPC server is running."""
+        with self._lock:
+            return bool(self._servers)
 
     def describe(self) -> dict[str, object]:
-        """A JSON summary for the page: whether the viewer is on, and the live server's port once started."""
-        return {
-            "enabled": self.enabled,
-            "viewer": "/rerun/",
-            "grpc_port": self.grpc_port if self.live else None,
-            "rerun_version": rr.__version__,
-        }
+        """A JSON summary for the page: whether the viewer is on (no session's port: those are its own)."""
+        return {"enabled": self.enabled, "viewer": "/rerun/", "rerun_version": rr.__version__}
 
     def close(self) -> None:
-        """Stop the gRPC server."""
+        """Stop every gRPC server."""
         with self._lock:
-            hub, self._hub, self._grpc_url = self._hub, None, None
-        if hub is not None:
+            servers, self._servers = list(self._servers.values()), {}
+        for hub, _ in servers:
             hub.disconnect()
 
 

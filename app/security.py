@@ -11,8 +11,11 @@
   needs it, from ``?app_token=`` (which sets an HttpOnly, SameSite=Strict cookie, so the page's own
   requests carry it), the cookie, or ``Authorization: Bearer``.
 * Security headers (:class:`SecurityHeadersMiddleware`) on every HTTP response: ``nosniff``, no
-  referrer (tokens travel in URLs), framing by the app's own pages only, and a content security
+  referrer (tickets and signed links travel in URLs), framing by the app's own pages only, and a content security
   policy that keeps the page to the app's own origin (no CDN, no inline script).
+* Session tokens in URLs (:class:`TokenInUrlMiddleware`): an ``/api/`` request with a ``token`` query parameter
+  answers 401 saying to send the ``X-Session-Token`` header (or, where no header can be sent, a ticket): a
+  token in a URL would reach logs and histories even where the log redacts it.
 * Logs (:class:`RedactSecrets`): uvicorn's access and error loggers print request lines with their query strings;
   every ``token``, ``app_token``, ``key`` or ``ticket`` value in them is written as ``REDACTED``, so whoever reads
   the log holds no session.
@@ -59,7 +62,10 @@ FRAMED_APP_POLICY = "frame-ancestors 'self'; object-src 'none'"
 
 SECRET_PARAMETERS = ("token", "app_token", "key", "ticket")
 """Query parameters whose values are secrets (session and app tokens, signed-link keys, stream tickets)."""
-_SECRET_VALUE = re.compile(r"(?i)((?:^|[?&;\s])(?:" + "|".join(SECRET_PARAMETERS) + r")=)[^&;\s\"']*")
+_SECRET_VALUE = re.compile(
+    r"(?i)((?:^|[?&;\s]|%3F|%26)(?:" + "|".join(SECRET_PARAMETERS) + r")(?:=|%3D))(?:[^&;\s\"'%]|%(?!26|3F|3D))*"
+)
+"""A secret parameter's value, also inside a percent-encoded URL (viser's ``?websocket=ws%3A...%3Fticket%3D...``)."""
 REDACTED = "REDACTED"
 REDACTED_LOGGERS = ("uvicorn.access", "uvicorn.error", "uvicorn")
 
@@ -160,6 +166,22 @@ class OriginCheckMiddleware:
         await self.app(scope, receive, send)
 
 
+class TokenInUrlMiddleware:
+    """401 to an ``/api/`` HTTP request whose URL carries ``?token=`` (WebSockets: the stream route closes 4401)."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["path"].startswith("/api/"):
+            if "token" in parse_qs(scope.get("query_string", b"").decode("latin-1"), keep_blank_values=True):
+                from app.deps import TOKEN_IN_URL  # app.deps imports the sessions; this module stays light
+
+                await refuse(scope, send, 401, TOKEN_IN_URL)
+                return
+        await self.app(scope, receive, send)
+
+
 class DeclaredSizeMiddleware:
     """Answer 413 at once, saying the limit, to a request whose ``Content-Length`` is over it (before its body).
 
@@ -246,11 +268,12 @@ class SecurityHeadersMiddleware:
 
 
 def add_protection(app: FastAPI, settings: ServerSettings) -> None:
-    """Put the checks around ``app``, outermost first: headers, Host, app token, Origin, body size; and keep
-    secrets out of the server's logs."""
+    """Put the checks around ``app``, outermost first: headers, Host, app token, Origin, tokens in URLs, body size;
+    and keep secrets out of the server's logs."""
     redact_server_logs()
     app.add_middleware(RequestBodyLimitMiddleware, max_body_size=settings.max_body_bytes)  # added first: innermost
     app.add_middleware(DeclaredSizeMiddleware, max_body_size=settings.max_body_bytes)
+    app.add_middleware(TokenInUrlMiddleware)
     app.add_middleware(OriginCheckMiddleware)
     if settings.app_token:
         app.add_middleware(AppTokenMiddleware, token=settings.app_token, cookie_name=app_token_cookie(settings))

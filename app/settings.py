@@ -86,6 +86,9 @@ class ServerSettings:
     """Integer upscale factor of the egocentric frame for display (48x36 -> 384x288 at 8)."""
     stream_queue_size: int = 2
     """Updates queued per stream client before the oldest is dropped (a slow client drops frames)."""
+    ticket_seconds: float = 30.0
+    """How long a ticket (``POST /api/sessions/{id}/ticket``: a single-use stand-in for the token in a URL) stays
+    valid unused."""
     max_question_chars: int = 200
     """Longest question accepted."""
     max_kept_steps: int = 1000
@@ -164,6 +167,8 @@ class ServerSettings:
             raise ValueError(f"display_scale must be in 1..16, got {self.display_scale}")
         if self.stream_queue_size < 1 or self.max_question_chars < 1 or self.max_kept_steps < 1:
             raise ValueError("stream_queue_size, max_question_chars and max_kept_steps must be >= 1")
+        if not 1 <= self.ticket_seconds <= 3600:
+            raise ValueError(f"ticket_seconds must be in 1..3600 seconds, got {self.ticket_seconds}")
         if not 0 <= self.viser_port <= 65535:
             raise ValueError(f"viser_port must be in 0..65535 (0 picks a free port), got {self.viser_port}")
         if not 0 <= self.rerun_grpc_port <= 65535:

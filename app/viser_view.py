@@ -1,151 +1,84 @@
-"""The viser 3D view of a session: the room, the agent and its path, and an inspector panel.
+"""The viser 3D view: one viser server, and for each connected browser its own panel of its own sessions.
 
-One :class:`ViserView` per app runs a ``viser.ViserServer`` on a port of its own (viser is
-not an ASGI app; the lifespan starts and closes it).  It follows one session at a time: the
-newest live session unless one is picked in the panel's "Session" dropdown or with
-``POST /api/viser/follow`` (the page does this for its own session).
+viser is not an ASGI app: one ``viser.ViserServer`` per app runs on a loopback port of its own (the lifespan
+starts and closes it) and the app relays its page and socket under ``/viser/`` (:mod:`app.routes.viser_relay`).
+Each browser that connects gets a :class:`~app.viser_panel.SessionPanel` drawn with its ``client.scene`` and
+``client.gui``, which reach that browser only.  A panel shows and drives only the sessions it was granted:
 
-Scene: the floor and walls are the room model's geoms; every object is rebuilt per episode
-from the object slots' geoms of a private :class:`~env.physics.RoomPhysics` (meshed by
-:mod:`app.viser_geometry`).  Every new step moves
-the agent's body frame, its camera frustum (textured with the egocentric frame), held or
-moved objects, and redraws the path.  Panel: status and playback, a question box answered
-by the same probe as the page (top 5 as bars, refusals as text), the egocentric frame and
-the top-down map.
+* the relay admits a socket only with a ``viser`` ticket (``POST /api/viser/ticket``, which needs the sessions'
+  tokens in ``X-Session-Token``) or the tokens themselves in that header (a script); it then calls :meth:`admit`
+  with those sessions' ids and connects upstream with the one-time *grant key* it gets in its URL
+  (``/?grant=<key>``: loopback only, never seen by the browser);
+* when viser registers the client (its first camera message), :meth:`_on_connect` finds the key in the
+  upstream connection's request path and builds the panel with that grant; a client that presents no grant
+  (a direct connection to viser's loopback port) gets an empty panel.
 
-Threads: the session thread only sets an event (its listener); the view's own thread reads
-the latest :class:`~app.sessions.Snapshot` at most ``viser_max_hz`` times a second, and only
-while a browser is connected.  viser runs GUI callbacks in its thread pool; one re-entrant
-lock serialises them with the updater.
+So viser's dropdown lists no other session's id, and a GUI message from one client reaches only its own
+panel's handles (viser routes a client's GUI messages to that client's GUI alone).  The panel's "New session"
+button grants the new session to the panel that made it.
+
+Threads: the sessions only set an event; the view's updater thread draws each panel's latest snapshot at most
+``viser_max_hz`` times a second.
 """
 
 from __future__ import annotations
 
 import contextlib
-import html
 import io
+import itertools
 import logging
+import secrets
 import threading
-from collections.abc import Callable, Iterator
+import time
+from collections.abc import Iterable
+from urllib.parse import parse_qs, urlsplit
 
-import numpy as np
-import trimesh
 import viser
-from PIL import Image
 
-from app.questions import QuestionRejected, check_question
-from app.sessions import DriverConflict, Session, SessionLimitError, SessionManager, Snapshot
+from app.sessions import Session, SessionManager
 from app.settings import ServerSettings
-from app.viser_geometry import BODY_TO_OPENCV, MeshPart, object_parts, room_parts
 from app.viser_guard import guard_viser
+from app.viser_panel import NEWEST, SessionPanel  # noqa: F401 -- NEWEST: the dropdown's first entry
 from env.config import EnvConfig
-from env.physics import RoomPhysics, mat_to_quat, rot_y, rot_z
-from env.scene import Scene
+from env.physics import RoomPhysics
 
 log = logging.getLogger(__name__)
 
-NEWEST = "newest session"
-PLAYBACK = ("Play", "Pause", "Step", "Restart", "New room")
-POLL_SECONDS = 0.5  # how often the list of live sessions is read
-PATH_HEIGHT = 0.02  # the path is drawn just above the floor, metres
+POLL_SECONDS = 0.5  # how often each panel's list of granted sessions is read
+GRANT_SECONDS = 30.0
+"""How long a grant key waits for its client to register (viser counts a client after its first camera message)."""
+GRANT_QUERY = "grant"
 RELAYED_HOST = "127.0.0.1"
 """viser listens here only; the app relays its page and WebSocket under ``/viser/`` on the app's own port."""
 RELAY_URL = "/viser/"
 
 
-def decode_jpeg(data: bytes) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
-
-
-def _ego_frame(snap: Snapshot, scale: int, hd: bool = False) -> np.ndarray:
-    """The egocentric frame for display: the camera at display resolution (``hd``, once the session has rendered
-    it), else the agent's own input upscaled, as the page shows it."""
-    if hd and snap.ego_hd_jpeg is not None:
-        return decode_jpeg(snap.ego_hd_jpeg)
-    if snap.rgb is None:
-        return decode_jpeg(snap.ego_jpeg)
-    return np.repeat(np.repeat(snap.rgb, scale, axis=0), scale, axis=1)
-
-
-RING_COLOURS = {"p_color": (232, 89, 12), "p_shape": (28, 126, 214)}  # as the page's rings: colour, shape
-RING_TRACK, RING_INVALID = (210, 210, 210), (120, 120, 120)
-RING_SEGMENTS = 48
-
-
-def knowledge_rings(knowledge: dict, radii: np.ndarray, height: float = PATH_HEIGHT + 0.01) -> tuple:
-    """Line segments ``(M, 2, 3)`` and colours ``(M, 2, 3)`` of two floor rings per object: the outer filled (from
-    the front, counter-clockwise) by the probe's probability of its right colour, the inner of its right shape;
-    grey where the question is not valid; every other segment left out (dashed) until the agent has seen it."""
-    segments, colours = [], []
-    angles = np.linspace(0.0, 2 * np.pi, RING_SEGMENTS + 1)
-    for obj, radius in zip(knowledge["objects"], radii, strict=True):
-        x, y = obj["position"]
-        for key, r in (("p_color", radius + 0.16), ("p_shape", radius + 0.08)):
-            p = obj[key]
-            points = np.column_stack([x + r * np.cos(angles), y + r * np.sin(angles), np.full(len(angles), height)])
-            for i in range(RING_SEGMENTS):
-                if not obj["seen"] and i % 2:
-                    continue
-                filled = p is not None and (i + 0.5) / RING_SEGMENTS <= p
-                colour = RING_INVALID if p is None else RING_COLOURS[key] if filled else RING_TRACK
-                segments.append(points[i : i + 2])
-                colours.append((colour, colour))
-    if not segments:
-        return np.zeros((0, 2, 3), np.float32), np.zeros((0, 2, 3), np.uint8)
-    return np.asarray(segments, np.float32), np.asarray(colours, np.uint8)
-
-
-def answers_html(answers: list[tuple[str, float]], truth: str | None, show_truth: bool, error: str | None) -> str:
-    """The top answers as labelled bars (the correct one marked when asked), or a refusal as text."""
-    if error:
-        return f'<div style="color:#b42318;padding:4px 8px">{html.escape(error)}</div>'
-    if not answers:
-        return '<div style="opacity:.7;padding:4px 8px">Type a question to see the probe\'s top 5 answers.</div>'
-    rows = []
-    for answer, p in answers:
-        mark = "&#10003; " if show_truth and answer == truth else ""
-        colour = "#2f9e44" if mark else "#228be6"
-        rows.append(
-            f'<div style="display:flex;align-items:center;gap:6px;margin:2px 8px">'
-            f'<span style="width:38%;overflow:hidden;white-space:nowrap">{mark}{html.escape(answer)}</span>'
-            f'<span style="flex:1;background:#e9ecef;height:12px;border-radius:2px">'
-            f'<span style="display:block;height:12px;width:{max(1.0, 100 * p):.1f}%;background:{colour}"></span>'
-            f'</span><span style="width:44px;text-align:right">{100 * p:.1f}%</span></div>'
-        )
-    if show_truth:
-        text = "none (not a valid question in this room)" if truth is None else truth
-        rows.append(f'<div style="margin:4px 8px;opacity:.8">Ground truth: {html.escape(text)}</div>')
-    return "".join(rows)
+def upstream_path(server: viser.ViserServer, client_id: int) -> str | None:
+    """The request path of the WebSocket viser knows as ``client_id`` (viser 1.1 keeps it in its infra server;
+    None if that changed or the client left)."""
+    try:
+        connection = server._websock_server._live_connections.get(client_id)  # noqa: SLF001 -- viser==1.1.1 pinned
+        return None if connection is None else connection.request.path
+    except AttributeError:
+        return None
 
 
 class ViserView:
-    """A viser server showing one live session at a time (the newest unless one is picked), with its own panel."""
+    """A viser server whose every client sees its own panel of its own sessions."""
 
     def __init__(self, manager: SessionManager, settings: ServerSettings, only_when_watched: bool = True) -> None:
-        """Start the viser server and the updater thread; ``only_when_watched=False`` also draws with no browser."""
+        """Start the viser server and the updater thread; ``only_when_watched=False`` also draws the panels opened
+        with :meth:`open_panel` (on the server itself: tests, no browser)."""
         self.manager = manager
         self.settings = settings
         self.only_when_watched = only_when_watched
-        self.answers: list[tuple[str, float]] = []
-        """The top answers last shown in the panel."""
-        self._lock = threading.RLock()
-        self._quiet = 0  # > 0 while the view itself sets GUI values (their callbacks then do nothing)
+        self._lock = threading.Lock()
         self._wake = threading.Event()
-        self._listener = self._wake.set
         self._closing = threading.Event()
-        self._session: Session | None = None
-        self._pinned = False
-        self._drawn: tuple[str, int] | None = None
-        self._episode: tuple[str, int] | None = None
-        self._objects: list[viser.FrameHandle] = []
-        self._labels: list[viser.LabelHandle] = []
-        self._object_poses = np.zeros((0, 7))
-        self._path: viser.LineSegmentsHandle | None = None
-        self._rings: viser.LineSegmentsHandle | None = None
-        self._question = ""
-        self._cfg: EnvConfig | None = None
-        self._physics: dict[EnvConfig, RoomPhysics] = {}  # geometry only: never stepped, never rendered
-        self.room: dict[str, viser.MeshHandle] = {}
+        self._grants: dict[str, tuple[tuple[str, ...], float]] = {}  # grant key -> (session ids, deadline)
+        self._panels: dict[object, SessionPanel] = {}  # viser client id (or a key of open_panel) -> its panel
+        self._keys = itertools.count()
+        self._physics: dict[EnvConfig, RoomPhysics] = {}
         # Loopback only: browsers reach it through the app's port (app.routes.viser_relay), so one port is open.
         guard_viser()  # Host and Origin checks on viser's page and WebSocket (app.viser_guard)
         # viser prints a start-up box naming its internal loopback port, which browsers never use (they reach it as
@@ -154,12 +87,9 @@ class ViserView:
             self.server = viser.ViserServer(
                 host=RELAYED_HOST, port=settings.viser_port, label="Agent inspector", verbose=False
             )
-        try:
-            self._build_panel(manager.agent.env_config)
-            self._build_room(manager.agent.env_config)
-        except BaseException:
-            self.server.stop()
-            raise
+        self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="viser-view", daemon=True)
         self._thread.start()
 
@@ -173,363 +103,104 @@ class ViserView:
         """viser's own server, reachable from this machine only (browsers use :data:`RELAY_URL` on the app's port)."""
         return f"http://{RELAYED_HOST}:{self.port}/"
 
-    @property
-    def following(self) -> Session | None:
-        """The session shown now."""
-        return self._session
+    def admit(self, session_ids: Iterable[str]) -> str:
+        """A one-time grant key for the next client that connects with it (``/?grant=<key>``): its panel may show
+        and drive ``session_ids``."""
+        key = secrets.token_urlsafe(24)
+        now = time.monotonic()
+        with self._lock:
+            self._grants = {k: g for k, g in self._grants.items() if g[1] > now}
+            self._grants[key] = (tuple(session_ids), now + GRANT_SECONDS)
+        return key
 
-    def describe(self, hostname: str | None = None) -> dict[str, object]:
-        """A JSON summary for the API: where viser is (relayed through the app's port) and which session it shows."""
-        session = self._session
+    def upstream_url(self, session_ids: Iterable[str]) -> str:
+        """viser's socket with a fresh grant key of ``session_ids`` (:meth:`admit`), for the relay to connect to."""
+        return f"ws://{RELAYED_HOST}:{self.port}/?{GRANT_QUERY}={self.admit(session_ids)}"
+
+    def panels(self, session_ids: Iterable[str] | None = None) -> list[SessionPanel]:
+        """The open panels (those granted any of ``session_ids``, if given)."""
+        with self._lock:
+            panels = list(self._panels.values())
+        if session_ids is None:
+            return panels
+        wanted = set(session_ids)
+        return [p for p in panels if p.granted & wanted]
+
+    def open_panel(self, session_ids: Iterable[str] = ()) -> SessionPanel:
+        """A panel drawn on the server itself (seen by every client): for tests and drawing without a browser."""
+        panel = SessionPanel(self.server, self.manager, self.settings, session_ids, self._wake.set, self._physics)
+        with self._lock:
+            self._panels[f"server-{next(self._keys)}"] = panel
+        self._wake.set()
+        return panel
+
+    def describe(self, session_ids: Iterable[str]) -> dict[str, object]:
+        """A JSON summary for the API about the given sessions only: where viser is, and for each of them how many
+        viser clients show it now (other sessions' ids and viewers are never named)."""
+        ids = list(session_ids)
+        panels = self.panels(ids)
+        shown = {sid: sum(1 for p in panels if p.following is not None and p.following.id == sid) for sid in ids}
         return {
             "enabled": True,
             "port": self.port,
             "url": RELAY_URL,
             "direct_url": self.url(),
-            "clients": len(self.server.get_clients()),
-            "following": None if session is None else session.id,
-            "pinned": self._pinned,
+            "clients": len(panels),
+            "shown": shown,
+            "following": next((sid for sid, n in shown.items() if n), None),
+            "pinned": any(p.pinned for p in panels),
         }
 
-    def follow(self, session_id: str | None) -> Session | None:
-        """Show ``session_id`` until it closes, or the newest live session with None; ``KeyError`` if unknown."""
-        session = None if session_id is None else self.manager.get(session_id)
-        with self._lock:
-            self._pinned = session is not None
-            if session is not None:
-                self._switch(session)
-            self._sync_sessions()
-            return self._session
-
-    def ask(self, text: str) -> list[tuple[str, float]]:
-        """Answer ``text`` on the shown session now and after every step; a refusal is shown as text ([] then)."""
-        with self._lock:
-            self._question = text
-            with self._quiet_gui():
-                self.question.value = text
-            self._render_answers()
-            return list(self.answers)
-
-    def refresh(self) -> bool:
-        """Draw the shown session's latest snapshot if it is not drawn yet; True if something was drawn."""
-        with self._lock:
-            session = self._session
-            if session is None:
-                if self._drawn != ("", -1):
-                    self._clear()
-                    self._drawn = ("", -1)
-                return False
-            snap = session.snapshot()
-            if self._drawn == (session.id, snap.version):
-                return False
-            hd, rings = self.show_hd.value, self.show_knowledge.value
-            if hd:
-                session.keep("hd")  # the session renders its camera at display resolution while this shows it
-            if rings:
-                session.keep("knowledge")
-            ego = _ego_frame(snap, self.settings.display_scale, hd)
-            with self.server.atomic():
-                if session.agent.env_config != self._cfg:
-                    self._build_room(session.agent.env_config)
-                if self._episode != (session.id, snap.episode):
-                    self._draw_objects(session.id, snap)
-                self._draw_pose(snap, ego)
-                self._draw_knowledge(snap if rings else None)
-            self._draw_panel(session, snap, ego)
-            self._drawn = (session.id, snap.version)
-            return True
+    def follow(self, session_id: str | None, presented: Iterable[str]) -> int:
+        """Make every panel granted one of ``presented`` (the ids of sessions whose tokens the request carried)
+        show ``session_id`` (one of them), or its newest granted session with None; how many panels changed."""
+        panels = self.panels(presented)
+        for panel in panels:
+            try:
+                panel.follow(session_id)
+            except KeyError:  # that panel was not granted this session: it keeps what it shows
+                continue
+        self._wake.set()
+        return len(panels)
 
     def close(self) -> None:
-        """Stop the updater, let go of the session and stop viser (its port is free afterwards)."""
+        """Stop the updater, let go of the sessions and stop viser (its port is free afterwards)."""
         self._closing.set()
         self._wake.set()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=10)
         with self._lock:
-            if self._session is not None:
-                self._session.unsubscribe(self._listener)
-                self._session = None
+            panels, self._panels = list(self._panels.values()), {}
+        for panel in panels:
+            panel.close()
         self.server.stop()
 
-    # ------------------------------------------------------------------ building
-    def _add_part(self, name: str, part: MeshPart, visible: bool = True) -> viser.MeshHandle:
-        return self.server.scene.add_mesh_simple(
-            name, part.vertices, part.faces, color=part.rgb, flat_shading=part.flat,
-            position=part.position, wxyz=part.wxyz, visible=visible,
-        )  # fmt: skip
-
-    def _build_room(self, cfg: EnvConfig) -> None:
-        """Floor, walls, the agent's body and camera for a room config (sessions of other presets rebuild it)."""
-        r, a = cfg.room, cfg.agent
-        scene = self.server.scene
-        scene.set_up_direction("+z")
-        # From the front, 65 degrees up: high enough to see over the near wall.
-        centre, span = np.array([r.width / 2, r.depth / 2, 0.0]), 1.7 * max(r.width, r.depth)
-        up = np.deg2rad(65.0)
-        self.server.initial_camera.position = centre + span * np.array([0.0, -np.cos(up), np.sin(up)])
-        self.server.initial_camera.look_at = centre
-        if cfg not in self._physics:
-            self._physics[cfg] = RoomPhysics(cfg)
-        for handle in self.room.values():
-            handle.remove()
-        parts = room_parts(self._physics[cfg].model)
-        walls = self.show_walls.value
-        self.room = {
-            name: self._add_part(f"/room/{name}", part, visible=walls or not name.startswith("wall"))
-            for name, part in parts.items()
-        }
-        body = trimesh.creation.cylinder(radius=a.radius, height=a.eye_height, sections=24)
-        self.agent_body = scene.add_mesh_simple(
-            "/agent_body", np.asarray(body.vertices, np.float32), np.asarray(body.faces, np.uint32),
-            color=(250, 176, 5), opacity=0.6, visible=False,
-        )  # fmt: skip
-        self.agent_frame = scene.add_frame("/agent", axes_length=0.35, axes_radius=0.015, visible=False)
-        self.frustum = scene.add_camera_frustum(
-            "/agent/camera", fov=np.deg2rad(a.fovy), aspect=cfg.width / cfg.height, scale=0.5,
-            color=(250, 176, 5), wxyz=mat_to_quat(BODY_TO_OPENCV), image=np.zeros((cfg.height, cfg.width, 3), np.uint8),
-        )  # fmt: skip
-        self._cfg = cfg
-        self._episode = self._drawn = None  # objects are rebuilt from this room's slots, and all redrawn
-
-    def _build_panel(self, cfg: EnvConfig) -> None:
-        gui = self.server.gui
-        gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
-        self.status = gui.add_markdown("No session yet: open the inspector page, or press **New session**.")
-        self.session_dropdown = gui.add_dropdown("Session", (NEWEST,), initial_value=NEWEST, hint="session to show")
-        self.new_session = gui.add_button("New session", hint="start a session in a random room and show it")
-        self.playback = gui.add_button_group("Playback", PLAYBACK)
-        self.question = gui.add_text("Question", "", hint="for example: What is the color of the chair?")
-        self.show_truth = gui.add_checkbox("Show the ground truth", False)
-        self.answers_box = gui.add_html(answers_html([], None, False, None))
-        s = self.settings.display_scale
-        with gui.add_folder("Views"):
-            self.show_hd = gui.add_checkbox(
-                "Camera at display resolution", True, hint="off: the agent's own low-resolution input, upscaled"
-            )
-            self.ego_image = gui.add_image(
-                np.zeros((cfg.height * s, cfg.width * s, 3), np.uint8), label="Egocentric view"
-            )
-            self.map_image = gui.add_image(np.zeros((cfg.map_size, cfg.map_size, 3), np.uint8), label="Top-down map")
-        with gui.add_folder("Display", expand_by_default=False):
-            self.show_walls = gui.add_checkbox("Walls", True)
-            self.show_labels = gui.add_checkbox("Object labels", True)
-            self.show_knowledge = gui.add_checkbox(
-                "Knowledge rings", True, hint="per object: the probe's P(right colour) outer, P(right shape) inner"
-            )
-        self.session_dropdown.on_update(lambda e: self._on_pick(e.target.value))
-        self.new_session.on_click(lambda _: self._on_new_session())
-        self.playback.on_click(lambda e: self._on_playback(e.target.value))
-        self.question.on_update(lambda e: self._unless_quiet(self.ask, e.target.value))
-        self.show_truth.on_update(lambda _: self._unless_quiet(self._render_answers))
-        self.show_walls.on_update(lambda e: self._set_visible(self.room, "wall", e.target.value))
-        self.show_labels.on_update(lambda e: self._unless_quiet(self._show_labels, e.target.value))
-        for toggle in (self.show_hd, self.show_knowledge):
-            toggle.on_update(lambda _: self._redraw())
-        self.server.on_client_connect(lambda _: self._wake.set())
-
-    # ------------------------------------------------------------------ GUI callbacks (viser's thread pool)
-    @contextlib.contextmanager
-    def _quiet_gui(self) -> Iterator[None]:
-        """Set GUI values without their callbacks acting (viser calls them at once, in this thread)."""
+    # ------------------------------------------------------------------ viser's callbacks (its event loop / pool)
+    def _take_grant(self, client_id: int) -> tuple[str, ...]:
+        path = upstream_path(self.server, client_id) or ""
+        key = (parse_qs(urlsplit(path).query).get(GRANT_QUERY) or [""])[0]
         with self._lock:
-            self._quiet += 1
-            try:
-                yield
-            finally:
-                self._quiet -= 1
+            ids, deadline = self._grants.pop(key, ((), 0.0))
+        return ids if deadline > time.monotonic() else ()
 
-    def _unless_quiet(self, fn: Callable[..., object], *args: object) -> None:
-        with self._lock:
-            if not self._quiet:
-                fn(*args)
-
-    def _on_pick(self, value: str) -> None:
-        with self._lock:
-            if self._quiet:
-                return
-            try:
-                self.follow(None if value == NEWEST else value)
-            except KeyError:  # it closed meanwhile
-                self.follow(None)
-
-    def _on_new_session(self) -> None:
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        granted = self._take_grant(client.client_id)
         try:
-            session = self.manager.create()  # blocks until the room is up: never under the lock
-        except SessionLimitError as e:
-            self.status.content = f"**Busy:** {e}"
+            panel = SessionPanel(client, self.manager, self.settings, granted, self._wake.set, self._physics)
+        except Exception:  # noqa: BLE001 -- a client whose panel cannot be built sees nothing; the server goes on
+            log.exception("viser view: the panel of client %s could not be built", client.client_id)
             return
-        self.follow(session.id)
-
-    def _on_playback(self, label: str) -> None:
-        session = self._session
-        if session is not None:
-            try:
-                session.control(label.lower().replace(" ", "_"))
-            except DriverConflict as e:  # a person drives it from the page: say so rather than fail in a callback
-                self.status.content = f"**A person drives this session:** {e}"
+        with self._lock:
+            if self._closing.is_set():
                 return
-            self._wake.set()
-
-    def _set_visible(self, handles: dict[str, viser.MeshHandle], prefix: str, visible: bool) -> None:
-        for name, handle in handles.items():
-            if name.startswith(prefix):
-                handle.visible = visible
-
-    def _redraw(self) -> None:
-        """Draw the shown snapshot again (a display toggle changed)."""
-        with self._lock:
-            self._drawn = None
+            self._panels[client.client_id] = panel
         self._wake.set()
 
-    def _show_labels(self, visible: bool) -> None:
-        for label in self._labels:
-            label.visible = visible
-
-    # ------------------------------------------------------------------ following (under the lock)
-    def _switch(self, session: Session | None) -> None:
-        if session is self._session:
-            return
-        if self._session is not None:
-            self._session.unsubscribe(self._listener)
-        self._session, self._drawn, self._episode = session, None, None
-        if session is not None:
-            session.subscribe(self._listener)
-        self._wake.set()
-
-    def _sync_sessions(self) -> None:
-        """Drop a closed session, follow the newest unless pinned, and list the live sessions in the dropdown."""
-        live = self.manager.list()
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            if self._session is not None and self._session not in live:
-                self._pinned = False
-            if not self._pinned:
-                self._switch(live[-1] if live else None)
-            options = (NEWEST, *(s.id for s in live))
-            with self._quiet_gui():
-                if tuple(self.session_dropdown.options) != options:
-                    self.session_dropdown.options = options
-                want = self._session.id if self._pinned and self._session is not None else NEWEST
-                if self.session_dropdown.value != want:
-                    self.session_dropdown.value = want
-
-    # ------------------------------------------------------------------ drawing (under the lock)
-    def _clear(self) -> None:
-        for frame in self._objects:
-            frame.remove()
-        self._objects, self._labels, self._object_poses = [], [], np.zeros((0, 7))
-        if self._path is not None:
-            self._path.remove()
-            self._path = None
-        self._draw_knowledge(None)
-        self.agent_frame.visible = self.agent_body.visible = False
-        self.status.content = "No session yet: open the inspector page, or press **New session**."
-        self.answers = []
-        self._render_answers()
-
-    def _draw_objects(self, session_id: str, snap: Snapshot) -> None:
-        """Rebuild the objects from the slots' geoms for a new episode (a new room or a restart)."""
-        scene, pose = self.server.scene, snap.pose
-        assert pose is not None, "sessions publish the room's pose with every snapshot"
-        for frame in self._objects:
-            frame.remove()
-        self._objects, self._labels = [], []
-        physics = self._physics[self._cfg]
-        physics.set_scene(Scene(list(snap.objects), pose.agent_position, pose.agent_yaw))
-        for i, obj in enumerate(snap.objects):
-            p = pose.object_poses[i]
-            frame = scene.add_frame(f"/objects/obj{i}", show_axes=False, position=p[:3], wxyz=p[3:])
-            for j, part in enumerate(object_parts(physics, i)):
-                self._add_part(f"/objects/obj{i}/part{j}", part)
-            top = float(physics.obj_corners_local[i][:, 2].max())
-            self._labels.append(
-                scene.add_label(
-                    f"/objects/obj{i}/label",
-                    f"{obj.color} {obj.shape}",
-                    position=(0.0, 0.0, top + 0.1),
-                    anchor="bottom-center",
-                    visible=self.show_labels.value,
-                )
-            )
-            self._objects.append(frame)
-        self._object_poses = pose.object_poses.copy()
-        self._episode = (session_id, snap.episode)
-
-    def _draw_pose(self, snap: Snapshot, ego: np.ndarray) -> None:
-        """The agent's frame and frustum, objects that moved and the path, for one snapshot."""
-        pose, a = snap.pose, self._cfg.agent
-        assert pose is not None, "sessions publish the room's pose with every snapshot"
-        x, y = pose.agent_position
-        self.agent_frame.position = (x, y, a.eye_height)
-        self.agent_frame.wxyz = mat_to_quat(rot_z(pose.agent_yaw) @ rot_y(-pose.agent_pitch))
-        self.agent_body.position = (x, y, a.eye_height / 2)
-        self.agent_frame.visible = self.agent_body.visible = True
-        s = self.settings.display_scale
-        self.frustum.image = snap.rgb if snap.rgb is not None else np.ascontiguousarray(ego[::s, ::s])
-        moved = ~np.isclose(pose.object_poses, self._object_poses, atol=1e-6).all(axis=1)
-        for i in np.flatnonzero(moved):
-            self._objects[i].position = pose.object_poses[i, :3]
-            self._objects[i].wxyz = pose.object_poses[i, 3:]
-        self._object_poses = pose.object_poses.copy()
-        path = pose.trajectory
-        if len(path) < 2:
-            if self._path is not None:
-                self._path.remove()
-                self._path = None
-            return
-        points = np.column_stack([path, np.full(len(path), PATH_HEIGHT)]).astype(np.float32)
-        segments = np.stack([points[:-1], points[1:]], axis=1)  # (N - 1, 2, 3)
-        fade = np.linspace(0.3, 1.0, len(segments))[:, None]  # older steps lighter
-        colours = (255 - fade * np.array([255 - 34, 255 - 139, 255 - 230])).astype(np.uint8)  # towards #228be6
-        self._path = self.server.scene.add_line_segments(
-            "/path", segments, np.repeat(colours[:, None], 2, axis=1), thickness=0.03
-        )
-
-    def _draw_knowledge(self, snap: Snapshot | None) -> None:
-        """Rings on the floor around each object, filled by what the probe knows of it (None: no rings)."""
-        if self._rings is not None:
-            self._rings.remove()
-            self._rings = None
-        if snap is None or snap.knowledge is None or not snap.knowledge["objects"]:
-            return
-        radii = np.array([o.radius for o in snap.objects])
-        segments, colours = knowledge_rings(snap.knowledge, radii)
-        if len(segments):
-            self._rings = self.server.scene.add_line_segments("/knowledge", segments, colours, thickness=0.04)
-
-    def _draw_panel(self, session: Session, snap: Snapshot, ego: np.ndarray) -> None:
-        status = session.status()
-        state = "done" if snap.done else "playing" if status["playing"] else "paused"
-        agent = session.agent
-        untrained = " · **untrained** (acts and answers at random)" if not agent.trained else ""
-        self.status.content = (
-            f"**Session** `{session.id}`{' (pinned)' if self._pinned else ''} · agent {agent.name}{untrained}\n\n"
-            f"Episode {snap.episode} (seed {snap.seed}, {snap.level}) · step {snap.step}/{status['episode_steps']}"
-            f" · return {snap.episode_return:.2f} · visits {snap.visits} · {state}\n\n"
-            f"Try: *{snap.suggested_question}*"
-        )
-        self.ego_image.image = ego
-        self.map_image.image = decode_jpeg(snap.map_jpeg)
-        self._render_answers(snap)
-
-    def _render_answers(self, snap: Snapshot | None = None) -> None:
-        """The probe's top 5 for the typed question on the shown session (checked with its agent's words)."""
-        with self._lock:
-            session, text = self._session, self._question
-            self.answers, truth, error = [], None, None
-            if text.strip():
-                agent = session.agent if session is not None else self.manager.agent
-                try:
-                    question = check_question(text, agent.vocab, self.settings.max_question_chars)
-                except QuestionRejected as e:
-                    error = e.message  # it names the unknown words and close known ones
-                else:
-                    if session is None:
-                        error = "No session to ask: open the inspector page, or press New session."
-                    else:
-                        snap = snap or session.snapshot()
-                        self.answers = session.answer(question.ids, snap)
-                        truth = session.ground_truth(question, snap)
-            self.answers_box.content = answers_html(self.answers, truth, self.show_truth.value, error)
+            panel = self._panels.pop(client.client_id, None)
+        if panel is not None:
+            panel.close()
 
     # ------------------------------------------------------------------ the updater thread
     def _run(self) -> None:
@@ -539,13 +210,18 @@ class ViserView:
             self._wake.clear()
             if self._closing.is_set():
                 return
-            try:
-                self._sync_sessions()
-                watched = bool(self.server.get_clients())
-                if watched and self._session is not None:
-                    self._session.touch()  # a viser viewer keeps its session from being reaped
-                if watched or not self.only_when_watched:
-                    self.refresh()
-            except Exception:  # noqa: BLE001 -- a failed update is logged; the next step tries again
-                log.exception("viser view: update failed")
+            with self._lock:
+                panels = list(self._panels.items())
+            for key, panel in panels:
+                on_server = isinstance(key, str)
+                if on_server and self.only_when_watched and not self.server.get_clients():
+                    continue
+                try:
+                    panel._sync_sessions()  # noqa: SLF001 -- the view owns its panels
+                    shown: Session | None = panel.following
+                    if shown is not None and not on_server:
+                        shown.touch()  # a viser viewer keeps its session from being reaped
+                    panel.refresh()
+                except Exception:  # noqa: BLE001 -- a failed update is logged; the next step tries again
+                    log.exception("viser view: update failed")
             self._closing.wait(period)  # at most viser_max_hz updates a second

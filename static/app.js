@@ -19,15 +19,22 @@ function showError(text) {
   el.hidden = !text;
 }
 
-// Each session's token (from its creation) goes with every request about it: as the X-Session-Token header, and as
-// the `token` query parameter where a browser cannot send a header (the WebSocket, image URLs).
+// Each session's token (from its creation) goes with every request about it as the X-Session-Token header, never
+// in a URL (URLs reach logs). Where a header cannot be sent the page asks for a single-use ticket (the WebSocket),
+// or fetches with the header and shows a blob URL (the frames of a rewound step).
 function sessionToken(path) {
   const m = path.match(/^\/api\/sessions\/([^/?#]+)/);
   return m ? state.tokens[m[1]] : undefined;
 }
 
-function withToken(url, id) {
-  return `${url}${url.includes("?") ? "&" : "?"}token=${encodeURIComponent(state.tokens[id] || "")}`;
+async function ticketFor(id, purpose) {
+  return (await api("POST", `/api/sessions/${id}/ticket`, { purpose })).ticket;
+}
+
+async function frameBlobUrl(path, id) {
+  const r = await fetch(path, { headers: { "X-Session-Token": state.tokens[id] || "" } });
+  if (!r.ok) throw new Error(`${path}: HTTP ${r.status}`);
+  return URL.createObjectURL(await r.blob());
 }
 
 function remember(sessions) {
@@ -43,7 +50,10 @@ async function api(method, path, body, token) {
   const data = r.status === 204 ? null : await r.json();
   if (!r.ok) {
     const d = data && data.detail;
-    throw new Error(typeof d === "string" ? d : (d && d.message) || `HTTP ${r.status}`);
+    const error = new Error(typeof d === "string" ? d : (d && d.message) || `HTTP ${r.status}`);
+    error.status = r.status;
+    error.retryAfter = Number(r.headers.get("Retry-After")) || null;
+    throw error;
   }
   return data;
 }
@@ -114,8 +124,11 @@ class SessionView {
         : step.answer;
       this.rewound = { step: t, update: { ...this.last, ...update, episode_steps: this.last.episode_steps }, knowledge: step.knowledge };
       const ego = state.hd && step.frames.ego_hd ? step.frames.ego_hd : step.frames.ego;
-      this.els.ego.src = withToken(ego, this.id);
-      this.els.map.src = withToken(step.frames.map, this.id);
+      const [egoUrl, mapUrl] = await Promise.all([frameBlobUrl(ego, this.id), frameBlobUrl(step.frames.map, this.id)]);
+      for (const url of this.rewoundUrls || []) URL.revokeObjectURL(url);
+      this.rewoundUrls = [egoUrl, mapUrl];
+      this.els.ego.src = egoUrl;
+      this.els.map.src = mapUrl;
       if (this === state.views[0]) {
         $("live").hidden = false;
         $("rewound").textContent = `Rewound to step ${t} (action ${step.action || "none"}` +
@@ -133,10 +146,12 @@ class SessionView {
     this.render();
   }
 
-  connect(id) {
+  async connect(id) {
     this.id = id;
     const proto = location.protocol === "https:" ? "wss" : "ws";
-    const ws = new WebSocket(withToken(`${proto}://${location.host}/api/sessions/${id}/stream`, id));
+    let ticket;
+    try { ticket = await ticketFor(id, "stream"); } catch (e) { showError(e.message); return; }
+    const ws = new WebSocket(`${proto}://${location.host}/api/sessions/${id}/stream?ticket=${encodeURIComponent(ticket)}`);
     ws.binaryType = "blob";
     ws.onmessage = (ev) => (typeof ev.data === "string" ? this.onUpdate(JSON.parse(ev.data)) : this.onBinary(ev.data));
     ws.onopen = () => {
@@ -146,6 +161,7 @@ class SessionView {
     };
     ws.onclose = () => showError("The stream closed: reload the page to start a new session.");
     this.ws = ws;
+    if (this === state.views[0]) state.ws = ws;
   }
 
   async onBinary(blob) {
@@ -460,21 +476,40 @@ function setupProbeChoice(agents) {
   $("probe").value = posthoc ? "posthoc" : "online";  // as the server starts a session: post hoc where shipped
 }
 
-// The viser 3D view, relayed through this page's own port under /viser/: link to it and embed it.
+// The viser 3D view, relayed through this page's own port under /viser/: link to it and embed it. Each opening
+// presents a single-use ticket of this page's session (POST /api/viser/ticket), so viser shows that session only.
 async function setupViser(sessionId) {
+  const token = state.tokens[sessionId];
   let v;
-  try { v = await api("GET", "/api/viser"); } catch (e) { return; }
+  try { v = await api("GET", "/api/viser", undefined, token); } catch (e) { return; }
   if (!v.enabled) return;
-  const follow = () => api("POST", "/api/viser/follow", { session: sessionId }, state.tokens[sessionId])
-    .catch((e) => showError(e.message));
+  const follow = () => api("POST", "/api/viser/follow", { session: sessionId }, token).catch((e) => showError(e.message));
+  const ticketedUrl = async () => (await api("POST", "/api/viser/ticket", undefined, token)).url;
   $("viser-link").href = v.url;
-  $("viser-link").addEventListener("click", follow);
+  $("viser-link").addEventListener("click", async (event) => {
+    event.preventDefault();
+    const tab = window.open("about:blank", "_blank");  // opened within the click, so no pop-up blocker stops it
+    try { if (tab) { tab.opener = null; tab.location = await ticketedUrl(); } } catch (e) { showError(e.message); }
+  });
   $("viser").hidden = false;
-  $("viser-panel").addEventListener("toggle", () => {
+  $("viser-panel").addEventListener("toggle", async () => {
     if (!$("viser-panel").open) return;
     follow();
-    if (!$("viser-frame").getAttribute("src")) $("viser-frame").src = v.url;  // WebGL starts only once opened
+    if ($("viser-frame").getAttribute("src")) return;  // WebGL starts only once opened
+    try { $("viser-frame").src = await ticketedUrl(); } catch (e) { showError(e.message); }
   });
+}
+
+// Every session slot taken (503): say so, and try again when the server's Retry-After says.
+async function createSession(body) {
+  for (;;) {
+    try { return await api("POST", "/api/sessions", body); } catch (e) {
+      if (e.status !== 503) throw e;
+      const wait = e.retryAfter || 10;
+      showError(`The server is full: ${e.message}. This page tries again in ${wait} s.`);
+      await new Promise((resolve) => setTimeout(resolve, wait * 1000));
+    }
+  }
 }
 
 async function start() {
@@ -494,7 +529,7 @@ async function start() {
       await startCompare(params, body, listed);
     } else {
       if (params.has("agent")) body.agent = params.get("agent");
-      const s = await api("POST", "/api/sessions", body);
+      const s = await createSession(body);
       remember([s]);
       const agent = listed.agents.find((a) => a.name === s.agent) || health.agent;
       $("agent-info").textContent = `${agent.name} agent (${agent.kind}), ${agent.source}` +

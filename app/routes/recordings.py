@@ -2,7 +2,10 @@
 
 * ``POST /api/sessions/{id}/recording`` (``{"name": ..., "question": ...}``, both optional) starts
   recording the session to ``<name>.rrd``; ``GET`` tells what it records; ``DELETE`` stops it.
-* ``POST /api/sessions/{id}/live`` streams the session to the viewer's gRPC server; ``DELETE`` stops.
+* ``POST /api/sessions/{id}/live`` streams the session to a gRPC server of its own; ``DELETE`` stops.  The reply
+  sets an HttpOnly, SameSite=Strict cookie (:func:`live_cookie`, its path the relay's only) holding the session's
+  *live pass*, which the viewer's requests to the relay (:mod:`app.routes.rerun_relay`) carry: only a browser that
+  started following (with the token) reads that session's stream.
 * ``GET /api/recordings`` lists the recordings the request may see: those of the sessions whose tokens it presents
   (``X-Session-Token``, comma-separated) and the published ones.  ``GET /api/recordings/{name}.rrd`` downloads
   one: a published one by its plain link, one's own by the signed link the list gives (``?expires=&key=``, valid
@@ -37,6 +40,7 @@ from app.recording_service import (
 )
 from app.rerun_viewer import ViewerFetchError, ViewerUnavailable
 from app.schemas import RequestBody
+from app.settings import ServerSettings
 
 router = APIRouter(tags=["recordings"])
 viewer_router = APIRouter(tags=["recordings"], include_in_schema=False)
@@ -68,6 +72,15 @@ class StartRecording(RequestBody):
 
 class FollowLive(RequestBody):
     question: str | None = Field(None, description="question answered while the session follows none")
+
+
+LIVE_COOKIE_PATH = "/rerun.sdk_comms.v1alpha1.MessageProxyService/"
+"""The relay's path (:mod:`app.routes.rerun_relay`): the live pass cookie goes with its requests only."""
+
+
+def live_cookie(settings: ServerSettings) -> str:
+    """The cookie that carries a live pass (one per app port, as two servers on one host would clash)."""
+    return f"probing_live_{settings.port}"
 
 
 def _checked_question(text: str | None, session, settings) -> TypedQuestion | None:
@@ -136,14 +149,26 @@ def stop_recording(session: LiveSession, service: Recordings, request: Request) 
 
 @router.post("/api/sessions/{session_id}/live")
 def follow_live(
-    body: FollowLive, session: LiveSession, service: Recordings, settings: Settings, request: Request
+    body: FollowLive,
+    session: LiveSession,
+    service: Recordings,
+    settings: Settings,
+    request: Request,
+    response: Response,
 ) -> dict:
-    """Stream the session to rerun's gRPC server; ``live_viewer`` opens it in the web viewer (503 if unavailable)."""
+    """Stream the session to a rerun gRPC server of its own; ``live_viewer`` opens it in the web viewer (503 if
+    unavailable).  The reply's cookie lets this browser's viewer read that stream, and no other session's."""
     question = _checked_question(body.question, session, settings)
     try:
         status = service.follow_live(session, question)
     except ViewerUnavailable as e:
         raise HTTPException(503, str(e)) from None
+    live_pass = service.live_pass(session.id)
+    if live_pass is not None:
+        response.set_cookie(
+            live_cookie(settings), live_pass, path=LIVE_COOKIE_PATH, httponly=True, samesite="strict",
+            secure=request.url.scheme == "https",
+        )  # fmt: skip
     return _status(status, request, service)
 
 

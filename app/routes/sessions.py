@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request, Response
+from pydantic import Field
 
 from app.answers import answer_update
-from app.deps import AnySession, LiveSession, Manager, Settings, presented_tokens, token_matches
+from app.deps import AnySession, LiveSession, Manager, Settings, Tickets, presented_tokens, token_matches
 from app.questions import QuestionRejected, check_question
 from app.routes.steps import kept_step
 from app.schemas import (
@@ -16,10 +17,12 @@ from app.schemas import (
     CreatedSession,
     CreateSession,
     QuestionProblem,
+    RequestBody,
     SessionInfo,
     SessionList,
 )
 from app.sessions import DriverConflict, SessionLimitError
+from app.tickets import Purpose
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 
@@ -29,7 +32,7 @@ _CONFLICT = {
 }
 _NOT_FOUND = {
     404: {"description": "no such session"},
-    401: {"description": "no session token (X-Session-Token header or `token` query parameter)"},
+    401: {"description": "no session token (the X-Session-Token header; a `token` query parameter is refused)"},
     403: {"description": "not this session's token"},
 }
 
@@ -129,3 +132,22 @@ def answer_question(body: AskQuestion, session: LiveSession, settings: Settings)
         raise HTTPException(422, e.detail()) from None
     snap = session.snapshot() if body.step is None else kept_step(session, body.step).snapshot
     return answer_update(session, question, snap)
+
+
+class TicketRequest(RequestBody):
+    """What a ticket is for."""
+
+    purpose: Purpose = Field(
+        "stream",
+        description="stream: the stream WebSocket's ?ticket=; download: one GET of a session route (a frame, an "
+        "export) as a plain link; viser: the 3D view of this session (POST /api/viser/ticket: of several)",
+    )
+
+
+@router.post("/{session_id}/ticket", status_code=201, responses=_NOT_FOUND)
+def issue_ticket(session: LiveSession, tickets: Tickets, body: TicketRequest | None = None) -> dict[str, object]:
+    """A single-use ticket that stands for the session's token in one URL (valid ``expires_in`` seconds unused):
+    the stream WebSocket (``?ticket=``), a download link, or the 3D view.  The token itself never goes in a URL."""
+    purpose = body.purpose if body is not None else "stream"
+    ticket = tickets.issue(purpose, (session.id,))
+    return {"ticket": ticket, "purpose": purpose, "session": session.id, "expires_in": tickets.ttl}

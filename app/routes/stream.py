@@ -14,9 +14,12 @@ growing the server's memory. A session outlives its stream clients: it ends when
 as its tab closes), when idle for ``idle_timeout_seconds`` with no client, or past its lifetime, so a script may
 open and close streams on a session it made. When the session ends (deleted, reaped, past its lifetime, or its
 thread crashed) the server sends ``{"type": "closed", "reason": ...}`` and closes the socket (code 4410, or 1011
-after a crash). The socket needs the session's token as the ``token`` query parameter (the socket is accepted, then
-closed with 4401 without it, 4403 for a wrong one, 4404 for an unknown or ended session, 4410 for a crashed one: a
-browser sees these codes, not a refused handshake).
+after a crash). The socket needs the session's token as the ``X-Session-Token`` header (a script), or a ticket as
+the ``ticket`` query parameter (a browser, which cannot set headers on a WebSocket: ``POST
+/api/sessions/{id}/ticket`` gives one, valid once for ``ticket_seconds``). The socket is accepted, then closed with
+4401 without either (or with a ``?token=``: tokens stay out of URLs) or with a spent or expired ticket, 4403 for a
+wrong token or another session's ticket, 4404 for an unknown or ended session, 4410 for a crashed one: a browser
+sees these codes, not a refused handshake.
 
 The timeline is sent incrementally: ``{"generation", "start", "points": [[step, answer, probability], ...]}`` holds
 the points from index ``start`` on; ``start`` 0 replaces what the client had (a new question or episode, or an
@@ -34,7 +37,17 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.answers import answer_update
-from app.deps import TOKEN_HEADER, TOKEN_QUERY, Manager, SessionRefused, Settings, session_for
+from app.deps import (
+    TICKET_QUERY,
+    TOKEN_HEADER,
+    TOKEN_IN_URL,
+    TOKEN_QUERY,
+    Manager,
+    SessionRefused,
+    Settings,
+    session_for,
+    shown_id,
+)
 from app.live import LiveAnswers
 from app.questions import QuestionRejected, TypedQuestion, check_question
 from app.sessions import Session, SessionManager, Snapshot
@@ -236,12 +249,31 @@ def _ended(session: Session) -> tuple[int, str] | None:
     return None
 
 
+def _stream_token(websocket: WebSocket, session_id: str, manager: SessionManager) -> str | None:
+    """The token the socket presents: its header, or the session's own token for a stream ticket of it (spent)."""
+    if TOKEN_QUERY in websocket.query_params:
+        raise SessionRefused(401, TOKEN_IN_URL)
+    header = websocket.headers.get(TOKEN_HEADER)
+    ticket = websocket.query_params.get(TICKET_QUERY)
+    if header or not ticket:
+        return header
+    try:
+        session = manager.get(session_id)
+    except KeyError:
+        return None  # session_for answers 404 (the ticket stays unspent: it opened nothing)
+    opened = websocket.app.state.tickets.redeem(ticket, "stream")
+    if opened is None:
+        raise SessionRefused(401, "that ticket is spent, expired or not a stream ticket; get a new one")
+    if session_id not in opened:
+        raise SessionRefused(403, f"that ticket is not one of session {shown_id(session_id)}")
+    return session.token
+
+
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream_session(websocket: WebSocket, session_id: str, manager: Manager, settings: Settings) -> None:
     """Binary tagged JPEG frames and JSON updates of a session; needs its ``token`` (close codes 44xx say why)."""
-    token = websocket.query_params.get(TOKEN_QUERY) or websocket.headers.get(TOKEN_HEADER)
     try:
-        session = session_for(manager, session_id, token)
+        session = session_for(manager, session_id, _stream_token(websocket, session_id, manager))
     except SessionRefused as e:
         # Accepted first: a refused handshake reaches a browser as a bare failure (1006), a close code says why.
         await websocket.accept()

@@ -9,7 +9,11 @@ remote browser needs the app's port only, the app relays it:
   WebSocket to viser's server with the subprotocol the page offered (``viser-v<version>``) and pipes
   messages both ways until either side closes.
 
-The relay adds no state: viser sees one client per relayed page, as if the browser had connected to it.
+The socket is admitted only with a ``viser`` ticket (``?ticket=``, from ``POST /api/viser/ticket``: single use) or,
+for a script, session tokens in the ``X-Session-Token`` header; it is accepted, then closed with 4401 without either
+(or with a spent or expired ticket) and 4403 when the tokens are no live session's.  The relay asks the view for a
+grant of those sessions (:meth:`app.viser_view.ViserView.admit`) and connects upstream with it, so viser's client
+for this page sees only them.  viser sees one client per relayed page.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ import websockets
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import RedirectResponse, Response
 
+from app.deps import TICKET_QUERY, TOKEN_IN_URL, TOKEN_QUERY, presented_tokens, token_matches
+
 if TYPE_CHECKING:
     from app.viser_view import ViserView
 
@@ -37,6 +43,29 @@ SUBPROTOCOL_PREFIX = "viser-v"
 
 def _view(conn: Request | WebSocket) -> ViserView | None:
     return getattr(conn.app.state, "viser", None)
+
+
+def granted_sessions(websocket: WebSocket) -> tuple[int, str] | tuple[str, ...]:
+    """The live sessions the socket may see (from its ticket, spent now, or its header's tokens), or why not as
+    ``(close code, reason)``."""
+    if TOKEN_QUERY in websocket.query_params:
+        return 4401, TOKEN_IN_URL
+    manager = websocket.app.state.manager
+    live = {s.id: s for s in manager.list()}
+    ticket = websocket.query_params.get(TICKET_QUERY)
+    if ticket:
+        opened = websocket.app.state.tickets.redeem(ticket, "viser")
+        if opened is None:
+            return 4401, "that ticket is spent, expired or not a viser ticket; reopen the 3D view from the page"
+        ids = tuple(i for i in opened if i in live)
+    else:
+        tokens = presented_tokens(websocket)
+        if not tokens:
+            return 4401, "open the 3D view from the inspector page (it brings a ticket), or send X-Session-Token"
+        ids = tuple(s.id for s in live.values() if any(token_matches(s, t) for t in tokens))
+    if not ids:
+        return 4403, "none of those sessions is live; start one from the inspector page"
+    return ids
 
 
 @router.get(PREFIX)
@@ -69,13 +98,19 @@ async def viser_socket(websocket: WebSocket) -> None:
     """Pipe viser's WebSocket through the app: the page's messages to viser's server and back."""
     view = _view(websocket)
     if view is None:
+        await websocket.accept()
         await websocket.close(code=4404, reason="the viser view is off")
+        return
+    granted = granted_sessions(websocket)
+    if isinstance(granted[0], int):  # accepted first: a refused handshake reaches a browser as a bare 1006
+        await websocket.accept()
+        await websocket.close(code=granted[0], reason=str(granted[1]).encode()[:123].decode(errors="ignore"))
         return
     offered = websocket.scope.get("subprotocols") or []
     subprotocol = next((p for p in offered if p.startswith(SUBPROTOCOL_PREFIX)), None)
     try:
         upstream = await websockets.connect(
-            f"ws://{UPSTREAM_HOST}:{view.port}/",
+            view.upstream_url(granted),  # a one-time grant key: viser's client for this page sees these sessions
             subprotocols=[subprotocol] if subprotocol else None,  # type: ignore[list-item]
             max_size=None,
             compression=None,

@@ -3,8 +3,8 @@
 Every session route needs the session's token (:mod:`app.deps`).  :class:`AppClient` remembers the
 ``token`` of each session that ``POST /api/sessions`` or ``POST /api/compare`` returns, and adds it as
 the ``X-Session-Token`` header to requests under ``/api/sessions/<id>`` (all of them to ``GET
-/api/sessions``) and as the ``token`` query parameter to stream WebSockets, unless the request
-names a token itself.  Its host is ``127.0.0.1``, a name the app answers to.
+/api/sessions``) and to stream WebSockets (a script may send a header on a handshake; a browser asks for a
+ticket), unless the request names a token itself.  Its host is ``127.0.0.1``, a name the app answers to.
 
 ``AppClient(app, tokens=False)`` sends no token of its own (another browser, a script): pass a
 session's headers from :func:`new_session` explicitly, or none to see the 401.
@@ -64,8 +64,10 @@ class AppClient(TestClient):
 
     def websocket_connect(self, url: str, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
         token = self._token_for(url) if self.send_tokens else None
-        if token and "token=" not in url:
-            url = f"{url}{'&' if '?' in url else '?'}token={token}"
+        headers = dict(kwargs.pop("headers", None) or {})
+        if token and "ticket=" not in url and not any(k.lower() == TOKEN_HEADER.lower() for k in headers):
+            headers[TOKEN_HEADER] = token
+        kwargs["headers"] = headers
         if url.startswith("/"):  # starlette's TestClient would send it to ws://testserver
             url = "ws://" + BASE_URL.split("://", 1)[1] + url
         return super().websocket_connect(url, *args, **kwargs)

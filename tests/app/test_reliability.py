@@ -76,8 +76,10 @@ def test_a_new_session_comes_with_a_token_and_every_route_of_it_needs_it(c, raw)
         r = raw.request(method, url, json=body, headers=other)
         assert r.status_code == 403 and "not the token" in r.json()["detail"], url
     assert raw.get(f"/api/sessions/{sid}", headers=mine).status_code == 200
-    assert raw.get(f"/api/sessions/{sid}/frames/map.jpg?token={mine[TOKEN_HEADER]}").status_code == 200
+    assert raw.get(f"/api/sessions/{sid}/frames/map.jpg", headers=mine).status_code == 200
     assert "X-Session-Token" in raw.get(f"/api/sessions/{sid}").json()["detail"]  # says what to send
+    r = raw.get(f"/api/sessions/{sid}/frames/map.jpg?token={mine[TOKEN_HEADER]}")  # a token in a URL reaches logs
+    assert r.status_code == 401 and "X-Session-Token header" in r.json()["detail"]
     assert raw.delete(f"/api/sessions/{sid}", headers=mine).status_code == 204
 
 
@@ -94,15 +96,16 @@ def test_the_session_list_shows_only_the_callers_sessions(c, raw):
 
 def test_the_stream_needs_the_token(c, raw):
     sid, mine = new_session(c)
-    for url, code in [
-        (f"/api/sessions/{sid}/stream", 4401),
-        (f"/api/sessions/{sid}/stream?token=wrong", 4403),
-        ("/api/sessions/nope/stream?token=x", 4404),
+    for url, headers, code in [
+        (f"/api/sessions/{sid}/stream", {}, 4401),
+        (f"/api/sessions/{sid}/stream", {TOKEN_HEADER: "wrong"}, 4403),
+        (f"/api/sessions/{sid}/stream?token={mine[TOKEN_HEADER]}", {}, 4401),  # tokens stay out of URLs
+        ("/api/sessions/nope/stream", {TOKEN_HEADER: "x"}, 4404),
     ]:
-        with raw.websocket_connect(url) as ws:  # accepted, then closed with the code that says why
+        with raw.websocket_connect(url, headers=headers) as ws:  # accepted, then closed with the code that says why
             message = ws.receive()
         assert message["type"] == "websocket.close" and message["code"] == code, (url, message)
-    with raw.websocket_connect(f"/api/sessions/{sid}/stream?token={mine[TOKEN_HEADER]}") as ws:
+    with raw.websocket_connect(f"/api/sessions/{sid}/stream", headers=mine) as ws:
         assert ws.receive_bytes()[:1] == b"\x01"
 
 
@@ -162,11 +165,12 @@ def test_the_interactive_docs_that_load_from_cdns_are_gone_the_schema_stays(c):
 # ---------------------------------------------------------------------- origins, host names, headers
 def test_a_websocket_from_a_foreign_origin_is_refused(c):
     sid, headers = new_session(c)
-    url = f"/api/sessions/{sid}/stream?token={headers[TOKEN_HEADER]}"
-    with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect(url, headers={"Origin": "http://evil.example"}):
+    url = f"/api/sessions/{sid}/stream"
+    evil = {**headers, "Origin": "http://evil.example"}
+    with pytest.raises(WebSocketDisconnect) as e, c.websocket_connect(url, headers=evil):
         pass
     assert e.value.code == 4403
-    with c.websocket_connect(url, headers={"Origin": "http://127.0.0.1"}) as ws:  # the page's own origin
+    with c.websocket_connect(url, headers={**headers, "Origin": "http://127.0.0.1"}) as ws:  # the page's own origin
         assert ws.receive_bytes()[:1] == b"\x01"
 
 
@@ -483,11 +487,13 @@ def test_a_served_request_with_a_token_in_its_url_logs_it_redacted(settings, cap
     access.addHandler(caplog.handler)
     try:
         with caplog.at_level(logging.INFO), serving(server, timeout=60, sockets=[sock]):
-            assert httpx.get(f"http://127.0.0.1:{served.port}/api/health?token={secret}").status_code == 200
+            assert httpx.get(f"http://127.0.0.1:{served.port}/api/health?token={secret}").status_code == 401
+            assert httpx.get(f"http://127.0.0.1:{served.port}/?ticket={secret}").status_code == 200
     finally:
         access.removeHandler(caplog.handler)
     lines = [r.getMessage() for r in caplog.records if r.name.startswith("uvicorn")]
     assert any("/api/health?token=REDACTED" in line for line in lines), lines
+    assert any("/?ticket=REDACTED" in line for line in lines), lines
     assert not any(secret in line for line in lines)
 
 
@@ -505,10 +511,11 @@ def test_a_browser_sees_the_documented_close_codes_and_a_session_outlives_its_st
 
     r = httpx.post(f"http://127.0.0.1:{server}/api/sessions", json={})
     sid, token = r.json()["id"], r.json()["token"]
-    assert close_code("/api/sessions/nope/stream?token=x") == 4404
-    assert close_code(f"/api/sessions/{sid}/stream?token=wrong") == 4403
+    assert close_code("/api/sessions/nope/stream?ticket=x") == 4404
+    assert close_code(f"/api/sessions/{sid}/stream?ticket=wrong") == 4401
     assert close_code(f"/api/sessions/{sid}/stream") == 4401
-    with connect(f"ws://127.0.0.1:{server}/api/sessions/{sid}/stream?token={token}", open_timeout=30) as ws:
+    ticket = httpx.post(f"http://127.0.0.1:{server}/api/sessions/{sid}/ticket", headers={TOKEN_HEADER: token}).json()
+    with connect(f"ws://127.0.0.1:{server}/api/sessions/{sid}/stream?ticket={ticket['ticket']}", open_timeout=30) as ws:
         assert isinstance(ws.recv(timeout=30), bytes)  # a frame: the stream works, then the client leaves
     headers = {TOKEN_HEADER: token}
     assert httpx.get(f"http://127.0.0.1:{server}/api/sessions/{sid}", headers=headers).status_code == 200
