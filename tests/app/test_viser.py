@@ -1,7 +1,8 @@
 """The viser 3D view (issue 5, "viser"): started and stopped by the app's lifespan, built from a session's room.
 
-No browser: the scene and the panel are checked through the view's handles, and the GUI's
-question box through its callback (assigning a GUI value in Python runs it at once).
+No browser: the scene and the panel are checked through a panel drawn on the server (``view.open_panel``), and the
+GUI's question box through its callback (assigning a GUI value in Python runs it at once).  Per-visitor grants
+through the relay are in tests/app/test_visitors.py.
 """
 
 from __future__ import annotations
@@ -44,9 +45,12 @@ def settings() -> ServerSettings:
 
 @pytest.fixture
 def c(c):
-    """The shared client, following the newest session, with every session closed after the test."""
+    """The shared client; the panels a test opened on the server are closed after it."""
     yield c
-    c.post("/api/viser/follow", json={"session": None})
+    view = c.app.state.viser
+    with view._lock:
+        for key in [k for k in view._panels if isinstance(k, str)]:
+            view._panels.pop(key).close()
 
 
 def new_session(c, **body) -> dict:
@@ -59,20 +63,26 @@ def view_of(c) -> ViserView:
     return c.app.state.viser
 
 
+def panel_of(c, *sessions: dict):
+    """A panel on the server granted ``sessions`` (what a client that presented their tokens gets)."""
+    return view_of(c).open_panel(s["id"] for s in sessions)
+
+
 def test_lifespan_starts_viser_on_a_free_port_and_the_api_says_where(c):
     view = view_of(c)
     assert view.port > 0 and not port_is_free(view.port)  # 0 asked for a free port; viser holds it
-    body = c.get("/api/viser").json()
+    s = new_session(c)
+    body = c.get("/api/viser", headers={"X-Session-Token": s["token"]}).json()
     assert body["enabled"] is True and body["port"] == view.port
     assert body["url"] == "/viser/"  # relayed through the app's own port (app.routes.viser_relay)
     assert body["direct_url"] == f"http://127.0.0.1:{view.port}/"  # viser itself listens on loopback only
-    assert body["following"] is None
+    assert body["following"] is None and body["shown"] == {s["id"]: 0}
 
 
 def test_the_scene_is_built_from_the_sessions_room(c):
     s = new_session(c, seed=4)
-    view = view_of(c)
-    assert view.follow(None).id == s["id"]  # the newest session is followed
+    view = panel_of(c, s)
+    assert view.follow(None).id == s["id"]  # the newest granted session is followed
     assert view.refresh()
     snap = c.app.state.manager.get(s["id"]).snapshot()
     model = view._physics[view._cfg].model
@@ -80,14 +90,14 @@ def test_the_scene_is_built_from_the_sessions_room(c):
     assert len(view.room) == len(room_geoms) and {"floor0", "wall0"} <= set(view.room)
     assert len(view._objects) == len(snap.objects) >= 1
     for i, obj in enumerate(snap.objects):
-        parts = [h for h in view.server.scene._handle_from_node_name if h.startswith(f"/objects/obj{i}/part")]
+        parts = [h for h in view.target.scene._handle_from_node_name if h.startswith(f"/objects/obj{i}/part")]
         assert len(parts) == len(shape_parts(obj.shape)), obj.shape
         np.testing.assert_allclose(view._objects[i].position, snap.pose.object_poses[i, :3], atol=1e-6)
     assert "Episode 0" in view.status.content and s["id"] in view.status.content
 
 
 def test_every_geom_kind_becomes_a_closed_mesh(c):
-    view = view_of(c)
+    view = view_of(c).open_panel()
     model = view._physics[view._cfg].model
     for g in range(model.ngeom):
         if model.geom_group[g] == GROUP_ROOM or model.geom_dataid[g] >= 0:
@@ -98,7 +108,7 @@ def test_every_geom_kind_becomes_a_closed_mesh(c):
 def test_the_view_follows_the_session_as_it_steps(c):
     s = new_session(c, seed=5)
     session = c.app.state.manager.get(s["id"])
-    view = view_of(c)
+    view = panel_of(c, s)
     view.follow(s["id"])
     view.refresh()
     for _ in range(3):
@@ -120,7 +130,7 @@ def test_the_view_follows_the_session_as_it_steps(c):
 
 def test_an_object_that_moves_moves_in_the_scene(c):
     s = new_session(c, seed=6)
-    view = view_of(c)
+    view = panel_of(c, s)
     view.follow(s["id"])
     view.refresh()
     snap = c.app.state.manager.get(s["id"]).snapshot()
@@ -134,7 +144,7 @@ def test_an_object_that_moves_moves_in_the_scene(c):
 
 def test_the_gui_answers_a_typed_question_and_explains_a_refusal(c):
     s = new_session(c, seed=3, level="color")
-    view = view_of(c)
+    view = panel_of(c, s)
     view.follow(s["id"])
     view.question.value = s["suggested_question"]  # what typing in the panel does
     assert len(view.answers) == 5 and view.answers == sorted(view.answers, key=lambda a: -a[1])
@@ -148,36 +158,49 @@ def test_the_gui_answers_a_typed_question_and_explains_a_refusal(c):
     view.show_truth.value = False
 
 
-def test_playback_buttons_and_the_session_dropdown(c):
-    first, second = new_session(c, seed=1), new_session(c, seed=2)
-    view = view_of(c)
+def test_playback_buttons_and_the_session_dropdown_of_the_granted_sessions_only(c):
+    first, second, stranger = new_session(c, seed=1), new_session(c, seed=2), new_session(c, seed=3)
+    view = panel_of(c, first, second)
     view.follow(None)
-    assert view.following.id == second["id"]
-    assert set(view.session_dropdown.options) == {NEWEST, first["id"], second["id"]}
+    assert view.following.id == second["id"]  # the newest granted one, not the stranger's newer session
+    assert set(view.session_dropdown.options) == {NEWEST, first["id"], second["id"]}  # no other id is listed
     view.session_dropdown.value = first["id"]  # what picking in the panel does
-    assert view.following.id == first["id"] and c.get("/api/viser").json()["pinned"] is True
+    assert view.following.id == first["id"] and view.pinned
+    view.session_dropdown.value = stranger["id"]  # a forged pick of a session it was not granted: refused
+    assert view.following.id != stranger["id"]
+    with pytest.raises(KeyError):
+        view.follow(stranger["id"])
+    view.follow(first["id"])
     view._on_playback("Step")
     view.following.wait_idle()
     assert c.get(f"/api/sessions/{first['id']}").json()["step"] == 1
-    c.delete(f"/api/sessions/{first['id']}")  # the pinned session closes: back to the newest
+    c.delete(f"/api/sessions/{first['id']}")  # the pinned session closes: back to the newest granted
     view._sync_sessions()
     assert view.following.id == second["id"] and view.session_dropdown.value == NEWEST
 
 
-def test_the_page_can_make_viser_follow_its_session(c):
-    first, _ = new_session(c), new_session(c)
+def test_the_page_can_make_its_viser_clients_follow_its_session(c):
+    first, second, stranger = new_session(c), new_session(c), new_session(c)
+    mine = {"X-Session-Token": f"{first['token']},{second['token']}"}
+    panel, strangers = panel_of(c, first, second), panel_of(c, stranger)
     assert c.post("/api/viser/follow", json={"session": first["id"]}).status_code == 401  # a session needs its token
-    r = c.post("/api/viser/follow", json={"session": first["id"]}, headers={"X-Session-Token": first["token"]})
+    r = c.post("/api/viser/follow", json={"session": first["id"]}, headers=mine)
     assert r.status_code == 200 and r.json()["following"] == first["id"] and r.json()["pinned"] is True
-    assert c.post("/api/viser/follow", json={"session": "nope"}).status_code == 404
-    assert c.post("/api/viser/follow", json={"session": 3}).status_code == 422
+    assert panel.following.id == first["id"] and strangers.following.id == stranger["id"]
+    assert set(r.json()["shown"]) == {first["id"], second["id"]}  # nothing of the stranger's session
+    r = c.post("/api/viser/follow", json={"session": stranger["id"]}, headers=mine)
+    assert r.status_code == 403 and strangers.following.id == stranger["id"]
+    r = c.post("/api/viser/follow", json={"session": None}, headers={"X-Session-Token": first["token"]})
+    assert r.status_code == 200 and strangers.pinned is False and panel.following.id == second["id"]
+    assert c.post("/api/viser/follow", json={"session": None}, headers={"X-Session-Token": "x"}).status_code == 403
+    assert c.post("/api/viser/follow", json={"session": 3}, headers=mine).status_code == 422
     page = c.get("/").text
-    assert 'id="viser-frame"' in page and "/api/viser/follow" in c.get("/static/app.js").text
+    assert 'id="viser-frame"' in page and "/api/viser/ticket" in c.get("/static/app.js").text
 
 
 def test_with_no_session_the_scene_is_empty(c):
     s = new_session(c)
-    view = view_of(c)
+    view = panel_of(c, s)
     view.follow(None)
     view.refresh()
     assert view._objects
@@ -185,6 +208,7 @@ def test_with_no_session_the_scene_is_empty(c):
     view._sync_sessions()
     view.refresh()
     assert view.following is None and view._objects == [] and "No session" in view.status.content
+    assert "No session" in view_of(c).open_panel().status.content  # a client that presented no ticket
 
 
 def test_the_updater_thread_draws_each_step_without_blocking_the_session():
@@ -197,11 +221,12 @@ def test_the_updater_thread_draws_each_step_without_blocking_the_session():
     view = ViserView(manager, settings, only_when_watched=False)
     try:
         session = manager.create(seed=7)
+        panel = view.open_panel([session.id])
         session.control("play", speed=settings.max_steps_per_second)
         deadline = time.monotonic() + 20
-        while (view._drawn is None or view._drawn[1] < 5) and time.monotonic() < deadline:
+        while (panel._drawn is None or panel._drawn[1] < 5) and time.monotonic() < deadline:
             time.sleep(0.02)
-        assert view._drawn is not None and view._drawn[0] == session.id and view._drawn[1] >= 5
+        assert panel._drawn is not None and panel._drawn[0] == session.id and panel._drawn[1] >= 5
         session.control("pause")
         assert session.wait_idle()
     finally:
@@ -217,7 +242,7 @@ def test_viser_s_port_is_freed_on_shutdown():
         new_session(c)
         assert not port_is_free(port)
     assert port_is_free(port)
-    assert not view._thread.is_alive() and view.following is None
+    assert not view._thread.is_alive() and view.panels() == []
 
 
 def test_viser_off_by_default_and_the_api_says_how_to_turn_it_on():
@@ -226,6 +251,7 @@ def test_viser_off_by_default_and_the_api_says_how_to_turn_it_on():
         assert c.app.state.viser is None
         body = c.get("/api/viser").json()
         assert body["enabled"] is False and "--no-viser" in body["hint"]
+        assert c.post("/api/viser/ticket").status_code == 409
         assert c.post("/api/viser/follow", json={"session": None}).status_code == 409
 
 
