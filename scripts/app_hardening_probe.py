@@ -91,6 +91,62 @@ def another_visitor(c, other) -> None:
     c.delete(f"/api/sessions/{sid}")
 
 
+def viser_and_relay(c, other) -> None:
+    """What a second visitor gets of the first's session through the 3D view, the live relay and URLs."""
+    import msgspec
+    from viser import __version__ as viser_version
+    from viser import _messages
+
+    sid = c.post("/api/sessions", json={}).json()["id"]
+    token = c.tokens[sid]
+    mine = other.post("/api/sessions", json={}).json()
+    headers = {"X-Session-Token": mine["token"]}
+    r = other.get(f"/api/sessions/{sid}?token={token}")
+    print(f"a session route with ?token= in its URL: {r.status_code}")
+    r = other.get("/api/viser")
+    print(f"GET /api/viser without a token: {r.status_code}; names the first's session: {sid in r.text}")
+    r = other.post("/api/viser/follow", json={"session": None})
+    print(f"POST /api/viser/follow {{session: null}} without a token: {r.status_code}")
+    ticket = other.post("/api/viser/ticket", headers=headers)
+    url = "/viser" + (f"?ticket={ticket.json()['ticket']}" if ticket.status_code == 201 else "")
+    camera = _messages.ViewerCameraMessage(
+        (1.0, 0.0, 0.0, 0.0), (0.0, -5.0, 5.0), 1.0, 0.01, 100.0, 480, 640, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    )
+    seen, closed = b"", None
+    with other.websocket_connect(url, subprotocols=[f"viser-v{viser_version}"]) as ws:
+        ws.send_bytes(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        deadline = time.monotonic() + 4
+        while time.monotonic() < deadline:
+            message = ws.receive()
+            if message["type"] == "websocket.close":
+                closed = message.get("code")
+                break
+            seen += message.get("bytes") or (message.get("text") or "").encode()
+    print(
+        f"a viser client of the second visitor ({'its ticket' if '?' in url else 'no ticket'}): "
+        f"{len(seen)} bytes in 4 s, the first's session id among them: {sid.encode() in seen}"
+        + (f"; closed {closed}" if closed else "")
+    )
+    c.post(f"/api/sessions/{sid}/live", json={})
+    other.cookies.clear()
+    grpc = {"content-type": "application/grpc-web+proto", "x-grpc-web": "1"}
+    got = b""
+    with other.stream(
+        "POST", "/rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages", content=b"\x00" * 5, headers=grpc
+    ) as r:
+        status = r.status_code
+        deadline = time.monotonic() + 4
+        if status == 200:
+            for chunk in r.iter_raw():
+                got += chunk
+                if time.monotonic() > deadline or len(got) > 4_000_000:
+                    break
+    print(f"the live relay, no token or pass, while the first's session is followed: {status}, {len(got)} bytes")
+    c.delete(f"/api/sessions/{sid}/live")
+    other.delete(f"/api/sessions/{mine['id']}", headers=headers)
+    c.delete(f"/api/sessions/{sid}")
+
+
 def slow_headers(settings, n: int = 50) -> None:
     import uvicorn
 
@@ -130,7 +186,8 @@ def main() -> None:
 
     folder = tempfile.mkdtemp(prefix="hardening-probe-")
     settings = ServerSettings(
-        max_sessions=4, start_playing=False, seed=0, compare=("cpca",), recordings_dir=folder, rerun_grpc_port=0
+        max_sessions=4, start_playing=False, seed=0, compare=("cpca",), recordings_dir=folder, rerun_grpc_port=0,
+        viser=True, viser_port=0,
     )
     with AppClient(create_app(settings)) as c:
         recording_cycles(c, a.cycles)
@@ -140,6 +197,7 @@ def main() -> None:
         listed = other.get("/api/sessions").json()
         print(f"GET /api/sessions from another client: {json.dumps(listed)}")
         another_visitor(c, other)
+        viser_and_relay(c, other)
     slow_headers(settings)
 
 

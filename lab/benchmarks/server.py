@@ -13,6 +13,12 @@ free localhost port, with the session limit and the top speed raised for the ben
   speed (target: at least 15 each).  The server process's CPU use over each window is reported
   in percent of one core (psutil if installed, else ``/proc/<pid>/stat``).
 
+* **A room full of visitors** (``--clients N``, e.g. 30): N visitors arrive at once, each as the page does
+  (``POST /api/sessions``, play at real-time speed, a stream ticket, the stream WebSocket).  Past the server's
+  session limit (``--max-sessions``) a visitor gets 503 with ``Retry-After``: counted, with the reply's message.
+  Within it: each admitted visitor's frames/s, ``GET /api/health`` latency (p50 / p95, polled meanwhile) and
+  the lines of the server's log that name an error.  ``--room-only`` measures this alone.
+
 The clients run in this process, on the same cores as the server, as a browser on the same
 machine would.  Each window lasts ``--seconds`` after a one-second warm-up.
 """
@@ -42,7 +48,13 @@ import numpy as np
 from env.cli import config_arguments, parse_config
 
 EGO_TAG = 1  # first byte of an egocentric frame message (app/routes/stream.py)
-TARGETS = {"answer_p95_ms": 50.0, "one_client_fps": 30.0, "per_client_fps": 15.0}
+TARGETS = {
+    "answer_p95_ms": 50.0,
+    "one_client_fps": 30.0,
+    "per_client_fps": 15.0,
+    "room_fps": 5.0,
+    "health_p95_ms": 100.0,
+}
 
 
 @dataclass(frozen=True)
@@ -57,14 +69,18 @@ class BenchConfig:
     """Steps per second asked for "top speed" (the server's ``--max-steps-per-second`` is set to it)."""
     realtime_speed: float = 30.0
     """Steps per second of real-time play."""
+    max_sessions: int = 0
+    """The server's session limit (``--max-sessions``); 0: ``clients + 2``, so every client is admitted."""
+    room_only: bool = False
+    """Measure only the room of ``clients`` visitors (arrival, 503s past the limit, frames/s, health latency)."""
     max_answer_requests: int = 2000
     """At most this many answer requests per latency measurement (it also stops after ``seconds``)."""
     startup_timeout: float = 120.0
     """Seconds to wait for the server to answer ``/api/health``."""
 
     def __post_init__(self) -> None:
-        if self.seconds <= 0 or self.clients < 1 or self.max_answer_requests < 1:
-            raise ValueError("seconds must be > 0, clients and max_answer_requests >= 1")
+        if self.seconds <= 0 or self.clients < 1 or self.max_answer_requests < 1 or self.max_sessions < 0:
+            raise ValueError("seconds must be > 0, clients and max_answer_requests >= 1, max_sessions >= 0")
         if not 0 < self.realtime_speed <= self.top_speed:
             raise ValueError("need 0 < realtime_speed <= top_speed")
 
@@ -97,7 +113,7 @@ class Server:
         self.log_path = workdir / "server.log"
         self.args = [
             sys.executable, "-m", "app", "--host", "127.0.0.1", "--port", str(self.port), "--seed", "0",
-            "--max-sessions", str(cfg.clients + 2), "--max-steps-per-second", str(cfg.top_speed),
+            "--max-sessions", str(cfg.max_sessions or cfg.clients + 2), "--max-steps-per-second", str(cfg.top_speed),
             "--compare", "lstm",  # no extra agents to load: the benchmark runs the main one
             "--viser-port", "0", "--rerun-grpc-port", "0", "--recordings-dir", str(workdir / "recordings"),
         ]  # fmt: skip
@@ -172,7 +188,15 @@ def _auth(sid: str) -> dict[str, str]:
 
 
 def _stream_url(base: str, sid: str) -> str:
-    return base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream?token={_TOKENS[sid]}"
+    """The stream's URL; a script sends the token as a header on the handshake (:func:`_connect`)."""
+    return base.replace("http://", "ws://") + f"/api/sessions/{sid}/stream"
+
+
+def _connect(url: str, sid: str | None = None):
+    """A WebSocket connection with the session's token in its header (no token in the URL, ``sid`` None: none)."""
+    from websockets.asyncio.client import connect
+
+    return connect(url, max_size=2**22, additional_headers=_auth(sid) if sid else None)
 
 
 def _new_session(http: httpx.Client, speed: float, seed: int = 0) -> str:
@@ -199,11 +223,9 @@ def measure_http_latency(http: httpx.Client, sid: str, questions: list[str], cfg
     return _summary_ms(samples)
 
 
-async def _ws_latency(url: str, questions: list[str], cfg: BenchConfig) -> dict[str, Any]:
-    from websockets.asyncio.client import connect
-
+async def _ws_latency(url: str, sid: str, questions: list[str], cfg: BenchConfig) -> dict[str, Any]:
     samples: list[float] = []
-    async with connect(url, max_size=2**22) as ws:
+    async with _connect(url, sid) as ws:
         deadline = time.monotonic() + cfg.seconds
         i = 0
         while time.monotonic() < deadline and len(samples) < cfg.max_answer_requests:
@@ -229,10 +251,8 @@ async def _count_frames(
     A finished episode is restarted at once (``restart``: the same room again), as a looping demo would,
     so the window holds whole episodes and the resets between them.
     """
-    from websockets.asyncio.client import connect
-
     frames, restarted, last_done_episode = 0, 0, -1
-    async with connect(_stream_url(base, sid), max_size=2**22) as ws:
+    async with _connect(_stream_url(base, sid), sid) as ws:
         while (now := time.monotonic()) < stop_at:
             try:
                 message = await asyncio.wait_for(ws.recv(), timeout=max(0.01, stop_at - now))
@@ -282,18 +302,131 @@ def measure_streaming(server: Server, http: httpx.Client, clients: int, speed: f
     }
 
 
+async def _visitor_frames(base: str, url: str, stop_at: float, start_at: float) -> int:
+    """Egocentric frames one admitted visitor receives in the window, over a ticketed stream (as the page)."""
+    frames = 0
+    async with _connect(url) as ws:
+        while (now := time.monotonic()) < stop_at:
+            try:
+                message = await asyncio.wait_for(ws.recv(), timeout=max(0.01, stop_at - now))
+            except TimeoutError:
+                break
+            frames += isinstance(message, bytes) and message[:1] == bytes([EGO_TAG]) and time.monotonic() >= start_at
+    return frames
+
+
+async def _arrive(http: httpx.AsyncClient, seed: int, speed: float) -> dict[str, Any]:
+    """One visitor's arrival as the page makes it: a session (or the 503 past the limit), play, a stream ticket."""
+    t0 = time.perf_counter()
+    r = await http.post("/api/sessions", json={"seed": seed})
+    if r.status_code == 503:
+        return {"admitted": False, "retry_after": r.headers.get("retry-after"), "detail": r.json()["detail"]}
+    r.raise_for_status()
+    sid, token = r.json()["id"], r.json()["token"]
+    _TOKENS[sid] = token
+    created = time.perf_counter() - t0
+    (
+        await http.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": speed}, headers=_auth(sid))
+    ).raise_for_status()
+    ticket = (await http.post(f"/api/sessions/{sid}/ticket", headers=_auth(sid))).json()["ticket"]
+    return {"admitted": True, "sid": sid, "ticket": ticket, "created_s": created}
+
+
+async def _poll_health(http: httpx.AsyncClient, stop_at: float, start_at: float) -> list[float]:
+    samples = []
+    while time.monotonic() < stop_at:
+        t0 = time.perf_counter()
+        r = await http.get("/api/health")
+        if time.monotonic() >= start_at:
+            samples.append(time.perf_counter() - t0)
+        r.raise_for_status()
+        await asyncio.sleep(0.1)
+    return samples
+
+
+ERROR_WORDS = ("ERROR", "Traceback", "Exception")
+
+
+def log_errors(text: str) -> list[str]:
+    """The server log's lines that name an error (uvicorn's ERROR level, a traceback, an exception)."""
+    return [line for line in text.splitlines() if any(w in line for w in ERROR_WORDS)]
+
+
+def measure_room(server: Server, cfg: BenchConfig) -> dict[str, Any]:
+    """``cfg.clients`` visitors at once at real-time speed: who is admitted, their frames/s, /api/health latency."""
+
+    async def run() -> dict[str, Any]:
+        limits = httpx.Limits(max_connections=cfg.clients + 4)
+        async with httpx.AsyncClient(base_url=server.base, timeout=120, limits=limits) as http:
+            t0 = time.perf_counter()
+            arrivals = await asyncio.gather(*(_arrive(http, i, cfg.realtime_speed) for i in range(cfg.clients)))
+            arrival_s = time.perf_counter() - t0
+            admitted = [a for a in arrivals if a["admitted"]]
+            start_at = time.monotonic() + 1.0
+            stop_at = start_at + cfg.seconds
+            ws_base = server.base.replace("http://", "ws://")
+            streams = [
+                asyncio.create_task(
+                    _visitor_frames(server.base, f"{ws_base}/api/sessions/{a['sid']}/stream?ticket={a['ticket']}",
+                                    stop_at, start_at)
+                )
+                for a in admitted
+            ]  # fmt: skip
+            health = asyncio.create_task(_poll_health(http, stop_at, start_at))
+            await asyncio.sleep(max(0.0, start_at - time.monotonic()))
+            cpu0, w0 = server.cpu_seconds(), time.monotonic()
+            frames = await asyncio.gather(*streams)
+            cpu1, w1 = server.cpu_seconds(), time.monotonic()
+            latency = await health
+            for a in admitted:
+                await http.delete(f"/api/sessions/{a['sid']}", headers=_auth(a["sid"]))
+        fps = [f / cfg.seconds for f in frames]
+        refused = [a for a in arrivals if not a["admitted"]]
+        return {
+            "visitors": cfg.clients,
+            "max_sessions": cfg.max_sessions or cfg.clients + 2,
+            "admitted": len(admitted),
+            "refused_503": len(refused),
+            "retry_after": sorted({a["retry_after"] for a in refused}),
+            "refusal": refused[0]["detail"] if refused else None,
+            "arrival_seconds": round(arrival_s, 2),
+            "session_create_p95_s": float(np.percentile([a["created_s"] for a in admitted], 95)) if admitted else None,
+            "speed": cfg.realtime_speed,
+            "fps_each": [round(f, 1) for f in fps],
+            "fps_min": min(fps) if fps else 0.0,
+            "fps_median": statistics.median(fps) if fps else 0.0,
+            "fps_total": sum(fps),
+            "health_ms": _summary_ms(latency),
+            "server_cpu_percent": 100.0 * (cpu1 - cpu0) / (w1 - w0),
+        }
+
+    result = asyncio.run(run())
+    errors = log_errors(server.log_tail(10_000_000))
+    return {**result, "log_error_lines": len(errors), "log_errors_first": errors[:5]}
+
+
 def run(cfg: BenchConfig) -> dict[str, Any]:
     """Start a server, run every measurement, stop the server; the figures as a JSON-ready dict."""
     load_before = os.getloadavg()
+    if cfg.room_only:
+        with running_server(cfg) as server:
+            room = measure_room(server, cfg)
+            server_args = server.args[1:]
+        return {
+            "config": asdict(cfg), "server": " ".join(["python", *server_args]), "cpus": os.cpu_count(),
+            "load_average_before": [round(x, 2) for x in load_before],
+            "load_average_after": [round(x, 2) for x in os.getloadavg()], "room": room, "targets": TARGETS,
+        }  # fmt: skip
     with running_server(cfg) as server, httpx.Client(base_url=server.base, timeout=30) as http:
         questions = _questions(http)
         sid = _new_session(http, cfg.realtime_speed)
         http_latency = measure_http_latency(http, sid, questions, cfg)
-        ws_latency = asyncio.run(_ws_latency(_stream_url(server.base, sid), questions, cfg))
+        ws_latency = asyncio.run(_ws_latency(_stream_url(server.base, sid), sid, questions, cfg))
         http.delete(f"/api/sessions/{sid}", headers=_auth(sid))
         one = measure_streaming(server, http, 1, cfg.top_speed, cfg)
         many_realtime = measure_streaming(server, http, cfg.clients, cfg.realtime_speed, cfg)
         many_top = measure_streaming(server, http, cfg.clients, cfg.top_speed, cfg)
+        room = measure_room(server, cfg)
         server_args = server.args[1:]
     return {
         "config": asdict(cfg),
@@ -306,14 +439,42 @@ def run(cfg: BenchConfig) -> dict[str, Any]:
         "stream_one_client_top_speed": one,
         "stream_many_clients_realtime": many_realtime,
         "stream_many_clients_top_speed": many_top,
+        "room": room,
         "targets": TARGETS,
     }
+
+
+def room_rows(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None, str]]:
+    """The room-of-visitors rows of the table."""
+    room, t = r["room"], r["targets"]
+    health = room["health_ms"]
+    return [
+        (
+            f"room: {room['visitors']} visitors arrive, limit {room['max_sessions']}",
+            f"{room['admitted']} admitted, {room['refused_503']} got 503 (Retry-After {', '.join(room['retry_after'])})"
+            if room["refused_503"] else f"{room['admitted']} admitted",
+            "503 past the limit", room["admitted"] <= room["max_sessions"], "",
+        ),
+        (
+            f"room: stream per admitted visitor, {room['speed']:g} steps/s",
+            f"{room['fps_min']:.1f} frames/s (min; median {room['fps_median']:.1f}, total {room['fps_total']:.0f})",
+            f">= {t['room_fps']:.0f}", room["fps_min"] >= t["room_fps"], f"{room['server_cpu_percent']:.0f}%",
+        ),
+        (
+            f"room: GET /api/health (n={health['n']})",
+            f"p50 {health['p50']:.1f} / p95 {health['p95']:.1f} / max {health['max']:.1f} ms",
+            f"p95 < {t['health_p95_ms']:.0f} ms", health["p95"] < t["health_p95_ms"], "",
+        ),
+        ("room: error lines in the server log", str(room["log_error_lines"]), "0", room["log_error_lines"] == 0, ""),
+    ]  # fmt: skip
 
 
 def format_table(r: dict[str, Any]) -> str:
     """The figures as a Markdown table (the README's format)."""
     t = r["targets"]
     rows = []
+    if r["config"].get("room_only"):
+        return _table(r, room_rows(r))
     for key, label in (("answer_latency_http_ms", "POST /answer"), ("answer_latency_ws_ms", "WebSocket question")):
         s = r[key]
         value = f"p50 {s['p50']:.1f} / p95 {s['p95']:.1f} / max {s['max']:.1f} ms"
@@ -335,6 +496,10 @@ def format_table(r: dict[str, Any]) -> str:
         rows.append(
             (f"stream, {label}", value, f">= {target:.0f}", s["fps_min"] >= target, f"{s['server_cpu_percent']:.0f}%")
         )
+    return _table(r, rows + (room_rows(r) if "room" in r else []))
+
+
+def _table(r: dict[str, Any], rows: list) -> str:
     lines = ["| measurement | value | target | met | server CPU (% of a core) |", "|---|---|---|---|---:|"]
     lines += [f"| {m} | {v} | {tg} | {'yes' if ok else 'no'} | {cpu} |" for m, v, tg, ok, cpu in rows]
     lines.append(

@@ -148,18 +148,21 @@ def test_a_question_about_an_absent_object_says_so(page):
 
 
 # ---------------------------------------------------------------------- one port
-def test_viser_works_through_the_apps_port(browser, server_url):
+def test_viser_works_through_the_apps_port_with_the_pages_ticket(browser, server_url):
+    r = httpx.post(server_url + "api/sessions", json={}, headers={"Origin": server_url.rstrip("/")})
+    sid, headers = r.json()["id"], {"X-Session-Token": r.json()["token"], "Origin": server_url.rstrip("/")}
     viser_page = browser.new_page(viewport={"width": 1000, "height": 700})
     try:
-        viser_page.goto(server_url + "viser/")
+        url = httpx.post(server_url + "api/viser/ticket", headers=headers).json()["url"]  # what the page embeds
+        viser_page.goto(server_url.rstrip("/") + url)
         deadline = time.monotonic() + 60
-        while httpx.get(server_url + "api/viser").json()["clients"] < 1:  # viser counts a browser once it talks
+        while httpx.get(server_url + "api/viser", headers=headers).json()["shown"][sid] < 1:  # counted once it talks
             assert time.monotonic() < deadline, "viser's page never connected through the relay"
             time.sleep(0.2)
-        sockets = httpx.get(server_url + "api/viser").json()
-        assert sockets["url"] == "/viser/"
+        assert httpx.get(server_url + "api/viser", headers=headers).json()["url"] == "/viser/"
     finally:
         viser_page.close()
+        httpx.delete(f"{server_url}api/sessions/{sid}", headers=headers)
 
 
 def test_live_rerun_following_goes_through_the_apps_port(page, server_url):
@@ -172,7 +175,9 @@ def test_live_rerun_following_goes_through_the_apps_port(page, server_url):
     )
     url = server_url + "rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
     grpc = {"content-type": "application/grpc-web+proto", "x-grpc-web": "1", "Origin": server_url.rstrip("/")}
-    with httpx.stream("POST", url, content=b"\x00\x00\x00\x00\x00", headers=grpc, timeout=30) as stream:
+    assert httpx.post(url, content=b"\x00" * 5, headers=grpc, timeout=30).status_code == 401  # no pass, no token
+    live_pass = {k: v for k, v in r.cookies.items()}  # what the browser keeps from POST .../live
+    with httpx.stream("POST", url, content=b"\x00" * 5, headers=grpc, cookies=live_pass, timeout=30) as stream:
         assert stream.status_code == 200 and stream.headers["content-type"].startswith("application/grpc-web")
         assert next(stream.iter_raw())  # the followed session's log messages, relayed from the gRPC server
     httpx.delete(f"{server_url}api/sessions/{sid}/live", headers=headers)

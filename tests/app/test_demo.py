@@ -250,15 +250,18 @@ def test_the_viser_view_is_relayed_through_the_apps_port(settings):
     from dataclasses import replace
 
     with AppClient(create_app(replace(settings, viser=True, viser_port=0))) as c:
-        v = c.get("/api/viser").json()
+        sid = c.post("/api/sessions", json={}).json()["id"]
+        headers = {"X-Session-Token": c.tokens[sid]}
+        v = c.get("/api/viser", headers=headers).json()
         assert v["url"] == "/viser/" and v["direct_url"].startswith("http://127.0.0.1:")
-        page = c.get("/viser/")
+        page = c.get(c.post("/api/viser/ticket", headers=headers).json()["url"])  # as the page embeds it
         assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
         assert b"<html" in page.content[:2000].lower()
         import viser
 
         subprotocol = f"viser-v{viser.__version__}"
-        with c.websocket_connect("/viser", subprotocols=[subprotocol]) as ws:
+        ticket = c.post("/api/viser/ticket", headers=headers).json()["ticket"]
+        with c.websocket_connect(f"/viser?ticket={ticket}", subprotocols=[subprotocol]) as ws:
             assert ws.accepted_subprotocol == subprotocol
             assert isinstance(ws.receive_bytes(), bytes)  # viser's first messages: the scene and the panel
 
