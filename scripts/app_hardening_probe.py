@@ -91,6 +91,19 @@ def another_visitor(c, other) -> None:
     c.delete(f"/api/sessions/{sid}")
 
 
+def _viser_payload(data: bytes) -> bytes:
+    """A viser message's msgpack, decompressed (viser 1.1: decompressed and compressed sizes, then zstd)."""
+    import zstandard
+
+    if len(data) < 16:
+        return data
+    size, compressed = int.from_bytes(data[:8], "little"), int.from_bytes(data[8:16], "little")
+    try:
+        return zstandard.ZstdDecompressor().decompress(data[16 : 16 + compressed], max_output_size=size)
+    except zstandard.ZstdError:
+        return data
+
+
 def viser_and_relay(c, other) -> None:
     """What a second visitor gets of the first's session through the 3D view, the live relay and URLs."""
     import msgspec
@@ -115,19 +128,23 @@ def viser_and_relay(c, other) -> None:
     seen, closed = b"", None
     with other.websocket_connect(url, subprotocols=[f"viser-v{viser_version}"]) as ws:
         ws.send_bytes(msgspec.msgpack.encode(camera.as_serializable_dict()))
-        deadline = time.monotonic() + 4
-        while time.monotonic() < deadline:
+        c.post(f"/api/sessions/{sid}/control", json={"action": "step"})  # the first's session changes meanwhile
+        timer = threading.Timer(4.0, ws.close)  # the test client's receive() has no timeout: leave after 4 s
+        timer.start()
+        while True:
             message = ws.receive()
             if message["type"] == "websocket.close":
                 closed = message.get("code")
                 break
-            seen += message.get("bytes") or (message.get("text") or "").encode()
+            seen += _viser_payload(message.get("bytes") or b"")
+        timer.cancel()
     print(
         f"a viser client of the second visitor ({'its ticket' if '?' in url else 'no ticket'}): "
         f"{len(seen)} bytes in 4 s, the first's session id among them: {sid.encode() in seen}"
         + (f"; closed {closed}" if closed else "")
     )
     c.post(f"/api/sessions/{sid}/live", json={})
+    c.post(f"/api/sessions/{sid}/control", json={"action": "play", "speed": 10})  # its stream goes on meanwhile
     other.cookies.clear()
     grpc = {"content-type": "application/grpc-web+proto", "x-grpc-web": "1"}
     got = b""
@@ -142,6 +159,7 @@ def viser_and_relay(c, other) -> None:
                 if time.monotonic() > deadline or len(got) > 4_000_000:
                     break
     print(f"the live relay, no token or pass, while the first's session is followed: {status}, {len(got)} bytes")
+    c.post(f"/api/sessions/{sid}/control", json={"action": "pause"})
     c.delete(f"/api/sessions/{sid}/live")
     other.delete(f"/api/sessions/{mine['id']}", headers=headers)
     c.delete(f"/api/sessions/{sid}")

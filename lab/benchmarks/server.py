@@ -132,8 +132,9 @@ class Server:
             except httpx.TransportError:
                 pass
             time.sleep(0.2)
+        tail = self.log_tail()  # before stop(), which closes the log
         self.stop()
-        raise RuntimeError(f"the server did not answer within {timeout:.0f} s:\n{self.log_tail()}")
+        raise RuntimeError(f"the server did not answer within {timeout:.0f} s:\n{tail}")
 
     def log_tail(self, chars: int = 3000) -> str:
         self._log.flush()
