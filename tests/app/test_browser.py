@@ -178,3 +178,29 @@ def test_compare_page_with_named_agents(fresh_page, server_url):
     assert "room seed 5" in fresh_page.locator("#agent-info").inner_text()
     seeds = fresh_page.locator("#compare .column .counters").all_inner_texts()
     assert len(seeds) == 2 and all("(seed 5)" in s for s in seeds)  # the same room for both agents
+
+
+# ---------------------------------------------------------------------- a full server (issue 34)
+def test_a_full_server_says_so_on_the_page_and_the_page_gets_in_once_a_slot_frees(fresh_page, server_url):
+    import httpx
+
+    origin = {"Origin": server_url.rstrip("/")}
+    made = []
+    try:
+        while True:  # take every free slot, as other visitors would
+            r = httpx.post(server_url + "api/sessions", json={}, headers=origin, timeout=60)
+            if r.status_code == 503:
+                assert r.headers["retry-after"] == "10"
+                break
+            made.append(r.json())
+        fresh_page.goto(server_url)
+        fresh_page.wait_for_function(
+            "document.getElementById('error-banner').textContent.includes('The server is full')", timeout=60_000
+        )
+        assert "tries again in 10 s" in fresh_page.text_content("#error-banner")
+        gone = made.pop()
+        httpx.delete(f"{server_url}api/sessions/{gone['id']}", headers={**origin, "X-Session-Token": gone["token"]})
+        fresh_page.wait_for_selector("#map[src^='blob:']", state="attached", timeout=60_000)  # in, and streaming
+    finally:
+        for s in made:
+            httpx.delete(f"{server_url}api/sessions/{s['id']}", headers={**origin, "X-Session-Token": s["token"]})

@@ -208,3 +208,33 @@ def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url
         assert page.evaluate("document.documentElement.scrollWidth") <= 1400  # no sideways scrolling either
     finally:
         page.close()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="rerun 0.41's wasm viewer sends its gRPC-web requests without cookies (the pass is stored, the relay "
+    "answers 401): following live in the browser's viewer needs a credential the viewer cannot carry (issue 34)",
+)
+def test_rerun_s_own_viewer_follows_live_with_the_browser_s_live_pass(browser, server_url):
+    """The wasm viewer's gRPC-web requests should carry the live pass cookie that POST .../live set in this browser,
+    and the relay answer them 200; a 401 means the cookie never went with them."""
+    viewer = browser.new_page(viewport={"width": 1000, "height": 700}, bypass_csp=True)  # wait_for_function evals
+    statuses: list[int] = []
+    viewer.on("response", lambda r: statuses.append(r.status) if "ReadMessages" in r.url else None)
+    sent: list[dict] = []
+    viewer.on("request", lambda r: sent.append(r.headers) if "ReadMessages" in r.url else None)
+    try:
+        viewer.goto(server_url + "?seed=12")
+        viewer.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=60_000)
+        live = viewer.evaluate(
+            "async () => { const id = state.views[0].id; const r = await fetch(`/api/sessions/${id}/live`, {method:"
+            " 'POST', headers: {'X-Session-Token': state.tokens[id], 'Content-Type': 'application/json'}, body: '{}'});"
+            " return (await r.json()).live_viewer; }"
+        )
+        viewer.goto(server_url.rstrip("/") + live)
+        deadline = time.monotonic() + 90
+        while not statuses and time.monotonic() < deadline:
+            viewer.wait_for_timeout(500)
+        assert statuses and statuses[0] == 200, (statuses, sent, viewer.context.cookies())
+    finally:
+        viewer.close()
