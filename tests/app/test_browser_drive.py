@@ -83,7 +83,9 @@ def test_the_timeline_scrubs_back_to_a_step_and_shows_what_was_live_there(browse
     page = browser.new_page(viewport={"width": 1280, "height": 800}, bypass_csp=True)
     try:
         page.goto(server_url + "?seed=5")
-        page.wait_for_function("() => state.session && state.views[0].ws.readyState === 1", timeout=60_000)
+        page.wait_for_function(
+            "() => state.session && state.views[0].ws && state.views[0].ws.readyState === 1", timeout=60_000
+        )  # the socket opens once its ticket came back
         page.fill("#question", QUESTION)
         # ten answered steps first, then pause: the question may be typed late in an episode, or the load may slow it
         page.wait_for_function("() => state.views[0].timeline.length >= 10", timeout=90_000)
@@ -102,9 +104,14 @@ def test_the_timeline_scrubs_back_to_a_step_and_shows_what_was_live_there(browse
         kept = page.evaluate(SESSION, f"/steps/{t}")
         assert kept["answer"]["question"] == QUESTION  # the page's question was followed live
         assert shown == [[a["answer"], f"{a['probability'] * 100:.1f}%"] for a in kept["answer"]["answers"]]
-        assert page.get_attribute("#map", "src").startswith(f"/api/sessions/{kept['id']}/steps/{t}/frames/map.jpg")
+        # The kept step's frames, fetched with the token header (no token in an <img> URL) and shown as blob URLs.
+        rewound_src = page.get_attribute("#map", "src")
+        assert rewound_src.startswith("blob:") and page.evaluate("state.views[0].rewound.step") == t
+        assert rewound_src in page.evaluate("state.views[0].rewoundUrls")
         page.click("#live")
         page.wait_for_function("() => document.getElementById('live').hidden && !state.views[0].rewound")
-        assert page.get_attribute("#map", "src").startswith("blob:")
+        assert (
+            page.get_attribute("#map", "src").startswith("blob:") and page.get_attribute("#map", "src") != rewound_src
+        )
     finally:
         page.close()
