@@ -204,8 +204,14 @@ def main() -> None:
 
     folder = tempfile.mkdtemp(prefix="hardening-probe-")
     settings = ServerSettings(
-        max_sessions=4, start_playing=False, seed=0, compare=("cpca",), recordings_dir=folder, rerun_grpc_port=0,
-        viser=True, viser_port=0,
+        max_sessions=4,
+        start_playing=False,
+        seed=0,
+        compare=("cpca",),
+        recordings_dir=folder,
+        rerun_grpc_port=0,
+        viser=True,
+        viser_port=0,
     )
     with AppClient(create_app(settings)) as c:
         recording_cycles(c, a.cycles)
