@@ -1,6 +1,6 @@
 // The insight panels (issue 33): what a SimCore agent imagines (truth, model and error rows of the next k steps),
 // which earlier steps the answer rests on (shaded on the timeline), and editing an object of the room while the
-// episode runs. Loaded after app.js: it uses its `state`, `api`, `withToken` and `$`, and app.js calls
+// episode runs. Loaded after app.js: it uses its `state`, `api`, `frameBlobUrl` and `$`, and app.js calls
 // insightRender(view, knowledge) after every render and shadeAttribution(view, canvas) after drawing the timeline.
 "use strict";
 
@@ -76,7 +76,8 @@ async function imagine() {
   try {
     const report = await api("GET", `${base}.json?${params}`);
     const img = $("imagination");
-    img.src = withToken(`${base}.png?${params}`, view.id);
+    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+    img.src = await frameBlobUrl(`${base}.png?${params}`, view.id);  // the token in a header, never in a URL
     img.hidden = false;
     const m = report.mean, f = (x) => x.toFixed(4);
     $("imagination-caption").textContent = `From step ${report.step}, ${report.k} steps ahead: mean error ` +

@@ -148,18 +148,21 @@ def test_a_question_about_an_absent_object_says_so(page):
 
 
 # ---------------------------------------------------------------------- one port
-def test_viser_works_through_the_apps_port(browser, server_url):
+def test_viser_works_through_the_apps_port_with_the_pages_ticket(browser, server_url):
+    r = httpx.post(server_url + "api/sessions", json={}, headers={"Origin": server_url.rstrip("/")})
+    sid, headers = r.json()["id"], {"X-Session-Token": r.json()["token"], "Origin": server_url.rstrip("/")}
     viser_page = browser.new_page(viewport={"width": 1000, "height": 700})
     try:
-        viser_page.goto(server_url + "viser/")
+        url = httpx.post(server_url + "api/viser/ticket", headers=headers).json()["url"]  # what the page embeds
+        viser_page.goto(server_url.rstrip("/") + url)
         deadline = time.monotonic() + 60
-        while httpx.get(server_url + "api/viser").json()["clients"] < 1:  # viser counts a browser once it talks
+        while httpx.get(server_url + "api/viser", headers=headers).json()["shown"][sid] < 1:  # counted once it talks
             assert time.monotonic() < deadline, "viser's page never connected through the relay"
             time.sleep(0.2)
-        sockets = httpx.get(server_url + "api/viser").json()
-        assert sockets["url"] == "/viser/"
+        assert httpx.get(server_url + "api/viser", headers=headers).json()["url"] == "/viser/"
     finally:
         viser_page.close()
+        httpx.delete(f"{server_url}api/sessions/{sid}", headers=headers)
 
 
 def test_live_rerun_following_goes_through_the_apps_port(page, server_url):
@@ -172,7 +175,9 @@ def test_live_rerun_following_goes_through_the_apps_port(page, server_url):
     )
     url = server_url + "rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
     grpc = {"content-type": "application/grpc-web+proto", "x-grpc-web": "1", "Origin": server_url.rstrip("/")}
-    with httpx.stream("POST", url, content=b"\x00\x00\x00\x00\x00", headers=grpc, timeout=30) as stream:
+    assert httpx.post(url, content=b"\x00" * 5, headers=grpc, timeout=30).status_code == 401  # no pass, no token
+    live_pass = {k: v for k, v in r.cookies.items()}  # what the browser keeps from POST .../live
+    with httpx.stream("POST", url, content=b"\x00" * 5, headers=grpc, cookies=live_pass, timeout=30) as stream:
         assert stream.status_code == 200 and stream.headers["content-type"].startswith("application/grpc-web")
         assert next(stream.iter_raw())  # the followed session's log messages, relayed from the gRPC server
     httpx.delete(f"{server_url}api/sessions/{sid}/live", headers=headers)
@@ -203,3 +208,33 @@ def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url
         assert page.evaluate("document.documentElement.scrollWidth") <= 1400  # no sideways scrolling either
     finally:
         page.close()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="rerun 0.41's wasm viewer sends its gRPC-web requests without cookies (the pass is stored, the relay "
+    "answers 401): following live in the browser's viewer needs a credential the viewer cannot carry (issue 34)",
+)
+def test_rerun_s_own_viewer_follows_live_with_the_browser_s_live_pass(browser, server_url):
+    """The wasm viewer's gRPC-web requests should carry the live pass cookie that POST .../live set in this browser,
+    and the relay answer them 200; a 401 means the cookie never went with them."""
+    viewer = browser.new_page(viewport={"width": 1000, "height": 700}, bypass_csp=True)  # wait_for_function evals
+    statuses: list[int] = []
+    viewer.on("response", lambda r: statuses.append(r.status) if "ReadMessages" in r.url else None)
+    sent: list[dict] = []
+    viewer.on("request", lambda r: sent.append(r.headers) if "ReadMessages" in r.url else None)
+    try:
+        viewer.goto(server_url + "?seed=12")
+        viewer.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=60_000)
+        live = viewer.evaluate(
+            "async () => { const id = state.views[0].id; const r = await fetch(`/api/sessions/${id}/live`, {method:"
+            " 'POST', headers: {'X-Session-Token': state.tokens[id], 'Content-Type': 'application/json'}, body: '{}'});"
+            " return (await r.json()).live_viewer; }"
+        )
+        viewer.goto(server_url.rstrip("/") + live)
+        deadline = time.monotonic() + 90
+        while not statuses and time.monotonic() < deadline:
+            viewer.wait_for_timeout(500)
+        assert statuses and statuses[0] == 200, (statuses, sent, viewer.context.cookies())
+    finally:
+        viewer.close()
