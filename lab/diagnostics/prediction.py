@@ -52,7 +52,6 @@ from agents.predictive.simulation import gather_time
 from agents.probing.evaluate import eval_seeds
 from agents.probing.recency import steps_since_in_view
 from env.cli import config_arguments, replace_arguments
-from env.questions.seen import SEEN_PIXELS
 from lab.diagnostics.episodes import Episodes, collect_episodes, time_major
 
 PREDICTION_BLOCK = 302  # seed block of this tool's rooms (lab.diagnostics.supervised uses 300 and 301)
@@ -205,9 +204,7 @@ def remembered_mask(episodes: Episodes, rows: np.ndarray, start: torch.Tensor, t
     return (picked & (shown >= 0)).float()
 
 
-def _prior_draws(
-    draw: Any, states: torch.Tensor, samples: int, oracle: torch.Tensor | None = None
-) -> torch.Tensor:
+def _prior_draws(draw: Any, states: torch.Tensor, samples: int, oracle: torch.Tensor | None = None) -> torch.Tensor:
     """Frames (likelihood means) drawn from the prior given ``states``, ``[samples, N, 3, h, w]`` (``oracle``: the
     targets' object maps, for the oracle-conditioned head)."""
     return torch.stack([draw.sample(states, oracle) for _ in range(samples)])

@@ -214,9 +214,7 @@ class SupervisedConfig:
     def __post_init__(self) -> None:
         for name in ("train_preset", "head_preset"):
             if getattr(self, name) not in TRAIN_PRESETS:
-                raise ValueError(
-                    f"unknown {name} {getattr(self, name)!r}; choose one of {sorted(TRAIN_PRESETS)}"
-                )
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; choose one of {sorted(TRAIN_PRESETS)}")
         if self.dense and (self.memory != "lstm" or self.objective != "qa"):
             raise ValueError("dense questions read the core's state at every step: use memory lstm, objective qa")
         if self.asks_per_question < 1 or (self.asks_per_question > 1 and not self.dense):

@@ -58,7 +58,9 @@ def test_a_copied_link_reopens_the_moment_in_another_browser(browser, server_url
     try:
         page = first.new_page()
         page.goto(server_url + "?seed=7")
-        page.wait_for_function("() => state.session && state.views[0].ws.readyState === 1", timeout=60_000)
+        page.wait_for_function(  # the stream opens once its ticket came back: ws is null until then
+            "() => state.session && state.views[0].ws && state.views[0].ws.readyState === 1", timeout=60_000
+        )
         page.fill("#question", QUESTION)
         page.wait_for_function("() => state.views[0].timeline.length >= 4", timeout=90_000)
         page.click("#pause")
