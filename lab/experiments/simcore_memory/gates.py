@@ -3,8 +3,9 @@
 ``python -m lab.experiments.simcore_memory.gates runs/simcore_memory/frozen_fb3 runs/simcore_memory/sc400_fb3 ...``
 (each a folder of ``lab.diagnostics.supervised`` with ``model.safetensors`` and ``result.json``; the test
 episodes are read from ``runs/cache``).  Per layer: the mean forget and input gate over every step of the
-first 64 test episodes, the input's share of the gates' pre-activation (norm of ``W_ih x`` against ``W_hh h``), and the correlation of the
-final state with the state 10 steps earlier (how much of the state survives 10 steps), as JSON on stdout.
+first 64 test episodes, the input's share of the gates' pre-activation (norm of ``W_ih x`` against ``W_hh h``),
+and the correlation of the final state with the state 10 steps earlier (how much of the state survives 10
+steps), as JSON on stdout.
 """
 
 from __future__ import annotations
