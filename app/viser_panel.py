@@ -43,6 +43,12 @@ from env.scene import Scene
 
 NEWEST = "newest session"
 PLAYBACK = ("Play", "Pause", "Step", "Restart", "New room")
+DRIVE_BUTTONS = {
+    "Move": {"Forward": "MOVE_FORWARD", "Back": "MOVE_BACKWARD", "Left": "MOVE_LEFT", "Right": "MOVE_RIGHT"},
+    "Look": {"Left": "LOOK_LEFT", "Right": "LOOK_RIGHT", "Up": "LOOK_UP", "Down": "LOOK_DOWN"},
+    "Other": {"Wait": "NOOP", "Grab": "GRAB"},
+}
+"""The drive folder's button groups: label -> room action (env.actions), the moves of the page's keys."""
 PATH_HEIGHT = 0.02  # the path is drawn just above the floor, metres
 NO_GRANT = (
     "No session to show: open the 3D view from the inspector page (its **3D view** panel), which presents your "
@@ -291,6 +297,16 @@ class SessionPanel:
                 np.zeros((cfg.height * s, cfg.width * s, 3), np.uint8), label="Egocentric view"
             )
             self.map_image = gui.add_image(np.zeros((cfg.map_size, cfg.map_size, 3), np.uint8), label="Top-down map")
+        with gui.add_folder("Drive", expand_by_default=False):
+            self.drive = gui.add_checkbox(
+                "I drive",
+                False,
+                hint="take the controls from the agent, as the page's Drive does: the room steps on the buttons below "
+                "and the agent's network consumes every frame and action as when it drives",
+            )
+            self.drive_groups = {
+                name: gui.add_button_group(name, tuple(buttons)) for name, buttons in DRIVE_BUTTONS.items()
+            }
         with gui.add_folder("Display", expand_by_default=False):
             self.show_walls = gui.add_checkbox("Walls", True)
             self.show_labels = gui.add_checkbox("Object labels", True)
@@ -300,6 +316,9 @@ class SessionPanel:
         self.session_dropdown.on_update(lambda e: self._on_pick(e.target.value))
         self.new_session.on_click(lambda _: self._on_new_session())
         self.playback.on_click(lambda e: self._on_playback(e.target.value))
+        self.drive.on_update(lambda e: self._on_drive(e.target.value))
+        for name, group in self.drive_groups.items():
+            group.on_click(lambda e, name=name: self._on_act(DRIVE_BUTTONS[name][e.target.value]))
         self.question.on_update(lambda e: self._unless_quiet(self.ask, e.target.value))
         self.show_truth.on_update(lambda _: self._unless_quiet(self._render_answers))
         self.show_walls.on_update(lambda e: self._set_visible(self.room, "wall", e.target.value))
@@ -350,6 +369,28 @@ class SessionPanel:
                 self.status.content = f"**A person drives this session:** {e}"
                 return
             self._listener()
+
+    def _on_drive(self, on: bool) -> None:
+        """Hand the shown (granted) session to a person or back to the agent; its state and episode go on."""
+        with self._lock:
+            if self._quiet:  # the panel showing the session's driver, not a person's click
+                return
+            session = self._session
+        if session is None or session.id not in self.granted:
+            return
+        session.control(None, driver="human" if on else "agent")
+        self._listener()
+
+    def _on_act(self, action: str) -> None:
+        """One step of the room by ``action`` while a person drives the shown session (else say what to do)."""
+        session = self._session
+        if session is None or session.id not in self.granted:
+            return
+        try:
+            session.act(action)
+        except DriverConflict as e:
+            hint = " Tick **I drive** first." if session.driver != "human" else ""
+            self.status.content = f"**Not now:** {e}.{hint}"
 
     def _set_visible(self, handles: dict[str, viser.MeshHandle], prefix: str, visible: bool) -> None:
         for name, handle in handles.items():
@@ -491,6 +532,10 @@ class SessionPanel:
         )
         self.ego_image.image = ego
         self.map_image.image = decode_jpeg(snap.map_jpeg)
+        driving = session.driver == "human"  # the page may have taken or given back the controls
+        if self.drive.value != driving:
+            with self._quiet_gui():
+                self.drive.value = driving
         self._render_answers(snap)
 
     def _render_answers(self, snap: Snapshot | None = None) -> None:

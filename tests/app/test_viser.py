@@ -18,6 +18,7 @@ from app.main import create_app  # noqa: E402
 from app.sessions import SessionManager  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
 from app.viser_geometry import geom_mesh  # noqa: E402
+from app.viser_panel import DRIVE_BUTTONS  # noqa: E402
 from app.viser_view import NEWEST, ViserView  # noqa: E402
 from env.room import GROUP_ROOM  # noqa: E402
 from env.shapes import shape_parts  # noqa: E402
@@ -278,3 +279,29 @@ def test_viser_starts_quietly_and_a_bare_connect_logs_one_line(c, capsys, caplog
         assert all(r.exc_info is None and "not a WebSocket handshake" in r.getMessage() for r in caplog.records)
     finally:
         view.close()
+
+
+def test_a_person_drives_the_shown_session_from_the_panel(c):
+    s = new_session(c, seed=4)
+    view = panel_of(c, s)
+    view.follow(s["id"])
+    view._on_act("MOVE_FORWARD")  # the agent drives: refused, saying what to do
+    assert "I drive" in view.status.content and c.get(f"/api/sessions/{s['id']}").json()["step"] == 0
+    view.drive.value = True  # ticking the box (assigning a GUI value runs its callback)
+    assert c.get(f"/api/sessions/{s['id']}").json()["driver"] == "human"
+    for group, label in (("Look", "Left"), ("Move", "Forward")):
+        view._on_act(DRIVE_BUTTONS[group][label])
+        view.following.wait_idle()
+    steps = c.get(f"/api/sessions/{s['id']}/steps").json()["steps"]
+    assert [(k["action"], k["driver"]) for k in steps[1:]] == [("LOOK_LEFT", "human"), ("MOVE_FORWARD", "human")]
+    view.drive.value = False  # back to the agent: the episode goes on from step 2
+    status = c.get(f"/api/sessions/{s['id']}").json()
+    assert status["driver"] == "agent" and status["step"] == 2
+    stranger = new_session(c, seed=5)
+    c.post(f"/api/sessions/{stranger['id']}/control", json={"driver": "human"})
+    view.follow(s["id"])
+    with pytest.raises(KeyError):  # a session it was not granted cannot be shown, so not driven either
+        view.follow(stranger["id"])
+    view._on_act("MOVE_FORWARD")  # acts on the shown (granted) session only
+    view.following.wait_idle()
+    assert c.get(f"/api/sessions/{stranger['id']}").json()["step"] == 0
