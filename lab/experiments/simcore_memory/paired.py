@@ -3,7 +3,7 @@
     python -m lab.experiments.simcore_memory.paired [--cache runs/cache] [--runs runs/simcore_memory]
 
 Every run of ``lab.diagnostics.supervised`` scores the same held-out questions of the same 500 rooms, so a run and
-its control (the frozen network with the same forget-gate bias) can be compared question by question: the
+its control (the frozen network with the same forget-gate bias and seed) can be compared question by question: the
 interval of a paired bootstrap over rooms is narrower than the unpaired one the table gives.  The result files
 keep accuracies, not per-question answers, so each run is scored again from its saved weights (``model`` and
 ``probe.safetensors`` in its run folder, under ``--runs``) on the cached test episodes; the re-scored accuracies
@@ -92,12 +92,14 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     results = {q.parent.name: json.loads(q.read_text()) for q in sorted(HERE.glob("*/result.json"))}
-    controls = {
-        r["config"].get("core_forget_bias"): n for n, r in results.items() if r["config"]["objective"] == "frozen"
-    }
+
+    def key(r: dict) -> tuple:  # a run's control: the frozen network of the same bias and seed (same rooms)
+        return r["config"].get("core_forget_bias"), r["config"]["seed"]
+
+    controls = {key(r): n for n, r in results.items() if r["config"]["objective"] == "frozen"}
     out: dict = {}
     for name, result in results.items():
-        control = controls.get(result["config"].get("core_forget_bias"))
+        control = controls.get(key(result))
         if control is None or control == name:
             continue
         try:

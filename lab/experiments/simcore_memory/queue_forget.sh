@@ -2,7 +2,8 @@
 # Issue 31, step 2, second round: does keeping the core's timescale (a forget-gate bias of 3 at initialisation,
 # sigmoid(3) = 0.95 kept a step) let SimCore's state beat the same network at its initial weights on objects
 # last seen 5+ steps ago?  Each control is the frozen network with the same bias.  One run at a time, one thread;
-# each run resumes (--resume) from its folder if the session stops.
+# each run resumes (--resume) from its folder if the session stops.  A later --seed overrides COMMON's (argparse
+# keeps the last): the _s1 runs are other rooms, explorer, batches and initial weights.
 #   bash lab/experiments/simcore_memory/queue_forget.sh [RUN ...]   (default: all, in order)
 set -u
 cd "$(dirname "$0")/../../.."
@@ -14,10 +15,12 @@ declare -A ARGS=(
   [sc400_combo100_fb3]="$COMBO --simcore-updates 400 --core-forget-bias 3"
   [sc400_combo100_fb3_frozencore]="$COMBO --simcore-updates 400 --core-forget-bias 3 --freeze-core"
   [sc400_fb3]="--objective simcore --simcore-updates 400 --core-forget-bias 3"
+  [frozen_fb3_s1]="--objective frozen --core-forget-bias 3 --seed 1"
+  [sc400_fb3_s1]="--objective simcore --simcore-updates 400 --core-forget-bias 3 --seed 1"
   [sc1500_combo100_fb3]="$COMBO --simcore-updates 1500 --core-forget-bias 3"
   [sc1500_combo100]="$COMBO --simcore-updates 1500"
 )
-ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc400_fb3 sc1500_combo100)
+ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc400_fb3 frozen_fb3_s1 sc400_fb3_s1 sc1500_combo100)
 [ $# -gt 0 ] && ORDER=("$@")
 [ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a run already under way
 for name in "${ORDER[@]}"; do

@@ -137,10 +137,13 @@ HEADER = [
 
 
 def control_of(result: dict, runs: dict[str, dict]) -> dict | None:
-    """The frozen run of the same network at initialisation (same forget-gate bias): each run's control."""
-    bias = result["config"].get("core_forget_bias")
+    """The frozen run of the same network at initialisation (same forget-gate bias and seed): each run's control."""
+    key = (result["config"].get("core_forget_bias"), result["config"]["seed"])
     for other in runs.values():
-        if other["config"]["objective"] == "frozen" and other["config"].get("core_forget_bias") == bias:
+        if (
+            other["config"]["objective"] == "frozen"
+            and (other["config"].get("core_forget_bias"), other["config"]["seed"]) == key
+        ):
             return other
     return None
 
