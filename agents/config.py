@@ -432,7 +432,8 @@ PRESETS["cpu_distinct"] = replace(
 # tried (overshoot 16, GECO cap 100 or lambda 1, a spatial conditioning map, the ConvDRAW's own Adam group) read
 # objects last seen 5+ steps ago 5-10 points worse than the frozen network; at 3 the gate stays at 0.93 and
 # SimCore's state beats the frozen network of the same bias, paired over rooms: colour 5+ +3.9 points [+0.5, +7.5],
-# all questions 5+ +2.2 [+0.8, +3.6] (bias 3 alone, ``sc400_fb3``); the combination of the other changes with bias
+# all questions 5+ +2.2 [+0.8, +3.6] (bias 3 alone, ``sc400_fb3``; a second seed +2.7 [-1.6, +6.7] and +0.8
+# [-1.1, +2.5]); the combination of the other changes with bias
 # 3 was no better (+1.6 [+0.2, +3.1]), so they are left out to keep the comparison with ``cpu_distinct`` to one
 # change.  Not yet trained with RL.
 PRESETS["cpu_distinct_memory"] = replace(
