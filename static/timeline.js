@@ -4,9 +4,8 @@
 
 const TIMELINE_COLORS = { line: "#4c7ea8", right: "#1d7a31", wrong: "#b0b0b0", grid: "#ddd", text: "#555" };
 
-// A cleared, device-pixel-sized canvas with the probability axes drawn (0, 50 and 100% and the last step):
-// its context and the step -> x and probability -> y maps.
-function probabilityAxes(canvas, episodeSteps) {
+// A canvas sized to its CSS box in device pixels and cleared, its context drawing in CSS pixels (also trust.js).
+function clearedCanvas(canvas) {
   const dpr = window.devicePixelRatio || 1;
   const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
   if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
@@ -16,6 +15,13 @@ function probabilityAxes(canvas, episodeSteps) {
   const ctx = canvas.getContext("2d");
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   ctx.clearRect(0, 0, width, height);
+  return { ctx, width, height };
+}
+
+// A cleared, device-pixel-sized canvas with the probability axes drawn (0, 50 and 100% and the last step):
+// its context and the step -> x and probability -> y maps.
+function probabilityAxes(canvas, episodeSteps) {
+  const { ctx, width, height } = clearedCanvas(canvas);
   const pad = { left: 28, right: 6, top: 6, bottom: 14 };
   const w = width - pad.left - pad.right, h = height - pad.top - pad.bottom;
   const x = (step) => pad.left + (w * step) / Math.max(1, episodeSteps);

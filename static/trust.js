@@ -88,15 +88,7 @@ function trustFigures(agent, probe) {
 
 // A square plot with axes 0..1 both ways; returns the context and the maps.
 function unitAxes(canvas, xLabel) {
-  const dpr = window.devicePixelRatio || 1;
-  const width = canvas.clientWidth || canvas.width, height = canvas.clientHeight || canvas.height;
-  if (canvas.width !== Math.round(width * dpr) || canvas.height !== Math.round(height * dpr)) {
-    canvas.width = Math.round(width * dpr);
-    canvas.height = Math.round(height * dpr);
-  }
-  const ctx = canvas.getContext("2d");
-  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-  ctx.clearRect(0, 0, width, height);
+  const { ctx, width, height } = clearedCanvas(canvas);  // timeline.js
   const pad = { left: 26, right: 6, top: 6, bottom: 24 };
   const w = width - pad.left - pad.right, h = height - pad.top - pad.bottom;
   const y = (p) => pad.top + h * (1 - p);

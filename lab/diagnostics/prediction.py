@@ -210,11 +210,6 @@ def _prior_draws(draw: Any, states: torch.Tensor, samples: int, oracle: torch.Te
     return torch.stack([draw.sample(states, oracle) for _ in range(samples)])
 
 
-def _prior_err(draw: Any, states: torch.Tensor, targets: torch.Tensor, samples: int) -> torch.Tensor:
-    """Per-pixel MSE of frames drawn from the prior given ``states``, averaged over ``samples`` draws."""
-    return (_prior_draws(draw, states, samples) - targets).pow(2).mean((2, 3, 4)).mean(0)
-
-
 def _episode_mean_ci(values: np.ndarray, episode: np.ndarray) -> tuple[float, list[float]]:
     """Mean over predictions and a 95% normal interval from the spread of per-episode means."""
     per_episode = np.array([values[episode == e].mean() for e in np.unique(episode)])

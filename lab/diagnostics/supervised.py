@@ -683,6 +683,30 @@ def _replay_metrics(path: Path, upto: int) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- the run
+def run_data(
+    cfg: SupervisedConfig, env_cfg: EnvConfig, qcfg: QuestionConfig, episode_cache: str | Path | None = None
+) -> tuple[Episodes, Episodes, QuestionSet, QuestionSet, np.random.Generator]:
+    """A run's training and test episodes and their questions, as :func:`run` draws them (so that a run's saved
+    weights can be scored again on the same questions), and the generator the training goes on drawing from."""
+    train_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes)
+    maps = bool(cfg.oracle_condition)  # the oracle conditions on the training frames' object maps
+    train = cached_episodes(
+        episode_cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps
+    )
+    test_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes)
+    test = cached_episodes(
+        episode_cache, env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True, object_maps=True
+    )  # object maps: the prediction check's object and room pixels
+    rng = np.random.default_rng([cfg.seed, 0])
+    steps = env_cfg.episode_steps
+    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
+    test_rng = np.random.default_rng([cfg.seed, 1])
+    test_q = build_questions(
+        test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps, pixels=test.pixels
+    )
+    return train, test, train_q, test_q, rng
+
+
 def run(
     cfg: SupervisedConfig,
     out: str | Path | None = None,
@@ -704,22 +728,7 @@ def run(
         folder.mkdir(parents=True, exist_ok=True)
     model, env_cfg = build_model(cfg)
     qcfg = QuestionConfig.for_env(env_cfg)
-    train_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes)
-    maps = bool(cfg.oracle_condition)  # the oracle conditions on the training frames' object maps
-    train = cached_episodes(
-        episode_cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps
-    )
-    test_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK + 1, cfg.test_episodes)
-    test = cached_episodes(
-        episode_cache, env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True, object_maps=True
-    )  # object maps: the prediction check's object and room pixels
-    rng = np.random.default_rng([cfg.seed, 0])
-    steps = env_cfg.episode_steps
-    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
-    test_rng = np.random.default_rng([cfg.seed, 1])
-    test_q = build_questions(
-        test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps, pixels=test.pixels
-    )
+    train, test, train_q, test_q, rng = run_data(cfg, env_cfg, qcfg, episode_cache)
     levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
     if not levels:
         raise ValueError("no level has both training and test questions: collect more episodes")

@@ -30,6 +30,15 @@ BASE_URL = "http://127.0.0.1"
 _SESSION_PATH = re.compile(r"^(?:https?://[^/]+)?/api/sessions/([^/?#]+)")
 
 
+LIT_PIXELS = """(canvas) => {
+  const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+  let lit = 0;
+  for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 100) lit++;
+  return lit;
+}"""
+"""A page function: how many pixels of a canvas are drawn (alpha > 100), for browser tests of a drawing."""
+
+
 class AppClient(TestClient):
     """A TestClient on ``http://127.0.0.1`` that sends the tokens of the sessions it created."""
 

@@ -18,18 +18,12 @@ import httpx
 import pytest
 
 from app.settings import default_checkpoint
-from tests.app.client import free_port, serving
+from tests.app.client import LIT_PIXELS, free_port, serving
 
 CHECKPOINT = default_checkpoint()
 ROOM_MATES = [Path(CHECKPOINT or ".").parent / name for name in ("cpca_cpu_distinct", "lstm_cpu_distinct")]
 assert CHECKPOINT is not None and all(p.is_dir() for p in ROOM_MATES), "the shipped checkpoints are committed"
 HD_WIDTH, DISPLAY_SCALE = 384, 2  # the camera 384 px wide; the agent's own 48x36 input upscaled twice
-RING_PIXELS = """(canvas) => {
-  const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
-  let lit = 0;
-  for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 100) lit++;
-  return lit;
-}"""
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +121,7 @@ def test_the_measured_accuracy_is_shown_beside_the_bars(page, server_url):
 
 def test_knowledge_rings_are_drawn_and_an_object_can_be_followed(page):
     page.wait_for_function("document.querySelectorAll('#objects li').length >= 1", timeout=30_000)
-    page.wait_for_function(f"({RING_PIXELS})(document.getElementById('map-rings')) > 200", timeout=30_000)
+    page.wait_for_function(f"({LIT_PIXELS})(document.getElementById('map-rings')) > 200", timeout=30_000)
     n = page.locator("#objects li").count()
     assert n == len(page.evaluate("state.views[0].knowledgeHistory.at(-1).objects"))
     page.locator("#objects li").first.click()

@@ -9,14 +9,7 @@ import json
 import pytest
 
 from tests.app.audited import audited_checkpoint
-from tests.app.client import free_port, serving
-
-LIT_PIXELS = """(canvas) => {
-  const d = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
-  let lit = 0;
-  for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 100) lit++;
-  return lit;
-}"""
+from tests.app.client import LIT_PIXELS, free_port, serving
 
 
 @pytest.fixture(scope="module")

@@ -57,15 +57,6 @@ def client():
         yield c
 
 
-@pytest.fixture
-def c(client):
-    yield client
-    manager = client.app.state.manager
-    for s in manager.list():
-        manager.close(s.id)
-    client.tokens.clear()
-
-
 def started(c, steps: int, **body) -> str:
     r = c.post("/api/sessions", json={"seed": SEED, "level": "color", **body})
     assert r.status_code == 201, r.text

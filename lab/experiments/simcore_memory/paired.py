@@ -21,15 +21,12 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-import numpy as np
 import safetensors.torch
 import torch
 
-from agents.probing.evaluate import eval_seeds
-from agents.probing.posthoc import PosthocConfig, build_questions, paired_readers, score_levels
+from agents.probing.posthoc import PosthocConfig, paired_readers, score_levels
 from env.questions import LEVELS, QuestionConfig
 from lab.diagnostics import supervised
-from lab.diagnostics.episodes import cached_episodes
 
 HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "simcore_memory"
 SCORED = "scored.json.gz"
@@ -50,18 +47,7 @@ def rescore(result: dict, weights: Path, cache: str) -> dict:
     probe = supervised.build_probe(model, qcfg, cfg)
     probe.load_state_dict(safetensors.torch.load_file(weights / "probe.safetensors"))
     model.eval(), probe.eval()
-    train_seeds = eval_seeds(cfg.seed, supervised.SUPERVISED_BLOCK, cfg.train_episodes)
-    test_seeds = eval_seeds(cfg.seed, supervised.SUPERVISED_BLOCK + 1, cfg.test_episodes)
-    maps = bool(cfg.oracle_condition)
-    train = cached_episodes(cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps)
-    test = cached_episodes(cache, env_cfg, test_seeds, cfg.seed, "test rooms", visibility=True, object_maps=True)
-    steps = env_cfg.episode_steps
-    rng = np.random.default_rng([cfg.seed, 0])  # as supervised.run draws them: the same questions
-    train_q = build_questions(train.objects, qcfg, LEVELS, rng, seen_step=train.seen_step, never=steps)
-    test_rng = np.random.default_rng([cfg.seed, 1])
-    test_q = build_questions(
-        test.objects, qcfg, LEVELS, test_rng, seen_step=test.seen_step, never=steps, pixels=test.pixels
-    )
+    _, test, train_q, test_q, _ = supervised.run_data(cfg, env_cfg, qcfg, cache)  # the run's own questions
     levels = [lv for lv in LEVELS if lv in train_q.answers and lv in test_q.answers]
     states = supervised.state_set(model, test, env_cfg, cfg.blind)
     pcfg = PosthocConfig(eval_per_level=cfg.eval_per_level, seed=cfg.seed, control=False, compositional=False)
