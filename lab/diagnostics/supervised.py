@@ -73,7 +73,7 @@ import torch
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from agents.auxiliary import SimCoreAuxLoss
+from agents.auxiliary import CpcAuxLoss, SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.loading import load_agent
@@ -90,7 +90,8 @@ from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encode
 from lab.diagnostics.episodes import Episodes, cached_episodes, time_major
 
 MEMORIES = ("lstm", "mean")
-OBJECTIVES = ("qa", "simcore", "frozen")
+OBJECTIVES = ("qa", "simcore", "cpca", "frozen")
+PREDICTIVE = ("simcore", "cpca")  # objectives whose head simulates from the core's states
 RESUME_FILE = "resume.safetensors"
 RESUME_FORMAT = "agents.diagnostics.supervised/resume-v1"  # the tag files had before the move to lab/
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
@@ -130,12 +131,13 @@ class SupervisedConfig:
     """A checkpoint whose agent network starts the run (else: random weights of the ``cpu`` training preset)."""
     objective: str = "qa"
     """What trains the network: ``qa``, the probe's loss (no stop-gradient); ``simcore``, the SimCore loss
-    alone, the probe reading the detached state; ``frozen``, nothing (the control: the probe on the state of
-    the network at its initial weights, detached)."""
+    alone, the probe reading the detached state; ``cpca``, the CPC|A loss alone (the ``head_preset``'s simulation
+    network and discriminator), the same way; ``frozen``, nothing (the control: the probe on the state of the
+    network at its initial weights, detached)."""
     kappa: float | None = None
     """``simcore``: GECO's reconstruction target (None: the ``cpu`` preset's)."""
     overshoot: int | None = None
-    """``simcore``: the longest simulation K (None: the ``cpu`` preset's)."""
+    """``simcore`` or ``cpca``: the longest simulation K (None: the ``head_preset``'s)."""
     lambda_max: float | None = None
     """``simcore``: GECO's largest multiplier (None: the ``cpu`` preset's)."""
     lambda_init: float | None = None
@@ -158,14 +160,14 @@ class SupervisedConfig:
     own, its gradient clipped apart from the network's and the probe's (None: today's, the head in the probe's
     group at ``learning_rate``, under the clip shared by all the parameters)."""
     probe_after: bool = False
-    """``simcore`` or ``frozen``: train the network first (``simcore``: ``simcore_updates`` updates of SimCore's loss
-    alone, its own Adam, rooms drawn by a generator of their own), then the probe for ``updates`` updates on the
+    """``simcore``, ``cpca`` or ``frozen``: train the network first (``simcore`` / ``cpca``: ``simcore_updates``
+    updates of the head's loss alone, its own Adam, rooms drawn by a generator of their own), then the probe for ``updates`` updates on the
     final network's detached states, computed once for every training room, its batches those the frozen control
     draws.  The probe then reads one fixed network, as the post-hoc probe does, and its budget is the same whatever
     the network's training cost (a SimCore update costs ~6 probe updates).  False: the probe learns beside the
     network, reading its state as it changes (the issue 31 figures)."""
     simcore_updates: int | None = None
-    """``probe_after``: SimCore's updates before the probe's (None: ``updates``)."""
+    """``probe_after``: the predictive head's (SimCore's or CPC|A's) updates before the probe's (None: ``updates``)."""
     freeze_core: bool = False
     """``simcore``: keep the core LSTM at its initial weights, so that SimCore's gradient trains the encoder (through
     the core) and the head only.  400 SimCore updates lower the core's mean forget gate (layer 0: 0.72 to 0.64)
@@ -241,13 +243,12 @@ class SupervisedConfig:
             raise ValueError(f"SupervisedConfig.memory must be one of {MEMORIES}, got {self.memory!r}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"SupervisedConfig.objective must be one of {OBJECTIVES}, got {self.objective!r}")
-        if self.objective == "simcore" and (self.memory != "lstm" or self.blind):
+        if self.objective in PREDICTIVE and (self.memory != "lstm" or self.blind):
             raise ValueError(
-                "objective simcore predicts the frames from the LSTM core's states: use memory lstm, not blind"
+                f"objective {self.objective} predicts from the LSTM core's states: use memory lstm, not blind"
             )
         simcore_only = {
             "kappa": self.kappa,
-            "overshoot": self.overshoot,
             "lambda_max": self.lambda_max,
             "lambda_init": self.lambda_init,
             "target_downsample": self.target_downsample,
@@ -258,14 +259,16 @@ class SupervisedConfig:
         }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
-        if self.probe_after and (self.objective not in ("simcore", "frozen") or self.dense):
-            raise ValueError("probe_after applies to objective simcore or frozen, without dense questions")
-        if self.simcore_updates is not None and (not self.probe_after or self.objective != "simcore"):
-            raise ValueError("simcore_updates needs probe_after and objective simcore")
+        if self.overshoot is not None and self.objective not in PREDICTIVE:
+            raise ValueError("overshoot only applies to objective simcore or cpca")
+        if self.probe_after and (self.objective not in (*PREDICTIVE, "frozen") or self.dense):
+            raise ValueError("probe_after applies to objective simcore, cpca or frozen, without dense questions")
+        if self.simcore_updates is not None and (not self.probe_after or self.objective not in PREDICTIVE):
+            raise ValueError("simcore_updates needs probe_after and objective simcore or cpca")
         if self.simcore_updates is not None and self.simcore_updates < 0:
             raise ValueError(f"simcore_updates must be >= 0, got {self.simcore_updates}")
-        if self.freeze_core and self.objective != "simcore":
-            raise ValueError("freeze_core applies to objective simcore")
+        if self.freeze_core and self.objective not in PREDICTIVE:
+            raise ValueError("freeze_core applies to objective simcore or cpca")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -342,12 +345,18 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
     )
 
 
-def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | None:
+def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | CpcAuxLoss | None:
     """``simcore``: the ``head_preset``'s simulation network and ConvDRAW with GECO (and the config's overrides),
-    modelling ``env_cfg``'s frames."""
-    if cfg.objective != "simcore":
+    modelling ``env_cfg``'s frames; ``cpca``: its simulation network and CPC|A discriminator (the frame embeddings
+    of the network ``train_preset`` builds)."""
+    if cfg.objective not in PREDICTIVE:
         return None
     train = TRAIN_PRESETS[cfg.head_preset]
+    if cfg.objective == "cpca":
+        simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
+        embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
+        torch.manual_seed(cfg.seed + 2)
+        return CpcAuxLoss(simulation, replace(train.cpca, embedding_dim=embedding)).train()
     overrides = {"kappa": cfg.kappa, "lambda_max": cfg.lambda_max, "frame_height": env_cfg.height}
     overrides["lambda_init"] = cfg.lambda_init
     overrides |= {"frame_width": env_cfg.width, "spatial_condition": cfg.spatial_condition}
@@ -360,12 +369,17 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | No
 
 
 def predictive_loss(
-    model: EpisodeReader, head: SimCoreAuxLoss, episodes: Episodes, rows: np.ndarray
+    model: EpisodeReader, head: SimCoreAuxLoss | CpcAuxLoss, episodes: Episodes, rows: np.ndarray
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, float]]:
-    """SimCore's loss on whole episodes ``rows`` (GECO's Lagrangian, normalised as in training), the final
-    state ``(h, c)`` and the head's metrics."""
+    """The head's loss on whole episodes ``rows`` (SimCore: GECO's Lagrangian, normalised as in training; CPC|A:
+    the discriminator's binary cross-entropy), the final state ``(h, c)`` and the head's metrics."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
+    if isinstance(head, CpcAuxLoss):
+        sim = head.simulation(out.states, actions, notdone)
+        bce, accuracy = head.cpca(sim, out.embeddings)
+        info = {"cpca_bce": float(bce.detach()), "cpca_accuracy": float(accuracy)}
+        return bce, out.final_state.h, out.final_state.c, info
     masks = episodes.object_mask(rows) if head.simcore.cfg.oracle_condition else None
     loss, result = head.predict(out.states, actions, notdone, frames, masks)
     metrics = {
@@ -377,7 +391,7 @@ def predictive_loss(
 
 
 def pretrain_simcore(
-    model: EpisodeReader, head: SimCoreAuxLoss, episodes: Episodes, cfg: SupervisedConfig, metrics: Any = None
+    model: EpisodeReader, head: SimCoreAuxLoss | CpcAuxLoss, episodes: Episodes, cfg: SupervisedConfig, metrics: Any = None
 ) -> float:
     """``probe_after``: ``simcore_updates`` Adam updates of SimCore's loss alone on the network and the head (the
     network at ``agent_learning_rate``, the head at ``head_learning_rate`` clipped apart, else at
@@ -398,7 +412,8 @@ def pretrain_simcore(
     )
     model.train()
     head.train()
-    bar = tqdm(range(updates), desc="simcore", unit="update", file=sys.stderr, dynamic_ncols=True)
+    phase = cfg.objective  # simcore or cpca: the head's loss alone
+    bar = tqdm(range(updates), desc=phase, unit="update", file=sys.stderr, dynamic_ncols=True)
     for update in bar:
         rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
         loss, _, _, info = predictive_loss(model, head, episodes, rooms)
@@ -408,9 +423,11 @@ def pretrain_simcore(
             nn.utils.clip_grad_norm_(params, 40.0)
         opt.step()
         if metrics is not None:
-            metrics.write(json.dumps({"phase": "simcore", "update": update + 1, "loss": float(loss.detach()), **info}))
+            metrics.write(json.dumps({"phase": phase, "update": update + 1, "loss": float(loss.detach()), **info}))
             metrics.write("\n")
-        if update % 25 == 0:
+        if update % 25 == 0 and phase == "cpca":
+            bar.set_postfix(bce=f"{info['cpca_bce']:.4f}", acc=f"{info['cpca_accuracy']:.3f}")
+        elif update % 25 == 0:
             bar.set_postfix(
                 err=f"{info['simcore_err']:.4f}", kl=f"{info['simcore_kl']:.1f}", lam=f"{info['simcore_lambda']:.3g}"
             )
@@ -861,7 +878,7 @@ def run(
         "simcore_seconds": None if simcore_seconds is None else round(simcore_seconds, 1),
         "encoder_pretrain": pretrained,
     }
-    if head is not None:
+    if isinstance(head, SimCoreAuxLoss):
         from lab.diagnostics.prediction import PredictionConfig, measure, summarise
 
         head.eval()
@@ -903,6 +920,8 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
     if config.get("objective", "qa") == "simcore":
         kappa = result["geco"]["kappa"]
         title = f"probe on a network trained by SimCore alone (kappa {kappa}), scripted-explorer episodes"
+    elif config.get("objective") == "cpca":
+        title = "probe on a network trained by CPC|A alone, scripted-explorer episodes"
     else:
         title = f"end-to-end QA on scripted-explorer episodes ({mode})"
     fig.suptitle(title, fontsize=10)

@@ -160,3 +160,23 @@ def test_a_frozen_core_keeps_its_weights_while_simcore_trains_the_encoder(tiny_p
     assert any(not torch.equal(trained[k], initial.state_dict()[k]) for k in encoder)
     with pytest.raises(ValueError, match="freeze_core"):
         _tiny_run(tiny_preset, 1, freeze_core=True)
+
+
+def test_a_cpca_run_trains_the_network_by_cpca_alone_then_the_probe(tiny_preset: str, tmp_path) -> None:
+    cfg = _tiny_run(tiny_preset, 2, objective="cpca", probe_after=True, simcore_updates=3, overshoot=2)
+    head = supervised.build_head(cfg, TINY_ROOM)
+    assert isinstance(head, supervised.CpcAuxLoss) and head.simulation.cfg.overshoot == 2
+    initial, _ = supervised.build_model(cfg)
+    result = supervised.run(cfg, tmp_path)
+    import safetensors.torch
+
+    trained = safetensors.torch.load_file(tmp_path / "model.safetensors")
+    assert any(not torch.equal(trained[k], v) for k, v in initial.state_dict().items())  # CPC|A moved it
+    rows = [line for line in (tmp_path / "metrics.jsonl").read_text().splitlines() if '"phase": "cpca"' in line]
+    assert len(rows) == 3 and all('"cpca_bce"' in r for r in rows)
+    assert "by_recency" in result["overall"]["seen"] and "prediction" not in result  # no frames to model
+    assert (tmp_path / "head.safetensors").is_file()
+    with pytest.raises(ValueError, match="only apply to objective simcore"):
+        _tiny_run(tiny_preset, 1, objective="cpca", lambda_max=10.0)
+    with pytest.raises(ValueError, match="overshoot"):
+        _tiny_run(tiny_preset, 1, objective="frozen", overshoot=4)
