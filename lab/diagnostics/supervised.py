@@ -160,11 +160,11 @@ class SupervisedConfig:
     own, its gradient clipped apart from the network's and the probe's (None: today's, the head in the probe's
     group at ``learning_rate``, under the clip shared by all the parameters)."""
     probe_after: bool = False
-    """``simcore``, ``cpca`` or ``frozen``: train the network first (``simcore`` / ``cpca``: ``simcore_updates``
-    updates of the head's loss alone, its own Adam, rooms drawn by a generator of their own), then the probe for ``updates`` updates on the
-    final network's detached states, computed once for every training room, its batches those the frozen control
-    draws.  The probe then reads one fixed network, as the post-hoc probe does, and its budget is the same whatever
-    the network's training cost (a SimCore update costs ~6 probe updates).  False: the probe learns beside the
+    """``simcore``, ``cpca`` or ``frozen``: train the network first (``simcore`` / ``cpca``: ``simcore_updates`` updates
+    of the head's loss alone, its own Adam, rooms drawn by a generator of their own), then the probe for ``updates``
+    updates on the final network's detached states, computed once for every training room, its batches those the frozen
+    control draws.  The probe then reads one fixed network, as the post-hoc probe does, and its budget is the same
+    whatever the network's training cost (a SimCore update costs ~6 probe updates).  False: the probe learns beside the
     network, reading its state as it changes (the issue 31 figures)."""
     simcore_updates: int | None = None
     """``probe_after``: the predictive head's (SimCore's or CPC|A's) updates before the probe's (None: ``updates``)."""
@@ -391,7 +391,11 @@ def predictive_loss(
 
 
 def pretrain_simcore(
-    model: EpisodeReader, head: SimCoreAuxLoss | CpcAuxLoss, episodes: Episodes, cfg: SupervisedConfig, metrics: Any = None
+    model: EpisodeReader,
+    head: SimCoreAuxLoss | CpcAuxLoss,
+    episodes: Episodes,
+    cfg: SupervisedConfig,
+    metrics: Any = None,
 ) -> float:
     """``probe_after``: ``simcore_updates`` Adam updates of SimCore's loss alone on the network and the head (the
     network at ``agent_learning_rate``, the head at ``head_learning_rate`` clipped apart, else at
