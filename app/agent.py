@@ -33,12 +33,12 @@ from agents.loading import load_agent, load_simcore_head
 from agents.nets import CoreState, LSTMAgent, make_agent
 from agents.probe import QAProbe
 from agents.probing.saved_probe import load_probe
+from agents.probing.served import LevelAnswers, served_probabilities
 from agents.probing.temperature import Temperatures, online_temperatures, posthoc_temperatures, question_level
 from app.accuracy import POSTHOC_DIR, Accuracy, online_accuracy, posthoc_accuracy
 from app.settings import ServerSettings
 from env.config import EnvConfig
 from env.config import preset as env_preset
-from env.questions.balance import balanced_answer_distribution
 from env.questions.config import QuestionConfig
 from env.questions.vocab import Vocabulary, vocabulary
 
@@ -90,13 +90,14 @@ class InspectedAgent:
     generative: SimCoreAuxLoss | None = None
     """A SimCore agent's generative model (simulation network + ConvDRAW), which the imagination view draws from;
     None for agents without one (or an export that keeps no ``head.safetensors``)."""
+    answer_sets: LevelAnswers = field(init=False, repr=False)
+    """The answers a question of each level can have in the agent's rooms (the served softmax's masks)."""
     _answer_ids: torch.Tensor = field(init=False, repr=False)
-    _level_answers: dict[str, torch.Tensor] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.name = self.name or self.kind
-        answers = [self.vocab.entries.index(a) for a in self.vocab.answers]
-        self._answer_ids = torch.tensor(answers, dtype=torch.long)
+        self.answer_sets = LevelAnswers(self.vocab, self.qcfg)
+        self._answer_ids = self.answer_sets.columns
         if self.accuracy is None:
             folder = self.folder if self.probe_trained else None
             self.accuracy = online_accuracy(folder, self.qcfg, self.temperatures)
@@ -121,23 +122,15 @@ class InspectedAgent:
     def level_answers(self, level: str | None) -> torch.Tensor:
         """``[answers]`` bool: the answers a question of ``level`` can have in this agent's rooms (every answer for
         no template question): the answers of the episode sampler's balanced distribution of the level."""
-        if level is None:
-            return torch.ones(len(self.vocab.answers), dtype=torch.bool)
-        if level not in self._level_answers:
-            possible = {a for _, a in balanced_answer_distribution(level, "all", self.qcfg)}
-            self._level_answers[level] = torch.tensor([a in possible for a in self.vocab.answers])
-        return self._level_answers[level]
+        return self.answer_sets.allowed(level)
 
     def served_probabilities(self, logits: torch.Tensor, levels: list[str | None], kind: ProbeKind = "online"):
         """What the page's bars show for answer logits ``[Q, answers]`` of questions of ``levels``: the softmax of the
         logits divided by each question's level's temperature, over the answers its level can have where the
-        probe's calibration says so (:attr:`agents.probing.temperature.Temperatures.answer_mask`), else over all."""
-        t = self.temperatures_for(kind)
-        temps = torch.tensor([[t.of(level)] for level in levels], dtype=logits.dtype)
-        if t.answer_mask:
-            allowed = torch.stack([self.level_answers(level) for level in levels])  # [Q, answers]
-            logits = logits.masked_fill(~allowed, float("-inf"))
-        return torch.softmax(logits / temps, dim=-1)
+        probe's calibration says so (:attr:`agents.probing.temperature.Temperatures.answer_mask`), else over all:
+        :func:`agents.probing.served.served_probabilities`, which ``agents.evaluate`` and ``agents.probe calibrate``
+        score too."""
+        return served_probabilities(logits, levels, self.temperatures_for(kind), self.answer_sets)
 
     @property
     def probe_kinds(self) -> tuple[ProbeKind, ...]:

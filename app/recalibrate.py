@@ -33,19 +33,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.probing.temperature import (
-    Temperatures,
-    fit_temperature,
-    write_online_temperature,
-    write_posthoc_temperature,
-)
+from agents.probing.served import fit_level_temperature, served_probabilities
+from agents.probing.temperature import Temperatures, write_online_temperature, write_posthoc_temperature
 from app.accuracy import AUDIT_FILE, POSTHOC_DIR, read_audit
 from app.agent import InspectedAgent, ProbeKind, checkpoint_agent
 from app.audit import AuditConfig, Moment, play_moment, report, score
 from app.sessions.stepping import EpisodeStepper
 
-MASKED_RANGE = (0.05, 1000.0)
-"""Temperatures searched: a level whose confidence carries no ranking fits a very large T (an even spread)."""
 FOLDS = 2
 METHOD = (
     "temperature scaling per question level over the level's own answers (issue 33): each level's softmax runs over "
@@ -54,14 +48,10 @@ METHOD = (
 )
 
 
-def masked_logits(agent: InspectedAgent, logits: torch.Tensor, level: str) -> torch.Tensor:
-    """``logits`` ``[N, answers]`` with every answer a question of ``level`` cannot have at minus infinity."""
-    return logits.masked_fill(~agent.level_answers(level), float("-inf"))
-
-
 def fit_level(agent: InspectedAgent, logits: torch.Tensor, truth: torch.Tensor, level: str) -> float:
-    """The level's temperature over its own answers (NLL, :func:`~agents.probing.temperature.fit_temperature`)."""
-    return fit_temperature(masked_logits(agent, logits, level).clamp_min(-1e9), truth, bounds=MASKED_RANGE)
+    """The level's temperature over its own answers (:func:`agents.probing.served.fit_level_temperature`, which
+    ``agents.probe calibrate --answer-mask`` fits with too)."""
+    return fit_level_temperature(logits, truth, level, agent.answer_sets)
 
 
 def refit(
@@ -78,7 +68,8 @@ def refit(
         for f in range(FOLDS):
             t = fit_level(agent, logits[rows[fold != f]], truth[rows[fold != f]], level)
             test = rows[fold == f]
-            held_out[test] = (masked_logits(agent, logits[test], level) / t).softmax(-1)
+            scored_at = Temperatures(t, {}, answer_mask=True)  # the fold's T, as served
+            held_out[test] = served_probabilities(logits[test], [level] * len(test), scored_at, agent.answer_sets)
             folds[level].append(round(t, 4))
         own[level] = fit_level(agent, logits[rows], truth[rows], level)
     old = agent.temperatures_for(probe)

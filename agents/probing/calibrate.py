@@ -7,7 +7,9 @@ same episodes.  Each probe's temperatures, one per level and a pooled one
 (:func:`agents.probing.temperature.fit_temperatures`), are fitted on these pairs and written beside it
 (:mod:`agents.probing.temperature` says where); ``--check-episodes`` more episodes per level, on other rooms,
 measure each level's ECE and reliability bins before and after (and, in ``pooled_t``, what the one pooled
-temperature would give each level).
+temperature would give each level).  With ``--answer-mask`` each level's temperature is fitted over the answers
+its level can have (:mod:`agents.probing.served`: the app's level-masked softmax, ``"answer_mask": "level"``), and
+"after" and the NLLs score the served probabilities; "before" is always ``T = 1`` over the whole vocabulary.
 
 Rooms: the fit uses ``eval_seeds(seed, CALIBRATION_BLOCK + i, n)`` and the check ``eval_seeds(seed, CHECK_BLOCK + i,
 n)`` for the i-th level of :data:`env.questions.LEVELS`: apart from ``agents.evaluate``'s blocks (0 to 10, whose
@@ -33,10 +35,12 @@ from agents.loading import load_agent
 from agents.probe import QAProbe
 from agents.probing.evaluate import PROBES, _policy_generator, answer_logits, eval_seeds, play_level
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
+from agents.probing.served import LevelAnswers, fit_level_temperature, nll, served_probabilities
 from agents.probing.temperature import (
     MIN_LEVEL_PAIRS,
     Temperatures,
     before_after,
+    fit_temperature,
     fit_temperatures,
     temperature_nll,
     write_online_temperature,
@@ -55,6 +59,13 @@ CHECK_BLOCK = 300
 METHOD = (
     "temperature scaling (Guo et al. 2017) per question level: each level's T > 0 minimises the NLL of "
     f"softmax(logits / T) on its fit pairs (levels with fewer than {MIN_LEVEL_PAIRS} keep the pooled T)"
+)
+
+MASKED_METHOD = (
+    "temperature scaling per question level over the level's own answers (issue 33; app.recalibrate's method): each "
+    "level's softmax runs over the answers a question of that level can have in the agent's rooms, its T > 0 "
+    f"minimising the NLL of that softmax on its fit pairs (levels with fewer than {MIN_LEVEL_PAIRS} keep the pooled "
+    "T); questions of no template: the pooled T over every answer"
 )
 
 
@@ -80,6 +91,9 @@ class CalibrateConfig:
     """Equal-width confidence bins of the ECE."""
     write: bool = True
     """Write each fitted temperature beside its probe (--no-write: report only)."""
+    answer_mask: bool = False
+    """Fit each level's temperature over the answers its level can have (written as "answer_mask": "level", served so
+    by the app), instead of over the whole vocabulary."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.check_episodes < 0 or self.batch_size < 1 or self.bins < 1:
@@ -148,48 +162,108 @@ def _nll(logits: torch.Tensor, answers: torch.Tensor, rows: torch.Tensor) -> flo
     return round(temperature_nll(logits.double() / rows.unsqueeze(-1), answers, 1.0), 4)
 
 
+Logits = dict[str, tuple[dict[str, torch.Tensor], torch.Tensor]]
+"""Per level: each probe's logits over the vocabulary ``[N, V]``, and the right answers' entry ids ``[N]``."""
+
+
+def fit_probe(per_level: Logits, name: str, served: LevelAnswers | None) -> Temperatures:
+    """Probe ``name``'s temperatures: over the whole vocabulary (:func:`fit_temperatures`), or with ``served``
+    each level's over its own answers (:func:`agents.probing.served.fit_level_temperature`, as ``app.recalibrate``
+    fits) and the pooled one, for questions of no template, over every answer."""
+    if served is None:
+        return fit_temperatures({lv: (lg[name], a) for lv, (lg, a) in per_level.items()})
+    answer_logits = {lv: served.answer_logits(lg[name].double(), a) for lv, (lg, a) in per_level.items()}
+    pooled = fit_temperature(torch.cat([z for z, _ in answer_logits.values()]),
+                             torch.cat([y for _, y in answer_logits.values()]))  # fmt: skip
+    own = {
+        lv: fit_level_temperature(z, y, lv, served) for lv, (z, y) in answer_logits.items() if len(y) >= MIN_LEVEL_PAIRS
+    }
+    return Temperatures(pooled, own, answer_mask=True)
+
+
+def served_after(
+    per_level: Logits, name: str, t: Temperatures, served: LevelAnswers | None, levels: list[str]
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Where ``t`` masks: the served probabilities ``[N, answers]`` of probe ``name`` on ``levels``' questions
+    pooled (:func:`agents.probing.served.served_probabilities`, the app's) and the right answers' indices; else
+    None (the logits at ``t`` are what is served, over the vocabulary)."""
+    if not t.answer_mask:
+        return None
+    if served is None:
+        raise ValueError("a level-masked calibration needs the room's level answers")
+    probs, truth = [], []
+    for lv in levels:
+        lg, a = per_level[lv]
+        z, y = served.answer_logits(lg[name].double(), a)
+        probs.append(served_probabilities(z, [lv] * len(y), t, served))
+        truth.append(y)
+    return torch.cat(probs), torch.cat(truth)
+
+
+def _figures(per_level: Logits, name: str, t: Temperatures, served: LevelAnswers | None, bins: int) -> dict:
+    """Per level and ``overall``: :func:`before_after` of probe ``name`` at ``t`` (as served where it masks)."""
+    out = {
+        lv: before_after(lg[name], a, t.of(lv), bins, after=served_after(per_level, name, t, served, [lv]))
+        for lv, (lg, a) in per_level.items()
+    }
+    logits, answers, rows = _pooled(per_level, name, t)
+    out["overall"] = before_after(logits, answers, rows, bins, after=served_after(per_level, name, t, served,
+                                                                                   list(per_level)))  # fmt: skip
+    return out
+
+
+def _nll_at(per_level: Logits, name: str, t: Temperatures, served: LevelAnswers | None) -> float:
+    """The NLL of probe ``name``'s right answers at ``t``, as served."""
+    after = served_after(per_level, name, t, served, list(per_level))
+    if after is not None:
+        return round(nll(*after), 4)
+    logits, answers, rows = _pooled(per_level, name, t)
+    return _nll(logits, answers, rows)
+
+
 def calibrate(checkpoint: str | Path, cfg: CalibrateConfig | None = None) -> dict[str, Any]:
     """Fit each probe's temperature on held-out rooms, check it on others, write it (module docstring)."""
     cfg = cfg or CalibrateConfig()
     start = time.perf_counter()
     agent, probes = _probes(checkpoint, cfg.probes)
     folder = agent.checkpoint.folder
+    served = LevelAnswers.for_env(agent.env_cfg) if cfg.answer_mask else None
+    method = MASKED_METHOD if cfg.answer_mask else METHOD
     fit = collect_logits(agent.model, probes, agent.env_cfg, cfg, CALIBRATION_BLOCK, cfg.episodes, "fit rooms")
     check = None
     if cfg.check_episodes:
         check = collect_logits(agent.model, probes, agent.env_cfg, cfg, CHECK_BLOCK, cfg.check_episodes, "check rooms")
     policy = "greedy" if cfg.greedy else "sampled"
-    report: dict[str, Any] = {"checkpoint": str(folder), "method": METHOD, "config": asdict(cfg), "probes": {}}
+    report: dict[str, Any] = {"checkpoint": str(folder), "method": method, "config": asdict(cfg), "probes": {}}
     for name in probes:
-        t = fit_temperatures({lv: (lg[name], a) for lv, (lg, a) in fit.items()})
-        logits, answers, rows = _pooled(fit, name, t)
+        t = fit_probe(fit, name, served)
+        one_t = Temperatures(t.default, {}, t.answer_mask)  # the pooled T for every level
+        overall = _figures(fit, name, t, served, cfg.bins)["overall"]
         details: dict[str, Any] = {
-            "method": METHOD,
+            "method": method,
             **t.to_json(),
             "fit": {
                 "seed": cfg.seed,
                 "blocks": [CALIBRATION_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
                 "episodes_per_level": cfg.episodes,
-                "n": len(answers),
+                "n": overall["before"]["n"],
                 "policy": policy,
-                "nll_before": _nll(logits, answers, torch.ones_like(rows)),
-                "nll_after": _nll(logits, answers, rows),
-                "nll_pooled_t": _nll(logits, answers, torch.full_like(rows, t.default)),
-                **before_after(logits, answers, rows, cfg.bins),
+                "nll_before": _nll_at(fit, name, Temperatures(), served),
+                "nll_after": _nll_at(fit, name, t, served),
+                "nll_pooled_t": _nll_at(fit, name, one_t, served),
+                **overall,
             },
         }
         if check is not None:
-            levels = {lv: before_after(lg[name], a, t.of(lv), cfg.bins) for lv, (lg, a) in check.items()}
-            pooled_t = {lv: before_after(lg[name], a, t.default, cfg.bins)["after"] for lv, (lg, a) in check.items()}
-            logits, answers, rows = _pooled(check, name, t)
+            pooled_t = _figures(check, name, one_t, served, cfg.bins)
             details["check"] = {
                 "seed": cfg.seed,
                 "blocks": [CHECK_BLOCK + LEVELS.index(lv) for lv in cfg.levels],
                 "episodes_per_level": cfg.check_episodes,
                 "policy": policy,
-                **levels,
-                "overall": before_after(logits, answers, rows, cfg.bins),
-                "pooled_t": pooled_t,  # each level at the one pooled T: what a single temperature would give
+                **_figures(check, name, t, served, cfg.bins),
+                # each level at the one pooled T: what a single temperature would give
+                "pooled_t": {lv: pooled_t[lv]["after"] for lv in check},
             }
         if cfg.write:
             write = write_online_temperature if name == "online" else write_posthoc_temperature

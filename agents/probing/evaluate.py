@@ -34,8 +34,14 @@ Every level and ``overall`` also holds ``"calibration": {"temperature", "before"
 (``[{"confidence", "accuracy", "n"}]``, :func:`agents.probing.stats.calibration`) at ``T = 1`` and at the probe's
 fitted temperature for the level (:mod:`agents.probing.temperature`; ``python -m agents.probe calibrate`` fits it
 on other held-out rooms; 1 where it was never fitted, and then before and after agree); the top level's
-``temperature`` and ``temperatures`` say which were used.  With fewer than about 1,000
-episodes per level the ECE is biased upward.
+``temperature`` and ``temperatures`` say which were used.  Where the calibration records ``"answer_mask":
+"level"`` (so does the output), "after" scores the probabilities the app serves
+(:func:`agents.probing.served.served_probabilities`: each question's softmax over the answers its level can have,
+at the level's temperature), whose top answer can differ from the probe's over the vocabulary (an impossible one
+gives way), and every level and ``overall`` also holds ``"served_accuracy"`` (``{"accuracy", "ci95", "n"}`` of the
+served top answer); ``"accuracy"`` stays the probe's own top-1 over the vocabulary (the paper's protocol) and
+"before" its softmax at ``T = 1`` over the vocabulary.  With fewer than about 1,000 episodes per level the ECE is
+biased upward.
 """
 
 from __future__ import annotations
@@ -58,7 +64,8 @@ from agents.checkpoint import CheckpointError
 from agents.loading import LoadedAgent, load_agent
 from agents.nets import ActionSampler
 from agents.probing.saved_probe import POSTHOC_DIR, load_probe
-from agents.probing.temperature import before_after, online_temperatures, posthoc_temperatures
+from agents.probing.served import LevelAnswers, served_probabilities
+from agents.probing.temperature import Temperatures, before_after, online_temperatures, posthoc_temperatures
 from agents.rollout import Rollout, rollout
 from env.cli import config_arguments, replace_arguments
 from env.questions import LEVELS
@@ -176,6 +183,15 @@ def _run_block(
     return (logits.argmax(-1) == done.answer_ids).tolist(), seen, logits, done.answer_ids
 
 
+def _served(
+    served: LevelAnswers, logits: torch.Tensor, answers: torch.Tensor, level: str, temperatures: Temperatures
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The served probabilities ``[N, answers]`` of a block's probe logits over the vocabulary ``[N, V]``
+    (:func:`agents.probing.served.served_probabilities`, the app's), and the right answers' indices ``[N]``."""
+    answer_logits, truth = served.answer_logits(logits.double(), answers)
+    return served_probabilities(answer_logits, [level] * len(truth), temperatures, served), truth
+
+
 def summarise_seen(outcomes: Sequence[bool], seen: Sequence[bool]) -> dict[str, Any]:
     """:func:`summarise` of all answers, with ``"seen"``: the same of the answers to questions about seen objects."""
     return {**summarise(outcomes), "seen": summarise([o for o, s in zip(outcomes, seen, strict=True) if s])}
@@ -219,6 +235,9 @@ def evaluate(
     pooled_logits: list[torch.Tensor] = []
     pooled_answers: list[torch.Tensor] = []
     pooled_t: list[torch.Tensor] = []
+    pooled_served: list[tuple[torch.Tensor, torch.Tensor]] = []
+    # Where the calibration masks, the bars the app shows are not softmax(logits / T) over the vocabulary.
+    served = LevelAnswers.for_env(agent.env_cfg) if temperatures.answer_mask else None
     total = episodes * (len(levels) + len(COMPOSITIONAL_SPLITS))
     # Visibility tracked (a segmentation render per step) for the seen-object protocol; the frames are the same.
     rooms = [RoomEnv(replace(agent.env_cfg, track_visibility=True)) for _ in range(min(batch_size, episodes))]
@@ -231,7 +250,12 @@ def evaluate(
                 seeds = eval_seeds(seed, block, episodes)
                 outcomes, seen, logits, answers = _run_block(agent, envs, level, seeds, policy, bar)
                 result[level] = summarise_seen(outcomes, seen)
-                result[level]["calibration"] = before_after(logits, answers, temperatures.of(level))
+                after = None
+                if served is not None:  # scored as the app serves it: the level's answers at its temperature
+                    after = _served(served, logits, answers, level, temperatures)
+                    result[level]["served_accuracy"] = summarise((after[0].argmax(-1) == after[1]).tolist())
+                    pooled_served.append(after)
+                result[level]["calibration"] = before_after(logits, answers, temperatures.of(level), after=after)
                 pooled, pooled_seen = pooled + outcomes, pooled_seen + seen
                 pooled_logits.append(logits)
                 pooled_answers.append(answers)
@@ -254,7 +278,13 @@ def evaluate(
         "seed": seed,
     }
     overall = summarise_seen(pooled, pooled_seen)
-    overall["calibration"] = before_after(torch.cat(pooled_logits), torch.cat(pooled_answers), torch.cat(pooled_t))
+    after = None
+    if served is not None:
+        after = (torch.cat([p for p, _ in pooled_served]), torch.cat([t for _, t in pooled_served]))
+        overall["served_accuracy"] = summarise((after[0].argmax(-1) == after[1]).tolist())
+    overall["calibration"] = before_after(
+        torch.cat(pooled_logits), torch.cat(pooled_answers), torch.cat(pooled_t), after=after
+    )
     return {"overall": overall, **result, **info}
 
 
@@ -307,6 +337,9 @@ def format_table(result: dict[str, Any]) -> str:
         own = ", ".join(f"{k} {v}" for k, v in result.get("temperatures", {}).items())
         per_level = f"; per level: {own}" if own else ""
         lines.append(f"temperature T = {result['temperature']} (1: not calibrated){per_level}")
+    if result.get("answer_mask"):
+        served = ", ".join(f"{k} {s['served_accuracy']['accuracy']:.3f}" for k, s in rows if "served_accuracy" in s)
+        lines.append(f"ECE T: as served, over each level's own answers (answer_mask); served accuracy: {served}")
     return "\n".join(lines)
 
 

@@ -153,16 +153,33 @@ def confidence(logits: Tensor, temperature: float | Tensor = 1.0) -> Tensor:
     return (logits.double() / t).softmax(-1).max(-1).values
 
 
-def before_after(logits: Tensor, answers: Tensor, temperature: float | Tensor, bins: int = 10) -> dict[str, Any]:
+def before_after(
+    logits: Tensor,
+    answers: Tensor,
+    temperature: float | Tensor,
+    bins: int = 10,
+    after: tuple[Tensor, Tensor] | None = None,
+) -> dict[str, Any]:
     """``{"temperature", "before": {"ece", "reliability", "n"}, "after": {...}}``: the calibration
     (:func:`agents.probing.stats.calibration`) of the top-1 answers at ``T = 1`` and at ``temperature`` (one number,
-    or one per row ``[N]``: then ``"temperature"`` is None, as for pooled levels of different temperatures)."""
+    or one per row ``[N]``: then ``"temperature"`` is None, as for pooled levels of different temperatures).
+
+    ``after``: ``(probabilities [N, K], right answers [N])`` scored as "after" instead of ``softmax(logits /
+    temperature)``, e.g. the served probabilities of a level-masked calibration (:mod:`agents.probing.served`),
+    whose top answer can differ from the logits' (a level's impossible top answer gives way to a possible one)."""
     hits = (logits.argmax(-1) == answers).tolist()  # the same at every temperature
     single = not isinstance(temperature, Tensor)
     out: dict[str, Any] = {"temperature": round(float(temperature), 4) if single else None}
-    for name, t in (("before", 1.0), ("after", temperature)):
-        c = calibration(confidence(logits, t).tolist(), hits, bins)
-        out[name] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
+    c = calibration(confidence(logits, 1.0).tolist(), hits, bins)
+    out["before"] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
+    if after is None:
+        c = calibration(confidence(logits, temperature).tolist(), hits, bins)
+        out["after"] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
+        return out
+    probs, truth = after
+    top = probs.double().max(-1)
+    c = calibration(top.values.tolist(), (top.indices == truth).tolist(), bins)
+    out["after"] = {"ece": c["ece"], "reliability": c["bins"], "n": c["n"]}
     return out
 
 
