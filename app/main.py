@@ -62,7 +62,7 @@ def create_app(settings: ServerSettings | None = None, agents: dict[str, Inspect
         if settings.viser:  # imported here: apps without the 3D view never load viser
             from app.viser_view import ViserView
 
-            app.state.viser = await asyncio.to_thread(ViserView, manager, settings)
+            app.state.viser = await asyncio.to_thread(ViserView, manager, settings, insight=app.state.insight)
         reaper = asyncio.create_task(reap_forever(manager, settings.reap_interval_seconds))
         try:
             yield

@@ -13,7 +13,9 @@ from the object slots' geoms of a private :class:`~env.physics.RoomPhysics` (mes
 the agent's body frame, its camera frustum (textured with the egocentric frame), held or
 moved objects, and redraws the path.  Panel: status and playback, a question box answered
 by the same probe as the page (top 5 as bars, refusals as text), the egocentric frame and
-the top-down map.
+the top-down map, and on a button the imagination strip (SimCore agents: the PNG of ``GET
+/api/sessions/{id}/imagination.png`` at its defaults, a full turn on the spot from the shown step; other agents
+get a note saying they have no generative model).
 
 Threads: the session thread only sets an event (the view's ``wake``); the view's updater thread calls
 :meth:`SessionPanel.refresh`.  viser runs GUI callbacks in its thread pool; one re-entrant lock per panel
@@ -27,12 +29,15 @@ import html
 import io
 import threading
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import TimeoutError as FutureTimeout
 
 import numpy as np
 import trimesh
 import viser
 from PIL import Image
 
+from app.insight import imagination as imagination_view
+from app.insight.room_copy import RoomWorker
 from app.questions import QuestionRejected, check_question
 from app.sessions import DriverConflict, Session, SessionLimitError, SessionManager, Snapshot
 from app.settings import ServerSettings
@@ -50,6 +55,10 @@ DRIVE_BUTTONS = {
 }
 """The drive folder's button groups: label -> room action (env.actions), the moves of the page's keys."""
 PATH_HEIGHT = 0.02  # the path is drawn just above the floor, metres
+IMAGINE_HINT = (
+    "Press **Imagine** for what the agent's generative model predicts over a full turn on the spot from the shown "
+    "step, beside the true frames of a copy of the room and their error (rows truth, model, error)."
+)
 NO_GRANT = (
     "No session to show: open the 3D view from the inspector page (its **3D view** panel), which presents your "
     "session's ticket, or press **New session**."
@@ -132,11 +141,14 @@ class SessionPanel:
         granted: Iterable[str] = (),
         wake: Callable[[], None] = lambda: None,
         physics: dict[EnvConfig, RoomPhysics] | None = None,
+        insight: RoomWorker | None = None,
     ) -> None:
         """Build the panel and room on ``target``; ``granted``: ids of the sessions it may show and drive;
         ``wake``: called when something is to be drawn (the view's updater thread); ``physics``: room models shared
-        between the panels of one view (built once per room config; only the updater thread draws)."""
+        between the panels of one view (built once per room config; only the updater thread draws); ``insight``:
+        the app's worker of room copies, which the imagination strip is drawn on (None: no imagination here)."""
         self.target = target
+        self._insight = insight
         self.manager = manager
         self.settings = settings
         self.granted: set[str] = set(granted)
@@ -200,6 +212,44 @@ class SessionPanel:
                 self.question.value = text
             self._render_answers()
             return list(self.answers)
+
+    def imagine(self) -> bytes | None:
+        """Draw the shown session's imagination strip from its current step (the imagination route's PNG at its
+        defaults) and return the PNG; None, with a note in the panel saying why, where there is none to draw."""
+        with self._lock:
+            session = self._session
+        if session is None:
+            self.imagination_note.content = "No session shown: there is nothing to imagine from."
+            return None
+        agent = session.agent
+        if agent.generative is None or self._insight is None:
+            with self._lock:
+                self._reset_imagination(session)
+            return None
+        self.imagine_button.disabled = True  # one at a time: each is a render per step and a ConvDRAW draw
+        try:
+            snap = session.snapshot()
+            actions = imagination_view.parse_actions(None, None, agent.env_config.agent.turn_step)
+            im = imagination_view.imagine_on(self._insight, agent, snap, actions)
+            png = imagination_view.picture(im)
+        except (FutureTimeout, ValueError) as e:  # the worker was busy too long, or the step has no pose
+            self.imagination_note.content = f"**Could not imagine now:** {e or 'the worker took too long'}; try again."
+            return None
+        finally:
+            self.imagine_button.disabled = False
+        mean = im.describe()["mean"]
+        with self._lock:
+            if self._session is not session:  # the panel moved to another session meanwhile
+                return png
+            self.imagination_image.image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+            self.imagination_image.visible = True
+            self.imagination_note.content = (
+                f"From step {im.step} of episode {snap.episode} (seed {snap.seed}), {len(im.actions)} steps of "
+                f"{imagination_view.DEFAULT_ACTION}: mean error {mean['own_state']:.4f} from its "
+                f"own state, {mean['other_room_state']:.4f} from its state in another room, "
+                f"{mean['copy_current_frame']:.4f} copying the current frame."
+            )
+        return png
 
     def refresh(self) -> bool:
         """Draw the shown session's latest snapshot if it is not drawn yet; True if something was drawn."""
@@ -297,6 +347,14 @@ class SessionPanel:
                 np.zeros((cfg.height * s, cfg.width * s, 3), np.uint8), label="Egocentric view"
             )
             self.map_image = gui.add_image(np.zeros((cfg.map_size, cfg.map_size, 3), np.uint8), label="Top-down map")
+        with gui.add_folder("Imagination", expand_by_default=False):
+            self.imagination_note = gui.add_markdown(IMAGINE_HINT)
+            self.imagine_button = gui.add_button(
+                "Imagine", hint="the model's frames for a full turn on the spot from the shown step"
+            )
+            self.imagination_image = gui.add_image(
+                np.full((1, 1, 3), 255, np.uint8), label="truth, model, error", format="png", visible=False
+            )
         with gui.add_folder("Drive", expand_by_default=False):
             self.drive = gui.add_checkbox(
                 "I drive",
@@ -315,6 +373,7 @@ class SessionPanel:
             )
         self.session_dropdown.on_update(lambda e: self._on_pick(e.target.value))
         self.new_session.on_click(lambda _: self._on_new_session())
+        self.imagine_button.on_click(lambda _: self.imagine())
         self.playback.on_click(lambda e: self._on_playback(e.target.value))
         self.drive.on_update(lambda e: self._on_drive(e.target.value))
         for name, group in self.drive_groups.items():
@@ -414,9 +473,21 @@ class SessionPanel:
         if self._session is not None:
             self._session.unsubscribe(self._listener)
         self._session, self._drawn, self._episode = session, None, None
+        self._reset_imagination(session)
         if session is not None:
             session.subscribe(self._listener)
         self._listener()
+
+    def _reset_imagination(self, session: Session | None) -> None:
+        """No strip yet for ``session``, and a note of what the button does, or why its agent imagines nothing."""
+        self.imagination_image.visible = False
+        why = None
+        if session is not None and session.agent.generative is None:
+            why = imagination_view.no_model(session.agent)
+        elif session is not None and self._insight is None:
+            why = "this view was started without the app's worker of room copies"
+        self.imagination_note.content = IMAGINE_HINT if why is None else f"No imagination here: {why}."
+        self.imagine_button.disabled = why is not None
 
     def _sync_sessions(self) -> None:
         """Drop a closed session, follow the newest granted unless pinned, and list the granted live sessions in the

@@ -35,6 +35,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import viser
 
+from app.insight.room_copy import RoomWorker
 from app.sessions import Session, SessionManager
 from app.settings import ServerSettings
 from app.viser_guard import guard_viser
@@ -66,10 +67,19 @@ def upstream_path(server: viser.ViserServer, client_id: int) -> str | None:
 class ViserView:
     """A viser server whose every client sees its own panel of its own sessions."""
 
-    def __init__(self, manager: SessionManager, settings: ServerSettings, only_when_watched: bool = True) -> None:
+    def __init__(
+        self,
+        manager: SessionManager,
+        settings: ServerSettings,
+        only_when_watched: bool = True,
+        insight: RoomWorker | None = None,
+    ) -> None:
         """Start the viser server and the updater thread; ``only_when_watched=False`` also draws the panels opened
-        with :meth:`open_panel` (on the server itself: tests, no browser)."""
+        with :meth:`open_panel` (on the server itself: tests, no browser); ``insight``: the app's worker of room
+        copies, on which the panels' imagination strips are drawn (None: a worker of the view's own)."""
         self.manager = manager
+        self._own_insight = insight is None
+        self.insight = RoomWorker() if insight is None else insight
         self.settings = settings
         self.only_when_watched = only_when_watched
         self._lock = threading.Lock()
@@ -128,7 +138,9 @@ class ViserView:
 
     def open_panel(self, session_ids: Iterable[str] = ()) -> SessionPanel:
         """A panel drawn on the server itself (seen by every client): for tests and drawing without a browser."""
-        panel = SessionPanel(self.server, self.manager, self.settings, session_ids, self._wake.set, self._physics)
+        panel = SessionPanel(
+            self.server, self.manager, self.settings, session_ids, self._wake.set, self._physics, self.insight
+        )
         with self._lock:
             self._panels[f"server-{next(self._keys)}"] = panel
         self._wake.set()
@@ -174,6 +186,8 @@ class ViserView:
         for panel in panels:
             panel.close()
         self.server.stop()
+        if self._own_insight:
+            self.insight.close()
 
     # ------------------------------------------------------------------ viser's callbacks (its event loop / pool)
     def _take_grant(self, client_id: int) -> tuple[str, ...]:
@@ -186,7 +200,9 @@ class ViserView:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         granted = self._take_grant(client.client_id)
         try:
-            panel = SessionPanel(client, self.manager, self.settings, granted, self._wake.set, self._physics)
+            panel = SessionPanel(
+                client, self.manager, self.settings, granted, self._wake.set, self._physics, self.insight
+            )
         except Exception:  # noqa: BLE001 -- a client whose panel cannot be built sees nothing; the server goes on
             log.exception("viser view: the panel of client %s could not be built", client.client_id)
             return

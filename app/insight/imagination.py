@@ -28,7 +28,7 @@ from agents.act import AgentStepper
 from agents.nets import ActionSampler, CoreState, frames_to_float
 from agents.predictive.simcore import downsample_frames
 from app.agent import InspectedAgent
-from app.insight.room_copy import ego_frame, rebuild
+from app.insight.room_copy import RoomWorker, ego_frame, rebuild
 from app.sessions.snapshot import Snapshot
 from env.actions import ACTIONS
 from env.room_env import RoomEnv
@@ -127,6 +127,28 @@ def parse_actions(text: str | None, k: int | None, turn_step_degrees: float) -> 
     return [ACTIONS.index(n) for n in names]
 
 
+def no_model(agent: InspectedAgent) -> str:
+    """What the views say for an agent without a generative model (the route's 409, the viser panel's note)."""
+    return (
+        f"agent {agent.name!r} ({agent.kind}) has no generative model to imagine with: only SimCore agents predict "
+        "frames (GET /api/agents says `imagination` for each)"
+    )
+
+
+def imagine_on(
+    worker: RoomWorker,
+    agent: InspectedAgent,
+    snap: Snapshot,
+    actions: list[int],
+    samples: int = 1,
+    seed: int = 0,
+    other_seed: int | None = None,
+) -> Imagination:
+    """:func:`imagine` on ``worker``'s thread with its copy of the agent's room (the route's and the viser panel's
+    way in); ``concurrent.futures.TimeoutError`` if it takes longer than the worker waits."""
+    return worker.run(agent.env_config, lambda room: imagine(agent, room, snap, actions, samples, seed, other_seed))
+
+
 def imagine(
     agent: InspectedAgent,
     room: RoomEnv,
@@ -139,7 +161,7 @@ def imagine(
     """Imagine ``actions`` from ``snap``'s state (on the thread owning ``room``, a room of the agent's config)."""
     head = agent.generative
     if head is None:
-        raise ValueError(f"agent {agent.name!r} ({agent.kind}) has no generative model to imagine with")
+        raise ValueError(no_model(agent))
     factor = head.simcore.cfg.target_downsample
     rebuild(room, snap)
     frames = [ego_frame(room)] + [room.step(a)[0]["rgb"] for a in actions]  # the start frame, then k true ones

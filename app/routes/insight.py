@@ -61,21 +61,14 @@ def _imagine(
 ) -> imagination_view.Imagination:  # fmt: skip
     agent = session.agent
     if agent.generative is None:
-        raise HTTPException(
-            409,
-            f"agent {agent.name!r} ({agent.kind}) has no generative model to imagine with: only SimCore agents "
-            "predict frames (GET /api/agents says `imagination` for each)",
-        )
+        raise HTTPException(409, imagination_view.no_model(agent))
     try:
         chosen = imagination_view.parse_actions(actions, k, agent.env_config.agent.turn_step)
     except ValueError as e:
         raise HTTPException(422, str(e)) from None
     snap = _start(session, step)
     try:
-        return worker(request).run(
-            agent.env_config,
-            lambda room: imagination_view.imagine(agent, room, snap, chosen, samples, seed, other_seed),
-        )
+        return imagination_view.imagine_on(worker(request), agent, snap, chosen, samples, seed, other_seed)
     except FutureTimeout:
         raise HTTPException(
             503, "the imagination took too long; try fewer steps", headers={"Retry-After": "5"}

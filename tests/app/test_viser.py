@@ -8,17 +8,19 @@ through the relay are in tests/app/test_visitors.py.
 from __future__ import annotations
 
 import dataclasses
+import io
 import socket
 import time
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from app.main import create_app  # noqa: E402
 from app.sessions import SessionManager  # noqa: E402
 from app.settings import ServerSettings  # noqa: E402
 from app.viser_geometry import geom_mesh  # noqa: E402
-from app.viser_panel import DRIVE_BUTTONS  # noqa: E402
+from app.viser_panel import DRIVE_BUTTONS, IMAGINE_HINT  # noqa: E402
 from app.viser_view import NEWEST, ViserView  # noqa: E402
 from env.room import GROUP_ROOM  # noqa: E402
 from env.shapes import shape_parts  # noqa: E402
@@ -305,3 +307,34 @@ def test_a_person_drives_the_shown_session_from_the_panel(c):
     view._on_act("MOVE_FORWARD")  # acts on the shown (granted) session only
     view.following.wait_idle()
     assert c.get(f"/api/sessions/{stranger['id']}").json()["step"] == 0
+
+
+def test_the_panel_draws_the_imagination_strip_on_a_button_and_says_when_an_agent_has_none(c):
+    listed = {a["name"]: a for a in c.get("/api/agents").json()["agents"]}
+    dreamer = next(name for name, a in listed.items() if a["imagination"])  # the shipped SimCore agent
+    plain = next(name for name, a in listed.items() if not a["imagination"])  # e.g. the shipped LSTM agent
+    s = new_session(c, agent=dreamer, seed=3)
+    for _ in range(2):
+        c.post(f"/api/sessions/{s['id']}/control", json={"action": "step"})
+    view = panel_of(c, s)
+    view.follow(s["id"])
+    assert not view.imagination_image.visible and view.imagination_note.content == IMAGINE_HINT
+    assert not view.imagine_button.disabled
+    for press in view.imagine_button._impl.update_cb:  # what a click on "Imagine" runs (viser's thread pool)
+        press(None)
+    route = c.get(f"/api/sessions/{s['id']}/imagination.png")  # the page's picture at its defaults: a full turn
+    assert route.status_code == 200
+    drawn = np.asarray(Image.open(io.BytesIO(route.content)).convert("RGB"))
+    assert view.imagination_image.visible and view.imagination_image.format == "png"  # lossless, as the route's
+    np.testing.assert_array_equal(view.imagination_image.image, drawn)
+    note = view.imagination_note.content
+    assert note.startswith("From step 2 of episode") and "another room" in note
+    c.post(f"/api/sessions/{s['id']}/control", json={"action": "step"})
+    assert view.imagine() == c.get(f"/api/sessions/{s['id']}/imagination.png").content  # from the new step
+    assert "From step 3" in view.imagination_note.content
+    other = new_session(c, agent=plain)
+    view.grant([other["id"]])
+    view.follow(other["id"])  # another agent: the strip goes, and the panel says why there is none
+    assert not view.imagination_image.visible and view.imagine_button.disabled
+    assert "no generative model" in view.imagination_note.content and plain in view.imagination_note.content
+    assert view.imagine() is None and "no generative model" in view.imagination_note.content
