@@ -26,4 +26,4 @@ open(path, "w").write(json.dumps(report, indent=2) + "\n")
 PY
   mv "$R/$kind.json.tmp" "$R/$kind.json"
 done
-python lab/experiments/calibration/table.py
+PYTHONPATH=. python lab/experiments/calibration/table.py  # a script: the project is imported from here

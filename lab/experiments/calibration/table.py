@@ -1,10 +1,13 @@
 """Rebuild docs/results/calibration/README.md from the committed reports (KIND.json, ``agents.probe calibrate --json``).
 
-    python lab/experiments/calibration/table.py
+    PYTHONPATH=. python lab/experiments/calibration/table.py
 
 Per shipped agent and probe: the fitted temperature, and per level of the check rooms the ECE before (T = 1) and
 after, with the questions measured; the bound of issue 33 (ECE <= 0.05 on every level, each on >= 1,000 held-out
-questions) is checked on each row.  Nothing is typed in: every figure is read from the JSON.
+questions) is checked on each row.  Each row also says whether its temperatures are still the ones the checkpoint
+serves (read from ``checkpoints/KIND_cpu_distinct``'s ``calibration.json`` and ``posthoc/config.json``): where an
+audit refitted them (``app.recalibrate``, level-masked), the row is marked superseded and docs/results/audit has the
+served figures.  Nothing is typed in: every figure is read from the JSON.
 """
 
 from __future__ import annotations
@@ -14,9 +17,14 @@ import json
 import sys
 from pathlib import Path
 
+from agents.checkpoint import CheckpointError
+from agents.probing.saved_probe import POSTHOC_DIR
+from agents.probing.temperature import online_temperatures, posthoc_temperatures
 from env.questions import LEVELS
 
-FOLDER = Path(__file__).resolve().parents[3] / "docs" / "results" / "calibration"
+ROOT = Path(__file__).resolve().parents[3]
+FOLDER = ROOT / "docs" / "results" / "calibration"
+CHECKPOINTS = ROOT / "checkpoints"
 KINDS = ("simcore", "lstm", "cpca", "nosg")
 BOUND, LEAST = 0.05, 1000
 
@@ -36,7 +44,13 @@ probe's as `"temperature"` and `"temperatures"` in `posthoc/config.json`; the ap
 temperature of the question's level.
 
 Each cell is ECE before -> after on the check rooms (n questions per level). Issue 33's bound, ECE <= 0.05 on every
-level measured on >= 1,000 held-out questions each, is judged in the last column.
+level measured on >= 1,000 held-out questions each, is judged in the "ECE <= 0.05" column. The last column says
+whether the row's temperatures are still the ones its checkpoint serves: a row marked *superseded* describes
+temperatures served before an audit of the served probes refitted them over each level's own answers
+(`"answer_mask": "level"`, `python -m app.recalibrate`); the served probes' figures, measured on >= 1,000 held-out
+questions per level as the page shows them, are in [docs/results/audit](../audit/README.md). These reports fit over
+the whole vocabulary; `python -m agents.probe calibrate --answer-mask` fits each level over its own answers, as the
+audit's refit does (its report then records `"answer_mask": "level"`).
 """
 
 
@@ -54,10 +68,39 @@ def _verdict(check: dict, levels: list[str]) -> str:
     return f"met (worst {worst:.3f})" if worst <= BOUND else f"not met (worst {worst:.3f})"
 
 
+def served_temperatures(kind: str, probe: str) -> dict | None:
+    """The temperatures ``checkpoints/KIND_cpu_distinct`` serves ``probe`` at (as the files keep them), None where
+    the checkpoint or the probe is not in this checkout."""
+    folder = CHECKPOINTS / f"{kind}_cpu_distinct"
+    if probe == "posthoc":
+        folder = folder / POSTHOC_DIR
+    if not folder.is_dir():
+        return None
+    try:
+        t = online_temperatures(folder) if probe == "online" else posthoc_temperatures(folder)
+    except CheckpointError:
+        return None
+    return t.to_json()
+
+
+def _served(kind: str, name: str, probe: dict) -> str:
+    """Whether the row's temperatures are the served ones, or what superseded them."""
+    served = served_temperatures(kind, name)
+    if served is None:
+        return "not in this checkout"
+    fitted = {k: probe[k] for k in ("temperature", "temperatures", "answer_mask") if k in probe}
+    if fitted == served:
+        return "yes"
+    how = "refitted over each level's answers by an audit" if served.get("answer_mask") else "refitted since"
+    return f"superseded: {how}, see [audit](../audit/README.md)"
+
+
 def table(reports: dict[str, dict]) -> str:
     """The README's markdown from ``{kind: report}``."""
     levels = [lv for lv in LEVELS if any(lv in r["config"]["levels"] for r in reports.values())]
-    header = ["agent", "probe", "pooled T", "n/level", *levels, "overall", "ECE <= 0.05 on every level?"]
+    header = [
+        "agent", "probe", "pooled T", "n/level", *levels, "overall", "ECE <= 0.05 on every level?", "served now?",
+    ]  # fmt: skip
     lines = [HEAD, "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for kind, report in reports.items():
         for name, probe in report["probes"].items():
@@ -67,6 +110,7 @@ def table(reports: dict[str, dict]) -> str:
             row = [kind, name, f"{probe['temperature']:.3f}", str(check["episodes_per_level"])]
             row += [_cell(check[lv]) if lv in check else "-" for lv in levels]
             row += [_cell(check["overall"]), _verdict(check, [lv for lv in levels if lv in check])]
+            row.append(_served(kind, name, probe))
             lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Temperatures per level (the pooled one in the `pooled` column):", ""]
     lines += ["| agent | probe | " + " | ".join([*levels, "pooled"]) + " |", "|" + "---|" * (len(levels) + 3)]
