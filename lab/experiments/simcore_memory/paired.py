@@ -71,6 +71,55 @@ def scored_of(name: str, runs: Path, cache: str) -> dict:
     return scored
 
 
+def recipe(result: dict) -> str:
+    """A run's configuration without its seed: the runs of one recipe on other rooms, explorers and weights."""
+    return json.dumps({k: v for k, v in result["config"].items() if k != "seed"}, sort_keys=True)
+
+
+def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path, cache: str) -> dict[str, dict]:
+    """Per recipe run with two or more seeds, each against its own seed's control: every seed's paired questions
+    in one bootstrap over rooms (a seed's rooms are its own: they are renumbered apart), so the interval covers
+    the spread between seeds' rooms as well as within them."""
+    groups: dict[str, list[str]] = {}
+    for name, result in sorted(results.items()):
+        if result["config"]["objective"] != "frozen":
+            groups.setdefault(recipe(result), []).append(name)
+    pooled: dict[str, dict] = {}
+    for names in groups.values():
+        if len(names) < 2:
+            continue
+        pairs = []
+        for name in names:
+            control = controls.get((results[name]["config"].get("core_forget_bias"), results[name]["config"]["seed"]))
+            if control is None:
+                continue
+            try:
+                pairs.append((name, scored_of(name, runs, cache), scored_of(control, runs, cache)))
+            except (FileNotFoundError, ValueError) as e:
+                print(f"{name}: left out of the pooled figures ({e})", file=sys.stderr)
+        if len(pairs) < 2:
+            continue
+        merged_a: dict[str, dict[str, list]] = {}
+        merged_b: dict[str, dict[str, list]] = {}
+        for k, (_, a, b) in enumerate(pairs):
+            for lv in a:
+                if lv not in b or a[lv]["seen"] is None or a[lv]["recency"] is None:
+                    continue
+                for merged, scored in ((merged_a, a), (merged_b, b)):
+                    into = merged.setdefault(lv, {"hits": [], "rooms": [], "seen": [], "recency": []})
+                    into["hits"] += scored[lv]["hits"]
+                    into["rooms"] += [k * 1_000_000 + r for r in scored[lv]["rooms"]]
+                    into["seen"] += scored[lv]["seen"]
+                    into["recency"] += scored[lv]["recency"]
+        paired = paired_readers(merged_a, merged_b)
+        label = names[0]
+        pooled[label] = {
+            "runs": [n for n, _, _ in pairs],
+            **{lv: paired[lv] for lv in ("color", "shape", "overall") if lv in paired},
+        }
+    return pooled
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cache", default="runs/cache", help="the runs' --episode-cache")
@@ -95,7 +144,8 @@ def main(argv: list[str] | None = None) -> None:
             continue
         paired = paired_readers(a, b)
         out[name] = {"control": control, **{lv: paired[lv] for lv in ("color", "shape", "overall") if lv in paired}}
-    (HERE / "paired.json").write_text(json.dumps(out, indent=1) + "\n")
+    pooled = pool_seeds(results, controls, Path(args.runs), args.cache)
+    (HERE / "paired.json").write_text(json.dumps(out | ({"pooled": pooled} if pooled else {}), indent=1) + "\n")
     for name, row in out.items():
         cells = []
         for lv in ("color", "shape", "overall"):
@@ -105,6 +155,15 @@ def main(argv: list[str] | None = None) -> None:
                     lo, hi = d["ci95"]
                     cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
         print(f"{name} - {row['control']}: " + "; ".join(cells))
+    for name, row in pooled.items():
+        cells = []
+        for lv in ("color", "shape", "overall"):
+            for sub in ("seen", "5+"):
+                d = row.get(lv, {}).get(sub)
+                if d and d.get("diff") is not None:
+                    lo, hi = d["ci95"]
+                    cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+        print(f"pooled {name} ({', '.join(row['runs'])}): " + "; ".join(cells))
 
 
 if __name__ == "__main__":

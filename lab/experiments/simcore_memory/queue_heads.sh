@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Issue 31, step 2, the heads as RL trains them, at the forget-gate bias of cpu_distinct_memory:
+#   sc400_fb3_hcd   SimCore with cpu_distinct's head (GECO capped at 10, the loss in nats per frame: what
+#                   cpu_distinct_memory trains with) instead of the offline default cpu head (uncapped, per value);
+#   cpca*           CPC|A's loss (the same simulation network, a contrastive discriminator instead of the ConvDRAW):
+#                   does it keep or shed the core's memory?
+# Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1).  Same protocol as queue_forget.sh.
+#   bash lab/experiments/simcore_memory/queue_heads.sh [RUN ...]   (default: all, in order)
+set -u
+cd "$(dirname "$0")/../../.."
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+declare -A ARGS=(
+  [sc400_fb3_hcd]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct"
+  [cpca400_fb3]="--objective cpca --simcore-updates 400"
+  [cpca1500_fb3]="--objective cpca --simcore-updates 1500"
+  [cpca400_fb3_s1]="--objective cpca --simcore-updates 400 --seed 1"
+)
+ORDER=(sc400_fb3_hcd cpca400_fb3 cpca400_fb3_s1 cpca1500_fb3)
+[ $# -gt 0 ] && ORDER=("$@")
+[ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a queue already under way
+for name in "${ORDER[@]}"; do
+  out="runs/simcore_memory/$name"
+  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
+  mkdir -p "$out"
+  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
+  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
+  echo "== $name $(date -u +%H:%M)"
+  $cmd > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
+done

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Issue 31, step 2, third round (2026-12-24, third session), all at the core's forget-gate bias 3:
+#   sc400_fb3_td1   the frame modelled at 48x36 (--target-downsample 1, the paper's) with the latent grid kept at
+#                   8x6 (--latent-downsample 6): can the generative loss make the state hold shape, which no run moved?
+#   sc1500_fb3      bias 3 alone for the issue's 1,500 SimCore updates: does the gain at 400 grow or fade?
+#   frozen_fb3_s2, sc400_fb3_s2   a third seed of the 400-update comparison.
+# Same protocol as queue_forget.sh (one thread, one run at a time, --resume on a stopped run).
+#   bash lab/experiments/simcore_memory/queue_round3.sh [RUN ...]   (default: all, in order)
+set -u
+cd "$(dirname "$0")/../../.."
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+declare -A ARGS=(
+  [sc400_fb3_td1]="--objective simcore --simcore-updates 400 --target-downsample 1 --latent-downsample 6"
+  [sc1500_fb3]="--objective simcore --simcore-updates 1500"
+  [frozen_fb3_s2]="--objective frozen --seed 2"
+  [sc400_fb3_s2]="--objective simcore --simcore-updates 400 --seed 2"
+)
+ORDER=(sc400_fb3_td1 sc1500_fb3 frozen_fb3_s2 sc400_fb3_s2)
+[ $# -gt 0 ] && ORDER=("$@")
+[ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a run already under way
+for name in "${ORDER[@]}"; do
+  out="runs/simcore_memory/$name"
+  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
+  mkdir -p "$out"
+  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
+  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
+  resume=""; ls "$out"/resume* >/dev/null 2>&1 && resume="--resume"
+  echo "== $name $(date -u +%H:%M)"
+  $cmd $resume > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
+done
