@@ -22,6 +22,9 @@ BEGIN, END = "<!-- table:begin -->", "<!-- table:end -->"
 def knobs(cfg: dict) -> str:
     """What the run changed from today's offline SimCore."""
     bias = f"forget bias {cfg['core_forget_bias']:g}" if cfg.get("core_forget_bias") is not None else ""
+    if cfg["objective"] == "cpca":  # CPC|A's loss alone: the overshoot is its only knob here
+        parts = [p for p in (bias, f"overshoot {cfg['overshoot']}" if cfg.get("overshoot") is not None else "") if p]
+        return "cpca" + (": " + ", ".join(parts) if parts else "")
     if cfg["objective"] != "simcore":
         return cfg["objective"] + (f": {bias}" if bias else "")
     parts = [bias] if bias else []
@@ -108,7 +111,7 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
         f"{pred['state_gain']:.4f}" if "state_gain" in pred else "",
         speed,
         f"{cfg.get('simcore_updates') or cfg['updates']} / {cfg['updates']}"
-        if cfg["objective"] == "simcore"
+        if cfg["objective"] in ("simcore", "cpca")
         else f"0 / {cfg['updates']}",
     ]
     return cells
@@ -131,8 +134,8 @@ HEADER = [
     "KL (nats)",
     "final λ",
     "prior's state gain",
-    "SimCore minutes (frames/s)",
-    "SimCore / probe updates",
+    "head's minutes (frames/s)",
+    "head's / probe updates",
 ]
 
 
