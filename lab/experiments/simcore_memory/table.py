@@ -167,7 +167,11 @@ def paired_table() -> list[str]:
         "| run | control | " + " | ".join(f"{names[lv]} {sub}" for lv, sub in cols) + " |",
         "|" + "---|" * (2 + len(cols)),
     ]
-    for name, row in paired.items():
+    pooled = paired.pop("pooled", {})
+    rows = [(name, row["control"], row) for name, row in paired.items()]
+    for name, row in pooled.items():  # a recipe's seeds, each against its own seed's control, in one bootstrap
+        rows.append((f"{name}, pooled: {', '.join(row['runs'])}", "each seed's own frozen", row))
+    for name, control, row in rows:
         cells = []
         for lv, sub in cols:
             d = row.get(lv, {}).get(sub)
@@ -176,7 +180,7 @@ def paired_table() -> list[str]:
                 continue
             lo, hi = d["ci95"]
             cells.append(f"{100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] (n {d['n']})")
-        lines.append(f"| {name} | {row['control']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | {control} | " + " | ".join(cells) + " |")
     return lines
 
 
