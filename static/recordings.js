@@ -23,7 +23,7 @@ async function refreshRecordings() {
   let listed;
   const token = state.tokens[recording.session];
   try { listed = await api("GET", "/api/recordings", undefined, token); } catch (e) { showError(e.message); return; }
-  $("live").hidden = !listed.viewer.enabled;
+  $("follow-live").hidden = !listed.viewer.enabled;
   const body = $("recordings-list").querySelector("tbody");
   body.replaceChildren();
   for (const r of listed.recordings) {
@@ -69,7 +69,7 @@ function showRecordingStatus(s) {
   recording.live = s.live;
   $("record").textContent = recording.active ? "Stop recording" : "Record";
   $("recording-status").textContent = recording.active ? `recording ${s.recording.name}: ${s.recording.steps} steps` : "";
-  $("live").textContent = recording.live ? "Stop following live" : "Follow live in rerun";
+  $("follow-live").textContent = recording.live ? "Stop following live" : "Follow live in rerun";
   $("live-link").hidden = !recording.live;
   if (s.live_viewer) $("live-link").href = s.live_viewer;
   clearInterval(recording.poll);
@@ -113,7 +113,7 @@ function setupRecordings(sessionId) {
   recording.session = sessionId;
   $("recordings").hidden = false;
   $("record").addEventListener("click", toggleRecording);
-  $("live").addEventListener("click", toggleLive);
+  $("follow-live").addEventListener("click", toggleLive);
   $("recordings-refresh").addEventListener("click", refreshRecordings);
   refreshRecordings();
 }
