@@ -12,8 +12,10 @@ Each followed session streams to a gRPC server of its own (:class:`app.rerun_vie
 pipes a request to the server of the one session it may read: the session whose live pass its cookie carries (set
 by ``POST /api/sessions/{id}/live``; :func:`app.routes.recordings.live_cookie`), or whose token its
 ``X-Session-Token`` header carries (a script; the header wins).  Without either the answer is 401, for a session not
-followed live 404.  The viewer's URL cannot name the session (rerun 0.41 takes no path before ``/proxy`` and drops
-its query), so a browser reads one followed session at a time: the one it last started following.
+followed live 404.  rerun's web viewer in the browser sends the cookie (its wasm client's ``fetch`` is
+same-origin), so the viewer the page opens in a new tab reads the page's session.  The viewer's URL cannot name the
+session (rerun 0.41 takes no path before ``/proxy`` and drops its query), so a browser reads one followed session at
+a time: the one it last started following.
 """
 
 from __future__ import annotations

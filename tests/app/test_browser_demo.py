@@ -10,9 +10,11 @@ through the app's port; compare mode must fit 1400x900 with every panel's answer
 
 from __future__ import annotations
 
+import base64
 import json
 import time
 from pathlib import Path
+from urllib.parse import unquote
 
 import httpx
 import pytest
@@ -51,7 +53,7 @@ def server_url(tmp_path_factory):
         recordings_dir=str(tmp_path_factory.mktemp("recordings")),
     )
     server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    with serving(server, timeout=120):
+    with serving(server, timeout=600):  # its start took 235 s on these 2 cores beside a training and an audit
         yield f"http://127.0.0.1:{port}/"
 
 
@@ -204,31 +206,114 @@ def test_compare_mode_fits_1400x900_with_the_answers_in_view(browser, server_url
         page.close()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="rerun 0.41's wasm viewer sends its gRPC-web requests without cookies (the pass is stored, the relay "
-    "answers 401): following live in the browser's viewer needs a credential the viewer cannot carry (issue 34)",
-)
+# ---------------------------------------------------------------------- live following in rerun's own viewer
+RELAY_PATH = "/rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"
+
+
+class ViewerStream:
+    """What a browser context's rerun viewers got from the relay: each ``ReadMessages`` answer's status and whether
+    its request carried the live pass cookie (Playwright's ``request.headers`` leaves cookies out:
+    ``all_headers()`` has them), and the bytes one viewer tab received, read through Chrome's DevTools protocol
+    (``Network.streamResourceContent``: a streamed answer never finishes, so Playwright cannot give its body)."""
+
+    def __init__(self, context) -> None:
+        self.answers: list[tuple[int, bool]] = []
+        self.data = bytearray()
+        self._streams: list[str] = []
+        self._streaming: set[str] = set()
+        self._cdp = None
+        context.on("response", self._on_response)
+
+    def _on_response(self, r) -> None:
+        if r.url.endswith(RELAY_PATH):
+            cookie = r.request.all_headers().get("cookie", "")
+            self.answers.append((r.status, "probing_live_" in cookie))
+
+    def watch(self, viewer) -> None:
+        """Read what ``viewer`` (a tab not yet at the relay) receives from the relay from now on."""
+        self._cdp = viewer.context.new_cdp_session(viewer)
+        self._cdp.on("Network.responseReceived", self._on_received)
+        self._cdp.on("Network.dataReceived", self._on_data)
+        self._cdp.send("Network.enable")
+
+    def _on_received(self, e) -> None:
+        if e["response"]["url"].endswith(RELAY_PATH) and e["response"]["status"] == 200:
+            self._streams.append(e["requestId"])
+
+    def _on_data(self, e) -> None:
+        if e["requestId"] in self._streaming and e.get("data"):
+            self.data += base64.b64decode(e["data"])
+
+    def wait_for(self, page, done, seconds: float = 240) -> None:
+        """Poll until ``done()`` (streaming every relayed answer's bytes into ``data`` as they come), or time out."""
+        deadline = time.monotonic() + seconds
+        while not done() and time.monotonic() < deadline:
+            for request_id in [i for i in self._streams if i not in self._streaming]:
+                self._streaming.add(request_id)
+                buffered = self._cdp.send("Network.streamResourceContent", {"requestId": request_id})
+                self.data += base64.b64decode(buffered["bufferedData"])
+            page.wait_for_timeout(500)
+
+
+def _open_the_page(context, server_url: str, seed: int):
+    """A visitor's page on the room of ``seed``, its first frame shown; the page and its session's id."""
+    app = context.new_page()
+    app.goto(f"{server_url}?seed={seed}")
+    app.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=120_000)
+    return app, app.evaluate("state.views[0].id")
+
+
 def test_rerun_s_own_viewer_follows_live_with_the_browser_s_live_pass(browser, server_url):
-    """The wasm viewer's gRPC-web requests should carry the live pass cookie that POST .../live set in this browser,
-    and the relay answer them 200; a 401 means the cookie never went with them."""
-    viewer = browser.new_page(viewport={"width": 1000, "height": 700}, bypass_csp=True)  # wait_for_function evals
-    statuses: list[int] = []
-    viewer.on("response", lambda r: statuses.append(r.status) if "ReadMessages" in r.url else None)
-    sent: list[dict] = []
-    viewer.on("request", lambda r: sent.append(r.headers) if "ReadMessages" in r.url else None)
+    """The page's "Follow live in rerun" opens rerun's web viewer in a new tab; the wasm viewer's gRPC-web request
+    carries the live pass cookie POST .../live set, the relay answers 200 and the followed session's log messages
+    (their recording id names the session) arrive in the viewer while the page stays open."""
+    context = browser.new_context(viewport={"width": 1000, "height": 700}, bypass_csp=True)  # evals: see `page`
+    stream = ViewerStream(context)
     try:
-        viewer.goto(server_url + "?seed=12")
-        viewer.wait_for_function("document.getElementById('ego').naturalWidth > 0", timeout=60_000)
-        live = viewer.evaluate(
-            "async () => { const id = state.views[0].id; const r = await fetch(`/api/sessions/${id}/live`, {method:"
-            " 'POST', headers: {'X-Session-Token': state.tokens[id], 'Content-Type': 'application/json'}, body: '{}'});"
-            " return (await r.json()).live_viewer; }"
-        )
-        viewer.goto(server_url.rstrip("/") + live)
-        deadline = time.monotonic() + 90
-        while not statuses and time.monotonic() < deadline:
-            viewer.wait_for_timeout(500)
-        assert statuses and statuses[0] == 200, (statuses, sent, viewer.context.cookies())
+        app, sid = _open_the_page(context, server_url, seed=12)
+        app.wait_for_selector("#follow-live:not([hidden])", timeout=30_000)
+        with context.expect_page(timeout=60_000) as opened:
+            app.click("#follow-live")
+        viewer = opened.value
+        stream.watch(viewer)
+        viewer.wait_for_load_state("domcontentloaded")
+        assert unquote(viewer.url).endswith(f"/rerun/?url=rerun+http://{server_url.removeprefix('http://')}proxy")
+        stream.wait_for(viewer, lambda: f"{sid}-live".encode() in stream.data)
+        assert stream.answers and stream.answers[0] == (200, True), stream.answers
+        assert f"{sid}-live".encode() in stream.data, f"{len(stream.data)} bytes, none of session {sid}'s stream"
+        assert app.inner_text("#follow-live") == "Stop following live"
     finally:
+        context.close()
+
+
+def test_the_live_pass_reads_only_its_own_session_in_another_visitor_s_viewer(browser, server_url):
+    """A second visitor opening the same viewer link gets 401 from the relay and nothing of the first visitor's
+    stream; once it follows its own session live, its pass reads that session and never the first one's."""
+    first = browser.new_context(bypass_csp=True)
+    second = browser.new_context(viewport={"width": 1000, "height": 700}, bypass_csp=True)
+    follow = (
+        "async () => { const id = state.views[0].id; const r = await fetch(`/api/sessions/${id}/live`, {method:"
+        " 'POST', headers: {'X-Session-Token': state.tokens[id], 'Content-Type': 'application/json'}, body: '{}'});"
+        " return (await r.json()).live_viewer; }"
+    )
+    try:
+        app, followed = _open_the_page(first, server_url, seed=13)
+        link = app.evaluate(follow)  # the same link for every session: the URL cannot name one
+        stream = ViewerStream(second)
+        other_app, own = _open_the_page(second, server_url, seed=14)
+        viewer = second.new_page()
+        stream.watch(viewer)
+        viewer.goto(server_url.rstrip("/") + link)
+        stream.wait_for(viewer, lambda: bool(stream.answers))
+        assert stream.answers and stream.answers[0] == (401, False), stream.answers  # no pass in this browser
+        assert other_app.evaluate(follow) == link  # the second visitor follows its own session: its own pass
         viewer.close()
+        viewer = second.new_page()  # a fresh tab: rerun's viewer reloaded after a refusal was not seen to reconnect
+        stream.watch(viewer)
+        viewer.goto(server_url.rstrip("/") + link)
+        stream.wait_for(viewer, lambda: f"{own}-live".encode() in stream.data)
+        assert (200, True) in stream.answers, stream.answers
+        assert f"{own}-live".encode() in stream.data and f"{followed}-live".encode() not in stream.data
+    finally:
+        first.close()
+        second.close()
