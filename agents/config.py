@@ -435,7 +435,10 @@ PRESETS["cpu_distinct"] = replace(
 # all questions 5+ +2.2 [+0.8, +3.6] (bias 3 alone, ``sc400_fb3``; a second seed +2.7 [-1.6, +6.7] and +0.8
 # [-1.1, +2.5]); the combination of the other changes with bias
 # 3 was no better (+1.6 [+0.2, +3.1]), so they are left out to keep the comparison with ``cpu_distinct`` to one
-# change.  Not yet trained with RL.
+# change.  Not yet trained with RL, and the later offline runs weaken the case for it: a third seed reversed the
+# gain (colour 5+ -4.2 [-8.0, -0.3]; the three seeds pooled +1.0 [-1.1, +3.1]), and with this preset's own head
+# (GECO capped at 10, nats per frame; the runs above used the offline default ``cpu`` head, uncapped) seed 0 gained
+# +0.8 points on colour 5+ (docs/notes/2026-12-24-forget-bias-seeds.md).
 PRESETS["cpu_distinct_memory"] = replace(
     PRESETS["cpu_distinct"],
     net=replace(PRESETS["cpu_distinct"].net, core_forget_bias=3.0),
