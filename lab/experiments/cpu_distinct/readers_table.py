@@ -1,0 +1,64 @@
+"""Rebuild the paired-readers section of docs/results/cpu_distinct/README.md from readers_*.json.
+
+    python lab/experiments/cpu_distinct/readers_table.py
+
+Each readers_NAME.json is `agents.probe run --readers ... --json` as `paired_readers.sh` wrote it: the agent, the
+untrained network and another agent's network reading the agent's episodes, one probe each on the same batches.
+The section is written between the README's markers; nothing in it is typed by hand.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "cpu_distinct"
+BEGIN, END = "<!-- readers:begin -->", "<!-- readers:end -->"
+LEVELS = ("color", "shape", "overall")
+
+
+def cell(d: dict) -> str:
+    lo, hi = d["ci95"]
+    return f"{100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+
+
+def section() -> str:
+    lines = []
+    for path in sorted(HERE.glob("readers_*.json")):
+        report = json.loads(path.read_text())
+        data = report["probe_data"]
+        lines += [
+            f"**[`{path.name}`]({path.name})**: {data['train_rooms']:,} training rooms ({data['variant']}, "
+            f"{data['passes']:.2f} passes over its pairs), {data['test_rooms']} held-out rooms, "
+            f"{data['seconds'] / 60:.0f} minutes.",
+            "",
+            "| reader | " + " | ".join(f"{lv} seen | {lv} 5+" for lv in LEVELS) + " |",
+            "|" + "---|" * (1 + 2 * len(LEVELS)),
+        ]
+        for name, levels in report["readers"].items():
+            cells = []
+            for lv in LEVELS:
+                seen = levels[lv]["seen"]
+                five = seen["by_recency"]["5+"]
+                cells += [f"{seen['accuracy']:.3f}", "n/a" if five["accuracy"] is None else f"{five['accuracy']:.3f}"]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        for pair, levels in report["paired"].items():
+            cells = [cell(levels[lv][sub]) for lv in LEVELS for sub in ("seen", "5+")]
+            lines.append(f"| {pair} (points) | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    readme = HERE / "README.md"
+    text = readme.read_text()
+    if BEGIN not in text:
+        text = text.rstrip("\n") + f"\n\n## Paired readers (issue 31, step 1)\n\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(f"{head}{BEGIN}\n{section()}{END}{tail}")
+    print(f"wrote {readme}")
+
+
+if __name__ == "__main__":
+    main()
