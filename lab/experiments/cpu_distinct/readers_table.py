@@ -49,7 +49,10 @@ def section() -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)  # --help, no stray arguments
     readme = HERE / "README.md"
     text = readme.read_text()
     if BEGIN not in text:
