@@ -50,8 +50,11 @@ temperatures). A top answer the level cannot have (a colour for a count question
 level's likeliest possible one, so the served accuracy can only rise; no other top answer moves.
 
 Caveats. The after column is a cross-fit on the audit's own rooms (every question held out from the temperature
-that scores it); the temperatures served are then fitted on all of them, and have not been measured on further
-rooms. The committed simcore audit's `commit` (655d0cf) is HEAD at its last write: its episodes were played by
+that scores it); the temperatures served are then fitted on all of them. One check on further rooms: the only
+level over 0.05 in the cross-fit (No-SG's post-hoc count_color, 0.055) measured at its served temperature on 1,100
+other rooms (`python -m app.audit --checkpoint checkpoints/nosg_cpu_distinct --levels count_color --episodes 1100
+--seed 1 --out docs/results/audit/fresh_nosg_count_color.json`): ECE 0.019 (online probe 0.013). The committed
+simcore audit's `commit` (655d0cf) is HEAD at its last write: its episodes were played by
 `app/audit.py` as committed in eeb04ac (app.audit now records HEAD at the start). The simcore rows of
 docs/results/calibration describe the temperatures served before this audit.
 """
