@@ -50,11 +50,9 @@ temperatures). A top answer the level cannot have (a colour for a count question
 level's likeliest possible one, so the served accuracy can only rise; no other top answer moves.
 
 Caveats. The after column is a cross-fit on the audit's own rooms (every question held out from the temperature
-that scores it); the temperatures served are then fitted on all of them. One check on further rooms: the only
-level over 0.05 in the cross-fit (No-SG's post-hoc count_color, 0.055) measured at its served temperature on 1,100
-other rooms (`python -m app.audit --checkpoint checkpoints/nosg_cpu_distinct --levels count_color --episodes 1100
---seed 1 --out docs/results/audit/fresh_nosg_count_color.json`): ECE 0.019 (online probe 0.013). The committed
-simcore audit's `commit` (655d0cf) is HEAD at its last write: its episodes were played by
+that scores it); the temperatures served are then fitted on all of them, and are measured on further rooms only
+where "Checks on further rooms" (below) says. The committed simcore audit's `commit` (655d0cf) is HEAD at its last
+write: its episodes were played by
 `app/audit.py` as committed in eeb04ac (app.audit now records HEAD at the start). The simcore rows of
 docs/results/calibration describe the temperatures served before this audit.
 """
@@ -128,10 +126,41 @@ def agent_tables(name: str, audit: dict) -> list[str]:
     return lines
 
 
+def further_rooms() -> list[str]:
+    """``docs/results/audit/fresh_*.json``: audits of other rooms (another ``--seed``) made after the temperatures were
+    refitted, so each question is scored by the temperatures the app serves, fitted without it."""
+    rows = []
+    for path in sorted(OUT.parent.glob("fresh_*.json")):
+        audit = json.loads(path.read_text())
+        for probe, r in audit["probes"].items():
+            for lv in audit["config"]["levels"]:
+                if lv in r:
+                    ece = _ece(r[lv], "after")
+                    rows.append(
+                        f"| [`{path.name}`]({path.name}) | `{audit['agent']}` | {audit['config']['seed']} | {probe} | "
+                        f"{lv} | {r[lv]['n']} | {_f(r[lv]['accuracy'])} | {_f(ece)} | "
+                        f"{'yes' if ece is not None and ece <= 0.05 else 'no'} |"
+                    )
+    if not rows:
+        return []
+    return [
+        "## Checks on further rooms",
+        "",
+        "Audits of rooms of another seed, at the temperatures served (`python -m app.audit --checkpoint "
+        "checkpoints/KIND_cpu_distinct --levels LEVEL --episodes N --seed 1 --out docs/results/audit/fresh_...json`).",
+        "",
+        "| file | agent | seed | probe | level | n | accuracy | ECE as served | <= 0.05? |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
 def render() -> str:
     lines = [HEAD]
     for path in sorted((ROOT / "checkpoints").glob("*/audit.json")):
         lines += agent_tables(path.parent.name, json.loads(path.read_text()))
+    lines += further_rooms()
     return "\n".join(lines).rstrip() + "\n"
 
 
