@@ -15,6 +15,7 @@ written to ``docs/results/simcore_memory/paired.json``.
 from __future__ import annotations
 
 import argparse
+import functools
 import gzip
 import json
 import sys
@@ -60,6 +61,7 @@ def rescore(result: dict, weights: Path, cache: str) -> dict:
     return scored
 
 
+@functools.cache
 def scored_of(name: str, runs: Path, cache: str) -> dict:
     path = HERE / name / SCORED
     if path.is_file():
@@ -120,6 +122,18 @@ def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path,
     return pooled
 
 
+def summary(row: dict) -> str:
+    """One line of a comparison's differences: level, subset, points and interval."""
+    cells = []
+    for lv in ("color", "shape", "overall"):
+        for sub in ("seen", "5+"):
+            d = row.get(lv, {}).get(sub)
+            if d and d.get("diff") is not None:
+                lo, hi = d["ci95"]
+                cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
+    return "; ".join(cells)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cache", default="runs/cache", help="the runs' --episode-cache")
@@ -147,23 +161,9 @@ def main(argv: list[str] | None = None) -> None:
     pooled = pool_seeds(results, controls, Path(args.runs), args.cache)
     (HERE / "paired.json").write_text(json.dumps(out | ({"pooled": pooled} if pooled else {}), indent=1) + "\n")
     for name, row in out.items():
-        cells = []
-        for lv in ("color", "shape", "overall"):
-            for sub in ("seen", "5+"):
-                d = row.get(lv, {}).get(sub)
-                if d and d.get("diff") is not None:
-                    lo, hi = d["ci95"]
-                    cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
-        print(f"{name} - {row['control']}: " + "; ".join(cells))
+        print(f"{name} - {row['control']}: {summary(row)}")
     for name, row in pooled.items():
-        cells = []
-        for lv in ("color", "shape", "overall"):
-            for sub in ("seen", "5+"):
-                d = row.get(lv, {}).get(sub)
-                if d and d.get("diff") is not None:
-                    lo, hi = d["ci95"]
-                    cells.append(f"{lv} {sub} {100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
-        print(f"pooled {name} ({', '.join(row['runs'])}): " + "; ".join(cells))
+        print(f"pooled {name} ({', '.join(row['runs'])}): {summary(row)}")
 
 
 if __name__ == "__main__":

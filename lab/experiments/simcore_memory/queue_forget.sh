@@ -2,7 +2,7 @@
 # Issue 31, step 2, second round: does keeping the core's timescale (a forget-gate bias of 3 at initialisation,
 # sigmoid(3) = 0.95 kept a step) let SimCore's state beat the same network at its initial weights on objects
 # last seen 5+ steps ago?  Each control is the frozen network with the same bias.  One run at a time, one thread;
-# each run resumes (--resume) from its folder if the session stops.  A later --seed overrides COMMON's (argparse
+# a stopped run starts again (queue_lib.sh).  A later --seed overrides COMMON's (argparse
 # keeps the last): the _s1 runs are other rooms, explorer, batches and initial weights.
 #   bash lab/experiments/simcore_memory/queue_forget.sh [RUN ...]   (default: all, in order)
 set -u
@@ -22,14 +22,5 @@ declare -A ARGS=(
 )
 ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc400_fb3 frozen_fb3_s1 sc400_fb3_s1 sc1500_combo100)
 [ $# -gt 0 ] && ORDER=("$@")
-[ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a run already under way
-for name in "${ORDER[@]}"; do
-  out="runs/simcore_memory/$name"
-  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
-  mkdir -p "$out"
-  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
-  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
-  resume=""; ls "$out"/resume* >/dev/null 2>&1 && resume="--resume"
-  echo "== $name $(date -u +%H:%M)"
-  $cmd $resume > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -5 "$out/stderr.log"; }
-done
+source "lab/experiments/simcore_memory/queue_lib.sh"
+run_queue

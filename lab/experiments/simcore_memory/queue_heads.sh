@@ -4,7 +4,8 @@
 #                   cpu_distinct_memory trains with) instead of the offline default cpu head (uncapped, per value);
 #   cpca*           CPC|A's loss (the same simulation network, a contrastive discriminator instead of the ConvDRAW):
 #                   does it keep or shed the core's memory?
-# Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1).  Same protocol as queue_forget.sh.
+# Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1).  Same protocol as
+# queue_forget.sh (queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_heads.sh [RUN ...]   (default: all, in order)
 set -u
 cd "$(dirname "$0")/../../.."
@@ -18,13 +19,5 @@ declare -A ARGS=(
 )
 ORDER=(sc400_fb3_hcd cpca400_fb3 cpca400_fb3_s1 cpca1500_fb3)
 [ $# -gt 0 ] && ORDER=("$@")
-[ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a queue already under way
-for name in "${ORDER[@]}"; do
-  out="runs/simcore_memory/$name"
-  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
-  mkdir -p "$out"
-  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
-  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
-  echo "== $name $(date -u +%H:%M)"
-  $cmd > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
-done
+source "lab/experiments/simcore_memory/queue_lib.sh"
+run_queue

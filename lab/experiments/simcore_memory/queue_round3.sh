@@ -4,7 +4,7 @@
 #                   8x6 (--latent-downsample 6): can the generative loss make the state hold shape, which no run moved?
 #   sc1500_fb3      bias 3 alone for the issue's 1,500 SimCore updates: does the gain at 400 grow or fade?
 #   frozen_fb3_s2, sc400_fb3_s2   a third seed of the 400-update comparison.
-# Same protocol as queue_forget.sh (one thread, one run at a time, --resume on a stopped run).
+# Same protocol as queue_forget.sh (one thread, one run at a time; queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_round3.sh [RUN ...]   (default: all, in order)
 set -u
 cd "$(dirname "$0")/../../.."
@@ -18,14 +18,5 @@ declare -A ARGS=(
 )
 ORDER=(sc400_fb3_td1 sc1500_fb3 frozen_fb3_s2 sc400_fb3_s2)
 [ $# -gt 0 ] && ORDER=("$@")
-[ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done  # a run already under way
-for name in "${ORDER[@]}"; do
-  out="runs/simcore_memory/$name"
-  [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
-  mkdir -p "$out"
-  cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
-  echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
-  resume=""; ls "$out"/resume* >/dev/null 2>&1 && resume="--resume"
-  echo "== $name $(date -u +%H:%M)"
-  $cmd $resume > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
-done
+source "lab/experiments/simcore_memory/queue_lib.sh"
+run_queue

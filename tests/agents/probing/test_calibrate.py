@@ -7,30 +7,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-import torch
 
 from agents.checkpoint import CheckpointError, load_checkpoint
-from agents.probe import QAProbe
 from agents.probing import evaluate, posthoc
 from agents.probing.calibrate import CALIBRATION_BLOCK, CHECK_BLOCK, CalibrateConfig, calibrate
-from agents.probing.saved_probe import save_probe
 from agents.probing.temperature import ONLINE_CALIBRATION, online_temperature, posthoc_temperature
-from agents.training.train import build_run, save
-from tests.agents.helpers import small_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 TINY = CalibrateConfig(episodes=3, check_episodes=2, levels=("color", "shape"), batch_size=3)
-
-
-@pytest.fixture
-def run_dir(tmp_path: Path) -> Path:
-    """A run folder with one checkpoint of an untrained tiny lstm run with questions, and a post-hoc probe."""
-    out = tmp_path / "run"
-    save(build_run(small_config("lstm", out), resume=False))
-    folder = load_checkpoint(out).folder
-    torch.manual_seed(3)
-    save_probe(folder / "posthoc", QAProbe(replace(load_checkpoint(out).config.probe, init_gain=6.0)), {})
-    return out
 
 
 def test_calibrate_fits_checks_and_writes_both_probes_temperatures(run_dir: Path) -> None:

@@ -16,34 +16,19 @@ import torch
 
 from agents.checkpoint import load_checkpoint
 from agents.nets import CoreState
-from agents.probe import QAProbe
 from agents.probing import calibrate as calibrate_module
 from agents.probing import evaluate
 from agents.probing.calibrate import CalibrateConfig, calibrate
-from agents.probing.saved_probe import save_probe
 from agents.probing.served import LevelAnswers, served_probabilities
 from agents.probing.stats import calibration
 from agents.probing.temperature import Temperatures, online_temperatures, write_online_temperature
 from agents.rollout import Rollout
-from agents.training.train import build_run, save
 from app.agent import checkpoint_agent
 from app.recalibrate import fit_level
-from tests.agents.helpers import small_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 LEVELS = ("color", "count_shape")
 MASKED = Temperatures(1.3, {"color": 2.0, "count_shape": 0.5}, answer_mask=True)
-
-
-@pytest.fixture
-def run_dir(tmp_path: Path) -> Path:
-    """A run folder with one checkpoint of an untrained tiny lstm run with questions, and a post-hoc probe."""
-    out = tmp_path / "run"
-    save(build_run(small_config("lstm", out), resume=False))
-    folder = load_checkpoint(out).folder
-    torch.manual_seed(3)
-    save_probe(folder / "posthoc", QAProbe(replace(load_checkpoint(out).config.probe, init_gain=6.0)), {})
-    return out
 
 
 def recorded(monkeypatch: pytest.MonkeyPatch, module) -> list[tuple[str, Rollout]]:

@@ -1,0 +1,17 @@
+# Sourced by the queue_*.sh scripts here: runs ORDER's offline runs one after another with COMMON and ARGS[name],
+# each into runs/simcore_memory/NAME, skipping those with a result.json.  Every run here uses --probe-after, which
+# cannot resume (lab.diagnostics.supervised refuses --resume for it): a run stopped mid-way starts again from
+# scratch.  WAIT_PID: wait for that process (a queue already under way) first.
+run_queue() {
+  [ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done
+  local name out cmd
+  for name in "${ORDER[@]}"; do
+    out="runs/simcore_memory/$name"
+    [ -f "$out/result.json" ] && { echo "== $name done"; continue; }
+    mkdir -p "$out"
+    cmd="python -m lab.diagnostics.supervised $COMMON ${ARGS[$name]} --out $out --json"
+    echo "MUJOCO_GL=egl OMP_NUM_THREADS=1 $cmd" > "$out/command.txt"
+    echo "== $name $(date -u +%H:%M)"
+    $cmd > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
+  done
+}
