@@ -327,11 +327,21 @@ class SimCore(nn.Module):
         self.register_buffer("geco_updates", init.updates)
 
     def forward(
-        self, states: Tensor, frames: Tensor, valid: Tensor | None = None, object_mask: Tensor | None = None
+        self,
+        states: Tensor,
+        frames: Tensor,
+        valid: Tensor | None = None,
+        object_mask: Tensor | None = None,
+        pixel_weight: Tensor | None = None,
     ) -> SimCoreLoss:
         """States ``[..., state_dim]`` (e.g. ``[M, B, H]``), their target frames ``[..., 3, frame_height,
         frame_width]`` in [0, 1], an optional validity mask ``[...]``, and with ``oracle_condition`` the targets'
-        object masks ``[..., frame_height, frame_width]`` (bool)."""
+        object masks ``[..., frame_height, frame_width]`` (bool).
+
+        ``pixel_weight`` ``[..., frame_height, frame_width]`` (>= 0, not in the paper; an offline diagnostic): the
+        squared error is weighted per pixel (average-pooled to the modelled resolution) and divided by the batch's
+        mean weight over valid predictions, so that ``err`` keeps the scale GECO's ``kappa`` is set in while the
+        weighted pixels count for more of it.  All ones: the paper's unweighted error."""
         c = self.cfg
         targets = downsample_frames(frames.reshape(-1, 3, c.frame_height, c.frame_width), c.target_downsample)
         oracle = None
@@ -344,7 +354,14 @@ class SimCore(nn.Module):
         weight = torch.ones_like(out.kl) if valid is None else valid.reshape(-1).to(out.kl.dtype)
         count = weight.sum().clamp(min=1.0)
         kl = (out.kl * weight).sum() / count
-        err = (out.err * weight).sum() / count
+        if pixel_weight is None:
+            err = (out.err * weight).sum() / count
+        else:
+            w = pixel_weight.reshape(-1, 1, c.frame_height, c.frame_width).to(targets.dtype)
+            w = downsample_frames(w, c.target_downsample)  # [N, 1, h, w]
+            weighted = ((out.mean - targets).pow(2) * w).mean((1, 2, 3))
+            mean_weight = ((w.mean((1, 2, 3)) * weight).sum() / count).detach().clamp(min=1e-8)
+            err = (weighted * weight).sum() / count / mean_weight
         state = GecoState(self.geco_constraint_ma, self.geco_log_multiplier, self.geco_updates)
         loss, multiplier, new = geco_loss(
             kl / c.target_values, err, state, c.kappa, c.geco_decay, c.geco_step_size, c.lambda_min, c.lambda_max

@@ -77,7 +77,8 @@ from agents.auxiliary import CpcAuxLoss, SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.loading import load_agent
-from agents.nets import CoreOutput, LSTMAgent, make_agent
+from agents.nets import CoreOutput, LSTMAgent, frames_to_float, make_agent
+from agents.predictive.simulation import gather_time
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
@@ -85,6 +86,7 @@ from env.cli import config_arguments, replace_arguments
 from env.config import PRESETS as ENV_PRESETS
 from env.config import EnvConfig
 from env.questions import LEVELS, QuestionConfig
+from env.questions.seen import SEEN_PIXELS
 from env.questions.vocab import vocabulary
 from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from lab.diagnostics.episodes import Episodes, cached_episodes, time_major
@@ -152,6 +154,16 @@ class SupervisedConfig:
     """``simcore``, a diagnostic with privileged input: condition the ConvDRAW on the target frame's object map
     (:attr:`~agents.predictive.simcore.SimCoreConfig.oracle_condition`; the training rooms are collected with
     their object maps).  None: off."""
+    object_weight: float | None = None
+    """``simcore``, a diagnostic with privileged input: the ConvDRAW's squared error on target pixels that show an
+    object (from the segmentation) counts ``1 + object_weight`` times a room pixel's
+    (:class:`~agents.predictive.simcore.SimCore`'s ``pixel_weight``; GECO's error keeps its scale).  Objects are
+    ~4% of the modelled values and their error is what the unweighted loss ignores (issue 31, point 3).  None: 0,
+    the paper's likelihood.  The training rooms are collected with their object maps."""
+    remembered_weight: float | None = None
+    """``simcore``, privileged like ``object_weight`` and added to it: the weight on pixels of objects that the
+    simulation has to *remember*: out of view at its start t (< ``SEEN_PIXELS`` visible pixels in frame t) but in
+    view in some frame before t.  A loss that pays for memory in so many pixels (:func:`memory_weights`).  None: 0."""
     spatial_condition: bool | None = None
     """``simcore``: condition every latent-grid cell on the state by a map of its own
     (:attr:`~agents.predictive.simcore.SimCoreConfig.spatial_condition`; None: the ``cpu`` preset's, off)."""
@@ -256,9 +268,15 @@ class SupervisedConfig:
             "spatial_condition": self.spatial_condition,
             "oracle_condition": self.oracle_condition,
             "head_learning_rate": self.head_learning_rate,
+            "object_weight": self.object_weight,
+            "remembered_weight": self.remembered_weight,
         }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
+        for name in ("object_weight", "remembered_weight"):
+            value = getattr(self, name)
+            if value is not None and not (value >= 0 and np.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number >= 0 (1 + it weighs those pixels), got {value}")
         if self.overshoot is not None and self.objective not in PREDICTIVE:
             raise ValueError("overshoot only applies to objective simcore or cpca")
         if self.probe_after and (self.objective not in (*PREDICTIVE, "frozen") or self.dense):
@@ -368,11 +386,44 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | Cp
     return SimCoreAuxLoss(simulation, simcore, normalise=train.auxiliary.simcore_normalise).train()
 
 
+def memory_weights(
+    episodes: Episodes,
+    rows: np.ndarray,
+    start: Tensor,
+    target_time: Tensor,
+    object_weight: float = 0.0,
+    remembered_weight: float = 0.0,
+) -> Tensor:
+    """Per-pixel weights of the target frames of simulations started at ``start`` ``[M, B]`` (time-major indices
+    into episodes ``rows``) and ending at ``target_time`` ``[M, B]``: ``1 + object_weight`` on pixels that show an
+    object, plus ``remembered_weight`` where that object was out of view in frame ``start`` (fewer than
+    ``SEEN_PIXELS`` visible pixels) and in view in some frame before it.  ``[M, B, H, W]`` float.  Privileged:
+    needs the episodes' object maps and per-object visible pixels."""
+    if episodes.object_slots is None or episodes.pixels is None:
+        raise ValueError("memory weights need episodes collected with object maps and visibility")
+    slots = torch.from_numpy(episodes.object_slots[rows]).transpose(0, 1).long()  # [T, B, H, W], -1: room
+    in_view = torch.from_numpy(episodes.pixels[rows] >= SEEN_PIXELS).transpose(0, 1)  # [T, B, O]
+    seen_before = torch.cumsum(in_view.long(), 0) - in_view.long() > 0  # in view in some frame before t
+    remembered = gather_time(seen_before & ~in_view, start)  # [M, B, O]
+    target = gather_time(slots, target_time)  # [M, B, H, W]
+    m, b, h, w = target.shape
+    on_object = target >= 0
+    index = target.clamp(min=0).view(m, b, h * w)
+    to_remember = torch.gather(remembered, 2, index).view(m, b, h, w) & on_object
+    return 1.0 + object_weight * on_object.float() + remembered_weight * to_remember.float()
+
+
 def predictive_loss(
-    model: EpisodeReader, head: SimCoreAuxLoss | CpcAuxLoss, episodes: Episodes, rows: np.ndarray
+    model: EpisodeReader,
+    head: SimCoreAuxLoss | CpcAuxLoss,
+    episodes: Episodes,
+    rows: np.ndarray,
+    object_weight: float | None = None,
+    remembered_weight: float | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, float]]:
     """The head's loss on whole episodes ``rows`` (SimCore: GECO's Lagrangian, normalised as in training; CPC|A:
-    the discriminator's binary cross-entropy), the final state ``(h, c)`` and the head's metrics."""
+    the discriminator's binary cross-entropy), the final state ``(h, c)`` and the head's metrics.  SimCore's error
+    is weighted by :func:`memory_weights` when ``object_weight`` or ``remembered_weight`` is set."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
     if isinstance(head, CpcAuxLoss):
@@ -381,7 +432,17 @@ def predictive_loss(
         info = {"cpca_bce": float(bce.detach()), "cpca_accuracy": float(accuracy)}
         return bce, out.final_state.h, out.final_state.c, info
     masks = episodes.object_mask(rows) if head.simcore.cfg.oracle_condition else None
-    loss, result = head.predict(out.states, actions, notdone, frames, masks)
+    if object_weight or remembered_weight:
+        sim = head.simulation(out.states, actions, notdone)
+        targets = frames_to_float(gather_time(frames, sim.target_time))
+        target_masks = None if masks is None else gather_time(masks, sim.target_time)
+        weights = memory_weights(
+            episodes, rows, sim.start, sim.target_time, object_weight or 0.0, remembered_weight or 0.0
+        )
+        result = head.simcore(sim.states, targets, sim.valid, target_masks, weights)
+        loss = result.loss / (1.0 + result.multiplier) if head.normalise else result.loss
+    else:
+        loss, result = head.predict(out.states, actions, notdone, frames, masks)
     metrics = {
         "simcore_err": float(result.err),
         "simcore_kl": float(result.kl),
@@ -420,7 +481,7 @@ def pretrain_simcore(
     bar = tqdm(range(updates), desc=phase, unit="update", file=sys.stderr, dynamic_ncols=True)
     for update in bar:
         rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
-        loss, _, _, info = predictive_loss(model, head, episodes, rooms)
+        loss, _, _, info = predictive_loss(model, head, episodes, rooms, cfg.object_weight, cfg.remembered_weight)
         opt.zero_grad()
         loss.backward()
         for params in clip_sets:
@@ -710,7 +771,8 @@ def run_data(
     """A run's training and test episodes and their questions, as :func:`run` draws them (so that a run's saved
     weights can be scored again on the same questions), and the generator the training goes on drawing from."""
     train_seeds = eval_seeds(cfg.seed, SUPERVISED_BLOCK, cfg.train_episodes)
-    maps = bool(cfg.oracle_condition)  # the oracle conditions on the training frames' object maps
+    # The oracle conditions on the training frames' object maps; the memory weights weigh their pixels.
+    maps = bool(cfg.oracle_condition or cfg.object_weight or cfg.remembered_weight)
     train = cached_episodes(
         episode_cache, env_cfg, train_seeds, cfg.seed, "train rooms", visibility=True, object_maps=maps
     )
@@ -823,7 +885,7 @@ def run(
                 h, c = final_states(model, train, torch.from_numpy(rooms), cfg.blind)
             return QABatch((h[:, position], c[:, position]), tokens, answers)
         # the predictive loss trains the network; the probe reads its state detached
-        objective, h, c, extra = predictive_loss(model, head, train, rooms)
+        objective, h, c, extra = predictive_loss(model, head, train, rooms, cfg.object_weight, cfg.remembered_weight)
         return QABatch((h.detach()[:, position], c.detach()[:, position]), tokens, answers, objective, extra)
 
     def evaluate(update: int) -> dict[str, float]:

@@ -36,7 +36,11 @@ def knobs(cfg: dict) -> str:
         "target_downsample": "target ÷{}",
         "latent_downsample": "latent ÷{}",
         "head_learning_rate": "head Adam {:g} apart",
+        "object_weight": "object pixels +{:g} (privileged)",
+        "remembered_weight": "remembered-object pixels +{:g} (privileged)",
     }
+    if cfg.get("head_preset", "cpu") != "cpu":
+        parts.append(f"{cfg['head_preset']}'s head")
     for key, fmt in names.items():
         if cfg.get(key) is not None:
             parts.append(fmt.format(cfg[key]))

@@ -104,7 +104,13 @@ def test_a_simcore_run_with_its_head_apart_reports_recency_and_object_errors(
     monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", spy)
     monkeypatch.setattr(supervised.torch.optim, "Adam", adam)
     cfg = _tiny_run(
-        tiny_preset, 2, objective="simcore", head_learning_rate=5e-3, spatial_condition=True, oracle_condition=True
+        tiny_preset,
+        2,
+        objective="simcore",
+        head_learning_rate=5e-3,
+        spatial_condition=True,
+        oracle_condition=True,
+        remembered_weight=5.0,  # object_weight left unset: None
     )
     result = supervised.run(cfg, tmp_path)
     assert lrs == [[1e-3, 1e-3, 5e-3]]  # network (its rate unset: the probe's), probe, head at its own rate
@@ -180,3 +186,55 @@ def test_a_cpca_run_trains_the_network_by_cpca_alone_then_the_probe(tiny_preset:
         _tiny_run(tiny_preset, 1, objective="cpca", lambda_max=10.0)
     with pytest.raises(ValueError, match="overshoot"):
         _tiny_run(tiny_preset, 1, objective="frozen", overshoot=4)
+
+
+def test_memory_weights_mark_the_objects_out_of_view_at_the_start_and_seen_before() -> None:
+    # one room, 4 frames of 2x3 pixels, two objects: slot 0 in view in frame 0 only, slot 1 in frames 0-3
+    slots = np.full((1, 4, 2, 3), -1, np.int8)
+    slots[0, :, 0, 0] = 0  # slot 0's pixel in every frame's map (its visible pixels decide "in view")
+    slots[0, :, 1, 2] = 1
+    pixels = np.zeros((1, 4, 3), np.int32)
+    pixels[0, 0, 0] = supervised.SEEN_PIXELS
+    pixels[0, :, 1] = supervised.SEEN_PIXELS
+    eps = episodes_mod.Episodes(
+        np.zeros((1, 4, 2, 3, 3), np.uint8), np.zeros((1, 4), np.int64), np.zeros((1, 4), np.float32),
+        [[]], [0], np.zeros(1), None, pixels, slots,
+    )  # fmt: skip
+    start = torch.tensor([[0], [2]])  # at t=0 nothing is remembered yet; at t=2 slot 0 is (seen at 0, out at 2)
+    target = torch.tensor([[1], [3]])
+    w = supervised.memory_weights(eps, np.array([0]), start, target, object_weight=1.0, remembered_weight=10.0)
+    assert w.shape == (2, 1, 2, 3)
+    assert w[0, 0, 0, 0] == 2.0 and w[0, 0, 1, 2] == 2.0  # objects, none to remember
+    assert w[1, 0, 0, 0] == 12.0 and w[1, 0, 1, 2] == 2.0  # slot 0 remembered, slot 1 in view at the start
+    assert w[0, 0, 0, 1] == w[1, 0, 1, 1] == 1.0  # room pixels
+    with pytest.raises(ValueError, match="object maps"):
+        supervised.memory_weights(replace(eps, object_slots=None), np.array([0]), start, target, 1.0, 1.0)
+
+
+def test_unit_pixel_weights_leave_simcore_unchanged_and_weights_move_its_error() -> None:
+    from agents.predictive.simcore import SimCore, SimCoreConfig
+
+    cfg = SimCoreConfig(state_dim=8, frame_height=12, frame_width=12, target_downsample=2, latent_downsample=3)
+    torch.manual_seed(0)
+    states, frames = torch.randn(5, 8), torch.rand(5, 3, 12, 12)
+    valid = torch.tensor([True, True, False, True, True])
+    head = SimCore(cfg).eval()
+    torch.manual_seed(1)
+    plain = head(states, frames, valid)
+    torch.manual_seed(1)
+    ones = head(states, frames, valid, pixel_weight=torch.ones(5, 12, 12))
+    assert torch.allclose(plain.err, ones.err) and torch.allclose(plain.loss, ones.loss)
+    weight = torch.ones(5, 12, 12)
+    weight[:, :6] = 50.0  # the top half counts 50 times: err is then mostly the top half's
+    torch.manual_seed(1)
+    out = head(states, frames, valid, pixel_weight=weight)
+    torch.manual_seed(1)
+    targets = torch.nn.functional.avg_pool2d(frames, 2)  # the modelled 6x6 frames
+    with torch.no_grad():
+        mean = head.draw(states, targets).mean  # the same latent draws as the weighted pass
+    top = (mean - targets).pow(2)[valid][:, :, :3].mean()
+    assert out.err == pytest.approx(float(top), rel=0.05)
+    with pytest.raises(ValueError, match="remembered_weight"):
+        _tiny_run("distinct_small", 1, objective="simcore", remembered_weight=-1.0)
+    with pytest.raises(ValueError, match="only apply to objective simcore"):
+        _tiny_run("distinct_small", 1, objective="cpca", object_weight=1.0)

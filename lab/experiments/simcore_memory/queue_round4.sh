@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Issue 31, step 2, round 4 (fourth session): losses that ask the state for memory, at the forget-gate bias of
+# cpu_distinct_memory and with the head the RL preset trains (--head-preset cpu_distinct) unless said otherwise:
+#   sc400_fb3_os16_hcd  the paper's overshoot of 16 alone: 43% of the objects in a target frame then have to be
+#                       remembered (15% at 4);
+#   sc400_fb3_os16_hcd_rw30   the same, the ConvDRAW's squared error weighted 31 times on the pixels of objects
+#                       the simulation must remember (out of view at its start, in view before; privileged: from
+#                       the segmentation): does a loss that pays for memory make a state that remembers?
+#   sc400_fb3_os16_hcd_ow10   the same, weighted 11 times on every object pixel (objects are ~4% of the values):
+#                       a likelihood that must model objects, memory or not;
+# Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1, frozen_fb3_s2).  Same protocol
+# as queue_forget.sh (queue_lib.sh runs them).
+#   bash lab/experiments/simcore_memory/queue_round4.sh [RUN ...]   (default: all, in order)
+set -u
+cd "$(dirname "$0")/../../.."
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+declare -A ARGS=(
+  [sc400_fb3_os16_hcd]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16"
+  [sc400_fb3_os16_hcd_rw30]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --remembered-weight 30"
+  [sc400_fb3_os16_hcd_ow10]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --object-weight 10"
+)
+ORDER=(sc400_fb3_os16_hcd sc400_fb3_os16_hcd_rw30 sc400_fb3_os16_hcd_ow10)
+[ $# -gt 0 ] && ORDER=("$@")
+source "lab/experiments/simcore_memory/queue_lib.sh"
+run_queue
