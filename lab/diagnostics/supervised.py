@@ -88,12 +88,13 @@ from env.config import EnvConfig
 from env.questions import LEVELS, QuestionConfig
 from env.questions.seen import SEEN_PIXELS
 from env.questions.vocab import vocabulary
+from lab.diagnostics.colour_content import ColourContentLoss
 from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from lab.diagnostics.episodes import Episodes, cached_episodes, time_major
 
 MEMORIES = ("lstm", "mean")
-OBJECTIVES = ("qa", "simcore", "cpca", "frozen")
-PREDICTIVE = ("simcore", "cpca")  # objectives whose head simulates from the core's states
+OBJECTIVES = ("qa", "simcore", "cpca", "colour", "frozen")
+PREDICTIVE = ("simcore", "cpca", "colour")  # objectives whose head simulates from the core's states
 RESUME_FILE = "resume.safetensors"
 RESUME_FORMAT = "agents.diagnostics.supervised/resume-v1"  # the tag files had before the move to lab/
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
@@ -134,7 +135,9 @@ class SupervisedConfig:
     objective: str = "qa"
     """What trains the network: ``qa``, the probe's loss (no stop-gradient); ``simcore``, the SimCore loss
     alone, the probe reading the detached state; ``cpca``, the CPC|A loss alone (the ``head_preset``'s simulation
-    network and discriminator), the same way; ``frozen``, nothing (the control: the probe on the state of the
+    network and discriminator), the same way; ``colour``, the same simulation network predicting the colour histogram
+    of the frames it reaches (:mod:`lab.diagnostics.colour_content`, not in the paper: a predictive loss that does
+    not place anything); ``frozen``, nothing (the control: the probe on the state of the
     network at its initial weights, detached)."""
     kappa: float | None = None
     """``simcore``: GECO's reconstruction target (None: the ``cpu`` preset's)."""
@@ -278,15 +281,15 @@ class SupervisedConfig:
             if value is not None and not (value >= 0 and np.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0 (1 + it weighs those pixels), got {value}")
         if self.overshoot is not None and self.objective not in PREDICTIVE:
-            raise ValueError("overshoot only applies to objective simcore or cpca")
+            raise ValueError("overshoot only applies to objective simcore, cpca or colour")
         if self.probe_after and (self.objective not in (*PREDICTIVE, "frozen") or self.dense):
-            raise ValueError("probe_after applies to objective simcore, cpca or frozen, without dense questions")
+            raise ValueError("probe_after applies to objectives simcore, cpca, colour, frozen, without dense questions")
         if self.simcore_updates is not None and (not self.probe_after or self.objective not in PREDICTIVE):
-            raise ValueError("simcore_updates needs probe_after and objective simcore or cpca")
+            raise ValueError("simcore_updates needs probe_after and objective simcore, cpca or colour")
         if self.simcore_updates is not None and self.simcore_updates < 0:
             raise ValueError(f"simcore_updates must be >= 0, got {self.simcore_updates}")
         if self.freeze_core and self.objective not in PREDICTIVE:
-            raise ValueError("freeze_core applies to objective simcore or cpca")
+            raise ValueError("freeze_core applies to objective simcore, cpca or colour")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -363,13 +366,17 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
     )
 
 
-def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | CpcAuxLoss | None:
+def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss | None:
     """``simcore``: the ``head_preset``'s simulation network and ConvDRAW with GECO (and the config's overrides),
     modelling ``env_cfg``'s frames; ``cpca``: its simulation network and CPC|A discriminator (the frame embeddings
     of the network ``train_preset`` builds)."""
     if cfg.objective not in PREDICTIVE:
         return None
     train = TRAIN_PRESETS[cfg.head_preset]
+    if cfg.objective == "colour":
+        simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
+        torch.manual_seed(cfg.seed + 2)
+        return ColourContentLoss(simulation).train()
     if cfg.objective == "cpca":
         simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
         embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
@@ -415,7 +422,7 @@ def memory_weights(
 
 def predictive_loss(
     model: EpisodeReader,
-    head: SimCoreAuxLoss | CpcAuxLoss,
+    head: SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss,
     episodes: Episodes,
     rows: np.ndarray,
     object_weight: float | None = None,
@@ -426,6 +433,9 @@ def predictive_loss(
     is weighted by :func:`memory_weights` when ``object_weight`` or ``remembered_weight`` is set."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
+    if isinstance(head, ColourContentLoss):
+        loss, info = head.predict(out.states, actions, notdone, frames)
+        return loss, out.final_state.h, out.final_state.c, info
     if isinstance(head, CpcAuxLoss):
         sim = head.simulation(out.states, actions, notdone)
         bce, accuracy = head.cpca(sim, out.embeddings)
@@ -453,7 +463,7 @@ def predictive_loss(
 
 def pretrain_simcore(
     model: EpisodeReader,
-    head: SimCoreAuxLoss | CpcAuxLoss,
+    head: SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss,
     episodes: Episodes,
     cfg: SupervisedConfig,
     metrics: Any = None,
@@ -490,7 +500,9 @@ def pretrain_simcore(
         if metrics is not None:
             metrics.write(json.dumps({"phase": phase, "update": update + 1, "loss": float(loss.detach()), **info}))
             metrics.write("\n")
-        if update % 25 == 0 and phase == "cpca":
+        if update % 25 == 0 and phase == "colour":
+            bar.set_postfix(hellinger=f"{info['colour_hellinger']:.4f}", copy=f"{info['colour_copy_hellinger']:.4f}")
+        elif update % 25 == 0 and phase == "cpca":
             bar.set_postfix(bce=f"{info['cpca_bce']:.4f}", acc=f"{info['cpca_accuracy']:.3f}")
         elif update % 25 == 0:
             bar.set_postfix(
@@ -988,6 +1000,8 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
         title = f"probe on a network trained by SimCore alone (kappa {kappa}), scripted-explorer episodes"
     elif config.get("objective") == "cpca":
         title = "probe on a network trained by CPC|A alone, scripted-explorer episodes"
+    elif config.get("objective") == "colour":
+        title = "probe on a network trained by colour-content prediction alone, scripted-explorer episodes"
     else:
         title = f"end-to-end QA on scripted-explorer episodes ({mode})"
     fig.suptitle(title, fontsize=10)

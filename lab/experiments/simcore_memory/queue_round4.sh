@@ -8,6 +8,11 @@
 #                       the segmentation): does a loss that pays for memory make a state that remembers?
 #   sc400_fb3_os16_hcd_ow10   the same, weighted 11 times on every object pixel (objects are ~4% of the values):
 #                       a likelihood that must model objects, memory or not;
+#   sc400_fb3_os16_hcd_td6    overshoot 16, the frame modelled at 8x6 (target ÷6, latent grid ÷1): a coarse colour
+#                       layout the simulation can predict without placing an object to the pixel (unprivileged);
+#   col400_fb3_os16     not SimCore: the same simulation network, overshoot 16, predicting the chroma-weighted
+#                       colour histogram of the frame it reaches (lab.diagnostics.colour_content): what will be
+#                       seen, not where, so remembering a colour pays without placing it;
 # Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1, frozen_fb3_s2).  Same protocol
 # as queue_forget.sh (queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_round4.sh [RUN ...]   (default: all, in order)
@@ -19,8 +24,10 @@ declare -A ARGS=(
   [sc400_fb3_os16_hcd]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16"
   [sc400_fb3_os16_hcd_rw30]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --remembered-weight 30"
   [sc400_fb3_os16_hcd_ow10]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --object-weight 10"
+  [col400_fb3_os16]="--objective colour --simcore-updates 400 --head-preset cpu_distinct --overshoot 16"
+  [sc400_fb3_os16_hcd_td6]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --target-downsample 6 --latent-downsample 1"
 )
-ORDER=(sc400_fb3_os16_hcd sc400_fb3_os16_hcd_rw30 sc400_fb3_os16_hcd_ow10)
+ORDER=(sc400_fb3_os16_hcd sc400_fb3_os16_hcd_rw30 sc400_fb3_os16_hcd_ow10 col400_fb3_os16 sc400_fb3_os16_hcd_td6)
 [ $# -gt 0 ] && ORDER=("$@")
 source "lab/experiments/simcore_memory/queue_lib.sh"
 run_queue

@@ -22,9 +22,9 @@ BEGIN, END = "<!-- table:begin -->", "<!-- table:end -->"
 def knobs(cfg: dict) -> str:
     """What the run changed from today's offline SimCore."""
     bias = f"forget bias {cfg['core_forget_bias']:g}" if cfg.get("core_forget_bias") is not None else ""
-    if cfg["objective"] == "cpca":  # CPC|A's loss alone: the overshoot is its only knob here
+    if cfg["objective"] in ("cpca", "colour"):  # CPC|A's or colour content's loss: the overshoot is its only knob
         parts = [p for p in (bias, f"overshoot {cfg['overshoot']}" if cfg.get("overshoot") is not None else "") if p]
-        return "cpca" + (": " + ", ".join(parts) if parts else "")
+        return cfg["objective"] + (": " + ", ".join(parts) if parts else "")
     if cfg["objective"] != "simcore":
         return cfg["objective"] + (f": {bias}" if bias else "")
     parts = [bias] if bias else []
