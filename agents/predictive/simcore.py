@@ -80,6 +80,12 @@ class SimCoreConfig:
     map from ``s_t^k`` to ``(8C + 2Z) x h x w``, added to the broadcast conditioning), so that the prior's first
     DRAW step can say *where* something is; the broadcast map alone gives every interior cell the same
     conditioning (issue 31, point 4).  False: the paper's broadcast conditioning alone."""
+    chroma_weight: float = 0.0
+    """Not in the paper: the squared error on target pixels whose chroma ``max(r, g, b) - min(r, g, b)`` is at least
+    :data:`CHROMA_THRESHOLD` counts ``1 + chroma_weight`` times a grey pixel's (:func:`chroma_weights`, from the
+    frame's pixels alone).  In the grey rooms objects are ~4% of the modelled values and the unweighted error
+    ignores them (issue 31, point 3); the threshold finds 71% of their pixels with no false positive on 200
+    held-out rooms (white objects and shaded faces are missed).  0: the paper's likelihood."""
     oracle_condition: bool = False
     """A diagnostic, privileged, never for an agent: also condition the ConvDRAW (prior, posterior, decoder) on the
     *target* frame's object map (its pixels where they show an object and the object mask, from the segmentation
@@ -106,6 +112,8 @@ class SimCoreConfig:
                 f"frames of {self.frame_width}x{self.frame_height} are not divisible by target_downsample x "
                 f"latent_downsample = {factor}"
             )
+        if not (self.chroma_weight >= 0 and math.isfinite(self.chroma_weight)):
+            raise ValueError(f"chroma_weight must be a finite number >= 0, got {self.chroma_weight}")
         if not 0 < self.lambda_min <= self.lambda_init <= self.lambda_max:
             raise ValueError("need 0 < lambda_min <= lambda_init <= lambda_max")
 
@@ -238,6 +246,18 @@ class ConvDraw(nn.Module):
         return torch.sigmoid(F.pixel_shuffle(canvas, self.cfg.latent_downsample))
 
 
+CHROMA_THRESHOLD = 0.15
+"""Chroma from which :func:`chroma_weights` counts a pixel as coloured (the grey room's median is 0.035, 98% of
+its pixels lie under 0.06; a coloured object's ~0.4)."""
+
+
+def chroma_weights(frames: Tensor, chroma_weight: float) -> Tensor:
+    """``1 + chroma_weight`` on the pixels of ``frames`` ``[N, 3, H, W]`` (in [0, 1]) whose chroma is at least
+    :data:`CHROMA_THRESHOLD`, 1 elsewhere: ``[N, H, W]``.  From the pixels alone: no privileged input."""
+    chroma = frames.max(1).values - frames.min(1).values
+    return 1.0 + chroma_weight * (chroma >= CHROMA_THRESHOLD).to(frames.dtype)
+
+
 def downsample_frames(frames: Tensor, factor: int) -> Tensor:
     """Average-pool frames ``[..., 3, H, W]`` (floats in [0, 1]) by ``factor`` -> ``[..., 3, H / f, W / f]``."""
     if factor == 1:
@@ -341,9 +361,14 @@ class SimCore(nn.Module):
         ``pixel_weight`` ``[..., frame_height, frame_width]`` (>= 0, not in the paper; an offline diagnostic): the
         squared error is weighted per pixel (average-pooled to the modelled resolution) and divided by the batch's
         mean weight over valid predictions, so that ``err`` keeps the scale GECO's ``kappa`` is set in while the
-        weighted pixels count for more of it.  All ones: the paper's unweighted error."""
+        weighted pixels count for more of it.  All ones: the paper's unweighted error.  With ``chroma_weight`` the
+        frames' :func:`chroma_weights` (at full resolution) are added to it (or are it, when none is given)."""
         c = self.cfg
-        targets = downsample_frames(frames.reshape(-1, 3, c.frame_height, c.frame_width), c.target_downsample)
+        full = frames.reshape(-1, 3, c.frame_height, c.frame_width)
+        if c.chroma_weight:
+            coloured = chroma_weights(full, c.chroma_weight) - 1.0
+            pixel_weight = coloured + (1.0 if pixel_weight is None else pixel_weight.reshape(coloured.shape))
+        targets = downsample_frames(full, c.target_downsample)
         oracle = None
         if c.oracle_condition:
             if object_mask is None:

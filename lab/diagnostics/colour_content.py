@@ -88,13 +88,14 @@ class ColourContentLoss(nn.Module):
         m, b = sim.target_time.shape
 
         def histograms(time: Tensor) -> Tensor:
-            frames = frames_to_float(gather_time(rgb, time)).reshape(m * b, *rgb.shape[2:]).permute(0, 3, 1, 2)
+            frames = frames_to_float(gather_time(rgb, time))  # [M * B, 3, H, W]
             if self.cfg.pool > 1:
                 frames = F.avg_pool2d(frames, self.cfg.pool)
             return colour_histogram(frames, self.cfg.bins)
 
         with torch.no_grad():
             target, present = histograms(sim.target_time), histograms(sim.start)
+        self.last_target = target  # for tests and diagnostics: the histograms the loss compared with
         logits = self.head(sim.states.reshape(m * b, -1))
         valid = sim.valid.reshape(-1).to(logits.dtype)
         count = valid.sum().clamp(min=1.0)

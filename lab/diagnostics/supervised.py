@@ -167,6 +167,10 @@ class SupervisedConfig:
     """``simcore``, privileged like ``object_weight`` and added to it: the weight on pixels of objects that the
     simulation has to *remember*: out of view at its start t (< ``SEEN_PIXELS`` visible pixels in frame t) but in
     view in some frame before t.  A loss that pays for memory in so many pixels (:func:`memory_weights`).  None: 0."""
+    chroma_weight: float | None = None
+    """``simcore``, unprivileged (from the target frame's pixels alone): coloured pixels count ``1 +
+    chroma_weight`` times a grey one's (:attr:`~agents.predictive.simcore.SimCoreConfig.chroma_weight`; None: the
+    ``head_preset``'s): ``object_weight`` without the segmentation, blind to white objects."""
     spatial_condition: bool | None = None
     """``simcore``: condition every latent-grid cell on the state by a map of its own
     (:attr:`~agents.predictive.simcore.SimCoreConfig.spatial_condition`; None: the ``cpu`` preset's, off)."""
@@ -273,10 +277,11 @@ class SupervisedConfig:
             "head_learning_rate": self.head_learning_rate,
             "object_weight": self.object_weight,
             "remembered_weight": self.remembered_weight,
+            "chroma_weight": self.chroma_weight,
         }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
-        for name in ("object_weight", "remembered_weight"):
+        for name in ("object_weight", "remembered_weight", "chroma_weight"):
             value = getattr(self, name)
             if value is not None and not (value >= 0 and np.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0 (1 + it weighs those pixels), got {value}")
@@ -386,6 +391,7 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | Cp
     overrides["lambda_init"] = cfg.lambda_init
     overrides |= {"frame_width": env_cfg.width, "spatial_condition": cfg.spatial_condition}
     overrides["oracle_condition"] = cfg.oracle_condition
+    overrides["chroma_weight"] = cfg.chroma_weight
     overrides |= {"target_downsample": cfg.target_downsample, "latent_downsample": cfg.latent_downsample}
     simcore = replace(train.simcore, **{k: v for k, v in overrides.items() if v is not None})
     simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
@@ -430,7 +436,8 @@ def predictive_loss(
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, float]]:
     """The head's loss on whole episodes ``rows`` (SimCore: GECO's Lagrangian, normalised as in training; CPC|A:
     the discriminator's binary cross-entropy), the final state ``(h, c)`` and the head's metrics.  SimCore's error
-    is weighted by :func:`memory_weights` when ``object_weight`` or ``remembered_weight`` is set."""
+    is weighted by :func:`memory_weights` when ``object_weight`` or ``remembered_weight`` is set (and by the head's
+    own ``chroma_weight``, in :class:`~agents.predictive.simcore.SimCore`)."""
     frames, prev_action, prev_reward, notdone, actions = time_major(episodes, rows)
     out = model.agent(frames, prev_action, prev_reward, notdone)
     if isinstance(head, ColourContentLoss):
@@ -444,7 +451,7 @@ def predictive_loss(
     masks = episodes.object_mask(rows) if head.simcore.cfg.oracle_condition else None
     if object_weight or remembered_weight:
         sim = head.simulation(out.states, actions, notdone)
-        targets = frames_to_float(gather_time(frames, sim.target_time))
+        targets = frames_to_float(gather_time(frames, sim.target_time))  # [M * B, 3, H, W]
         target_masks = None if masks is None else gather_time(masks, sim.target_time)
         weights = memory_weights(
             episodes, rows, sim.start, sim.target_time, object_weight or 0.0, remembered_weight or 0.0

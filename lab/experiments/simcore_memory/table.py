@@ -38,6 +38,7 @@ def knobs(cfg: dict) -> str:
         "head_learning_rate": "head Adam {:g} apart",
         "object_weight": "object pixels +{:g} (privileged)",
         "remembered_weight": "remembered-object pixels +{:g} (privileged)",
+        "chroma_weight": "coloured pixels +{:g}",
     }
     if cfg.get("head_preset", "cpu") != "cpu":
         parts.append(f"{cfg['head_preset']}'s head")

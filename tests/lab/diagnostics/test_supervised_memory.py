@@ -111,6 +111,7 @@ def test_a_simcore_run_with_its_head_apart_reports_recency_and_object_errors(
         spatial_condition=True,
         oracle_condition=True,
         remembered_weight=5.0,  # object_weight left unset: None
+        chroma_weight=2.0,
     )
     result = supervised.run(cfg, tmp_path)
     assert lrs == [[1e-3, 1e-3, 5e-3]]  # network (its rate unset: the probe's), probe, head at its own rate
@@ -238,3 +239,31 @@ def test_unit_pixel_weights_leave_simcore_unchanged_and_weights_move_its_error()
         _tiny_run("distinct_small", 1, objective="simcore", remembered_weight=-1.0)
     with pytest.raises(ValueError, match="only apply to objective simcore"):
         _tiny_run("distinct_small", 1, objective="cpca", object_weight=1.0)
+
+
+def test_chroma_weights_mark_coloured_pixels_from_the_frame_alone() -> None:
+    from agents.predictive.simcore import SimCore, SimCoreConfig, chroma_weights
+
+    frames = torch.full((1, 3, 1, 3), 0.4)  # grey
+    frames[0, :, 0, 1] = torch.tensor([0.9, 0.1, 0.1])  # red
+    frames[0, :, 0, 2] = torch.tensor([0.45, 0.4, 0.42])  # a tinted wall, under the threshold
+    assert chroma_weights(frames, 9.0).tolist() == [[[1.0, 10.0, 1.0]]]
+    # SimCore's chroma_weight is the same as passing those weights
+    cfg = SimCoreConfig(state_dim=8, frame_height=12, frame_width=12, target_downsample=2, latent_downsample=3)
+    torch.manual_seed(0)
+    states, frames = torch.randn(4, 8), torch.rand(4, 3, 12, 12) * 0.3 + 0.3
+    frames[:, 0, :4, :4] = 0.95  # a reddish patch
+    plain = SimCore(cfg).eval()
+    weighted = SimCore(replace(cfg, chroma_weight=9.0)).eval()
+    weighted.load_state_dict(plain.state_dict())
+    torch.manual_seed(1)
+    by_hand = plain(states, frames, pixel_weight=chroma_weights(frames, 9.0))
+    torch.manual_seed(1)
+    by_config = weighted(states, frames)
+    torch.manual_seed(1)
+    unweighted = plain(states, frames)
+    assert torch.allclose(by_hand.err, by_config.err) and not torch.allclose(by_config.err, unweighted.err)
+    with pytest.raises(ValueError, match="chroma_weight"):
+        SimCoreConfig(chroma_weight=-1.0)
+    head = supervised.build_head(_tiny_run("distinct_small", 1, objective="simcore", chroma_weight=10.0), TINY_ROOM)
+    assert head.simcore.cfg.chroma_weight == 10.0
