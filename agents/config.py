@@ -445,6 +445,20 @@ PRESETS["cpu_distinct_memory"] = replace(
 )
 
 
+# ``cpu_distinct_memory`` with a likelihood that must model the objects, and the paper's overshoot of 16 (issue 31,
+# round 4, docs/results/simcore_memory items 20-): SimCore's squared error on coloured pixels (chroma >= 0.15, from
+# the frame alone; ~3% of the pixels, 71% of the object pixels, no false positive) counts 11 times a grey pixel's
+# (``simcore.chroma_weight``).  Offline, with exactly this head, the detached state reads colour on objects last
+# seen 5+ steps ago better than the frozen network of the same bias and seed, paired over rooms (see
+# docs/notes/2026-12-24-object-weighted-simcore.md for the seeds and the ablations); the unweighted head at overshoot
+# 16 does not.  CPC|A shares the simulation network, so it predicts 16 steps ahead here too.
+PRESETS["cpu_distinct_objects"] = replace(
+    PRESETS["cpu_distinct_memory"],
+    simulation=replace(PRESETS["cpu_distinct_memory"].simulation, overshoot=16),
+    simcore=replace(PRESETS["cpu_distinct_memory"].simcore, chroma_weight=10.0),
+)
+
+
 def preset(name: str, **overrides: Any) -> TrainConfig:
     """A named preset with top-level fields replaced; unknown names raise a ``ValueError``."""
     if name not in PRESETS:

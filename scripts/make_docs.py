@@ -236,7 +236,9 @@ WHY = {
     "net.pixel_mean": "standardised pixels",
     "net.pixel_std": "standardised pixels",
     "actor.num_actors": "one actor process steps all rooms with batched inference; the other core learns",
-    "simulation.overshoot": "a shorter prediction horizon",
+    "simulation.overshoot": "a shorter prediction horizon (`cpu_distinct_objects`: the paper's 16)",
+    "simcore.chroma_weight": "not in the paper (`cpu_distinct_objects`): coloured pixels' squared error counts 11 "
+    "times a grey pixel's, so the likelihood models the objects (docs/results/simcore_memory)",
     "simcore.target_downsample": "SimCore models the frame at half resolution",
     "simcore.latent_downsample": "a coarser ConvDRAW latent grid",
     "simcore.hidden_channels": "a smaller ConvDRAW",
@@ -271,13 +273,13 @@ SKIP = ("simcore.frame_height", "simcore.frame_width", "seed", "out_dir", "check
 
 
 def deviations() -> str:
-    """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small``, ``cpu_distinct`` and
-    ``cpu_distinct_memory`` presets."""
+    """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small``, ``cpu_distinct``,
+    ``cpu_distinct_memory`` and ``cpu_distinct_objects`` presets."""
     sys.path.insert(0, str(ROOT))
     from agents.config import PRESETS
     from env.config import PRESETS as ENV_PRESETS
 
-    names = ("paper", "cpu", "cpu_small", "cpu_distinct", "cpu_distinct_memory")
+    names = ("paper", "cpu", "cpu_small", "cpu_distinct", "cpu_distinct_memory", "cpu_distinct_objects")
     flat = {}
     for n in names:
         cfg = PRESETS[n]

@@ -97,3 +97,18 @@ def test_the_memory_preset_is_cpu_distinct_with_a_long_memory_core() -> None:
     assert base.net.core_forget_bias == 1.0  # the old preset is kept
     # One change: everything but the forget-gate bias is cpu_distinct's.
     assert replace(cfg.net, core_forget_bias=1.0) == base.net and replace(cfg, net=base.net, agent=base.agent) == base
+
+
+def test_the_objects_preset_weighs_coloured_pixels_and_looks_16_steps_ahead() -> None:
+    base = PRESETS["cpu_distinct_memory"]
+    for agent in ("simcore", "cpca"):
+        cfg = replace(PRESETS["cpu_distinct_objects"], agent=agent)
+        model = make_agent(agent, cfg.net, 36, 48)
+        head = make_auxiliary_losses(cfg, model)[0]
+        assert head.simulation.cfg.overshoot == 16  # the paper's horizon, for both predictive agents
+        if agent == "simcore":
+            assert isinstance(head, SimCoreAuxLoss) and head.simcore.cfg.chroma_weight == 10.0
+    cfg = PRESETS["cpu_distinct_objects"]
+    # Two changes from the memory preset, which is kept: the overshoot and the chroma weight.
+    assert base.simcore.chroma_weight == 0.0 and base.simulation.overshoot == 4
+    assert replace(cfg, simulation=base.simulation, simcore=base.simcore) == base

@@ -17,7 +17,8 @@
 #                       (lab.diagnostics.supervised.chroma_weights; misses white objects): a likelihood an RL
 #                       agent could train with;
 #   *_s1, *_s2          other seeds (rooms, explorer, batches and initial weights), against frozen_fb3_s1 / _s2;
-#   sc400_fb3_hcd_ow10  ow10 at the preset's overshoot of 4: does the weight need the paper's 16?
+#   sc400_fb3_hcd_cw10  cw10 at the preset's overshoot of 4: does the weight need the paper's 16?
+#   sc400_fb3_os16_hcd_cw10_td1   cw10 with the frame modelled at 48x36 (latent grid kept at 8x6): shape?
 # Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1, frozen_fb3_s2).  Same protocol
 # as queue_forget.sh (queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_round4.sh [RUN ...]   (default: all, in order)
@@ -34,13 +35,14 @@ declare -A ARGS=(
   [sc400_fb3_os16_hcd_cw10]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --chroma-weight 10"
   [sc400_fb3_os16_hcd_cw10_s1]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --chroma-weight 10 --seed 1"
   [sc400_fb3_os16_hcd_cw10_s2]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --chroma-weight 10 --seed 2"
-  [sc400_fb3_hcd_ow10]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --object-weight 10"
+  [sc400_fb3_hcd_cw10]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --chroma-weight 10"
+  [sc400_fb3_os16_hcd_cw10_td1]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --chroma-weight 10 --target-downsample 1 --latent-downsample 6"
   [col400_fb3_os16]="--objective colour --simcore-updates 400 --head-preset cpu_distinct --overshoot 16"
   [sc400_fb3_os16_hcd_td6]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --target-downsample 6 --latent-downsample 1"
 )
 ORDER=(sc400_fb3_os16_hcd sc400_fb3_os16_hcd_rw30 sc400_fb3_os16_hcd_ow10 sc400_fb3_os16_hcd_cw10
   sc400_fb3_os16_hcd_ow10_s1 sc400_fb3_os16_hcd_cw10_s1 sc400_fb3_os16_hcd_ow10_s2 sc400_fb3_os16_hcd_cw10_s2
-  col400_fb3_os16 sc400_fb3_hcd_ow10 sc400_fb3_os16_hcd_td6)
+  sc400_fb3_hcd_cw10 sc400_fb3_os16_hcd_cw10_td1 col400_fb3_os16 sc400_fb3_os16_hcd_td6)
 [ $# -gt 0 ] && ORDER=("$@")
 source "lab/experiments/simcore_memory/queue_lib.sh"
 run_queue
