@@ -446,12 +446,14 @@ PRESETS["cpu_distinct_memory"] = replace(
 
 
 # ``cpu_distinct_memory`` with a likelihood that must model the objects, and the paper's overshoot of 16 (issue 31,
-# round 4, docs/results/simcore_memory items 20-): SimCore's squared error on coloured pixels (chroma >= 0.15, from
+# round 4, docs/results/simcore_memory items 20-28): SimCore's squared error on coloured pixels (chroma >= 0.15, from
 # the frame alone; ~3% of the pixels, 71% of the object pixels, no false positive) counts 11 times a grey pixel's
-# (``simcore.chroma_weight``).  Offline, with exactly this head, the detached state reads colour on objects last
-# seen 5+ steps ago better than the frozen network of the same bias and seed, paired over rooms (see
-# docs/notes/2026-12-24-object-weighted-simcore.md for the seeds and the ablations); the unweighted head at overshoot
-# 16 does not.  CPC|A shares the simulation network, so it predicts 16 steps ahead here too.
+# (``simcore.chroma_weight``).  Offline, with exactly this head and 400 SimCore updates, the detached state reads
+# colour on objects last seen 5+ steps ago better than the frozen network of the same bias and seed, paired over
+# rooms, three seeds pooled: +7.2 points [+5.1, +9.4] (all questions 5+ +2.9 [+2.1, +3.8]; shape level); the
+# unweighted head at overshoot 16 gains +1.5 [-2.4, +5.3] (docs/notes/2026-12-24-object-weighted-simcore.md).  The
+# weight gains as much at overshoot 4 (one seed); 16 is kept as the paper's and as tested over three seeds.  CPC|A
+# shares the simulation network, so it predicts 16 steps ahead here too (untested offline).  Not yet trained with RL.
 PRESETS["cpu_distinct_objects"] = replace(
     PRESETS["cpu_distinct_memory"],
     simulation=replace(PRESETS["cpu_distinct_memory"].simulation, overshoot=16),

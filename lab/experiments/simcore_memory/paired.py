@@ -74,8 +74,10 @@ def scored_of(name: str, runs: Path, cache: str) -> dict:
 
 
 def recipe(result: dict) -> str:
-    """A run's configuration without its seed: the runs of one recipe on other rooms, explorers and weights."""
-    return json.dumps({k: v for k, v in result["config"].items() if k != "seed"}, sort_keys=True)
+    """A run's configuration without its seed: the runs of one recipe on other rooms, explorers and weights.  Unset
+    settings (None) are left out, so a run recorded before a setting existed pools with the later runs of its
+    recipe."""
+    return json.dumps({k: v for k, v in result["config"].items() if k != "seed" and v is not None}, sort_keys=True)
 
 
 def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path, cache: str) -> dict[str, dict]:

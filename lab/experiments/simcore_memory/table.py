@@ -116,7 +116,7 @@ def row(name: str, result: dict, control: dict | None) -> list[str]:
         f"{pred['state_gain']:.4f}" if "state_gain" in pred else "",
         speed,
         f"{cfg.get('simcore_updates') or cfg['updates']} / {cfg['updates']}"
-        if cfg["objective"] in ("simcore", "cpca")
+        if cfg["objective"] in ("simcore", "cpca", "colour")
         else f"0 / {cfg['updates']}",
     ]
     return cells
