@@ -112,3 +112,26 @@ def test_the_objects_preset_weighs_coloured_pixels_and_looks_16_steps_ahead() ->
     # Two changes from the memory preset, which is kept: the overshoot and the chroma weight.
     assert base.simcore.chroma_weight == 0.0 and base.simulation.overshoot == 4
     assert replace(cfg, simulation=base.simulation, simcore=base.simcore) == base
+
+
+def test_the_objects_preset_simcore_head_runs_on_an_rl_unroll() -> None:
+    cfg = replace(PRESETS["cpu_distinct_objects"], agent="simcore")
+    model = make_agent("simcore", cfg.net, 36, 48)
+    head = make_auxiliary_losses(cfg, model)[0]
+    unweighted = SimCoreAuxLoss(cfg.simulation, replace(cfg.simcore, chroma_weight=0.0))
+    unweighted.load_state_dict(head.state_dict())
+    steps, batch, hidden = 20, 2, cfg.net.lstm_size
+    torch.manual_seed(0)
+    h = torch.randn(steps, cfg.net.lstm_layers, batch, hidden)
+    states = (h, torch.randn_like(h))
+    actions = torch.randint(cfg.simulation.num_actions, (steps, batch))
+    notdone = torch.ones(steps, batch, dtype=torch.bool)
+    notdone[0] = False
+    rgb = torch.full((steps, batch, 36, 48, 3), 110, dtype=torch.uint8)
+    rgb[:, :, 10:20, 10:20] = torch.tensor([230, 20, 20], dtype=torch.uint8)  # a red object in every frame
+    torch.manual_seed(1)
+    loss, out = head.predict(states, actions, notdone, rgb)
+    torch.manual_seed(1)
+    _, plain = unweighted.predict(states, actions, notdone, rgb)
+    assert torch.isfinite(loss) and loss.requires_grad
+    assert not torch.allclose(out.err, plain.err)  # the red pixels weigh in
