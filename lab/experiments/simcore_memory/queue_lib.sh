@@ -1,8 +1,10 @@
 # Sourced by the queue_*.sh scripts here: runs ORDER's offline runs one after another with COMMON and ARGS[name],
 # each into runs/simcore_memory/NAME, skipping those with a result.json.  Every run here uses --probe-after, which
 # cannot resume (lab.diagnostics.supervised refuses --resume for it): a run stopped mid-way starts again from
-# scratch.  WAIT_PID: wait for that process (a queue already under way) first.
+# scratch.  WAIT_PID: wait for that process (a queue already under way) first.  QUEUE_PID_FILE: write this queue's
+# own pid there (the pid to kill to stop it after its current run; `$!` of a nohup wrapper may not be it).
 run_queue() {
+  [ -n "${QUEUE_PID_FILE:-}" ] && echo $$ > "$QUEUE_PID_FILE"
   [ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done
   local name out cmd
   for name in "${ORDER[@]}"; do
