@@ -24,7 +24,7 @@ to the total is ``cost x T x B x mean``, the scale of the IMPALA sums.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any, NamedTuple, Protocol
 
 import torch
@@ -34,7 +34,7 @@ from agents.config import TrainConfig
 from agents.nets import AgentOutput, CoreState, LSTMAgent, frames_to_float
 from agents.predictive.cpca import CpcA, CpcConfig
 from agents.predictive.simcore import SimCore, SimCoreConfig, SimCoreLoss
-from agents.predictive.simulation import SimulationConfig, SimulationNetwork, gather_time
+from agents.predictive.simulation import SimulationConfig, SimulationNetwork, SimulationOutput, gather_time
 from agents.probe import ProbeConfig, QAProbe, qa_accuracy, qa_loss
 from agents.rollout import Batch
 
@@ -86,16 +86,24 @@ class SimCoreAuxLoss(nn.Module):
         None: the head learns in the agent's group."""
 
     def predict(
-        self, states: CoreState, actions: Tensor, notdone: Tensor, rgb: Tensor, object_mask: Tensor | None = None
+        self,
+        states: CoreState,
+        actions: Tensor,
+        notdone: Tensor,
+        rgb: Tensor,
+        object_mask: Tensor | None = None,
+        pixel_weight: Callable[[SimulationOutput], Tensor] | None = None,
     ) -> tuple[Tensor, SimCoreLoss]:
         """Simulate from the agent's per-step ``states`` on ``actions`` and model the frames ``rgb`` ``[T, B, H,
         W, 3]`` they reach: the loss this head adds per frame (GECO's Lagrangian, normalised if asked) and
         SimCore's output.  ``object_mask`` ``[T, B, H, W]``: the frames' object pixels, for the oracle diagnostic
-        (``SimCoreConfig.oracle_condition``)."""
+        (``SimCoreConfig.oracle_condition``).  ``pixel_weight``: the simulation's output -> per-pixel weights of its
+        target frames (``SimCore``'s ``pixel_weight``; the offline tool's privileged diagnostics)."""
         sim = self.simulation(states, actions, notdone)
         targets = frames_to_float(gather_time(rgb, sim.target_time))  # [M * B, 3, H, W] in [0, 1]
         masks = None if object_mask is None else gather_time(object_mask, sim.target_time)
-        out = self.simcore(sim.states, targets, sim.valid, masks)
+        weights = None if pixel_weight is None else pixel_weight(sim)
+        out = self.simcore(sim.states, targets, sim.valid, masks, weights)
         loss = out.loss / (1.0 + out.multiplier) if self.normalise else out.loss
         return loss, out
 

@@ -79,24 +79,23 @@ class ColourContentLoss(nn.Module):
             nn.Linear(simulation.hidden, self.cfg.hidden), nn.ReLU(), nn.Linear(self.cfg.hidden, cells)
         )
 
+    def histograms(self, rgb: Tensor, time: Tensor) -> Tensor:
+        """The colour histograms of the frames ``rgb`` ``[T, B, H, W, 3]`` uint8 at ``time`` ``[M, B]`` -> ``[M * B,
+        bins ** 3 + 1]`` (no gradient: targets)."""
+        with torch.no_grad():
+            frames = frames_to_float(gather_time(rgb, time))  # [M * B, 3, H, W]
+            if self.cfg.pool > 1:
+                frames = F.avg_pool2d(frames, self.cfg.pool)
+            return colour_histogram(frames, self.cfg.bins)
+
     def predict(self, states, actions: Tensor, notdone: Tensor, rgb: Tensor) -> tuple[Tensor, dict[str, float]]:
         """The agent's per-step ``states`` (as :class:`~agents.predictive.simulation.SimulationNetwork` takes them)
         simulated on ``actions``, and the frames ``rgb`` ``[T, B, H, W, 3]`` uint8 they reach: the mean squared
         Hellinger distance over valid predictions and what to log (it, and the same with the histogram of frame
         ``t`` as the prediction: what copying the present would score)."""
         sim = self.simulation(states, actions, notdone)
-        m, b = sim.target_time.shape
-
-        def histograms(time: Tensor) -> Tensor:
-            frames = frames_to_float(gather_time(rgb, time))  # [M * B, 3, H, W]
-            if self.cfg.pool > 1:
-                frames = F.avg_pool2d(frames, self.cfg.pool)
-            return colour_histogram(frames, self.cfg.bins)
-
-        with torch.no_grad():
-            target, present = histograms(sim.target_time), histograms(sim.start)
-        self.last_target = target  # for tests and diagnostics: the histograms the loss compared with
-        logits = self.head(sim.states.reshape(m * b, -1))
+        target, present = self.histograms(rgb, sim.target_time), self.histograms(rgb, sim.start)
+        logits = self.head(sim.states.reshape(target.shape[0], -1))
         valid = sim.valid.reshape(-1).to(logits.dtype)
         count = valid.sum().clamp(min=1.0)
         loss = (hellinger(target, logits) * valid).sum() / count

@@ -77,8 +77,8 @@ from agents.auxiliary import CpcAuxLoss, SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.loading import load_agent
-from agents.nets import CoreOutput, LSTMAgent, frames_to_float, make_agent
-from agents.predictive.simulation import gather_time
+from agents.nets import CoreOutput, LSTMAgent, make_agent
+from agents.predictive.simulation import SimulationOutput, gather_time
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
 from agents.probing.posthoc import PosthocConfig, QuestionSet, StateSet, build_questions, score, score_levels
@@ -378,12 +378,11 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | Cp
     if cfg.objective not in PREDICTIVE:
         return None
     train = TRAIN_PRESETS[cfg.head_preset]
+    simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
     if cfg.objective == "colour":
-        simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
         torch.manual_seed(cfg.seed + 2)
         return ColourContentLoss(simulation).train()
     if cfg.objective == "cpca":
-        simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
         embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
         torch.manual_seed(cfg.seed + 2)
         return CpcAuxLoss(simulation, replace(train.cpca, embedding_dim=embedding)).train()
@@ -394,7 +393,6 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | Cp
     overrides["chroma_weight"] = cfg.chroma_weight
     overrides |= {"target_downsample": cfg.target_downsample, "latent_downsample": cfg.latent_downsample}
     simcore = replace(train.simcore, **{k: v for k, v in overrides.items() if v is not None})
-    simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
     torch.manual_seed(cfg.seed + 2)
     return SimCoreAuxLoss(simulation, simcore, normalise=train.auxiliary.simcore_normalise).train()
 
@@ -449,17 +447,15 @@ def predictive_loss(
         info = {"cpca_bce": float(bce.detach()), "cpca_accuracy": float(accuracy)}
         return bce, out.final_state.h, out.final_state.c, info
     masks = episodes.object_mask(rows) if head.simcore.cfg.oracle_condition else None
+    weigh = None
     if object_weight or remembered_weight:
-        sim = head.simulation(out.states, actions, notdone)
-        targets = frames_to_float(gather_time(frames, sim.target_time))  # [M * B, 3, H, W]
-        target_masks = None if masks is None else gather_time(masks, sim.target_time)
-        weights = memory_weights(
-            episodes, rows, sim.start, sim.target_time, object_weight or 0.0, remembered_weight or 0.0
-        )
-        result = head.simcore(sim.states, targets, sim.valid, target_masks, weights)
-        loss = result.loss / (1.0 + result.multiplier) if head.normalise else result.loss
-    else:
-        loss, result = head.predict(out.states, actions, notdone, frames, masks)
+
+        def weigh(sim: SimulationOutput) -> Tensor:
+            return memory_weights(
+                episodes, rows, sim.start, sim.target_time, object_weight or 0.0, remembered_weight or 0.0
+            )
+
+    loss, result = head.predict(out.states, actions, notdone, frames, masks, weigh)
     metrics = {
         "simcore_err": float(result.err),
         "simcore_kl": float(result.kl),

@@ -80,6 +80,11 @@ def recipe(result: dict) -> str:
     return json.dumps({k: v for k, v in result["config"].items() if k != "seed" and v is not None}, sort_keys=True)
 
 
+def control_key(result: dict) -> tuple:
+    """What a run's control shares with it: the frozen network of the same forget-gate bias and seed (same rooms)."""
+    return result["config"].get("core_forget_bias"), result["config"]["seed"]
+
+
 def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path, cache: str) -> dict[str, dict]:
     """Per recipe run with two or more seeds, each against its own seed's control: every seed's paired questions
     in one bootstrap over rooms (a seed's rooms are its own: they are renumbered apart), so the interval covers
@@ -94,7 +99,7 @@ def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path,
             continue
         pairs = []
         for name in names:
-            control = controls.get((results[name]["config"].get("core_forget_bias"), results[name]["config"]["seed"]))
+            control = controls.get(control_key(results[name]))
             if control is None:
                 continue
             try:
@@ -143,14 +148,10 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     results = {q.parent.name: json.loads(q.read_text()) for q in sorted(HERE.glob("*/result.json"))}
-
-    def key(r: dict) -> tuple:  # a run's control: the frozen network of the same bias and seed (same rooms)
-        return r["config"].get("core_forget_bias"), r["config"]["seed"]
-
-    controls = {key(r): n for n, r in results.items() if r["config"]["objective"] == "frozen"}
+    controls = {control_key(r): n for n, r in results.items() if r["config"]["objective"] == "frozen"}
     out: dict = {}
     for name, result in results.items():
-        control = controls.get(key(result))
+        control = controls.get(control_key(result))
         if control is None or control == name:
             continue
         try:

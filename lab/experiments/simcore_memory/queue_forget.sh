@@ -5,10 +5,8 @@
 # a stopped run starts again (queue_lib.sh).  A later --seed overrides COMMON's (argparse
 # keeps the last): the _s1 runs are other rooms, explorer, batches and initial weights.
 #   bash lab/experiments/simcore_memory/queue_forget.sh [RUN ...]   (default: all, in order)
-set -u
-cd "$(dirname "$0")/../../.."
-export MUJOCO_GL=egl OMP_NUM_THREADS=1
-COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after"
+source "$(dirname "$0")/queue_lib.sh"
+COMMON="$OFFLINE"
 COMBO="--objective simcore --overshoot 16 --head-learning-rate 1e-3 --lambda-max 100 --spatial-condition"
 declare -A ARGS=(
   [frozen_fb3]="--objective frozen --core-forget-bias 3"
@@ -21,6 +19,4 @@ declare -A ARGS=(
   [sc1500_combo100]="$COMBO --simcore-updates 1500"
 )
 ORDER=(frozen_fb3 sc400_combo100_fb3 sc400_combo100_fb3_frozencore sc1500_combo100_fb3 sc400_fb3 frozen_fb3_s1 sc400_fb3_s1 sc1500_combo100)
-[ $# -gt 0 ] && ORDER=("$@")
-source "lab/experiments/simcore_memory/queue_lib.sh"
-run_queue
+run_queue "$@"

@@ -7,10 +7,8 @@
 # Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1).  Same protocol as
 # queue_forget.sh (queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_heads.sh [RUN ...]   (default: all, in order)
-set -u
-cd "$(dirname "$0")/../../.."
-export MUJOCO_GL=egl OMP_NUM_THREADS=1
-COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+source "$(dirname "$0")/queue_lib.sh"
+COMMON="$OFFLINE --core-forget-bias 3"
 declare -A ARGS=(
   [sc400_fb3_hcd]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct"
   [cpca400_fb3]="--objective cpca --simcore-updates 400"
@@ -18,6 +16,4 @@ declare -A ARGS=(
   [cpca400_fb3_s1]="--objective cpca --simcore-updates 400 --seed 1"
 )
 ORDER=(sc400_fb3_hcd cpca400_fb3 cpca400_fb3_s1 cpca1500_fb3)
-[ $# -gt 0 ] && ORDER=("$@")
-source "lab/experiments/simcore_memory/queue_lib.sh"
-run_queue
+run_queue "$@"

@@ -3,7 +3,15 @@
 # cannot resume (lab.diagnostics.supervised refuses --resume for it): a run stopped mid-way starts again from
 # scratch.  WAIT_PID: wait for that process (a queue already under way) first.  QUEUE_PID_FILE: write this queue's
 # own pid there (the pid to kill to stop it after its current run; `$!` of a nohup wrapper may not be it).
+# Sourcing it moves to the repository's root, sets the one-thread headless environment and OFFLINE, the flags
+# every offline run here shares (a script's COMMON starts from it); `run_queue "$@"` runs the named runs instead
+# of ORDER when some are given.
+set -u
+cd "$(dirname "${BASH_SOURCE[0]}")/../../.."
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+OFFLINE="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after"
 run_queue() {
+  [ $# -gt 0 ] && ORDER=("$@")
   [ -n "${QUEUE_PID_FILE:-}" ] && echo $$ > "$QUEUE_PID_FILE"
   [ -n "${WAIT_PID:-}" ] && while kill -0 "$WAIT_PID" 2>/dev/null; do sleep 10; done
   local name out cmd

@@ -6,10 +6,8 @@
 #   frozen_fb3_s2, sc400_fb3_s2   a third seed of the 400-update comparison.
 # Same protocol as queue_forget.sh (one thread, one run at a time; queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_round3.sh [RUN ...]   (default: all, in order)
-set -u
-cd "$(dirname "$0")/../../.."
-export MUJOCO_GL=egl OMP_NUM_THREADS=1
-COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+source "$(dirname "$0")/queue_lib.sh"
+COMMON="$OFFLINE --core-forget-bias 3"
 declare -A ARGS=(
   [sc400_fb3_td1]="--objective simcore --simcore-updates 400 --target-downsample 1 --latent-downsample 6"
   [sc1500_fb3]="--objective simcore --simcore-updates 1500"
@@ -17,6 +15,4 @@ declare -A ARGS=(
   [sc400_fb3_s2]="--objective simcore --simcore-updates 400 --seed 2"
 )
 ORDER=(sc400_fb3_td1 sc1500_fb3 frozen_fb3_s2 sc400_fb3_s2)
-[ $# -gt 0 ] && ORDER=("$@")
-source "lab/experiments/simcore_memory/queue_lib.sh"
-run_queue
+run_queue "$@"

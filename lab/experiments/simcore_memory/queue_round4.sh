@@ -22,10 +22,8 @@
 # Each against the frozen control of its bias and seed (frozen_fb3, frozen_fb3_s1, frozen_fb3_s2).  Same protocol
 # as queue_forget.sh (queue_lib.sh runs them).
 #   bash lab/experiments/simcore_memory/queue_round4.sh [RUN ...]   (default: all, in order)
-set -u
-cd "$(dirname "$0")/../../.."
-export MUJOCO_GL=egl OMP_NUM_THREADS=1
-COMMON="--room distinct_small --preset cpu_distinct --agent-learning-rate 1e-4 --train-episodes 3000 --test-episodes 500 --updates 1500 --seed 0 --threads 1 --episode-cache runs/cache --probe-after --core-forget-bias 3"
+source "$(dirname "$0")/queue_lib.sh"
+COMMON="$OFFLINE --core-forget-bias 3"
 declare -A ARGS=(
   [sc400_fb3_os16_hcd]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16"
   [sc400_fb3_os16_hcd_rw30]="--objective simcore --simcore-updates 400 --head-preset cpu_distinct --overshoot 16 --remembered-weight 30"
@@ -43,6 +41,4 @@ declare -A ARGS=(
 ORDER=(sc400_fb3_os16_hcd sc400_fb3_os16_hcd_rw30 sc400_fb3_os16_hcd_ow10 sc400_fb3_os16_hcd_cw10
   sc400_fb3_os16_hcd_ow10_s1 sc400_fb3_os16_hcd_cw10_s1 sc400_fb3_os16_hcd_ow10_s2 sc400_fb3_os16_hcd_cw10_s2
   sc400_fb3_hcd_cw10 sc400_fb3_os16_hcd_cw10_td1 col400_fb3_os16 sc400_fb3_os16_hcd_td6)
-[ $# -gt 0 ] && ORDER=("$@")
-source "lab/experiments/simcore_memory/queue_lib.sh"
-run_queue
+run_queue "$@"

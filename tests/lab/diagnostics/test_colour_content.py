@@ -49,14 +49,13 @@ def test_the_head_has_a_gradient_from_simulated_states() -> None:
     notdone[0] = False
     rgb = torch.randint(0, 256, (steps, batch, 4, 4, 3), dtype=torch.uint8)
     rgb[:, :, 0, 0] = torch.tensor([255, 0, 0], dtype=torch.uint8)  # a red pixel in every frame's corner
-    torch.manual_seed(1)
     loss, info = head.predict(states, actions, notdone, rgb)
     # the targets are the histograms of the frames as the network sees them (channels kept apart, not scrambled)
-    torch.manual_seed(1)
-    sim = head.simulation(states, actions, notdone)  # the same draws of start and offset
+    sim = head.simulation(states, actions, notdone)
     frames = rgb[sim.target_time, torch.arange(batch)].permute(0, 1, 4, 2, 3).reshape(-1, 3, 4, 4).float() / 255
-    assert torch.allclose(head.last_target, colour_histogram(frames, 4))
-    assert (head.last_target[:, :64].view(-1, 4, 4, 4)[:, 3, 0, 0] >= 1 / 16 - 1e-6).all()
+    target = head.histograms(rgb, sim.target_time)
+    assert torch.allclose(target, colour_histogram(frames, 4))
+    assert (target[:, :64].view(-1, 4, 4, 4)[:, 3, 0, 0] >= 1 / 16 - 1e-6).all()
     assert loss.requires_grad and set(info) == {"colour_hellinger", "colour_copy_hellinger"}
     loss.backward()
     assert head.head[0].weight.grad is not None and head.head[0].weight.grad.abs().sum() > 0
