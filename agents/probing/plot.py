@@ -7,6 +7,9 @@ scripted baselines of ``docs/results/baseline_returns/baseline_returns_cpu.json`
 reconstruction error, KL and GECO multiplier, on log axes):
 
     python -m agents.probing.plot docs/results/training_curves/simcore_cpu10.metrics.jsonl --metrics geco --out geco.png
+
+A run given as ``LABEL=PATH`` is drawn under that label instead of its file's name (runs of two presets that share
+a name: ``"objects SimCore=docs/results/cpu_distinct_objects/simcore_3m_s0.metrics.jsonl"``).
 """
 
 from __future__ import annotations
@@ -82,9 +85,11 @@ def plot_runs(
     baselines: Path | None = None,
     window: int = 20,
     metrics: tuple[str, ...] = DEFAULT_METRICS,
+    labels: dict[Path, str] | None = None,
 ) -> None:
     """One panel per metric, one line per run.  The default panels show what is logged; an asked-for metric
-    that no run logged is a ``ValueError`` listing the keys that were."""
+    that no run logged is a ``ValueError`` listing the keys that were.  ``labels`` names runs in the legend
+    (default: :func:`run_label`)."""
     import matplotlib
     import matplotlib.ticker
 
@@ -104,7 +109,7 @@ def plot_runs(
         for ax, (key, _) in zip(axes, keys, strict=True):
             vals = np.array([np.nan if r.get(key) is None else r[key] for r in rows], dtype=float)
             if np.isfinite(vals).any():
-                ax.plot(frames, smooth(vals, window), label=run_label(run))
+                ax.plot(frames, smooth(vals, window), label=(labels or {}).get(run) or run_label(run))
     if baselines is not None and baselines.is_file() and keys[0][0] == "episode_return_mean":
         for name, stats in json.loads(baselines.read_text()).items():
             axes[0].axhline(stats["mean"], ls="--", lw=1, color="grey")
@@ -136,15 +141,28 @@ def run_label(run: Path) -> str:
     return run.name.removesuffix(".jsonl").removesuffix(".metrics")
 
 
+def parse_run(text: str) -> tuple[str | None, Path]:
+    """A positional run: ``PATH``, or ``LABEL=PATH`` where the part before the first ``=`` is not a path
+    (it has no ``/``); returns (label or None, path)."""
+    label, sep, rest = text.partition("=")
+    if sep and "/" not in label and label.strip():
+        return label.strip(), Path(rest)
+    return None, Path(text)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m agents.probing.plot RUN [RUN ...] [--out curves.png]``."""
     parser = argparse.ArgumentParser(prog="python -m agents.probing.plot", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run folders (or metrics.jsonl files)")
+    parser.add_argument(
+        "runs", nargs="+", type=parse_run, help="run folders (or metrics.jsonl files), each optionally LABEL=PATH"
+    )
     groups = f"A group ({', '.join(GROUPS)}) or comma-separated logged keys, one panel each (default: default)"
     config_arguments(parser, PlotConfig, options={"metrics": {"help": groups}}, title="the figure")
     cfg, args = parse_config(parser, PlotConfig(), argv)
     try:
-        plot_runs(args.runs, Path(cfg.out), Path(cfg.baselines), cfg.window, parse_metrics(cfg.metrics))
+        runs = [path for _, path in args.runs]
+        labels = {path: label for label, path in args.runs if label}
+        plot_runs(runs, Path(cfg.out), Path(cfg.baselines), cfg.window, parse_metrics(cfg.metrics), labels)
     except (ValueError, FileNotFoundError) as e:
         raise SystemExit(f"error: {e}") from None
     print(f"wrote {cfg.out}")

@@ -4,9 +4,12 @@
 # left out) is drawn: one line per run in curves.png, the mean across a kind's seeds (their range shaded) in
 # qa_curves.png beside the kind's post-hoc accuracy. Runs trained on to 3M frames (NAME_3m_sK.metrics.jsonl) are
 # drawn apart, in curves_3m.png.
+#   PRESET=cpu_distinct_objects bash lab/experiments/cpu_distinct/curves.sh    another training preset's folder
+#       (docs/results/PRESET), and compare_3m.png: its 3M runs beside cpu_distinct's, labelled by preset
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-R=docs/results/cpu_distinct
+PRESET=${PRESET:-cpu_distinct}
+R=docs/results/$PRESET
 PANELS=(--metrics episode_return_mean,qa_accuracy,qa_seen_share --baselines none)
 declare -A LABEL=([simcore]=SimCore [cpca]="CPC|A" [lstm]=LSTM [nosg]=No-SG [question_only]=question-only)
 files=() reports=() curves=()
@@ -17,9 +20,20 @@ for kind in simcore cpca lstm nosg question_only; do
   curves+=(--curve "${LABEL[$kind]}=$(IFS=,; echo "${runs[*]}")")
   if [[ -e ${probes[0]} ]]; then reports+=("${LABEL[$kind]}=$(IFS=,; echo "${probes[*]}")"); fi
 done
-python -m agents.probing.plot "${files[@]}" "${PANELS[@]}" --out "$R/curves.png"
-python -m agents.probing.report "${reports[@]}" "${curves[@]}" --curves "$R/qa_curves.png" --markdown /dev/null > /dev/null
+if (( ${#files[@]} )); then  # a preset whose runs all went on to 3M frames has no 1M runs
+  python -m agents.probing.plot "${files[@]}" "${PANELS[@]}" --out "$R/curves.png"
+  python -m agents.probing.report "${reports[@]}" "${curves[@]}" --curves "$R/qa_curves.png" --markdown /dev/null > /dev/null
+fi
 long=("$R"/*_3m_s?.metrics.jsonl)
 if [[ -e ${long[0]} ]]; then
   python -m agents.probing.plot "${long[@]}" "${PANELS[@]}" --out "$R/curves_3m.png"
+fi
+if [[ $PRESET != cpu_distinct && -e ${long[0]} ]]; then
+  labelled=()
+  for f in "${long[@]}" docs/results/cpu_distinct/*_3m_s?.metrics.jsonl; do
+    [[ -e $f ]] || continue
+    preset=$(basename "$(dirname "$f")") run=$(basename "$f" .metrics.jsonl)
+    labelled+=("$preset ${run/_3m_/ }=$f")
+  done
+  python -m agents.probing.plot "${labelled[@]}" "${PANELS[@]}" --out "$R/compare_3m.png"
 fi

@@ -1,6 +1,7 @@
-"""Rebuild the paired-readers section of docs/results/cpu_distinct/README.md from readers_*.json.
+"""Rebuild the paired-readers section of a results folder's README.md from its readers_*.json.
 
-    python lab/experiments/cpu_distinct/readers_table.py
+    python lab/experiments/cpu_distinct/readers_table.py                                 # docs/results/cpu_distinct
+    python lab/experiments/cpu_distinct/readers_table.py --preset cpu_distinct_objects   # another training preset
 
 Each readers_NAME.json is `agents.probe run --readers ... --json` as `paired_readers.sh` wrote it: the agent, the
 untrained network and another agent's network reading the agent's episodes, one probe each on the same batches.
@@ -12,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "cpu_distinct"
+RESULTS = Path(__file__).resolve().parents[3] / "docs" / "results"
 BEGIN, END = "<!-- readers:begin -->", "<!-- readers:end -->"
 LEVELS = ("color", "shape", "overall")
 
@@ -22,9 +23,9 @@ def cell(d: dict) -> str:
     return f"{100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
 
 
-def section() -> str:
+def section(here: Path) -> str:
     lines = []
-    for path in sorted(HERE.glob("readers_*.json")):
+    for path in sorted(here.glob("readers_*.json")):
         report = json.loads(path.read_text())
         data = report["probe_data"]
         lines += [
@@ -52,14 +53,21 @@ def section() -> str:
 def main(argv: list[str] | None = None) -> None:
     import argparse
 
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)  # --help, no stray arguments
-    readme = HERE / "README.md"
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="cpu_distinct", help="the results folder docs/results/PRESET")
+    args = parser.parse_args(argv)
+    here = RESULTS / args.preset
+    if not here.is_dir():
+        parser.error(f"no results folder {here}: run paired_readers.sh with PRESET={args.preset} first")
+    readme = here / "README.md"
+    if not readme.exists():
+        readme.write_text(f"# {args.preset}\n")
     text = readme.read_text()
     if BEGIN not in text:
         text = text.rstrip("\n") + f"\n\n## Paired readers (issue 31, step 1)\n\n{BEGIN}\n{END}\n"
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    readme.write_text(f"{head}{BEGIN}\n{section()}{END}{tail}")
+    readme.write_text(f"{head}{BEGIN}\n{section(here)}{END}{tail}")
     print(f"wrote {readme}")
 
 

@@ -400,6 +400,26 @@ def test_plot_labels_a_metrics_file_by_its_run_name(tmp_path):
     assert run_label(tmp_path / "run_a") == "run_a"
 
 
+def test_plot_takes_a_label_for_a_run(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from agents.probing.plot import main, parse_run
+
+    assert parse_run("objects SimCore=docs/x.metrics.jsonl") == ("objects SimCore", Path("docs/x.metrics.jsonl"))
+    assert parse_run("runs/a=b/metrics.jsonl") == (None, Path("runs/a=b/metrics.jsonl"))  # a path, not a label
+    assert parse_run("runs/x") == (None, Path("runs/x"))
+    metrics = tmp_path / "simcore_3m_s0.metrics.jsonl"
+    metrics.write_text("".join(json.dumps({"frames": f, "episode_return_mean": f / 10}) + "\n" for f in range(5)))
+    other = tmp_path / "old" / "simcore_3m_s0.metrics.jsonl"  # another preset's run of the same name
+    other.parent.mkdir()
+    other.write_text(metrics.read_text())
+    drawn: list[list[str]] = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "legend", lambda self, h, labels, **kw: drawn.append(labels))
+    out = tmp_path / "c.png"
+    main([f"new preset={metrics}", str(other), "--out", str(out), "--metrics", "episode_return_mean"])
+    assert out.is_file() and drawn == [["new preset", "simcore_3m_s0"]]
+
+
 def test_sigterm_checkpoints_and_exits(tmp_path: Path) -> None:
     """A scheduler's SIGTERM (or SIGINT to a background job, which inherits it as ignored) saves the run."""
     flags = ["--impala.unroll_length", str(T), "--impala.batch_size", str(B), "--actor.num_actors", "1"]
