@@ -16,6 +16,8 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parents[3] / "docs" / "results"
 BEGIN, END = "<!-- readers:begin -->", "<!-- readers:end -->"
 LEVELS = ("color", "shape", "overall")
+BUCKETS = ("0", "1-4", "5-9", "10+")
+"""Steps since the question's objects were last in view (``by_recency``), for the recency table."""
 
 
 def cell(d: dict) -> str:
@@ -46,8 +48,27 @@ def section(here: Path) -> str:
         for pair, levels in report["paired"].items():
             cells = [cell(levels[lv][sub]) for lv in LEVELS for sub in ("seen", "5+")]
             lines.append(f"| {pair} (points) | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += ["", *recency(report), ""]
     return "\n".join(lines)
+
+
+def recency(report: dict) -> list[str]:
+    """Seen colour and shape accuracy by steps since the objects were last in view, one row per reader."""
+    head = " | ".join(f"{lv} {b}" for lv in ("color", "shape") for b in BUCKETS)
+    lines = [
+        "Seen questions by steps since their objects were last in view (accuracy, n):",
+        "",
+        f"| reader | {head} |",
+        "|" + "---|" * (1 + 2 * len(BUCKETS)),
+    ]
+    for name, levels in report["readers"].items():
+        cells = []
+        for lv in ("color", "shape"):
+            for b in BUCKETS:
+                d = levels[lv]["seen"]["by_recency"][b]
+                cells.append("n/a" if d["accuracy"] is None else f"{d['accuracy']:.3f} ({d['n']})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> None:
