@@ -7,7 +7,8 @@
 #   ROOMS=4000 (training pool), TEST=500 (held-out rooms), UPDATES=1500 (per probe)
 #   PRESET=cpu_distinct_objects   the agent's training preset: results in docs/results/PRESET/ (default cpu_distinct)
 #   NAME=simcore_3m_s0            the report's name (default: the name of CHECKPOINT's folder)
-# Writes docs/results/PRESET/readers_NAME.json (the whole JSON report) and a .log beside it.
+# Writes docs/results/PRESET/readers_NAME.json (the whole JSON report) and a .log beside it, and keeps the agent's
+# probe in runs/probes/NAME_stream (for `agents.export --probe`: the app's probe trained by step 1).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 C=${1:-checkpoints/simcore_cpu_distinct} OTHER=${2:-checkpoints/lstm_cpu_distinct}
@@ -15,9 +16,10 @@ ROOMS=${ROOMS:-4000} TEST=${TEST:-500} UPDATES=${UPDATES:-1500}
 export MUJOCO_GL=${MUJOCO_GL:-egl} OMP_NUM_THREADS=1
 R=docs/results/${PRESET:-cpu_distinct}
 mkdir -p "$R"
-out=$R/readers_${NAME:-$(basename "$C")}.json
+name=${NAME:-$(basename "$C")}
+out=$R/readers_$name.json
 python -m agents.probe run --checkpoint "$C" --readers "untrained,$OTHER" --stream --train-episodes "$ROOMS" \
-  --test-episodes "$TEST" --updates "$UPDATES" --control none --no-compositional --threads 1 --json \
+  --test-episodes "$TEST" --updates "$UPDATES" --control none --no-compositional --threads 1 --json --out "runs/probes/${name}_stream" \
   > "$out.part" 2> "${out%.json}.log"
 mv "$out.part" "$out"
 echo "wrote $out"
