@@ -223,8 +223,10 @@ def test_actor_unrolls_follow_the_rollout_layout(extra: int, seen: bool) -> None
     model = LSTMAgent(TINY_NET, 36, 48)
     with make_pool(model, extra=extra, seen=seen) as pool:
         first, second = pool.next_batch(2), pool.next_batch(2)  # envs 0 and 1, two unrolls each
-        time.sleep(0.5)
-        episodes = pool.episode_stats()
+        episodes, deadline = [], time.monotonic() + 30  # the actors report finished episodes on a queue of their own:
+        while len(episodes) < 4 and time.monotonic() < deadline:  # on a loaded machine that takes more than 0.5 s
+            time.sleep(0.1)
+            episodes += pool.episode_stats()
     assert multiprocessing.active_children() == []
     slots = [n for n in Batch._fields if n != "initial_state" and getattr(first, n) is not None]
     assert ("extra_question" in slots) == (extra > 0)
