@@ -429,6 +429,69 @@ def readers(by: dict[str, str] = READERS, frames: str = "1M") -> str:
     )
 
 
+#: Issue 31 step 4: the paired-readers report the README's ordering table reads, and each reader's label.
+ORDERING_REPORT = "cpu_distinct_objects/readers_simcore_3m_s0.json"
+ORDERING_AGENT = "SimCore (`cpu_distinct_objects`, 3M, seed 0)"
+ORDERING_LABELS = {
+    "untrained": "untrained network",
+    "simcore_cpu_distinct": "SimCore (`cpu_distinct`, served)",
+    "lstm_cpu_distinct": "LSTM (`cpu_distinct`, served)",
+}
+ORDERING_MIN_N = 30
+"""Fewer paired questions than this at a level and its comparison is not judged."""
+
+
+def verdict(diff: dict) -> str:
+    """A paired difference's reading: above, below, or level (its 95% interval holds 0)."""
+    lo, hi = diff["ci95"]
+    return "**above**" if lo > 0 else "**below**" if hi < 0 else "level"
+
+
+def ordering(report: str = ORDERING_REPORT) -> str:
+    """Level by level, the agent of ``report`` against every other reader of its episodes (seen questions, and
+    colour and shape on objects last seen 5+ steps ago), paired differences in points with their 95% interval from
+    a bootstrap over rooms, beside the paper's SimCore − LSTM; nothing in it is typed by hand."""
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.report import PAPER_TABLE2
+
+    data = json.loads((RESULTS / report).read_text())
+    pairs = {k.removeprefix("agent-"): v for k, v in data["paired"].items()}
+    head = " | ".join(f"− {ORDERING_LABELS.get(name, name)}" for name in pairs)
+    lines = [
+        f"| level | n | {ORDERING_AGENT} | {head} | paper: SimCore − LSTM |",
+        "|---|---:|---:|" + "---:|" * len(pairs) + "---:|",
+    ]
+    levels = [lv for lv in data["readers"]["agent"] if lv in PAPER_TABLE2["SimCore"]]
+    rows = [(lv, "seen") for lv in levels] + [("color", "5+"), ("shape", "5+")]
+    for lv, sub in rows:
+        agent = data["readers"]["agent"][lv]["seen"]
+        if sub == "5+":
+            agent = agent["by_recency"]["5+"]
+        n = next(iter(pairs.values()))[lv][sub]["n"]
+        cells = []
+        for diff in (p[lv][sub] for p in pairs.values()):
+            lo, hi = diff["ci95"]
+            cells.append(
+                "too few"
+                if n < ORDERING_MIN_N
+                else f"{100 * diff['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] {verdict(diff)}"
+            )
+        paper = PAPER_TABLE2["SimCore"][lv][0] - PAPER_TABLE2["LSTM"][lv][0] if sub == "seen" else None
+        name = f"`{lv}`" + (" (last seen 5+ steps ago)" if sub == "5+" else "")
+        acc = "n/a" if agent["accuracy"] is None else f"{100 * agent['accuracy']:.1f}"
+        lines.append(
+            f"| {name} | {n:,} | {acc} | " + " | ".join(cells) + f" | {'–' if paper is None else f'{paper:+d}'} |"
+        )
+    probe = data["probe_data"]
+    return (
+        "\n".join(lines) + f"\n\nSeen questions about objects the agent saw (percent; differences in points), "
+        f"[one probe per network]({RESULTS_LINK}/{report}) on the same {probe['train_rooms']:,}-room pool "
+        f"({probe['passes']:.2f} passes) and the same {probe['test_rooms']} held-out rooms, the agent's episodes; "
+        f"**above** / **below**: the 95% interval excludes 0; levels with fewer than {ORDERING_MIN_N} paired "
+        "questions are not judged."
+    )
+
+
 #: The README's headline rows: our agent (label) -> its post-hoc result files in docs/results/cpu_distinct (seeds
 #: comma-separated, averaged) and the paper's Table 2 row it stands beside (None: the paper has no such row).
 HEADLINE: list[tuple[str, str, str | None]] = [
@@ -580,6 +643,8 @@ def main(argv: list[str] | None = None) -> int:
         "readers_3m": lambda: readers(READERS_3M, "3M"),
         "headline": headline,
     }
+    if (RESULTS / ORDERING_REPORT).exists():  # issue 31 step 3's first run; until it is scored the table waits
+        builders["ordering"] = ordering
     for name, build in builders.items():
         tables[name] = build()
 
