@@ -453,7 +453,9 @@ PRESETS["cpu_distinct_memory"] = replace(
 # rooms, three seeds pooled: +7.2 points [+5.1, +9.4] (all questions 5+ +2.9 [+2.1, +3.8]; shape level); the
 # unweighted head at overshoot 16 gains +1.5 [-2.4, +5.3] (docs/notes/2026-12-24-object-weighted-simcore.md).  The
 # weight gains as much at overshoot 4 (one seed); 16 is kept as the paper's and as tested over three seeds.  CPC|A
-# shares the simulation network, so it predicts 16 steps ahead here too (untested offline).  Not yet trained with RL.
+# shares the simulation network, so it predicts 16 steps ahead here too (untested offline).  Trained with RL (SimCore
+# seed 0, 3M frames), its state reads seen colour above the untrained network's, paired on its episodes
+# (docs/results/cpu_distinct_objects, docs/notes/2026-12-24-objects-preset-rl.md); shape stays below it.
 PRESETS["cpu_distinct_objects"] = replace(
     PRESETS["cpu_distinct_memory"],
     simulation=replace(PRESETS["cpu_distinct_memory"].simulation, overshoot=16),

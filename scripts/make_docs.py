@@ -462,6 +462,16 @@ ORDERING_LABELS = {
 }
 ORDERING_MIN_N = 30
 """Fewer paired questions than this at a level and its comparison is not judged."""
+#: Reports of other agents that read the ordering agent's network on *their* episodes (report, the agent's reader
+#: name there, column label): each gives a column of ordering agent − that report's agent, the paired difference
+#: read backwards.  A column waits until its report exists.
+ORDERING_MIRRORS = [
+    (
+        "cpu_distinct_objects/readers_lstm_3m_s0.json",
+        "simcore_cpu_distinct_objects_s0",
+        "LSTM (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
+    ),
+]
 
 
 def verdict(diff: dict) -> str:
@@ -470,16 +480,34 @@ def verdict(diff: dict) -> str:
     return "**above**" if lo > 0 else "**below**" if hi < 0 else "level"
 
 
-def ordering(report: str = ORDERING_REPORT) -> str:
+def mirror(paired: dict) -> dict:
+    """``agent - reader`` paired differences read as ``reader - agent``: each level's difference negated and its
+    interval flipped (the bootstrap's percentiles of the negated difference)."""
+    return {
+        lv: {sub: {**d, "diff": -d["diff"], "ci95": [-d["ci95"][1], -d["ci95"][0]]} for sub, d in subs.items()}
+        for lv, subs in paired.items()
+    }
+
+
+def ordering(report: str = ORDERING_REPORT, mirrors: list[tuple[str, str, str]] = ORDERING_MIRRORS) -> str:
     """Level by level, the agent of ``report`` against every other reader of its episodes (seen questions, and
     colour and shape on objects last seen 5+ steps ago), paired differences in points with their 95% interval from
-    a bootstrap over rooms, beside the paper's SimCore − LSTM; nothing in it is typed by hand."""
+    a bootstrap over rooms, beside the paper's SimCore − LSTM; nothing in it is typed by hand.  Each of ``mirrors``
+    whose report exists adds a column from the other side: that agent's episodes, read by both networks."""
     sys.path.insert(0, str(ROOT))
     from agents.probing.report import PAPER_TABLE2
 
     data = json.loads((RESULTS / report).read_text())
-    pairs = {k.removeprefix("agent-"): v for k, v in data["paired"].items()}
-    head = " | ".join(f"− {ORDERING_LABELS.get(name, name)}" for name in pairs)
+    pairs = {}
+    for key, paired in data["paired"].items():
+        name = key.removeprefix("agent-")
+        pairs[ORDERING_LABELS.get(name, name)] = paired
+    mirrored = []
+    for other, reader, label in mirrors:
+        if (RESULTS / other).exists():
+            pairs[label] = mirror(json.loads((RESULTS / other).read_text())["paired"][f"agent-{reader}"])
+            mirrored.append(other)
+    head = " | ".join(f"− {name}" for name in pairs)
     lines = [
         f"| level | n | {ORDERING_AGENT} | {head} | paper: SimCore − LSTM |",
         "|---|---:|---:|" + "---:|" * len(pairs) + "---:|",
@@ -496,7 +524,7 @@ def ordering(report: str = ORDERING_REPORT) -> str:
             lo, hi = diff["ci95"]
             cells.append(
                 "too few"
-                if n < ORDERING_MIN_N
+                if min(n, diff["n"]) < ORDERING_MIN_N
                 else f"{100 * diff['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] {verdict(diff)}"
             )
         paper = PAPER_TABLE2["SimCore"][lv][0] - PAPER_TABLE2["LSTM"][lv][0] if sub == "seen" else None
@@ -512,6 +540,11 @@ def ordering(report: str = ORDERING_REPORT) -> str:
         f"({probe['passes']:.2f} passes) and the same {probe['test_rooms']} held-out rooms, the agent's episodes; "
         f"**above** / **below**: the 95% interval excludes 0; levels with fewer than {ORDERING_MIN_N} paired "
         "questions are not judged."
+        + "".join(
+            f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) is the other way round: that agent's "
+            "episodes, both networks reading them (its own n per level)."
+            for other in mirrored
+        )
     )
 
 

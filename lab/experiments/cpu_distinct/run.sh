@@ -10,9 +10,10 @@
 #   PRESET=cpu_distinct_memory bash lab/experiments/cpu_distinct/run.sh simcore:0   another training preset in the same
 # room (issue 31 step 3): runs/KIND_PRESET_sSEED, results in docs/results/PRESET/.
 #   READERS=checkpoints/simcore_cpu_distinct,checkpoints/lstm_cpu_distinct PRESET=... bash .../run.sh simcore:0
-#       after scoring, issue 31's step-1 paired readers on the export (paired_readers.sh: the agent, the untrained
-#       network and these checkpoints read the agent's episodes) into docs/results/PRESET/readers_NAME.json; a run
-#       whose readers file exists is skipped.
+#       issue 31's step-1 paired readers on the trained run (paired_readers.sh: the agent, the untrained network and
+#       these checkpoints read the agent's episodes) into docs/results/PRESET/readers_NAME.json, on one core while
+#       score.sh runs on the other (both are single-threaded; an export without a probe, runs/exports/NAME, is what
+#       the readers load); a run whose readers file exists is skipped.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 PRESET=${PRESET:-cpu_distinct}
@@ -23,17 +24,18 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 if [[ $FRAMES == 1000000 ]]; then tag=""
 elif (( FRAMES % 1000000 == 0 )); then tag="$((FRAMES / 1000000))m_"
 else echo "FRAMES must be a whole number of millions, got $FRAMES" >&2; exit 2; fi
-readers() {  # NAME: step 1's paired readers on the export, when READERS is set and not done already
+readers() {  # NAME CHECKPOINT: step 1's paired readers on CHECKPOINT, when READERS is set and not done already
   [[ -n ${READERS:-} && ! -s $R/readers_$1.json ]] || return 0
   echo "$1: readers $(date -u +%H:%M)"
-  PRESET=$PRESET NAME=$1 bash lab/experiments/cpu_distinct/paired_readers.sh "runs/served/$1" "$READERS"
+  PRESET=$PRESET NAME=$1 bash lab/experiments/cpu_distinct/paired_readers.sh "$2" "$READERS"
+  echo "$1: readers done $(date -u +%H:%M)"
 }
 for spec in "$@"; do
   kind=${spec%%:*} seed=${spec#*:}
   name=${kind}_${tag}s${seed} run=runs/${kind}_${PRESET}_s${seed}
   if [[ -s $R/eval_online_$name.json ]]; then
     echo "$name: scored already ($R/eval_online_$name.json)"
-    [[ -d runs/served/$name ]] && readers "$name"
+    [[ -d runs/served/$name ]] && readers "$name" "runs/served/$name"
     continue
   fi
   resume=()
@@ -42,7 +44,13 @@ for spec in "$@"; do
   python -m agents.train --agent "$kind" --preset "$PRESET" --seed "$seed" --out "$run" --frames "$FRAMES" "${resume[@]}"
   cp "$run/metrics.jsonl" "$R/$name.metrics.jsonl"
   echo "$name: scoring $(date -u +%H:%M)"
+  pid=""
+  if [[ -n ${READERS:-} && ! -s $R/readers_$name.json ]]; then  # the readers on one core, score.sh on the other
+    python -m agents.export "$run" --out "runs/exports/$name" --force
+    readers "$name" "runs/exports/$name" &
+    pid=$!
+  fi
   TRAIN_ROOMS=2000 UPDATES=6000 EPISODES=150 PRESET=$PRESET bash lab/experiments/cpu_distinct/score.sh "$run" "$name"
-  readers "$name"
+  [[ -z $pid ]] || wait "$pid"
   echo "$name: done $(date -u +%H:%M)"
 done
