@@ -136,6 +136,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         "cpu_distinct_objects",
         [
             ("SimCore, objects preset, 3M seed 0, post-hoc probe", "posthoc_simcore_3m_s0.json"),
+            ("LSTM, objects preset, 3M seed 0, post-hoc probe", "posthoc_lstm_3m_s0.json"),
             ("SimCore, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_simcore_3m_s2.json"),
             ("LSTM, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_lstm_3m_s2.json"),
             ("CPC|A, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_cpca_3m_s2.json"),
@@ -144,11 +145,13 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
                 "../cpu_distinct/posthoc_untrained_simcore.json",
             ),
             ("SimCore, objects preset, 3M seed 0, served with its post-hoc probe", "eval_simcore_3m_s0.json"),
+            ("LSTM, objects preset, 3M seed 0, served with its post-hoc probe", "eval_lstm_3m_s0.json"),
             (
                 "SimCore, cpu_distinct, 3M seed 2, served with its post-hoc probe",
                 "../cpu_distinct/eval_simcore_3m_s2.json",
             ),
             ("SimCore, objects preset, 3M seed 0, served with its online probe", "eval_online_simcore_3m_s0.json"),
+            ("LSTM, objects preset, 3M seed 0, served with its online probe", "eval_online_lstm_3m_s0.json"),
             (
                 "SimCore, cpu_distinct, 3M seed 2, served with its online probe",
                 "../cpu_distinct/eval_online_simcore_3m_s2.json",
