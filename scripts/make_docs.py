@@ -483,6 +483,17 @@ def verdict(diff: dict) -> str:
     return "**above**" if lo > 0 else "**below**" if hi < 0 else "level"
 
 
+#: Further reports on the ordering agent's own episodes, with readers its report lacks (report, reader name, column
+#: label): each adds a column of agent − that reader as it stands.  A column waits until its report exists.
+ORDERING_MORE = [
+    (
+        "cpu_distinct_objects/readers_simcore_3m_s0_lstm.json",
+        "lstm_cpu_distinct_objects_s0",
+        "LSTM (`cpu_distinct_objects`, 3M, seed 0; on SimCore's episodes)",
+    ),
+]
+
+
 def mirror(paired: dict) -> dict:
     """``agent - reader`` paired differences read as ``reader - agent``: each level's difference negated and its
     interval flipped (the bootstrap's percentiles of the negated difference)."""
@@ -492,11 +503,16 @@ def mirror(paired: dict) -> dict:
     }
 
 
-def ordering(report: str = ORDERING_REPORT, mirrors: list[tuple[str, str, str]] = ORDERING_MIRRORS) -> str:
+def ordering(
+    report: str = ORDERING_REPORT,
+    mirrors: list[tuple[str, str, str]] = ORDERING_MIRRORS,
+    more: list[tuple[str, str, str]] = ORDERING_MORE,
+) -> str:
     """Level by level, the agent of ``report`` against every other reader of its episodes (seen questions, and
     colour and shape on objects last seen 5+ steps ago), paired differences in points with their 95% interval from
     a bootstrap over rooms, beside the paper's SimCore − LSTM; nothing in it is typed by hand.  Each of ``mirrors``
-    whose report exists adds a column from the other side: that agent's episodes, read by both networks."""
+    whose report exists adds a column from the other side: that agent's episodes, read by both networks; each of
+    ``more`` a column from another report on the agent's own episodes."""
     sys.path.insert(0, str(ROOT))
     from agents.probing.report import PAPER_TABLE2
 
@@ -505,6 +521,11 @@ def ordering(report: str = ORDERING_REPORT, mirrors: list[tuple[str, str, str]] 
     for key, paired in data["paired"].items():
         name = key.removeprefix("agent-")
         pairs[ORDERING_LABELS.get(name, name)] = paired
+    extra = []
+    for other, reader, label in more:
+        if (RESULTS / other).exists():
+            pairs[label] = json.loads((RESULTS / other).read_text())["paired"][f"agent-{reader}"]
+            extra.append(other)
     mirrored = []
     for other, reader, label in mirrors:
         if (RESULTS / other).exists():
@@ -543,6 +564,11 @@ def ordering(report: str = ORDERING_REPORT, mirrors: list[tuple[str, str, str]] 
         f"({probe['passes']:.2f} passes) and the same {probe['test_rooms']} held-out rooms, the agent's episodes; "
         f"**above** / **below**: the 95% interval excludes 0; levels with fewer than {ORDERING_MIN_N} paired "
         "questions are not judged."
+        + "".join(
+            f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) is a second step-1 run on the same "
+            "episodes with that reader (its own probes)."
+            for other in extra
+        )
         + "".join(
             f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) is the other way round: that agent's "
             "episodes, both networks reading them (its own n per level)."

@@ -36,7 +36,7 @@ def test_mirror_negates_the_difference_and_flips_its_interval() -> None:
 def test_the_ordering_table_reads_its_own_report_and_a_mirrored_one(tmp_path: Path) -> None:
     own = report(tmp_path / "simcore.json", {"agent-untrained": levels(0.14, 0.11, 0.18, 800)})
     other = report(tmp_path / "lstm.json", {"agent-simcore_x": levels(-0.05, -0.09, -0.01, 700)})
-    table = make_docs.ordering(own, mirrors=[(other, "simcore_x", "LSTM here")])
+    table = make_docs.ordering(own, mirrors=[(other, "simcore_x", "LSTM here")], more=[])
     head, _, *rows = table.splitlines()
     assert "− untrained network" in head and "− LSTM here" in head
     colour = next(r for r in rows if r.startswith("| `color` |"))
@@ -47,7 +47,7 @@ def test_the_ordering_table_reads_its_own_report_and_a_mirrored_one(tmp_path: Pa
 
 def test_a_mirror_whose_report_is_missing_adds_no_column(tmp_path: Path) -> None:
     own = report(tmp_path / "simcore.json", {"agent-untrained": levels(-0.06, -0.09, -0.03, 800)})
-    table = make_docs.ordering(own, mirrors=[(str(tmp_path / "absent.json"), "simcore_x", "LSTM here")])
+    table = make_docs.ordering(own, mirrors=[(str(tmp_path / "absent.json"), "simcore_x", "LSTM here")], more=[])
     assert "LSTM here" not in table
     assert "-6.0 [-9.0, -3.0] **below**" in table
 
@@ -55,6 +55,16 @@ def test_a_mirror_whose_report_is_missing_adds_no_column(tmp_path: Path) -> None
 def test_too_few_questions_on_either_side_are_not_judged(tmp_path: Path) -> None:
     own = report(tmp_path / "simcore.json", {"agent-untrained": levels(0.14, 0.11, 0.18, 800)})
     other = report(tmp_path / "lstm.json", {"agent-simcore_x": levels(-0.05, -0.09, -0.01, 10)})
-    table = make_docs.ordering(own, mirrors=[(other, "simcore_x", "LSTM here")])
+    table = make_docs.ordering(own, mirrors=[(other, "simcore_x", "LSTM here")], more=[])
     colour = next(r for r in table.splitlines() if r.startswith("| `color` |"))
     assert colour.count("too few") == 1
+
+
+def test_a_further_report_on_the_agents_episodes_adds_its_reader_as_it_stands(tmp_path: Path) -> None:
+    own = report(tmp_path / "simcore.json", {"agent-untrained": levels(0.14, 0.11, 0.18, 800)})
+    more = report(tmp_path / "more.json", {"agent-lstm_x": levels(0.20, 0.15, 0.25, 800)})
+    table = make_docs.ordering(own, mirrors=[], more=[(more, "lstm_x", "LSTM there")])
+    colour = next(r for r in table.splitlines() if r.startswith("| `color` |"))
+    assert "− LSTM there" in table.splitlines()[0]
+    assert "+20.0 [+15.0, +25.0] **above**" in colour
+    assert "a second step-1 run on the same episodes" in table
