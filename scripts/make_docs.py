@@ -475,14 +475,6 @@ ORDERING_MIRRORS = [
         "LSTM (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
     ),
 ]
-
-
-def verdict(diff: dict) -> str:
-    """A paired difference's reading: above, below, or level (its 95% interval holds 0)."""
-    lo, hi = diff["ci95"]
-    return "**above**" if lo > 0 else "**below**" if hi < 0 else "level"
-
-
 #: Further reports on the ordering agent's own episodes, with readers its report lacks (report, reader name, column
 #: label): each adds a column of agent − that reader as it stands.  A column waits until its report exists.
 ORDERING_MORE = [
@@ -492,6 +484,12 @@ ORDERING_MORE = [
         "LSTM (`cpu_distinct_objects`, 3M, seed 0; on SimCore's episodes)",
     ),
 ]
+
+
+def verdict(diff: dict) -> str:
+    """A paired difference's reading: above, below, or level (its 95% interval holds 0)."""
+    lo, hi = diff["ci95"]
+    return "**above**" if lo > 0 else "**below**" if hi < 0 else "level"
 
 
 def mirror(paired: dict) -> dict:
@@ -521,16 +519,18 @@ def ordering(
     for key, paired in data["paired"].items():
         name = key.removeprefix("agent-")
         pairs[ORDERING_LABELS.get(name, name)] = paired
-    extra = []
-    for other, reader, label in more:
-        if (RESULTS / other).exists():
-            pairs[label] = json.loads((RESULTS / other).read_text())["paired"][f"agent-{reader}"]
-            extra.append(other)
-    mirrored = []
-    for other, reader, label in mirrors:
-        if (RESULTS / other).exists():
-            pairs[label] = mirror(json.loads((RESULTS / other).read_text())["paired"][f"agent-{reader}"])
-            mirrored.append(other)
+    notes = []
+    for (other, reader, label), backwards in [(m, False) for m in more] + [(m, True) for m in mirrors]:
+        if not (RESULTS / other).exists():
+            continue
+        paired = json.loads((RESULTS / other).read_text())["paired"][f"agent-{reader}"]
+        pairs[label] = mirror(paired) if backwards else paired
+        how = (
+            "is the other way round: that agent's episodes, both networks reading them (its own n per level)"
+            if backwards
+            else "is a second step-1 run on the same episodes with that reader (its own probes)"
+        )
+        notes.append(f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) {how}.")
     head = " | ".join(f"− {name}" for name in pairs)
     lines = [
         f"| level | n | {ORDERING_AGENT} | {head} | paper: SimCore − LSTM |",
@@ -563,17 +563,7 @@ def ordering(
         f"[one probe per network]({RESULTS_LINK}/{report}) on the same {probe['train_rooms']:,}-room pool "
         f"({probe['passes']:.2f} passes) and the same {probe['test_rooms']} held-out rooms, the agent's episodes; "
         f"**above** / **below**: the 95% interval excludes 0; levels with fewer than {ORDERING_MIN_N} paired "
-        "questions are not judged."
-        + "".join(
-            f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) is a second step-1 run on the same "
-            "episodes with that reader (its own probes)."
-            for other in extra
-        )
-        + "".join(
-            f" The column from [{Path(other).stem}]({RESULTS_LINK}/{other}) is the other way round: that agent's "
-            "episodes, both networks reading them (its own n per level)."
-            for other in mirrored
-        )
+        "questions are not judged." + "".join(notes)
     )
 
 

@@ -24,8 +24,9 @@ export MUJOCO_GL=${MUJOCO_GL:-egl}
 if [[ $FRAMES == 1000000 ]]; then tag=""
 elif (( FRAMES % 1000000 == 0 )); then tag="$((FRAMES / 1000000))m_"
 else echo "FRAMES must be a whole number of millions, got $FRAMES" >&2; exit 2; fi
-readers() {  # NAME CHECKPOINT: step 1's paired readers on CHECKPOINT, when READERS is set and not done already
-  [[ -n ${READERS:-} && ! -s $R/readers_$1.json ]] || return 0
+wants_readers() { [[ -n ${READERS:-} && ! -s $R/readers_$1.json ]]; }  # NAME: READERS set, its report not written
+readers() {  # NAME CHECKPOINT: step 1's paired readers on CHECKPOINT, when wanted
+  wants_readers "$1" || return 0
   echo "$1: readers $(date -u +%H:%M)"
   PRESET=$PRESET NAME=$1 bash lab/experiments/cpu_distinct/paired_readers.sh "$2" "$READERS"
   echo "$1: readers done $(date -u +%H:%M)"
@@ -45,7 +46,7 @@ for spec in "$@"; do
   cp "$run/metrics.jsonl" "$R/$name.metrics.jsonl"
   echo "$name: scoring $(date -u +%H:%M)"
   pid=""
-  if [[ -n ${READERS:-} && ! -s $R/readers_$name.json ]]; then  # the readers on one core, score.sh on the other
+  if wants_readers "$name"; then  # the readers on one core, score.sh on the other
     python -m agents.export "$run" --out "runs/exports/$name" --force
     readers "$name" "runs/exports/$name" &
     pid=$!
