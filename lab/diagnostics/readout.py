@@ -26,8 +26,9 @@ seeds), so a readout cannot pass by memorising rooms.  A random-weights agent of
 colour, so perception should read well above 0.5 even there.  ``--reader untrained`` is the sharper control:
 the checkpoint's own architecture at its run's initial weights (:func:`agents.probing.posthoc.untrained_like`)
 reads the very frames, actions and rewards the checkpoint's agent plays, and its embeddings and states are the
-ones recorded (``--reader CKPT``: another trained network of the same frame size), so the two readouts differ
-by the network alone.  Where a shape is lost, in the encoder (``perception``) or in the core (``current``), is
+ones recorded (``--reader CKPT``: another trained network of the same frame size; ``--reader RUN``: the network
+a ``lab.diagnostics.supervised`` run trained offline, its ``--out`` folder), so the two readouts differ by the
+network alone.  Where a shape is lost, in the encoder (``perception``) or in the core (``current``), is
 what ``--target shape --min-pixels 50`` on an agent and on its untrained reader tells.
 
     python -m lab.diagnostics.readout --checkpoint checkpoints/simcore_cpu_distinct --episodes 600 --json
@@ -45,6 +46,7 @@ import time
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -306,19 +308,27 @@ def collect(
 
 
 def _reader(spec: str, checkpoint: str, env_cfg: Any) -> Any:
-    """``untrained`` (the checkpoint's architecture at its run's initial weights) or another checkpoint's network,
-    which must take the checkpoint's frames."""
+    """``untrained`` (the checkpoint's architecture at its run's initial weights), another checkpoint's network, or
+    the network of a finished offline run (a ``lab.diagnostics.supervised --out`` folder: ``result.json`` and
+    ``model.safetensors``), which must take the checkpoint's frames."""
     from agents.probing.posthoc import UNTRAINED, untrained_like
 
     if spec == UNTRAINED:
         return untrained_like(checkpoint)
-    other = load_agent(spec)
-    size, own = (other.env_cfg.height, other.env_cfg.width), (env_cfg.height, env_cfg.width)
+    if (Path(spec) / "result.json").is_file():
+        from lab.diagnostics.supervised import load_network
+
+        _, network, other_env = load_network(spec)
+        model = network.agent
+    else:
+        other = load_agent(spec)
+        model, other_env = other.model, other.env_cfg
+    size, own = (other_env.height, other_env.width), (env_cfg.height, env_cfg.width)
     if size != own:
         raise ValueError(
             f"reader {spec} takes {size[1]}x{size[0]} frames; {checkpoint}'s agent plays {own[1]}x{own[0]}"
         )
-    return other.model
+    return model
 
 
 def run(
@@ -427,9 +437,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--untrained", metavar="KIND", help="read a random-weights agent of this kind instead")
     parser.add_argument(
         "--reader",
-        metavar="untrained|CKPT",
+        metavar="untrained|CKPT|RUN",
         help="record this network's embeddings and states on the checkpoint's episodes: 'untrained' (the "
-        "checkpoint's architecture at its run's initial weights) or another checkpoint",
+        "checkpoint's architecture at its run's initial weights), another checkpoint, or a finished "
+        "lab.diagnostics.supervised run's folder (its trained network)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from", dest="from_file", metavar="FILE", help="print a saved --json report as a table")

@@ -62,8 +62,8 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -355,6 +355,26 @@ def build_model(cfg: SupervisedConfig) -> tuple[EpisodeReader, EnvConfig]:
             net = replace(net, core_forget_bias=cfg.core_forget_bias)
         agent = make_agent("lstm", net, env_cfg.height, env_cfg.width)
     return EpisodeReader(agent, cfg.memory).train(), env_cfg
+
+
+def config_of(result: Mapping[str, Any]) -> SupervisedConfig:
+    """The config a finished run's ``result.json`` (``result``) recorded; fields a later version dropped are
+    ignored, fields it added take their defaults."""
+    known = {f.name for f in fields(SupervisedConfig)}
+    return SupervisedConfig(**{k: v for k, v in result["config"].items() if k in known})
+
+
+def load_network(folder: str | Path) -> tuple[SupervisedConfig, EpisodeReader, EnvConfig]:
+    """A finished run's trained network (``folder``: its ``--out``, with ``result.json`` and
+    ``model.safetensors``), its config and room, in eval mode.  A clear error names what the folder lacks."""
+    folder = Path(folder)
+    missing = [name for name in ("result.json", "model.safetensors") if not (folder / name).is_file()]
+    if missing:
+        raise ValueError(f"{folder} is not a finished lab.diagnostics.supervised run: no {' or '.join(missing)}")
+    cfg = config_of(json.loads((folder / "result.json").read_text()))
+    model, env_cfg = build_model(cfg)
+    model.load_state_dict(safetensors.torch.load_file(folder / "model.safetensors"))
+    return cfg, model.eval(), env_cfg
 
 
 def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfig) -> QAProbe:

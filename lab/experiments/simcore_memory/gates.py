@@ -11,11 +11,9 @@ steps), as JSON on stdout.
 from __future__ import annotations
 
 import json
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
-import safetensors.torch
 import torch
 
 from agents.probing.evaluate import eval_seeds
@@ -26,11 +24,7 @@ from lab.diagnostics.episodes import cached_episodes, time_major
 
 @torch.no_grad()
 def gates(folder: Path, episodes: int = 64) -> dict:
-    result = json.loads((folder / "result.json").read_text())
-    known = {f.name for f in fields(supervised.SupervisedConfig)}
-    cfg = supervised.SupervisedConfig(**{k: v for k, v in result["config"].items() if k in known})
-    model, env_cfg = supervised.build_model(cfg)
-    model.load_state_dict(safetensors.torch.load_file(folder / "model.safetensors"))
+    cfg, model, env_cfg = supervised.load_network(folder)
     seeds = eval_seeds(cfg.seed, supervised.SUPERVISED_BLOCK + 1, cfg.test_episodes)
     test = cached_episodes("runs/cache", env_cfg, seeds, cfg.seed, visibility=True, object_maps=True)
     frames, prev_action, prev_reward, notdone, _ = time_major(test, np.arange(episodes))

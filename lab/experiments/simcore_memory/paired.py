@@ -19,7 +19,6 @@ import functools
 import gzip
 import json
 import sys
-from dataclasses import fields
 from pathlib import Path
 
 import safetensors.torch
@@ -33,15 +32,10 @@ HERE = Path(__file__).resolve().parents[3] / "docs" / "results" / "simcore_memor
 SCORED = "scored.json.gz"
 
 
-def config_of(result: dict) -> supervised.SupervisedConfig:
-    known = {f.name for f in fields(supervised.SupervisedConfig)}
-    return supervised.SupervisedConfig(**{k: v for k, v in result["config"].items() if k in known})
-
-
 @torch.no_grad()
 def rescore(result: dict, weights: Path, cache: str) -> dict:
     """The run's probe on its held-out questions, every answer kept (``score_levels`` with ``keep``)."""
-    cfg = config_of(result)
+    cfg = supervised.config_of(result)
     model, env_cfg = supervised.build_model(cfg)
     model.load_state_dict(safetensors.torch.load_file(weights / "model.safetensors"))
     qcfg = QuestionConfig.for_env(env_cfg)

@@ -165,6 +165,26 @@ def test_a_short_run_writes_its_report_curve_and_weights(tiny_preset: str, tmp_p
     assert "overall" in supervised.format_report(result)
 
 
+def test_a_finished_run_loads_back_its_trained_network(tiny_preset: str, tmp_path) -> None:
+    """``load_network`` gives the weights the run saved (not a fresh build), and the readout's ``--reader RUN``
+    reads with that network; a folder without the weights is a clear error."""
+    from lab.diagnostics.readout import _reader
+
+    supervised.run(_tiny_run(tiny_preset, 2), tmp_path)
+    cfg, model, env_cfg = supervised.load_network(tmp_path)
+    saved = safetensors.torch.load_file(tmp_path / "model.safetensors")
+    assert set(saved) == set(model.state_dict()) and not model.training
+    assert all(torch.equal(v, saved[k]) for k, v in model.state_dict().items())
+    assert cfg.updates == 2 and env_cfg.episode_steps == STEPS
+    fresh = supervised.build_model(replace(cfg, seed=cfg.seed + 1))[0]
+    assert not all(torch.equal(v, fresh.state_dict()[k]) for k, v in model.state_dict().items())
+    reader = _reader(str(tmp_path), "the acting checkpoint", env_cfg)
+    assert all(torch.equal(v, model.agent.state_dict()[k]) for k, v in reader.state_dict().items())
+    (tmp_path / "model.safetensors").unlink()
+    with pytest.raises(ValueError, match="no model.safetensors"):
+        supervised.load_network(tmp_path)
+
+
 @pytest.mark.parametrize(("flag", "valid"), [("--room", "distinct_small"), ("--preset", "cpu_distinct")])
 def test_the_cli_rejects_a_bad_room_or_preset_with_the_valid_names(flag: str, valid: str, capsys) -> None:
     with pytest.raises(SystemExit) as e:
