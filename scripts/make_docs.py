@@ -474,6 +474,11 @@ ORDERING_MIRRORS = [
         "simcore_cpu_distinct_objects_s0",
         "LSTM (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
     ),
+    (
+        "cpu_distinct_objects/readers_cpca_3m_s0.json",
+        "simcore_cpu_distinct_objects_s0",
+        "CPC|A (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
+    ),
 ]
 #: Further reports on the ordering agent's own episodes, with readers its report lacks (report, reader name, column
 #: label): each adds a column of agent − that reader as it stands.  A column waits until its report exists.
@@ -564,6 +569,85 @@ def ordering(
         f"({probe['passes']:.2f} passes) and the same {probe['test_rooms']} held-out rooms, the agent's episodes; "
         f"**above** / **below**: the 95% interval excludes 0; levels with fewer than {ORDERING_MIN_N} paired "
         "questions are not judged." + "".join(notes)
+    )
+
+
+#: Where the agents lose shape (``lab.diagnostics.readout --target shape --min-pixels 50``): result files under
+#: docs/results and their column labels, each agent beside its untrained network reading its episodes
+#: (``--reader untrained``).  A column waits until its file exists.
+OBJ = "cpu_distinct_objects"
+SHAPE_READOUTS = [
+    (f"{OBJ}/shape_readout_simcore_3m_s0.json", "SimCore"),
+    (f"{OBJ}/shape_readout_simcore_3m_s0_untrained.json", "untrained, SimCore's episodes"),
+    (f"{OBJ}/shape_readout_lstm_3m_s0.json", "LSTM"),
+    (f"{OBJ}/shape_readout_lstm_3m_s0_untrained.json", "untrained, LSTM's episodes"),
+    (f"{OBJ}/shape_readout_cpca_3m_s0.json", "CPC|A"),
+    (f"{OBJ}/shape_readout_cpca_3m_s0_untrained.json", "untrained, CPC|A's episodes"),
+]
+#: The same readouts of the colours (``--target colour``), the positive control: where the QA probe says a
+#: network gained over its initial weights, the readout must say so too.
+COLOUR_READOUTS = [
+    (f"{OBJ}/colour_readout_simcore_3m_s0.json", "SimCore"),
+    (f"{OBJ}/colour_readout_simcore_3m_s0_untrained.json", "untrained, SimCore's episodes"),
+]
+#: The offline networks of issue 31 step 2 (``docs/results/simcore_memory``), each reading the objects-preset
+#: SimCore's episodes (``--reader runs/simcore_memory/NAME``): has any offline objective taught the encoder shape?
+OFFLINE_SHAPE = [
+    (f"{OBJ}/shape_readout_simcore_3m_s0_untrained.json", "RL SimCore's initial weights"),
+    ("simcore_memory/shape_readout_frozen_fb3.json", "offline initial weights (frozen_fb3)"),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10.json", "SimCore, chroma x11 (the preset's recipe)"),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_td1.json", "the same at 48x36"),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_ow10.json", "SimCore, object pixels x11 (privileged)"),
+    ("simcore_memory/shape_readout_sc400_fb3_td1.json", "SimCore at 48x36, unweighted"),
+    ("simcore_memory/shape_readout_sc1500_fb3.json", "SimCore, 1,500 updates"),
+    ("simcore_memory/shape_readout_cpca400_fb3.json", "CPC|A"),
+]
+
+
+def readout_table(entries: list[tuple[str, str]], noun: str) -> str:
+    """Linear readouts of ``noun`` (shapes, colours) from the frame embedding and the state, per network of
+    ``entries``: the held-out ROC AUC (mean over the targets, one-vs-rest) and, where one object is in view, the
+    top-1 accuracy of naming it."""
+    found = [(RESULTS / f, label) for f, label in entries if (RESULTS / f).exists()]
+    data = [json.loads(path.read_text()) for path, _ in found]
+
+    def auc(r: dict | None) -> str:
+        return "–" if r is None or r["auc"] is None else f"{r['auc']:.3f}"
+
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.evaluate import wilson_interval
+
+    def top1(r: dict) -> str:
+        t = r.get("top1")
+        if not t or t["accuracy"] is None:
+            return "–"
+        lo, hi = wilson_interval(round(t["accuracy"] * t["n"]), t["n"])
+        return f"{t['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+    chance = sorted({d["readouts"]["current"].get("top1", {}).get("chance") for d in data} - {None})
+    one = f"… the one {noun[:-1]} in view, top-1 (chance {', '.join(f'{c:g}' for c in chance)})"
+    rows: list[tuple[str, Callable[[dict], str]]] = [
+        (f"frame embedding z_t → {noun} in view at t (AUC)", lambda d: auc(d["readouts"]["perception"])),
+        (one, lambda d: top1(d["readouts"]["perception"])),
+        (f"state after frame t → {noun} in view at t (AUC)", lambda d: auc(d["readouts"]["current"])),
+        (one, lambda d: top1(d["readouts"]["current"])),
+        (f"state after t → {noun} seen before, out of view at t (AUC)", lambda d: auc(d["readouts"]["seen_so_far"])),
+        ("… the same from z_t (AUC; control)", lambda d: auc(d["readouts"]["seen_so_far_z"])),
+        (f"state after t → {noun} in view at t − 10 (AUC)", lambda d: auc(d["lags"].get("10", {}).get("state"))),
+        (f"final state → {noun} seen in the episode (AUC)", lambda d: auc(d["readouts"]["memory"])),
+    ]
+    links = [f"[{label}]({RESULTS_LINK}/{p.relative_to(RESULTS).as_posix()})" for p, label in found]
+    lines = ["| readout | " + " | ".join(links) + " |", "|---|" + "---:|" * len(found)]
+    lines += [f"| {name} | " + " | ".join(get(d) for d in data) + " |" for name, get in rows]
+    n = sorted({d["readouts"]["current"].get("top1", {}).get("n") for d in data} - {None})
+    cfg = data[0]["config"]
+    return (
+        "\n".join(lines)
+        + f"\n\nHeld-out rooms of each agent's own sampled policy ({cfg['episodes'] - 2 * cfg['episodes'] // 3} of "
+        f"{cfg['episodes']} episodes; every {cfg['frame_stride']}th frame), an object in view when it covers "
+        f"{cfg['min_pixels']}+ pixels; one L2 logistic regression per {noun[:-1]} on standardised features; top-1 "
+        f"on the held-out frames with exactly one {noun[:-1]} in view (n {', '.join(f'{x:,}' for x in n)}; 95% "
+        "Wilson interval; frames of one room are not independent, so it is a lower bound on the uncertainty)."
     )
 
 
@@ -718,6 +802,13 @@ def main(argv: list[str] | None = None) -> int:
         "readers_3m": lambda: readers(READERS_3M, "3M"),
         "headline": headline,
     }
+    for name, entries, noun in (
+        ("shape_readout", SHAPE_READOUTS, "shapes"),
+        ("colour_readout", COLOUR_READOUTS, "colours"),
+        ("offline_shape", OFFLINE_SHAPE, "shapes"),
+    ):
+        if any((RESULTS / f).exists() for f, _ in entries):
+            builders[name] = lambda e=entries, w=noun: readout_table(e, w)
     if (RESULTS / ORDERING_REPORT).exists():  # issue 31 step 3's first run; until it is scored the table waits
         builders["ordering"] = ordering
     for name, build in builders.items():
