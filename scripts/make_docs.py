@@ -137,6 +137,7 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
         [
             ("SimCore, objects preset, 3M seed 0, post-hoc probe", "posthoc_simcore_3m_s0.json"),
             ("LSTM, objects preset, 3M seed 0, post-hoc probe", "posthoc_lstm_3m_s0.json"),
+            ("CPC|A, objects preset, 3M seed 0, post-hoc probe", "posthoc_cpca_3m_s0.json"),
             ("SimCore, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_simcore_3m_s2.json"),
             ("LSTM, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_lstm_3m_s2.json"),
             ("CPC|A, cpu_distinct, 3M seed 2, post-hoc probe", "../cpu_distinct/posthoc_cpca_3m_s2.json"),
@@ -146,12 +147,14 @@ REPORTS: dict[str, tuple[str, list[tuple[str, str]]]] = {
             ),
             ("SimCore, objects preset, 3M seed 0, served with its post-hoc probe", "eval_simcore_3m_s0.json"),
             ("LSTM, objects preset, 3M seed 0, served with its post-hoc probe", "eval_lstm_3m_s0.json"),
+            ("CPC|A, objects preset, 3M seed 0, served with its post-hoc probe", "eval_cpca_3m_s0.json"),
             (
                 "SimCore, cpu_distinct, 3M seed 2, served with its post-hoc probe",
                 "../cpu_distinct/eval_simcore_3m_s2.json",
             ),
             ("SimCore, objects preset, 3M seed 0, served with its online probe", "eval_online_simcore_3m_s0.json"),
             ("LSTM, objects preset, 3M seed 0, served with its online probe", "eval_online_lstm_3m_s0.json"),
+            ("CPC|A, objects preset, 3M seed 0, served with its online probe", "eval_online_cpca_3m_s0.json"),
             (
                 "SimCore, cpu_distinct, 3M seed 2, served with its online probe",
                 "../cpu_distinct/eval_online_simcore_3m_s2.json",
@@ -477,7 +480,7 @@ ORDERING_MIRRORS = [
     (
         "cpu_distinct_objects/readers_cpca_3m_s0.json",
         "simcore_cpu_distinct_objects_s0",
-        "CPC|A (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
+        "CPC\\|A (`cpu_distinct_objects`, 3M, seed 0; on its episodes)",
     ),
 ]
 #: Further reports on the ordering agent's own episodes, with readers its report lacks (report, reader name, column
@@ -636,7 +639,10 @@ def readout_table(entries: list[tuple[str, str]], noun: str) -> str:
         (f"state after t → {noun} in view at t − 10 (AUC)", lambda d: auc(d["lags"].get("10", {}).get("state"))),
         (f"final state → {noun} seen in the episode (AUC)", lambda d: auc(d["readouts"]["memory"])),
     ]
-    links = [f"[{label}]({RESULTS_LINK}/{p.relative_to(RESULTS).as_posix()})" for p, label in found]
+    links = [
+        f"[{label.replace('|', chr(92) + '|')}]({RESULTS_LINK}/{p.relative_to(RESULTS).as_posix()})"
+        for p, label in found
+    ]
     lines = ["| readout | " + " | ".join(links) + " |", "|---|" + "---:|" * len(found)]
     lines += [f"| {name} | " + " | ".join(get(d) for d in data) + " |" for name, get in rows]
     n = sorted({d["readouts"]["current"].get("top1", {}).get("n") for d in data} - {None})
