@@ -604,6 +604,10 @@ OFFLINE_SHAPE = [
     ("simcore_memory/shape_readout_sc400_fb3_td1.json", "SimCore at 48x36, unweighted"),
     ("simcore_memory/shape_readout_sc1500_fb3.json", "SimCore, 1,500 updates"),
     ("simcore_memory/shape_readout_cpca400_fb3.json", "CPC|A"),
+    (
+        "simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_alr3.json",
+        "chroma x11, agent Adam 1e-3 (encoder moves as in RL)",
+    ),
 ]
 
 
