@@ -608,6 +608,7 @@ OFFLINE_SHAPE = [
         "simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_alr3.json",
         "chroma x11, agent Adam 1e-3 (encoder moves as in RL)",
     ),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_td1_alr3.json", "the same at 48x36"),
 ]
 
 

@@ -23,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
 OFFLINE = ["sc400_fb3_os16_hcd_cw10", "sc400_fb3_os16_hcd_cw10_td1", "sc400_fb3_os16_hcd_ow10", "sc400_fb3_td1",
-           "sc1500_fb3", "cpca400_fb3", "sc400_fb3_os16_hcd_cw10_alr3"]  # fmt: skip
+           "sc1500_fb3", "cpca400_fb3", "sc400_fb3_os16_hcd_cw10_alr3",
+           "sc400_fb3_os16_hcd_cw10_td1_alr3"]  # fmt: skip
 RL = ["simcore", "lstm", "cpca"]
 GROUPS = {"encoder convs": "encoder.convs.", "encoder fc": "encoder.fc.", "core": "core.lstm."}
 
