@@ -90,6 +90,29 @@ class Rollout:
         return CoreState(self.h.transpose(0, 1).contiguous(), self.c.transpose(0, 1).contiguous())
 
 
+class Follower:
+    """A second network reading the episodes an :class:`~agents.act.AgentStepper` plays: :meth:`consume` feeds it
+    the frames, previous actions and rewards the acting agent got (one forward); :meth:`drop_ended` drops the rows
+    of rooms whose episode ended, as the stepper does, so its batch follows the stepper's.  ``state`` is its core
+    state after the current frames, ``embeddings`` their frame embeddings ``[B, E]`` (None before the first)."""
+
+    def __init__(self, network: LSTMAgent, k: int) -> None:
+        self.network = network
+        self.state: CoreState = network.initial_state(k)
+        self.embeddings: torch.Tensor | None = None
+
+    def consume(self, stepper: AgentStepper) -> None:
+        inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
+        out = self.network(*(x[None] for x in inputs), self.state)
+        self.state, self.embeddings = out.final_state, out.embeddings[0]
+
+    def drop_ended(self, transitions: Sequence[Transition]) -> None:
+        keep = [j for j, tr in enumerate(transitions) if not tr.done]
+        if len(keep) < len(transitions):
+            rows = torch.tensor(keep, dtype=torch.long)
+            self.state = CoreState(self.state.h[:, rows], self.state.c[:, rows])
+
+
 class _Chunk(Recorder):
     """Per-episode outputs of one chunk of episodes, filled as the episodes end (a :class:`~agents.act.Recorder`).
 
@@ -107,8 +130,8 @@ class _Chunk(Recorder):
         self.lengths = np.zeros(k, dtype=np.int64)
         self.last: list[tuple[Mapping[str, Any], Mapping[str, Any]] | None] = [None] * k  # (obs, info) consumed last
         self.best_pixels: np.ndarray | None = None  # [k, max_objects], allocated at the first visibility seen
-        self.step_index, self.reader = step_index, reader
-        self.read = None if reader is None else reader.initial_state(k)
+        self.step_index = step_index
+        self.read = None if reader is None else Follower(reader, k)
 
     def see(self, i: int, info: Mapping[str, Any]) -> None:
         """Fold the visible pixels of a consumed frame of episode ``i`` into its best counts."""
@@ -122,31 +145,27 @@ class _Chunk(Recorder):
     def kept_state(self, stepper: AgentStepper) -> CoreState:
         """The state recorded after the current frames: the reader's, else the acting agent's."""
         assert stepper.out is not None
-        return stepper.out.state if self.read is None else self.read
+        return stepper.out.state if self.read is None else self.read.state
 
     def acted(self, stepper: AgentStepper) -> None:
         for j, i in enumerate(stepper.rows):
             self.see(int(i), stepper.info[j])
-        if self.reader is not None:  # the same frames, actions and rewards through the reader's network
-            inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
-            self.read = self.reader(*(x[None] for x in inputs), self.read).final_state
+        if self.read is not None:  # the same frames, actions and rewards through the reader's network
+            self.read.consume(stepper)
         if stepper.t in self.step_index:
             kept, rows = self.kept_state(stepper), torch.from_numpy(stepper.rows)
             self.step_h[rows, self.step_index[stepper.t]] = kept.h.transpose(0, 1)
             self.step_c[rows, self.step_index[stepper.t]] = kept.c.transpose(0, 1)
 
     def stepped(self, stepper: AgentStepper, transitions: Sequence[Transition]) -> None:
-        kept, keep = self.kept_state(stepper), []
+        kept = self.kept_state(stepper)
         for j, tr in enumerate(transitions):
             if tr.done:
                 self.returns[tr.env], self.lengths[tr.env] = tr.episode_return, tr.episode_length
                 self.h[tr.env], self.c[tr.env] = kept.h[:, j], kept.c[:, j]
                 self.last[tr.env] = stepper.obs[j], stepper.info[j]
-            else:
-                keep.append(j)
-        if self.read is not None and len(keep) < len(transitions):  # the reader's batch follows the stepper's
-            rows = torch.tensor(keep, dtype=torch.long)
-            self.read = CoreState(self.read.h[:, rows], self.read.c[:, rows])
+        if self.read is not None:
+            self.read.drop_ended(transitions)
 
 
 class _Memory(Recorder):
@@ -158,12 +177,12 @@ class _Memory(Recorder):
     """
 
     def __init__(self, k: int, readers: Sequence[LSTMAgent]) -> None:
-        self.k, self.readers = k, list(readers)
+        self.k = k
+        self.followers = [Follower(reader, k) for reader in readers]
         self.last_in_view: np.ndarray | None = None  # [k, max_objects]: frame index, -1 if never
         self.last_frame = np.full(k, -1, dtype=np.int64)  # the last frame consumed
-        self.states = [reader.initial_state(k) for reader in self.readers]
-        self.h = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in self.readers]
-        self.c = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in self.readers]
+        self.h = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in readers]
+        self.c = [torch.zeros(k, r.core.num_layers, r.core.hidden_size) for r in readers]
 
     def acted(self, stepper: AgentStepper) -> None:
         for j, i in enumerate(stepper.rows):
@@ -175,19 +194,15 @@ class _Memory(Recorder):
             if self.last_in_view is None:
                 self.last_in_view = np.full((self.k, len(pixels)), -1, dtype=np.int64)
             self.last_in_view[i, pixels >= SEEN_PIXELS] = stepper.t
-        inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
-        for r, reader in enumerate(self.readers):
-            self.states[r] = reader(*(x[None] for x in inputs), self.states[r]).final_state
+        for follower in self.followers:
+            follower.consume(stepper)
 
     def stepped(self, stepper: AgentStepper, transitions: Sequence[Transition]) -> None:
-        keep = [j for j, tr in enumerate(transitions) if not tr.done]
-        for r, state in enumerate(self.states):
+        for r, follower in enumerate(self.followers):
             for j, tr in enumerate(transitions):
                 if tr.done:
-                    self.h[r][tr.env], self.c[r][tr.env] = state.h[:, j], state.c[:, j]
-            if len(keep) < len(transitions):
-                rows = torch.tensor(keep, dtype=torch.long)
-                self.states[r] = CoreState(state.h[:, rows], state.c[:, rows])
+                    self.h[r][tr.env], self.c[r][tr.env] = follower.state.h[:, j], follower.state.c[:, j]
+            follower.drop_ended(transitions)
 
     def since_in_view(self) -> np.ndarray | None:
         if self.last_in_view is None:

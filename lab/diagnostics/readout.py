@@ -56,6 +56,7 @@ from tqdm import tqdm
 from agents.act import AgentStepper, Recorder, Transition
 from agents.loading import load_agent
 from agents.nets import ActionSampler, CoreState, make_agent
+from agents.rollout import Follower
 from env.catalog import COLORS
 from env.cli import config_arguments, replace_arguments
 from env.config import preset as env_preset
@@ -207,33 +208,31 @@ class _Frames(Recorder):
     embedding, state and targets as the rooms play, and each episode's final state, seen and room targets.
 
     With a ``reader`` network, the reader consumes the frames, previous actions and rewards the acting agent got
-    (as :mod:`agents.rollout`'s reader does), and its embeddings and states are the ones recorded."""
+    (an :class:`agents.rollout.Follower`, as the rollout's reader), and its embeddings and states are the ones
+    recorded."""
 
     def __init__(self, k: int, cfg: ReadoutConfig, out: dict[str, list[np.ndarray]], reader: Any | None = None) -> None:
-        self.cfg, self.out, self.reader = cfg, out, reader
+        self.cfg, self.out = cfg, out
         n = len(TARGETS[cfg.target])
         self.seen = np.zeros((k, n), dtype=np.float32)
         # The targets in view k steps back, -1 before the episode: [max lag + 1, rooms, targets].
         self.history = np.full((max(cfg.lags, default=0) + 1, k, n), -1.0, dtype=np.float32)
         self.final: np.ndarray | None = None  # [k, features], filled as the episodes end
         self.room = np.zeros((k, n), dtype=np.float32)
-        self.read: CoreState | None = None if reader is None else reader.initial_state(k)
-        self.read_z: torch.Tensor | None = None
+        self.read = None if reader is None else Follower(reader, k)
 
     def _recorded(self, stepper: AgentStepper) -> tuple[torch.Tensor, CoreState]:
         """The embeddings of the current frames and the state after them: the reader's, else the agent's."""
         assert stepper.out is not None
         if self.read is None:
             return stepper.out.embeddings, stepper.out.state
-        assert self.read_z is not None
-        return self.read_z, self.read
+        assert self.read.embeddings is not None
+        return self.read.embeddings, self.read.state
 
     def acted(self, stepper: AgentStepper) -> None:
         assert stepper.out is not None
-        if self.reader is not None:  # the same frames, actions and rewards through the reader's network
-            inputs = stepper.rgb, stepper.prev_action, stepper.prev_reward, torch.logical_not(stepper.first)
-            read = self.reader(*(x[None] for x in inputs), self.read)
-            self.read, self.read_z = read.final_state, read.embeddings[0]
+        if self.read is not None:  # the same frames, actions and rewards through the reader's network
+            self.read.consume(stepper)
         rows = stepper.rows
         views = np.stack([_in_view(info, self.cfg.min_pixels, self.cfg.target) for info in stepper.info])
         self.seen[rows] = np.maximum(self.seen[rows], views)
@@ -251,16 +250,12 @@ class _Frames(Recorder):
         final = _flat(self._recorded(stepper)[1])
         if self.final is None:
             self.final = np.zeros((len(self.seen), final.shape[1]), dtype=final.dtype)
-        keep = []
         for j, tr in enumerate(transitions):
             if tr.done:  # the state after the episode's last frame; the room's objects after its last step
                 self.final[tr.env] = final[j]
                 self.room[tr.env] = _label_set(tr.info["objects"], self.cfg.target)
-            else:
-                keep.append(j)
-        if self.read is not None and len(keep) < len(transitions):  # the reader's batch follows the stepper's
-            rows = torch.tensor(keep, dtype=torch.long)
-            self.read = CoreState(self.read.h[:, rows], self.read.c[:, rows])
+        if self.read is not None:
+            self.read.drop_ended(transitions)
 
     def finish(self) -> None:
         """Append the chunk's per-episode rows (every episode has ended)."""
