@@ -91,10 +91,12 @@ from env.questions.vocab import vocabulary
 from lab.diagnostics.colour_content import ColourContentLoss
 from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
 from lab.diagnostics.episodes import Episodes, cached_episodes, time_major
+from lab.diagnostics.frame_prediction import SOURCES, FramePredictionConfig, FramePredictionLoss
 
 MEMORIES = ("lstm", "mean")
-OBJECTIVES = ("qa", "simcore", "cpca", "colour", "frozen")
-PREDICTIVE = ("simcore", "cpca", "colour")  # objectives whose head simulates from the core's states
+Head = SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss | FramePredictionLoss  # what a predictive objective trains
+OBJECTIVES = ("qa", "simcore", "cpca", "colour", "frames", "frozen")
+PREDICTIVE = ("simcore", "cpca", "colour", "frames")  # objectives whose head simulates from the core's states
 RESUME_FILE = "resume.safetensors"
 RESUME_FORMAT = "agents.diagnostics.supervised/resume-v1"  # the tag files had before the move to lab/
 SUPERVISED_BLOCK = 300  # seed blocks of this tool's rooms (train: 300, test: 301), apart from evaluate and posthoc
@@ -167,8 +169,15 @@ class SupervisedConfig:
     """``simcore``, privileged like ``object_weight`` and added to it: the weight on pixels of objects that the
     simulation has to *remember*: out of view at its start t (< ``SEEN_PIXELS`` visible pixels in frame t) but in
     view in some frame before t.  A loss that pays for memory in so many pixels (:func:`memory_weights`).  None: 0."""
+    frame_source: str | None = None
+    """``frames`` (a deterministic decoder, :mod:`lab.diagnostics.frame_prediction`; not in the paper): what it
+    draws the frames from, ``simulation`` (``s_t^k`` predicts ``x_{t+k}``, the default) or ``embedding`` (``z_t``
+    reconstructs ``x_t``).  Its error weighs coloured pixels by ``chroma_weight`` (None: 10)."""
+    edge_weight: float | None = None
+    """``frames``: pixels on a silhouette's edge (the chroma mask's dilation minus its erosion) count this much more
+    (:attr:`~lab.diagnostics.frame_prediction.FramePredictionConfig.edge_weight`; None: 0)."""
     chroma_weight: float | None = None
-    """``simcore``, unprivileged (from the target frame's pixels alone): coloured pixels count ``1 +
+    """``simcore`` or ``frames``, unprivileged (from the target frame's pixels alone): coloured pixels count ``1 +
     chroma_weight`` times a grey one's (:attr:`~agents.predictive.simcore.SimCoreConfig.chroma_weight`; None: the
     ``head_preset``'s): ``object_weight`` without the segmentation, blind to white objects."""
     spatial_condition: bool | None = None
@@ -277,24 +286,31 @@ class SupervisedConfig:
             "head_learning_rate": self.head_learning_rate,
             "object_weight": self.object_weight,
             "remembered_weight": self.remembered_weight,
-            "chroma_weight": self.chroma_weight,
         }
         if self.objective != "simcore" and any(v is not None for v in simcore_only.values()):
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
+        if self.chroma_weight is not None and self.objective not in ("simcore", "frames"):
+            raise ValueError("chroma_weight only applies to objective simcore or frames")
+        if self.edge_weight is not None and (self.objective != "frames" or not self.edge_weight >= 0):
+            raise ValueError(f"edge_weight applies to objective frames and is >= 0, got {self.edge_weight}")
+        if self.frame_source is not None and (self.objective != "frames" or self.frame_source not in SOURCES):
+            raise ValueError(f"frame_source applies to objective frames, one of {SOURCES}; got {self.frame_source!r}")
         for name in ("object_weight", "remembered_weight", "chroma_weight"):
             value = getattr(self, name)
             if value is not None and not (value >= 0 and np.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0 (1 + it weighs those pixels), got {value}")
         if self.overshoot is not None and self.objective not in PREDICTIVE:
-            raise ValueError("overshoot only applies to objective simcore, cpca or colour")
+            raise ValueError("overshoot only applies to objective simcore, cpca, colour or frames")
         if self.probe_after and (self.objective not in (*PREDICTIVE, "frozen") or self.dense):
-            raise ValueError("probe_after applies to objectives simcore, cpca, colour, frozen, without dense questions")
+            raise ValueError(
+                "probe_after applies to objectives simcore, cpca, colour, frames, frozen, without dense questions"
+            )
         if self.simcore_updates is not None and (not self.probe_after or self.objective not in PREDICTIVE):
-            raise ValueError("simcore_updates needs probe_after and objective simcore, cpca or colour")
+            raise ValueError("simcore_updates needs probe_after and objective simcore, cpca, colour or frames")
         if self.simcore_updates is not None and self.simcore_updates < 0:
             raise ValueError(f"simcore_updates must be >= 0, got {self.simcore_updates}")
         if self.freeze_core and self.objective not in PREDICTIVE:
-            raise ValueError("freeze_core applies to objective simcore, cpca or colour")
+            raise ValueError("freeze_core applies to objective simcore, cpca, colour or frames")
         if self.init is None and self.env_preset not in ENV_PRESETS:
             raise ValueError(f"unknown env preset {self.env_preset!r}; choose one of {sorted(ENV_PRESETS)}")
 
@@ -391,7 +407,7 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
     )
 
 
-def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss | None:
+def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> Head | None:
     """``simcore``: the ``head_preset``'s simulation network and ConvDRAW with GECO (and the config's overrides),
     modelling ``env_cfg``'s frames; ``cpca``: its simulation network and CPC|A discriminator (the frame embeddings
     of the network ``train_preset`` builds)."""
@@ -402,6 +418,17 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> SimCoreAuxLoss | Cp
     if cfg.objective == "colour":
         torch.manual_seed(cfg.seed + 2)
         return ColourContentLoss(simulation).train()
+    if cfg.objective == "frames":
+        frames = FramePredictionConfig(
+            source=cfg.frame_source or "simulation",
+            chroma_weight=10.0 if cfg.chroma_weight is None else cfg.chroma_weight,
+            edge_weight=cfg.edge_weight or 0.0,
+            frame_height=env_cfg.height,
+            frame_width=env_cfg.width,
+        )
+        embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
+        torch.manual_seed(cfg.seed + 2)
+        return FramePredictionLoss(simulation, frames, embedding_dim=embedding).train()
     if cfg.objective == "cpca":
         embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
         torch.manual_seed(cfg.seed + 2)
@@ -446,7 +473,7 @@ def memory_weights(
 
 def predictive_loss(
     model: EpisodeReader,
-    head: SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss,
+    head: Head,
     episodes: Episodes,
     rows: np.ndarray,
     object_weight: float | None = None,
@@ -460,6 +487,9 @@ def predictive_loss(
     out = model.agent(frames, prev_action, prev_reward, notdone)
     if isinstance(head, ColourContentLoss):
         loss, info = head.predict(out.states, actions, notdone, frames)
+        return loss, out.final_state.h, out.final_state.c, info
+    if isinstance(head, FramePredictionLoss):
+        loss, info = head.predict(out.states, actions, notdone, frames, out.embeddings)
         return loss, out.final_state.h, out.final_state.c, info
     if isinstance(head, CpcAuxLoss):
         sim = head.simulation(out.states, actions, notdone)
@@ -486,7 +516,7 @@ def predictive_loss(
 
 def pretrain_simcore(
     model: EpisodeReader,
-    head: SimCoreAuxLoss | CpcAuxLoss | ColourContentLoss,
+    head: Head,
     episodes: Episodes,
     cfg: SupervisedConfig,
     metrics: Any = None,
@@ -510,7 +540,7 @@ def pretrain_simcore(
     )
     model.train()
     head.train()
-    phase = cfg.objective  # simcore or cpca: the head's loss alone
+    phase = cfg.objective  # simcore, cpca, colour or frames: the head's loss alone
     bar = tqdm(range(updates), desc=phase, unit="update", file=sys.stderr, dynamic_ncols=True)
     for update in bar:
         rooms = np.sort(rng.choice(cfg.train_episodes, cfg.rooms_per_update, replace=False))
@@ -525,6 +555,8 @@ def pretrain_simcore(
             metrics.write("\n")
         if update % 25 == 0 and phase == "colour":
             bar.set_postfix(hellinger=f"{info['colour_hellinger']:.4f}", copy=f"{info['colour_copy_hellinger']:.4f}")
+        elif update % 25 == 0 and phase == "frames":
+            bar.set_postfix(err=f"{info['frame_error']:.4f}", copy=f"{info['frame_copy_error']:.4f}")
         elif update % 25 == 0 and phase == "cpca":
             bar.set_postfix(bce=f"{info['cpca_bce']:.4f}", acc=f"{info['cpca_accuracy']:.3f}")
         elif update % 25 == 0:
@@ -1025,6 +1057,9 @@ def plot_curve(result: dict[str, Any], path: str | Path) -> Path:
         title = "probe on a network trained by CPC|A alone, scripted-explorer episodes"
     elif config.get("objective") == "colour":
         title = "probe on a network trained by colour-content prediction alone, scripted-explorer episodes"
+    elif config.get("objective") == "frames":
+        source = config.get("frame_source") or "simulation"
+        title = f"probe on a network trained by a deterministic frame decoder ({source}) alone, explorer episodes"
     else:
         title = f"end-to-end QA on scripted-explorer episodes ({mode})"
     fig.suptitle(title, fontsize=10)
