@@ -611,6 +611,22 @@ OFFLINE_SHAPE = [
     ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_td1_alr3.json", "the same at 48x36"),
 ]
 
+# Issue 31's search for a loss that teaches the encoder shape (lab/experiments/shape_readout/queue_shape.sh): every
+# trained network 400 updates with the agent's Adam at 1e-3; the pooled conv head (cpu_distinct) and the flattened
+# one (cpu_small's network); readouts on the objects-preset SimCore's episodes.
+SHAPE_SEARCH = [
+    ("simcore_memory/shape_readout_frozen_fb3.json", "pooled head, initial weights"),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_alr3.json", "pooled, SimCore chroma x11"),
+    ("simcore_memory/shape_readout_fr400_fb3_emb_cw10_alr3.json", "pooled, z_t decoded to x_t"),
+    ("simcore_memory/shape_readout_fr400_fb3_os16_cw10_alr3.json", "pooled, s_t^k decoded to x_{t+k}"),
+    ("simcore_memory/shape_readout_frozen_fb3_flat.json", "flattened head, initial weights"),
+    ("simcore_memory/shape_readout_sc400_fb3_os16_hcd_cw10_alr3_flat.json", "flattened, SimCore chroma x11"),
+    ("simcore_memory/shape_readout_fr400_fb3_emb_cw10_alr3_flat.json", "flattened, z_t decoded to x_t"),
+    ("simcore_memory/shape_readout_fr400_fb3_emb_cw10_ew30_alr3.json", "pooled, z_t to x_t, edges x31 more"),
+    ("simcore_memory/shape_readout_fr1500_fb3_emb_cw10_alr3.json", "pooled, z_t to x_t, 1,500 updates"),
+    ("simcore_memory/shape_readout_pre500_frozen_fb3.json", "positive control: encoder taught shape (privileged)"),
+]
+
 
 def readout_table(entries: list[tuple[str, str]], noun: str) -> str:
     """Linear readouts of ``noun`` (shapes, colours) from the frame embedding and the state, per network of
@@ -659,6 +675,50 @@ def readout_table(entries: list[tuple[str, str]], noun: str) -> str:
         f"{cfg['min_pixels']}+ pixels; one L2 logistic regression per {noun[:-1]} on standardised features; top-1 "
         f"on the held-out frames with exactly one {noun[:-1]} in view (n {', '.join(f'{x:,}' for x in n)}; 95% "
         "Wilson interval; frames of one room are not independent, so it is a lower bound on the uncertainty)."
+    )
+
+
+def shape_search_runs() -> str:
+    """Per network of :data:`SHAPE_SEARCH` (its run folder in docs/results/simcore_memory): the offline QA probe's
+    held-out seen colour and seen shape, and how far its encoder's convolutions moved from their initial weights
+    (docs/results/simcore_memory/weight_change.json)."""
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.evaluate import wilson_interval
+
+    moved = json.loads((RESULTS / "simcore_memory" / "weight_change.json").read_text())
+
+    def seen(r: dict, level: str) -> str:
+        s = r[level]["seen"]
+        lo, hi = wilson_interval(round(s["accuracy"] * s["n"]), s["n"])
+        return f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+    lines = [
+        "| network | objective | QA probe: seen colour | seen shape | encoder convs moved |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for readout, label in SHAPE_SEARCH:
+        name = readout.removeprefix("simcore_memory/shape_readout_").removesuffix(".json")
+        result = RESULTS / "simcore_memory" / name / "result.json"
+        if not result.exists():
+            continue
+        r = json.loads(result.read_text())
+        cfg = r["config"]
+        objective = cfg["objective"]
+        if objective == "frames":
+            objective += f" ({cfg['frame_source'] or 'simulation'})"
+        change = moved.get(f"offline {name}", {}).get("encoder convs")
+        if change is not None:
+            moved_text = f"{change:.1%}"
+        elif objective == "frozen" and not cfg["encoder_pretrain_updates"]:
+            moved_text = "0 (initial weights)"
+        else:
+            moved_text = "–"
+        link = f"[{label}]({RESULTS_LINK}/simcore_memory/{name}/)"
+        lines.append(f"| {link} | {objective} | {seen(r, 'color')} | {seen(r, 'shape')} | {moved_text} |")
+    return "\n".join(lines) + (
+        "\n\nThe offline tool's QA probe on each network's detached final state (1,500 updates on 3,000 "
+        "scripted-explorer rooms, 500 held out; 95% Wilson interval); the weight change is ||trained − initial|| / "
+        "||initial|| over the encoder's conv weights (`lab/experiments/shape_readout/weight_change.py`)."
     )
 
 
@@ -817,9 +877,12 @@ def main(argv: list[str] | None = None) -> int:
         ("shape_readout", SHAPE_READOUTS, "shapes"),
         ("colour_readout", COLOUR_READOUTS, "colours"),
         ("offline_shape", OFFLINE_SHAPE, "shapes"),
+        ("shape_search", SHAPE_SEARCH, "shapes"),
     ):
         if any((RESULTS / f).exists() for f, _ in entries):
             builders[name] = lambda e=entries, w=noun: readout_table(e, w)
+    if (RESULTS / "simcore_memory" / "weight_change.json").exists():
+        builders["shape_search_runs"] = shape_search_runs
     if (RESULTS / ORDERING_REPORT).exists():  # issue 31 step 3's first run; until it is scored the table waits
         builders["ordering"] = ordering
     for name, build in builders.items():

@@ -24,7 +24,10 @@ sys.path.insert(0, str(ROOT))
 
 OFFLINE = ["sc400_fb3_os16_hcd_cw10", "sc400_fb3_os16_hcd_cw10_td1", "sc400_fb3_os16_hcd_ow10", "sc400_fb3_td1",
            "sc1500_fb3", "cpca400_fb3", "sc400_fb3_os16_hcd_cw10_alr3",
-           "sc400_fb3_os16_hcd_cw10_td1_alr3"]  # fmt: skip
+           "sc400_fb3_os16_hcd_cw10_td1_alr3", "fr400_fb3_emb_cw10_alr3", "fr400_fb3_os16_cw10_alr3",
+           "sc400_fb3_os16_hcd_cw10_alr3_flat", "fr400_fb3_emb_cw10_alr3_flat", "fr400_fb3_emb_cw10_ew30_alr3",
+           "fr1500_fb3_emb_cw10_alr3", "pre500_frozen_fb3"]  # fmt: skip
+# a run's initial weights: frozen_fb3 (the pooled head, cpu_distinct) unless its name ends in _flat (cpu_small's)
 RL = ["simcore", "lstm", "cpca"]
 GROUPS = {"encoder convs": "encoder.convs.", "encoder fc": "encoder.fc.", "core": "core.lstm."}
 
@@ -49,11 +52,15 @@ def main() -> None:
 
     result: dict[str, dict[str, float]] = {}
     runs = ROOT / "runs" / "simcore_memory"
-    initial = {
-        k.removeprefix("agent."): v
-        for k, v in safetensors.torch.load_file(runs / "frozen_fb3" / "model.safetensors").items()
+    initials = {
+        control: {
+            k.removeprefix("agent."): v
+            for k, v in safetensors.torch.load_file(runs / control / "model.safetensors").items()
+        }
+        for control in ("frozen_fb3", "frozen_fb3_flat")
     }
     for name in OFFLINE:
+        initial = initials["frozen_fb3_flat" if name.endswith("_flat") else "frozen_fb3"]
         trained = {
             k.removeprefix("agent."): v
             for k, v in safetensors.torch.load_file(runs / name / "model.safetensors").items()
