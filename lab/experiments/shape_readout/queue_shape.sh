@@ -16,7 +16,7 @@
 #                                      silhouette is; frozen_fb3_flat is that network at its initial weights.
 #   fr400_fb3_emb_cw10_ew30_alr3      the autoencoder with the silhouette's edge (the chroma mask's dilation minus
 #                                      its erosion) weighted 31 more;
-#   fr1500_fb3_emb_cw10_alr3          the autoencoder for 1,500 updates;
+#   fr1500_fb3_emb_cw10_alr3          the autoencoder for 1,500 updates; fr3000_fb3_emb_cw10_alr3 for 3,000;
 #   pre500_frozen_fb3                 the readout's positive control: the encoder trained 500 updates to name the
 #                                      colour and shape of the most visible object (privileged labels,
 #                                      lab.diagnostics.encoder_pretrain), then frozen.
@@ -36,11 +36,12 @@ declare -A ARGS=(
   [sc400_fb3_os16_hcd_cw10_alr3_flat]="$U --objective simcore --overshoot 16 --chroma-weight 10 --preset cpu_small"
   [fr400_fb3_emb_cw10_ew30_alr3]="$U --objective frames --frame-source embedding --chroma-weight 10 --edge-weight 30"
   [fr1500_fb3_emb_cw10_alr3]="--simcore-updates 1500 --objective frames --frame-source embedding --chroma-weight 10"
+  [fr3000_fb3_emb_cw10_alr3]="--simcore-updates 3000 --objective frames --frame-source embedding --chroma-weight 10"
   [pre500_frozen_fb3]="--objective frozen --encoder-pretrain-updates 500"
 )
 ORDER=(sc400_fb3_os16_hcd_cw10_alr3 sc400_fb3_os16_hcd_cw10_td1_alr3 fr400_fb3_emb_cw10_alr3 fr400_fb3_os16_cw10_alr3
   frozen_fb3_flat fr400_fb3_emb_cw10_alr3_flat sc400_fb3_os16_hcd_cw10_alr3_flat pre500_frozen_fb3
-  fr400_fb3_emb_cw10_ew30_alr3 fr1500_fb3_emb_cw10_alr3)
+  fr400_fb3_emb_cw10_ew30_alr3 fr1500_fb3_emb_cw10_alr3 fr3000_fb3_emb_cw10_alr3)
 [ $# -gt 0 ] && ORDER=("$@")
 READER_OF=${READER_OF:-checkpoints/pending/simcore_cpu_distinct_objects_s0}
 for name in "${ORDER[@]}"; do
