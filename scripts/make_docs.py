@@ -624,6 +624,7 @@ SHAPE_SEARCH = [
     ("simcore_memory/shape_readout_fr400_fb3_emb_cw10_alr3_flat.json", "flattened, z_t decoded to x_t"),
     ("simcore_memory/shape_readout_fr400_fb3_emb_cw10_ew30_alr3.json", "pooled, z_t to x_t, edges x31 more"),
     ("simcore_memory/shape_readout_fr1500_fb3_emb_cw10_alr3.json", "pooled, z_t to x_t, 1,500 updates"),
+    ("simcore_memory/shape_readout_fr3000_fb3_emb_cw10_alr3.json", "pooled, z_t to x_t, 3,000 updates"),
     ("simcore_memory/shape_readout_pre500_frozen_fb3.json", "positive control: encoder taught shape (privileged)"),
 ]
 

@@ -26,7 +26,7 @@ OFFLINE = ["sc400_fb3_os16_hcd_cw10", "sc400_fb3_os16_hcd_cw10_td1", "sc400_fb3_
            "sc1500_fb3", "cpca400_fb3", "sc400_fb3_os16_hcd_cw10_alr3",
            "sc400_fb3_os16_hcd_cw10_td1_alr3", "fr400_fb3_emb_cw10_alr3", "fr400_fb3_os16_cw10_alr3",
            "sc400_fb3_os16_hcd_cw10_alr3_flat", "fr400_fb3_emb_cw10_alr3_flat", "fr400_fb3_emb_cw10_ew30_alr3",
-           "fr1500_fb3_emb_cw10_alr3", "pre500_frozen_fb3"]  # fmt: skip
+           "fr1500_fb3_emb_cw10_alr3", "fr3000_fb3_emb_cw10_alr3", "pre500_frozen_fb3"]  # fmt: skip
 # a run's initial weights: frozen_fb3 (the pooled head, cpu_distinct) unless its name ends in _flat (cpu_small's)
 RL = ["simcore", "lstm", "cpca"]
 GROUPS = {"encoder convs": "encoder.convs.", "encoder fc": "encoder.fc.", "core": "core.lstm."}
