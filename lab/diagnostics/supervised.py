@@ -139,8 +139,9 @@ class SupervisedConfig:
     alone, the probe reading the detached state; ``cpca``, the CPC|A loss alone (the ``head_preset``'s simulation
     network and discriminator), the same way; ``colour``, the same simulation network predicting the colour histogram
     of the frames it reaches (:mod:`lab.diagnostics.colour_content`, not in the paper: a predictive loss that does
-    not place anything); ``frozen``, nothing (the control: the probe on the state of the
-    network at its initial weights, detached)."""
+    not place anything); ``frames``, a deterministic decoder drawing whole frames from the embedding or the
+    simulation state (:mod:`lab.diagnostics.frame_prediction`, not in the paper: pixel pressure with no posterior);
+    ``frozen``, nothing (the control: the probe on the state of the network at its initial weights, detached)."""
     kappa: float | None = None
     """``simcore``: GECO's reconstruction target (None: the ``cpu`` preset's)."""
     overshoot: int | None = None
