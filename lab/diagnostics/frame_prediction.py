@@ -94,16 +94,25 @@ def silhouette_edges(frames: Tensor) -> Tensor:
     return (dilated - eroded).squeeze(1) > 0
 
 
-def weighted_error(prediction: Tensor, target: Tensor, chroma_weight: float, edge_weight: float = 0.0) -> Tensor:
-    """Per-frame weighted mean squared error ``[N]`` of ``prediction`` against ``target`` (both ``[N, 3, H, W]``):
-    each pixel's error summed over channels, times its :func:`chroma_weights` of the target (plus ``edge_weight``
-    on its :func:`silhouette_edges`), averaged over pixels with the weights' mean (so a frame with more coloured
-    pixels does not count for more)."""
-    weight = chroma_weights(target, chroma_weight)  # [N, H, W]
+def pixel_weights(target: Tensor, chroma_weight: float, edge_weight: float = 0.0) -> Tensor:
+    """``[N, H, W]``: the :func:`chroma_weights` of ``target`` ``[N, 3, H, W]``, plus ``edge_weight`` on its
+    :func:`silhouette_edges`."""
+    weight = chroma_weights(target, chroma_weight)
     if edge_weight:
         weight = weight + edge_weight * silhouette_edges(target).to(weight.dtype)
-    err = (prediction - target).pow(2).sum(1)
+    return weight
+
+
+def _weighted_mean(prediction: Tensor, target: Tensor, weight: Tensor) -> Tensor:
+    err = (prediction - target).pow(2).sum(1)  # [N, H, W]
     return (err * weight).flatten(1).sum(1) / weight.flatten(1).sum(1)
+
+
+def weighted_error(prediction: Tensor, target: Tensor, chroma_weight: float, edge_weight: float = 0.0) -> Tensor:
+    """Per-frame weighted mean squared error ``[N]`` of ``prediction`` against ``target`` (both ``[N, 3, H, W]``):
+    each pixel's error summed over channels, times its :func:`pixel_weights`, averaged over pixels with the
+    weights' mean (so a frame with more coloured pixels does not count for more)."""
+    return _weighted_mean(prediction, target, pixel_weights(target, chroma_weight, edge_weight))
 
 
 class FramePredictionLoss(nn.Module):
@@ -149,9 +158,12 @@ class FramePredictionLoss(nn.Module):
             source = gather_time(embeddings, time).reshape(-1, embeddings.shape[-1])
             valid = torch.ones(source.shape[0], dtype=source.dtype)
         with torch.no_grad():
-            target, present = self._targets(rgb, time), self._targets(rgb, start)
-        err = weighted_error(self.decoder(source), target, self.cfg.chroma_weight, self.cfg.edge_weight)
+            target = self._targets(rgb, time)
+            weight = pixel_weights(target, self.cfg.chroma_weight, self.cfg.edge_weight)
         count = valid.sum().clamp(min=1.0)
-        loss = (err * valid).sum() / count
-        copy = (weighted_error(present, target, self.cfg.chroma_weight, self.cfg.edge_weight) * valid).sum() / count
-        return loss, {"frame_error": float(loss.detach()), "frame_copy_error": float(copy)}
+        loss = (_weighted_mean(self.decoder(source), target, weight) * valid).sum() / count
+        copy = 0.0  # the embedding source draws x_t from z_t: frame t is its target
+        if self.simulation is not None:
+            with torch.no_grad():
+                copy = float((_weighted_mean(self._targets(rgb, start), target, weight) * valid).sum() / count)
+        return loss, {"frame_error": float(loss.detach()), "frame_copy_error": copy}

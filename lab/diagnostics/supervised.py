@@ -292,11 +292,11 @@ class SupervisedConfig:
             raise ValueError(f"{[k for k, v in simcore_only.items() if v is not None]} only apply to objective simcore")
         if self.chroma_weight is not None and self.objective not in ("simcore", "frames"):
             raise ValueError("chroma_weight only applies to objective simcore or frames")
-        if self.edge_weight is not None and (self.objective != "frames" or not self.edge_weight >= 0):
-            raise ValueError(f"edge_weight applies to objective frames and is >= 0, got {self.edge_weight}")
+        if self.edge_weight is not None and self.objective != "frames":
+            raise ValueError("edge_weight only applies to objective frames")
         if self.frame_source is not None and (self.objective != "frames" or self.frame_source not in SOURCES):
             raise ValueError(f"frame_source applies to objective frames, one of {SOURCES}; got {self.frame_source!r}")
-        for name in ("object_weight", "remembered_weight", "chroma_weight"):
+        for name in ("object_weight", "remembered_weight", "chroma_weight", "edge_weight"):
             value = getattr(self, name)
             if value is not None and not (value >= 0 and np.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0 (1 + it weighs those pixels), got {value}")
@@ -411,10 +411,11 @@ def build_probe(model: EpisodeReader, qcfg: QuestionConfig, cfg: SupervisedConfi
 def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> Head | None:
     """``simcore``: the ``head_preset``'s simulation network and ConvDRAW with GECO (and the config's overrides),
     modelling ``env_cfg``'s frames; ``cpca``: its simulation network and CPC|A discriminator (the frame embeddings
-    of the network ``train_preset`` builds)."""
+    of the network ``train_preset`` builds); ``colour`` and ``frames``: that simulation network and their heads."""
     if cfg.objective not in PREDICTIVE:
         return None
     train = TRAIN_PRESETS[cfg.head_preset]
+    embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
     simulation = train.simulation if cfg.overshoot is None else replace(train.simulation, overshoot=cfg.overshoot)
     if cfg.objective == "colour":
         torch.manual_seed(cfg.seed + 2)
@@ -427,11 +428,9 @@ def build_head(cfg: SupervisedConfig, env_cfg: EnvConfig) -> Head | None:
             frame_height=env_cfg.height,
             frame_width=env_cfg.width,
         )
-        embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
         torch.manual_seed(cfg.seed + 2)
         return FramePredictionLoss(simulation, frames, embedding_dim=embedding).train()
     if cfg.objective == "cpca":
-        embedding = TRAIN_PRESETS[cfg.train_preset].net.embedding_size
         torch.manual_seed(cfg.seed + 2)
         return CpcAuxLoss(simulation, replace(train.cpca, embedding_dim=embedding)).train()
     overrides = {"kappa": cfg.kappa, "lambda_max": cfg.lambda_max, "frame_height": env_cfg.height}
