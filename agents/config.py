@@ -242,6 +242,14 @@ class TrainConfig:
     device: str = "cpu"
     """The learner's torch device: ``cpu``, ``cuda`` (``cuda:N``), or ``auto`` (CUDA when available, else CPU);
     the actors act on CPU either way."""
+    encoder_init: str | None = None
+    """Not in the paper: a safetensors file of a perceiving encoder's weights (``encoder.*``,
+    ``embedding_norm.*``) loaded into the agent after it is built, before training (and into the ``untrained``
+    reader of the post-hoc probe, which is the run's initial weights); None: the seed's random weights."""
+    freeze_encoder: bool = False
+    """Not in the paper: keep the encoder and its embedding LayerNorm out of Adam, so that only the core, the heads
+    and the auxiliary losses train (with ``encoder_init``: every agent perceives alike and the probes compare what
+    each core keeps of it)."""
 
     def __post_init__(self) -> None:
         if self.agent not in AGENT_KINDS:
@@ -256,6 +264,8 @@ class TrainConfig:
             )
         if self.total_frames < 0 or self.checkpoint_every_seconds <= 0 or self.learner_threads < 1:
             raise ValueError("total_frames must be >= 0, checkpoint_every_seconds > 0, learner_threads >= 1")
+        if self.encoder_init is not None and not self.encoder_init.endswith(".safetensors"):
+            raise ValueError(f"TrainConfig.encoder_init must name a .safetensors file, got {self.encoder_init!r}")
         if self.device not in ("cpu", "cuda", "auto") and not re.fullmatch(r"cuda:\d+", self.device):
             raise ValueError(f"TrainConfig.device must be cpu, cuda, cuda:N or auto, got {self.device!r}")
         if self.agent == "nosg" and not self.questions:
@@ -460,6 +470,24 @@ PRESETS["cpu_distinct_objects"] = replace(
     PRESETS["cpu_distinct_memory"],
     simulation=replace(PRESETS["cpu_distinct_memory"].simulation, overshoot=16),
     simcore=replace(PRESETS["cpu_distinct_memory"].simcore, chroma_weight=10.0),
+)
+
+
+# ``cpu_distinct_objects`` with a perceiving encoder given and kept fixed (issue 31, perception first,
+# docs/notes/2026-12-25-perception-first.md).  Not in the paper, which trains the encoder end to end: no loss tried
+# teaches this encoder shape in an RL run's budget (docs/notes/2026-12-25-shape-search-pixel-losses.md), so every
+# agent's probe read shape at random weights' level and the paper's question, what each core keeps of what it sees,
+# could not be asked.  The encoder here was taught the colour and shape of the most visible object by privileged
+# labels (500 updates on the scripted explorer's frames, lab.diagnostics.encoder_pretrain; held-out colour 0.96,
+# shape 0.79) and exported by lab/experiments/perception_first/export_encoder.py.  Offline, on that frozen encoder,
+# SimCore's loss (this preset's head) trained the core to hold objects last seen 5+ steps ago better than the same
+# core at its initial weights, paired over rooms: colour +10.2 points [+5.7, +14.5], shape +6.2 [+1.7, +10.8]; CPC|A
+# -0.9 and -0.9 (seed 0, 1,500 updates; docs/results/simcore_memory/paired.json).  Every agent kind (LSTM, CPC|A,
+# No-SG, question-only) trains from the same encoder, so the comparison between them is of their cores.
+PRESETS["cpu_distinct_perceiving"] = replace(
+    PRESETS["cpu_distinct_objects"],
+    encoder_init="checkpoints/encoders/distinct_small_pre500.safetensors",
+    freeze_encoder=True,
 )
 
 

@@ -22,7 +22,8 @@ from agents.checkpoint import (
     CheckpointError,
     load_checkpoint,
 )
-from agents.nets import LSTMAgent, make_agent
+from agents.config import TrainConfig
+from agents.nets import LSTMAgent, freeze_encoder, load_encoder, make_agent
 from agents.probe import QAProbe
 from env.config import EnvConfig
 from env.questions.config import QuestionConfig
@@ -47,6 +48,24 @@ class LoadedAgent:
     """The QA probe on the agent's state, in eval mode; None when loaded with ``probe="none"``."""
     probe_trained: bool = False
     """True when ``probe``'s weights came from the checkpoint."""
+
+
+def initial_agent(cfg: TrainConfig, env_cfg: EnvConfig) -> LSTMAgent:
+    """The network a run of ``cfg`` starts from: ``torch.manual_seed(cfg.seed)``, :func:`make_agent`, then the
+    weights of ``cfg.encoder_init`` in its encoder (if set), frozen if ``cfg.freeze_encoder``.  Training
+    (:func:`agents.training.train.build_run`) and the post-hoc probe's ``untrained`` reader both start here."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width)
+    if cfg.encoder_init is not None:
+        path = Path(cfg.encoder_init)
+        if not path.is_absolute() and not path.exists():  # a preset's file, kept in the repository
+            path = Path(__file__).resolve().parents[1] / path
+        load_encoder(model, path)
+    if cfg.freeze_encoder:
+        freeze_encoder(model)
+    return model
 
 
 def load_agent(checkpoint_path: str | Path, probe: ProbeLoading = "none") -> LoadedAgent:

@@ -43,6 +43,7 @@ around it (frames in, actions out, the rooms stepped, episodes' ends) is :class:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal, NamedTuple
 
 import torch
@@ -567,3 +568,55 @@ def make_agent(kind: str, net: NetConfig, frame_height: int, frame_width: int) -
     if kind not in AGENT_CLASSES:
         raise ValueError(f"unknown agent kind {kind!r}; choose one of {sorted(AGENT_CLASSES)}")
     return AGENT_CLASSES[kind](net, frame_height, frame_width)
+
+
+ENCODER_KEYS = ("encoder.", "embedding_norm.")
+"""The prefixes of what turns a frame into the core's input in an agent's ``state_dict``: the encoder and the
+embedding's LayerNorm (if it has one)."""
+
+
+def encoder_state(agent: LSTMAgent) -> dict[str, torch.Tensor]:
+    """The agent's encoder weights (keys of :data:`ENCODER_KEYS`), as :func:`load_encoder` reads them back."""
+    return {k: v.detach().clone().contiguous() for k, v in agent.state_dict().items() if k.startswith(ENCODER_KEYS)}
+
+
+def load_encoder(agent: LSTMAgent, path: str | Path) -> dict[str, str]:
+    """Load a perceiving encoder's weights from the safetensors file ``path`` into ``agent`` (every key of
+    :data:`ENCODER_KEYS` the agent has, no other, each of the same shape), and return the file's metadata (what
+    taught it).  Raises ``FileNotFoundError`` or ``ValueError`` naming what does not match."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"encoder_init {path}: no such file (a safetensors file of encoder.* and embedding_norm.* weights, e.g. "
+            "from lab/experiments/perception_first/export_encoder.py)"
+        )
+    try:
+        weights = load_file(path)
+        with safe_open(path, "pt") as f:
+            metadata = dict(f.metadata() or {})
+    except Exception as e:  # a truncated or foreign file: safetensors' own error says which
+        raise ValueError(f"encoder_init {path} is not a readable safetensors file: {e}") from e
+    own = encoder_state(agent)
+    missing, extra = sorted(set(own) - set(weights)), sorted(set(weights) - set(own))
+    if missing or extra:
+        raise ValueError(
+            f"encoder_init {path} does not fit this agent's encoder: missing {missing}, unexpected {extra} "
+            "(was it exported from a network of another preset?)"
+        )
+    wrong = [
+        f"{k} {tuple(weights[k].shape)} (agent {tuple(v.shape)})" for k, v in own.items() if weights[k].shape != v.shape
+    ]
+    if wrong:
+        raise ValueError(f"encoder_init {path}: shapes differ from this agent's: {', '.join(wrong)}")
+    agent.load_state_dict(weights, strict=False)
+    return metadata
+
+
+def freeze_encoder(agent: LSTMAgent) -> None:
+    """Keep the agent's encoder and embedding LayerNorm out of training (``requires_grad`` off)."""
+    for name, p in agent.named_parameters():
+        if name.startswith(ENCODER_KEYS):
+            p.requires_grad_(False)

@@ -285,6 +285,10 @@ WHY = {
     "simcore.kappa": "as the paper: GECO's target, out of reach of the smaller ConvDRAW",
     "total_frames": "the training budget",
     "device": "the learner on a GPU where there is one (`auto`); the actors act on CPU either way",
+    "encoder_init": "not in the paper (`cpu_distinct_perceiving`): every agent starts from one encoder taught colour "
+    "and shape by privileged labels, so the probes compare cores (docs/notes/2026-12-25-perception-first.md)",
+    "freeze_encoder": "not in the paper (`cpu_distinct_perceiving`): that encoder kept fixed; the core, heads and "
+    "auxiliary losses train",
 }
 
 #: Settings shown even where the three presets agree.
@@ -303,12 +307,20 @@ SKIP = ("simcore.frame_height", "simcore.frame_width", "seed", "out_dir", "check
 
 def deviations() -> str:
     """Every setting that differs between the ``paper``, ``cpu``, ``cpu_small``, ``cpu_distinct``,
-    ``cpu_distinct_memory`` and ``cpu_distinct_objects`` presets."""
+    ``cpu_distinct_memory``, ``cpu_distinct_objects`` and ``cpu_distinct_perceiving`` presets."""
     sys.path.insert(0, str(ROOT))
     from agents.config import PRESETS
     from env.config import PRESETS as ENV_PRESETS
 
-    names = ("paper", "cpu", "cpu_small", "cpu_distinct", "cpu_distinct_memory", "cpu_distinct_objects")
+    names = (
+        "paper",
+        "cpu",
+        "cpu_small",
+        "cpu_distinct",
+        "cpu_distinct_memory",
+        "cpu_distinct_objects",
+        "cpu_distinct_perceiving",
+    )
     flat = {}
     for n in names:
         cfg = PRESETS[n]
@@ -723,6 +735,72 @@ def shape_search_runs() -> str:
     )
 
 
+# Issue 31, perception first (lab/experiments/perception_first/queue.sh): the encoder taught colour and shape by
+# privileged labels (500 updates) and frozen; then a loss trains the core alone, or nothing does (the control).
+PERCEPTION_FIRST = [
+    ("pre500_frozen_fb3", "control: core at its initial weights"),
+    ("pre500_sc1500_os16_cw10_fenc", "SimCore trains the core (overshoot 16, chroma x11)"),
+    ("pre500_cpca1500_os16_fenc", "CPC|A trains the core (overshoot 16)"),
+    ("pre500_qa1500_fenc", "the QA loss trains the core (No-SG's path)"),
+    ("pre500_frozen_fb3_s1", "seed 1: control"),
+    ("pre500_sc1500_os16_cw10_fenc_s1", "seed 1: SimCore"),
+    ("pre500_cpca1500_os16_fenc_s1", "seed 1: CPC|A"),
+]
+
+PERCEPTION_FIRST_READOUTS = [(f"simcore_memory/shape_readout_{name}.json", label) for name, label in PERCEPTION_FIRST]
+
+
+def perception_first() -> str:
+    """Per run of :data:`PERCEPTION_FIRST` (docs/results/simcore_memory/NAME): the offline QA probe's held-out
+    seen colour and shape, the same on objects last in view 5+ steps before the question, and each run minus the
+    control on identical questions (``paired.json``, a bootstrap over rooms)."""
+    sys.path.insert(0, str(ROOT))
+    from agents.probing.evaluate import wilson_interval
+
+    paired = json.loads((RESULTS / "simcore_memory" / "paired.json").read_text())
+
+    def acc(s: dict) -> str:
+        lo, hi = wilson_interval(round(s["accuracy"] * s["n"]), s["n"])
+        return f"{s['accuracy']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+    def diff(name: str, level: str, sub: str, among: dict | None = None) -> str:
+        d = (paired if among is None else among).get(name, {}).get(level, {}).get(sub)
+        if not d or d.get("diff") is None:
+            return "–"
+        lo, hi = d["ci95"]
+        return f"{100 * d['diff']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+
+    lines = [
+        "| core trained by | seen colour | seen shape | colour, last seen 5+ steps ago | shape, 5+ | "
+        "minus control: colour 5+ | shape 5+ | overall 5+ |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, label in PERCEPTION_FIRST:
+        path = RESULTS / "simcore_memory" / name / "result.json"
+        if not path.exists():
+            continue
+        r = json.loads(path.read_text())
+        c, sh = r["color"]["seen"], r["shape"]["seen"]
+        cells = [acc(c), acc(sh), acc(c["by_recency"]["5+"]), acc(sh["by_recency"]["5+"])]
+        cells += [diff(name, lv, "5+") for lv in ("color", "shape", "overall")]
+        link = f"[{label.replace('|', chr(92) + '|')}]({RESULTS_LINK}/simcore_memory/{name}/)"
+        lines.append(f"| {link} | " + " | ".join(cells) + " |")
+    pooled = paired.get("pooled", {})
+    for name, label in PERCEPTION_FIRST:
+        if name in pooled:  # the recipe's seeds, each against its own seed's control, in one bootstrap
+            seeds_of = ", ".join(pooled[name]["runs"])
+            cells = ["–"] * 4 + [diff(name, lv, "5+", pooled) for lv in ("color", "shape", "overall")]
+            lines.append(
+                f"| {label.replace('|', chr(92) + '|')}: seeds pooled ({seeds_of}) | " + " | ".join(cells) + " |"
+            )
+    return "\n".join(lines) + (
+        "\n\nThe offline tool's QA probe on each network's detached final state (the QA row: the core trained "
+        "with the probe), 1,500 updates on 3,000 scripted-explorer rooms, 500 held out; every encoder is the same "
+        "(500 updates on privileged colour and shape labels, then frozen). 95% Wilson intervals; the differences "
+        "are points, paired on identical questions, 95% interval of a bootstrap over rooms."
+    )
+
+
 #: The README's headline rows: our agent (label) -> its post-hoc result files in docs/results/cpu_distinct (seeds
 #: comma-separated, averaged) and the paper's Table 2 row it stands beside (None: the paper has no such row).
 HEADLINE: list[tuple[str, str, str | None]] = [
@@ -879,11 +957,14 @@ def main(argv: list[str] | None = None) -> int:
         ("colour_readout", COLOUR_READOUTS, "colours"),
         ("offline_shape", OFFLINE_SHAPE, "shapes"),
         ("shape_search", SHAPE_SEARCH, "shapes"),
+        ("perception_first_readout", PERCEPTION_FIRST_READOUTS, "shapes"),
     ):
         if any((RESULTS / f).exists() for f, _ in entries):
             builders[name] = lambda e=entries, w=noun: readout_table(e, w)
     if (RESULTS / "simcore_memory" / "weight_change.json").exists():
         builders["shape_search_runs"] = shape_search_runs
+    if (RESULTS / "simcore_memory" / "pre500_frozen_fb3" / "result.json").exists():
+        builders["perception_first"] = perception_first
     if (RESULTS / ORDERING_REPORT).exists():  # issue 31 step 3's first run; until it is scored the table waits
         builders["ordering"] = ordering
     for name, build in builders.items():

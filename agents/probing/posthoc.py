@@ -80,8 +80,8 @@ from torch import Tensor
 from tqdm import tqdm
 
 from agents.checkpoint import load_checkpoint, read_tagged_safetensors
-from agents.loading import load_agent
-from agents.nets import LSTMAgent, make_agent
+from agents.loading import initial_agent, load_agent
+from agents.nets import LSTMAgent
 from agents.probe import ProbeConfig, QABatch, QAProbe, level_uniform_picks, train_qa
 from agents.probing.calibrate import add_arguments as calibrate_arguments
 from agents.probing.calibrate import run as run_calibration
@@ -262,16 +262,15 @@ def _about(ckpt: Any) -> dict[str, Any]:
 
 
 UNTRAINED = "untrained"
-"""A reader name: the acting checkpoint's architecture at its run's initial weights (``torch.manual_seed(seed)``
-then ``make_agent``, as :func:`agents.training.train.build_run` starts a run)."""
+"""A reader name: the acting checkpoint's architecture at its run's initial weights
+(:func:`agents.loading.initial_agent`: ``torch.manual_seed(seed)``, ``make_agent`` and the run's ``encoder_init``,
+as training starts a run)."""
 
 
 def untrained_like(checkpoint: str | Path) -> LSTMAgent:
     """The network ``checkpoint``'s run started from: its architecture, at the weights its seed drew first."""
     loaded = load_agent(checkpoint)
-    cfg, env_cfg = loaded.checkpoint.config, loaded.env_cfg
-    torch.manual_seed(cfg.seed)
-    return make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width).eval()
+    return initial_agent(loaded.checkpoint.config, loaded.env_cfg).eval()
 
 
 def reader_name(spec: str) -> str:

@@ -51,7 +51,7 @@ def keep_freed_memory() -> bool:
 def parameter_groups(model: nn.Module, aux_losses: Sequence[AuxiliaryLoss]) -> list[dict[str, Any]]:
     """Adam's parameter groups: ``agent`` (the agent and the losses that train it at its rate), then
     ``observers`` if any, then one group per agent-training loss with its own ``learning_rate``."""
-    agent = list(model.parameters())
+    agent = [p for p in model.parameters() if p.requires_grad]  # a frozen encoder (freeze_encoder) stays out
     observers: list[nn.Parameter] = []
     observer_rates: set[float] = set()
     own: list[dict[str, Any]] = []

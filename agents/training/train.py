@@ -31,7 +31,8 @@ from tqdm import tqdm
 from agents.auxiliary import AuxiliaryLoss, make_auxiliary_losses
 from agents.checkpoint import TrainingCounters, latest_checkpoint, load_checkpoint, restore, save_checkpoint
 from agents.config import DERIVED_FIELDS, PRESETS, TRAIN_FLAGS, TrainConfig, preset
-from agents.nets import LSTMAgent, make_agent
+from agents.loading import initial_agent
+from agents.nets import LSTMAgent
 from agents.training.actors import ActorPool, EpisodeStats, ProcessActorPool, rollout_setup
 from agents.training.learner import batch_to, keep_freed_memory, learn_step, make_optimizer
 from env.cli import config_arguments, given_arguments, replace_arguments
@@ -84,9 +85,8 @@ def learner_device(name: str) -> torch.device:
 def build_run(cfg: TrainConfig, resume: bool) -> RunState:
     """A fresh run of ``cfg``, or with ``resume`` the state of its latest checkpoint (fresh if it has none)."""
     env_cfg = env_preset(cfg.env_preset)
-    torch.manual_seed(cfg.seed)
     device = learner_device(cfg.device)
-    model = make_agent(cfg.agent, cfg.net, env_cfg.height, env_cfg.width).to(device)  # initialised on CPU
+    model = initial_agent(cfg, env_cfg).to(device)  # seeded and initialised on CPU (encoder_init loaded)
     aux_losses = [aux.to(device) for aux in make_auxiliary_losses(cfg, model)]
     optimizer = make_optimizer(model, aux_losses, cfg.impala)
     state = RunState(cfg, env_cfg, model, aux_losses, optimizer, TrainingCounters())

@@ -231,7 +231,10 @@ class SupervisedConfig:
     room (docs/notes/2026-12-16-supervised-binding.md)."""
     freeze_encoder: bool = False
     """Keep the encoder and its embedding LayerNorm fixed while the QA loss trains the core and the probe (with
-    ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees)."""
+    ``encoder_pretrain_updates``: what the core can hold of what the pretrained encoder sees); with a predictive
+    objective (and ``probe_after``), while that loss trains the core and its head: does the loss teach the core to
+    remember what a perceiving encoder sees, beyond the same core at its initial weights (``objective frozen``
+    with the same pretraining)?"""
     head_preset: str = "cpu"
     """``simcore``: the training preset whose SimCore, simulation and auxiliary settings build the head before the
     overrides above (``kappa``, ``overshoot``, ...).  ``cpu`` (the default, what every run in
@@ -254,8 +257,10 @@ class SupervisedConfig:
             raise ValueError(f"encoder_pretrain_updates must be >= 0, got {self.encoder_pretrain_updates}")
         if self.encoder_pretrain_joint and not self.encoder_pretrain_updates:
             raise ValueError("encoder_pretrain_joint needs encoder_pretrain_updates > 0")
-        if self.freeze_encoder and self.objective != "qa":
-            raise ValueError("freeze_encoder applies to objective qa (frozen and simcore decide what trains)")
+        if self.freeze_encoder and self.objective == "frozen":
+            raise ValueError("freeze_encoder does not apply to objective frozen, which keeps every weight already")
+        if self.freeze_encoder and self.objective in PREDICTIVE and not self.probe_after:
+            raise ValueError("freeze_encoder with a predictive objective needs probe_after (the core trains first)")
         counts = ("train_episodes", "test_episodes", "updates", "rooms_per_update", "pairs_per_level")
         for name in (*counts, "decoding_steps", "eval_every", "curve_rooms", "eval_per_level"):
             if getattr(self, name) < 1:
@@ -913,7 +918,7 @@ def run(
     progress = Progress(update=0, curve=[], losses=[], seconds=0.0)
     if resume:
         progress = load_resume(folder / RESUME_FILE, cfg, modules, opt, rng)  # type: ignore[operator]
-    if cfg.freeze_encoder and not cfg.blind and cfg.memory == "lstm":
+    if cfg.freeze_encoder and not cfg.blind and cfg.memory == "lstm" and cfg.objective == "qa":
         # the frozen (pretrained or resumed) encoder gives the same embeddings at every update: computed once
         train, test = embed_episodes(model, train), embed_episodes(model, test)
     curve, losses = progress.curve, progress.losses

@@ -75,8 +75,19 @@ def recipe(result: dict) -> str:
 
 
 def control_key(result: dict) -> tuple:
-    """What a run's control shares with it: the frozen network of the same forget-gate bias and seed (same rooms)."""
-    return result["config"].get("core_forget_bias"), result["config"]["seed"]
+    """What a run's control shares with it: the frozen network of the same forget-gate bias and seed (same rooms),
+    built by the same preset (the pooled or the flattened conv head) and with the same encoder pretraining (none, or
+    the same privileged updates): a run's initial weights, which the control keeps.  (The key was the bias and the
+    seed alone until the flattened and pretrained controls joined the folder; then every run would have been
+    paired with whichever control came last.)"""
+    cfg = result["config"]
+    return (
+        cfg.get("core_forget_bias"),
+        cfg["seed"],
+        cfg.get("train_preset", "cpu_distinct"),
+        cfg.get("encoder_pretrain_updates") or 0,
+        bool(cfg.get("encoder_pretrain_joint")),
+    )
 
 
 def pool_seeds(results: dict[str, dict], controls: dict[tuple, str], runs: Path, cache: str) -> dict[str, dict]:

@@ -450,6 +450,8 @@ def test_a_frozen_encoder_keeps_its_weights_and_a_pretrained_one_moves(tiny_pres
     assert not torch.equal(moved["agent.encoder.fc.weight"], start["agent.encoder.fc.weight"])
     assert "encoder pretrained" in supervised.format_report(result)
     with pytest.raises(ValueError, match="freeze_encoder"):
+        replace(cfg, objective="frozen")
+    with pytest.raises(ValueError, match="probe_after"):
         replace(cfg, objective="simcore")
 
 

@@ -169,6 +169,22 @@ def test_a_frozen_core_keeps_its_weights_while_simcore_trains_the_encoder(tiny_p
         _tiny_run(tiny_preset, 1, freeze_core=True)
 
 
+def test_a_frozen_pretrained_encoder_stays_while_simcore_trains_the_core(tiny_preset: str, tmp_path) -> None:
+    """freeze_encoder with a predictive objective: the encoder as pretraining left it, the core moved by SimCore."""
+    import safetensors.torch
+
+    cfg = _tiny_run(tiny_preset, 1, objective="simcore", probe_after=True, simcore_updates=2, freeze_encoder=True)
+    frozen = replace(cfg, objective="frozen", simcore_updates=None, freeze_encoder=False, encoder_pretrain_updates=2)
+    supervised.run(frozen, tmp_path / "frozen")  # the same pretraining (seed), then nothing trains
+    supervised.run(replace(cfg, encoder_pretrain_updates=2), tmp_path / "simcore")
+    before = safetensors.torch.load_file(tmp_path / "frozen" / "model.safetensors")
+    after = safetensors.torch.load_file(tmp_path / "simcore" / "model.safetensors")
+    encoder = [k for k in after if k.startswith(("agent.encoder.", "agent.embedding_norm."))]
+    core = [k for k in after if k.startswith("agent.core.")]
+    assert encoder and all(torch.equal(after[k], before[k]) for k in encoder)
+    assert any(not torch.equal(after[k], before[k]) for k in core)
+
+
 def test_a_cpca_run_trains_the_network_by_cpca_alone_then_the_probe(tiny_preset: str, tmp_path) -> None:
     cfg = _tiny_run(tiny_preset, 2, objective="cpca", probe_after=True, simcore_updates=3, overshoot=2)
     head = supervised.build_head(cfg, TINY_ROOM)
