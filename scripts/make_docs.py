@@ -788,16 +788,16 @@ def perception_first() -> str:
     pooled = paired.get("pooled", {})
     for name, label in PERCEPTION_FIRST:
         if name in pooled:  # the recipe's seeds, each against its own seed's control, in one bootstrap
-            seeds_of = ", ".join(pooled[name]["runs"])
+            seeds_of = f"{len(pooled[name]['runs'])} seeds pooled"
             cells = ["–"] * 4 + [diff(name, lv, "5+", pooled) for lv in ("color", "shape", "overall")]
-            lines.append(
-                f"| {label.replace('|', chr(92) + '|')}: seeds pooled ({seeds_of}) | " + " | ".join(cells) + " |"
-            )
+            lines.append(f"| {label.replace('|', chr(92) + '|')}: {seeds_of} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + (
         "\n\nThe offline tool's QA probe on each network's detached final state (the QA row: the core trained "
-        "with the probe), 1,500 updates on 3,000 scripted-explorer rooms, 500 held out; every encoder is the same "
-        "(500 updates on privileged colour and shape labels, then frozen). 95% Wilson intervals; the differences "
-        "are points, paired on identical questions, 95% interval of a bootstrap over rooms."
+        "with the probe), 1,500 updates on 3,000 scripted-explorer rooms, 500 held out; within a seed every encoder is "
+        "the same (500 updates on privileged colour and shape labels, then frozen), and each seed has its own rooms, "
+        "pretraining and initial core. 95% Wilson intervals; the differences are points, paired on identical "
+        "questions, 95% interval of a bootstrap over rooms (pooled rows: each seed against its own control, all in "
+        "one bootstrap)."
     )
 
 
