@@ -745,6 +745,9 @@ PERCEPTION_FIRST = [
     ("pre500_frozen_fb3_s1", "seed 1: control"),
     ("pre500_sc1500_os16_cw10_fenc_s1", "seed 1: SimCore"),
     ("pre500_cpca1500_os16_fenc_s1", "seed 1: CPC|A"),
+    ("pre500_frozen_fb3_s2", "seed 2: control"),
+    ("pre500_sc1500_os16_cw10_fenc_s2", "seed 2: SimCore"),
+    ("pre500_sc625_os16_cw10_fenc_alr4", "SimCore at RL's budget (625 updates at Adam 1e-4), seed 0"),
 ]
 
 PERCEPTION_FIRST_READOUTS = [(f"simcore_memory/shape_readout_{name}.json", label) for name, label in PERCEPTION_FIRST]

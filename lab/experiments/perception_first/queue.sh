@@ -13,7 +13,8 @@
 #   pre500_cpca1500_os16_fenc      the same encoder frozen, CPC|A (overshoot 16) 1,500 updates;
 #   pre500_qa1500_fenc             the same encoder frozen, the core trained by the QA loss itself with the probe
 #                                  (No-SG's oracle path, no --probe-after): how much more a core can hold;
-#   *_s1                           the same on seed 1 (its own rooms, pretraining and initial weights).
+#   *_s1, *_s2                     the same on seeds 1 and 2 (each its own rooms, pretraining and initial weights);
+#   pre500_sc625_os16_cw10_fenc_alr4  SimCore at the RL run's budget: 625 updates (1M frames) at its Adam rate 1e-4.
 # Each run into runs/simcore_memory/NAME (queue_lib.sh; skipped when it has a result.json), then the linear shape
 # readout on the objects-preset SimCore's episodes into docs/results/simcore_memory/shape_readout_NAME.json.
 #   bash lab/experiments/perception_first/queue.sh [RUN ...]   (default: all, in order; one core each)
@@ -28,9 +29,13 @@ declare -A ARGS=(
   [pre500_frozen_fb3_s1]="--objective frozen --seed 1"
   [pre500_sc1500_os16_cw10_fenc_s1]="$U --objective simcore --overshoot 16 --chroma-weight 10 --seed 1"
   [pre500_cpca1500_os16_fenc_s1]="$U --objective cpca --overshoot 16 --seed 1"
+  [pre500_frozen_fb3_s2]="--objective frozen --seed 2"
+  [pre500_sc1500_os16_cw10_fenc_s2]="$U --objective simcore --overshoot 16 --chroma-weight 10 --seed 2"
+  [pre500_sc625_os16_cw10_fenc_alr4]="--simcore-updates 625 --freeze-encoder --agent-learning-rate 1e-4 --objective simcore --overshoot 16 --chroma-weight 10"
 )
 ORDER=(pre500_frozen_fb3 pre500_sc1500_os16_cw10_fenc pre500_cpca1500_os16_fenc pre500_qa1500_fenc
-  pre500_frozen_fb3_s1 pre500_sc1500_os16_cw10_fenc_s1 pre500_cpca1500_os16_fenc_s1)
+  pre500_frozen_fb3_s1 pre500_sc1500_os16_cw10_fenc_s1 pre500_cpca1500_os16_fenc_s1 pre500_frozen_fb3_s2
+  pre500_sc1500_os16_cw10_fenc_s2 pre500_sc625_os16_cw10_fenc_alr4)
 [ $# -gt 0 ] && ORDER=("$@")
 READER_OF=${READER_OF:-checkpoints/pending/simcore_cpu_distinct_objects_s0}
 for name in "${ORDER[@]}"; do
