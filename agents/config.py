@@ -481,10 +481,11 @@ PRESETS["cpu_distinct_objects"] = replace(
 # labels (500 updates on the scripted explorer's frames, lab.diagnostics.encoder_pretrain; held-out colour 0.96,
 # shape 0.79) and exported by lab/experiments/perception_first/export_encoder.py.  Offline, on that frozen encoder,
 # SimCore's loss (this preset's head) trained the core to hold objects last seen 5+ steps ago better than the same
-# core at its initial weights, paired over rooms, two seeds pooled: colour +9.7 points [+6.6, +12.6], shape +2.7
-# [-0.3, +6.0] (seed 0 +6.2, seed 1 -1.0); CPC|A -1.2 and -2.0 (1,500 updates; docs/results/simcore_memory/
-# paired.json).  Every agent kind (LSTM, CPC|A, No-SG, question-only) trains from the same encoder, so the comparison
-# between them is of their cores.
+# core at its initial weights, paired over rooms, three seeds pooled: colour +9.4 points [+7.0, +11.9], shape +1.7
+# [-0.9, +4.1] (seed 0 +6.2, seeds 1-2 -1.0, -0.5); CPC|A, two seeds, -1.2 and -2.0 (1,500 updates;
+# docs/results/simcore_memory/paired.json).  Trained with RL (SimCore seed 0, 1M frames) its core forgot faster
+# than the untrained one on its episodes (docs/results/cpu_distinct_perceiving).  Every agent kind (LSTM, CPC|A,
+# No-SG, question-only) trains from the same encoder, so the comparison between them is of their cores.
 PRESETS["cpu_distinct_perceiving"] = replace(
     PRESETS["cpu_distinct_objects"],
     encoder_init="checkpoints/encoders/distinct_small_pre500.safetensors",
