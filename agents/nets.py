@@ -585,7 +585,6 @@ def load_encoder(agent: LSTMAgent, path: str | Path) -> dict[str, str]:
     :data:`ENCODER_KEYS` the agent has, no other, each of the same shape), and return the file's metadata (what
     taught it).  Raises ``FileNotFoundError`` or ``ValueError`` naming what does not match."""
     from safetensors import safe_open
-    from safetensors.torch import load_file
 
     path = Path(path)
     if not path.is_file():
@@ -594,8 +593,8 @@ def load_encoder(agent: LSTMAgent, path: str | Path) -> dict[str, str]:
             "from lab/experiments/perception_first/export_encoder.py)"
         )
     try:
-        weights = load_file(path)
         with safe_open(path, "pt") as f:
+            weights = {k: f.get_tensor(k) for k in f.keys()}
             metadata = dict(f.metadata() or {})
     except Exception as e:  # a truncated or foreign file: safetensors' own error says which
         raise ValueError(f"encoder_init {path} is not a readable safetensors file: {e}") from e
@@ -615,8 +614,13 @@ def load_encoder(agent: LSTMAgent, path: str | Path) -> dict[str, str]:
     return metadata
 
 
+def encoder_parameters(agent: LSTMAgent) -> list[nn.Parameter]:
+    """What turns a frame into the core's input: the encoder and the embedding's LayerNorm (if it has one)."""
+    norm = [] if agent.embedding_norm is None else list(agent.embedding_norm.parameters())
+    return list(agent.encoder.parameters()) + norm
+
+
 def freeze_encoder(agent: LSTMAgent) -> None:
     """Keep the agent's encoder and embedding LayerNorm out of training (``requires_grad`` off)."""
-    for name, p in agent.named_parameters():
-        if name.startswith(ENCODER_KEYS):
-            p.requires_grad_(False)
+    for p in encoder_parameters(agent):
+        p.requires_grad_(False)

@@ -19,17 +19,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.nets import LSTMAgent
+from agents.nets import LSTMAgent, encoder_parameters  # re-exported: the lab tools import it from here
 from env.catalog import COLORS
 from env.config import EnvConfig
 from env.questions.seen import SEEN_PIXELS
 from lab.diagnostics.episodes import Episodes
-
-
-def encoder_parameters(agent: LSTMAgent) -> list[nn.Parameter]:
-    """What turns a frame into the core's input: the encoder and the embedding's LayerNorm (if it has one)."""
-    norm = [] if agent.embedding_norm is None else list(agent.embedding_norm.parameters())
-    return list(agent.encoder.parameters()) + norm
 
 
 def largest_object_labels(

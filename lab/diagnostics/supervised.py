@@ -77,7 +77,7 @@ from agents.auxiliary import CpcAuxLoss, SimCoreAuxLoss
 from agents.checkpoint import atomic_write, read_optimizer_state, read_tagged_safetensors, tensor_dict
 from agents.config import PRESETS as TRAIN_PRESETS
 from agents.loading import load_agent
-from agents.nets import CoreOutput, LSTMAgent, make_agent
+from agents.nets import CoreOutput, LSTMAgent, freeze_encoder, make_agent
 from agents.predictive.simulation import SimulationOutput, gather_time
 from agents.probe import ProbeConfig, QABatch, QAProbe, train_qa
 from agents.probing.evaluate import eval_seeds
@@ -89,7 +89,7 @@ from env.questions import LEVELS, QuestionConfig
 from env.questions.seen import SEEN_PIXELS
 from env.questions.vocab import vocabulary
 from lab.diagnostics.colour_content import ColourContentLoss
-from lab.diagnostics.encoder_pretrain import encoder_parameters, pretrain_encoder
+from lab.diagnostics.encoder_pretrain import pretrain_encoder
 from lab.diagnostics.episodes import Episodes, cached_episodes, time_major
 from lab.diagnostics.frame_prediction import SOURCES, FramePredictionConfig, FramePredictionLoss
 
@@ -903,8 +903,7 @@ def run(
             joint=cfg.encoder_pretrain_joint,
         )
     if cfg.freeze_encoder:
-        for p in encoder_parameters(model.agent):
-            p.requires_grad_(False)
+        freeze_encoder(model.agent)
     if cfg.freeze_core:
         for p in model.agent.core.parameters():
             p.requires_grad_(False)

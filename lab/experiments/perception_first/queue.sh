@@ -37,14 +37,8 @@ ORDER=(pre500_frozen_fb3 pre500_sc1500_os16_cw10_fenc pre500_cpca1500_os16_fenc 
   pre500_frozen_fb3_s1 pre500_sc1500_os16_cw10_fenc_s1 pre500_cpca1500_os16_fenc_s1 pre500_frozen_fb3_s2
   pre500_sc1500_os16_cw10_fenc_s2 pre500_sc625_os16_cw10_fenc_alr4)
 [ $# -gt 0 ] && ORDER=("$@")
-READER_OF=${READER_OF:-checkpoints/pending/simcore_cpu_distinct_objects_s0}
 for name in "${ORDER[@]}"; do
   [ "$name" = pre500_qa1500_fenc ] && COMMON=${COMMON/ --probe-after/}  # the QA loss trains the core: no probe_after
   run_queue "$name"
-  out=docs/results/simcore_memory/shape_readout_$name.json
-  [ -s "$out" ] && { echo "== $name readout done"; continue; }
-  [ -f "runs/simcore_memory/$name/result.json" ] || continue
-  echo "== $name readout $(date -u +%H:%M)"
-  python -m lab.diagnostics.readout --checkpoint "$READER_OF" --reader "runs/simcore_memory/$name" --target shape \
-    --min-pixels 50 --lags 10 --json > "$out.part" && mv "$out.part" "$out"
+  shape_readout "$name"
 done

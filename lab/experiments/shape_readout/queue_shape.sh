@@ -43,13 +43,7 @@ ORDER=(sc400_fb3_os16_hcd_cw10_alr3 sc400_fb3_os16_hcd_cw10_td1_alr3 fr400_fb3_e
   frozen_fb3_flat fr400_fb3_emb_cw10_alr3_flat sc400_fb3_os16_hcd_cw10_alr3_flat pre500_frozen_fb3
   fr400_fb3_emb_cw10_ew30_alr3 fr1500_fb3_emb_cw10_alr3 fr3000_fb3_emb_cw10_alr3)
 [ $# -gt 0 ] && ORDER=("$@")
-READER_OF=${READER_OF:-checkpoints/pending/simcore_cpu_distinct_objects_s0}
 for name in "${ORDER[@]}"; do
   run_queue "$name"
-  out=docs/results/simcore_memory/shape_readout_$name.json
-  [ -s "$out" ] && { echo "== $name readout done"; continue; }
-  [ -f "runs/simcore_memory/$name/result.json" ] || continue
-  echo "== $name readout $(date -u +%H:%M)"
-  python -m lab.diagnostics.readout --checkpoint "$READER_OF" --reader "runs/simcore_memory/$name" --target shape \
-    --min-pixels 50 --lags 10 --json > "$out.part" && mv "$out.part" "$out"
+  shape_readout "$name"
 done

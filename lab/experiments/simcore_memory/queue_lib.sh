@@ -3,6 +3,7 @@
 # cannot resume (lab.diagnostics.supervised refuses --resume for it): a run stopped mid-way starts again from
 # scratch.  WAIT_PID: wait for that process (a queue already under way) first.  QUEUE_PID_FILE: write this queue's
 # own pid there (the pid to kill to stop it after its current run; `$!` of a nohup wrapper may not be it).
+# `shape_readout NAME` (below) adds a finished run's linear shape readout.
 # Sourcing it moves to the repository's root, sets the one-thread headless environment and OFFLINE, the flags
 # every offline run here shares (a script's COMMON starts from it); `run_queue "$@"` runs the named runs instead
 # of ORDER when some are given.
@@ -24,4 +25,16 @@ run_queue() {
     echo "== $name $(date -u +%H:%M)"
     $cmd > "$out/stdout.json" 2> "$out/stderr.log" || { echo "== $name FAILED"; tail -c 600 "$out/stderr.log"; }
   done
+}
+# shape_readout NAME: the linear shape readout of the finished run runs/simcore_memory/NAME on READER_OF's episodes
+# (default: the objects-preset SimCore) into docs/results/simcore_memory/shape_readout_NAME.json; skipped when that
+# file exists or the run has no result.json.
+shape_readout() {
+  local name=$1 out=docs/results/simcore_memory/shape_readout_$1.json
+  [ -s "$out" ] && { echo "== $name readout done"; return 0; }
+  [ -f "runs/simcore_memory/$name/result.json" ] || return 0
+  echo "== $name readout $(date -u +%H:%M)"
+  python -m lab.diagnostics.readout --checkpoint "${READER_OF:-checkpoints/pending/simcore_cpu_distinct_objects_s0}" \
+    --reader "runs/simcore_memory/$name" --target shape --min-pixels 50 --lags 10 --json > "$out.part" \
+    && mv "$out.part" "$out"
 }
